@@ -1,0 +1,233 @@
+"""The planner: the paper's task, seeded property tests, budgets, start states."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+import tjd
+from tjd import Task
+from tjd.planner import _polish
+from tjd.problem import Problem
+from tjd.sqp import solve_sqp
+from tjd.verify import dense_check, verify_trajectory
+
+from conftest import PAPER_TASK
+
+TABLE3_RATIOS = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05, 0.02, 0.0)
+
+
+def paper(ratio: float, **changes) -> dict:
+    data = copy.deepcopy(PAPER_TASK)
+    data["weights"] = {"time": 1.0, "jerk": ratio}
+    data.update(changes)
+    return data
+
+
+def best_of_random_starts(task: Task, count: int, seed: int) -> float:
+    """Reference optimum: SLSQP from many random feasible starts."""
+    problem = Problem(task)
+    rng = np.random.default_rng(seed)
+    base = problem.scale_to_feasible(problem.initial_guess())
+    best = np.inf
+    for _ in range(count):
+        result = solve_sqp(problem, problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size)))
+        for h in (result.best_feasible, _polish(problem, result.intervals)):
+            if h is not None:
+                ev = problem.evaluate(h)
+                if ev.feasible:
+                    best = min(best, ev.objective)
+    return best
+
+
+@pytest.mark.parametrize("ratio", TABLE3_RATIOS)
+def test_paper_task_every_ratio_optimal_and_verified(ratio):
+    sol = tjd.plan(paper(ratio))
+    assert sol.status == "optimal"
+    task = Task.from_dict(paper(ratio))
+    dense_check(sol.trajectory(), task)
+    # the reported objective is the stated model's: w_t * T + w_j * sum max|jerk|
+    assert sol.objective == pytest.approx(sol.duration + ratio * sum(sol.peak["jerk"]), rel=1e-12)
+
+
+@pytest.mark.parametrize("ratio", (0.3, 0.02, 0.0))
+def test_paper_task_reaches_the_best_of_many_starts(ratio):
+    task = Task.from_dict(paper(ratio))
+    assert tjd.plan(task).objective <= best_of_random_starts(task, 12, seed=1) * (1 + 1e-6)
+
+
+def test_paper_task_matches_design_reference():
+    # DESIGN.md §4 example: weights 1 / 0.02, min_interval 0.05, jerk limit 400.
+    sol = tjd.plan(paper(0.02))
+    np.testing.assert_allclose(sol.intervals, [0.761, 1.9649, 1.8686, 1.6248, 1.031], atol=6e-4)
+    assert sol.objective == pytest.approx(9.6671, abs=1e-4)
+    np.testing.assert_allclose(sol.peak["jerk"], [24.368, 68.249, 28.222], atol=2e-3)
+    # the second virtual knot
+    np.testing.assert_allclose(sol.knots[4], [4.451, 91.745, 66.616], atol=2e-3)
+
+
+def test_paper_task_beats_the_papers_reported_solution():
+    # The paper's 0.02 intervals break joint 2's acceleration limit in its own
+    # model (ERRATA.md); ours are feasible and cheaper under the same model.
+    task = Task.from_dict(paper(0.02))
+    ev = Problem(task).evaluate(np.array([0.6017, 1.6992, 1.4349, 1.2623, 1.0895]))
+    assert not ev.feasible
+    assert tjd.plan(task).ok
+
+
+def test_deterministic_bit_for_bit():
+    a, b = tjd.plan(paper(0.1)), tjd.plan(paper(0.1))
+    assert a.to_dict() | {"solve_ms": 0} == b.to_dict() | {"solve_ms": 0}
+
+
+def test_tiny_budget_still_returns_a_verified_feasible_solution():
+    sol = tjd.plan(paper(0.02), budget_ms=0.001)
+    assert sol.status == "feasible"
+    verify_trajectory(sol.trajectory(), Task.from_dict(paper(0.02)))
+
+
+def test_solution_round_trips_through_the_wire_form():
+    sol = tjd.plan(paper(0.3))
+    again = tjd.Solution.from_dict(sol.to_dict())
+    t = np.linspace(0, sol.duration, 57)
+    for x, y in zip(sol.trajectory().evaluate(t), again.trajectory().evaluate(t)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_start_state_beyond_limit_is_infeasible_with_path():
+    sol = tjd.plan(paper(0.02, start={"velocity": [0, 120, 0]}))
+    assert sol.status == "infeasible"
+    assert sol.error["code"] == "infeasible" and sol.error["path"] == "/start/velocity/1"
+    assert "j2" in sol.error["message"] and "95" in sol.error["message"]
+
+
+def test_replan_from_a_moving_state():
+    moving = paper(0.02, start={"velocity": [-20, 30, -10], "acceleration": [5, -10, 3]})
+    sol = tjd.plan(moving)
+    assert sol.ok
+    traj = sol.trajectory()
+    p, v, a = traj.evaluate(0.0)
+    np.testing.assert_allclose(v, [-20, 30, -10], atol=1e-9)
+    np.testing.assert_allclose(a, [5, -10, 3], atol=1e-9)
+    dense_check(traj, Task.from_dict(moving))
+
+
+def test_position_limits_are_held_between_knots():
+    # Unconstrained, joint 3 undershoots its -20 deg waypoint between knots.
+    free = tjd.plan(paper(0.02))
+    assert free.peak["position_min"][2] < -20.5
+    limits = dict(PAPER_TASK["limits"], position_min=[-170, -120, -20.3], position_max=[170, 120, 170])
+    sol = tjd.plan(paper(0.02, limits=limits))
+    assert sol.ok and sol.peak["position_min"][2] >= -20.3 - 1e-9
+    assert sol.objective > free.objective  # the bound costs time
+    dense_check(sol.trajectory(), Task.from_dict(paper(0.02, limits=limits)))
+
+
+def test_position_limits_that_cannot_be_met_are_infeasible():
+    # A moving start towards the bound makes an overshoot past it unavoidable.
+    limits = dict(PAPER_TASK["limits"], position_max=[120.0, 120.0, 120.0])
+    sol = tjd.plan(paper(0.02, limits=limits, start={"velocity": [90.0, 0, 0]}))
+    assert sol.status == "infeasible" and sol.error["code"] == "infeasible"
+
+
+def test_zero_jerk_weight_needs_limit_or_min_interval_and_respects_both():
+    sol = tjd.plan(paper(0.0))
+    assert sol.ok
+    assert min(sol.intervals) >= 0.05 - 1e-12
+    assert max(sol.peak["jerk"]) <= 400 * (1 + 1e-9)
+
+
+def test_repeated_waypoints_and_a_still_joint():
+    data = {
+        "id": "still", "joints": ["a", "b"],
+        "waypoints": [[0, 5], [1, 5], [1, 5], [2, 5]],
+        "limits": {"velocity": [1, 1], "acceleration": [1, 1]},
+    }
+    sol = tjd.plan(data)
+    assert sol.ok
+    assert sol.peak["velocity"][1] == pytest.approx(0.0, abs=1e-12)
+    dense_check(sol.trajectory(), Task.from_dict(data))
+
+
+# --------------------------------------------------------------------------- #
+# seeded property tests
+
+
+@st.composite
+def random_tasks(draw, max_joints=7, max_waypoints=30, moving=True):
+    n = draw(st.integers(1, max_joints))
+    m = draw(st.integers(2, max_waypoints))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-150, 150, (m, n))
+    data = {
+        "id": f"prop-{seed}",
+        "joints": [f"j{i}" for i in range(n)],
+        "waypoints": q.tolist(),
+        "limits": {
+            "velocity": rng.uniform(10, 200, n).tolist(),
+            "acceleration": rng.uniform(10, 300, n).tolist(),
+        },
+        "weights": {"time": 1.0, "jerk": float(draw(st.sampled_from([0.0, 0.005, 0.02, 0.1, 0.5])))},
+        "min_interval": float(draw(st.sampled_from([0.01, 0.05]))),
+        "budget_ms": 10_000,
+    }
+    if draw(st.booleans()):
+        data["limits"]["jerk"] = rng.uniform(50, 2000, n).tolist()
+    if moving and draw(st.booleans()):
+        vmax = np.array(data["limits"]["velocity"])
+        amax = np.array(data["limits"]["acceleration"])
+        data["start"] = {
+            "velocity": (rng.uniform(-0.5, 0.5, n) * vmax).tolist(),
+            "acceleration": (rng.uniform(-0.5, 0.5, n) * amax).tolist(),
+        }
+    return data
+
+
+@settings(max_examples=30, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks())
+def test_every_returned_solution_passes_dense_verification(data):
+    sol = tjd.plan(data)
+    task = Task.from_dict(data)
+    if sol.ok:
+        dense_check(sol.trajectory(), task, samples_per_interval=60)
+        verify_trajectory(sol.trajectory(), task)
+        assert sol.duration == pytest.approx(float(np.sum(sol.intervals)), rel=1e-12)
+    else:
+        # only a moving start can make the limits unreachable here
+        assert "start" in data
+        assert sol.status == "infeasible" and sol.error["code"] == "infeasible"
+
+
+@settings(max_examples=12, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks(max_joints=3, max_waypoints=6, moving=False))
+def test_objective_within_1e6_of_the_best_of_many_random_starts(data):
+    task = Task.from_dict(data)
+    sol = tjd.plan(task)
+    assert sol.status == "optimal"
+    reference = best_of_random_starts(task, 10, seed=7)
+    assert sol.objective <= reference * (1 + 1e-6)
+
+
+@settings(max_examples=6, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks(max_joints=3, max_waypoints=6, moving=False))
+def test_sqp_is_never_worse_than_ga(data):
+    sqp = tjd.plan(data)
+    ga = tjd.plan(data, method="ga")
+    assert ga.ok and sqp.ok
+    assert sqp.objective <= ga.objective * (1 + 1e-9)
+
+
+@settings(max_examples=25, derandomize=True, deadline=None)
+@given(random_tasks(max_joints=7, max_waypoints=12, moving=False))
+def test_scaled_fallback_is_feasible_and_tight(data):
+    # The closed-form fallback: c * h meets every limit with one of them active.
+    task = Task.from_dict(data)
+    problem = Problem(task)
+    h = problem.scale_to_feasible(problem.initial_guess() * np.random.default_rng(0).uniform(0.2, 5, task.n_waypoints + 1))
+    ev = problem.evaluate(h)
+    assert ev.feasible
+    assert ev.violation > -1e-9 or np.min(h) == pytest.approx(task.min_interval)

@@ -1,0 +1,85 @@
+"""tjd.task validation agrees with schemas/task.schema.json.
+
+Anything the schema rejects, Task.from_dict rejects too; anything the schema
+accepts is either accepted or rejected only by a rule the schema cannot
+express (per-joint lengths, value rules, caps).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+jsonschema = pytest.importorskip("jsonschema")
+
+from tjd import InputError, Task  # noqa: E402
+from tjd.schemas import load_schema  # noqa: E402
+
+from conftest import PAPER_TASK  # noqa: E402
+
+VALIDATOR = jsonschema.Draft202012Validator(load_schema("task"))
+
+scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(-5, 5), st.floats(-10, 10, allow_nan=False),
+    st.text(max_size=3), st.just([]), st.just({}),
+)
+
+
+def mutations():
+    keys = ["id", "joints", "waypoints", "limits", "weights", "min_interval", "method",
+            "budget_ms", "mode", "start", "end", "seed", "bogus"]
+    paths = [("limits", "velocity"), ("limits", "jerk"), ("weights", "time"), ("start", "velocity"), ("limits", "extra")]
+    return st.one_of(
+        st.tuples(st.just("set"), st.sampled_from(keys), scalars),
+        st.tuples(st.just("del"), st.sampled_from(keys), st.none()),
+        st.tuples(st.just("nested"), st.sampled_from(paths), scalars),
+        st.tuples(st.just("cell"), st.tuples(st.integers(0, 3), st.integers(0, 2)), scalars),
+    )
+
+
+def apply(data, mutation):
+    kind, where, value = mutation
+    if kind == "set":
+        data[where] = value
+    elif kind == "del":
+        data.pop(where, None)
+    elif kind == "nested":
+        outer, inner = where
+        if not isinstance(data.get(outer), dict):
+            data[outer] = {}
+        data[outer][inner] = value
+    elif isinstance(data.get("waypoints"), list) and len(data["waypoints"]) > where[0]:
+        row = data["waypoints"][where[0]]
+        if isinstance(row, list) and len(row) > where[1]:
+            row[where[1]] = value
+    return data
+
+
+@settings(max_examples=400, derandomize=True, deadline=None)
+@given(st.lists(mutations(), min_size=1, max_size=3))
+def test_schema_and_validation_agree(mutations_list):
+    data = copy.deepcopy(PAPER_TASK)
+    for mutation in mutations_list:
+        data = apply(data, mutation)
+    schema_ok = VALIDATOR.is_valid(data)
+    try:
+        Task.from_dict(data)
+        ours_ok, code = True, None
+    except InputError as exc:
+        ours_ok, code = False, exc.code
+    if not schema_ok:
+        assert not ours_ok, f"schema rejects but tjd accepts {data}"
+    elif not ours_ok:
+        # Only rules outside the schema's reach may reject a schema-valid task.
+        assert code in ("invalid_value", "too_large", "invalid_task"), code
+        if code == "invalid_task":
+            # per-joint array lengths are the one structural rule the schema lacks
+            with pytest.raises(InputError, match="entries"):
+                Task.from_dict(data)
+
+
+def test_paper_task_is_schema_valid_and_complete_form_too():
+    assert VALIDATOR.is_valid(PAPER_TASK)
+    assert VALIDATOR.is_valid(Task.from_dict(PAPER_TASK).to_dict())

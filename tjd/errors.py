@@ -1,0 +1,71 @@
+"""The tjd exception tree.
+
+Everything tjd raises on purpose derives from :class:`TjdError`. Input problems
+carry the wire error ``code`` and a JSON ``path`` (RFC 6901 pointer into the
+task) so that the same object becomes the ``error`` of a rejected Solution.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "TjdError",
+    "InputError",
+    "InfeasibleError",
+    "VerificationError",
+    "ConfigError",
+    "RecordingError",
+]
+
+
+class TjdError(Exception):
+    """Root of every error tjd raises on purpose."""
+
+
+class InputError(TjdError, ValueError):
+    """A task (or payload) that breaks a rule; maps onto a ``rejected`` Solution.
+
+    ``code`` is one of the wire codes of DESIGN.md §4 (``invalid_json``,
+    ``invalid_task``, ``invalid_value``, ``too_large``, ``busy``,
+    ``start_mismatch``); ``path`` is a JSON pointer (``/limits/velocity/1``) or
+    ``""`` when no single field is to blame.
+    """
+
+    def __init__(self, code: str, message: str, path: str = "") -> None:
+        super().__init__(f"{path or '/'}: {message}" if path else message)
+        self.code = code
+        self.message = message
+        self.path = path
+
+    def to_dict(self) -> dict[str, str]:
+        return {"code": self.code, "message": self.message, "path": self.path}
+
+
+class InfeasibleError(TjdError):
+    """The limits cannot be met (e.g. a start state outside them)."""
+
+    code = "infeasible"
+
+    def __init__(self, message: str, path: str = "") -> None:
+        super().__init__(message)
+        self.message = message
+        self.path = path
+
+    def to_dict(self) -> dict[str, str]:
+        return {"code": self.code, "message": self.message, "path": self.path}
+
+
+class VerificationError(TjdError):
+    """A trajectory left the optimiser violating a limit: a bug, never an output."""
+
+
+class ConfigError(TjdError, ValueError):
+    """A configuration file or override that breaks a rule; names the key."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"config {key}: {message}" if key else f"config: {message}")
+        self.key = key
+        self.message = message
+
+
+class RecordingError(TjdError):
+    """The MCAP recorder could not write, or a recording could not be read."""

@@ -1,0 +1,205 @@
+"""The planner facade: task in, verified Solution out.
+
+:func:`plan` is the Python API; :func:`plan_payload` is what the daemon
+calls on raw wire bytes and never raises for bad input: every outcome,
+rejections included, is a :class:`~tjd.solution.Solution`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .errors import InfeasibleError, InputError, TjdError
+from .problem import Problem
+from .solution import Solution
+from .sqp import solve_sqp
+from .task import METHODS, Task, TaskDefaults
+from .trajectory import Trajectory
+from .verify import verify_trajectory
+
+__all__ = ["plan", "plan_payload", "decode_payload", "SQP_EXTRA_STARTS"]
+
+#: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
+SQP_EXTRA_STARTS = 2
+
+
+def plan(
+    task: Task | Mapping[str, Any],
+    *,
+    method: str | None = None,
+    budget_ms: float | None = None,
+    defaults: TaskDefaults | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Solution:
+    """Plan ``task`` and return a verified Solution.
+
+    ``task`` is a :class:`Task` or a mapping (validated; raises
+    :class:`InputError`). ``method`` and ``budget_ms`` override the task's.
+    Infeasible tasks give status ``infeasible`` with the reason in ``error``.
+    """
+    t_start = clock()
+    if not isinstance(task, Task):
+        task = Task.from_dict(task, defaults)
+    if method is not None:
+        if method not in METHODS:
+            raise InputError("invalid_task", f"must be one of {', '.join(METHODS)}, got {method!r}", "/method")
+        task = task.with_changes(method=method)
+    if budget_ms is not None:
+        if not budget_ms > 0:
+            raise InputError("invalid_value", f"must be > 0, got {budget_ms!r}", "/budget_ms")
+        task = task.with_changes(budget_ms=float(budget_ms))
+    deadline = t_start + task.budget_ms / 1000.0
+
+    def elapsed_ms() -> float:
+        return (clock() - t_start) * 1000.0
+
+    try:
+        problem = Problem(task)
+    except InfeasibleError as exc:
+        return Solution.rejected(task.id, exc, method=task.method, solve_ms=elapsed_ms())
+
+    guess = problem.initial_guess()
+    candidates: list[np.ndarray] = []
+    if problem.rests_at_ends:
+        fallback = problem.scale_to_feasible(guess)
+        candidates.append(fallback)
+        start = fallback
+    else:
+        # No scaling law with a moving start: begin from the rest-to-rest
+        # scaling (a good shape) and let the optimiser find feasibility.
+        start = guess * max(problem.scale_factor(guess), 1.0)
+
+    finished = False
+    iterations = 0
+    if task.method == "sqp":
+        # The problem is not convex: a few extra starts (seeded, so the
+        # answer stays deterministic) catch most local optima cheaply.
+        rng = np.random.default_rng(0 if task.seed is None else task.seed)
+        starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(SQP_EXTRA_STARTS)]
+        first_converged, deadline_hit = False, False
+        for k, h0 in enumerate(starts):
+            if k > 0:
+                if clock() > deadline:
+                    deadline_hit = True
+                    break
+                if problem.rests_at_ends:
+                    h0 = problem.scale_to_feasible(h0)
+            result = solve_sqp(problem, h0, deadline=deadline, clock=clock)
+            iterations += result.iterations
+            if result.best_feasible is not None:
+                candidates.append(result.best_feasible)
+            candidates.append(_polish(problem, result.intervals))
+            if k == 0:
+                first_converged = result.converged
+            if result.deadline_hit:
+                deadline_hit = True
+                break
+        finished = first_converged and not deadline_hit
+    else:
+        from .ga import solve_ga  # imported lazily: the daemon's default is sqp
+
+        ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
+        finished, iterations = not ga.deadline_hit, ga.generations
+        if ga.intervals is not None:
+            candidates.append(ga.intervals)
+
+    best_h, best_f = None, np.inf
+    for h in candidates:
+        ev = problem.evaluate(h)
+        if ev.feasible and ev.objective < best_f:
+            best_h, best_f = h, ev.objective
+    if best_h is None:
+        reason = "no trajectory meets the limits"
+        if not problem.rests_at_ends:
+            reason += " from the given start/end state"
+        elif task.limits.position_min is not None or task.limits.position_max is not None:
+            reason += " (position limits cannot be met by any timing found)"
+        if not finished:
+            reason += " within the time budget"
+        return Solution.rejected(task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms())
+
+    ks = problem.states(best_h)
+    traj = Trajectory(ks.knot_times, ks.position, ks.acceleration)
+    peaks = verify_trajectory(traj, task)  # raises VerificationError: a bug, never an output
+    return Solution(
+        task_id=task.id,
+        status="optimal" if finished else "feasible",
+        error=None,
+        joints=task.joints,
+        intervals=best_h,
+        knot_times=traj.knot_times,
+        knots=traj.positions,
+        knot_accelerations=traj.accelerations,
+        duration=traj.duration,
+        objective=float(task.weights.time * traj.duration + task.weights.jerk * float(np.sum(peaks["jerk"]))),
+        peak=peaks,
+        method=task.method,
+        iterations=iterations,
+        solve_ms=elapsed_ms(),
+    )
+
+
+def _polish(problem: Problem, h: np.ndarray) -> np.ndarray:
+    """Make a converged point exactly feasible where the scaling law allows.
+
+    SLSQP meets constraints to its tolerance only; stretching time by the
+    (tiny) factor that the scaling law gives removes the excess.
+    """
+    h = np.maximum(h, problem.min_interval)
+    if problem.rests_at_ends and not problem.evaluate(h).feasible:
+        return problem.scale_to_feasible(h, allow_shrink=False)
+    return h
+
+
+def decode_payload(payload: bytes | str | Mapping[str, Any], max_bytes: int | None = None) -> Any:
+    """Bytes or text to a decoded JSON value; raises InputError (``invalid_json``, ``too_large``)."""
+    if isinstance(payload, Mapping):
+        return payload
+    if isinstance(payload, str):
+        payload = payload.encode("utf-8", errors="surrogatepass")
+    if max_bytes is not None and len(payload) > max_bytes:
+        raise InputError("too_large", f"payload of {len(payload)} bytes exceeds the limit of {max_bytes} bytes", "")
+    try:
+        text = bytes(payload).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError("invalid_json", f"payload is not UTF-8: {exc.reason} at byte {exc.start}", "") from None
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise InputError("invalid_json", "payload nests too deeply to decode", "") from None
+    except json.JSONDecodeError as exc:
+        raise InputError("invalid_json", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", "") from None
+
+
+def plan_payload(
+    payload: bytes | str | Mapping[str, Any],
+    defaults: TaskDefaults | None = None,
+) -> Solution:
+    """Decode, validate and plan one wire payload; never raises for bad input.
+
+    Returns a ``rejected`` Solution for unreadable or invalid tasks, an
+    ``infeasible`` one when the limits cannot be met and a ``rejected`` one
+    with code ``internal`` if the planner itself failed (a bug).
+    """
+    defaults = defaults or TaskDefaults()
+    t_start = time.perf_counter()
+    task_id: str | None = None
+    method: str | None = None
+    try:
+        data = decode_payload(payload, defaults.max_payload_bytes)
+        if isinstance(data, Mapping):
+            raw_id = data.get("id")
+            task_id = raw_id if isinstance(raw_id, str) and 0 < len(raw_id) <= 256 else None
+            raw_method = data.get("method", defaults.method)
+            method = raw_method if raw_method in METHODS else None
+        task = Task.from_dict(data, defaults)
+        return plan(task)
+    except InputError as exc:
+        return Solution.rejected(task_id, exc, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3)
+    except (TjdError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+        err = {"code": "internal", "message": f"planner failed: {type(exc).__name__}: {exc}", "path": ""}
+        return Solution(task_id, "rejected", err, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3)
