@@ -65,9 +65,8 @@ def plan(
     guess = problem.initial_guess()
     candidates: list[np.ndarray] = []
     if problem.rests_at_ends:
-        fallback = problem.scale_to_feasible(guess)
-        candidates.append(fallback)
-        start = fallback
+        candidates.append(problem.scale_to_feasible(guess))  # the always-available fallback
+        start = problem.scale_to_best(guess)
     else:
         # No scaling law with a moving start: begin from the rest-to-rest
         # scaling (a good shape) and let the optimiser find feasibility.
@@ -87,7 +86,7 @@ def plan(
                     deadline_hit = True
                     break
                 if problem.rests_at_ends:
-                    h0 = problem.scale_to_feasible(h0)
+                    h0 = problem.scale_to_best(h0)
             result = solve_sqp(problem, h0, deadline=deadline, clock=clock)
             iterations += result.iterations
             if result.best_feasible is not None:

@@ -236,6 +236,21 @@ class Problem:
         # A hair over c absorbs the rounding of the power laws.
         return h * (c * (1.0 + 4e-15)) if c > 0 else h
 
+    def scale_to_best(self, h: np.ndarray) -> np.ndarray:
+        """The best uniform rescaling ``c * h`` that is feasible (rest-to-rest only).
+
+        Along c the objective is ``w_time * c * T0 + w_jerk * J0 / c^3``,
+        smallest at ``c = (3 w_jerk J0 / (w_time T0))^(1/4)``; feasibility
+        needs at least :meth:`scale_factor`. A better SQP start than the
+        tight fallback: fewer iterations, same optimum.
+        """
+        tight = self.scale_to_feasible(h)
+        if self.w_jerk <= 0.0:
+            return tight
+        jerk_sum = float(np.abs(self.states(tight).jerk).max(axis=0).sum())
+        c = (3.0 * self.w_jerk * jerk_sum / (self.w_time * float(tight.sum()))) ** 0.25
+        return tight * max(c, 1.0)
+
     # ------------------------------------------------------------------ #
     # constraints for the SQP: g(h, sigma) >= 0 with Jacobian
 
@@ -247,8 +262,7 @@ class Problem:
         limit directly. Returns ``(g (C,), dg_dh (C, I), dg_ds (C, N) | None,
         states)``.
 
-        Symmetric limits |x| <= L become the pair 1 - x/L >= 0, 1 + x/L >= 0;
-        quantities are stacked first so the whole set costs a few array ops.
+        Quantities are stacked first so the whole set costs a few array ops.
         """
         ks = self.states(h, derivatives=derivatives)
         sens = ks.sensitivities
@@ -263,7 +277,11 @@ class Problem:
         if direct_jerk:
             parts.append(ks.jerk / (self.j_max * shrink))
         ratio = np.concatenate(parts)  # (R, N)
-        values = [1.0 - ratio, 1.0 + ratio]
+        # One row per symmetric limit: 1 - |x|/L >= 0. Its kink at x = 0 is
+        # where the row is slackest (g = 1), so SQP never sees it; and half
+        # the rows halve SLSQP's QP work.
+        sign = np.sign(ratio)
+        values = [1.0 - np.abs(ratio)]
         grads: list[np.ndarray] = []
         if derivatives:
             t = tau[:, None, :]
@@ -273,16 +291,13 @@ class Problem:
             gparts = [sens.velocity[1:-1] / vlim, dv_ext / vlim, sens.acceleration[1:-1] / alim]
             if direct_jerk:
                 gparts.append(sens.jerk / (self.j_max * shrink))
-            dratio = np.concatenate(gparts)  # (R, I, N)
-            grads = [-dratio, dratio]
+            grads = [-sign[:, None, :] * np.concatenate(gparts)]  # (R, I, N)
         if jerk_bound is not None:
             ref = self._jerk_ref
             jr = ks.jerk / ref
-            sr = jerk_bound / ref
-            values += [sr - jr, sr + jr]
+            values.append(jerk_bound / ref - np.abs(jr))
             if derivatives:
-                djr = sens.jerk / ref
-                grads += [-djr, djr]
+                grads.append(-np.sign(jr)[:, None, :] * (sens.jerk / ref))
         if self.p_min is not None or self.p_max is not None:
             pmin, pmax, gmin, gmax = self._position_extremes(ks, derivatives)
             span = self._position_span()
@@ -297,9 +312,7 @@ class Problem:
         g = np.concatenate(values).reshape(-1)  # row r * N + n: joint n
         # Limit rows are all but the epigraph pair; >= -LIMIT_MARGIN / 2 there
         # still means every true limit holds (the rows aim LIMIT_MARGIN inside).
-        limit_rows = g if jerk_bound is None else np.delete(
-            g, np.s_[2 * ratio.size : 2 * ratio.size + 2 * ks.jerk.size]
-        )
+        limit_rows = g if jerk_bound is None else np.delete(g, np.s_[ratio.size : ratio.size + ks.jerk.size])
         self.last_limits_met = bool(limit_rows.min() >= -0.5 * LIMIT_MARGIN) and bool(h.min() >= self.min_interval)
         if not derivatives:
             return g, None, None, ks
@@ -307,8 +320,8 @@ class Problem:
         dg_ds = None
         if jerk_bound is not None:
             # Only the epigraph rows depend on s: +1/ref for their own joint.
-            rows_before = 2 * ratio.shape[0]
-            n_jerk_rows = 2 * ks.jerk.shape[0]
+            rows_before = ratio.shape[0]
+            n_jerk_rows = ks.jerk.shape[0]
             dg_ds = np.zeros((g.size, n))
             block = np.tile(np.diag(1.0 / self._jerk_ref), (n_jerk_rows, 1))
             dg_ds[rows_before * n : (rows_before + n_jerk_rows) * n] = block

@@ -1,8 +1,8 @@
 """Method ``sqp``: SciPy SLSQP on the intervals plus per-joint jerk epigraphs.
 
-Decision variables: the M+1 intervals h in [s] and, when the jerk weight is
-positive, one epigraph variable per joint standing for max_i |jerk_{i,n}|
-(normalised by its value at the start). The objective is linear in them; the
+Decision variables: the M+1 intervals h in [s] (as h / h0) and, when the
+jerk weight is positive, one epigraph variable per joint standing for
+max_i |jerk_{i,n}| (normalised by its value at the start). The objective is linear in them; the
 constraints come with analytic Jacobians from :class:`~tjd.problem.Problem`.
 
 Anytime: every point the solver evaluates that meets all limits is a
@@ -72,13 +72,17 @@ def solve_sqp(
     f_scale = problem.w_time * float(h0.sum()) + problem.w_jerk * float(jerk0.sum())
     f_scale = f_scale if f_scale > 0 else 1.0
 
-    c_obj = np.full(n_i, problem.w_time)
+    # Unit-sized variables (h / h0): SLSQP's BFGS starts from the identity,
+    # and this halves the iterations on typical tasks.
+    h_unit = h0.copy()
+    c_obj = np.full(n_i, problem.w_time) * h_unit
     if use_epigraph:
         c_obj = np.concatenate([c_obj, problem.w_jerk * ref])
     c_obj = c_obj / f_scale
-    x0 = np.concatenate([h0, jerk0 / ref]) if use_epigraph else h0.copy()
+    x0 = np.concatenate([h0 / h_unit, jerk0 / ref]) if use_epigraph else h0 / h_unit
 
-    lower = np.full(x0.size, problem.min_interval)
+    lower = np.full(x0.size, 0.0)
+    lower[:n_i] = problem.min_interval / h_unit
     upper = np.full(x0.size, np.inf)
     if use_epigraph:
         lower[n_i:] = 0.0
@@ -96,14 +100,15 @@ def solve_sqp(
             return
         if deadline is not None and clock() > deadline:
             raise _DeadlineReached
-        h = x[:n_i]
+        h = x[:n_i] * h_unit
         if np.any(h <= 0.0) or not np.all(np.isfinite(x)):
             # SLSQP may probe outside the bounds in a line search; answer
             # with a clearly infeasible point rather than a singular solve.
             h = np.maximum(h, problem.min_interval)
         s = x[n_i:] * ref if use_epigraph else None
         g, dg_dh, dg_ds, ks = problem.constraint_values(h, s, derivatives=True)
-        jac = dg_dh if dg_ds is None else np.hstack([dg_dh, dg_ds * ref[None, :]])
+        dg_dx = dg_dh * h_unit[None, :]
+        jac = dg_dx if dg_ds is None else np.hstack([dg_dx, dg_ds * ref[None, :]])
         cache.update(x=x.copy(), g=g, jac=jac)
         counters["evaluations"] += 1
         if problem.last_limits_met:
@@ -123,9 +128,6 @@ def solve_sqp(
         compute(x)
         return cache["jac"]  # type: ignore[return-value]
 
-    def callback(xk: np.ndarray) -> None:
-        counters["iterations"] += 1
-
     deadline_hit = False
     converged = False
     message = ""
@@ -140,20 +142,19 @@ def solve_sqp(
                 method="SLSQP",
                 bounds=bounds,
                 constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                callback=callback,
                 options={"maxiter": max_iterations, "ftol": tolerance},
             )
         x_final = res.x
         converged = bool(res.success)
         message = str(res.message)
-        counters["iterations"] = int(getattr(res, "nit", counters["iterations"]))
+        counters["iterations"] = int(getattr(res, "nit", 0))
         compute(x_final)  # the final point is a candidate too
     except _DeadlineReached:
         deadline_hit = True
         message = "time budget reached"
         x_final = cache["x"] if cache["x"] is not None else x0  # type: ignore[assignment]
     return SqpResult(
-        intervals=np.maximum(np.asarray(x_final)[:n_i], problem.min_interval),
+        intervals=np.maximum(np.asarray(x_final)[:n_i] * h_unit, problem.min_interval),
         converged=converged,
         deadline_hit=deadline_hit,
         iterations=counters["iterations"],
