@@ -1,0 +1,83 @@
+"""Smoke tests of the benchmark scripts: they run, exit 0 and print every table row."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_tool(*args: str, timeout: float = 120.0) -> str:
+    proc = subprocess.Popen(
+        [sys.executable, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail(f"{args} did not finish within {timeout} s")
+    assert proc.returncode == 0, f"{args} exited {proc.returncode}\nstdout:\n{out}\nstderr:\n{err}"
+    return out
+
+
+def row(out: str, label: str) -> list[str]:
+    """The cells of the pipe-table row whose first cell is ``label``."""
+    for line in out.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and cells[0] == label:
+            return cells
+    pytest.fail(f"no row {label!r} in:\n{out}")
+
+
+def test_bench_planner_quick():
+    out = run_tool("tools/bench_planner.py", "--quick")
+    sqp, ga = row(out, "paper sqp"), row(out, "paper ga")
+    for cells in (sqp, ga):
+        assert float(cells[2]) > 0.0  # median ms
+        assert cells[4] == "optimal"
+    assert float(sqp[5]) <= float(ga[5]) * (1 + 1e-9), "sqp objective must be <= ga objective"
+    assert re.search(r"ga/sqp time ratio: [0-9.]+x", out)
+    for m in (4, 8):
+        cells = row(out, f"scaling N=7 M={m}")
+        assert int(cells[1]) == m + 1 and float(cells[3]) > 0.0
+    for n in (1, 2):
+        assert float(row(out, f"scaling N={n} M=16")[2]) > 0.0
+    assert re.search(r"fitted growth exponent in M .*: b = -?[0-9.]+", out)
+    for target in ("paper task sqp median", "N=7, M=50 sqp median", "sqp vs ga on paper task"):
+        verdict = row(out, target)[3]
+        assert verdict in ("met", "NOT met", "not measured")
+    assert row(out, "N=7, M=50 sqp median")[3] == "not measured"  # --quick skips M = 50
+
+
+def test_bench_paper_quick_markdown():
+    out = run_tool("tools/bench_paper.py", "--quick", "--markdown")
+    assert out.startswith("### ")
+    for ratio in ("0.3", "0.02", "0"):
+        rows = [
+            [c.strip() for c in line.strip("|").split("|")]
+            for line in out.splitlines()
+            if line.startswith(f"| {ratio} ") and "[" not in line
+        ]
+        assert [r[1] for r in rows] == ["sqp", "ga"], rows
+        for cells in rows:
+            assert cells[7] == "yes"  # verified feasible
+            assert float(cells[3]) > 0.0
+        assert float(rows[0][2]) <= float(rows[1][2]) * (1 + 1e-9)
+    # the paper's own h: infeasible at 0.02 (joint 2 acceleration 96.6 > 75), feasible at 0.3
+    lines = [line for line in out.splitlines() if "[0.6017" in line or "[1.0301" in line]
+    assert len(lines) == 2
+    assert "INFEASIBLE" in lines[0] and "j2 acceleration 96.6 > 75" in lines[0]
+    assert "| 29.94 " in lines[0] and "| 50.74 " in lines[0]  # J1, J3 reproduce the paper
+    assert "INFEASIBLE" not in lines[1] and "feasible" in lines[1]
+
+
+def test_bench_paper_plain_text():
+    out = run_tool("tools/bench_paper.py", "--quick")
+    assert "| " not in out  # plain columns without --markdown
+    assert "INFEASIBLE: j2 acceleration 96.6 > 75" in out

@@ -1,0 +1,272 @@
+#!/usr/bin/env python3
+"""Planner benchmark: sqp against ga on the paper task, and how sqp scales.
+
+Everything is measured side by side in one run on this machine and printed
+as tables with the targets beside the measured values:
+
+- paper task (weights time 1, jerk 0.02): median solve time of ``sqp`` and
+  ``ga``, their ratio and both objectives (sqp must be better or equal);
+- scaling: sqp median solve time for N = 7 joints and M = 4 ... 200
+  waypoints (seeded random waypoints, jerk limits set, a budget large enough
+  not to cut), the fitted growth exponent in M, and N = 1..7 at M = 16.
+
+A "solve time" is the wall-clock time of :func:`tjd.plan` on an already
+validated :class:`tjd.Task` (time.perf_counter), i.e. setting up the
+problem, optimising and verifying the result. Each case is warmed up once
+before timing (a scaling case whose warm-up alone exceeds ``--case-cap-s``
+reports that run as its single measurement). The exit code is 0 unless ``--strict`` is given and a target
+is not met.
+
+    python tools/bench_planner.py            # full run (a few minutes: large M is slow)
+    python tools/bench_planner.py --quick    # smoke run, a few seconds
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+try:
+    import tjd
+except ImportError:  # run from a source checkout without installing
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import tjd
+
+from tjd.solution import Solution
+from tjd.task import Task, TaskDefaults
+
+__all__ = ["main", "paper_task", "random_task", "time_plan", "Timing"]
+
+# The paper's task (§5, Tables 1-2) as configured in configs/paper-3dof.yaml.
+PAPER = {
+    "id": "paper-3dof",
+    "joints": ["j1", "j2", "j3"],
+    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
+    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
+    "weights": {"time": 1.0, "jerk": 0.02},
+    "min_interval": 0.05,
+    "budget_ms": 10_000,
+}
+
+TARGET_PAPER_MS = 2.0
+TARGET_N7_M50_MS = 50.0
+TARGET_SPEEDUP = 50.0
+FULL_M = (4, 8, 16, 32, 50, 100, 200)
+QUICK_M = (4, 8)
+FULL_N = tuple(range(1, 8))
+QUICK_N = (1, 2)
+SCAN_M = 16
+
+
+def paper_task(ratio: float = 0.02, budget_ms: float = 10_000.0) -> Task:
+    """The paper task with weights time 1, jerk ``ratio``."""
+    return Task.from_dict(dict(PAPER, weights={"time": 1.0, "jerk": ratio}, budget_ms=budget_ms))
+
+
+def random_task(n_joints: int, n_waypoints: int, seed: int, budget_ms: float) -> Task:
+    """A seeded random rest-to-rest task, shape (M, N) waypoints in [deg].
+
+    Steps between waypoints are uniform in +-40 deg per joint; limits
+    100 deg/s, 150 deg/s^2, 600 deg/s^3 for every joint. Rest-to-rest tasks
+    without position limits are always feasible (scaling law).
+    """
+    rng = np.random.default_rng([seed, n_joints, n_waypoints])
+    start = rng.uniform(-30.0, 30.0, size=(1, n_joints))
+    steps = rng.uniform(-40.0, 40.0, size=(n_waypoints - 1, n_joints))
+    waypoints = np.vstack([start, start + np.cumsum(steps, axis=0)])
+    return Task.from_dict(
+        {
+            "id": f"random-n{n_joints}-m{n_waypoints}-s{seed}",
+            "joints": [f"j{i + 1}" for i in range(n_joints)],
+            "waypoints": waypoints.round(4).tolist(),
+            "limits": {
+                "velocity": [100.0] * n_joints,
+                "acceleration": [150.0] * n_joints,
+                "jerk": [600.0] * n_joints,
+            },
+            "weights": {"time": 1.0, "jerk": 0.02},
+            "min_interval": 0.01,
+            "budget_ms": budget_ms,
+        },
+        TaskDefaults(max_budget_ms=max(budget_ms, 10_000.0), max_waypoints=max(1000, n_waypoints)),
+    )
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Median wall time in [ms] over ``repeats`` runs and the last Solution."""
+
+    median_ms: float
+    repeats: int
+    times_ms: tuple[float, ...]
+    solution: Solution
+
+
+def time_plan(
+    task: Task,
+    method: str,
+    repeats: int,
+    *,
+    cap_s: float = math.inf,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Timing:
+    """Time ``tjd.plan(task, method=method)``: one warm-up run, then up to ``repeats`` timed runs.
+
+    Stops early (after at least one timed run) once the timed runs total
+    more than ``cap_s`` seconds. A warm-up that itself takes longer than
+    ``cap_s`` is taken as the only measurement (``repeats`` 1): at seconds
+    per solve, warm-up effects are far below the noise, and the large cases
+    stay affordable.
+    """
+    t0 = clock()
+    sol = tjd.plan(task, method=method)
+    warm = clock() - t0
+    if warm > cap_s:
+        return Timing(warm * 1e3, 1, (warm * 1e3,), sol)
+    times: list[float] = []
+    total = 0.0
+    for _ in range(max(1, repeats)):
+        t0 = clock()
+        sol = tjd.plan(task, method=method)
+        dt = clock() - t0
+        times.append(dt * 1e3)
+        total += dt
+        if total > cap_s:
+            break
+    return Timing(statistics.median(times), len(times), tuple(times), sol)
+
+
+def growth_exponent(sizes: Sequence[float], times_ms: Sequence[float]) -> float:
+    """Least-squares slope of log(time) against log(size)."""
+    if len(sizes) < 2:
+        return float("nan")
+    slope, _ = np.polyfit(np.log(np.asarray(sizes, float)), np.log(np.asarray(times_ms, float)), 1)
+    return float(slope)
+
+
+def verdict(ok: bool | None) -> str:
+    return "not measured" if ok is None else ("met" if ok else "NOT met")
+
+
+def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bool = True) -> str:
+    """An aligned table: a markdown pipe table, or plain columns when ``markdown`` is False."""
+    cells = [[str(c) for c in headers]] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
+    if not markdown:
+        fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()  # noqa: E731
+        return "\n".join([fmt(cells[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in cells[1:]])
+    fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    lines = [fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+    lines += [fmt(r) for r in cells[1:]]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="smoke run: few repeats, small M and N only")
+    parser.add_argument("--sqp-repeats", type=int, default=None, help="timed sqp runs on the paper task (default 30; 3 with --quick)")
+    parser.add_argument("--ga-repeats", type=int, default=None, help="timed ga runs on the paper task (default 5; 1 with --quick)")
+    parser.add_argument("--scale-repeats", type=int, default=None, help="timed runs per scaling case (default 5; 1 with --quick)")
+    parser.add_argument("--case-cap-s", type=float, default=10.0, help="stop repeating a scaling case after this many seconds (default 10)")
+    parser.add_argument("--budget-ms", type=float, default=300_000.0, help="planner budget for scaling cases in ms (default 300000: no cut)")
+    parser.add_argument("--max-m", type=int, default=None, help="skip scaling cases with more waypoints than this")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random scaling tasks (default 0)")
+    parser.add_argument("--strict", action="store_true", help="exit 1 when a target is not met")
+    args = parser.parse_args(argv)
+
+    quick = args.quick
+    sqp_repeats = args.sqp_repeats or (3 if quick else 30)
+    ga_repeats = args.ga_repeats or (1 if quick else 5)
+    scale_repeats = args.scale_repeats or (1 if quick else 5)
+    m_values = [m for m in (QUICK_M if quick else FULL_M) if args.max_m is None or m <= args.max_m]
+    n_values = QUICK_N if quick else FULL_N
+
+    print("# tjd planner benchmark" + (" (--quick)" if quick else ""))
+    print(
+        f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}, "
+        f"{os.cpu_count()} cpus, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}"
+    )
+    print("solve time = wall time of tjd.plan on a validated Task (problem setup, optimisation, verification)\n")
+
+    # ---------------------------------------------------------------- paper
+    task = paper_task(0.02)
+    sqp = time_plan(task, "sqp", sqp_repeats)
+    ga = time_plan(task, "ga", ga_repeats)
+    ratio = ga.median_ms / sqp.median_ms
+    sqp_obj, ga_obj = float(sqp.solution.objective), float(ga.solution.objective)
+    sqp_not_worse = sqp_obj <= ga_obj * (1.0 + 1e-9)
+    print("## Paper task (3 joints, 4 waypoints, weights time 1 / jerk 0.02, jerk limit 400, min_interval 0.05)\n")
+    print(
+        table(
+            ["method", "repeats", "median ms", "min ms", "status", "objective", "duration s", "iterations"],
+            [
+                [name, t.repeats, f"{t.median_ms:.3f}", f"{min(t.times_ms):.3f}", t.solution.status,
+                 f"{t.solution.objective:.6f}", f"{t.solution.duration:.4f}", t.solution.iterations]
+                for name, t in (("paper sqp", sqp), ("paper ga", ga))
+            ],
+        )
+    )
+    print(f"\nga/sqp time ratio: {ratio:.1f}x   objective sqp - ga: {sqp_obj - ga_obj:+.6g}"
+          f" ({'sqp better or equal' if sqp_not_worse else 'GA BETTER'})\n")
+
+    # -------------------------------------------------------------- scaling
+    print(f"## Scaling of sqp: N = 7 joints, M waypoints (seed {args.seed}, budget {args.budget_ms:g} ms)\n")
+    m_rows, fit_m, fit_t = [], [], []
+    by_m: dict[int, Timing] = {}
+    for m in m_values:
+        t = time_plan(random_task(7, m, args.seed, args.budget_ms), "sqp", scale_repeats, cap_s=args.case_cap_s)
+        by_m[m] = t
+        cut = t.solution.status != "optimal"
+        if not cut:
+            fit_m.append(m)
+            fit_t.append(t.median_ms)
+        m_rows.append([f"scaling N=7 M={m}", m + 1, t.repeats, f"{t.median_ms:.1f}", t.solution.status,
+                       t.solution.iterations, f"{t.solution.objective:.4f}"])
+        sys.stdout.flush()  # progress on stderr must not interleave with buffered tables
+        print(f"  measured M={m}: {t.median_ms:.1f} ms ({t.solution.status})", file=sys.stderr, flush=True)
+    print(table(["case", "intervals", "repeats", "median ms", "status", "iterations", "objective"], m_rows))
+    exponent = growth_exponent(fit_m, fit_t)
+    print("\nstatus feasible: sqp's first start did not report convergence, or the budget cut it")
+    print(f"\nfitted growth exponent in M (log t = a + b log M, optimal cases M = {fit_m}): b = {exponent:.2f}\n")
+
+    print(f"## Scaling of sqp in N at M = {SCAN_M}\n")
+    n_rows = []
+    for n in n_values:
+        t = time_plan(random_task(n, SCAN_M, args.seed, args.budget_ms), "sqp", scale_repeats, cap_s=args.case_cap_s)
+        n_rows.append([f"scaling N={n} M={SCAN_M}", t.repeats, f"{t.median_ms:.1f}", t.solution.status, t.solution.iterations])
+    print(table(["case", "repeats", "median ms", "status", "iterations"], n_rows))
+
+    # -------------------------------------------------------------- targets
+    m50 = by_m.get(50)
+    m50_ok = None if m50 is None else (m50.median_ms <= TARGET_N7_M50_MS and m50.solution.status == "optimal")
+    paper_ok = sqp.median_ms <= TARGET_PAPER_MS
+    speed_ok = ratio >= TARGET_SPEEDUP and sqp_not_worse
+    print("\n## Targets\n")
+    print(
+        table(
+            ["target", "goal", "measured", "verdict"],
+            [
+                ["paper task sqp median", f"<= {TARGET_PAPER_MS:g} ms", f"{sqp.median_ms:.3f} ms", verdict(paper_ok)],
+                ["N=7, M=50 sqp median", f"<= {TARGET_N7_M50_MS:g} ms",
+                 "-" if m50 is None else f"{m50.median_ms:.1f} ms ({m50.solution.status})", verdict(m50_ok)],
+                ["sqp vs ga on paper task", f">= {TARGET_SPEEDUP:g}x faster, objective <=",
+                 f"{ratio:.1f}x, {sqp_obj:.6f} vs {ga_obj:.6f}", verdict(speed_ok)],
+            ],
+        )
+    )
+    failed = not paper_ok or not speed_ok or m50_ok is False
+    return 1 if (args.strict and failed) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
