@@ -1,0 +1,865 @@
+"""MCAP recording of everything tjd receives and publishes, and reading it back.
+
+:class:`Recorder` is fed by the daemon from any thread (the setpoint clock
+among them): ``record*()`` only appends to a bounded in-memory queue and never
+blocks or raises. One writer thread serialises the messages to JSON and writes
+them with the ``mcap`` library's Writer into zstd chunks (DESIGN.md §6):
+
+- files ``tjd-<UTC start>-<index>.mcap`` under the directory, rotated by size
+  and by duration, the oldest deleted once the directory holds more than
+  ``max_total_bytes``;
+- every ``flush_seconds`` the chunk in progress is closed and written out
+  (``Writer.flush()``) and the file fsync'ed, so that a crash (kill -9, power
+  loss) loses at most the last ``flush_seconds`` of messages;
+- a clean ``finish()`` (summary, indexes, footer) on rotation and on close;
+- an I/O problem (full disk, unwritable directory) is logged and kept in
+  :attr:`Recorder.error`; the writer retries a new file later and the caller
+  never notices.
+
+:func:`read_recording` reads a finished file through its index, and a file cut
+short by a crash with the streaming reader (everything up to the last complete
+chunk), saying which it did.
+"""
+
+from __future__ import annotations
+
+import base64
+import collections
+import io
+import json
+import logging
+import math
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping
+
+from .errors import RecordingError
+
+__all__ = [
+    "Recorder",
+    "Recording",
+    "read_recording",
+    "read_recordings",
+    "recording_files",
+    "schema_text",
+    "TOPICS",
+    "SCHEMA_NAMES",
+    "FILE_PREFIX",
+    "METADATA_NAME",
+]
+
+log = logging.getLogger(__name__)
+
+#: Recorded topics and the schema file (``schemas/<name>.schema.json``) of each.
+TOPICS: dict[str, str] = {
+    "/tjd/task": "task",
+    "/tjd/solution": "solution",
+    "/tjd/setpoint": "setpoint",
+    "/tjd/status": "status",
+    "/tjd/rejected": "rejected",
+}
+#: MCAP schema names (the ``title`` of each schema file).
+SCHEMA_NAMES: dict[str, str] = {
+    "task": "tjd.Task",
+    "solution": "tjd.Solution",
+    "setpoint": "tjd.Setpoint",
+    "status": "tjd.Status",
+    "rejected": "tjd.Rejected",
+}
+FILE_PREFIX = "tjd-"
+FILE_SUFFIX = ".mcap"
+METADATA_NAME = "tjd"
+_PROFILE = ""  # no well-known MCAP profile fits JSON messages
+_MAGIC = b"\x89MCAP0\r\n"
+_RETRY_SECONDS = 5.0  # after an I/O error, try a new file this often [s]
+_BATCH = 1000  # messages written between two flush checks
+
+
+# --------------------------------------------------------------------------- schemas
+
+
+def _schema_file_text(name: str) -> str:
+    """Read ``schemas/<name>.schema.json`` from the source tree or the installed wheel."""
+    here = Path(__file__).resolve().parent
+    for base in (here / "_schemas", here.parent / "schemas"):
+        candidate = base / f"{name}.schema.json"
+        if candidate.is_file():
+            return candidate.read_text(encoding="utf-8")
+    raise RecordingError(f"schema {name!r}: file {name}.schema.json not found "
+                         f"under {here / '_schemas'} or {here.parent / 'schemas'}")
+
+
+def schema_text(name: str) -> str:
+    """JSON Schema text for message kind ``name`` (task, solution, setpoint, status, rejected).
+
+    Uses :func:`tjd.schemas.schema_text` when that module exists, else reads the
+    file itself. Raises :class:`~tjd.errors.RecordingError` when it is missing.
+    """
+    try:
+        from . import schemas as _schemas  # type: ignore[attr-defined]
+    except ImportError:
+        _schemas = None
+    if _schemas is not None and hasattr(_schemas, "schema_text"):
+        try:
+            return str(_schemas.schema_text(name))
+        except Exception as exc:  # fall back to the file: recording must not depend on it
+            log.debug("tjd.schemas.schema_text(%r) failed (%s); reading the file", name, exc)
+    return _schema_file_text(name)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _json_default(value: Any) -> Any:
+    # numpy arrays / scalars (duck-typed so that this module needs no numpy)
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if hasattr(value, "item"):
+        return value.item()
+    if isinstance(value, (set, frozenset, tuple)):
+        return list(value)
+    if isinstance(value, (bytes, bytearray)):
+        return base64.b64encode(bytes(value)).decode("ascii")
+    return str(value)
+
+
+def _encode(message: Any) -> bytes:
+    """Compact JSON; NaN/inf are written (non-standard) rather than losing the message."""
+    try:
+        text = json.dumps(message, separators=(",", ":"), allow_nan=False, default=_json_default)
+    except ValueError:
+        text = json.dumps(message, separators=(",", ":"), allow_nan=True, default=_json_default)
+    return text.encode("utf-8")
+
+
+def _utc_stamp(ns: int) -> str:
+    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def _tjd_version() -> str:
+    try:
+        from . import __version__  # type: ignore[attr-defined]
+
+        return str(__version__)
+    except ImportError:
+        pass
+    try:
+        from importlib.metadata import version
+
+        return version("tjd")
+    except Exception:
+        return "unknown"
+
+
+def _writer_flush(writer: Any, stream: io.BufferedWriter) -> None:
+    """Close the chunk in progress and push everything to the OS (not yet fsync'ed).
+
+    mcap >= 1.6 has ``Writer.flush()`` for exactly this; older versions only
+    close a chunk when it reaches ``chunk_size``, so fall back to the same two
+    private steps that ``flush()`` performs.
+    """
+    flush = getattr(writer, "flush", None)
+    if callable(flush):
+        flush()
+        return
+    writer._Writer__finalize_chunk()
+    writer._Writer__flush()
+    stream.flush()
+
+
+def recording_files(directory: str | Path) -> list[Path]:
+    """The recorder's files in ``directory``, oldest first (names sort by start time)."""
+    d = Path(directory)
+    try:
+        names = [p for p in d.iterdir() if p.name.startswith(FILE_PREFIX)
+                 and p.name.endswith(FILE_SUFFIX) and p.is_file()]
+    except OSError:
+        return []
+    return sorted(names, key=lambda p: p.name)
+
+
+# --------------------------------------------------------------------------- recorder
+
+_KIND_MESSAGE = 0
+_KIND_REJECTED = 1
+
+
+class _File:
+    """One open MCAP file: the stream, the Writer and its channel ids."""
+
+    def __init__(self, path: Path, stream: io.BufferedWriter, writer: Any,
+                 start_ns: int, start_mono: float) -> None:
+        self.path = path
+        self.stream = stream
+        self.writer = writer
+        self.channels: dict[str, int] = {}
+        self.sequence: dict[int, int] = collections.defaultdict(int)
+        self.start_ns = start_ns
+        self.start_mono = start_mono
+        self.messages = 0
+        self.pending_bytes = 0      # uncompressed bytes in the chunk in progress
+        # monotonic time of the first message since the last flush (None: all on disk);
+        # not only the chunk in progress: chunks the Writer closed by itself sit in
+        # the stream's buffer until flushed
+        self.dirty_since: float | None = None
+        self.last_tell = 0
+        self.ratio = 1.0            # observed compressed/uncompressed size of chunks
+        self.header_bytes = 0       # size after header + metadata: no message on disk yet
+
+
+class Recorder:
+    """Thread-safe, non-blocking MCAP recorder (one writer thread fed by a queue).
+
+    Parameters: ``directory`` for the files; ``rotate_bytes`` [bytes] and
+    ``rotate_seconds`` [s] start a new file; ``max_total_bytes`` [bytes] caps
+    the recorder's files in the directory (oldest deleted first, never the
+    current one); ``flush_seconds`` [s] bounds what a crash can lose;
+    ``setpoint_every`` records every n-th setpoint (0 = none); ``queue_max``
+    messages may wait for the writer, beyond that they are dropped and counted
+    (:attr:`dropped`); ``metadata`` is added to the ``tjd`` metadata record of
+    every file (the daemon passes ``config``); ``chunk_size`` [bytes,
+    uncompressed] closes a chunk early; ``clock_ns`` gives wall-clock [ns] for
+    file names and duration rotation (tests inject a fake one).
+
+    Messages handed to ``record*()`` belong to the recorder from then on: they
+    are serialised later, in the writer thread, so the caller must not mutate
+    them afterwards.
+    """
+
+    #: After an I/O error, a new file is tried this often [s].
+    retry_seconds: float = _RETRY_SECONDS
+
+    def __init__(self, directory: str | Path, *, rotate_bytes: int = 64 << 20,
+                 rotate_seconds: float = 3600.0, max_total_bytes: int = 1 << 30,
+                 flush_seconds: float = 1.0, setpoint_every: int = 1, queue_max: int = 100_000,
+                 metadata: Mapping[str, str] | None = None, chunk_size: int = 1 << 20,
+                 clock_ns: Callable[[], int] = time.time_ns) -> None:
+        for key, value, low in (("rotate_bytes", rotate_bytes, 1), ("max_total_bytes", max_total_bytes, 1),
+                                ("queue_max", queue_max, 1), ("chunk_size", chunk_size, 1)):
+            if not isinstance(value, int) or value < low:
+                raise RecordingError(f"recording {key}: {value!r} must be an integer >= {low}")
+        for key, fvalue in (("rotate_seconds", rotate_seconds), ("flush_seconds", flush_seconds)):
+            if not isinstance(fvalue, (int, float)) or not math.isfinite(fvalue) or fvalue <= 0:
+                raise RecordingError(f"recording {key}: {fvalue!r} must be a finite number > 0 [s]")
+        self._check_every(setpoint_every)
+        self._dir = Path(directory)
+        self._rotate_bytes = rotate_bytes
+        self._rotate_ns = int(rotate_seconds * 1e9)
+        self._max_total = max_total_bytes
+        self._flush_s = float(flush_seconds)
+        # writer-thread wake-up period: small against flush_seconds so the flush bound holds
+        self._poll_s = min(0.05, self._flush_s / 10.0)
+        self._chunk_size = chunk_size
+        self._clock = clock_ns
+        self._queue_max = queue_max
+        self._queue: collections.deque = collections.deque()
+        self._setpoint_every = setpoint_every
+        self._setpoint_count = 0
+        self._dropped = 0
+        self._lost = 0
+        self._written = 0
+        self._error: str | None = None
+        self._closed = False
+        self._close_lock = threading.Lock()
+        self._count_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._file: _File | None = None
+        self._index = 0
+        self._retry_at = 0.0
+        self._session_ns = clock_ns()
+        self._metadata = {
+            "version": _tjd_version(),
+            "host": socket.gethostname(),
+            "pid": str(os.getpid()),
+            "session_start": _utc_stamp(self._session_ns),
+        }
+        if metadata:
+            self._metadata.update({str(k): str(v) for k, v in metadata.items()})
+        self._schemas: dict[str, bytes] = {}
+        for kind in TOPICS.values():
+            try:
+                self._schemas[kind] = schema_text(kind).encode("utf-8")
+            except RecordingError as exc:
+                # a broken install must not stop the daemon; Foxglove still opens the file
+                log.warning("recording without schema: %s", exc)
+                self._schemas[kind] = json.dumps(
+                    {"title": SCHEMA_NAMES[kind], "type": "object"}).encode("utf-8")
+        # open the first file now so that current_file / error are meaningful at once
+        self._open_next()
+        self._thread = threading.Thread(target=self._run, name="tjd-recorder", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ public API
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def record(self, topic: str, message: Mapping, *, log_time_ns: int,
+               publish_time_ns: int | None = None) -> None:
+        """Queue ``message`` for ``topic``; non-blocking, never raises.
+
+        ``log_time_ns`` [ns] is when tjd received or published it;
+        ``publish_time_ns`` [ns] the sender's stamp when known (default: the
+        message's ``stamp_ns`` if it has one, else ``log_time_ns``).
+        """
+        try:
+            self._put((_KIND_MESSAGE, topic, message, log_time_ns, publish_time_ns))
+        except Exception:  # never let recording disturb the caller
+            self._count_drop()
+
+    def record_setpoint(self, message: Mapping, *, log_time_ns: int) -> None:
+        """Queue a setpoint, keeping only every n-th (``setpoint_every``; 0 = none)."""
+        try:
+            every = self._setpoint_every
+            if every <= 0:
+                return
+            count = self._setpoint_count
+            self._setpoint_count = count + 1
+            if count % every:
+                return
+            self._put((_KIND_MESSAGE, "/tjd/setpoint", message, log_time_ns, None))
+        except Exception:
+            self._count_drop()
+
+    def record_rejected(self, payload: bytes, error: Mapping, *, key: str, log_time_ns: int) -> None:
+        """Queue an unreadable payload (raw bytes, kept base64) with its ``error`` {code, message, path}."""
+        try:
+            self._put((_KIND_REJECTED, "/tjd/rejected", (bytes(payload), error, key),
+                       log_time_ns, None))
+        except Exception:
+            self._count_drop()
+
+    def set_setpoint_every(self, n: int) -> None:
+        """Change the setpoint decimation live (0 = record no setpoints)."""
+        self._check_every(n)
+        self._setpoint_every = n
+        self._setpoint_count = 0
+
+    @property
+    def current_file(self) -> str | None:
+        """Path of the file being written, None when none is open (error or closed)."""
+        f = self._file
+        return str(f.path) if f is not None else None
+
+    @property
+    def error(self) -> str | None:
+        """The last I/O problem, None while writing works."""
+        return self._error
+
+    @property
+    def dropped(self) -> int:
+        """Messages dropped because the queue was full (``queue_max``)."""
+        return self._dropped
+
+    @property
+    def lost(self) -> int:
+        """Messages that could not be written (I/O error, unserialisable, after close)."""
+        return self._lost
+
+    @property
+    def written(self) -> int:
+        """Messages handed to the MCAP writer so far (all files)."""
+        return self._written
+
+    @property
+    def directory(self) -> Path:
+        return self._dir
+
+    def close(self, timeout: float | None = None) -> None:
+        """Write what is queued, finish the file, join the writer thread. Safe to call twice."""
+        with self._close_lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._stop.set()
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            log.error("recorder: writer thread did not finish within %s s", timeout)
+
+    # ------------------------------------------------------------------ internals
+
+    @staticmethod
+    def _check_every(n: Any) -> None:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise RecordingError(f"recording setpoint_every: {n!r} must be an integer >= 0")
+
+    def _count_drop(self, lost: bool = False) -> None:
+        with self._count_lock:  # callers on several threads: += is not atomic
+            if lost:
+                self._lost += 1
+            else:
+                self._dropped += 1
+
+    def _put(self, item: tuple) -> None:
+        if self._closed:
+            self._count_drop(lost=True)
+            return
+        # deque.append is atomic under the GIL: no lock on the caller's path
+        if len(self._queue) >= self._queue_max:
+            self._count_drop()
+            return
+        self._queue.append(item)
+
+    def _run(self) -> None:
+        while True:
+            stopping = self._stop.is_set()
+            try:
+                self._drain()
+                self._maintain()
+            except Exception as exc:  # a bug here must not kill recording silently
+                log.exception("recorder: unexpected error")
+                self._fail(f"internal: {type(exc).__name__}: {exc}")
+            if stopping and not self._queue:
+                break
+            if not self._queue:
+                self._stop.wait(self._poll_s)
+        self._close_file(finish=True)
+        self._enforce_cap()  # the summary written by finish() counts too
+
+    def _drain(self) -> None:
+        queue = self._queue
+        # a bounded batch: under sustained load the flush in _maintain still runs
+        for _ in range(_BATCH):
+            if not queue:
+                break
+            kind, topic, message, log_ns, pub_ns = queue.popleft()
+            if self._file is not None and self._should_rotate(self._file):
+                self._rotate()  # before writing: a message belongs to the file of its time
+            if self._file is None and not self._try_reopen():
+                self._count_drop(lost=True)
+                continue
+            try:
+                if kind == _KIND_REJECTED:
+                    payload, error, key = message
+                    message = {
+                        "stamp_ns": int(log_ns),
+                        "key": str(key),
+                        "payload_base64": base64.b64encode(payload).decode("ascii"),
+                        "error": dict(error),
+                    }
+                data = _encode(message)
+                if pub_ns is None:
+                    stamp = message.get("stamp_ns") if isinstance(message, Mapping) else None
+                    pub_ns = stamp if isinstance(stamp, int) and not isinstance(stamp, bool) else log_ns
+                log_ns = int(log_ns)
+                pub_ns = int(pub_ns)
+                # bad arguments cost one message, not the file (MCAP times are uint64)
+                if not isinstance(topic, str) or not topic:
+                    raise ValueError(f"topic must be a non-empty string, got {topic!r}")
+                if not (0 <= log_ns < 1 << 64 and 0 <= pub_ns < 1 << 64):
+                    raise ValueError(f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
+                                     f"publish_time_ns={pub_ns}")
+            except Exception as exc:
+                self._count_drop(lost=True)
+                log.warning("recorder: %s message not recordable: %s", topic, exc)
+                continue
+            self._write(topic, data, log_ns, pub_ns)
+
+    def _write(self, topic: str, data: bytes, log_ns: int, pub_ns: int) -> None:
+        f = self._file
+        assert f is not None
+        try:
+            channel = f.channels.get(topic)
+            if channel is None:
+                channel = self._register(f, topic)
+            seq = f.sequence[channel]
+            f.sequence[channel] = seq + 1
+            if f.dirty_since is None:
+                f.dirty_since = time.monotonic()
+            f.writer.add_message(channel_id=channel, log_time=log_ns, data=data,
+                                 publish_time=pub_ns, sequence=seq)
+            f.messages += 1
+            self._written += 1
+            f.pending_bytes += len(data) + 32
+            tell = f.stream.tell()
+            if tell != f.last_tell:  # the Writer closed a chunk by itself (chunk_size)
+                f.pending_bytes = 0
+                f.last_tell = tell
+        except Exception as exc:
+            self._count_drop(lost=True)
+            self._fail(f"{f.path}: {exc}")
+
+    def _register(self, f: _File, topic: str) -> int:
+        kind = TOPICS.get(topic)
+        schema_id = 0
+        if kind is not None:
+            schema_id = f.writer.register_schema(name=SCHEMA_NAMES[kind], encoding="jsonschema",
+                                                 data=self._schemas[kind])
+        channel = f.writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+        f.channels[topic] = channel
+        return channel
+
+    def _estimated_size(self, f: _File) -> float:
+        return f.last_tell + f.pending_bytes * f.ratio
+
+    def _should_rotate(self, f: _File) -> bool:
+        if f.messages == 0:
+            return False
+        if self._estimated_size(f) >= self._rotate_bytes:
+            return True
+        return self._clock() - f.start_ns >= self._rotate_ns
+
+    def _maintain(self) -> None:
+        """Periodic work: flush the chunk in progress, retry a new file after errors."""
+        f = self._file
+        if f is None:
+            self._try_reopen()
+            return
+        if f.dirty_since is not None and time.monotonic() - f.dirty_since >= max(
+                self._flush_s - 2 * self._poll_s, 0.0):
+            self._flush(f)
+        # rotation is decided when the next message comes (in _drain): an idle
+        # recorder keeps its file instead of leaving empty ones behind
+
+    def _flush(self, f: _File) -> None:
+        try:
+            before = f.last_tell
+            pending = f.pending_bytes
+            _writer_flush(f.writer, f.stream)
+            os.fsync(f.stream.fileno())
+            f.last_tell = f.stream.tell()
+            if pending > 4096:  # learn the compression ratio from chunks big enough to tell
+                f.ratio = 0.5 * f.ratio + 0.5 * max((f.last_tell - before) / pending, 0.01)
+            f.pending_bytes = 0
+            f.dirty_since = None
+            if self._error is not None:
+                self._error = None
+            self._enforce_cap()
+        except Exception as exc:
+            self._fail(f"{f.path}: {exc}")
+
+    def _rotate(self) -> None:
+        self._close_file(finish=True)
+        self._open_next()
+
+    def _try_reopen(self) -> bool:
+        if self._file is not None:
+            return True
+        if time.monotonic() < self._retry_at:
+            return False
+        return self._open_next()
+
+    def _next_path(self, start_ns: int) -> Path:
+        stamp = _utc_stamp(start_ns)
+        while True:
+            path = self._dir / f"{FILE_PREFIX}{stamp}-{self._index:03d}{FILE_SUFFIX}"
+            self._index += 1
+            if not path.exists():
+                return path
+
+    def _open_next(self) -> bool:
+        start_ns = self._clock()
+        path: Path | None = None
+        stream = None
+        try:
+            from mcap.writer import CompressionType, Writer
+
+            self._dir.mkdir(parents=True, exist_ok=True)
+            path = self._next_path(start_ns)
+            stream = open(path, "xb")  # exclusive: never overwrite a recording
+            writer = Writer(stream, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
+            writer.start(profile=_PROFILE, library=f"tjd/{self._metadata['version']}")
+            meta = dict(self._metadata)
+            meta["file_index"] = str(self._index - 1)
+            meta["file_start"] = _utc_stamp(start_ns)
+            writer.add_metadata(METADATA_NAME, meta)
+            f = _File(path, stream, writer, start_ns, time.monotonic())
+            for topic in TOPICS:  # schemas and channels up front: Foxglove lists every topic
+                self._register(f, topic)
+            stream.flush()
+            f.last_tell = f.header_bytes = stream.tell()
+        except Exception as exc:
+            if stream is not None:
+                try:
+                    stream.close()
+                except Exception:
+                    pass
+                # a full disk would otherwise collect one empty file per retry
+                try:
+                    assert path is not None
+                    path.unlink()
+                except Exception:
+                    pass
+            self._fail(f"{path or self._dir}: {exc}")
+            return False
+        self._file = f
+        log.info("recording to %s", path)
+        self._enforce_cap()
+        return True
+
+    def _close_file(self, finish: bool) -> None:
+        f = self._file
+        if f is None:
+            return
+        self._file = None
+        try:
+            if finish:
+                f.writer.finish()
+                f.stream.flush()
+                os.fsync(f.stream.fileno())
+        except Exception as exc:
+            self._fail_message(f"{f.path}: {exc}")
+        finally:
+            try:
+                f.stream.close()
+            except Exception as exc:
+                self._fail_message(f"{f.path}: {exc}")
+
+    def _enforce_cap(self) -> None:
+        files = recording_files(self._dir)
+        # never delete the file being written, nor (when none is open) the newest
+        current = self._file.path if self._file is not None else (files[-1] if files else None)
+        sizes = []
+        for p in files:
+            try:
+                sizes.append((p, p.stat().st_size))
+            except OSError:
+                pass
+        total = sum(s for _, s in sizes)
+        if current is not None and self._file is not None:
+            # the chunk in progress is not on disk yet
+            total += int(self._file.pending_bytes * self._file.ratio)
+        for p, size in sizes:
+            if total <= self._max_total:
+                break
+            if p == current:
+                continue
+            try:
+                p.unlink()
+                total -= size
+                log.info("recording cap %d bytes: deleted %s", self._max_total, p)
+            except OSError as exc:
+                self._fail_message(f"{p}: cannot delete for the size cap: {exc}")
+
+    def _fail_message(self, message: str) -> None:
+        if message != self._error:
+            log.error("recording: %s", message)
+        self._error = message
+
+    def _fail(self, message: str) -> None:
+        """An I/O error: report it, abandon the file (a crash-style file stays readable)."""
+        self._fail_message(message)
+        f = self._file
+        self._close_file(finish=False)
+        if f is not None and f.last_tell <= f.header_bytes:
+            try:  # nothing recoverable in it: do not leave it behind
+                f.path.unlink()
+            except OSError:
+                pass
+        self._retry_at = time.monotonic() + self.retry_seconds
+
+
+# --------------------------------------------------------------------------- reader
+
+
+@dataclass
+class Recording:
+    """The decoded content of one MCAP file.
+
+    ``messages``: (topic, log_time_ns, publish_time_ns, decoded dict) in file
+    order; ``metadata``: the ``tjd`` metadata record (version, host, config…);
+    ``recovered``: True when the file was cut short and read by the streaming
+    reader (up to the last complete chunk); ``reader``: ``"indexed"`` or
+    ``"streaming"``; ``stop_reason``: why streaming stopped, if it did early.
+    """
+
+    path: str
+    messages: list[tuple[str, int, int, dict]] = field(default_factory=list)
+    metadata: dict[str, str] = field(default_factory=dict)
+    recovered: bool = False
+    reader: str = "indexed"
+    schemas: dict[str, str] = field(default_factory=dict)      # topic -> schema name
+    all_metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    undecodable: int = 0
+    stop_reason: str | None = None
+    size_bytes: int = 0
+
+    def topic_counts(self) -> dict[str, int]:
+        """Message count per topic."""
+        counts: dict[str, int] = collections.Counter(m[0] for m in self.messages)
+        return dict(counts)
+
+    def by_topic(self, topic: str) -> list[tuple[int, int, dict]]:
+        """(log_time_ns, publish_time_ns, message) of one topic, in file order."""
+        return [(lt, pt, m) for t, lt, pt, m in self.messages if t == topic]
+
+    def describe(self) -> str:
+        """One line: how the file was read and how much came out."""
+        how = ("cut short, read with the streaming reader up to the last complete chunk"
+               if self.recovered else "finished, read through its index")
+        return f"{self.path}: {how}: {len(self.messages)} messages recovered" if self.recovered \
+            else f"{self.path}: {how}: {len(self.messages)} messages"
+
+
+def _decode(rec: Recording, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
+    try:
+        value = json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        rec.undecodable += 1
+        return
+    if not isinstance(value, dict):
+        rec.undecodable += 1
+        return
+    rec.messages.append((topic, int(log_ns), int(pub_ns), value))
+
+
+def _add_metadata(rec: Recording, name: str, data: Mapping[str, str]) -> None:
+    rec.all_metadata.setdefault(name, {}).update(data)
+    if name == METADATA_NAME:
+        rec.metadata.update(data)
+
+
+def _read_indexed(stream: io.BufferedReader, rec: Recording) -> bool:
+    """Read through the summary; False when the file has none usable (cut short)."""
+    from mcap.reader import SeekingReader
+
+    # a finished file ends with the magic; a torn one ends in the middle of a
+    # record, whose bytes could pass for a footer by chance: do not trust it
+    stream.seek(-8, io.SEEK_END)
+    if stream.read(8) != _MAGIC:
+        return False
+    stream.seek(0)
+    reader = SeekingReader(stream, validate_crcs=True)
+    try:
+        summary = reader.get_summary()
+    except Exception:
+        return False
+    if summary is None:
+        return False
+    for channel in summary.channels.values():
+        schema = summary.schemas.get(channel.schema_id)
+        rec.schemas[channel.topic] = schema.name if schema is not None else ""
+    for schema, channel, message in reader.iter_messages(log_time_order=False):
+        _decode(rec, channel.topic, message.log_time, message.publish_time, message.data)
+    for meta in reader.iter_metadata():
+        _add_metadata(rec, meta.name, meta.metadata)
+    return True
+
+
+def _read_streaming(stream: io.BufferedReader, rec: Recording) -> bool:
+    """Read records in order until the footer or the first damaged record.
+
+    Returns True when the footer was reached (the file is complete).
+    """
+    from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    reader = StreamReader(stream, emit_chunks=True, validate_crcs=False)
+
+    def handle(record: Any) -> None:
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+            schema = schemas.get(record.schema_id)
+            rec.schemas[record.topic] = schema.name if schema is not None else ""
+        elif isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                rec.undecodable += 1
+            else:
+                _decode(rec, channel.topic, record.log_time, record.publish_time, record.data)
+
+    try:
+        for record in reader.records:
+            if isinstance(record, Chunk):
+                # decode the whole chunk first (CRC checked): a torn chunk adds nothing
+                for inner in breakup_chunk(record, validate_crc=True):
+                    handle(inner)
+            elif isinstance(record, Metadata):
+                _add_metadata(rec, record.name, record.metadata)
+            elif isinstance(record, Footer):
+                return True
+            else:
+                handle(record)
+    except Exception as exc:  # EndOfFile, struct.error, zstd or CRC errors: the torn tail
+        rec.stop_reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        return False
+    return True
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read one MCAP file written by tjd (or any JSON-encoded MCAP).
+
+    A finished file is read through its index; a file cut short by a crash is
+    read with the streaming reader up to its last complete chunk
+    (``recovered=True``). Raises :class:`~tjd.errors.RecordingError` when the
+    file cannot be opened or is not MCAP at all.
+    """
+    from mcap.exceptions import InvalidMagic
+
+    p = Path(path)
+    rec = Recording(path=str(p))
+    try:
+        rec.size_bytes = p.stat().st_size
+        stream = open(p, "rb")
+    except OSError as exc:
+        raise RecordingError(f"recording {p}: cannot open: {exc}") from exc
+    with stream:
+        if rec.size_bytes < 8:
+            raise RecordingError(f"recording {p}: {rec.size_bytes} bytes, not an MCAP file "
+                                 f"(the 8-byte magic is missing)")
+        head = stream.read(8)
+        if head != _MAGIC:
+            raise RecordingError(f"recording {p}: not an MCAP file (starts with {head!r}, "
+                                 f"expected the MCAP magic {_MAGIC!r})")
+        stream.seek(0)
+        try:
+            if _read_indexed(stream, rec):
+                return rec
+        except InvalidMagic as exc:
+            raise RecordingError(f"recording {p}: not an MCAP file ({exc})") from exc
+        except Exception as exc:
+            # an index that lies (e.g. damaged file): fall back to the linear read below
+            log.warning("recording %s: indexed read failed (%s); reading linearly", p, exc)
+        rec = Recording(path=str(p), size_bytes=rec.size_bytes)
+        stream.seek(0)
+        try:
+            complete = _read_streaming(stream, rec)
+        except InvalidMagic as exc:
+            raise RecordingError(f"recording {p}: not an MCAP file ({exc})") from exc
+        rec.reader = "streaming"
+        rec.recovered = not complete
+        if rec.recovered:
+            log.info("recording %s: cut short; recovered %d messages (%s)", p,
+                     len(rec.messages), rec.stop_reason)
+        return rec
+
+
+def read_recordings(paths: Iterable[str | Path]) -> Iterator[tuple[Path, Recording | RecordingError]]:
+    """Read files and directories (their ``*.mcap``, sorted by name) one by one.
+
+    Yields ``(path, Recording)`` per readable file, or ``(path,
+    RecordingError)`` saying why a file (or a path) could not be read, so that
+    callers can report and go on.
+    """
+    for raw in paths:
+        p = Path(raw)
+        if p.is_dir():
+            try:
+                files = sorted(q for q in p.iterdir() if q.suffix == FILE_SUFFIX and q.is_file())
+            except OSError as exc:
+                yield p, RecordingError(f"recording directory {p}: cannot list: {exc}")
+                continue
+            if not files:
+                yield p, RecordingError(f"recording directory {p}: no *.mcap files")
+            for q in files:
+                try:
+                    yield q, read_recording(q)
+                except RecordingError as exc:
+                    yield q, exc
+        else:
+            try:
+                yield p, read_recording(p)
+            except RecordingError as exc:
+                yield p, exc
