@@ -118,6 +118,8 @@ def test_messages_name_value_and_rule():
         (b"\xff\xfe", "invalid_json"),
         (b"[" * 100_000 + b"]" * 100_000, "invalid_json"),
         (b"[1, 2]", "invalid_task"),
+        (b'{"id": "x", "joints": ["a"], "waypoints": [[0], [1' + b"0" * 400 + b']], "limits": {"velocity": [1], "acceleration": [1]}}', "invalid_value"),
+        (b'{"id": "x", "joints": ["a"], "waypoints": [[0], [1' + b"0" * 5000 + b']], "limits": {"velocity": [1], "acceleration": [1]}}', "invalid_json"),
         (b'{"id": "x"}', "invalid_task"),
         (b'{"id": "x", "joints": ["a"], "waypoints": [[0], [NaN]], "limits": {"velocity": [1], "acceleration": [1]}}', "invalid_value"),
     ],

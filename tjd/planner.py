@@ -172,6 +172,8 @@ def decode_payload(payload: bytes | str | Mapping[str, Any], max_bytes: int | No
         raise InputError("invalid_json", "payload nests too deeply to decode", "") from None
     except json.JSONDecodeError as exc:
         raise InputError("invalid_json", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", "") from None
+    except ValueError as exc:  # e.g. an integer literal past Python's digit limit
+        raise InputError("invalid_json", f"not decodable: {exc}", "") from None
 
 
 def plan_payload(

@@ -86,6 +86,11 @@ def waypoints_to_knots(waypoints: np.ndarray) -> np.ndarray:
     return knots
 
 
+def _boundary(n: int, *states: np.ndarray | None) -> list[np.ndarray]:
+    """Boundary states as float arrays of shape (N,), zero where None."""
+    return [np.zeros(n) if x is None else np.asarray(x, dtype=float) for x in states]
+
+
 def evaluate_knots(
     intervals: np.ndarray,
     waypoints: np.ndarray,
@@ -108,11 +113,7 @@ def evaluate_knots(
     k_count = m + 2
     if h.shape != (k_count - 1,):
         raise ValueError(f"intervals must have shape ({k_count - 1},) for {m} waypoints, got {h.shape}")
-    zeros = np.zeros(n)
-    v_s = zeros if start_velocity is None else np.asarray(start_velocity, dtype=float)
-    a_s = zeros if start_acceleration is None else np.asarray(start_acceleration, dtype=float)
-    v_e = zeros if end_velocity is None else np.asarray(end_velocity, dtype=float)
-    a_e = zeros if end_acceleration is None else np.asarray(end_acceleration, dtype=float)
+    v_s, a_s, v_e, a_e = _boundary(n, start_velocity, start_acceleration, end_velocity, end_acceleration)
 
     last = k_count - 1  # index of the final knot
     vlast = k_count - 2  # index of the second virtual knot (= last interval index)
@@ -233,20 +234,17 @@ def dense_knot_accelerations(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Reference solve of the full (K+2)-unknown system with a dense matrix.
 
-    Unknowns: all K knot accelerations... rather a_1..a_{K-2} and the two
-    virtual positions, from the raw continuity and boundary equations without
-    any elimination. O(M^3); used by tests to check :func:`evaluate_knots`.
+    Unknowns: all K knot accelerations and all K knot positions, the known
+    ones pinned by identity rows, with the raw continuity and boundary
+    equations and no elimination. O(M^3); used by tests to check
+    :func:`evaluate_knots`.
     Returns (positions (K, N), accelerations (K, N)).
     """
     h = np.asarray(intervals, dtype=float)
     q = np.asarray(waypoints, dtype=float)
     m, n = q.shape
     k_count = m + 2
-    zeros = np.zeros(n)
-    v_s = zeros if start_velocity is None else np.asarray(start_velocity, dtype=float)
-    a_s = zeros if start_acceleration is None else np.asarray(start_acceleration, dtype=float)
-    v_e = zeros if end_velocity is None else np.asarray(end_velocity, dtype=float)
-    a_e = zeros if end_acceleration is None else np.asarray(end_acceleration, dtype=float)
+    v_s, a_s, v_e, a_e = _boundary(n, start_velocity, start_acceleration, end_velocity, end_acceleration)
     p_known = waypoints_to_knots(q)
     last, vlast = k_count - 1, k_count - 2
     # Unknown vector: [a_0..a_{K-1}, p_0..p_{K-1}] with the knowns pinned by

@@ -239,7 +239,10 @@ def _object(value: Any, path: str, allowed: set[str], required: tuple[str, ...] 
 def _number(value: Any, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError("invalid_task", f"must be a number, got {_type_name(value)} {_short(value)}", path)
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an integer literal beyond any float
+        raise InputError("invalid_value", f"must be finite, got an integer of {len(str(value))} digits", path) from None
     if not math.isfinite(number):
         raise InputError("invalid_value", f"must be finite, got {value!r}", path)
     return number

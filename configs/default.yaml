@@ -1,0 +1,52 @@
+# tjd daemon configuration: the defaults. Every key is optional in a user
+# file (`tjd run --config FILE`); `--set dotted.key=value` overrides one key
+# (the value is read as a YAML scalar or flow list, e.g. `--set stream.rate_hz=1000`,
+# `--set zenoh.listen=[tcp/127.0.0.1:7448]`). Unknown keys are errors.
+
+# Key prefix: tjd/<robot> (letters, digits, '_', '-', '.').
+robot: arm
+
+zenoh:
+  # peer | client | router
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]
+  connect: []
+  multicast_scouting: false
+  # Optional Zenoh JSON5 config file (TLS, authentication, access control).
+  # When set, that file is the base, and tjd applies mode / listen / connect /
+  # multicast_scouting on top of it ONLY for the keys that your tjd config
+  # file or a --set gives explicitly; the defaults above do not override it.
+  config_file: null
+
+planner:
+  method: sqp            # sqp | ga
+  budget_ms: 100         # default per-task budget [ms]
+  max_budget_ms: 2000    # largest budget a task may ask for [ms]
+  weights:
+    time: 1.0
+    jerk: 0.02
+  min_interval: 0.01     # lower bound on every knot interval [s]
+  max_joints: 32
+  max_waypoints: 1000
+  max_payload_bytes: 1048576
+  workers: 1             # planner worker processes (spawned)
+
+stream:
+  rate_hz: 500           # setpoint rate [Hz], 1..2000
+  idle: hold             # hold | silent
+  start_tolerance: 1.0e-6  # queue mode: |first waypoint - commanded position| allowed [task units]
+  queue_max: 16          # tasks waiting (planning or queued) beyond which tasks get `busy`
+  initial_position: null # list of N numbers, or null: the first task defines it
+  handover_s: 0.05       # replace mode: hand-over this far in the future [s]
+
+recording:
+  enabled: true
+  dir: ./recordings
+  flush_seconds: 1.0
+  rotate_bytes: 67108864
+  rotate_seconds: 3600
+  max_total_bytes: 1073741824
+  setpoint_every: 1      # record every n-th setpoint; 0 = none
+
+log:
+  level: info            # debug | info | warning | error

@@ -1,0 +1,215 @@
+"""Helpers for the integration tests: real `tjd run` processes on loopback ports."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+import pytest
+
+from tjd.client import Client
+
+ROOT = Path(__file__).resolve().parents[2]
+RATE_HZ = 500
+PERIOD_NS = 2_000_000
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def quick_task(task_id: str, waypoints: Sequence[Sequence[float]], **extra: Any) -> dict[str, Any]:
+    """A 2-joint task with large limits: well under a second of motion."""
+    task: dict[str, Any] = {
+        "id": task_id,
+        "joints": ["j1", "j2"],
+        "waypoints": [list(map(float, w)) for w in waypoints],
+        "limits": {"velocity": [100.0, 100.0], "acceleration": [500.0, 500.0], "jerk": [5000.0, 5000.0],
+                   "position_min": [-90.0, -90.0], "position_max": [90.0, 90.0]},
+        "weights": {"time": 1.0, "jerk": 0.0001},
+        "budget_ms": 60,
+    }
+    task.update(extra)
+    return task
+
+
+class DaemonProcess:
+    """`python -m tjd run` on a free loopback port; SIGTERM + kill on close."""
+
+    def __init__(self, tmp: Path, *, robot: str = "arm", sets: Sequence[str] = (), port: int | None = None,
+                 zenoh_sets: Sequence[str] | None = None, args: Sequence[str] = (),
+                 env: dict[str, str] | None = None) -> None:
+        self.port = port or free_port()
+        self.robot = robot
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.recdir = tmp / f"rec-{robot}-{self.port}"
+        self.log_path = tmp / f"daemon-{robot}-{self.port}.log"
+        zs = list(zenoh_sets) if zenoh_sets is not None else [f"zenoh.listen=[{self.endpoint}]"]
+        self.cmd = [sys.executable, "-m", "tjd", "run", *args, *[a for s in zs for a in ("--set", s)],
+                    "--set", f"recording.dir={self.recdir}", "--set", f"robot={robot}",
+                    "--set", f"stream.rate_hz={RATE_HZ}", *[a for s in sets for a in ("--set", s)]]
+        extra_env = env or {}
+        env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        env.pop("NOTIFY_SOCKET", None)
+        env.update(extra_env)
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen(self.cmd, cwd=str(ROOT), env=env, stdout=self._log, stderr=subprocess.STDOUT)
+
+    def wait_listening(self, timeout_s: float = 30.0) -> None:
+        """Until the daemon's TCP endpoint accepts connections (a Zenoh client fails at once otherwise)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"daemon exited with {self.proc.returncode}: {self.log()}")
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
+                    return
+            except OSError:
+                time.sleep(0.05)
+        raise RuntimeError(f"daemon not listening on {self.port}: {self.log()}")
+
+    def client(self, **kwargs: Any) -> Client:
+        self.wait_listening()
+        return Client(self.endpoint, robot=self.robot, **kwargs)
+
+    def wait_ready(self, client: Client, timeout_s: float = 30.0) -> None:
+        if not client.wait_alive(timeout_s):
+            raise RuntimeError(f"daemon did not come up: {self.log()}")
+        # The liveliness token is declared before the queryable; wait for the queryable too.
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"daemon exited with {self.proc.returncode}: {self.log()}")
+            try:
+                client.plan(b"x", timeout_s=1.0)
+                return
+            except Exception:
+                time.sleep(0.05)
+        raise RuntimeError(f"daemon queryable not reachable: {self.log()}")
+
+    def log(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")[-4000:]
+        except OSError:
+            return ""
+
+    def terminate(self, timeout_s: float = 5.0) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self._log.close()
+        return self.proc.returncode
+
+    def close(self) -> None:
+        self.terminate()
+
+
+def current_position(client: Client, timeout_s: float = 3.0) -> list[float] | None:
+    """The daemon's commanded position from its next setpoint (None if it is silent)."""
+    with client.subscribe_setpoints() as sub:
+        try:
+            return sub.get(timeout_s)["position"]
+        except Exception:
+            return None
+
+
+def wait_idle(client: Client, timeout_s: float = 10.0) -> dict[str, Any]:
+    """Wait for a hold setpoint (task_id null) and return it."""
+    deadline = time.monotonic() + timeout_s
+    with client.subscribe_setpoints() as sub:
+        while time.monotonic() < deadline:
+            sp = sub.get(max(0.01, deadline - time.monotonic()))
+            if sp["task_id"] is None:
+                return sp
+    raise AssertionError("daemon did not become idle")
+
+
+def collect_until_idle(sub: Any, task_ids: set[str], timeout_s: float = 10.0, extra_idle: int = 10) -> list[dict[str, Any]]:
+    """Collect setpoints until all of ``task_ids`` ran and ``extra_idle`` hold samples followed."""
+    out: list[dict[str, Any]] = []
+    seen: set[str] = set()
+    idle_after = 0
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        sp = sub.get(max(0.01, deadline - time.monotonic()))
+        out.append(sp)
+        if sp["task_id"] is not None:
+            seen.add(sp["task_id"])
+            idle_after = 0
+        elif task_ids <= seen:
+            idle_after += 1
+            if idle_after >= extra_idle:
+                return out
+    raise AssertionError(f"tasks {task_ids - seen} did not run within {timeout_s} s (saw {seen})")
+
+
+def trajectory_of(solution: dict[str, Any]):
+    from tjd.solution import Solution
+
+    return Solution.from_dict(solution).trajectory()
+
+
+def check_values(setpoints: list[dict[str, Any]], solution: dict[str, Any]) -> int:
+    """Setpoints of the solution's task equal its trajectory at t (1e-9); returns how many."""
+    traj = trajectory_of(solution)
+    start = solution["start_stamp_ns"]
+    mine = [sp for sp in setpoints if sp["task_id"] == solution["task_id"]]
+    for sp in mine:
+        t = (sp["stamp_ns"] - start) / 1e9
+        assert sp["t"] == pytest.approx(t, abs=1e-12)
+        p, v, a = traj.evaluate(sp["t"])
+        np.testing.assert_allclose(sp["position"], p, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sp["velocity"], v, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sp["acceleration"], a, rtol=0, atol=1e-9)
+    return len(mine)
+
+
+def dumps(obj: Any) -> str:
+    return json.dumps(obj, separators=(",", ":"))
+
+
+# --------------------------------------------------------------------------- fixtures
+# (imported by the test modules: a conftest.py here would shadow tests/conftest.py)
+
+
+@pytest.fixture(scope="module")
+def tmp_module(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("tjd-int")
+
+
+@pytest.fixture
+def start_daemon(tmp_path: Path) -> Iterator[Any]:
+    """Factory: start_daemon(**kwargs) -> (DaemonProcess, Client); everything closed afterwards."""
+    made: list[tuple[DaemonProcess, Client]] = []
+
+    def start(**kwargs: Any) -> tuple[DaemonProcess, Client]:
+        d = DaemonProcess(tmp_path, **kwargs)
+        try:
+            c = d.client()
+        except Exception:
+            d.close()
+            raise
+        made.append((d, c))
+        d.wait_ready(c)
+        return d, c
+
+    yield start
+    for d, c in made:
+        c.close()
+        d.close()
+
+

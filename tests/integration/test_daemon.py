@@ -1,0 +1,404 @@
+"""One shared `tjd run` process: plan, execute, queue, replace, every rejection code, CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import pytest
+
+from tjd.client import Client, ClientError
+
+from _support import (
+    PERIOD_NS, ROOT, DaemonProcess, check_values, collect_until_idle, current_position, quick_task, tmp_module,
+    trajectory_of, wait_idle,
+)
+
+pytestmark = pytest.mark.integration
+
+MAX_PAYLOAD = 20_000
+VMAX, AMAX, JMAX = 100.0, 500.0, 5000.0
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_module: Path) -> Iterator[tuple[DaemonProcess, Client]]:
+    # A generous hand-over: the machine running the tests may be busy (2 shared cores).
+    d = DaemonProcess(tmp_module, sets=[f"planner.max_payload_bytes={MAX_PAYLOAD}", "stream.handover_s=0.2"])
+    c: Client | None = None
+    try:
+        c = d.client()
+        d.wait_ready(c)
+        yield d, c
+    finally:
+        if c is not None:
+            c.close()
+        rc = d.terminate()
+    assert rc == 0, d.log()
+
+
+def go_to(client: Client, target: list[float], task_id: str) -> dict[str, Any]:
+    """Move (queue mode) from wherever the daemon is to ``target`` and wait for the hold."""
+    pos = current_position(client, timeout_s=1.0)
+    if pos is None:
+        start = [target[0] + 1.0, target[1]]  # nothing known yet: the first task defines the position
+    else:
+        start = wait_idle(client)["position"]
+        if np.allclose(start, target):
+            return {}
+    sol = client.execute(quick_task(task_id, [start, target]), timeout_s=10)
+    assert sol["status"] in ("optimal", "feasible"), sol
+    wait_idle(client)
+    return sol
+
+
+def test_plan_query_answers_a_solution(daemon) -> None:
+    _, client = daemon
+    task = quick_task("plan-1", [[0, 0], [20, -10], [40, 10]])
+    sol = client.plan(task, timeout_s=10)
+    assert sol["status"] in ("optimal", "feasible"), sol
+    assert sol["task_id"] == "plan-1" and sol["error"] is None and sol["joints"] == ["j1", "j2"]
+    assert sol["start_stamp_ns"] is None  # planned, not executed
+    traj = trajectory_of(sol)
+    assert traj.duration == pytest.approx(sol["duration"]) and 0 < sol["duration"] < 5
+    peaks = traj.peaks()
+    assert max(peaks["velocity"]) <= VMAX * (1 + 1e-9) and max(peaks["acceleration"]) <= AMAX * (1 + 1e-9)
+    np.testing.assert_allclose(traj.evaluate(traj.duration)[0], [40, 10], atol=1e-9)
+
+
+def test_execute_streams_the_exact_trajectory_then_holds(daemon) -> None:
+    _, client = daemon
+    go_to(client, [0.0, 0.0], "home-exec")
+    task = quick_task("exec-1", [[0, 0], [30, -20], [10, 25]])
+    with client.subscribe_setpoints() as sps, client.subscribe_solutions() as sols:
+        sps.settle()
+        sol = client.execute(task, timeout_s=10)
+        assert sol["status"] in ("optimal", "feasible"), sol
+        assert isinstance(sol["start_stamp_ns"], int)
+        setpoints = collect_until_idle(sps, {"exec-1"}, timeout_s=10, extra_idle=25)
+        time.sleep(0.2)
+        solutions = [s for s in sols.drain() if s["task_id"] == "exec-1"]
+    assert len(solutions) == 1, "exactly one Solution per task"
+    seqs = [sp["seq"] for sp in setpoints]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "seq contiguous"
+    stamps = np.array([sp["stamp_ns"] for sp in setpoints], dtype=np.int64)
+    assert set(np.diff(stamps).tolist()) == {PERIOD_NS}, "stamps exactly periodic"
+    n = check_values(setpoints, sol)
+    assert n >= int(sol["duration"] * 1e9 / PERIOD_NS)
+    first = next(sp for sp in setpoints if sp["task_id"] == "exec-1")
+    assert first["stamp_ns"] == sol["start_stamp_ns"] and first["t"] == 0.0
+    last = [sp for sp in setpoints if sp["task_id"] == "exec-1"][-1]
+    assert last["t"] >= sol["duration"]  # the last sample carries the end state
+    hold = [sp for sp in setpoints if sp["task_id"] is None and sp["stamp_ns"] > last["stamp_ns"]]
+    assert len(hold) >= 20
+    for sp in hold:
+        assert sp["t"] is None
+        np.testing.assert_allclose(sp["position"], [10, 25], atol=1e-9)
+        assert sp["velocity"] == [0.0, 0.0] and sp["acceleration"] == [0.0, 0.0]
+
+
+def test_setpoint_and_status_messages_follow_their_schemas(daemon) -> None:
+    schemas = pytest.importorskip("tjd.schemas")
+    pytest.importorskip("jsonschema")
+    _, client = daemon
+    go_to(client, [0.0, 0.0], "home-schema")  # setpoints flow once a position is known
+    with client.subscribe_setpoints() as sps, client.subscribe_status() as sts:
+        sps.settle()
+        sp = sps.get(3)
+        st = sts.get(3)  # 1 Hz
+    schemas.validate("setpoint", sp)
+    schemas.validate("status", st)
+    assert st["state"] in ("idle", "moving") and st["setpoints_published"] > 0
+    assert st["recording"] is None or st["recording"].endswith(".mcap")
+
+
+def test_status_follows_state_changes_not_only_the_1_hz_tick(daemon) -> None:
+    _, client = daemon
+    go_to(client, [0.0, 0.0], "home-status")
+    with client.subscribe_status() as sts:
+        sol = client.execute(quick_task("status-1", [[0, 0], [20, 20]]), timeout_s=10)
+        seen = []
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            st = sts.get(5)
+            seen.append(st)
+            if st["state"] == "idle" and any(s["state"] == "moving" for s in seen):
+                break
+    moving = [s for s in seen if s["state"] == "moving"]
+    assert moving and moving[0]["active_task"] == "status-1"
+    # Published on the change: within 0.3 s of the start, not at the next 1 Hz tick.
+    assert moving[0]["stamp_ns"] - sol["start_stamp_ns"] < 300_000_000
+    end_ns = sol["start_stamp_ns"] + int(sol["duration"] * 1e9)
+    assert seen[-1]["state"] == "idle" and seen[-1]["stamp_ns"] - end_ns < 300_000_000
+    assert seen[-1]["tasks_completed"] > moving[0]["tasks_completed"]
+
+
+def test_queue_of_two_is_continuous_across_the_boundary(daemon) -> None:
+    _, client = daemon
+    go_to(client, [0.0, 0.0], "home-queue")
+    a = quick_task("q-a", [[0, 0], [25, 15]])
+    b = quick_task("q-b", [[25, 15], [-10, 30]])
+    with client.subscribe_setpoints() as sps, client.subscribe_solutions() as sols:
+        sps.settle()
+        client.put_task(a)
+        client.put_task(b)
+        setpoints = collect_until_idle(sps, {"q-a", "q-b"}, timeout_s=10)
+        time.sleep(0.1)
+        got = {s["task_id"]: s for s in sols.drain()}
+    sa, sb = got["q-a"], got["q-b"]
+    assert sa["status"] in ("optimal", "feasible") and sb["status"] in ("optimal", "feasible")
+    check_values(setpoints, sa)
+    check_values(setpoints, sb)
+    ids = [sp["task_id"] for sp in setpoints]
+    last_a = max(i for i, t in enumerate(ids) if t == "q-a")
+    first_b = ids.index("q-b")
+    assert first_b == last_a + 1, "b starts on the sample after a's last one"
+    assert setpoints[first_b]["stamp_ns"] == sb["start_stamp_ns"]
+    np.testing.assert_allclose(setpoints[last_a]["position"], setpoints[first_b]["position"], atol=1e-9)
+    assert_continuous_and_within_limits(setpoints)
+
+
+def assert_continuous_and_within_limits(setpoints: list[dict[str, Any]]) -> None:
+    dt = PERIOD_NS / 1e9
+    p = np.array([sp["position"] for sp in setpoints])
+    v = np.array([sp["velocity"] for sp in setpoints])
+    a = np.array([sp["acceleration"] for sp in setpoints])
+    tol = 1e-6
+    assert np.abs(v).max() <= VMAX + tol and np.abs(a).max() <= AMAX + tol
+    assert np.abs(np.diff(p, axis=0)).max() <= VMAX * dt + tol
+    assert np.abs(np.diff(v, axis=0)).max() <= AMAX * dt + tol
+    assert np.abs(np.diff(a, axis=0)).max() <= JMAX * dt + tol
+
+
+def test_replace_mid_motion_switches_without_a_jump(daemon) -> None:
+    _, client = daemon
+    go_to(client, [-40.0, -40.0], "home-replace")
+    long_task = quick_task("r-long", [[-40, -40], [40, 40], [-40, 40]])
+    with client.subscribe_setpoints() as sps, client.subscribe_solutions() as sols:
+        sps.settle()
+        s1 = client.execute(long_task, timeout_s=10)
+        assert s1["status"] in ("optimal", "feasible"), s1
+        assert s1["duration"] > 0.8
+        # Wait until it is well under way (moving fast), then replace.
+        while True:
+            sp = sps.get(5)
+            if sp["task_id"] == "r-long" and sp["t"] > 0.3 * s1["duration"]:
+                break
+        replace = quick_task("r-new", [[0, 0], [10, -30]], mode="replace", budget_ms=30)
+        s2 = client.execute(replace, timeout_s=10)
+        assert s2["status"] in ("optimal", "feasible"), s2
+        setpoints = collect_until_idle(sps, {"r-new"}, timeout_s=10)
+        time.sleep(0.1)
+        assert len([s for s in sols.drain() if s["task_id"] == "r-new"]) == 1  # one Solution per task
+    ids = [sp["task_id"] for sp in setpoints]
+    switch = ids.index("r-new")
+    assert ids[switch - 1] == "r-long", "switched from the moving trajectory, not from a hold"
+    before, after = setpoints[switch - 1], setpoints[switch]
+    assert after["stamp_ns"] == s2["start_stamp_ns"] and after["t"] == 0.0
+    assert np.abs(before["velocity"]).max() > 5.0, "the hand-over really was mid-motion"
+    # The re-plan started from the commanded state at the hand-over: old trajectory at that stamp.
+    t_old = (after["stamp_ns"] - s1["start_stamp_ns"]) / 1e9
+    p, v, a = trajectory_of(s1).evaluate(t_old)
+    np.testing.assert_allclose(after["position"], p, atol=1e-9)
+    np.testing.assert_allclose(after["velocity"], v, atol=1e-6)
+    np.testing.assert_allclose(after["acceleration"], a, atol=1e-6)
+    check_values(setpoints, s2)
+    assert_continuous_and_within_limits(setpoints)
+    # The first waypoint given (0, 0) was replaced by the commanded position, the last is kept.
+    np.testing.assert_allclose(setpoints[-1]["position"], [10, -30], atol=1e-9)
+
+
+def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
+    _, client = daemon
+    go_to(client, [-40.0, 0.0], "home-infeasible")
+    with client.subscribe_setpoints() as sps:
+        sps.settle()
+        s1 = client.execute(quick_task("fast-one", [[-40, 0], [40, 0]]), timeout_s=10)
+        assert s1["status"] in ("optimal", "feasible")
+        while True:
+            sp = sps.get(5)
+            if sp["task_id"] == "fast-one" and abs(sp["velocity"][0]) > 30:
+                break
+        # Much lower velocity limits than the current speed: no re-plan can start from here.
+        slow = quick_task("slow-replace", [[0, 0], [0, 10]], mode="replace")
+        slow["limits"]["velocity"] = [5.0, 5.0]
+        s2 = client.execute(slow, timeout_s=10)
+        assert s2["status"] == "infeasible" and s2["error"]["code"] == "infeasible", s2
+        assert "continues" in s2["error"]["message"]
+        rest = []
+        while True:
+            sp = sps.get(5)
+            rest.append(sp)
+            if sp["task_id"] is None:
+                break
+    assert {sp["task_id"] for sp in rest} == {"fast-one", None}
+    np.testing.assert_allclose(rest[-1]["position"], [40, 0], atol=1e-9)
+
+
+def test_replace_while_idle_starts_from_the_held_position(daemon) -> None:
+    _, client = daemon
+    go_to(client, [12.0, -7.0], "home-idle-replace")
+    with client.subscribe_setpoints() as sps:
+        sps.settle()
+        sol = client.execute(quick_task("idle-replace", [[80, 80], [0, 0]], mode="replace"), timeout_s=10)
+        assert sol["status"] in ("optimal", "feasible"), sol
+        setpoints = collect_until_idle(sps, {"idle-replace"})
+    np.testing.assert_allclose(sol["knots"][0], [12.0, -7.0], atol=1e-12)  # (80, 80) meant "from here"
+    first = next(sp for sp in setpoints if sp["task_id"] == "idle-replace")
+    assert first["stamp_ns"] == sol["start_stamp_ns"]
+    np.testing.assert_allclose(first["position"], [12.0, -7.0], atol=1e-9)
+    check_values(setpoints, sol)
+    assert_continuous_and_within_limits(setpoints)
+
+
+def nan_payload() -> bytes:
+    text = json.dumps(quick_task("nan", [[0, 0], [1, 1]]))
+    return text.replace('"velocity": [100.0, 100.0]', '"velocity": [NaN, 100.0]').encode()
+
+
+REJECTIONS = [
+    ("invalid_json", b"{not json", None, ""),
+    ("invalid_task", json.dumps({"id": "no-limits", "joints": ["j1"], "waypoints": [[0], [1]]}).encode(), "no-limits", ""),
+    ("invalid_task", json.dumps(dict(quick_task("unknown", [[0, 0], [1, 1]]), colour="red")).encode(), "unknown", "/colour"),
+    ("invalid_task", json.dumps(quick_task("joints", [[0, 0, 0], [1, 1, 1]])).encode(), "joints", "/waypoints/0"),
+    ("invalid_value", nan_payload(), "nan", "/limits/velocity/0"),
+    ("invalid_value", json.dumps(quick_task("outside", [[0, 0], [95, 0]])).encode(), "outside", "/waypoints/1/0"),
+    ("too_large", json.dumps(quick_task("huge", [[0, 0]] + [[1, 1]] * 2000)).encode(), None, ""),
+    ("infeasible", json.dumps(quick_task("fast-start", [[0, 0], [1, 1]], start={"velocity": [500, 0]})).encode(), "fast-start", "/start/velocity/0"),
+]
+
+
+@pytest.mark.parametrize("code, payload, task_id, path", REJECTIONS, ids=[f"{r[0]}-{i}" for i, r in enumerate(REJECTIONS)])
+def test_plan_query_rejections(daemon, code: str, payload: bytes, task_id: str | None, path: str) -> None:
+    _, client = daemon
+    sol = client.plan(payload, timeout_s=10)
+    assert sol["status"] == ("infeasible" if code == "infeasible" else "rejected")
+    assert sol["error"]["code"] == code, sol["error"]
+    assert sol["task_id"] == task_id
+    if path:
+        assert sol["error"]["path"] == path
+    assert sol["knots"] is None and sol["intervals"] is None
+
+
+def test_task_rejections_over_zenoh_then_still_serving(daemon) -> None:
+    _, client = daemon
+    go_to(client, [0.0, 0.0], "home-rej")
+    cases = list(REJECTIONS) + [
+        ("start_mismatch", json.dumps(quick_task("mismatch", [[5, 5], [1, 1]])).encode(), "mismatch", "/waypoints/0"),
+        ("start_mismatch", json.dumps(dict(quick_task("other-joints", [[0, 0], [1, 1]]), joints=["a", "b"])).encode(), "other-joints", "/joints"),
+    ]
+    with client.subscribe_solutions() as sols:
+        for _, payload, _, _ in cases:
+            client.put_task(payload)
+        got = []
+        deadline = time.monotonic() + 10
+        while len(got) < len(cases) and time.monotonic() < deadline:
+            try:
+                got.append(sols.get(0.5))
+            except Exception:
+                pass
+    assert len(got) == len(cases), got
+    # One Solution per task (immediate rejections may overtake a task being planned).
+    by_id = {s["task_id"]: s for s in got if s["task_id"] is not None}
+    assert sorted(s["error"]["code"] for s in got if s["task_id"] is None) == ["invalid_json", "too_large"]
+    for code, _, task_id, path in cases:
+        if task_id is None:
+            continue
+        sol = by_id[task_id]
+        assert sol["error"] is not None and sol["error"]["code"] == code, (code, sol)
+        if path:
+            assert sol["error"]["path"] == path
+        assert sol["start_stamp_ns"] is None
+    # ... and the daemon still plans and executes.
+    ok = client.execute(quick_task("after-rejections", [[0, 0], [5, 5]]), timeout_s=10)
+    assert ok["status"] in ("optimal", "feasible")
+    with client.subscribe_status() as sts:
+        st = sts.get(3)
+    assert st["tasks_rejected"] >= len(cases)
+
+
+def garbage(seed: int) -> bytes:
+    """Deterministic junk: random bytes, random JSON values, broken tasks."""
+    import random
+
+    rng = random.Random(seed)
+    kind = seed % 6
+    if kind == 0:
+        return bytes(rng.randrange(256) for _ in range(rng.randrange(0, 200)))
+    if kind == 1:
+        return json.dumps(rng.choice([None, 1, "task", [], [1, 2], {"id": 5}, {"id": ""}, True, 1e308])).encode()
+    if kind == 2:
+        return ("[" * 5000 + "]" * 5000).encode()  # nests too deeply
+    if kind == 3:
+        t = quick_task(f"g{seed}", [[0, 0], [1, 1]])
+        t["limits"]["velocity"] = rng.choice([[-1, 1], [0, 1], ["x", 1], [1], None, [1e400, 1]])
+        return json.dumps(t).encode()
+    if kind == 4:
+        t = quick_task(f"g{seed}", [[0, 0], [1, 1]])
+        t[rng.choice(["budget_ms", "min_interval", "method", "mode", "seed", "start"])] = rng.choice([-5, "fast", [], {"x": 1}, 1e9])
+        return json.dumps(t).encode()
+    return b"\xff\xfe" + rng.randbytes(50)
+
+
+def test_garbage_never_stops_the_daemon(daemon) -> None:
+    _, client = daemon
+    payloads = [garbage(i) for i in range(36)] + [b"x" * (3 * 1024 * 1024)]
+    for p in payloads:
+        sol = client.plan(p, timeout_s=10)
+        assert sol["status"] in ("rejected", "infeasible"), (p[:80], sol)
+        assert sol["error"]["code"] in ("invalid_json", "invalid_task", "invalid_value", "too_large"), sol["error"]
+    with client.subscribe_solutions() as sols:
+        client.session.delete(f"{client.prefix}/task")  # a DELETE is no task: no Solution
+        for p in payloads:
+            client.put_task(p)
+        got = []
+        deadline = time.monotonic() + 10
+        while len(got) < len(payloads) and time.monotonic() < deadline:
+            try:
+                got.append(sols.get(0.5))
+            except Exception:
+                pass
+        time.sleep(0.2)
+        got += sols.drain()
+    assert len(got) == len(payloads)
+    assert all(s["status"] in ("rejected", "infeasible") for s in got)
+    assert client.plan(quick_task("alive", [[0, 0], [1, 1]]), timeout_s=10)["status"] in ("optimal", "feasible")
+
+
+def test_send_cli_plan_only_and_execute(daemon, tmp_path: Path) -> None:
+    d, client = daemon
+    go_to(client, [0.0, 0.0], "home-cli")
+    pos = wait_idle(client)["position"]
+    task_file = tmp_path / "task.yaml"
+    import yaml
+
+    task_file.write_text(yaml.safe_dump(quick_task("cli-1", [pos, [0, 10]])))
+    base = [sys.executable, "-m", "tjd", "send", str(task_file), "--connect", d.endpoint, "--timeout", "10"]
+    out = subprocess.run(base + ["--plan-only", "--json"], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    sol = json.loads(out.stdout)
+    assert sol["task_id"] == "cli-1" and sol["start_stamp_ns"] is None
+    out = subprocess.run(base, cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    assert "cli-1" in out.stdout and "starts at" in out.stdout
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"id": "x"}))
+    out = subprocess.run([sys.executable, "-m", "tjd", "send", str(bad), "--plan-only", "--connect", d.endpoint],
+                         cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 2 and "invalid_task" in out.stdout
+    wait_idle(client)
+
+
+def test_no_daemon_is_a_client_error(daemon) -> None:
+    _, client = daemon
+    other = Client(daemon[0].endpoint, robot="nobody")
+    try:
+        with pytest.raises(ClientError):
+            other.plan(quick_task("x", [[0, 0], [1, 1]]), timeout_s=1)
+        assert not other.wait_alive(0.3)
+    finally:
+        other.close()

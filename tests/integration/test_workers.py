@@ -1,0 +1,90 @@
+"""The planner pool: spawned workers, priorities, the budget-overrun guard (real processes)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import pytest
+
+from tjd.daemon.workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool
+
+pytestmark = pytest.mark.integration
+
+
+def sleepy_job(payload: Any, defaults: Any, received_ns: Any) -> dict[str, Any]:
+    """Stands in for plan_job: sleeps payload['sleep'] seconds, echoes the id and its pid."""
+    import os
+
+    time.sleep(payload["sleep"])
+    return {"task_id": payload["id"], "status": "optimal", "error": None, "pid": os.getpid()}
+
+
+class Collector:
+    def __init__(self) -> None:
+        self.results: list[dict[str, Any]] = []
+        self.cond = threading.Condition()
+
+    def __call__(self, sol: dict[str, Any]) -> None:
+        with self.cond:
+            self.results.append(sol)
+            self.cond.notify_all()
+
+    def wait(self, n: int, timeout_s: float) -> list[dict[str, Any]]:
+        with self.cond:
+            self.cond.wait_for(lambda: len(self.results) >= n, timeout_s)
+            return list(self.results)
+
+
+def test_priorities_guard_and_restart() -> None:
+    beats: list[float] = []
+    with PlannerPool(1, None, guard_factor=1.0, guard_s=0.5, ping_s=0.2, job=sleepy_job,
+                     on_beat=lambda: beats.append(time.monotonic())) as pool:
+        pool.start()
+        got = Collector()
+        # Occupy the single worker, then queue a query and a replace: the replace goes first.
+        pool.submit({"id": "first", "sleep": 0.3}, budget_ms=1000, callback=got, priority=PRIORITY_TASK, task_id="first")
+        time.sleep(0.1)
+        pool.submit({"id": "query", "sleep": 0.0}, budget_ms=1000, callback=got, priority=PRIORITY_QUERY, task_id="query")
+        pool.submit({"id": "replace", "sleep": 0.0}, budget_ms=1000, callback=got, priority=PRIORITY_REPLACE, task_id="replace")
+        order = [r["task_id"] for r in got.wait(3, 10)]
+        assert order == ["first", "replace", "query"]
+        pid = got.results[0]["pid"]
+
+        # A runaway job: 100 ms budget, guard 1.0 * 0.1 + 0.5 s; it sleeps 30 s.
+        t0 = time.monotonic()
+        pool.submit({"id": "runaway", "sleep": 30.0}, budget_ms=100, callback=got, priority=PRIORITY_TASK, task_id="runaway")
+        res = got.wait(4, 20)[3]
+        elapsed = time.monotonic() - t0
+        assert res["task_id"] == "runaway" and res["status"] == "rejected"
+        assert res["error"]["code"] == "internal" and "overran its budget" in res["error"]["message"]
+        assert 0.5 <= elapsed < 5.0
+        deadline = time.monotonic() + 30  # the answer comes first, the rebuilt pool after
+        while pool.restarts < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pool.overruns == 1 and pool.restarts == 1
+        # The pool works again, in a new process.
+        pool.submit({"id": "after", "sleep": 0.0}, budget_ms=1000, callback=got, task_id="after")
+        after = got.wait(5, 30)[4]
+        assert after["task_id"] == "after" and after["status"] == "optimal" and after["pid"] != pid
+        time.sleep(0.5)  # idle: pings keep the heartbeat going
+        assert beats and time.monotonic() - beats[-1] < 0.5
+    # Closed: a late submit is answered, not lost.
+    late = Collector()
+    pool.submit({"id": "late", "sleep": 0.0}, budget_ms=10, callback=late, task_id="late")
+    assert late.results[0]["error"]["code"] == "busy" and "shutting down" in late.results[0]["error"]["message"]
+    pool.close()  # twice is fine
+
+
+def test_real_planner_in_a_worker() -> None:
+    with PlannerPool(1, None) as pool:
+        pool.start()
+        got = Collector()
+        task = {"id": "w", "joints": ["a"], "waypoints": [[0], [1]], "limits": {"velocity": [10], "acceleration": [100]}}
+        pool.submit(task, budget_ms=100, callback=got, task_id="w")
+        pool.submit(b"{broken", budget_ms=100, callback=got)
+        res = got.wait(2, 30)
+    by_id = {r["task_id"]: r for r in res}
+    assert by_id["w"]["status"] in ("optimal", "feasible") and by_id["w"]["knots"] is not None
+    assert by_id[None]["status"] == "rejected" and by_id[None]["error"]["code"] == "invalid_json"

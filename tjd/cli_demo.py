@@ -1,0 +1,242 @@
+"""``tjd demo``: the whole loop on the embedded default, in well under a minute.
+
+Starts a real daemon process, plans the paper's task over Zenoh at two
+weight ratios, executes it (forward at 0.02, back at 0.3), collects the
+setpoint stream, stops the daemon, replays its MCAP recording and prints a
+summary; with matplotlib it also writes a figure like the paper's Fig. 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_arguments", "main", "HELP", "demo_tasks"]
+
+HELP = "run the daemon on the embedded default: plan, execute, stream, record and replay the paper's task"
+
+DEFAULT_ENDPOINT_PORT = 7447
+
+
+QUICK_SPEEDUP = 4.0
+
+
+def demo_tasks(quick: bool) -> list[tuple[float, dict[str, Any]]]:
+    """(K_J/K_T, task): the paper's task forward at 0.02 and back at 0.3.
+
+    ``quick`` runs the same motions ``QUICK_SPEEDUP`` times faster: by the
+    scaling law, limits times c, c^2, c^3 and the jerk weight divided by c^4
+    give exactly the paper's optimal trajectories on a time axis shrunk by c.
+    """
+    from .resources import config_path
+    from .taskfile import read_task_file
+
+    base = read_task_file(config_path("paper-3dof.yaml"))
+    base.pop("budget_ms", None)
+    c = QUICK_SPEEDUP if quick else 1.0
+    lim = base["limits"]
+    lim["velocity"] = [c * v for v in lim["velocity"]]
+    lim["acceleration"] = [c**2 * a for a in lim["acceleration"]]
+    lim["jerk"] = [c**3 * j for j in lim["jerk"]]
+    base["min_interval"] = base["min_interval"] / c
+    out = []
+    for ratio, name, reverse in ((0.02, "paper-forward-0.02", False), (0.3, "paper-back-0.3", True)):
+        task = copy.deepcopy(base)
+        task.update(id=name + ("-quick" if quick else ""), weights={"time": 1.0, "jerk": ratio / c**4})
+        if reverse:
+            task["waypoints"] = list(reversed(base["waypoints"]))
+        out.append((ratio, task))
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quick", action="store_true", help="4x faster motions (limits scaled); for tests")
+    parser.add_argument("--dir", default="recordings", help="recording directory (default: ./%(default)s)")
+    parser.add_argument("--plot", default="tjd-demo.png", help="figure to write when matplotlib is installed (default: %(default)s); '' for none")
+    parser.add_argument("--rate-hz", type=float, default=500.0, help="setpoint rate (default: %(default)s)")
+    parser.add_argument("--timeout", type=float, default=60.0, help="give up after this many seconds")
+
+
+def _endpoint() -> str:
+    """The embedded default endpoint, or a free loopback port if 7447 is taken."""
+    for port in (DEFAULT_ENDPOINT_PORT, 0):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    raise RuntimeError("no free loopback port")
+
+
+def _wait_listening(endpoint: str, proc: subprocess.Popen, timeout_s: float) -> bool:
+    """Poll until the daemon accepts TCP connections on ``endpoint``."""
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with socket.create_connection((host, int(port)), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> int | None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def main(args: argparse.Namespace) -> int:
+    from .client import Client
+    from .solution import Solution
+    from .task import Task
+
+    started = time.monotonic()
+    endpoint = _endpoint()
+    rec_dir = Path(args.dir).resolve()
+    rec_dir.mkdir(parents=True, exist_ok=True)
+    before = set(rec_dir.glob("*.mcap"))
+    log = tempfile.NamedTemporaryFile(prefix="tjd-demo-", suffix=".log", delete=False)
+    cmd = [
+        sys.executable, "-m", "tjd", "run",
+        "--set", f"zenoh.listen=[{endpoint}]",
+        "--set", f"recording.dir={rec_dir}",
+        "--set", f"stream.rate_hz={args.rate_hz:g}",
+        "--set", "planner.budget_ms=2000",
+        "--set", "planner.max_budget_ms=2000",
+    ]
+    print(f"tjd demo: starting the daemon on {endpoint} (log: {log.name})")
+    env = dict(os.environ)
+    env.pop("NOTIFY_SOCKET", None)
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+    ratios, tasks = zip(*demo_tasks(args.quick))
+    summary: dict[str, Any] = {"endpoint": endpoint, "daemon_pid": proc.pid, "tasks": []}
+    rc = 1
+    try:
+        if not _wait_listening(endpoint, proc, 20.0):
+            print(f"tjd demo: the daemon did not start listening on {endpoint}; see {log.name}", file=sys.stderr)
+            return 1
+        with Client(endpoint) as client:
+            if not client.wait_alive(15.0):
+                print("tjd demo: the daemon did not come up; see its log", file=sys.stderr)
+                return 1
+            status_sub = client.subscribe_status()
+            setpoints = client.subscribe_setpoints()
+            planned = [client.plan(t, timeout_s=15.0) for t in tasks]
+            executed = []
+            for t in tasks:
+                executed.append(client.execute(t, timeout_s=15.0))
+            for sol in executed:
+                if sol["status"] not in ("optimal", "feasible"):
+                    print(f"tjd demo: task {sol['task_id']} was {sol['status']}: {sol['error']}", file=sys.stderr)
+                    return 1
+            total = sum(s["duration"] for s in executed)
+            end_ns = executed[-1]["start_stamp_ns"] + int(executed[-1]["duration"] * 1e9)
+            # Wait for the motion to finish plus a few held samples.
+            while time.time_ns() < end_ns + 200_000_000:
+                if time.monotonic() - started > args.timeout:
+                    print("tjd demo: timed out waiting for the motion", file=sys.stderr)
+                    return 1
+                time.sleep(0.05)
+            time.sleep(0.2)
+            received = setpoints.drain()
+            statuses = status_sub.drain()
+            setpoints.close()
+            status_sub.close()
+        seqs = [s["seq"] for s in received]
+        gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
+        moving = [s for s in received if s["task_id"] is not None]
+        last_status = statuses[-1] if statuses else {}
+        exit_code = _stop(proc)
+        stop_s = time.monotonic()
+        for plan_msg, exec_msg, task, ratio in zip(planned, executed, tasks, ratios):
+            t = Task.from_dict(task)
+            summary["tasks"].append({
+                "task_id": exec_msg["task_id"],
+                "ratio": ratio,
+                "status": exec_msg["status"],
+                "duration_s": exec_msg["duration"],
+                "objective": exec_msg["objective"],
+                "solve_ms": plan_msg["solve_ms"],
+                "peak": exec_msg["peak"],
+                "limits": t.limits.to_dict(),
+            })
+        new_files = sorted(set(rec_dir.glob("*.mcap")) - before)
+        summary.update(
+            motion_s=total,
+            setpoints_received=len(received),
+            setpoints_moving=len(moving),
+            seq_gaps=gaps,
+            deadline_misses=last_status.get("deadline_misses"),
+            max_lateness_us=last_status.get("max_lateness_us"),
+            daemon_exit=exit_code,
+            recordings=[str(p) for p in new_files],
+        )
+        replay = subprocess.run(
+            [sys.executable, "-m", "tjd", "replay", "--json", *map(str, new_files)],
+            capture_output=True, text=True, timeout=120,
+        ) if new_files else None
+        summary["replay_exit"] = None if replay is None else replay.returncode
+        if replay is not None and replay.returncode != 0:
+            print(replay.stdout + replay.stderr, file=sys.stderr)
+        figure = None
+        if args.plot:
+            try:
+                from .plotting import PlotUnavailable, plot_solution
+
+                pairs = [(Solution.from_dict(s), Task.from_dict(t)) for s, t in zip(executed, tasks)]
+                figure = str(plot_solution(pairs, args.plot))
+            except PlotUnavailable as exc:
+                figure = f"(skipped: {exc})"
+        summary["figure"] = figure
+        _print_summary(summary)
+        rc = 0 if exit_code == 0 and gaps == 0 and summary["replay_exit"] == 0 else 1
+        print(f"tjd demo: {'OK' if rc == 0 else 'FAILED'} in {stop_s - started:.1f} s")
+        return rc
+    finally:
+        _stop(proc)
+        log.close()
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    print()
+    print(f"{'task':<24} {'K_J/K_T':>8} {'status':>8} {'T [s]':>8} {'objective':>10} {'solve ms':>9}   peak/limit (v, a, j) per joint")
+    for t in s["tasks"]:
+        lim, peak = t["limits"], t["peak"]
+        ratios = []
+        for j in range(len(lim["velocity"])):
+            parts = [peak["velocity"][j] / lim["velocity"][j], peak["acceleration"][j] / lim["acceleration"][j]]
+            if "jerk" in lim:
+                parts.append(peak["jerk"][j] / lim["jerk"][j])
+            ratios.append("/".join(f"{100 * r:.0f}%" for r in parts))
+        print(f"{t['task_id']:<24} {t['ratio']:>8g} {t['status']:>8} {t['duration_s']:>8.3f} {t['objective']:>10.4f} "
+              f"{t['solve_ms']:>9.2f}   {'  '.join(ratios)}")
+    print()
+    print(f"setpoints received: {s['setpoints_received']} ({s['setpoints_moving']} while moving, {s['motion_s']:.3f} s of motion), "
+          f"seq gaps: {s['seq_gaps']}")
+    print(f"deadline misses: {s['deadline_misses']}, max lateness: {s['max_lateness_us']} us")
+    print(f"daemon exit code: {s['daemon_exit']}")
+    for path in s["recordings"]:
+        print(f"recording: {path}")
+    verdict = {0: "clean (no regression)", 1: "REGRESSION", 2: "unreadable", None: "no recording"}[s["replay_exit"]]
+    print(f"replay: {verdict}")
+    if s["figure"]:
+        print(f"figure: {s['figure']}")
+    print("summary json: " + json.dumps({k: v for k, v in s.items() if k != "tasks"}))

@@ -1,0 +1,84 @@
+"""``tjd plot``: figures of planned trajectories from a task file or a recording."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import InputError, TjdError
+from .planner import plan
+from .solution import Solution
+from .task import Task
+from .taskfile import apply_overrides, read_task_file
+
+__all__ = ["add_arguments", "main", "HELP"]
+
+HELP = "draw positions, velocities, accelerations and jerks (PNG) from a task file or an MCAP recording"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", help="task file (JSON/YAML, planned first) or .mcap recording")
+    parser.add_argument("--task-id", action="append", default=[], help="task(s) to draw from a recording (repeatable; default: the last one)")
+    parser.add_argument("--out", default="tjd-plot.png", help="output PNG (default: %(default)s)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override a task field (task files only)")
+    parser.add_argument("--width", type=int, default=1600, help="image width in px")
+    parser.add_argument("--height", type=int, default=1000, help="image height in px")
+
+
+def _from_recording(path: Path, task_ids: list[str]) -> list[tuple[Solution, Task]]:
+    from .recording import read_recording  # only needed for recordings
+    from .replay import defaults_from_config_text
+
+    rec = read_recording(path)
+    # Tasks as received omit what the daemon's config filled in.
+    defaults = defaults_from_config_text(rec.metadata.get("config"))
+    tasks: dict[str, dict] = {}
+    solutions: dict[str, dict] = {}
+    order: list[str] = []
+    for topic, _, _, message in rec.messages:
+        if topic == "/tjd/task" and isinstance(message.get("id"), str):
+            tasks[message["id"]] = message
+        elif topic == "/tjd/solution" and message.get("status") in ("optimal", "feasible"):
+            solutions[message["task_id"]] = message
+            order.append(message["task_id"])
+    wanted = task_ids or order[-1:]
+    if not wanted:
+        raise TjdError(f"{path}: no executable solution recorded")
+    out = []
+    for task_id in wanted:
+        if task_id not in solutions or task_id not in tasks:
+            raise TjdError(f"{path}: no recorded task and solution with id {task_id!r} (have: {', '.join(sorted(solutions)) or 'none'})")
+        out.append((Solution.from_dict(solutions[task_id]), Task.from_dict(tasks[task_id], defaults)))
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    from .plotting import plot_solution  # noqa: F401 - fail early without matplotlib
+    from .plotting import PlotUnavailable, require_matplotlib
+
+    try:
+        require_matplotlib()
+    except PlotUnavailable as exc:
+        print(f"tjd plot: {exc}", file=sys.stderr)
+        return 2
+    source = Path(args.source)
+    try:
+        if source.suffix.lower() == ".mcap":
+            pairs = _from_recording(source, args.task_id)
+        else:
+            task = Task.from_dict(apply_overrides(read_task_file(source), args.overrides))
+            sol = plan(task)
+            if not sol.ok:
+                print(f"tjd plot: task {task.id!r} is {sol.status}: {sol.error['message']}", file=sys.stderr)
+                return 1
+            pairs = [(sol, task)]
+        out = plot_solution(pairs, args.out, width_px=args.width, height_px=args.height)
+    except InputError as exc:
+        print(f"tjd plot: invalid task ({exc.code}) at {exc.path or '/'}: {exc.message}", file=sys.stderr)
+        return 2
+    except TjdError as exc:
+        print(f"tjd plot: {exc}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0

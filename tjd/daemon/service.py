@@ -1,0 +1,921 @@
+"""The tjd daemon: Zenoh intake, planning in workers, fixed-rate setpoints.
+
+Threads (one process, plus spawned planner workers):
+
+- Zenoh callback threads: only enqueue (tasks) or hand over (plan queries);
+  never plan, never undeclare anything;
+- ``tjd-setpoint``: the absolute-deadline setpoint loop (schedule.py) reading
+  the execution timeline (executor.py);
+- ``tjd-intake``: decodes and validates tasks from ``<prefix>/task`` in
+  arrival order, computes replace hand-overs, submits planning jobs;
+- ``tjd-commit``: commits planned tasks to the timeline in arrival order and
+  publishes one Solution per task;
+- ``tjd-planner-dispatch`` (workers.py): feeds the worker processes;
+- ``tjd-status``: Status at 1 Hz and on every state change;
+- ``tjd-health``: systemd watchdog pings while the loops beat.
+
+Shutdown order (SIGTERM/SIGINT): intake entities undeclared, loops stopped
+(the setpoint loop finishes its current sample), workers stopped (plan queries
+in flight answered ``busy``), every task received but not answered gets a
+``busy`` Solution, final Status, publishers and the liveliness token
+undeclared, session closed, recording closed last.
+"""
+
+from __future__ import annotations
+
+import collections
+import gc
+import json
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from ..config import Config, load_config
+from ..errors import ConfigError, InputError, TjdError
+from ..task import BoundaryState, Task, TaskDefaults
+from .executor import Executor, HandOver, SampleValue
+from .schedule import LatenessStats, SystemClock, Ticker
+from .workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
+
+__all__ = ["Daemon", "decode_task", "dumps", "tjd_version"]
+
+log = logging.getLogger("tjd.daemon")
+
+#: Time kept free between the end of a replace re-plan and its hand-over [ms]:
+#: result transfer from the worker and the commit.
+REPLACE_MARGIN_MS = 5.0
+#: Smallest budget worth trying for a replace re-plan [ms].
+REPLACE_MIN_BUDGET_MS = 2.0
+
+
+def dumps(message: Any) -> str:
+    """Compact JSON for the wire."""
+    return json.dumps(message, separators=(",", ":"))
+
+
+def tjd_version() -> str:
+    try:
+        from .. import __version__  # type: ignore[attr-defined]
+
+        return str(__version__)
+    except ImportError:
+        pass
+    try:
+        from importlib.metadata import version
+
+        return version("tjd")
+    except Exception:
+        return "unknown"
+
+
+def _task_id_of(obj: Any) -> str | None:
+    if isinstance(obj, Mapping):
+        tid = obj.get("id")
+        if isinstance(tid, str) and 1 <= len(tid) <= 256:
+            return tid
+    return None
+
+
+def decode_task(payload: bytes, defaults: TaskDefaults, max_bytes: int) -> tuple[Any, Task | None, dict[str, Any] | None]:
+    """Decode and validate a task payload (the same rules as ``tjd.planner.plan_payload``).
+
+    Returns ``(decoded_object_or_None, task_or_None, rejected_solution_or_None)``:
+    exactly one of task / rejected solution is set. ``decoded`` is None when the
+    bytes were not JSON at all (those go to ``/tjd/rejected`` in recordings).
+    """
+    from ..planner import decode_payload
+
+    try:
+        obj = decode_payload(payload, max_bytes)
+    except InputError as exc:
+        return None, None, error_solution(None, exc.code, exc.message, exc.path)
+    try:
+        task = Task.from_dict(obj, defaults)
+    except InputError as exc:
+        return obj, None, error_solution(_task_id_of(obj), exc.code, exc.message, exc.path)
+    except Exception as exc:  # a validator bug must not stop the daemon
+        log.exception("task validation failed")
+        return obj, None, error_solution(_task_id_of(obj), "internal", f"task validation failed: {type(exc).__name__}: {exc}", "")
+    return obj, task, None
+
+
+@dataclass
+class _Pending:
+    """A task accepted from ``<prefix>/task``, waiting for its plan to be committed."""
+
+    task: Task
+    received_ns: int
+    hand_over: HandOver | None = None  # replace mode
+    as_planned: Task | None = None
+    result: dict[str, Any] | None = None
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+class Daemon:
+    """One running tjd daemon. Use :meth:`run` (blocking, handles signals) or
+    :meth:`start` / :meth:`stop` (tests, embedding). A context manager."""
+
+    def __init__(self, config: Config, *, config_path: str | Path | None = None, overrides: Sequence[str] = ()) -> None:
+        self.config = config
+        self.config_path = config_path
+        self.overrides = list(overrides)
+        self.prefix = config.prefix
+        self.defaults = config.task_defaults()
+        s = config.stream
+        self.period_ns = s.period_ns
+        self.stats = LatenessStats(self.period_ns)
+        self._stop = threading.Event()
+        self._stopped = False
+        self._started = False
+        self._lock = threading.Lock()  # counters + admission
+        self._cond = threading.Condition(self._lock)
+        self.tasks_received = 0
+        self.tasks_rejected = 0
+        self.queries_received = 0
+        self.setpoints_published = 0
+        self._inflight = 0  # tasks admitted, not yet committed or rejected
+        self._queries_inflight = 0
+        self._intake: collections.deque[tuple[bytes, int, bool]] = collections.deque()
+        self._pending: collections.deque[_Pending] = collections.deque()
+        self._status_event = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.executor: Executor | None = None
+        self.pool: PlannerPool | None = None
+        self.recorder: Any = None
+        self.recording_error: str | None = None
+        self.session: Any = None
+        self._entities: dict[str, Any] = {}
+        # Liveness of the setpoint loop and the planner workers, for WATCHDOG=1.
+        self.gate = _make_gate()
+        self._beat_every = max(1, int(1e9 / self.period_ns) // 50)
+        now_s = time.monotonic()
+        self.gate.register("setpoint", now_s)
+        self.gate.register("planner", now_s)
+        self._ready = threading.Event()
+        self._reload_requested = threading.Event()
+        self.notifier = _make_notifier()
+
+    # ================================================================ lifecycle
+
+    def start(self) -> None:
+        """Start workers, recorder, Zenoh entities and threads; returns once serving."""
+        import zenoh
+
+        if self._started:
+            return
+        self._started = True
+        cfg = self.config
+        # Workers first: spawned before any Zenoh thread exists.
+        self.pool = PlannerPool(cfg.planner.workers, self.defaults, on_beat=self._planner_beat)
+        self.pool.start()
+        self._open_recorder()
+        self.session = self._open_session()
+        if self.session is None:
+            return  # stop requested while waiting for a router
+        enc = zenoh.Encoding.APPLICATION_JSON
+        p = self.prefix
+        self._entities["solution"] = self.session.declare_publisher(f"{p}/solution", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._entities["setpoint"] = self.session.declare_publisher(
+            f"{p}/setpoint", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.REAL_TIME, express=True
+        )
+        self._entities["status"] = self.session.declare_publisher(f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._encoding = enc
+        self._entities["alive"] = self.session.liveliness().declare_token(f"{p}/alive")
+
+        # The setpoint loop owns the schedule; the executor shares its grid.
+        clock = SystemClock(wake=self._stop)
+        self._ticker = Ticker(self.period_ns, clock)
+        self.executor = Executor(
+            self.period_ns,
+            self._ticker.start_real_ns,
+            idle=cfg.stream.idle,
+            start_tolerance=cfg.stream.start_tolerance,
+            initial_position=cfg.stream.initial_position,
+        )
+        # Before the loops start: a full collection of everything imported so far (NumPy, SciPy, Zenoh)
+        # takes ~15 ms: far more than a period. Import what tasks need, then
+        # freeze it all out of the collector.
+        from .. import planner, solution  # noqa: F401
+
+        gc.collect()
+        gc.freeze()
+        for name, target in (
+            ("tjd-setpoint", self._setpoint_loop),
+            ("tjd-intake", self._intake_loop),
+            ("tjd-commit", self._commit_loop),
+            ("tjd-status", self._status_loop),
+            ("tjd-health", self._health_loop),
+        ):
+            th = threading.Thread(target=target, name=name, daemon=True)
+            th.start()
+            self._threads.append(th)
+        # Intake last: everything it feeds exists now.
+        self._entities["task"] = self.session.declare_subscriber(f"{p}/task", self._on_task)
+        self._entities["plan"] = self.session.declare_queryable(f"{p}/plan", self._on_query)
+        self._ready.set()
+        self.notifier.ready(status=self._status_line())
+        log.info(
+            "tjd %s serving %s (zenoh %s, listen %s, connect %s) at %.6g Hz, %d planner worker(s), recording %s",
+            tjd_version(), p, cfg.zenoh.mode, list(cfg.zenoh.listen), list(cfg.zenoh.connect),
+            1e9 / self.period_ns, cfg.planner.workers, self._recording_file() or "off",
+        )
+        self._status_event.set()
+
+    def _open_session(self) -> Any:
+        """Open the Zenoh session. A ``client`` waits for its router (retrying
+        every second until it answers or a stop is requested: returns None);
+        every other failure (port in use, bad endpoint) raises TjdError."""
+        import zenoh
+
+        z = self.config.zenoh
+        waited = 0
+        while True:
+            try:
+                return zenoh.open(z.to_zenoh())
+            except ConfigError:
+                raise
+            except Exception as exc:  # zenoh.ZError
+                if z.mode != "client" or "connect" not in str(exc).lower():
+                    raise TjdError(f"cannot open the Zenoh session (mode {z.mode}, listen {list(z.listen)}, connect {list(z.connect)}): {exc}") from exc
+                if waited % 10 == 0:
+                    log.warning("no Zenoh router reachable at %s yet; retrying every second", list(z.connect))
+                waited += 1
+                self.notifier.status(f"waiting for a Zenoh router at {', '.join(z.connect)}")
+            if self._stop.wait(1.0):
+                return None
+
+    def _open_recorder(self) -> None:
+        rc = self.config.recording
+        if not rc.enabled:
+            return
+        try:
+            from ..recording import Recorder
+
+            self.recorder = Recorder(
+                rc.dir,
+                rotate_bytes=rc.rotate_bytes,
+                rotate_seconds=rc.rotate_seconds,
+                max_total_bytes=rc.max_total_bytes,
+                flush_seconds=rc.flush_seconds,
+                setpoint_every=rc.setpoint_every,
+                queue_max=100_000,
+                metadata={"config": dumps(self.config.to_dict()), "robot": self.config.robot},
+            )
+        except Exception as exc:  # recording must never stop the daemon
+            self.recording_error = f"{type(exc).__name__}: {exc}"
+            log.error("recording disabled: %s", self.recording_error)
+            self.recorder = None
+
+    def stop(self) -> None:
+        """Clean shutdown (idempotent); the order matters, see the module docstring."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.notifier.stopping()
+        log.info("stopping")
+        # 1. stop intake
+        for name in ("task", "plan"):
+            ent = self._entities.pop(name, None)
+            if ent is not None:
+                _quiet(ent.undeclare)
+        # 2. stop the loops (the setpoint loop finishes the sample it is on)
+        self._stop.set()
+        self._status_event.set()
+        with self._cond:
+            self._cond.notify_all()
+        for th in self._threads:
+            th.join(timeout=1.0)
+        # 3. workers: plan queries still in flight are answered (session still open)
+        if self.pool is not None:
+            _quiet(self.pool.close)
+        # 4. every task received but not answered yet gets its one Solution
+        _quiet(self._answer_unfinished)
+        # final status while the publisher still exists
+        _quiet(self._publish_status)
+        # 5. Zenoh entities, then the session
+        for name in ("setpoint", "solution", "status", "alive"):
+            ent = self._entities.pop(name, None)
+            if ent is not None:
+                _quiet(ent.undeclare)
+        if self.session is not None:
+            _quiet(self.session.close)
+            self.session = None
+        # 6. recording last: it holds everything published above
+        if self.recorder is not None:
+            _quiet(self.recorder.close)
+        _quiet(self.notifier.close)
+        log.info("stopped")
+
+    def _answer_unfinished(self) -> None:
+        """On shutdown: a ``busy`` Solution for every received task not yet answered."""
+        with self._cond:
+            intake, self._intake = list(self._intake), collections.deque()
+            pending, self._pending = list(self._pending), collections.deque()
+        msg = "the daemon is shutting down; the task was not executed"
+        for payload, received_ns, admitted in intake:
+            max_bytes = self.config.planner.max_payload_bytes
+            decoded = _try_decode(payload) if len(payload) <= max_bytes else None
+            sol = error_solution(_task_id_of(decoded), "busy", msg)
+            self._record_task(decoded, payload, sol, received_ns)
+            self._finish(sol, None, received_ns, admitted=admitted)
+        for pend in pending:
+            self._finish(error_solution(pend.task.id, "busy", msg), pend, pend.received_ns, admitted=True)
+        if intake or pending:
+            log.info("answered %d unfinished task(s) with busy on shutdown", len(intake) + len(pending))
+
+    def __enter__(self) -> "Daemon":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to shut down (signal-safe)."""
+        self._stop.set()
+
+    def request_reload(self) -> None:
+        """Ask :meth:`run` to reload the config (signal-safe)."""
+        self._reload_requested.set()
+        self._stop_wake()
+
+    def _stop_wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+    def run(self) -> int:
+        """Serve until SIGTERM/SIGINT; SIGHUP reloads. Returns the exit code (0)."""
+        signal.signal(signal.SIGTERM, lambda *_: self.request_stop())
+        signal.signal(signal.SIGINT, lambda *_: self.request_stop())
+        if hasattr(signal, "SIGHUP"):
+            signal.signal(signal.SIGHUP, lambda *_: self._reload_requested.set())
+        try:
+            self.start()
+            while not self._stop.is_set():
+                self._stop.wait(0.1)
+                if self._reload_requested.is_set():
+                    self._reload_requested.clear()
+                    self.reload()
+        finally:
+            self.stop()
+        return 0
+
+    # ================================================================= reload
+
+    def reload(self) -> bool:
+        """Re-read the config; apply what can change live. Returns False if rejected."""
+        self.notifier.reloading()
+        try:
+            new = load_config(self.config_path, self.overrides)
+        except ConfigError as exc:
+            log.error("SIGHUP: new config rejected, keeping the old one: %s", exc)
+            self.notifier.ready(status=self._status_line())
+            return False
+        restart = self.config.restart_changes(new)
+        if restart:
+            log.warning("SIGHUP: these changes need a restart and are NOT applied: %s", ", ".join(restart))
+        old = self.config
+        self.config = old.with_live(new)
+        self.defaults = self.config.task_defaults()
+        if self.pool is not None:
+            self.pool.set_defaults(self.defaults)
+        if self.config.log.level != old.log.level:
+            try:
+                from ..logsetup import configure_logging
+
+                configure_logging(self.config.log.level)
+            except Exception as exc:
+                log.error("SIGHUP: cannot apply log.level: %s", exc)
+        if self.recorder is not None and self.config.recording.setpoint_every != old.recording.setpoint_every:
+            _quiet(lambda: self.recorder.set_setpoint_every(self.config.recording.setpoint_every))
+        log.info("SIGHUP: configuration reloaded")
+        self.notifier.ready(status=self._status_line())
+        return True
+
+    # ================================================================ Zenoh in
+
+    def _on_task(self, sample: Any) -> None:
+        # Zenoh callback thread: admit and enqueue only.
+        if _is_delete(sample):
+            return  # a DELETE on <prefix>/task carries no task
+        payload = sample.payload.to_bytes()
+        now = time.time_ns()
+        with self._cond:
+            self.tasks_received += 1
+            queued = self.executor.queued_count if self.executor is not None else 0
+            admitted = self._inflight + queued < self.config.stream.queue_max
+            if admitted:
+                self._inflight += 1
+            self._intake.append((payload, now, admitted))
+            self._cond.notify_all()
+
+    def _on_query(self, query: Any) -> None:
+        # Zenoh callback thread: hand the query to a worker and return at once.
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        now = time.time_ns()
+        max_bytes = self.config.planner.max_payload_bytes
+        with self._lock:
+            self.queries_received += 1
+            busy = self._queries_inflight >= self.config.stream.queue_max
+            fits = len(payload) <= max_bytes
+            if not busy and fits:
+                self._queries_inflight += 1
+        # Decode once here (size-capped): for the recording and the overrun guard's budget.
+        decoded = _try_decode(payload) if fits else None
+        if self.recorder is not None:
+            if isinstance(decoded, dict):
+                self.recorder.record("/tjd/task", decoded, log_time_ns=now)
+        if busy or not fits:
+            if not fits:
+                sol = error_solution(None, "too_large", f"payload of {len(payload)} bytes exceeds planner.max_payload_bytes {max_bytes}")
+            else:
+                sol = error_solution(_task_id_of(decoded), "busy", f"{self.config.stream.queue_max} plan queries are already being solved (stream.queue_max)")
+            self._record_query(decoded, payload, sol, now)
+            self._reply(query, sol)
+            return
+        budget = _budget_of(decoded, self.defaults)
+
+        def done(solution: dict[str, Any]) -> None:
+            with self._lock:
+                self._queries_inflight -= 1
+            self._record_query(decoded, payload, solution, now)
+            self._reply(query, solution)
+
+        assert self.pool is not None
+        self.pool.submit(payload, budget_ms=budget, callback=done, priority=PRIORITY_QUERY, received_ns=now, task_id=_task_id_of(decoded))
+
+    def _record_query(self, decoded: Any, payload: bytes, solution: dict[str, Any], received_ns: int) -> None:
+        """Plan queries are recorded like tasks: the task as received (above), then its Solution."""
+        if self.recorder is None:
+            return
+        if not isinstance(decoded, dict):
+            err = solution.get("error") or {"code": "invalid_task", "message": "not a JSON object", "path": ""}
+            self.recorder.record_rejected(payload, err, key=f"{self.prefix}/plan", log_time_ns=received_ns)
+        self.recorder.record("/tjd/solution", solution, log_time_ns=time.time_ns())
+
+    def _reply(self, query: Any, solution: dict[str, Any]) -> None:
+        try:
+            body = dumps(solution)
+            if solution.get("status") in ("optimal", "feasible"):
+                query.reply(f"{self.prefix}/plan", body, encoding=self._encoding)
+            else:
+                query.reply_err(body, encoding=self._encoding)
+        except Exception as exc:
+            log.warning("cannot reply to a plan query: %s", exc)
+        finally:
+            # Zenoh 1.x: the querier waits until every Query instance is finalized.
+            _quiet(query.drop)
+
+    # ================================================================== intake
+
+    def _intake_loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._intake and not self._stop.is_set():
+                    self._cond.wait(0.5)
+                if self._stop.is_set():
+                    return
+                payload, received_ns, admitted = self._intake.popleft()
+            try:
+                self._handle_task(payload, received_ns, admitted)
+            except Exception as exc:  # keep serving whatever happens
+                log.exception("internal error handling a task")
+                if admitted:
+                    with self._cond:
+                        self._inflight -= 1
+                self._finish(error_solution(None, "internal", f"{type(exc).__name__}: {exc}"), None, received_ns)
+
+    def _record_task(self, decoded: Any, payload: bytes, rejected: dict[str, Any] | None, received_ns: int) -> None:
+        if self.recorder is None:
+            return
+        if isinstance(decoded, dict):
+            self.recorder.record("/tjd/task", decoded, log_time_ns=received_ns)
+        else:
+            err = (rejected or {}).get("error") or {"code": "invalid_task", "message": "not a JSON object", "path": ""}
+            self.recorder.record_rejected(payload, err, key=f"{self.prefix}/task", log_time_ns=received_ns)
+
+    def _handle_task(self, payload: bytes, received_ns: int, admitted: bool) -> None:
+        max_bytes = self.config.planner.max_payload_bytes
+        if not admitted:
+            # Busy beats every other verdict: the task is not validated (cheap under a flood).
+            decoded = _try_decode(payload) if len(payload) <= max_bytes else None
+            qm = self.config.stream.queue_max
+            busy = error_solution(_task_id_of(decoded), "busy", f"the queue is full ({qm} tasks waiting, stream.queue_max); try again later")
+            self._record_task(decoded, payload, busy, received_ns)
+            self._finish(busy, None, received_ns)
+            return
+        decoded, task, rejected = decode_task(payload, self.defaults, max_bytes)
+        if task is None:
+            assert rejected is not None
+            self._record_task(decoded, payload, rejected, received_ns)
+            self._finish(rejected, None, received_ns, admitted=True)
+            return
+        if task.mode == "queue":
+            self._record_task(decoded, payload, None, received_ns)
+            err = self._precheck_queue(task)
+            if err is not None:
+                self._finish(error_solution(task.id, err.code, err.message, err.path), None, received_ns, admitted=True)
+                return
+            pend = _Pending(task, received_ns)
+            self._submit(pend, task, PRIORITY_TASK)
+            return
+        self._handle_replace(task, decoded, payload, received_ns)
+
+    def _precheck_queue(self, task: Task) -> InputError | None:
+        """Fast start_mismatch check against the end of the pipeline (re-checked at commit)."""
+        assert self.executor is not None
+        with self._cond:
+            tail = self._pending[-1].as_planned if self._pending else None
+        if tail is not None:
+            from .executor import _mismatch
+
+            return _mismatch(tail.joints, tail.waypoints[-1], task.joints, task.waypoints[0], self.executor.start_tolerance)
+        return self.executor.check_start(task.joints, task.waypoints[0])
+
+    def _submit(self, pend: _Pending, planned: Task, priority: int) -> None:
+        pend.as_planned = planned
+        with self._cond:
+            self._pending.append(pend)
+            self._cond.notify_all()
+
+        def done(solution: dict[str, Any]) -> None:
+            pend.result = solution
+            pend.done.set()
+            with self._cond:
+                self._cond.notify_all()
+
+        assert self.pool is not None
+        self.pool.submit(planned.to_dict(), budget_ms=planned.budget_ms, callback=done, priority=priority, received_ns=pend.received_ns, task_id=planned.id)
+
+    def _handle_replace(self, task: Task, decoded: Any, payload: bytes, received_ns: int) -> None:
+        assert self.executor is not None
+        # The hand-over state must come from the final timeline: wait until
+        # every earlier task is committed (arrival order is the contract).
+        with self._cond:
+            while self._pending and not self._stop.is_set():
+                self._cond.wait(0.05)
+        if self._stop.is_set():
+            self._record_task(decoded, payload, None, received_ns)
+            self._finish(error_solution(task.id, "busy", "the daemon is shutting down; the task was not executed"), None, received_ns, admitted=True)
+            return
+        now = time.time_ns()
+        ho = self.executor.hand_over(now + int(self.config.stream.handover_s * 1e9))
+        if ho.position is None:
+            # Nothing known about the robot yet: the task's own first waypoint defines it.
+            self._record_task(decoded, payload, None, received_ns)
+            self._submit(_Pending(task, received_ns), task, PRIORITY_REPLACE)
+            return
+        if ho.joints is not None and tuple(task.joints) != tuple(ho.joints):
+            self._record_task(decoded, payload, None, received_ns)
+            self._finish(error_solution(task.id, "start_mismatch", f"joints {list(task.joints)} differ from the executing joints {list(ho.joints)}", "/joints"), None, received_ns, admitted=True)
+            return
+        if ho.position.shape[0] != task.n_joints:
+            self._record_task(decoded, payload, None, received_ns)
+            self._finish(error_solution(task.id, "start_mismatch", f"task has {task.n_joints} joints, the robot has {ho.position.shape[0]}", "/joints"), None, received_ns, admitted=True)
+            return
+        remaining_ms = (ho.stamp_ns - time.time_ns()) / 1e6 - REPLACE_MARGIN_MS
+        budget = min(task.budget_ms, remaining_ms)
+        waypoints = task.waypoints.copy()
+        waypoints[0] = ho.position
+        planned = task.with_changes(
+            waypoints=waypoints,
+            start=BoundaryState(np.asarray(ho.velocity, dtype=float).copy(), np.asarray(ho.acceleration, dtype=float).copy()),
+            budget_ms=max(budget, REPLACE_MIN_BUDGET_MS),
+        )
+        # Replay must re-plan what was planned: record the as-planned task.
+        if self.recorder is not None:
+            self.recorder.record("/tjd/task", planned.to_dict(), log_time_ns=received_ns)
+        if budget < REPLACE_MIN_BUDGET_MS:
+            self._finish(error_solution(task.id, "busy", f"only {remaining_ms:.1f} ms left before the hand-over (stream.handover_s {self.config.stream.handover_s:g} s); the current motion continues"), None, received_ns, admitted=True)
+            return
+        pend = _Pending(task, received_ns, hand_over=ho)
+        self._submit(pend, planned, PRIORITY_REPLACE)
+
+    # ================================================================== commit
+
+    def _commit_loop(self) -> None:
+        while True:
+            with self._cond:
+                while not (self._pending and self._pending[0].done.is_set()) and not self._stop.is_set():
+                    self._cond.wait(0.5)
+                if self._stop.is_set():
+                    return
+                pend = self._pending[0]
+            try:
+                solution = self._commit(pend)
+            except Exception as exc:
+                log.exception("internal error committing task %r", pend.task.id)
+                solution = error_solution(pend.task.id, "internal", f"{type(exc).__name__}: {exc}")
+            with self._cond:
+                self._pending.popleft()
+                self._cond.notify_all()
+            self._finish(solution, pend, pend.received_ns, admitted=True)
+
+    def _commit(self, pend: _Pending) -> dict[str, Any]:
+        from ..solution import Solution
+
+        assert self.executor is not None and pend.result is not None
+        result = pend.result
+        if result.get("status") not in ("optimal", "feasible"):
+            if pend.hand_over is not None and result.get("error"):
+                err = dict(result["error"])
+                err["message"] = f"{err.get('message', '')} (re-plan from the state at the hand-over; the current motion continues)"
+                result = {**result, "error": err}
+            return result
+        sol = Solution.from_dict(result)
+        traj = sol.trajectory()
+        task = pend.task
+        try:
+            if pend.hand_over is None:
+                seg = self.executor.enqueue(task.id, task.joints, traj, first_waypoint=task.waypoints[0])
+            else:
+                seg, dropped = self.executor.replace(task.id, task.joints, traj, pend.hand_over.k, version=pend.hand_over.version)
+                if dropped:
+                    log.info("task %r replaced queued task(s) %s", task.id, dropped)
+        except InputError as exc:
+            return sol.with_error("rejected", exc.to_dict()).to_dict()
+        self._status_event.set()
+        out = sol.with_start_stamp(seg.start_stamp_ns).to_dict()
+        return out
+
+    def _finish(self, solution: dict[str, Any], pend: _Pending | None, received_ns: int, *, admitted: bool = False) -> None:
+        """Publish (and record) the one Solution of a task; update counters."""
+        with self._cond:
+            if admitted:
+                self._inflight -= 1
+            if solution.get("status") not in ("optimal", "feasible"):
+                self.tasks_rejected += 1
+            self._cond.notify_all()
+        pub = self._entities.get("solution")
+        if pub is not None:
+            try:
+                pub.put(dumps(solution))
+            except Exception as exc:
+                log.error("cannot publish a solution: %s", exc)
+        if self.recorder is not None:
+            self.recorder.record("/tjd/solution", solution, log_time_ns=time.time_ns())
+        err = solution.get("error")
+        if err:
+            log.info("task %r %s: %s %s %s", solution.get("task_id"), solution.get("status"), err.get("code"), err.get("path"), err.get("message"))
+        else:
+            log.info("task %r %s, duration %.4g s, start %s", solution.get("task_id"), solution.get("status"), solution.get("duration") or 0.0, solution.get("start_stamp_ns"))
+        self._status_event.set()
+
+    # ================================================================ setpoints
+
+    def _setpoint_loop(self) -> None:
+        assert self.executor is not None
+        ticker, executor, stats = self._ticker, self.executor, self.stats
+        pub = self._entities["setpoint"]
+        clock = ticker.clock
+        last_state: tuple[str, str | None] = ("idle", None)
+        beat_every = self._beat_every
+        seq = 0
+        try:
+            while not self._stop.is_set():
+                tick = ticker.wait_next()
+                if self._stop.is_set():
+                    break
+                value = executor.sample(tick.k)
+                if value is not None:
+                    msg = _setpoint_message(seq, value)
+                    body = dumps(msg)
+                    lateness = clock.monotonic_ns() - tick.deadline_mono_ns
+                    pub.put(body)
+                    if stats.record(lateness) and log.isEnabledFor(logging.DEBUG):
+                        log.debug("setpoint %d late by %.3f ms", seq, lateness / 1e6)
+                    seq += 1
+                    self.setpoints_published = seq
+                    if self.recorder is not None:
+                        self.recorder.record_setpoint(msg, log_time_ns=tick.stamp_ns)
+                if tick.k % beat_every == 0:  # ~50 beats/s is plenty and cheap
+                    self.gate.beat("setpoint")
+                state = (executor.state, executor.active_task)
+                if state != last_state:
+                    last_state = state
+                    self._status_event.set()
+        except Exception:
+            log.exception("setpoint loop failed; the watchdog will notice")
+
+    # ================================================================== status
+
+    def status(self) -> dict[str, Any]:
+        """The current Status message."""
+        snap = self.executor.snapshot() if self.executor is not None else {"state": "idle", "active_task": None, "queued": 0, "tasks_completed": 0}
+        lat = self.stats.snapshot()
+        with self._lock:
+            pipeline = self._inflight
+            received, rejected = self.tasks_received, self.tasks_rejected
+        rec_err = self.recording_error
+        if self.recorder is not None:
+            try:
+                rec_err = self.recorder.error or rec_err
+            except Exception:
+                pass
+        return {
+            "stamp_ns": time.time_ns(),
+            "state": snap["state"],
+            "active_task": snap["active_task"],
+            "queued": int(snap["queued"]) + pipeline,
+            "tasks_received": received,
+            "tasks_rejected": rejected,
+            "tasks_completed": snap["tasks_completed"],
+            "setpoints_published": self.setpoints_published,
+            "deadline_misses": lat["deadline_misses"],
+            "max_lateness_us": lat["max_lateness_us"],
+            "recording": self._recording_file(),
+            "recording_error": rec_err,
+            "version": tjd_version(),
+            "queries_received": self.queries_received,
+            "planner_restarts": self.pool.restarts if self.pool is not None else 0,
+            "recording_dropped": self._recording_dropped(),
+        }
+
+    def _recording_file(self) -> str | None:
+        if self.recorder is None:
+            return None
+        try:
+            cur = self.recorder.current_file
+            return None if cur is None else str(cur)
+        except Exception:
+            return None
+
+    def _recording_dropped(self) -> int:
+        if self.recorder is None:
+            return 0
+        try:
+            return int(self.recorder.dropped)
+        except Exception:
+            return 0
+
+    def _publish_status(self) -> dict[str, Any]:
+        st = self.status()
+        pub = self._entities.get("status")
+        if pub is not None:
+            pub.put(dumps(st))
+        if self.recorder is not None:
+            self.recorder.record("/tjd/status", st, log_time_ns=st["stamp_ns"])
+        return st
+
+    def _status_line(self) -> str:
+        st = self.status()
+        return (
+            f"{st['state']} {st['active_task'] or '-'}; queued {st['queued']}; tasks {st['tasks_received']} "
+            f"({st['tasks_rejected']} rejected); misses {st['deadline_misses']}, max lateness {st['max_lateness_us']:.0f} us"
+        )
+
+    def _status_loop(self) -> None:
+        last_line = ""
+        while not self._stop.is_set():
+            self._status_event.wait(1.0)
+            self._status_event.clear()
+            if self._stop.is_set():
+                return
+            try:
+                self._publish_status()
+                line = self._status_line()
+                if line != last_line and self.notifier.enabled:
+                    self.notifier.status(line)
+                    last_line = line
+            except Exception:
+                log.exception("cannot publish status")
+            # At most ~20 status messages per second even under a task storm.
+            self._stop.wait(0.05)
+
+    # ================================================================== health
+
+    def _planner_beat(self) -> None:
+        self.gate.beat("planner")
+
+    def healthy(self) -> bool:
+        """True while the setpoint loop and the planner workers are alive."""
+        now = time.monotonic()
+        sp_age = max(1.0, 20 * self._beat_every * self.period_ns / 1e9)
+        # A worker may legitimately be busy for the longest budget (plus the overrun guard).
+        planner_age = 2.0 * self.config.planner.max_budget_ms / 1000.0 + 3.0
+        stale = set(self.gate.stale(now, sp_age)) & {"setpoint"}
+        stale |= set(self.gate.stale(now, planner_age)) & {"planner"}
+        if stale:
+            log.debug("stale components: %s", sorted(stale))
+        return not stale and not self._stop.is_set()
+
+    def _health_loop(self) -> None:
+        interval = self.notifier.watchdog_interval_s
+        if interval is None:
+            return
+        while not self._stop.wait(interval):
+            if self.healthy():
+                self.notifier.watchdog()
+            else:
+                log.error("unhealthy (setpoint loop or planner workers stalled): not pinging the watchdog")
+
+
+def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
+    return {
+        "seq": seq,
+        "stamp_ns": v.stamp_ns,
+        "task_id": v.task_id,
+        "t": v.t,
+        "joints": list(v.joints),
+        "position": v.position,
+        "velocity": v.velocity,
+        "acceleration": v.acceleration,
+    }
+
+
+def _is_delete(sample: Any) -> bool:
+    try:
+        import zenoh
+
+        return sample.kind == zenoh.SampleKind.DELETE
+    except Exception:
+        return False
+
+
+def _try_decode(payload: bytes) -> Any:
+    """The decoded JSON value, or None when the bytes are not JSON (the worker says why)."""
+    try:
+        return json.loads(payload)
+    except (ValueError, RecursionError):
+        return None
+
+
+def _budget_of(decoded: Any, defaults: TaskDefaults) -> float:
+    """The budget [ms] a plan query asks for, for the overrun guard (no validation: the worker validates)."""
+    if isinstance(decoded, dict):
+        b = decoded.get("budget_ms", defaults.budget_ms)
+        if isinstance(b, (int, float)) and not isinstance(b, bool) and 0 < b <= defaults.max_budget_ms:
+            return float(b)
+    return float(defaults.max_budget_ms)
+
+
+def _quiet(fn: Callable[[], Any]) -> None:
+    try:
+        fn()
+    except Exception as exc:
+        log.debug("ignored during shutdown: %r", exc)
+
+
+class _NullNotifier:
+    enabled = False
+    watchdog_interval_s = None
+
+    def ready(self, status: str | None = None) -> bool:
+        return False
+
+    def status(self, text: str) -> bool:
+        return False
+
+    def watchdog(self) -> bool:
+        return False
+
+    def reloading(self) -> bool:
+        return False
+
+    def stopping(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        pass
+
+
+class _SimpleGate:
+    """Fallback for tjd.sdnotify.WatchdogGate (same interface, monotonic seconds)."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, float] = {}
+
+    def register(self, name: str, now_s: float | None = None) -> None:
+        self._last[name] = time.monotonic() if now_s is None else now_s
+
+    def beat(self, name: str, now_s: float | None = None) -> None:
+        self._last[name] = time.monotonic() if now_s is None else now_s
+
+    def stale(self, now_s: float | None = None, max_age_s: float = 1.0) -> list[str]:
+        now = time.monotonic() if now_s is None else now_s
+        return sorted(n for n, t in self._last.items() if now - t > max_age_s)
+
+
+def _make_gate() -> Any:
+    try:
+        from ..sdnotify import WatchdogGate
+
+        return WatchdogGate()
+    except Exception:
+        return _SimpleGate()
+
+
+def _make_notifier() -> Any:
+    try:
+        from ..sdnotify import Notifier
+
+        # Unset the variables so planner workers do not inherit NOTIFY_SOCKET.
+        return Notifier.from_env(unset_environment=True)
+    except Exception:
+        return _NullNotifier()
