@@ -27,6 +27,7 @@ import collections
 import gc
 import json
 import logging
+import os
 import signal
 import threading
 import time
@@ -158,6 +159,10 @@ class Daemon:
         self.gate.register("setpoint", now_s)
         self.gate.register("planner", now_s)
         self._ready = threading.Event()
+        # Fault injection for the watchdog test (tests/integration/test_systemd_notify.py):
+        # with TJD_FAULT_STALL_S set, SIGUSR1 stalls the setpoint loop that long.
+        self._fault_stall_s = _env_seconds("TJD_FAULT_STALL_S")
+        self._stall_requested = threading.Event()
         self._reload_requested = threading.Event()
         self.notifier = _make_notifier()
 
@@ -355,6 +360,8 @@ class Daemon:
         signal.signal(signal.SIGINT, lambda *_: self.request_stop())
         if hasattr(signal, "SIGHUP"):
             signal.signal(signal.SIGHUP, lambda *_: self._reload_requested.set())
+        if self._fault_stall_s > 0 and hasattr(signal, "SIGUSR1"):
+            signal.signal(signal.SIGUSR1, lambda *_: self._stall_requested.set())
         try:
             self.start()
             while not self._stop.is_set():
@@ -682,6 +689,9 @@ class Daemon:
                 tick = ticker.wait_next()
                 if self._stop.is_set():
                     break
+                if self._stall_requested.is_set():
+                    self._stall_requested.clear()
+                    time.sleep(self._fault_stall_s)
                 value = executor.sample(tick.k)
                 if value is not None:
                     msg = _setpoint_message(seq, value)
@@ -814,6 +824,14 @@ class Daemon:
                 self.notifier.watchdog()
             else:
                 log.error("unhealthy (setpoint loop or planner workers stalled): not pinging the watchdog")
+
+
+def _env_seconds(name: str) -> float:
+    """A non-negative number of seconds from the environment; 0 when unset or unreadable."""
+    try:
+        return max(0.0, float(os.environ.get(name, "0") or 0))
+    except ValueError:
+        return 0.0
 
 
 def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
