@@ -175,6 +175,21 @@ class Client:
         Raises :class:`ClientError` when nothing answered within ``timeout_s`` [s].
         """
         payload = task if isinstance(task, (str, bytes)) else _dumps(task)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            # A get that no queryable matched ends at once with no reply (a
+            # daemon starting up, its declaration still on the way): ask
+            # again until the timeout. The daemon answers each query once.
+            remaining = deadline - time.monotonic()
+            answer = self._plan_once(payload, max(remaining, 0.001))
+            if answer is not None or time.monotonic() >= deadline:
+                break
+            time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
+        if answer is None:
+            raise ClientError(f"no daemon answered on {self.prefix}/plan within {timeout_s:g} s")
+        return answer
+
+    def _plan_once(self, payload: str | bytes, timeout_s: float) -> dict[str, Any] | None:
         replies = self.session.get(f"{self.prefix}/plan", payload=payload, encoding=self._enc, timeout=timeout_s)
         for reply in replies:
             sample = reply.ok if reply.ok is not None else reply.err
@@ -191,7 +206,7 @@ class Client:
             if isinstance(msg, dict) and "status" in msg:
                 return msg
             raise ClientError(f"unexpected reply: {str(msg)[:200]}")
-        raise ClientError(f"no daemon answered on {self.prefix}/plan within {timeout_s:g} s")
+        return None
 
     def put_task(self, task: Mapping[str, Any] | str | bytes) -> None:
         """Put a task on ``<prefix>/task`` without waiting."""

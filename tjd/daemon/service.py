@@ -191,7 +191,6 @@ class Daemon:
         )
         self._entities["status"] = self.session.declare_publisher(f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
         self._encoding = enc
-        self._entities["alive"] = self.session.liveliness().declare_token(f"{p}/alive")
 
         # The setpoint loop owns the schedule; the executor shares its grid.
         clock = SystemClock(wake=self._stop)
@@ -223,6 +222,9 @@ class Daemon:
         # Intake last: everything it feeds exists now.
         self._entities["task"] = self.session.declare_subscriber(f"{p}/task", self._on_task)
         self._entities["plan"] = self.session.declare_queryable(f"{p}/plan", self._on_query)
+        # The token last: a client that sees <prefix>/alive finds the
+        # queryable and subscriber declared (declarations travel in order).
+        self._entities["alive"] = self.session.liveliness().declare_token(f"{p}/alive")
         self._ready.set()
         self.notifier.ready(status=self._status_line())
         log.info(
