@@ -187,6 +187,7 @@ def recording_files(directory: str | Path) -> list[Path]:
 
 _KIND_MESSAGE = 0
 _KIND_REJECTED = 1
+_KIND_ROTATE = 2
 
 
 class _File:
@@ -337,6 +338,19 @@ class Recorder:
         except Exception:
             self._count_drop()
 
+    def rotate(self, metadata: Mapping[str, str] | None = None) -> None:
+        """Finish the current file and start a new one, with ``metadata`` merged in.
+
+        Queued in order with the messages: everything recorded before this
+        call lands in the old file, everything after in the new one. The
+        daemon calls it after a config reload, so that each file's metadata
+        holds the config its tasks were planned with (replay relies on it).
+        """
+        try:
+            self._put((_KIND_ROTATE, "", dict(metadata or {}), 0, None))
+        except Exception:
+            pass
+
     def set_setpoint_every(self, n: int) -> None:
         """Change the setpoint decimation live (0 = record no setpoints)."""
         self._check_every(n)
@@ -431,6 +445,11 @@ class Recorder:
             if not queue:
                 break
             kind, topic, message, log_ns, pub_ns = queue.popleft()
+            if kind == _KIND_ROTATE:
+                self._metadata.update({str(k): str(v) for k, v in message.items()})
+                if self._file is not None:
+                    self._rotate()
+                continue
             if self._file is not None and self._should_rotate(self._file):
                 self._rotate()  # before writing: a message belongs to the file of its time
             if self._file is None and not self._try_reopen():
