@@ -1,0 +1,135 @@
+"""Crash: kill -9 (the whole process group) while recording and while moving.
+
+After the kill a new daemon starts on the same recording directory; the dead
+daemon's file must read back as recovered (cut short, streaming reader), be
+replayable by ``python -m tjd replay`` (exit 0), and contain every task that
+was answered more than ``recording.flush_seconds`` before the kill.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tjd.recording import read_recording, recording_files
+
+from tests.integration._support import ROOT, quick_task, wait_idle
+
+from .conftest import round_trip_task
+
+pytestmark = pytest.mark.integration
+
+FLUSH_S = 0.25
+TRAFFIC_S = 1.5  # of answered tasks before the kill (several flush periods)
+
+
+def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
+    """Task number ``n``: a rejected one (start_mismatch / invalid_value), or, while moving, a queued round trip."""
+    kind = n % 3
+    if kind == 0:
+        return f"crash-mismatch-{n}", quick_task(f"crash-mismatch-{n}", [[30.0, 30.0], [0.0, 0.0]])
+    if kind == 1:
+        t = quick_task(f"crash-invalid-{n}", [[0.0, 0.0], [5.0, 5.0]])
+        t["limits"]["velocity"][0] = -1.0
+        return t["id"], t
+    if moving:
+        return f"crash-queued-{n}", round_trip_task(f"crash-queued-{n}", [3.0, -3.0])
+    t = quick_task(f"crash-nan-{n}", [[0.0, 0.0], [5.0, 5.0]])
+    return t["id"], json.dumps(t).replace("5.0, 5.0", "5.0, NaN")  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize("phase", ["recording", "moving", "rotating"])
+def test_kill9_then_restart_recovers_and_loses_no_answered_task(daemon_factory, tmp_path: Path, phase: str) -> None:
+    """``rotating``: as ``moving``, with files rotated every 0.4 s (the kill finds several files)."""
+    recdir = tmp_path / "recordings"
+    sets = [f"recording.dir={recdir}", f"recording.flush_seconds={FLUSH_S}", "stream.initial_position=[0,0]",
+            "stream.queue_max=200"]
+    if phase == "rotating":
+        sets.append("recording.rotate_seconds=0.4")
+    d, client = daemon_factory(sets=sets)
+    answered: dict[str, float] = {}  # task id -> monotonic time its Solution was received
+    # One short motion first: before its first task the daemon knows no joint names and is silent.
+    warm = client.execute(round_trip_task("crash-warmup", [4.0, -4.0]), timeout_s=10)
+    assert warm["status"] in ("optimal", "feasible"), warm
+    answered[warm["task_id"]] = time.monotonic()
+    wait_idle(client)
+    with client.subscribe_setpoints() as sps:
+        move_id = None
+        if phase != "recording":
+            move = quick_task("crash-move", [[0, 0], [80, 80], [0, 0]])
+            move["limits"]["velocity"] = [60.0, 60.0]
+            sol = client.execute(move, timeout_s=10)
+            assert sol["status"] in ("optimal", "feasible"), sol
+            answered[move["id"]] = time.monotonic()
+            move_id = move["id"]
+            assert sol["duration"] > TRAFFIC_S + 1.0, sol["duration"]
+        t_end = time.monotonic() + TRAFFIC_S
+        n = 0
+        while time.monotonic() < t_end:
+            tid, task = _traffic(client, n, phase != "recording")
+            sol = client.execute(task, timeout_s=10)
+            assert sol["task_id"] == tid, sol
+            answered[tid] = time.monotonic()
+            n += 1
+        if phase == "recording":
+            client.plan(quick_task("crash-plan", [[0, 0], [10, 10]]), timeout_s=10)
+        # The state right before the kill: the latest setpoint.
+        sps.drain()
+        last = sps.get(2.0)
+    if phase != "recording":
+        assert last["task_id"] == move_id, f"not mid-move at the kill: {last}"
+    else:
+        assert last["task_id"] is None, f"not idle at the kill: {last}"
+
+    t_kill = time.monotonic()
+    d.kill_group(signal.SIGKILL)
+    assert d.proc.returncode == -signal.SIGKILL
+    deadline = time.monotonic() + 5
+    while d.group_alive() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not d.group_alive(), "a planner worker survived the kill of its process group"
+    dead_files = recording_files(recdir)
+    assert dead_files, "the killed daemon left no recording"
+
+    # A new daemon on the same directory starts, serves, and leaves the old file alone.
+    d2, client2 = daemon_factory(sets=sets)
+    sol = client2.plan(quick_task("after-restart", [[0, 0], [10, 10]]), timeout_s=10)
+    assert sol["status"] in ("optimal", "feasible")
+    assert set(recording_files(recdir)) > set(dead_files), "the restarted daemon records to a new file"
+
+    last_file = dead_files[-1]
+    rec = read_recording(last_file)
+    assert rec.recovered, f"{rec.describe()} (a kill -9 cannot have finished the file)"
+    if phase == "rotating":
+        assert len(dead_files) >= 3, dead_files
+    recorded_tasks = set()
+    recorded_solutions = set()
+    setpoints = 0
+    for f in dead_files:
+        r = rec if f == last_file else read_recording(f)
+        # Only the file being written at the kill may be cut short: rotated ones were finished.
+        assert f == last_file or not r.recovered, r.describe()
+        recorded_tasks |= {m.get("id") for _, _, m in r.by_topic("/tjd/task")}
+        recorded_solutions |= {m.get("task_id") for _, _, m in r.by_topic("/tjd/solution")}
+        setpoints += len(r.by_topic("/tjd/setpoint"))
+    early = {tid for tid, t in answered.items() if t < t_kill - FLUSH_S}
+    assert len(early) >= 20, f"too few tasks answered before the kill to mean anything: {len(early)}"
+    # The NaN task ids are readable (the payload is a JSON object), so all are /tjd/task records.
+    missing_tasks = sorted(early - recorded_tasks)
+    missing_solutions = sorted(early - recorded_solutions)
+    assert not missing_tasks, f"{len(missing_tasks)} answered tasks missing from {last_file}: {missing_tasks[:10]}"
+    assert not missing_solutions, f"{len(missing_solutions)} answered Solutions missing: {missing_solutions[:10]}"
+    assert setpoints > 0, "setpoints were recorded before the kill"
+
+    proc = subprocess.run([sys.executable, "-m", "tjd", "replay", *map(str, dead_files)], cwd=str(ROOT),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = proc.stdout + proc.stderr
+    assert last_file.name in out and "recovered" in out, out[-2000:]
