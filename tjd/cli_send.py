@@ -21,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prefix", default=None, help="key prefix (default tjd/<robot>)")
     parser.add_argument("--robot", default="arm", help="robot name, prefix tjd/<robot> (default arm)")
     parser.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh session mode (default client)")
+    parser.add_argument("--zenoh-config", metavar="FILE", default=None,
+                        help="Zenoh JSON5 config for the client session (TLS, user/password)")
     parser.add_argument("--timeout", type=float, default=10.0, metavar="S", help="seconds to wait for the Solution (default 10)")
     parser.add_argument("--json", action="store_true", help="print the Solution message as JSON")
 
@@ -78,7 +80,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     try:
-        with Client(connect, robot=args.robot, prefix=args.prefix, mode=args.mode) as client:
+        with Client(connect, robot=args.robot, prefix=args.prefix, mode=args.mode, config_file=args.zenoh_config) as client:
             if args.plan_only:
                 sol = client.plan(task, timeout_s=args.timeout)
             else:

@@ -142,18 +142,9 @@ def _utc_stamp(ns: int) -> str:
 
 
 def _tjd_version() -> str:
-    try:
-        from . import __version__  # type: ignore[attr-defined]
+    from . import __version__  # at call time: tjd/__init__ need not import the recorder
 
-        return str(__version__)
-    except ImportError:
-        pass
-    try:
-        from importlib.metadata import version
-
-        return version("tjd")
-    except Exception:
-        return "unknown"
+    return __version__
 
 
 def _writer_flush(writer: Any, stream: io.BufferedWriter) -> None:

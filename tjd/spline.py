@@ -232,7 +232,7 @@ def dense_knot_accelerations(
     end_velocity: np.ndarray | None = None,
     end_acceleration: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Reference solve of the full (K+2)-unknown system with a dense matrix.
+    """Reference solve of the full 2K-unknown system with a dense matrix.
 
     Unknowns: all K knot accelerations and all K knot positions, the known
     ones pinned by identity rows, with the raw continuity and boundary

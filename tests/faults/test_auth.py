@@ -11,6 +11,9 @@ puts never arrive).
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -92,4 +95,14 @@ def test_usrpwd_auth_admits_only_clients_with_credentials(daemon_factory, tmp_pa
         assert sol["status"] in OK and isinstance(sol["start_stamp_ns"], int), sol
         st = fresh_status(good, time.time_ns(), until=lambda s: s["tasks_received"] >= st0["tasks_received"] + 1)
         assert st["tasks_received"] == st0["tasks_received"] + 1, (st0, st)
+
+    # The CLI client: `tjd send --zenoh-config` carries the credentials.
+    task_file = tmp_path / "auth-cli.json"
+    task_file.write_text(json.dumps(quick_task("auth-cli", [[0, 0], [5, 5]])))
+    send = [sys.executable, "-m", "tjd", "send", str(task_file), "--plan-only", "--json",
+            "--connect", endpoint, "--timeout", "5"]
+    ok = subprocess.run([*send, "--zenoh-config", str(good_conf)], capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and json.loads(ok.stdout)["task_id"] == "auth-cli", ok.stdout + ok.stderr
+    refused = subprocess.run(send, capture_output=True, text=True, timeout=60)
+    assert refused.returncode != 0 and "auth-cli" not in refused.stdout
     assert d.terminate() == 0, d.log()

@@ -61,18 +61,9 @@ def dumps(message: Any) -> str:
 
 
 def tjd_version() -> str:
-    try:
-        from .. import __version__  # type: ignore[attr-defined]
+    from .. import __version__
 
-        return str(__version__)
-    except ImportError:
-        pass
-    try:
-        from importlib.metadata import version
-
-        return version("tjd")
-    except Exception:
-        return "unknown"
+    return __version__
 
 
 def _task_id_of(obj: Any) -> str | None:
