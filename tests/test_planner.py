@@ -231,3 +231,26 @@ def test_scaled_fallback_is_feasible_and_tight(data):
     ev = problem.evaluate(h)
     assert ev.feasible
     assert ev.violation > -1e-9 or np.min(h) == pytest.approx(task.min_interval)
+
+
+def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
+    # One SLSQP iteration here would outlast the 100 ms budget (its QP cannot
+    # be interrupted): the planner answers with the scaled fallback instead.
+    from tjd.planner import sqp_iteration_seconds
+
+    rng = np.random.default_rng(0)
+    n, m = 32, 200
+    data = {
+        "id": "big", "joints": [f"j{i}" for i in range(n)],
+        "waypoints": rng.uniform(-100, 100, (m, n)).tolist(),
+        "limits": {"velocity": [100.0] * n, "acceleration": [200.0] * n, "jerk": [1000.0] * n},
+        "budget_ms": 100,
+    }
+    task = Task.from_dict(data)
+    assert sqp_iteration_seconds(Problem(task)) > 0.05
+    sol = tjd.plan(task)
+    assert sol.status == "feasible" and sol.iterations == 0
+    verify_trajectory(sol.trajectory(), task)
+    # The same task with room in its budget is optimised as usual.
+    small = Task.from_dict(dict(data, waypoints=data["waypoints"][:4], budget_ms=5000))
+    assert tjd.plan(small).status == "optimal"

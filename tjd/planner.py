@@ -21,7 +21,7 @@ from .task import METHODS, Task, TaskDefaults
 from .trajectory import Trajectory
 from .verify import verify_trajectory
 
-__all__ = ["plan", "plan_payload", "decode_payload", "SQP_EXTRA_STARTS"]
+__all__ = ["plan", "plan_payload", "decode_payload", "sqp_iteration_seconds", "SQP_EXTRA_STARTS"]
 
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
 SQP_EXTRA_STARTS = 2
@@ -74,7 +74,13 @@ def plan(
 
     finished = False
     iterations = 0
-    if task.method == "sqp":
+    skip_sqp = problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * (deadline - clock())
+    if task.method == "sqp" and skip_sqp:
+        # One SLSQP iteration of a problem this large (its QP and the first
+        # Jacobian cannot be interrupted) would overrun the budget: answer
+        # with the closed-form fallback, feasible by construction.
+        finished = False
+    elif task.method == "sqp":
         # The problem is not convex: a few extra starts (seeded, so the
         # answer stays deterministic) catch most local optima cheaply.
         rng = np.random.default_rng(0 if task.seed is None else task.seed)
@@ -140,6 +146,21 @@ def plan(
         iterations=iterations,
         solve_ms=elapsed_ms(),
     )
+
+
+def sqp_iteration_seconds(problem: Problem) -> float:
+    """A pessimistic estimate in [s] of one SLSQP iteration on ``problem``.
+
+    SLSQP solves a dense QP over all constraint rows (about 4 per interval
+    and joint) and variables (intervals plus jerk epigraphs): ~rows * cols^2
+    work; the Jacobian costs ~M^2 * N. The constants are set from
+    tools/bench_planner.py runs on a 2-core VM with headroom, and depend on
+    nothing but the sizes, so the choice they drive is deterministic.
+    """
+    m, n = problem.n_intervals, problem.n_joints
+    rows = 4 * m * n
+    cols = m + n
+    return 1.5e-9 * rows * cols * cols + 8e-7 * m * m * n
 
 
 def _polish(problem: Problem, h: np.ndarray) -> np.ndarray:
