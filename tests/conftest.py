@@ -16,15 +16,10 @@ os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.g
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-PAPER_TASK = {
-    "id": "paper",
-    "joints": ["j1", "j2", "j3"],
-    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
-    "weights": {"time": 1.0, "jerk": 0.02},
-    "min_interval": 0.05,
-    "budget_ms": 5000,
-}
+from tjd.taskfile import read_task_file  # noqa: E402
+
+# The paper's task as shipped (configs/paper-3dof.yaml), with a roomy budget.
+PAPER_TASK = {**read_task_file(ROOT / "configs" / "paper-3dof.yaml"), "id": "paper", "budget_ms": 5000}
 
 
 @pytest.fixture

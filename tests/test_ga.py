@@ -14,17 +14,10 @@ from tjd.problem import Problem
 from tjd.task import Task
 from tjd.verify import dense_check, verify_trajectory
 
-# The paper's task (§5, Tables 1-2) as the lead configures it
-# (configs/paper-3dof.yaml): jerk limit 400 deg/s^3, min_interval 0.05 s.
-PAPER = {
-    "id": "paper-3dof",
-    "joints": ["j1", "j2", "j3"],
-    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
-    "weights": {"time": 1.0, "jerk": 0.02},
-    "min_interval": 0.05,
-    "budget_ms": 10_000,
-}
+from conftest import PAPER_TASK  # noqa: E402
+
+# The paper's task (§5, Tables 1-2) as shipped in configs/paper-3dof.yaml.
+PAPER = {**PAPER_TASK, "id": "paper-3dof", "budget_ms": 10_000}
 
 
 def paper(ratio: float = 0.02, **changes) -> dict:

@@ -42,21 +42,15 @@ except ImportError:  # run from a source checkout without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import tjd
 
+from tjd.resources import config_path
 from tjd.solution import Solution
 from tjd.task import Task, TaskDefaults
+from tjd.taskfile import read_task_file
 
 __all__ = ["main", "paper_task", "random_task", "time_plan", "Timing"]
 
-# The paper's task (§5, Tables 1-2) as configured in configs/paper-3dof.yaml.
-PAPER = {
-    "id": "paper-3dof",
-    "joints": ["j1", "j2", "j3"],
-    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
-    "weights": {"time": 1.0, "jerk": 0.02},
-    "min_interval": 0.05,
-    "budget_ms": 10_000,
-}
+# The paper's task (§5, Tables 1-2) as shipped in configs/paper-3dof.yaml.
+PAPER = {**read_task_file(config_path("paper-3dof.yaml")), "budget_ms": 10_000}
 
 TARGET_PAPER_MS = 2.0
 TARGET_N7_M50_MS = 50.0
