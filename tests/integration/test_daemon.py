@@ -28,7 +28,10 @@ VMAX, AMAX, JMAX = 100.0, 500.0, 5000.0
 @pytest.fixture(scope="module")
 def daemon(tmp_module: Path) -> Iterator[tuple[DaemonProcess, Client]]:
     # A generous hand-over: the machine running the tests may be busy (2 shared cores).
-    d = DaemonProcess(tmp_module, sets=[f"planner.max_payload_bytes={MAX_PAYLOAD}", "stream.handover_s=0.2"])
+    # TJD_FAULT_CRASH_TASK_ID: the planner worker fails on that one task id,
+    # so the `internal` code can be provoked over Zenoh too.
+    d = DaemonProcess(tmp_module, sets=[f"planner.max_payload_bytes={MAX_PAYLOAD}", "stream.handover_s=0.2"],
+                      env={"TJD_FAULT_CRASH_TASK_ID": "planner-bug"})
     c: Client | None = None
     try:
         c = d.client()
@@ -269,6 +272,7 @@ REJECTIONS = [
     ("invalid_value", json.dumps(quick_task("outside", [[0, 0], [95, 0]])).encode(), "outside", "/waypoints/1/0"),
     ("too_large", json.dumps(quick_task("huge", [[0, 0]] + [[1, 1]] * 2000)).encode(), None, ""),
     ("infeasible", json.dumps(quick_task("fast-start", [[0, 0], [1, 1]], start={"velocity": [500, 0]})).encode(), "fast-start", "/start/velocity/0"),
+    ("internal", json.dumps(quick_task("planner-bug", [[0, 0], [1, 1]])).encode(), "planner-bug", ""),
 ]
 
 
@@ -282,6 +286,8 @@ def test_plan_query_rejections(daemon, code: str, payload: bytes, task_id: str |
     if path:
         assert sol["error"]["path"] == path
     assert sol["knots"] is None and sol["intervals"] is None
+    # ... and the daemon serves on, its workers restored if one failed.
+    assert client.plan(quick_task(f"after-{code}", [[0, 0], [1, 1]]), timeout_s=10)["status"] in ("optimal", "feasible")
 
 
 def test_task_rejections_over_zenoh_then_still_serving(daemon) -> None:

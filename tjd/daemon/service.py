@@ -532,15 +532,24 @@ class Daemon:
         self._handle_replace(task, decoded, payload, received_ns)
 
     def _precheck_queue(self, task: Task) -> InputError | None:
-        """Fast start_mismatch check against the end of the pipeline (re-checked at commit)."""
+        """Fast start_mismatch check; the exact one happens at commit.
+
+        Where the robot will be depends on tasks still being planned: a task
+        that starts at the pipeline's tail is right if they succeed, one that
+        starts at the executor's end is right if they fail. Only a task that
+        matches neither is rejected here; the rest are planned and checked
+        against the outcome at commit.
+        """
         assert self.executor is not None
         with self._cond:
             tail = self._pending[-1].as_planned if self._pending else None
-        if tail is not None:
-            from .executor import _mismatch
+        now_err = self.executor.check_start(task.joints, task.waypoints[0])
+        if tail is None or now_err is None:
+            return now_err
+        from .executor import _mismatch
 
-            return _mismatch(tail.joints, tail.waypoints[-1], task.joints, task.waypoints[0], self.executor.start_tolerance)
-        return self.executor.check_start(task.joints, task.waypoints[0])
+        tail_err = _mismatch(tail.joints, tail.waypoints[-1], task.joints, task.waypoints[0], self.executor.start_tolerance)
+        return tail_err
 
     def _submit(self, pend: _Pending, planned: Task, priority: int) -> None:
         pend.as_planned = planned

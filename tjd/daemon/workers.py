@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import json
 import logging
 import multiprocessing
 import os
@@ -71,28 +72,24 @@ def _ping() -> int:
 
 
 def plan_job(payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | None, received_ns: int | None) -> dict[str, Any]:
-    """Worker entry point: ``tjd.planner.plan_payload`` -> the wire Solution dict."""
+    """Worker entry point: ``tjd.planner.plan_payload`` -> the wire Solution dict.
+
+    ``received_ns`` is the daemon's receive stamp (kept for logs; the planner
+    does not need it).
+    """
     from tjd.planner import plan_payload
 
-    if _ACCEPTS_RECEIVED_NS is None:
-        _probe_signature(plan_payload)
-    if _ACCEPTS_RECEIVED_NS:
-        return plan_payload(payload, defaults, received_ns=received_ns).to_dict()
+    fault_id = os.environ.get("TJD_FAULT_CRASH_TASK_ID")
+    if fault_id:
+        # Fault injection for tests: a planner failure on one task id, so the
+        # `internal` path can be provoked over Zenoh. Off unless set.
+        try:
+            task_id = json.loads(payload).get("id") if not isinstance(payload, Mapping) else payload.get("id")
+        except (ValueError, AttributeError, TypeError, RecursionError):
+            task_id = None
+        if task_id == fault_id:
+            raise RuntimeError(f"injected planner failure for task {fault_id!r}")
     return plan_payload(payload, defaults).to_dict()
-
-
-_ACCEPTS_RECEIVED_NS: bool | None = None
-
-
-def _probe_signature(fn: Callable[..., Any]) -> None:
-    # INTERNAL-API.md lists a ``received_ns`` keyword; accept planners without it.
-    global _ACCEPTS_RECEIVED_NS
-    import inspect
-
-    try:
-        _ACCEPTS_RECEIVED_NS = "received_ns" in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        _ACCEPTS_RECEIVED_NS = False
 
 
 def error_solution(task_id: str | None, code: str, message: str, path: str = "") -> dict[str, Any]:
