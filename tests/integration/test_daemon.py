@@ -408,3 +408,27 @@ def test_no_daemon_is_a_client_error(daemon) -> None:
         assert not other.wait_alive(0.3)
     finally:
         other.close()
+
+
+def test_a_task_behind_a_failing_one_is_judged_by_where_the_robot_really_will_be(daemon) -> None:
+    # A (infeasible: its start velocity breaks the limit) never moves the
+    # robot, so B, put right behind it and starting at the robot's position,
+    # must be accepted, not rejected against A's end.
+    _, client = daemon
+    go_to(client, [0.0, 0.0], "home-behind")
+    a = quick_task("fails-first", [[0, 0], [9, 9]], start={"velocity": [500, 0]})
+    b = quick_task("then-from-here", [[0, 0], [4, -4]])
+    with client.subscribe_solutions() as sols:
+        client.put_task(a)
+        client.put_task(b)
+        got: dict[str, dict] = {}
+        deadline = time.monotonic() + 10
+        while len(got) < 2 and time.monotonic() < deadline:
+            try:
+                s = sols.get(0.5)
+            except Exception:
+                continue
+            got[s["task_id"]] = s
+    assert got["fails-first"]["status"] == "infeasible"
+    assert got["then-from-here"]["status"] in ("optimal", "feasible"), got["then-from-here"]
+    wait_idle(client)
