@@ -31,15 +31,20 @@ def test_constraint_jacobian_matches_finite_differences(n, m, seed, w_jerk, jerk
         data["start"] = {"velocity": rng.uniform(-10, 10, n).tolist(), "acceleration": rng.uniform(-10, 10, n).tolist()}
     problem = Problem(Task.from_dict(data))
     h = problem.initial_guess() * rng.uniform(0.8, 1.6, m + 1) + 0.1
-    problem.set_jerk_reference(rng.uniform(1, 5, n))
+    ref = rng.uniform(1, 5, n)
     s = rng.uniform(20, 80, n) if w_jerk > 0 else None
-    g, dg_dh, dg_ds, _ = problem.constraint_values(h, s, derivatives=True)
+
+    def g_at(h, s):
+        return problem.constraint_values(h, s, jerk_ref=ref).values
+
+    full = problem.constraint_values(h, s, jerk_ref=ref, derivatives=True)
+    dg_dh, dg_ds = full.d_dh, full.d_ds
     eps = 1e-7
     for i in range(h.size):
         hp, hm = h.copy(), h.copy()
         hp[i] += eps
         hm[i] -= eps
-        fd = (problem.constraint_values(hp, s, False)[0] - problem.constraint_values(hm, s, False)[0]) / (2 * eps)
+        fd = (g_at(hp, s) - g_at(hm, s)) / (2 * eps)
         # Position extremes switch candidates at kinks: compare where smooth.
         ok = np.abs(fd - dg_dh[:, i]) <= 1e-4 * np.maximum(1.0, np.abs(fd))
         assert ok.mean() > 0.99 if position_limits else ok.all(), f"d g / d h_{i}"
@@ -48,7 +53,7 @@ def test_constraint_jacobian_matches_finite_differences(n, m, seed, w_jerk, jerk
             sp, sm = s.copy(), s.copy()
             sp[j] += eps
             sm[j] -= eps
-            fd = (problem.constraint_values(h, sp, False)[0] - problem.constraint_values(h, sm, False)[0]) / (2 * eps)
+            fd = (g_at(h, sp) - g_at(h, sm)) / (2 * eps)
             np.testing.assert_allclose(dg_ds[:, j], fd, atol=1e-5)
 
 

@@ -20,11 +20,27 @@ from .errors import InfeasibleError
 from .spline import KnotStates, evaluate_knots
 from .task import Task
 
-__all__ = ["Problem", "Evaluation"]
+__all__ = ["Problem", "Evaluation", "Constraints"]
 
 # The optimiser aims this far inside every limit (relative), so that a
 # converged SQP point passes exact verification despite its own tolerance.
 LIMIT_MARGIN = 1e-9
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """The constraint rows at one h (see :meth:`Problem.constraint_values`).
+
+    ``values`` shape (C,), >= 0 where met; ``d_dh`` shape (C, I) and ``d_ds``
+    shape (C, N) (epigraph columns) when derivatives were asked for;
+    ``limits_met``: every true limit holds (the epigraph rows aside).
+    """
+
+    values: np.ndarray
+    d_dh: np.ndarray | None
+    d_ds: np.ndarray | None
+    states: KnotStates
+    limits_met: bool
 
 
 @dataclass(frozen=True)
@@ -254,16 +270,27 @@ class Problem:
     # ------------------------------------------------------------------ #
     # constraints for the SQP: g(h, sigma) >= 0 with Jacobian
 
-    def constraint_values(self, h: np.ndarray, jerk_bound: np.ndarray | None, derivatives: bool):
-        """Normalised inequality constraints (>= 0 when met) and their Jacobian.
+    def constraint_values(
+        self,
+        h: np.ndarray,
+        jerk_bound: np.ndarray | None = None,
+        *,
+        jerk_ref: np.ndarray | None = None,
+        derivatives: bool = False,
+    ) -> Constraints:
+        """Normalised inequality constraints (>= 0 when met), with their Jacobian if asked.
 
         ``jerk_bound`` shape (N,) is the epigraph variable s (max |jerk| per
         joint, in the task's units) or None when the jerk is bounded by its
-        limit directly. Returns ``(g (C,), dg_dh (C, I), dg_ds (C, N) | None,
-        states)``.
+        limit directly; ``jerk_ref`` shape (N,) normalises the epigraph rows
+        (required with ``jerk_bound``; non-positive entries count as 1).
 
         Quantities are stacked first so the whole set costs a few array ops.
         """
+        if jerk_bound is not None:
+            if jerk_ref is None:
+                raise ValueError("jerk_ref is required with jerk_bound")
+            jerk_ref = np.where(np.asarray(jerk_ref, dtype=float) > 0, jerk_ref, 1.0)
         ks = self.states(h, derivatives=derivatives)
         sens = ks.sensitivities
         n_i, n = self.n_intervals, self.n_joints
@@ -293,7 +320,7 @@ class Problem:
                 gparts.append(sens.jerk / (self.j_max * shrink))
             grads = [-sign[:, None, :] * np.concatenate(gparts)]  # (R, I, N)
         if jerk_bound is not None:
-            ref = self._jerk_ref
+            ref = jerk_ref
             jr = ks.jerk / ref
             values.append(jerk_bound / ref - np.abs(jr))
             if derivatives:
@@ -313,9 +340,9 @@ class Problem:
         # Limit rows are all but the epigraph pair; >= -LIMIT_MARGIN / 2 there
         # still means every true limit holds (the rows aim LIMIT_MARGIN inside).
         limit_rows = g if jerk_bound is None else np.delete(g, np.s_[ratio.size : ratio.size + ks.jerk.size])
-        self.last_limits_met = bool(limit_rows.min() >= -0.5 * LIMIT_MARGIN) and bool(h.min() >= self.min_interval)
+        limits_met = bool(limit_rows.min() >= -0.5 * LIMIT_MARGIN) and bool(h.min() >= self.min_interval)
         if not derivatives:
-            return g, None, None, ks
+            return Constraints(g, None, None, ks, limits_met)
         dg_dh = np.concatenate(grads).transpose(0, 2, 1).reshape(-1, n_i)
         dg_ds = None
         if jerk_bound is not None:
@@ -323,14 +350,6 @@ class Problem:
             rows_before = ratio.shape[0]
             n_jerk_rows = ks.jerk.shape[0]
             dg_ds = np.zeros((g.size, n))
-            block = np.tile(np.diag(1.0 / self._jerk_ref), (n_jerk_rows, 1))
+            block = np.tile(np.diag(1.0 / jerk_ref), (n_jerk_rows, 1))
             dg_ds[rows_before * n : (rows_before + n_jerk_rows) * n] = block
-        return g, dg_dh, dg_ds, ks
-
-    _jerk_ref: np.ndarray = np.ones(1)
-    #: Whether the last :meth:`constraint_values` call met every limit.
-    last_limits_met: bool = False
-
-    def set_jerk_reference(self, ref: np.ndarray) -> None:
-        """Per-joint jerk scale (shape (N,)) used to normalise epigraph constraints."""
-        self._jerk_ref = np.where(np.asarray(ref, dtype=float) > 0, ref, 1.0)
+        return Constraints(g, dg_dh, dg_ds, ks, limits_met)

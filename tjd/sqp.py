@@ -68,7 +68,6 @@ def solve_sqp(
     ref = np.where(jerk0 > 0.0, jerk0, 1.0)
     if problem.j_max is not None:
         ref = np.minimum(ref, problem.j_max)
-    problem.set_jerk_reference(ref)
     f_scale = problem.w_time * float(h0.sum()) + problem.w_jerk * float(jerk0.sum())
     f_scale = f_scale if f_scale > 0 else 1.0
 
@@ -106,12 +105,13 @@ def solve_sqp(
             # with a clearly infeasible point rather than a singular solve.
             h = np.maximum(h, problem.min_interval)
         s = x[n_i:] * ref if use_epigraph else None
-        g, dg_dh, dg_ds, ks = problem.constraint_values(h, s, derivatives=True)
-        dg_dx = dg_dh * h_unit[None, :]
-        jac = dg_dx if dg_ds is None else np.hstack([dg_dx, dg_ds * ref[None, :]])
-        cache.update(x=x.copy(), g=g, jac=jac)
+        c = problem.constraint_values(h, s, jerk_ref=ref, derivatives=True)
+        ks = c.states
+        dg_dx = c.d_dh * h_unit[None, :]
+        jac = dg_dx if c.d_ds is None else np.hstack([dg_dx, c.d_ds * ref[None, :]])
+        cache.update(x=x.copy(), g=c.values, jac=jac)
         counters["evaluations"] += 1
-        if problem.last_limits_met:
+        if c.limits_met:
             f_true = problem.w_time * float(h.sum()) + problem.w_jerk * float(np.abs(ks.jerk).max(axis=0).sum())
             if f_true < best["f"]:
                 best.update(h=h.copy(), f=f_true)
