@@ -253,6 +253,16 @@ def check_limits(peak: Mapping[str, Sequence[float]], limits: Any, joints: Seque
     return out
 
 
+def _flag_limit_problems(res: CaseResult, solution: Any, limits: Any, joints: Sequence[str], what: str) -> None:
+    """Mark ``res`` a regression, with the reasons, when ``solution`` breaks a limit (no-op without limits)."""
+    if limits is None:
+        return
+    probs = _solution_limit_problems(solution, limits, joints, what)
+    if probs:
+        res.regression = True
+        res.reasons += probs
+
+
 def _solution_limit_problems(solution: Any, limits: Any, joints: Sequence[str], what: str) -> list[str]:
     try:
         peaks = solution.trajectory().peaks()
@@ -349,30 +359,19 @@ def _compare_task(task_msg: Mapping, recorded: Mapping, defaults: Any, rtol: flo
             res.regression = True
             now = f"{new.status}" + (f" ({res.replay_code})" if res.replay_code else "")
             res.reasons.append(f"recorded {rec_sol.status} ({res.recorded_code}), now {now}")
-        if new.ok and limits is not None:
-            probs = _solution_limit_problems(new, limits, joints, "replayed")
-            if probs:
-                res.regression = True
-                res.reasons += probs
+        if new.ok:
+            _flag_limit_problems(res, new, limits, joints, "replayed")
         return res
 
     # recorded solved
-    if limits is not None:
-        probs = _solution_limit_problems(rec_sol, limits, joints, "recorded")
-        if probs:
-            res.regression = True
-            res.reasons += probs
+    _flag_limit_problems(res, rec_sol, limits, joints, "recorded")
     if not new.ok:
         res.outcome = "changed"
         res.regression = True
         res.reasons.append(f"status lost: recorded {rec_sol.status}, now {new.status}"
                            + (f" ({res.replay_code}: {new.error.get('message')})" if new.error else ""))
         return res
-    if limits is not None:
-        probs = _solution_limit_problems(new, limits, joints, "replayed")
-        if probs:
-            res.regression = True
-            res.reasons += probs
+    _flag_limit_problems(res, new, limits, joints, "replayed")
 
     rec_obj = float(rec_sol.objective) if rec_sol.objective is not None else math.nan
     new_obj = float(new.objective) if new.objective is not None else math.nan
