@@ -25,3 +25,12 @@ PAPER_TASK = {**read_task_file(ROOT / "configs" / "paper-3dof.yaml"), "id": "pap
 @pytest.fixture
 def paper_task() -> dict:
     return copy.deepcopy(PAPER_TASK)
+
+
+def row(out: str, label: str) -> list[str]:
+    """Benchmark output: the cells of the pipe-table row whose first cell is ``label``."""
+    for line in out.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and cells[0] == label:
+            return cells
+    pytest.fail(f"no row {label!r} in:\n{out}")

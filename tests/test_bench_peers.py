@@ -15,6 +15,8 @@ from types import ModuleType
 import numpy as np
 import pytest
 
+from conftest import row
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "tools" / "bench_peers.py"
 
@@ -42,15 +44,6 @@ def run(args: list[str], timeout: float = 120.0) -> subprocess.CompletedProcess[
         proc.communicate()
         pytest.fail(f"{args} did not finish within {timeout} s")
     return subprocess.CompletedProcess(args, proc.returncode, out, err)
-
-
-def row(out: str, label: str) -> list[str]:
-    """Cells of the pipe-table row whose first cell is ``label``."""
-    for line in out.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if line.startswith("|") and cells[0] == label:
-            return cells
-    pytest.fail(f"no row {label!r} in:\n{out}")
 
 
 @pytest.fixture(scope="module")

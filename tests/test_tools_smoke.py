@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import row
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -24,15 +26,6 @@ def run_tool(*args: str, timeout: float = 120.0) -> str:
         pytest.fail(f"{args} did not finish within {timeout} s")
     assert proc.returncode == 0, f"{args} exited {proc.returncode}\nstdout:\n{out}\nstderr:\n{err}"
     return out
-
-
-def row(out: str, label: str) -> list[str]:
-    """The cells of the pipe-table row whose first cell is ``label``."""
-    for line in out.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if line.startswith("|") and cells[0] == label:
-            return cells
-    pytest.fail(f"no row {label!r} in:\n{out}")
 
 
 def test_bench_planner_quick():

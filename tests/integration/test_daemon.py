@@ -232,12 +232,7 @@ def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
         s2 = client.execute(slow, timeout_s=10)
         assert s2["status"] == "infeasible" and s2["error"]["code"] == "infeasible", s2
         assert "continues" in s2["error"]["message"]
-        rest = []
-        while True:
-            sp = sps.get(5)
-            rest.append(sp)
-            if sp["task_id"] is None:
-                break
+        rest = collect_until_idle(sps, {"fast-one"}, extra_idle=1)
     assert {sp["task_id"] for sp in rest} == {"fast-one", None}
     np.testing.assert_allclose(rest[-1]["position"], [40, 0], atol=1e-9)
 

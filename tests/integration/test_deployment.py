@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from _support import Client, DaemonProcess, free_port, quick_task, start_daemon, wait_idle  # noqa: F401 (fixture)
+from _support import Client, DaemonProcess, collect_until_idle, free_port, quick_task, start_daemon, wait_idle  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.integration
 
@@ -100,12 +100,7 @@ def test_replace_not_ready_before_the_hand_over_keeps_the_current_motion(start_d
         s2 = client.execute(quick_task("too-late", [[0, 0], [-50, 0]], mode="replace"), timeout_s=10)
         assert s2["status"] == "rejected" and s2["error"]["code"] == "busy", s2
         assert "hand-over" in s2["error"]["message"] and "continues" in s2["error"]["message"]
-        rest = []
-        while True:
-            sp = sps.get(5)
-            rest.append(sp)
-            if sp["task_id"] is None:
-                break
+        rest = collect_until_idle(sps, {"keep"}, extra_idle=1)
     assert {sp["task_id"] for sp in rest} == {"keep", None}
     assert rest[-1]["position"] == pytest.approx([60, 60], abs=1e-9)
 
