@@ -54,8 +54,7 @@ def _from_recording(path: Path, task_ids: list[str]) -> list[tuple[Solution, Tas
 
 
 def main(args: argparse.Namespace) -> int:
-    from .plotting import plot_solution  # noqa: F401 - fail early without matplotlib
-    from .plotting import PlotUnavailable, require_matplotlib
+    from .plotting import PlotUnavailable, plot_solution, require_matplotlib
 
     try:
         require_matplotlib()
