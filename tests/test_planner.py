@@ -53,7 +53,7 @@ def test_paper_task_every_ratio_optimal_and_verified(ratio):
     assert sol.objective == pytest.approx(sol.duration + ratio * sum(sol.peak["jerk"]), rel=1e-12)
 
 
-@pytest.mark.parametrize("ratio", (0.3, 0.02, 0.0))
+@pytest.mark.parametrize("ratio", (0.5, 0.3, 0.02, 0.0))
 def test_paper_task_reaches_the_best_of_many_starts(ratio):
     task = Task.from_dict(paper(ratio))
     assert tjd.plan(task).objective <= best_of_random_starts(task, 12, seed=1) * (1 + 1e-6)
