@@ -16,7 +16,8 @@ import numpy as np
 from .errors import InfeasibleError, InputError, TjdError
 from .problem import Problem
 from .solution import Solution
-from .sqp import solve_sqp
+from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
+from .sqp import SqpResult, solve_sqp
 from .task import METHODS, Task, TaskDefaults
 from .trajectory import Trajectory
 from .verify import verify_trajectory
@@ -65,8 +66,9 @@ def plan(
     guess = problem.initial_guess()
     candidates: list[np.ndarray] = []
     if problem.rests_at_ends:
-        candidates.append(problem.scale_to_feasible(guess))  # the always-available fallback
-        start = problem.scale_to_best(guess)
+        fallback = problem.scale_to_feasible(guess)  # always available
+        candidates.append(fallback)
+        start = problem.scale_to_best(guess, tight=fallback)
     else:
         # No scaling law with a moving start: begin from the rest-to-rest
         # scaling (a good shape) and let the optimiser find feasibility.
@@ -74,36 +76,10 @@ def plan(
 
     finished = False
     iterations = 0
-    skip_sqp = problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * (deadline - clock())
-    if task.method == "sqp" and skip_sqp:
-        # One SLSQP iteration of a problem this large (its QP and the first
-        # Jacobian cannot be interrupted) would overrun the budget: answer
-        # with the closed-form fallback, feasible by construction.
-        finished = False
+    if task.method == "sqp" and not problem.has_position_limits:
+        finished, iterations = _run_simultaneous(problem, start, candidates, deadline, clock, task.seed)
     elif task.method == "sqp":
-        # The problem is not convex: a few extra starts (seeded, so the
-        # answer stays deterministic) catch most local optima cheaply.
-        rng = np.random.default_rng(0 if task.seed is None else task.seed)
-        starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(SQP_EXTRA_STARTS)]
-        first_converged, deadline_hit = False, False
-        for k, h0 in enumerate(starts):
-            if k > 0:
-                if clock() > deadline:
-                    deadline_hit = True
-                    break
-                if problem.rests_at_ends:
-                    h0 = problem.scale_to_best(h0)
-            result = solve_sqp(problem, h0, deadline=deadline, clock=clock)
-            iterations += result.iterations
-            if result.best_feasible is not None:
-                candidates.append(result.best_feasible)
-            candidates.append(_polish(problem, result.intervals))
-            if k == 0:
-                first_converged = result.converged
-            if result.deadline_hit:
-                deadline_hit = True
-                break
-        finished = first_converged and not deadline_hit
+        finished, iterations = _run_reduced(problem, start, candidates, deadline, clock, task.seed)
     else:
         from .ga import solve_ga  # imported lazily: the daemon's default is sqp
 
@@ -146,6 +122,81 @@ def plan(
         iterations=iterations,
         solve_ms=elapsed_ms(),
     )
+
+
+def _run_simultaneous(
+    problem: Problem,
+    start: np.ndarray,
+    candidates: list[np.ndarray],
+    deadline: float,
+    clock: Callable[[], float],
+    seed: int | None,
+) -> tuple[bool, int]:
+    """The default: the sparse formulation; returns (converged, iterations).
+
+    Small problems (SQP + qpOASES, about a millisecond a start) also run
+    the seeded extra starts, as the reduced solver does: the problem is not
+    convex. Large ones (IPOPT) run from the scaled initial guess only.
+    """
+    extra = SQP_EXTRA_STARTS if structure_key(problem).backend is Backend.SQP_QPOASES else 0
+    return _multi_start(problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous)
+
+
+def _run_reduced(
+    problem: Problem,
+    start: np.ndarray,
+    candidates: list[np.ndarray],
+    deadline: float,
+    clock: Callable[[], float],
+    seed: int | None,
+) -> tuple[bool, int]:
+    """SLSQP on the intervals (tasks with position limits); returns (converged, iterations)."""
+    if problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * (deadline - clock()):
+        # One SLSQP iteration of a problem this large (its QP and the first
+        # Jacobian cannot be interrupted) would overrun the budget: answer
+        # with the closed-form fallback, feasible by construction.
+        return False, 0
+    return _multi_start(problem, start, candidates, deadline, clock, seed, SQP_EXTRA_STARTS, solve_sqp)
+
+
+def _multi_start(
+    problem: Problem,
+    start: np.ndarray,
+    candidates: list[np.ndarray],
+    deadline: float,
+    clock: Callable[[], float],
+    seed: int | None,
+    extra_starts: int,
+    solve: Callable[..., SqpResult],
+) -> tuple[bool, int]:
+    """``solve`` from ``start`` and ``extra_starts`` seeded perturbations of it.
+
+    The problem is not convex: a few extra starts (seeded, so the answer
+    stays deterministic) catch most local optima cheaply. Every start's
+    result goes into ``candidates``. Returns (first start converged and
+    every start ran, iterations).
+    """
+    rng = np.random.default_rng(0 if seed is None else seed)
+    starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(extra_starts)]
+    iterations, first_converged = 0, False
+    for k, h0 in enumerate(starts):
+        if k > 0:
+            if clock() > deadline:
+                return False, iterations
+            if problem.rests_at_ends:
+                h0 = problem.scale_to_best(h0)
+        result = solve(problem, h0, deadline=deadline, clock=clock)
+        iterations += result.iterations
+        # best_feasible is the final point itself when that meets every limit.
+        if result.best_feasible is not None:
+            candidates.append(result.best_feasible)
+        if result.best_feasible is None or not np.array_equal(result.best_feasible, result.intervals):
+            candidates.append(_polish(problem, result.intervals))
+        if k == 0:
+            first_converged = result.converged
+        if result.deadline_hit:
+            return False, iterations
+    return first_converged, iterations
 
 
 def sqp_iteration_seconds(problem: Problem) -> float:

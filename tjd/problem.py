@@ -78,6 +78,7 @@ class Problem:
         self.v_s, self.a_s = start.velocity, start.acceleration
         self.v_e, self.a_e = end.velocity, end.acceleration
         self.rests_at_ends = task.rests_at_ends
+        self.has_position_limits = self.p_min is not None or self.p_max is not None
         self._check_boundary_states()
 
     def _check_boundary_states(self) -> None:
@@ -252,15 +253,16 @@ class Problem:
         # A hair over c absorbs the rounding of the power laws.
         return h * (c * (1.0 + 4e-15)) if c > 0 else h
 
-    def scale_to_best(self, h: np.ndarray) -> np.ndarray:
+    def scale_to_best(self, h: np.ndarray, tight: np.ndarray | None = None) -> np.ndarray:
         """The best uniform rescaling ``c * h`` that is feasible (rest-to-rest only).
 
         Along c the objective is ``w_time * c * T0 + w_jerk * J0 / c^3``,
         smallest at ``c = (3 w_jerk J0 / (w_time T0))^(1/4)``; feasibility
         needs at least :meth:`scale_factor`. A better SQP start than the
         tight fallback: fewer iterations, same optimum.
+        ``tight`` is ``scale_to_feasible(h)`` when the caller has it already.
         """
-        tight = self.scale_to_feasible(h)
+        tight = self.scale_to_feasible(h) if tight is None else tight
         if self.w_jerk <= 0.0:
             return tight
         jerk_sum = float(np.abs(self.states(tight).jerk).max(axis=0).sum())

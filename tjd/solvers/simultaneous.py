@@ -1,0 +1,407 @@
+"""The simultaneous (sparse) formulation of the time-jerk problem, solved by CasADi.
+
+Decision variables, per task of M waypoints and N joints (K = M + 2 knots,
+I = K - 1 intervals):
+
+- the intervals h, shape (I,), in [s];
+- the interior knot accelerations, shape (K-2, N), normalised by the
+  acceleration limit (so their limit is a plain bound of +-1);
+- the two virtual knots' positions, shape (2, N), normalised by the
+  joint's position scale;
+- with a positive jerk weight, one epigraph variable per joint, shape (N,),
+  standing for max_i |jerk_{i,n}| normalised by a reference jerk.
+
+The C2 continuity at every interior knot and the boundary velocities are
+equality constraints; each touches one or two intervals, so the Jacobian
+and the Hessian of the Lagrangian are banded (plus the N epigraph columns)
+and an iteration costs O(M N) in the evaluations. The velocity limit is the
+exact peak of each interval's quadratic: the velocity at the interval's
+start, or at the acceleration's zero when the acceleration changes sign
+inside the interval (paper eq. 10); together these cover every knot, so no
+separate knot-velocity rows are needed. Jerk enters through the epigraph
+rows ``|a_{k+1} - a_k| <= s h_k`` (the jerk limit is then a bound on s), or,
+without a jerk weight, through ``|a_{k+1} - a_k| <= j_max h_k``.
+
+Two backends share the model: SQP with exact Hessians and the dense
+active-set QP solver qpOASES for small problems (a handful of iterations,
+microseconds each, iterates exactly on the active constraints) and the
+interior-point solver IPOPT with the sparse MUMPS factorisation for large
+ones. ``docs/solver.md`` has the measurements behind the choice.
+
+A built solver depends only on the problem's structure (sizes, which limits
+exist, whether the jerk weight is positive); the task's numbers are
+parameters, so one build serves every task of that shape and is cached.
+
+Position limits are not in this formulation; :mod:`tjd.sqp` (the reduced
+formulation on SLSQP) plans those tasks.
+"""
+
+from __future__ import annotations
+
+import io
+import threading
+import time
+from contextlib import contextmanager, nullcontext, redirect_stdout
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from enum import Enum
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from ..problem import LIMIT_MARGIN, Problem
+from ..sqp import SqpResult
+
+__all__ = ["Backend", "StructureKey", "quantised", "solve_simultaneous", "structure_key", "warm_up", "SMALL_PROBLEM_VARIABLES"]
+
+#: Problems with at most this many decision variables use SQP + qpOASES;
+#: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
+SMALL_PROBLEM_VARIABLES = 40
+#: Built solvers kept per process (each a few hundred kB for small shapes).
+CACHE_SIZE = 32
+
+
+class Backend(str, Enum):
+    """Which CasADi solver runs the simultaneous formulation."""
+
+    SQP_QPOASES = "sqpmethod+qpoases"
+    IPOPT = "ipopt"
+
+
+@dataclass(frozen=True)
+class StructureKey:
+    """Everything a built solver depends on; the rest are parameters."""
+
+    n_waypoints: int
+    n_joints: int
+    has_jerk_limit: bool
+    uses_epigraph: bool
+    backend: Backend
+
+    @property
+    def n_intervals(self) -> int:
+        return self.n_waypoints + 1
+
+    @property
+    def n_variables(self) -> int:
+        return self.n_intervals + self.n_waypoints * self.n_joints + 2 * self.n_joints + (self.n_joints if self.uses_epigraph else 0)
+
+
+def structure_key(problem: Problem) -> StructureKey:
+    """The structure of ``problem``, with the backend chosen by its size."""
+    m, n = problem.waypoints.shape
+    uses_epigraph = problem.w_jerk > 0.0
+    has_jerk_limit = problem.j_max is not None
+    size = (m + 1) + m * n + 2 * n + (n if uses_epigraph else 0)
+    backend = Backend.SQP_QPOASES if size <= SMALL_PROBLEM_VARIABLES else Backend.IPOPT
+    return StructureKey(m, n, has_jerk_limit, uses_epigraph, backend)
+
+
+class _IterationWatch(ca.Callback):
+    """Called by the solver after every iteration: stops it at the deadline.
+
+    Keeps the latest iterate so that a run cut short still yields its last
+    point. Per-solve state (deadline, clock) is set before each call;
+    solves of one built solver are serialised by a lock.
+    """
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int) -> None:
+        ca.Callback.__init__(self)
+        self._dims = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
+        self.deadline: float | None = None
+        self.clock: Callable[[], float] = time.perf_counter
+        self.on_iterate: Callable[[np.ndarray], None] | None = None
+        self.iterations = 0
+        self.last_x: np.ndarray | None = None
+        self.deadline_hit = False
+        self._last_tick = 0.0
+        self.construct(name, {})
+
+    def reset(
+        self, deadline: float | None, clock: Callable[[], float], on_iterate: Callable[[np.ndarray], None] | None
+    ) -> None:
+        self.deadline, self.clock, self.on_iterate = deadline, clock, on_iterate
+        self.iterations, self.last_x, self.deadline_hit = 0, None, False
+        self._last_tick = clock()
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._dims[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg):  # noqa: ANN001 - CasADi's signature
+        self.iterations += 1
+        self.last_x = np.array(arg[0]).ravel()
+        if self.on_iterate is not None:
+            self.on_iterate(self.last_x)
+        now = self.clock()
+        # Stop when the next iteration, as long as the last one, would end
+        # past the deadline: the answer comes back within the budget.
+        step, self._last_tick = now - self._last_tick, now
+        if self.deadline is not None and now + step > self.deadline:
+            self.deadline_hit = True
+            return [1]
+        return [0]
+
+
+@dataclass
+class _Built:
+    """One built solver and the row counts of its constraint blocks."""
+
+    key: StructureKey
+    solver: ca.Function
+    watch: _IterationWatch
+    n_equalities: int
+    n_box_rows: int
+    n_upper_rows: int
+    lock: threading.Lock
+
+
+def _model(key: StructureKey):
+    """The symbolic NLP of one structure: (x, p, f, g, row counts)."""
+    m, n = key.n_waypoints, key.n_joints
+    h = ca.SX.sym("h", key.n_intervals)
+    acc = ca.SX.sym("a", m, n)  # interior knots 1..K-2, / a_max
+    virt = ca.SX.sym("pv", 2, n)  # knots 1 and K-2, / p_scale
+    eps = ca.SX.sym("s", n) if key.uses_epigraph else ca.SX(0, 1)
+    q = ca.SX.sym("q", m, n)  # waypoints / p_scale
+    v_max, a_max, j_max, p_scale, j_ref = (ca.SX.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref"))
+    v_s, a_s, v_e, a_e = (ca.SX.sym(name, n) for name in ("v_s", "a_s", "v_e", "a_e"))
+    w = ca.SX.sym("w", 2)
+    p = ca.vertcat(ca.vec(q), v_max, a_max, j_max, p_scale, j_ref, v_s, a_s, v_e, a_e, w)
+    equalities, velocity_rows, upper_rows = [], [], []
+    for j in range(n):
+        a = ca.vertcat(a_s[j], acc[:, j] * a_max[j], a_e[j])  # (K,)
+        pos = ca.vertcat(q[0, j], virt[0, j], q[1 : m - 1, j], virt[1, j], q[m - 1, j]) * p_scale[j]
+        slope = (pos[1:] - pos[:-1]) / h
+        continuity = h[:-1] * a[:-2] + 2 * (h[:-1] + h[1:]) * a[1:-1] + h[1:] * a[2:] - 6 * (slope[1:] - slope[:-1])
+        v = slope - h * (a[:-1] / 3 + a[1:] / 6)  # at the start of each interval
+        v_end = slope[-1] + h[-1] * (a[-1] / 3 + a[-2] / 6)
+        equalities += [continuity / v_max[j], (v[0] - v_s[j]) / v_max[j], (v_end - v_e[j]) / v_max[j]]
+        a0, a1 = a[:-1], a[1:]
+        crossing = a0 * a1 < 0
+        rise = ca.if_else(crossing, a1 - a0, 1)  # never zero where it is used
+        velocity_rows.append(ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_max[j])
+        step = a1 - a0
+        bound = eps[j] * j_ref[j] if key.uses_epigraph else j_max[j]
+        if key.uses_epigraph or key.has_jerk_limit:
+            upper_rows += [step - bound * h, -step - bound * h]
+    eq = ca.vertcat(*equalities)
+    box = ca.vertcat(*velocity_rows)
+    upper = ca.vertcat(*upper_rows) if upper_rows else ca.SX(0, 1)
+    x = ca.vertcat(h, ca.vec(acc), ca.vec(virt), eps)
+    f = w[0] * ca.sum1(h) + (w[1] * ca.dot(j_ref, eps) if key.uses_epigraph else 0)
+    return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
+
+
+def _options(key: StructureKey, watch: _IterationWatch) -> tuple[str, dict]:
+    common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
+    if key.backend is Backend.SQP_QPOASES:
+        return "sqpmethod", {
+            **common,
+            "qpsol": "qpoases",
+            "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "max_iter": 100,
+            "tol_pr": 1e-10,
+            "tol_du": 1e-10,
+        }
+    return "ipopt", {
+        **common,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.tol": 1e-10,
+        "ipopt.max_iter": 1000,
+        "ipopt.mu_strategy": "adaptive",
+    }
+
+
+_stdout_lock = threading.Lock()
+
+
+@contextmanager
+def _silent_stdout():
+    """Keep qpOASES's banner (printed on every QP set-up) off stdout.
+
+    qpOASES prints its copyright notice from its constructor (when CasADi
+    sets up a solver's memory), before any print level applies, and CasADi
+    routes that text to Python's ``sys.stdout``; ``tjd plan --json`` and
+    pipelines read that stream.
+    """
+    with _stdout_lock, redirect_stdout(io.StringIO()):
+        yield
+
+
+_cache: OrderedDict[StructureKey, _Built] = OrderedDict()
+_cache_lock = threading.Lock()
+
+
+def _built(key: StructureKey) -> _Built:
+    with _cache_lock:
+        if key in _cache:
+            _cache.move_to_end(key)
+            return _cache[key]
+    x, p, f, g, (n_eq, n_box, n_upper) = _model(key)
+    watch = _IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
+    plugin, options = _options(key, watch)
+    with _silent_stdout():
+        solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
+    built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
+    with _cache_lock:
+        _cache[key] = built
+        while len(_cache) > CACHE_SIZE:
+            _cache.popitem(last=False)
+    return built
+
+
+def warm_up(problem: Problem) -> StructureKey:
+    """Build (and cache) the solver for ``problem``'s structure ahead of time."""
+    key = structure_key(problem)
+    _built(key)
+    return key
+
+
+def solve_simultaneous(
+    problem: Problem,
+    h0: np.ndarray,
+    *,
+    deadline: float | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> SqpResult:
+    """Optimise from ``h0`` (shape (I,), in [s]) until converged or ``deadline``.
+
+    The start's knot accelerations and virtual knots come from the exact
+    spline through ``h0``. ``deadline`` is a value of ``clock()``. Returns
+    the same record as the reduced solver; ``best_feasible`` is the best
+    point found that meets every limit in the exact model. When SQP +
+    qpOASES stops without converging (its QP can fail far from the
+    solution), IPOPT continues from the same start while time remains.
+    """
+    key = structure_key(problem)
+    result = _run(_built(key), problem, h0, deadline, clock)
+    if key.backend is Backend.SQP_QPOASES and not result.converged and not result.deadline_hit:
+        fallback = _run(_built(replace(key, backend=Backend.IPOPT)), problem, h0, deadline, clock)
+        better = fallback.best_objective < result.best_objective
+        best_h, best_f = (fallback.best_feasible, fallback.best_objective) if better else (result.best_feasible, result.best_objective)
+        result = replace(fallback, iterations=result.iterations + fallback.iterations, best_feasible=best_h, best_objective=best_f)
+    return result
+
+
+def _inputs(problem: Problem, built: _Built, h0: np.ndarray) -> dict[str, np.ndarray]:
+    """The solver's numeric inputs for ``problem`` from the start ``h0``."""
+    key = built.key
+    m, n, n_i = key.n_waypoints, key.n_joints, key.n_intervals
+    ks = problem.states(h0)
+    p_scale = np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0)
+    jerk0 = np.abs(ks.jerk).max(axis=0)
+    j_ref = np.where(jerk0 > 0.0, jerk0, 1.0)
+    if problem.j_max is not None:
+        j_ref = np.minimum(j_ref, problem.j_max)
+    shrink = 1.0 - LIMIT_MARGIN
+    v_lim, a_lim = problem.v_max * shrink, problem.a_max * shrink
+    j_lim = problem.j_max * shrink if problem.j_max is not None else np.ones(n)
+    x0 = [h0, (ks.acceleration[1:-1] / a_lim).T.ravel(), (ks.position[[1, -2]] / p_scale).T.ravel()]
+    if key.uses_epigraph:
+        x0.append(jerk0 / j_ref)
+    x0 = np.concatenate(x0)
+    params = np.concatenate(
+        [(problem.waypoints / p_scale).T.ravel(), v_lim, a_lim, j_lim, p_scale, j_ref,
+         problem.v_s, problem.a_s, problem.v_e, problem.a_e, [problem.w_time, problem.w_jerk]]
+    )
+    lbx, ubx = np.full(x0.size, -np.inf), np.full(x0.size, np.inf)
+    lbx[:n_i] = problem.min_interval
+    lbx[n_i : n_i + m * n], ubx[n_i : n_i + m * n] = -1.0, 1.0
+    if key.uses_epigraph:
+        lbx[-n:] = 0.0
+        if problem.j_max is not None:
+            ubx[-n:] = j_lim / j_ref
+    zeros = np.zeros(built.n_equalities)
+    return {
+        "x0": np.clip(x0, lbx, ubx), "p": params, "lbx": lbx, "ubx": ubx,
+        "lbg": np.concatenate([zeros, -np.ones(built.n_box_rows), np.full(built.n_upper_rows, -np.inf)]),
+        "ubg": np.concatenate([zeros, np.ones(built.n_box_rows), np.zeros(built.n_upper_rows)]),
+    }
+
+
+def _run(built: _Built, problem: Problem, h0: np.ndarray, deadline: float | None, clock: Callable[[], float]) -> SqpResult:
+    """One solve with one built solver."""
+    key, n_i = built.key, built.key.n_intervals
+    inputs = _inputs(problem, built, np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
+    best = _BestScaled(problem, n_i) if key.backend is Backend.IPOPT and problem.rests_at_ends else None
+    # qpOASES reports failed QPs on stdout whatever its print level.
+    quiet = _silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
+    with built.lock, quiet:
+        built.watch.reset(deadline, clock, best.offer if best is not None else None)
+        out = built.solver(**inputs)
+        stats = built.solver.stats()
+        iterations, deadline_hit, last_x = built.watch.iterations, built.watch.deadline_hit, built.watch.last_x
+    x = last_x if deadline_hit and last_x is not None else np.array(out["x"]).ravel()
+    h = quantised(np.maximum(x[:n_i], problem.min_interval))
+    ev = problem.evaluate(h)
+    best_h, best_f = (h, ev.objective) if ev.feasible else (None, float("inf"))
+    if best is not None and best.objective < best_f:
+        best_h, best_f = best.intervals, best.objective
+    return SqpResult(
+        intervals=h,
+        converged=bool(stats.get("success", False)) and not deadline_hit,
+        deadline_hit=deadline_hit,
+        iterations=int(stats.get("iter_count", iterations)),
+        evaluations=iterations,
+        best_feasible=best_h,
+        best_objective=best_f,
+        message=f"{key.backend.value}: {stats.get('return_status', '')}",
+    )
+
+
+#: Intervals are rounded to this many significant bits (a relative step of
+#: about 1.2e-10): see :func:`quantised`.
+INTERVAL_BITS = 33
+
+
+def quantised(h: np.ndarray) -> np.ndarray:
+    """``h`` rounded to :data:`INTERVAL_BITS` significant bits, shape kept.
+
+    qpOASES hot-starts each QP from the working set of the one before, also
+    across solves, so two solves of one task can end a few ulps apart
+    (measured: up to 4e-16 relative). Rounding to a grid 1e6 times coarser
+    makes the answer the same bytes on every run, unless an interval falls
+    within those few ulps of a grid point (about 1 task in 10^5). The
+    rounding moves every limit by ~1e-10 relative, well inside the
+    optimiser's 1e-9 margin.
+    """
+    mantissa, exponent = np.frexp(h)
+    return np.ldexp(np.round(np.ldexp(mantissa, INTERVAL_BITS)), exponent - INTERVAL_BITS)
+
+
+class _BestScaled:
+    """The best iterate made exactly feasible by the scaling law (rest-to-rest).
+
+    IPOPT's iterates meet the inequality constraints only at convergence; each
+    iterate's intervals, scaled to feasibility in closed form, are a feasible
+    answer, so a run cut by the budget still returns the best one found.
+    """
+
+    def __init__(self, problem: Problem, n_intervals: int) -> None:
+        self.problem, self.n_intervals = problem, n_intervals
+        self.intervals: np.ndarray | None = None
+        self.objective = float("inf")
+
+    def offer(self, x: np.ndarray) -> None:
+        h = np.maximum(x[: self.n_intervals], self.problem.min_interval)
+        scaled = self.problem.scale_to_feasible(h)
+        ev = self.problem.evaluate(scaled)
+        if ev.feasible and ev.objective < self.objective:
+            self.intervals, self.objective = scaled, ev.objective
