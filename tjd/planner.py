@@ -22,7 +22,7 @@ from .task import METHODS, Task, TaskDefaults
 from .trajectory import Trajectory
 from .verify import verify_trajectory
 
-__all__ = ["plan", "plan_payload", "decode_payload", "sqp_iteration_seconds", "SQP_EXTRA_STARTS"]
+__all__ = ["plan", "plan_payload", "decode_payload", "sqp_iteration_seconds", "warm_up", "SQP_EXTRA_STARTS"]
 
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
 SQP_EXTRA_STARTS = 2
@@ -197,6 +197,23 @@ def _multi_start(
         if result.deadline_hit:
             return False, iterations
     return first_converged, iterations
+
+
+def warm_up() -> None:
+    """Plan the embedded paper task, with and without a jerk weight, once.
+
+    The solvers of the simultaneous formulation are built per problem
+    structure and cached (a build costs tens of ms); a daemon worker calls
+    this before the daemon reports ready so that its first plan of that
+    shape, the demo's and the examples', pays no build.
+    """
+    from .resources import config_path
+    from .taskfile import read_task_file
+    from .task import Weights
+
+    task = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
+    for jerk_weight in (task.weights.jerk, 0.0):
+        plan(task.with_changes(weights=Weights(task.weights.time, jerk_weight), budget_ms=10_000.0))
 
 
 def sqp_iteration_seconds(problem: Problem) -> float:

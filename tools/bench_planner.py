@@ -53,9 +53,13 @@ __all__ = ["main", "paper_task", "random_task", "time_plan", "Timing"]
 PAPER = {**read_task_file(config_path("paper-3dof.yaml")), "budget_ms": 10_000}
 
 TARGET_PAPER_MS = 2.0
-TARGET_N7_M50_MS = 50.0
-TARGET_SPEEDUP = 50.0
-FULL_M = (4, 8, 16, 32, 50, 100, 200)
+TARGET_M_MS = {50: 50.0, 200: 200.0, 1000: 2000.0}  # N = 7, to optimal
+TARGET_SPEEDUP = 100.0  # ga / sqp on the paper task
+TARGET_RUCKIG_RATIO = 150.0  # sqp / Ruckig's three rest-to-rest segments
+TARGET_EXPONENT = 1.2
+TARGET_HEADROOM = 20.0  # default budget / paper task median
+TABLE3_RATIOS = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05, 0.02, 0.0)
+FULL_M = (4, 8, 16, 32, 50, 100, 200, 1000)
 QUICK_M = (4, 8)
 FULL_N = tuple(range(1, 8))
 QUICK_N = (1, 2)
@@ -165,6 +169,72 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bo
     return "\n".join(lines)
 
 
+def reduced_optimum(task: Task, starts: int = 12, seed: int = 1) -> float:
+    """The reduced formulation's optimum (SLSQP from many seeded starts): the reference."""
+    from tjd.planner import _polish
+    from tjd.problem import Problem
+    from tjd.sqp import solve_sqp
+
+    problem = Problem(task)
+    rng = np.random.default_rng(seed)
+    base = problem.scale_to_feasible(problem.initial_guess())
+    best = math.inf
+    for k in range(starts):
+        h0 = base if k == 0 else problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size))
+        result = solve_sqp(problem, h0)
+        for h in (result.best_feasible, _polish(problem, result.intervals)):
+            if h is not None and (ev := problem.evaluate(h)).feasible:
+                best = min(best, ev.objective)
+    return best
+
+
+def table3_rows(repeats: int) -> tuple[list[list[object]], bool, float]:
+    """Every Table 3 ratio with and without the jerk limit: status, objective vs the reference, median ms."""
+    rows, all_ok, medians = [], True, []
+    for jerk_limit in (True, False):
+        for ratio in TABLE3_RATIOS:
+            task = paper_task(ratio)
+            if not jerk_limit:
+                task = task.with_changes(limits=tjd.Limits(task.limits.velocity, task.limits.acceleration))
+            t = time_plan(task, "sqp", repeats)
+            ref = reduced_optimum(task)
+            rel = (t.solution.objective - ref) / ref
+            ok = t.solution.status == "optimal" and rel <= 1e-7
+            all_ok &= ok
+            medians.append(t.median_ms)
+            rows.append([ratio, "400" if jerk_limit else "none", t.solution.status, f"{t.solution.objective:.7f}",
+                         f"{ref:.7f}", f"{rel:+.1e}", f"{t.median_ms:.2f}", "yes" if ok else "NO"])
+    return rows, all_ok, statistics.median(medians)
+
+
+def ruckig_paper_ms(repeats: int) -> float | None:
+    """Median time of Ruckig for the paper task's three rest-to-rest segments, or None without ruckig."""
+    try:
+        import bench_peers
+    except ImportError:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import bench_peers
+    try:
+        case = bench_peers.paper_case()
+        ms, _ = bench_peers.median_ms(lambda: bench_peers.ruckig_rest_to_rest(case, 400.0), repeats)
+    except bench_peers.PeerUnavailable:
+        return None
+    return ms
+
+
+def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
+    """N = 7, M = 200 under ``budget_ms``: wall time and objective against the optimum."""
+    task = random_task(7, 200, seed, budget_ms)
+    tjd.plan(task.with_changes(budget_ms=300_000.0))  # builds the solver: the cut run pays no build
+    optimum = tjd.plan(task.with_changes(budget_ms=300_000.0)).objective
+    t0 = time.perf_counter()
+    sol = tjd.plan(task)
+    wall_ms = (time.perf_counter() - t0) * 1e3
+    gap = (sol.objective - optimum) / optimum
+    ok = wall_ms <= budget_ms + 10.0 and gap <= 0.005
+    return [f"N=7 M=200 budget {budget_ms:g} ms", f"{wall_ms:.1f}", sol.status, f"{gap * 100:.2f} %"], ok
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="smoke run: few repeats, small M and N only")
@@ -212,6 +282,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     print(f"\nga/sqp time ratio: {ratio:.1f}x   objective sqp - ga: {sqp_obj - ga_obj:+.6g}"
           f" ({'sqp better or equal' if sqp_not_worse else 'GA BETTER'})\n")
+    ruckig_ms = ruckig_paper_ms(max(sqp_repeats, 50))
+    ruckig_ratio = None if ruckig_ms is None else sqp.median_ms / ruckig_ms
+    print("Ruckig, the paper task's three rest-to-rest segments: "
+          + ("not installed (pip install -e '.[bench]')" if ruckig_ms is None else f"{ruckig_ms * 1e3:.1f} us; sqp / ruckig = {ruckig_ratio:.0f}x")
+          + "\n")
+
+    print("## Paper task, every Table 3 ratio, with and without the jerk limit\n")
+    print("reference: the reduced formulation (SLSQP) from 12 seeded starts, the optimum before the structured solver\n")
+    t3_rows, t3_ok, t3_median = table3_rows(max(3, sqp_repeats // 5))
+    print(table(["K_J/K_T", "jerk limit", "status", "objective", "reference", "rel. diff", "median ms", "ok"], t3_rows))
+    print(f"\nmedian over the 18 cases: {t3_median:.2f} ms\n")
 
     # -------------------------------------------------------------- scaling
     print(f"## Scaling of sqp: N = 7 joints, M waypoints (seed {args.seed}, budget {args.budget_ms:g} ms)\n")
@@ -241,24 +322,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table(["case", "repeats", "median ms", "status", "iterations"], n_rows))
 
     # -------------------------------------------------------------- targets
-    m50 = by_m.get(50)
-    m50_ok = None if m50 is None else (m50.median_ms <= TARGET_N7_M50_MS and m50.solution.status == "optimal")
-    paper_ok = sqp.median_ms <= TARGET_PAPER_MS
-    speed_ok = ratio >= TARGET_SPEEDUP and sqp_not_worse
+    anytime, anytime_ok = anytime_row(100.0, args.seed) if not quick else (None, None)
+    if anytime is not None:
+        print("\n## Anytime\n")
+        print(table(["case", "wall ms", "status", "objective above optimum"], [anytime]))
+    default_budget = TaskDefaults().budget_ms
+    headroom = default_budget / sqp.median_ms
+    rows, oks = [], []
+
+    def target(name: str, goal: str, measured: str, ok: bool | None) -> None:
+        rows.append([name, goal, measured, verdict(ok)])
+        oks.append(ok)
+
+    target("paper task sqp median", f"<= {TARGET_PAPER_MS:g} ms", f"{sqp.median_ms:.3f} ms", sqp.median_ms <= TARGET_PAPER_MS)
+    target("Table 3 x jerk limit: optimal, objective within 1e-7", "all 18", "all" if t3_ok else "NOT all", t3_ok)
+    target("sqp vs ga on paper task", f">= {TARGET_SPEEDUP:g}x faster, objective <=",
+           f"{ratio:.1f}x, {sqp_obj:.6f} vs {ga_obj:.6f}", ratio >= TARGET_SPEEDUP and sqp_not_worse)
+    target("sqp / Ruckig (3 segments)", f"<= {TARGET_RUCKIG_RATIO:g}x", "-" if ruckig_ratio is None else f"{ruckig_ratio:.0f}x",
+           None if ruckig_ratio is None else ruckig_ratio <= TARGET_RUCKIG_RATIO)
+    for m, goal_ms in TARGET_M_MS.items():
+        t = by_m.get(m)
+        target(f"N=7, M={m} to optimal", f"<= {goal_ms:g} ms", "-" if t is None else f"{t.median_ms:.1f} ms ({t.solution.status})",
+               None if t is None else (t.median_ms <= goal_ms and t.solution.status == "optimal"))
+    target("growth exponent in M", f"<= {TARGET_EXPONENT:g}", f"{exponent:.2f}", None if math.isnan(exponent) else exponent <= TARGET_EXPONENT)
+    target("default budget / paper median", f">= {TARGET_HEADROOM:g}x", f"{headroom:.0f}x ({default_budget:g} ms)", headroom >= TARGET_HEADROOM)
+    target("anytime M=200 at 100 ms: within budget + 10 ms and 0.5 %", "both", "-" if anytime is None else f"{anytime[1]} ms, {anytime[3]}", anytime_ok)
     print("\n## Targets\n")
-    print(
-        table(
-            ["target", "goal", "measured", "verdict"],
-            [
-                ["paper task sqp median", f"<= {TARGET_PAPER_MS:g} ms", f"{sqp.median_ms:.3f} ms", verdict(paper_ok)],
-                ["N=7, M=50 sqp median", f"<= {TARGET_N7_M50_MS:g} ms",
-                 "-" if m50 is None else f"{m50.median_ms:.1f} ms ({m50.solution.status})", verdict(m50_ok)],
-                ["sqp vs ga on paper task", f">= {TARGET_SPEEDUP:g}x faster, objective <=",
-                 f"{ratio:.1f}x, {sqp_obj:.6f} vs {ga_obj:.6f}", verdict(speed_ok)],
-            ],
-        )
-    )
-    failed = not paper_ok or not speed_ok or m50_ok is False
+    print(table(["target", "goal", "measured", "verdict"], rows))
+    failed = any(ok is False for ok in oks)
     return 1 if (args.strict and failed) else 0
 
 

@@ -55,8 +55,9 @@ WORKER_NICE = 10
 
 
 def _worker_init() -> None:
-    # Import the planning stack once per worker so the first job is not slow;
-    # ignore SIGINT: the daemon stops its workers itself on shutdown.
+    # Import the planning stack and build the paper shape's solvers once per
+    # worker so the first job is not slow; ignore SIGINT: the daemon stops
+    # its workers itself on shutdown.
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -64,7 +65,9 @@ def _worker_init() -> None:
         os.nice(WORKER_NICE)
     except OSError:  # pragma: no cover - not permitted: plan at normal priority
         pass
-    import tjd.planner  # noqa: F401
+    from tjd.planner import warm_up
+
+    warm_up()
 
 
 def _ping() -> int:
