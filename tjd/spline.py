@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgtsv
 
 __all__ = ["KnotStates", "KnotSensitivities", "evaluate_knots", "dense_knot_accelerations", "waypoints_to_knots"]
 
@@ -147,7 +147,7 @@ def evaluate_knots(
     banded[0, 1:] = upper
     banded[1, :] = diag
     banded[2, :-1] = lower
-    moments = solve_banded((1, 1), banded, rhs, overwrite_ab=False, check_finite=False)
+    moments = _solve_tridiagonal(banded, rhs)
 
     a = np.empty((k_count, n))
     a[0] = a_s
@@ -166,6 +166,18 @@ def evaluate_knots(
     if derivatives:
         sens = _sensitivities(h, p, a, v, jerk, v_s, v_e, d_first, d_last, banded)
     return KnotStates(h, p, v, a, jerk, sens)
+
+
+def _solve_tridiagonal(banded: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve the tridiagonal system in LAPACK's banded layout, shape (3, L), for ``rhs`` (L, R).
+
+    LAPACK's dgtsv directly: the system is tiny for small tasks, where
+    scipy's general banded wrapper costs ten times the arithmetic.
+    """
+    _, _, _, solution, info = dgtsv(banded[2, :-1], banded[1], banded[0, 1:], rhs)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular spline system (dgtsv info {info})")
+    return solution
 
 
 def _sensitivities(
@@ -200,7 +212,7 @@ def _sensitivities(
     dg[rows - 1, vlast] += 6.0 * (1.0 / h[vlast] + 1.0 / h[vlast - 1]) * dpl_dhl
     dg[rows - 2, vlast] += -6.0 / h[vlast - 1] * dpl_dhl
 
-    dmom = -solve_banded((1, 1), banded, dg.reshape(rows, n_int * n), check_finite=False)
+    dmom = -_solve_tridiagonal(banded, dg.reshape(rows, n_int * n))
     da = np.zeros((k_count, n_int, n))
     da[1:last] = dmom.reshape(rows, n_int, n)
 

@@ -113,7 +113,7 @@ class _IterationWatch(ca.Callback):
         self.clock: Callable[[], float] = time.perf_counter
         self.on_iterate: Callable[[np.ndarray], None] | None = None
         self.iterations = 0
-        self.last_x: np.ndarray | None = None
+        self.last_x: ca.DM | None = None
         self.deadline_hit = False
         self._last_tick = 0.0
         self.construct(name, {})
@@ -142,9 +142,9 @@ class _IterationWatch(ca.Callback):
 
     def eval(self, arg):  # noqa: ANN001 - CasADi's signature
         self.iterations += 1
-        self.last_x = np.array(arg[0]).ravel()
+        self.last_x = arg[0]  # a CasADi DM; converted only when it is used
         if self.on_iterate is not None:
-            self.on_iterate(self.last_x)
+            self.on_iterate(np.array(self.last_x).ravel())
         now = self.clock()
         # Stop when the next iteration, as long as the last one, would end
         # past the deadline: the answer comes back within the budget.
@@ -169,16 +169,22 @@ class _Built:
 
 
 def _model(key: StructureKey):
-    """The symbolic NLP of one structure: (x, p, f, g, row counts)."""
+    """The symbolic NLP of one structure: (x, p, f, g, row counts).
+
+    Scalar expressions (SX) for small problems, where CasADi evaluates
+    them fastest; matrix expressions (MX) for large ones, so that the graph
+    and its build time grow with N only, not with M.
+    """
+    sym = ca.SX if key.backend is Backend.SQP_QPOASES else ca.MX
     m, n = key.n_waypoints, key.n_joints
-    h = ca.SX.sym("h", key.n_intervals)
-    acc = ca.SX.sym("a", m, n)  # interior knots 1..K-2, / a_max
-    virt = ca.SX.sym("pv", 2, n)  # knots 1 and K-2, / p_scale
-    eps = ca.SX.sym("s", n) if key.uses_epigraph else ca.SX(0, 1)
-    q = ca.SX.sym("q", m, n)  # waypoints / p_scale
-    v_max, a_max, j_max, p_scale, j_ref = (ca.SX.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref"))
-    v_s, a_s, v_e, a_e = (ca.SX.sym(name, n) for name in ("v_s", "a_s", "v_e", "a_e"))
-    w = ca.SX.sym("w", 2)
+    h = sym.sym("h", key.n_intervals)
+    acc = sym.sym("a", m, n)  # interior knots 1..K-2, / a_max
+    virt = sym.sym("pv", 2, n)  # knots 1 and K-2, / p_scale
+    eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
+    q = sym.sym("q", m, n)  # waypoints / p_scale
+    v_max, a_max, j_max, p_scale, j_ref = (sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref"))
+    v_s, a_s, v_e, a_e = (sym.sym(name, n) for name in ("v_s", "a_s", "v_e", "a_e"))
+    w = sym.sym("w", 2)
     p = ca.vertcat(ca.vec(q), v_max, a_max, j_max, p_scale, j_ref, v_s, a_s, v_e, a_e, w)
     equalities, velocity_rows, upper_rows = [], [], []
     for j in range(n):
@@ -199,7 +205,7 @@ def _model(key: StructureKey):
             upper_rows += [step - bound * h, -step - bound * h]
     eq = ca.vertcat(*equalities)
     box = ca.vertcat(*velocity_rows)
-    upper = ca.vertcat(*upper_rows) if upper_rows else ca.SX(0, 1)
+    upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
     x = ca.vertcat(h, ca.vec(acc), ca.vec(virt), eps)
     f = w[0] * ca.sum1(h) + (w[1] * ca.dot(j_ref, eps) if key.uses_epigraph else 0)
     return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
@@ -348,7 +354,7 @@ def _run(built: _Built, problem: Problem, h0: np.ndarray, deadline: float | None
         out = built.solver(**inputs)
         stats = built.solver.stats()
         iterations, deadline_hit, last_x = built.watch.iterations, built.watch.deadline_hit, built.watch.last_x
-    x = last_x if deadline_hit and last_x is not None else np.array(out["x"]).ravel()
+    x = np.array(last_x if deadline_hit and last_x is not None else out["x"]).ravel()
     h = quantised(np.maximum(x[:n_i], problem.min_interval))
     ev = problem.evaluate(h)
     best_h, best_f = (h, ev.objective) if ev.feasible else (None, float("inf"))
