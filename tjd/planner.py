@@ -138,7 +138,13 @@ def _run_simultaneous(
     the seeded extra starts, as the reduced solver does: the problem is not
     convex. Large ones (IPOPT) run from the scaled initial guess only.
     """
-    extra = SQP_EXTRA_STARTS if structure_key(problem).backend is Backend.SQP_QPOASES else 0
+    key = structure_key(problem)
+    if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
+        # IPOPT's set-up and first iteration cannot be interrupted; where
+        # they would overrun the budget, the answer is the closed-form
+        # fallback (feasible by construction for rest-to-rest tasks).
+        return False, 0
+    extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
     return _multi_start(problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous)
 
 

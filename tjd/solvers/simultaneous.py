@@ -84,6 +84,24 @@ class StructureKey:
         return self.n_waypoints + 1
 
     @property
+    def n_rows(self) -> int:
+        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows."""
+        k, n = self.n_waypoints + 2, self.n_joints
+        jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
+        return n * k + n * (k - 1) + jerk_rows
+
+    @property
+    def first_iteration_seconds(self) -> float:
+        """A pessimistic estimate in [s] of IPOPT's set-up and first iteration.
+
+        Measured 10-31 us per variable and row (tools/bench_planner.py sizes,
+        N = 7 to 32, M = 50 to 1000, on a loaded 2-core VM); 45 us leaves
+        headroom. It depends on the sizes only, so the choice it drives is
+        deterministic.
+        """
+        return 45e-6 * (self.n_variables + self.n_rows)
+
+    @property
     def n_variables(self) -> int:
         return self.n_intervals + self.n_waypoints * self.n_joints + 2 * self.n_joints + (self.n_joints if self.uses_epigraph else 0)
 
@@ -407,7 +425,7 @@ class _BestScaled:
 
     def offer(self, x: np.ndarray) -> None:
         h = np.maximum(x[: self.n_intervals], self.problem.min_interval)
-        scaled = self.problem.scale_to_feasible(h)
+        scaled = self.problem.scale_to_best(h)  # the best point on the ray through h
         ev = self.problem.evaluate(scaled)
         if ev.feasible and ev.objective < self.objective:
             self.intervals, self.objective = scaled, ev.objective
