@@ -250,6 +250,9 @@ def _options(key: StructureKey, watch: _IterationWatch) -> tuple[str, dict]:
         "ipopt.tol": 1e-10,
         "ipopt.max_iter": 1000,
         "ipopt.mu_strategy": "adaptive",
+        # MUMPS ordering AMF: half the time of the default (automatic) choice
+        # at M = 400, N = 7, the same iterates (docs/solver.md).
+        "ipopt.mumps_pivot_order": 2,
     }
 
 
