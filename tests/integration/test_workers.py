@@ -88,3 +88,60 @@ def test_real_planner_in_a_worker() -> None:
     by_id = {r["task_id"]: r for r in res}
     assert by_id["w"]["status"] in ("optimal", "feasible") and by_id["w"]["knots"] is not None
     assert by_id[None]["status"] == "rejected" and by_id[None]["error"]["code"] == "invalid_json"
+
+
+def _wait_for(cond: Any, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return bool(cond())
+
+
+def test_a_killed_worker_is_replaced_and_only_its_job_fails() -> None:
+    import os
+    import signal
+
+    with PlannerPool(2, None, ping_s=0.2, job=sleepy_job) as pool:
+        pool.start()
+        got = Collector()
+        pids = pool.worker_pids
+        assert len(pids) == 2
+        # Two long jobs, one per worker; each reports its pid when it answers.
+        pool.submit({"id": "victim", "sleep": 3.0}, budget_ms=5000, callback=got, task_id="victim")
+        pool.submit({"id": "survivor", "sleep": 1.0}, budget_ms=5000, callback=got, task_id="survivor")
+        time.sleep(0.3)  # both handed out
+        holders = {w.job.task_id: w.proc.pid for w in pool._slots if w is not None and w.job is not None}
+        victim_pid = holders["victim"]
+        os.kill(victim_pid, signal.SIGKILL)
+        first = got.wait(1, 10)[0]
+        assert first["task_id"] == "victim" and first["status"] == "rejected", first
+        assert first["error"]["code"] == "internal" and "died (killed by signal 9)" in first["error"]["message"]
+        assert _wait_for(lambda: pool.restarts == 1, 5)
+        survivor = got.wait(2, 10)[1]
+        assert survivor["task_id"] == "survivor" and survivor["status"] == "optimal", survivor
+        # A replacement with a new pid; two workers again; later jobs succeed on both.
+        assert _wait_for(lambda: len(pool.worker_pids) == 2 and victim_pid not in pool.worker_pids, 5)
+        for i in range(4):
+            pool.submit({"id": f"after-{i}", "sleep": 0.05}, budget_ms=1000, callback=got, task_id=f"after-{i}")
+        after = got.wait(6, 30)[2:]
+        assert sorted(r["task_id"] for r in after) == [f"after-{i}" for i in range(4)]
+        assert all(r["status"] == "optimal" for r in after)
+        time.sleep(0.3)
+        # Each job was answered exactly once.
+        assert sorted(r["task_id"] for r in got.results) == sorted(["victim", "survivor"] + [f"after-{i}" for i in range(4)])
+        assert pool.restarts == 1 and pool.overruns == 0
+
+
+def test_an_idle_worker_killed_is_replaced() -> None:
+    import os
+    import signal
+
+    with PlannerPool(1, None, ping_s=0.2, job=sleepy_job) as pool:
+        pool.start()
+        old = pool.worker_pids[0]
+        os.kill(old, signal.SIGKILL)
+        assert _wait_for(lambda: pool.restarts == 1, 5)
+        got = Collector()
+        pool.submit({"id": "next", "sleep": 0.0}, budget_ms=1000, callback=got, task_id="next")
+        res = got.wait(1, 30)[0]
+        assert res["status"] == "optimal" and res["pid"] != old

@@ -1,22 +1,29 @@
-"""Planning off the setpoint clock: a pool of spawned worker processes.
+"""Planning off the setpoint clock: spawned planner worker processes.
 
 The optimiser is CPU-bound Python/NumPy/SciPy; run in a thread beside a 1 kHz
 setpoint loop it would hold the GIL for milliseconds. So planning runs in
-``concurrent.futures.ProcessPoolExecutor`` workers started with the
-``spawn`` method (never fork: the daemon has Zenoh threads), created and warmed
-up *before* the Zenoh session is opened.
+worker processes started with the ``spawn`` method (never fork: the daemon
+has Zenoh threads), the first ones created and warmed up *before* the Zenoh
+session is opened.
 
-:class:`PlannerPool` adds what the executor lacks:
+Each worker is its own :class:`multiprocessing.Process` with its own pipe,
+one job in flight at most, so the pool always knows which job a worker holds.
+:class:`PlannerPool` adds:
 
 - a priority queue in front of the workers (execution tasks, and above all
-  replace re-plans with a hand-over deadline, go before plan queries), with
-  at most one job in flight per worker;
+  replace re-plans with a hand-over deadline, go before plan queries);
+- healing: a worker that dies (kill -9, OOM killer, a crash in a native
+  library) is seen at once through its process sentinel; the job it held is
+  answered ``internal`` (once) and a new worker is spawned in its place
+  (:attr:`PlannerPool.restarts` counts every replacement);
 - a budget-overrun guard: a job still running ``guard_factor * budget +
   guard_s`` after it was handed to a worker gets an ``internal`` rejected
-  Solution, and the pool is rebuilt (its processes terminated) so that a
-  runaway solve cannot wedge the daemon;
+  Solution, and that worker is killed and replaced, so that a runaway solve
+  cannot wedge the daemon; the other workers keep their jobs;
 - a heartbeat (``on_beat``) whenever a worker answers, with idle pings, for
-  the systemd watchdog.
+  the systemd watchdog;
+- :meth:`PlannerPool.expected_wait_ms`, the queue wait a new job can expect,
+  for admission.
 
 Callbacks run on the pool's dispatcher thread; they must be quick.
 """
@@ -25,17 +32,17 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import json
 import logging
 import multiprocessing
 import os
 import threading
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait as wait_ready
 from typing import Any, Callable, Mapping
 
 from ..task import TaskDefaults
+from .worker_main import error_solution, plan_job, worker_main
 
 __all__ = ["PlannerPool", "PRIORITY_REPLACE", "PRIORITY_TASK", "PRIORITY_QUERY", "plan_job", "error_solution"]
 
@@ -45,58 +52,9 @@ PRIORITY_REPLACE = 0
 PRIORITY_TASK = 1
 PRIORITY_QUERY = 2
 
-
-# --------------------------------------------------------------------------- #
-# functions run inside the worker processes (module level: picklable)
-
-
-#: Niceness added to worker processes: when CPU is short the setpoint loop wins.
-WORKER_NICE = 10
-
-
-def _worker_init() -> None:
-    # Import the planning stack once per worker so the first job is not slow;
-    # ignore SIGINT: the daemon stops its workers itself on shutdown.
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        os.nice(WORKER_NICE)
-    except OSError:  # pragma: no cover - not permitted: plan at normal priority
-        pass
-    import tjd.planner  # noqa: F401
-
-
-def _ping() -> int:
-    return os.getpid()
-
-
-def plan_job(payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | None, received_ns: int | None) -> dict[str, Any]:
-    """Worker entry point: ``tjd.planner.plan_payload`` -> the wire Solution dict.
-
-    ``received_ns`` is the daemon's receive stamp (kept for logs; the planner
-    does not need it).
-    """
-    from tjd.planner import plan_payload
-
-    fault_id = os.environ.get("TJD_FAULT_CRASH_TASK_ID")
-    if fault_id:
-        # Fault injection for tests: a planner failure on one task id, so the
-        # `internal` path can be provoked over Zenoh. Off unless set.
-        try:
-            task_id = json.loads(payload).get("id") if not isinstance(payload, Mapping) else payload.get("id")
-        except (ValueError, AttributeError, TypeError, RecursionError):
-            task_id = None
-        if task_id == fault_id:
-            raise RuntimeError(f"injected planner failure for task {fault_id!r}")
-    return plan_payload(payload, defaults).to_dict()
-
-
-def error_solution(task_id: str | None, code: str, message: str, path: str = "") -> dict[str, Any]:
-    """A rejected (or, for ``infeasible``, infeasible) wire Solution made by the daemon itself."""
-    from ..solution import Solution
-
-    return Solution.rejected(task_id, {"code": code, "message": message, "path": path}).to_dict()
+#: A worker that died before it was ready is respawned after this long [s]
+#: (a broken install must not spin); one that died while serving, at once.
+RESPAWN_BACKOFF_S = 1.0
 
 
 # --------------------------------------------------------------------------- #
@@ -111,13 +69,24 @@ class _Job:
     received_ns: int | None = field(compare=False)
     task_id: str | None = field(compare=False)
     callback: Callable[[dict[str, Any]], None] = field(compare=False)
-    future: Future | None = field(default=None, compare=False)
     started: float = field(default=0.0, compare=False)
-    retried: bool = field(default=False, compare=False)
+
+
+@dataclass
+class _Worker:
+    """One worker process and what it is doing (dispatcher thread only)."""
+
+    proc: Any  # multiprocessing.Process (spawn context)
+    conn: Connection
+    spawned_s: float
+    ready: bool = False
+    pid: int | None = None
+    job: _Job | None = None
+    pinged: bool = False
 
 
 class PlannerPool:
-    """Planner worker processes with priorities and a budget-overrun guard.
+    """Planner worker processes with priorities, healing and a budget-overrun guard.
 
     ``workers`` processes; ``defaults`` the TaskDefaults passed to every job
     (replace with :meth:`set_defaults`, e.g. on SIGHUP). A job overruns when it
@@ -148,14 +117,16 @@ class PlannerPool:
         self.on_beat = on_beat
         self._job_fn = job
         self._ctx = multiprocessing.get_context("spawn")
-        self._pool: ProcessPoolExecutor | None = None
+        self._slots: list[_Worker | None] = [None] * workers
+        self._respawn_at: list[float] = [0.0] * workers
         self._heap: list[_Job] = []
-        self._running: list[_Job] = []
         self._seq = itertools.count()
         self._cond = threading.Condition()
         self._stop = False
         self._thread: threading.Thread | None = None
-        self._ping: Future | None = None
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_w, False)
+        os.set_blocking(self._wake_r, False)
         self._last_answer = time.monotonic()
         self.restarts = 0
         self.overruns = 0
@@ -165,22 +136,29 @@ class PlannerPool:
 
     def start(self, timeout_s: float = 60.0) -> None:
         """Spawn and warm up all workers (blocking), then start the dispatcher."""
-        self._pool = self._new_pool(timeout_s)
+        for i in range(self.workers):
+            self._slots[i] = self._spawn()
+        deadline = time.monotonic() + timeout_s
+        for w in self._slots:
+            assert w is not None
+            if not w.conn.poll(max(0.0, deadline - time.monotonic())):
+                raise RuntimeError(f"planner worker did not start within {timeout_s:g} s")
+            kind, pid = w.conn.recv()
+            w.ready, w.pid = kind == "ready", pid
         self._thread = threading.Thread(target=self._run, name="tjd-planner-dispatch", daemon=True)
         self._thread.start()
 
-    def _new_pool(self, timeout_s: float) -> ProcessPoolExecutor:
+    def _spawn(self) -> _Worker:
         # One BLAS thread per worker: OpenBLAS threads busy-wait, and on a small
         # machine they would compete with the setpoint loop. Spawned children
         # inherit the environment; users may still override these variables.
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
-        pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx, initializer=_worker_init)
-        # One ping per worker at once makes the executor spawn all of them now.
-        pings = [pool.submit(_ping) for _ in range(self.workers)]
-        for f in pings:
-            f.result(timeout=timeout_s)
-        return pool
+        parent, child = self._ctx.Pipe(duplex=True)
+        proc = self._ctx.Process(target=worker_main, args=(child, self._job_fn), name="tjd-planner", daemon=True)
+        proc.start()
+        child.close()
+        return _Worker(proc, parent, time.monotonic())
 
     def close(self) -> None:
         """Stop the dispatcher and the workers. Jobs still waiting or running are
@@ -189,15 +167,22 @@ class PlannerPool:
             if self._stop:
                 return
             self._stop = True
-            self._cond.notify_all()
+        self._wake()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         with self._cond:
-            outstanding = sorted(self._heap) + self._running
-            self._heap, self._running = [], []
-        pool, self._pool = self._pool, None
-        if pool is not None:
-            _terminate(pool)
+            outstanding = sorted(self._heap)
+            self._heap = []
+            workers, self._slots = [w for w in self._slots if w is not None], [None] * self.workers
+        outstanding += [w.job for w in workers if w.job is not None]
+        for w in workers:
+            w.job = None
+            _stop_worker(w, graceful=True)
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
         for job in outstanding:
             self._deliver(job, error_solution(job.task_id, "busy", "the daemon is shutting down; not planned"))
 
@@ -225,86 +210,202 @@ class PlannerPool:
         """Queue a planning job; ``callback(solution_dict)`` is called exactly once."""
         job = _Job(priority, next(self._seq), payload, float(budget_ms), received_ns, task_id, callback)
         with self._cond:
-            if self._stop:
-                stopped = True
-            else:
-                stopped = False
+            stopped = self._stop
+            if not stopped:
                 heapq.heappush(self._heap, job)
-                self._cond.notify_all()
         if stopped:
             callback(error_solution(task_id, "busy", "the daemon is shutting down; not planned"))
+        else:
+            self._wake()
 
     @property
     def backlog(self) -> int:
         """Jobs waiting or running."""
         with self._cond:
-            return len(self._heap) + len(self._running)
+            return len(self._heap) + sum(1 for w in self._slots if w is not None and w.job is not None)
 
     @property
     def last_answer_s(self) -> float:
         """``time.monotonic()`` of the last answer from a worker, in [s]."""
         return self._last_answer
 
+    @property
+    def worker_pids(self) -> list[int]:
+        """Pids of the worker processes alive now (ready or starting)."""
+        with self._cond:
+            return [w.proc.pid for w in self._slots if w is not None and w.proc.pid is not None]
+
+    def expected_wait_ms(self, priority: int) -> float:
+        """Queue wait [ms] a job submitted now at ``priority`` can expect.
+
+        Every job ahead of it (running: its budget left; waiting at the same or
+        a higher priority: its whole budget) is assumed to use its budget, the
+        upper bound the planner keeps, shared out over the workers.
+        """
+        now = time.monotonic()
+        with self._cond:
+            running = [max(0.0, j.budget_ms - 1000.0 * (now - j.started))
+                       for j in (w.job for w in self._slots if w is not None) if j is not None]
+            ahead = sum(j.budget_ms for j in self._heap if j.priority <= priority)
+        idle = self.workers - len(running)
+        if idle > 0 and ahead == 0:
+            return 0.0
+        return (sum(running) + ahead) / self.workers
+
     # ----------------------------------------------------------- dispatcher
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b"x")
+        except (BlockingIOError, OSError):
+            pass  # already awake (pipe full) or closed
 
     def _guard(self, job: _Job) -> float:
         return job.started + self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
 
     def _run(self) -> None:
         while True:
-            finished: list[tuple[_Job, dict[str, Any]]] = []
-            overrun: _Job | None = None
             with self._cond:
                 if self._stop:
-                    break
-                now = time.monotonic()
-                # Collect finished jobs and detect overruns.
-                still = []
-                for job in self._running:
-                    fut = job.future
-                    assert fut is not None
-                    if fut.done():
-                        finished.append((job, self._result(job)))
-                    elif now > self._guard(job) and overrun is None:
-                        overrun = job
-                    else:
-                        still.append(job)
-                self._running = still
-                if self._ping is not None and self._ping.done():
-                    self._ping = None
-                    self._beat()
-                # Hand waiting jobs to free workers (one in flight per worker).
-                if overrun is None and self._pool is not None:
-                    while self._heap and len(self._running) < self.workers:
-                        job = heapq.heappop(self._heap)
-                        try:
-                            job.future = self._pool.submit(self._job_fn, job.payload, self.defaults, job.received_ns)
-                        except Exception as exc:  # broken pool: rebuilt below
-                            finished.append((job, error_solution(job.task_id, "internal", f"planner pool failed: {exc}")))
-                            continue
-                        job.started = time.monotonic()
-                        job.future.add_done_callback(self._wake)
-                        self._running.append(job)
-                    if not self._running and not self._heap and self._ping is None and now - self._last_answer > self.ping_s:
-                        try:
-                            self._ping = self._pool.submit(_ping)
-                            self._ping.add_done_callback(self._wake)
-                        except Exception:
-                            self._ping = None
-                if not finished and overrun is None:
-                    timeout = self.ping_s
-                    if self._running:
-                        timeout = min(timeout, max(0.001, min(self._guard(j) for j in self._running) - now))
-                    self._cond.wait(timeout)
-                    continue
-            for job, solution in finished:
-                self._deliver(job, solution)
-            if overrun is not None:
-                self._handle_overrun(overrun)
+                    return
+                self._dispatch()
+                workers = [w for w in self._slots if w is not None]
+                timeout = self._next_timeout(workers)
+            objs: list[Any] = [self._wake_r]
+            for w in workers:
+                objs += [w.conn, w.proc.sentinel]
+            try:
+                ready = wait_ready(objs, timeout)
+            except OSError:  # a descriptor closed under us (close()): next loop decides
+                ready = []
+            if self._wake_r in ready:
+                try:
+                    os.read(self._wake_r, 4096)
+                except OSError:
+                    pass
+            for w in workers:
+                if w.conn in ready:
+                    self._receive(w)
+            for w in workers:
+                if w.proc.sentinel in ready:  # the process has ended
+                    self._died(w)
+            self._check_overruns()
+            self._respawn_due()
 
-    def _wake(self, _fut: Future) -> None:
+    def _next_timeout(self, workers: list[_Worker]) -> float:
+        now = time.monotonic()
+        timeout = self.ping_s
+        for w in workers:
+            if w.job is not None:
+                timeout = min(timeout, self._guard(w.job) - now)
+        for i, w in enumerate(self._slots):
+            if w is None:
+                timeout = min(timeout, self._respawn_at[i] - now)
+        return max(0.001, timeout)
+
+    def _dispatch(self) -> None:
+        """Under the lock: hand waiting jobs to idle ready workers; ping when idle too long."""
+        idle = [w for w in self._slots if w is not None and w.ready and w.job is None and not w.pinged]
+        while self._heap and idle:
+            w = idle.pop(0)
+            job = heapq.heappop(self._heap)
+            job.started = time.monotonic()
+            w.job = job
+            try:
+                w.conn.send(("job", job.payload, self.defaults, job.received_ns))
+            except Exception as exc:  # a dead pipe: the sentinel answers the job as a death
+                log.warning("cannot hand task %r to planner worker %s: %s", job.task_id, w.pid, exc)
+        busy = any(w is not None and (w.job is not None or w.pinged) for w in self._slots)
+        if idle and not self._heap and not busy and time.monotonic() - self._last_answer > self.ping_s:
+            w = idle[0]
+            try:
+                w.conn.send(("ping",))
+                w.pinged = True
+            except Exception:
+                pass
+
+    def _receive(self, w: _Worker) -> None:
+        try:
+            kind, value = w.conn.recv()
+        except (EOFError, OSError):
+            return  # it died: the sentinel reports it
+        except Exception as exc:  # an unreadable answer
+            kind, value = "error", f"unreadable answer from the worker: {type(exc).__name__}: {exc}"
+        if kind == "ready":
+            w.ready, w.pid = True, value
+            log.info("planner worker %s ready, %.0f ms after it was started", value, 1000 * (time.monotonic() - w.spawned_s))
+            self._beat()
+            return
+        if kind == "pong":
+            w.pinged = False
+            self._beat()
+            return
         with self._cond:
-            self._cond.notify_all()
+            job, w.job = w.job, None
+        if job is None:
+            return
+        if kind == "ok":
+            self.completed += 1
+            self._beat()
+            self._deliver(job, value)
+        else:
+            self._beat()
+            log.error("planner worker failed on task %r: %s", job.task_id, value)
+            self._deliver(job, error_solution(job.task_id, "internal", f"planner worker failed: {value}"))
+
+    def _replace(self, w: _Worker, *, backoff: bool) -> None:
+        """Spawn a new worker in ``w``'s slot (after RESPAWN_BACKOFF_S when ``backoff``)."""
+        with self._cond:
+            i = self._slots.index(w)
+            self._slots[i] = None
+            self._respawn_at[i] = time.monotonic() + (RESPAWN_BACKOFF_S if backoff else 0.0)
+            self.restarts += 1
+        self._respawn_due()
+
+    def _respawn_due(self) -> None:
+        now = time.monotonic()
+        for i, w in enumerate(self._slots):
+            if w is None and now >= self._respawn_at[i] and not self._stop:
+                try:
+                    new = self._spawn()
+                except Exception as exc:  # pragma: no cover - cannot spawn at all
+                    log.critical("cannot start a planner worker: %s", exc)
+                    self._respawn_at[i] = now + RESPAWN_BACKOFF_S
+                    continue
+                with self._cond:
+                    self._slots[i] = new
+
+    def _died(self, w: _Worker) -> None:
+        if w.conn.poll(0):  # an answer sent just before the end still counts
+            self._receive(w)
+        w.proc.join(timeout=1.0)
+        code = w.proc.exitcode
+        how = f"killed by signal {-code}" if isinstance(code, int) and code < 0 else f"exit code {code}"
+        with self._cond:
+            job, w.job = w.job, None
+        _stop_worker(w, graceful=False)
+        if job is not None:
+            log.error("planner worker %s died (%s) on task %r; answering internal and starting a new worker", w.pid, how, job.task_id)
+            self._deliver(job, error_solution(job.task_id, "internal", f"the planner worker died ({how}) while planning this task; a new worker was started"))
+        else:
+            log.error("planner worker %s died (%s) while idle; starting a new worker", w.pid, how)
+        self._replace(w, backoff=not w.ready)
+
+    def _check_overruns(self) -> None:
+        now = time.monotonic()
+        for w in [w for w in self._slots if w is not None]:
+            job = w.job
+            if job is None or now <= self._guard(job):
+                continue
+            self.overruns += 1
+            limit = self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
+            log.error("planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s); restarting worker %s",
+                      job.task_id, job.budget_ms, limit, w.pid)
+            with self._cond:
+                w.job = None
+            self._deliver(job, error_solution(job.task_id, "internal", f"planner overran its budget of {job.budget_ms:g} ms (stopped after {limit:.2f} s)"))
+            _stop_worker(w, graceful=False)
+            self._replace(w, backoff=False)
 
     def _beat(self) -> None:
         self._last_answer = time.monotonic()
@@ -314,72 +415,36 @@ class PlannerPool:
             except Exception:  # pragma: no cover - a broken beat must not stop planning
                 log.exception("planner heartbeat callback failed")
 
-    def _result(self, job: _Job) -> dict[str, Any]:
-        fut = job.future
-        assert fut is not None
-        exc = fut.exception()
-        if exc is None:
-            self.completed += 1
-            self._beat()
-            return fut.result()
-        log.error("planner worker failed on task %r: %r", job.task_id, exc)
-        return error_solution(job.task_id, "internal", f"planner worker failed: {type(exc).__name__}: {exc}")
-
     def _deliver(self, job: _Job, solution: dict[str, Any]) -> None:
         try:
             job.callback(solution)
         except Exception:
             log.exception("solution callback failed for task %r", job.task_id)
 
-    def _handle_overrun(self, job: _Job) -> None:
-        self.overruns += 1
-        limit = self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
-        log.error("planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s); restarting workers", job.task_id, job.budget_ms, limit)
-        self._deliver(job, error_solution(job.task_id, "internal", f"planner overran its budget of {job.budget_ms:g} ms (stopped after {limit:.2f} s)"))
-        with self._cond:
-            others, self._running = self._running, []
-            old, self._pool = self._pool, None
-            self._ping = None
-        if old is not None:
-            _terminate(old)
-        try:
-            pool = self._new_pool(30.0)
-        except Exception as exc:  # pragma: no cover - cannot spawn at all
-            log.critical("cannot restart planner workers: %s", exc)
-            pool = None
-        self.restarts += 1
-        with self._cond:
-            self._pool = pool
-            # Jobs that shared the killed pool are re-run once, then failed.
-            for other in others:
-                if other is job:
-                    continue
-                if other.retried:
-                    self._deliver(other, error_solution(other.task_id, "internal", "planner workers were restarted twice during this task"))
-                else:
-                    other.retried = True
-                    other.future = None
-                    heapq.heappush(self._heap, other)
-            self._cond.notify_all()
 
-
-def _terminate(pool: ProcessPoolExecutor) -> None:
-    # ProcessPoolExecutor cannot cancel a running call: terminate its processes.
-    procs = list((getattr(pool, "_processes", None) or {}).values())
-    for proc in procs:
-        try:
-            proc.terminate()
-        except Exception:
-            pass
+def _stop_worker(w: _Worker, *, graceful: bool) -> None:
+    """End a worker process: ask it (graceful), then terminate, then kill; close its pipe."""
+    proc = w.proc
     try:
-        pool.shutdown(wait=False, cancel_futures=True)
+        if graceful and proc.is_alive():
+            try:
+                w.conn.send(None)
+            except Exception:
+                pass
+            proc.join(timeout=0.5)
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(timeout=1.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=1.0)
     except Exception:
         pass
-    for proc in procs:
-        try:
-            proc.join(timeout=1.0)
-            if proc.is_alive():
-                proc.kill()
-                proc.join(timeout=1.0)
-        except Exception:
-            pass
+    try:
+        w.conn.close()
+    except Exception:
+        pass
+    try:
+        proc.close()
+    except Exception:
+        pass
