@@ -1,0 +1,114 @@
+"""Helpers of the MCAP recorder (:mod:`tjd.recording`): schema texts, JSON encoding, file names."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import logging
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from .errors import RecordingError
+from .mcap_reader import FILE_SUFFIX
+
+__all__ = ["schema_text", "recording_files", "FILE_PREFIX"]
+
+log = logging.getLogger("tjd.recording")
+
+FILE_PREFIX = "tjd-"
+
+
+# --------------------------------------------------------------------------- schemas
+
+
+def _schema_file_text(name: str) -> str:
+    """Read ``schemas/<name>.schema.json`` from the source tree or the installed wheel."""
+    here = Path(__file__).resolve().parent
+    for base in (here / "_schemas", here.parent / "schemas"):
+        candidate = base / f"{name}.schema.json"
+        if candidate.is_file():
+            return candidate.read_text(encoding="utf-8")
+    raise RecordingError(f"schema {name!r}: file {name}.schema.json not found "
+                         f"under {here / '_schemas'} or {here.parent / 'schemas'}")
+
+
+def schema_text(name: str) -> str:
+    """JSON Schema text for message kind ``name`` (task, solution, setpoint, status, rejected).
+
+    Uses :func:`tjd.schemas.schema_text` when that module exists, else reads the
+    file itself. Raises :class:`~tjd.errors.RecordingError` when it is missing.
+    """
+    try:
+        from . import schemas as _schemas  # type: ignore[attr-defined]
+    except ImportError:
+        _schemas = None
+    if _schemas is not None and hasattr(_schemas, "schema_text"):
+        try:
+            return str(_schemas.schema_text(name))
+        except Exception as exc:  # fall back to the file: recording must not depend on it
+            log.debug("tjd.schemas.schema_text(%r) failed (%s); reading the file", name, exc)
+    return _schema_file_text(name)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _json_default(value: Any) -> Any:
+    # numpy arrays / scalars (duck-typed so that this module needs no numpy)
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if hasattr(value, "item"):
+        return value.item()
+    if isinstance(value, (set, frozenset, tuple)):
+        return list(value)
+    if isinstance(value, (bytes, bytearray)):
+        return base64.b64encode(bytes(value)).decode("ascii")
+    return str(value)
+
+
+def _encode(message: Any) -> bytes:
+    """Compact JSON; NaN/inf are written (non-standard) rather than losing the message."""
+    try:
+        text = json.dumps(message, separators=(",", ":"), allow_nan=False, default=_json_default)
+    except ValueError:
+        text = json.dumps(message, separators=(",", ":"), allow_nan=True, default=_json_default)
+    return text.encode("utf-8")
+
+
+def _utc_stamp(ns: int) -> str:
+    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def _tjd_version() -> str:
+    from . import __version__  # at call time: tjd/__init__ need not import the recorder
+
+    return __version__
+
+
+def _writer_flush(writer: Any, stream: io.BufferedWriter) -> None:
+    """Close the chunk in progress and push everything to the OS (not yet fsync'ed).
+
+    mcap >= 1.6 has ``Writer.flush()`` for exactly this; older versions only
+    close a chunk when it reaches ``chunk_size``, so fall back to the same two
+    private steps that ``flush()`` performs.
+    """
+    flush = getattr(writer, "flush", None)
+    if callable(flush):
+        flush()
+        return
+    writer._Writer__finalize_chunk()
+    writer._Writer__flush()
+    stream.flush()
+
+
+def recording_files(directory: str | Path) -> list[Path]:
+    """The recorder's files in ``directory``, oldest first (names sort by start time)."""
+    d = Path(directory)
+    try:
+        names = [p for p in d.iterdir() if p.name.startswith(FILE_PREFIX)
+                 and p.name.endswith(FILE_SUFFIX) and p.is_file()]
+    except OSError:
+        return []
+    return sorted(names, key=lambda p: p.name)
