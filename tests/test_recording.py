@@ -503,3 +503,33 @@ def test_bad_arguments_cost_one_message_not_the_file(tmp_path: Path) -> None:
     (path,) = recording_files(tmp_path)
     got = read_recording(path)
     assert not got.recovered and [m["i"] for _, _, _, m in got.messages] == [0, 1]
+
+
+def test_rejected_records_are_small_whatever_the_payload(tmp_path: Path) -> None:
+    """Up to 4096 bytes a rejected payload is kept whole; beyond, its first 256 bytes,
+    its size and sha256; a head handed over with size_bytes (the daemon's too_large
+    path) keeps the digest of the whole payload."""
+    import hashlib
+
+    small = b"{oops" * 10
+    big = b"x" * 5000
+    huge_head = b"y" * 256
+    huge_sha = hashlib.sha256(b"y" * 50_000_000).hexdigest()
+    err = {"code": "invalid_json", "message": "m", "path": ""}
+    with Recorder(tmp_path) as rec:
+        rec.record_rejected(small, err, key="tjd/arm/task", log_time_ns=1)
+        rec.record_rejected(big, err, key="tjd/arm/task", log_time_ns=2)
+        rec.record_rejected(huge_head, dict(err, code="too_large"), key="tjd/arm/plan", log_time_ns=3,
+                            size_bytes=50_000_000, sha256=huge_sha)
+        rec.record_rejected(b"{}", err, key="tjd/arm/task", log_time_ns=4, encoding="text/plain")
+    got = [m for _, _, m in read_recording(recording_files(tmp_path)[0]).by_topic("/tjd/rejected")]
+    for m in got:
+        _validator("rejected").validate(m)
+    assert base64.b64decode(got[0]["payload_base64"]) == small and got[0]["truncated"] is False
+    assert got[0]["size_bytes"] == len(small) and got[0]["sha256"] == hashlib.sha256(small).hexdigest()
+    assert base64.b64decode(got[1]["payload_base64"]) == big[:256] and got[1]["truncated"] is True
+    assert got[1]["size_bytes"] == 5000 and got[1]["sha256"] == hashlib.sha256(big).hexdigest()
+    assert got[2]["size_bytes"] == 50_000_000 and got[2]["sha256"] == huge_sha and got[2]["truncated"] is True
+    assert base64.b64decode(got[2]["payload_base64"]) == huge_head
+    assert got[3]["encoding"] == "text/plain" and "encoding" not in got[0]
+    assert all(len(json.dumps(m)) < 1000 for m in got)

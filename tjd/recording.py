@@ -23,7 +23,6 @@ chunk), saying which it did.
 
 from __future__ import annotations
 
-import base64
 import collections
 import io
 import json
@@ -45,6 +44,7 @@ from .recording_util import (
     _utc_stamp,
     _writer_flush,
     recording_files,
+    rejected_message,
     schema_text,
 )
 
@@ -231,10 +231,19 @@ class Recorder:
         except Exception:
             self._count_drop()
 
-    def record_rejected(self, payload: bytes, error: Mapping, *, key: str, log_time_ns: int) -> None:
-        """Queue an unreadable payload (raw bytes, kept base64) with its ``error`` {code, message, path}."""
+    def record_rejected(self, payload: bytes, error: Mapping, *, key: str, log_time_ns: int,
+                        size_bytes: int | None = None, sha256: str | None = None,
+                        encoding: str | None = None) -> None:
+        """Queue an unreadable payload with its ``error`` {code, message, path}.
+
+        ``payload`` is all of it, or (``size_bytes`` larger) only its first
+        bytes with ``sha256`` the digest of all of it. The record keeps a
+        payload of up to ``REJECTED_FULL_BYTES`` whole, of a longer one its
+        first ``HEAD_BYTES``, its size and digest: a rejection costs the
+        recording little however big it was.
+        """
         try:
-            self._put((_KIND_REJECTED, "/tjd/rejected", (bytes(payload), error, key),
+            self._put((_KIND_REJECTED, "/tjd/rejected", (bytes(payload), error, key, size_bytes, sha256, encoding),
                        log_time_ns, None))
         except Exception:
             self._count_drop()
@@ -358,13 +367,7 @@ class Recorder:
                 continue
             try:
                 if kind == _KIND_REJECTED:
-                    payload, error, key = message
-                    message = {
-                        "stamp_ns": int(log_ns),
-                        "key": str(key),
-                        "payload_base64": base64.b64encode(payload).decode("ascii"),
-                        "error": dict(error),
-                    }
+                    message = rejected_message(int(log_ns), *message)
                 data = _encode(message)
                 if pub_ns is None:
                     stamp = message.get("stamp_ns") if isinstance(message, Mapping) else None

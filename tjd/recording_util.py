@@ -3,21 +3,26 @@
 from __future__ import annotations
 
 import base64
+import hashlib
 import io
 import json
 import logging
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 from .errors import RecordingError
 from .mcap_reader import FILE_SUFFIX
 
-__all__ = ["schema_text", "recording_files", "FILE_PREFIX"]
+__all__ = ["schema_text", "recording_files", "rejected_message", "FILE_PREFIX", "REJECTED_FULL_BYTES", "HEAD_BYTES"]
 
 log = logging.getLogger("tjd.recording")
 
 FILE_PREFIX = "tjd-"
+#: A rejected payload up to this size is recorded whole [bytes]; a longer one
+#: as its first HEAD_BYTES, its size and its sha256.
+REJECTED_FULL_BYTES = 4096
+HEAD_BYTES = 256
 
 
 # --------------------------------------------------------------------------- schemas
@@ -112,3 +117,30 @@ def recording_files(directory: str | Path) -> list[Path]:
     except OSError:
         return []
     return sorted(names, key=lambda p: p.name)
+
+
+def rejected_message(stamp_ns: int, payload: bytes, error: Mapping, key: str, size_bytes: int | None,
+                     sha256: str | None, encoding: str | None) -> dict[str, Any]:
+    """The ``/tjd/rejected`` record (schemas/rejected.schema.json) of a refused payload.
+
+    ``payload``: all of it, or its first bytes when ``size_bytes`` is larger
+    (then ``sha256`` is the digest of all of it, or None if nobody read it all).
+    """
+    whole = size_bytes is None or size_bytes == len(payload)
+    size = len(payload) if size_bytes is None else int(size_bytes)
+    if whole and sha256 is None:
+        sha256 = hashlib.sha256(payload).hexdigest()
+    truncated = not whole or size > REJECTED_FULL_BYTES
+    kept = payload[:HEAD_BYTES] if truncated else payload
+    message: dict[str, Any] = {
+        "stamp_ns": stamp_ns,
+        "key": str(key),
+        "payload_base64": base64.b64encode(kept).decode("ascii"),
+        "error": dict(error),
+        "size_bytes": size,
+        "sha256": sha256,
+        "truncated": truncated,
+    }
+    if encoding:
+        message["encoding"] = str(encoding)
+    return message

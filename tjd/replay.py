@@ -33,6 +33,7 @@ import numpy as np
 
 from .errors import InputError, RecordingError, TjdError
 from .recording import Recording, read_recordings
+from .replay_partial import judge_unreplayable
 
 __all__ = [
     "CaseResult",
@@ -441,6 +442,8 @@ def _compare_rejected(record: Mapping, defaults: Any, file: str, log_ns: int) ->
         res.outcome = "skipped"
         res.reasons.append(f"recorded answer {res.recorded_code!r} depends on the daemon's state")
         return res
+    if record.get("truncated") or record.get("encoding"):
+        return judge_unreplayable(record, defaults, res)
     new = plan_payload(payload, defaults)
     res.task_id = new.task_id
     res.replay_status = new.status

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import copy
+import hashlib
 import json
 import time
 from dataclasses import dataclass
@@ -314,12 +315,15 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
         assert not rec.recovered and rec.undecodable == 0, rec.describe()
         task_records += [_canonical(m) for _, _, m in rec.by_topic("/tjd/task")]
         for _, _, m in rec.by_topic("/tjd/rejected"):
-            rejected_records.setdefault(m["key"], []).append((base64.b64decode(m["payload_base64"]), m["error"]["code"]))
+            # Long payloads are recorded as their first bytes, size and sha256: compare by digest.
+            kept = base64.b64decode(m["payload_base64"])
+            assert kept == b"" or m["truncated"] or hashlib.sha256(kept).hexdigest() == m["sha256"], m
+            rejected_records.setdefault(m["key"], []).append((m["sha256"], m["size_bytes"], m["error"]["code"]))
     expected_tasks, expected_rejected = [], []
     for c in sent:
         obj = _readable_object(c.payload)
         if obj is None:
-            expected_rejected.append((c.payload, c.task_code))
+            expected_rejected.append(_digest(c.payload) + (c.task_code,))
         else:
             expected_tasks.append(_canonical(obj))
     put_rejected = rejected_records.pop(f"{client.prefix}/task", [])
@@ -334,12 +338,16 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
     assert set(rejected_records) <= {f"{client.prefix}/plan"}, f"unexpected keys {set(rejected_records)}"
     if remaining:
         # (b"x" are the readiness probes of DaemonProcess.wait_ready; the fuzz cannot produce it)
-        got_q = sorted(r for r in rejected_records.get(f"{client.prefix}/plan", []) if r[0] != b"x")
-        want_q = sorted((c.payload, c.plan_code) for c in sent if _readable_object(c.payload) is None)
+        got_q = sorted(r for r in rejected_records.get(f"{client.prefix}/plan", []) if r[:2] != _digest(b"x"))
+        want_q = sorted(_digest(c.payload) + (c.plan_code,) for c in sent if _readable_object(c.payload) is None)
         assert got_q == want_q, (
-            f"plan-query rejected records: extra {[(p[:80], len(p), k) for p, k in got_q if (p, k) not in want_q]}, "
-            f"missing {[(p[:80], len(p), k) for p, k in want_q if (p, k) not in got_q]}")
+            f"plan-query rejected records: extra {[r for r in got_q if r not in want_q]}, "
+            f"missing {[r for r in want_q if r not in got_q]}")
     assert len(expected_tasks) + len(put_rejected) == len(sent)
+
+
+def _digest(payload: bytes) -> tuple[str, int]:
+    return hashlib.sha256(payload).hexdigest(), len(payload)
 
 
 def _status_counting(client: Any, n: int) -> dict[str, Any]:

@@ -41,6 +41,7 @@ from ..config import Config, load_config
 from ..errors import ConfigError, InputError, TjdError
 from ..task import BoundaryState, Task, TaskDefaults
 from .executor import Executor, HandOver, SampleValue
+from .intake import Refused, read_payload
 from .schedule import LatenessStats, SystemClock, Ticker
 from .workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
 
@@ -133,7 +134,7 @@ class Daemon:
         self.setpoints_published = 0
         self._inflight = 0  # tasks admitted, not yet committed or rejected
         self._queries_inflight = 0
-        self._intake: collections.deque[tuple[bytes, int, bool]] = collections.deque()
+        self._intake: collections.deque[tuple[bytes | Refused, int, bool]] = collections.deque()
         self._pending: collections.deque[_Pending] = collections.deque()
         self._status_event = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -317,8 +318,7 @@ class Daemon:
             pending, self._pending = list(self._pending), collections.deque()
         msg = "the daemon is shutting down; the task was not executed"
         for payload, received_ns, admitted in intake:
-            max_bytes = self.config.planner.max_payload_bytes
-            decoded = _try_decode(payload) if len(payload) <= max_bytes else None
+            decoded = _try_decode(payload) if isinstance(payload, bytes) else None
             sol = error_solution(_task_id_of(decoded), "busy", msg)
             self._record_task(decoded, payload, sol, received_ns)
             self._finish(sol, None, received_ns, admitted=admitted)
@@ -408,12 +408,13 @@ class Daemon:
         # Zenoh callback thread: admit and enqueue only.
         if _is_delete(sample):
             return  # a DELETE on <prefix>/task carries no task
-        payload = sample.payload.to_bytes()
         now = time.time_ns()
+        # Size and encoding before work: an oversized payload is not copied for intake.
+        payload = read_payload(sample.payload, sample.encoding, self.config.planner.max_payload_bytes, key=f"{self.prefix}/task")
         with self._cond:
             self.tasks_received += 1
             queued = self.executor.queued_count if self.executor is not None else 0
-            admitted = self._inflight + queued < self.config.stream.queue_max
+            admitted = isinstance(payload, bytes) and self._inflight + queued < self.config.stream.queue_max
             if admitted:
                 self._inflight += 1
             self._intake.append((payload, now, admitted))
@@ -421,25 +422,29 @@ class Daemon:
 
     def _on_query(self, query: Any) -> None:
         # Zenoh callback thread: hand the query to a worker and return at once.
-        payload = query.payload.to_bytes() if query.payload is not None else b""
         now = time.time_ns()
-        max_bytes = self.config.planner.max_payload_bytes
+        payload = read_payload(query.payload, query.encoding, self.config.planner.max_payload_bytes, key=f"{self.prefix}/plan")
+        if isinstance(payload, Refused):
+            with self._lock:
+                self.queries_received += 1
+            sol = error_solution(None, payload.code.value, payload.message)
+            self._record_refused(payload, f"{self.prefix}/plan", now)
+            if self.recorder is not None:
+                self.recorder.record("/tjd/solution", sol, log_time_ns=time.time_ns())
+            self._reply(query, sol)
+            return
         with self._lock:
             self.queries_received += 1
             busy = self._queries_inflight >= self.config.stream.queue_max
-            fits = len(payload) <= max_bytes
-            if not busy and fits:
+            if not busy:
                 self._queries_inflight += 1
         # Decode once here (size-capped): for the recording and the overrun guard's budget.
-        decoded = _try_decode(payload) if fits else None
+        decoded = _try_decode(payload)
         if self.recorder is not None:
             if isinstance(decoded, dict):
                 self.recorder.record("/tjd/task", decoded, log_time_ns=now)
-        if busy or not fits:
-            if not fits:
-                sol = error_solution(None, "too_large", f"payload of {len(payload)} bytes exceeds planner.max_payload_bytes {max_bytes}")
-            else:
-                sol = error_solution(_task_id_of(decoded), "busy", f"{self.config.stream.queue_max} plan queries are already being solved (stream.queue_max)")
+        if busy:
+            sol = error_solution(_task_id_of(decoded), "busy", f"{self.config.stream.queue_max} plan queries are already being solved (stream.queue_max)")
             self._record_query(decoded, payload, sol, now)
             self._reply(query, sol)
             return
@@ -495,6 +500,12 @@ class Daemon:
                         self._inflight -= 1
                 self._finish(error_solution(None, "internal", f"{type(exc).__name__}: {exc}"), None, received_ns)
 
+    def _record_refused(self, ref: Refused, key: str, received_ns: int) -> None:
+        """A payload refused before decoding: its size, digest and first bytes only."""
+        if self.recorder is not None:
+            self.recorder.record_rejected(ref.head, ref.error(), key=key, log_time_ns=received_ns,
+                                          size_bytes=ref.size_bytes, sha256=ref.sha256, encoding=ref.encoding or None)
+
     def _record_task(self, decoded: Any, payload: bytes, rejected: dict[str, Any] | None, received_ns: int) -> None:
         if self.recorder is None:
             return
@@ -504,11 +515,15 @@ class Daemon:
             err = (rejected or {}).get("error") or {"code": "invalid_task", "message": "not a JSON object", "path": ""}
             self.recorder.record_rejected(payload, err, key=f"{self.prefix}/task", log_time_ns=received_ns)
 
-    def _handle_task(self, payload: bytes, received_ns: int, admitted: bool) -> None:
+    def _handle_task(self, payload: bytes | Refused, received_ns: int, admitted: bool) -> None:
         max_bytes = self.config.planner.max_payload_bytes
+        if isinstance(payload, Refused):
+            self._record_refused(payload, f"{self.prefix}/task", received_ns)
+            self._finish(error_solution(None, payload.code.value, payload.message), None, received_ns)
+            return
         if not admitted:
             # Busy beats every other verdict: the task is not validated (cheap under a flood).
-            decoded = _try_decode(payload) if len(payload) <= max_bytes else None
+            decoded = _try_decode(payload)
             qm = self.config.stream.queue_max
             busy = error_solution(_task_id_of(decoded), "busy", f"the queue is full ({qm} tasks waiting, stream.queue_max); try again later")
             self._record_task(decoded, payload, busy, received_ns)
