@@ -47,6 +47,10 @@ recording:
   rotate_seconds: 3600
   max_total_bytes: 1073741824
   setpoint_every: 1      # record every n-th setpoint; 0 = none
+  # Messages kept in memory: waiting for the writer, or, after an I/O error
+  # (full disk, unwritable dir), for a writable file (retried every 0.5 s).
+  # Beyond it messages are lost, counted per topic in Status recording_lost.
+  queue_max: 100000
 
 log:
   level: info            # debug | info | warning | error

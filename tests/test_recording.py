@@ -299,23 +299,38 @@ def test_total_size_cap_deletes_the_oldest(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- I/O errors
 
 
-def test_unwritable_directory_reports_and_keeps_working(tmp_path: Path) -> None:
+def test_unwritable_directory_keeps_a_bounded_backlog_then_writes_it(tmp_path: Path) -> None:
+    """While no file can be opened, messages wait (up to queue_max), the rest are
+    counted per topic; once the directory can be created the backlog is written."""
     blocker = tmp_path / "afile"
     blocker.write_text("a regular file, so nothing can be created below it, not even by root")
-    rec = Recorder(blocker / "sub", flush_seconds=0.1)
+    rec = Recorder(blocker / "sub", flush_seconds=0.1, queue_max=250)
     try:
         assert rec.error is not None and "afile" in rec.error
         assert rec.current_file is None
         for i in range(100):
-            rec.record("/tjd/status", {"i": i}, log_time_ns=i)
-            rec.record_setpoint(setpoint_msg(i), log_time_ns=i)
+            rec.record("/tjd/status", {"i": i}, log_time_ns=i + 1)
+            rec.record_setpoint(setpoint_msg(i), log_time_ns=i + 1)
             rec.record_rejected(b"x", {"code": "invalid_json", "message": "m", "path": ""},
-                                key="k", log_time_ns=i)
-        assert wait_for(lambda: rec.lost == 300)
-        assert rec.error is not None
+                                key="k", log_time_ns=i + 1)
+            if i % 20 == 0:
+                assert wait_for(lambda: not rec._queue)  # the writer keeps up: nothing dropped
+        assert wait_for(lambda: rec.backlog == 250 and not rec._queue)
+        assert rec.dropped == 0 and rec.lost == 50 and rec.error is not None
+        # The newest are the ones beyond the bound: 84 statuses, 83 setpoints and rejected kept.
+        assert rec.loss_by_topic == {"/tjd/status": 16, "/tjd/setpoint": 17, "/tjd/rejected": 17}
+        blocker.unlink()  # the fault clears
+        t0 = time.monotonic()
+        assert wait_for(lambda: rec.backlog == 0 and rec.current_file is not None, 5)
+        print(f"backlog written {time.monotonic() - t0:.2f} s after the fault cleared")
     finally:
         rec.close()
         rec.close()
+    (f,) = recording_files(blocker / "sub")
+    got = read_recording(f)
+    assert [m[0] for m in got.messages[:3]] == ["/tjd/status", "/tjd/setpoint", "/tjd/rejected"]
+    assert len(got.messages) == 250 and [m[1] for m in got.messages[::3]] == list(range(1, 85))
+    assert rec.lost == 50
 
 
 @pytest.fixture
@@ -335,7 +350,7 @@ def small_tmpfs(tmp_path: Path):
 def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
     rec = Recorder(small_tmpfs, flush_seconds=0.05, chunk_size=8_000,
                    max_total_bytes=10 << 20)
-    rec.retry_seconds = 0.2  # default 5 s
+    rec.retry_seconds = 0.2  # default 0.5 s
     try:
         assert rec.error is None
         i = 0
@@ -368,8 +383,13 @@ def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
     finally:
         rec.close()
     (again,) = recording_files(small_tmpfs)
-    got = read_recording(again)
-    assert not got.recovered and got.messages[-1][3] == {"back": True}
+    got2 = read_recording(again)
+    assert not got2.recovered and got2.messages[-1][3] == {"back": True}
+    # Nothing buffered was discarded: what the torn file lacks is in the new one.
+    seqs2 = [m["seq"] for t, _, _, m in got2.messages if t == "/tjd/setpoint"]
+    assert set(seqs) | set(seqs2) == set(range(i)), (len(seqs), len(seqs2), i)
+    assert [m for t, _, _, m in got2.messages if t == "/tjd/status"][:50] == [{"j": j} for j in range(50)]
+    assert rec.lost == 0 and rec.dropped == 0
 
 
 # --------------------------------------------------------------------------- crash recovery

@@ -152,6 +152,7 @@ class RecordingConfig:
     rotate_seconds: float = 3600.0
     max_total_bytes: int = 1073741824
     setpoint_every: int = 1
+    queue_max: int = 100000
 
 
 @dataclass(frozen=True)
@@ -365,6 +366,7 @@ _SCHEMA: dict[str, Any] = {
         "rotate_seconds": _float(0.0, lo_open=True),
         "max_total_bytes": _int(1),
         "setpoint_every": _int(0),
+        "queue_max": _int(1),
     },
     "log": {"level": _str(LOG_LEVELS)},
 }

@@ -80,7 +80,7 @@ SCHEMA_NAMES: dict[str, str] = {
     "rejected": "tjd.Rejected",
 }
 _PROFILE = ""  # no well-known MCAP profile fits JSON messages
-_RETRY_SECONDS = 5.0  # after an I/O error, try a new file this often [s]
+_RETRY_SECONDS = 0.5  # after an I/O error, try a new file this often [s]
 _BATCH = 1000  # messages written between two flush checks
 
 
@@ -164,6 +164,11 @@ class Recorder:
         self._setpoint_count = 0
         self._dropped = 0
         self._lost = 0
+        self._loss_by_topic: dict[str, int] = collections.Counter()
+        # Encoded messages handed to the current file since its last fsync (a
+        # write error would lose them), and those waiting for a writable file.
+        self._retained: collections.deque = collections.deque()
+        self._backlog: collections.deque = collections.deque()
         self._written = 0
         self._error: str | None = None
         self._closed = False
@@ -215,7 +220,7 @@ class Recorder:
         try:
             self._put((_KIND_MESSAGE, topic, message, log_time_ns, publish_time_ns))
         except Exception:  # never let recording disturb the caller
-            self._count_drop()
+            self._count_drop(topic=topic)
 
     def record_setpoint(self, message: Mapping, *, log_time_ns: int) -> None:
         """Queue a setpoint, keeping only every n-th (``setpoint_every``; 0 = none)."""
@@ -229,7 +234,7 @@ class Recorder:
                 return
             self._put((_KIND_MESSAGE, "/tjd/setpoint", message, log_time_ns, None))
         except Exception:
-            self._count_drop()
+            self._count_drop(topic="/tjd/setpoint")
 
     def record_rejected(self, payload: bytes, error: Mapping, *, key: str, log_time_ns: int,
                         size_bytes: int | None = None, sha256: str | None = None,
@@ -246,7 +251,7 @@ class Recorder:
             self._put((_KIND_REJECTED, "/tjd/rejected", (bytes(payload), error, key, size_bytes, sha256, encoding),
                        log_time_ns, None))
         except Exception:
-            self._count_drop()
+            self._count_drop(topic="/tjd/rejected")
 
     def rotate(self, metadata: Mapping[str, str] | None = None) -> None:
         """Finish the current file and start a new one, with ``metadata`` merged in.
@@ -285,8 +290,20 @@ class Recorder:
 
     @property
     def lost(self) -> int:
-        """Messages that could not be written (I/O error, unserialisable, after close)."""
+        """Messages that could not be written (unserialisable, after close, or an I/O
+        error lasting so long that the backlog overflowed)."""
         return self._lost
+
+    @property
+    def loss_by_topic(self) -> dict[str, int]:
+        """Messages not recorded (dropped or lost), per topic."""
+        with self._count_lock:
+            return dict(self._loss_by_topic)
+
+    @property
+    def backlog(self) -> int:
+        """Messages kept in memory while no file is writable (written when one is)."""
+        return len(self._backlog)
 
     @property
     def written(self) -> int:
@@ -315,22 +332,37 @@ class Recorder:
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise RecordingError(f"recording setpoint_every: {n!r} must be an integer >= 0")
 
-    def _count_drop(self, lost: bool = False) -> None:
+    def _count_drop(self, lost: bool = False, topic: Any = "?", n: int = 1) -> None:
         with self._count_lock:  # callers on several threads: += is not atomic
             if lost:
-                self._lost += 1
+                self._lost += n
             else:
-                self._dropped += 1
+                self._dropped += n
+            self._loss_by_topic[str(topic)] += n
 
     def _put(self, item: tuple) -> None:
         if self._closed:
-            self._count_drop(lost=True)
+            self._count_drop(lost=True, topic=item[1])
             return
         # deque.append is atomic under the GIL: no lock on the caller's path
         if len(self._queue) >= self._queue_max:
-            self._count_drop()
+            self._count_drop(topic=item[1])
             return
         self._queue.append(item)
+
+    def _keep(self, encoded: tuple) -> None:
+        """No writable file: keep an encoded message for the next one, up to queue_max."""
+        if len(self._backlog) >= self._queue_max:
+            self._count_drop(lost=True, topic=encoded[0])
+            return
+        self._backlog.append(encoded)
+
+    def _requeue_retained(self) -> None:
+        """A write error: what the file had not made durable goes back, oldest first."""
+        self._backlog.extendleft(reversed(self._retained))
+        self._retained.clear()
+        while len(self._backlog) > self._queue_max:  # the newest beyond the bound are lost
+            self._count_drop(lost=True, topic=self._backlog.pop()[0])
 
     def _run(self) -> None:
         while True:
@@ -341,17 +373,35 @@ class Recorder:
             except Exception as exc:  # a bug here must not kill recording silently
                 log.exception("recorder: unexpected error")
                 self._fail(f"internal: {type(exc).__name__}: {exc}")
-            if stopping and not self._queue:
+            if stopping and not self._queue and not self._flush_backlog_on_stop():
                 break
-            if not self._queue:
+            if not self._queue and not (self._backlog and self._file is not None):
                 self._stop.wait(self._poll_s)
         self._close_file(finish=True)
         self._enforce_cap()  # the summary written by finish() counts too
+
+    def _flush_backlog_on_stop(self) -> bool:
+        """On close: True while the backlog can still go to a file; else it is counted lost."""
+        if not self._backlog:
+            return False
+        if self._file is None:
+            self._retry_at = 0.0
+            if not self._try_reopen():
+                for item in self._backlog:
+                    self._count_drop(lost=True, topic=item[0])
+                self._backlog.clear()
+                return False
+        return True
 
     def _drain(self) -> None:
         queue = self._queue
         # a bounded batch: under sustained load the flush in _maintain still runs
         for _ in range(_BATCH):
+            if self._file is None and self._backlog:
+                self._try_reopen()
+            if self._file is not None and self._backlog:
+                self._write(*self._backlog.popleft())  # older than anything queued
+                continue
             if not queue:
                 break
             kind, topic, message, log_ns, pub_ns = queue.popleft()
@@ -362,29 +412,36 @@ class Recorder:
                 continue
             if self._file is not None and self._should_rotate(self._file):
                 self._rotate()  # before writing: a message belongs to the file of its time
+            encoded = self._encoded(kind, topic, message, log_ns, pub_ns)
+            if encoded is None:
+                continue
             if self._file is None and not self._try_reopen():
-                self._count_drop(lost=True)
+                self._keep(encoded)
                 continue
-            try:
-                if kind == _KIND_REJECTED:
-                    message = rejected_message(int(log_ns), *message)
-                data = _encode(message)
-                if pub_ns is None:
-                    stamp = message.get("stamp_ns") if isinstance(message, Mapping) else None
-                    pub_ns = stamp if isinstance(stamp, int) and not isinstance(stamp, bool) else log_ns
-                log_ns = int(log_ns)
-                pub_ns = int(pub_ns)
-                # bad arguments cost one message, not the file (MCAP times are uint64)
-                if not isinstance(topic, str) or not topic:
-                    raise ValueError(f"topic must be a non-empty string, got {topic!r}")
-                if not (0 <= log_ns < 1 << 64 and 0 <= pub_ns < 1 << 64):
-                    raise ValueError(f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
-                                     f"publish_time_ns={pub_ns}")
-            except Exception as exc:
-                self._count_drop(lost=True)
-                log.warning("recorder: %s message not recordable: %s", topic, exc)
-                continue
-            self._write(topic, data, log_ns, pub_ns)
+            self._write(*encoded)
+
+    def _encoded(self, kind: int, topic: Any, message: Any, log_ns: Any, pub_ns: Any) -> tuple[str, bytes, int, int] | None:
+        """(topic, JSON bytes, log_ns, pub_ns), or None (counted lost) when it cannot be recorded."""
+        try:
+            if kind == _KIND_REJECTED:
+                message = rejected_message(int(log_ns), *message)
+            data = _encode(message)
+            if pub_ns is None:
+                stamp = message.get("stamp_ns") if isinstance(message, Mapping) else None
+                pub_ns = stamp if isinstance(stamp, int) and not isinstance(stamp, bool) else log_ns
+            log_ns = int(log_ns)
+            pub_ns = int(pub_ns)
+            # bad arguments cost one message, not the file (MCAP times are uint64)
+            if not isinstance(topic, str) or not topic:
+                raise ValueError(f"topic must be a non-empty string, got {topic!r}")
+            if not (0 <= log_ns < 1 << 64 and 0 <= pub_ns < 1 << 64):
+                raise ValueError(f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
+                                 f"publish_time_ns={pub_ns}")
+        except Exception as exc:
+            self._count_drop(lost=True, topic=topic)
+            log.warning("recorder: %s message not recordable: %s", topic, exc)
+            return None
+        return topic, data, log_ns, pub_ns
 
     def _write(self, topic: str, data: bytes, log_ns: int, pub_ns: int) -> None:
         f = self._file
@@ -397,6 +454,7 @@ class Recorder:
             f.sequence[channel] = seq + 1
             if f.dirty_since is None:
                 f.dirty_since = time.monotonic()
+            self._retained.append((topic, data, log_ns, pub_ns))
             f.writer.add_message(channel_id=channel, log_time=log_ns, data=data,
                                  publish_time=pub_ns, sequence=seq)
             f.messages += 1
@@ -406,8 +464,7 @@ class Recorder:
             if tell != f.last_tell:  # the Writer closed a chunk by itself (chunk_size)
                 f.pending_bytes = 0
                 f.last_tell = tell
-        except Exception as exc:
-            self._count_drop(lost=True)
+        except Exception as exc:  # this message and the file's undurable ones go back
             self._fail(f"{f.path}: {exc}")
 
     def _register(self, f: _File, topic: str) -> int:
@@ -453,7 +510,9 @@ class Recorder:
                 f.ratio = 0.5 * f.ratio + 0.5 * max((f.last_tell - before) / pending, 0.01)
             f.pending_bytes = 0
             f.dirty_since = None
+            self._retained.clear()  # on disk now
             if self._error is not None:
+                log.info("recording: writing again to %s", f.path)
                 self._error = None
             self._enforce_cap()
         except Exception as exc:
@@ -528,8 +587,11 @@ class Recorder:
                 f.writer.finish()
                 f.stream.flush()
                 os.fsync(f.stream.fileno())
+                self._retained.clear()
         except Exception as exc:
             self._fail_message(f"{f.path}: {exc}")
+            self._requeue_retained()
+            self._retry_at = time.monotonic() + self.retry_seconds
         finally:
             try:
                 f.stream.close()
@@ -568,8 +630,10 @@ class Recorder:
         self._error = message
 
     def _fail(self, message: str) -> None:
-        """An I/O error: report it, abandon the file (a crash-style file stays readable)."""
+        """An I/O error: report it, abandon the file (a crash-style file stays readable);
+        its messages not yet on disk wait in the backlog for the next file."""
         self._fail_message(message)
+        self._requeue_retained()
         f = self._file
         self._close_file(finish=False)
         if f is not None and f.last_tell <= f.header_bytes:

@@ -54,6 +54,8 @@ log = logging.getLogger("tjd.daemon")
 REPLACE_MARGIN_MS = 5.0
 #: Smallest budget worth trying for a replace re-plan [ms].
 REPLACE_MIN_BUDGET_MS = 2.0
+#: Topics whose recording losses Status reports (tjd.recording.TOPICS).
+_RECORDED_TOPICS = ("/tjd/task", "/tjd/solution", "/tjd/setpoint", "/tjd/status", "/tjd/rejected")
 
 
 def dumps(message: Any) -> str:
@@ -263,7 +265,7 @@ class Daemon:
                 max_total_bytes=rc.max_total_bytes,
                 flush_seconds=rc.flush_seconds,
                 setpoint_every=rc.setpoint_every,
-                queue_max=100_000,
+                queue_max=rc.queue_max,
                 metadata={"config": dumps(self.config.to_dict()), "robot": self.config.robot},
             )
         except Exception as exc:  # recording must never stop the daemon
@@ -765,7 +767,7 @@ class Daemon:
             "version": tjd_version(),
             "queries_received": self.queries_received,
             "planner_restarts": self.pool.restarts if self.pool is not None else 0,
-            "recording_dropped": self._recording_dropped(),
+            **self._recording_loss(),
         }
 
     def _recording_file(self) -> str | None:
@@ -777,13 +779,16 @@ class Daemon:
         except Exception:
             return None
 
-    def _recording_dropped(self) -> int:
-        if self.recorder is None:
-            return 0
+    def _recording_loss(self) -> dict[str, Any]:
+        """Status fields: messages not recorded (in all, per topic) and held for a writable file."""
+        rec = self.recorder
         try:
-            return int(self.recorder.dropped)
+            by_topic = rec.loss_by_topic if rec is not None else {}
+            return {"recording_dropped": int(rec.dropped + rec.lost) if rec is not None else 0,
+                    "recording_lost": {t: by_topic.get(t, 0) for t in _RECORDED_TOPICS},
+                    "recording_backlog": int(rec.backlog) if rec is not None else 0}
         except Exception:
-            return 0
+            return {"recording_dropped": 0, "recording_lost": {}, "recording_backlog": 0}
 
     def _publish_status(self) -> dict[str, Any]:
         st = self.status()
