@@ -30,6 +30,10 @@ planner:
   max_waypoints: 1000
   max_payload_bytes: 1048576
   workers: 1             # planner worker processes (spawned)
+  # Admission: a task or plan query whose expected queue wait (every job ahead
+  # using its whole budget, shared over the workers) plus its own budget
+  # exceeds this is answered `busy` at once [ms]; >= max_budget_ms.
+  max_wait_ms: 5000
 
 stream:
   rate_hz: 500           # setpoint rate [Hz], 1..2000
@@ -38,6 +42,10 @@ stream:
   queue_max: 16          # tasks waiting (planning or queued) beyond which tasks get `busy`
   initial_position: null # list of N numbers, or null: the first task defines it
   handover_s: 0.05       # replace mode: hand-over this far in the future [s]
+  # Health: more than this fraction of setpoints missing their deadline over
+  # the last 5 s makes the daemon unhealthy (logged with the cause, Status
+  # stream_unhealthy, no systemd watchdog ping). 1 = never.
+  max_late_fraction: 0.01
 
 recording:
   enabled: true

@@ -51,7 +51,7 @@ LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 LIVE_KEYS = (
     "planner.method", "planner.budget_ms", "planner.max_budget_ms", "planner.weights",
     "planner.min_interval", "planner.max_joints", "planner.max_waypoints", "planner.max_payload_bytes",
-    "log.level", "recording.setpoint_every",
+    "log.level", "recording.setpoint_every", "planner.max_wait_ms",
 )
 #: Everything else needs a restart (logged on SIGHUP, old value kept).
 RESTART_KEYS = ("robot", "zenoh", "planner.workers", "stream", "recording")
@@ -123,6 +123,7 @@ class PlannerConfig:
     max_waypoints: int = 1000
     max_payload_bytes: int = 1048576
     workers: int = 1
+    max_wait_ms: float = 5000.0
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,7 @@ class StreamConfig:
     queue_max: int = 16
     initial_position: tuple[float, ...] | None = None
     handover_s: float = 0.05
+    max_late_fraction: float = 0.01
 
     @property
     def period_ns(self) -> int:
@@ -255,6 +257,7 @@ _SCHEMA: dict[str, Any] = {
         "max_waypoints": _int(2),
         "max_payload_bytes": _int(1024),
         "workers": _int(1, 64),
+        "max_wait_ms": _float(0.0, lo_open=True),
     },
     "stream": {
         "rate_hz": _float(1.0, 2000.0),
@@ -263,6 +266,7 @@ _SCHEMA: dict[str, Any] = {
         "queue_max": _int(1),
         "initial_position": _position,
         "handover_s": _float(0.0, 10.0, lo_open=True),
+        "max_late_fraction": _float(0.0, 1.0, lo_open=True),
     },
     "recording": {
         "enabled": _bool,
@@ -368,6 +372,9 @@ def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
     planner = section("planner", PlannerConfig)
     if planner.budget_ms > planner.max_budget_ms:
         raise ConfigError("planner.budget_ms", f"{planner.budget_ms!r} exceeds planner.max_budget_ms {planner.max_budget_ms!r}")
+    if planner.max_wait_ms < planner.max_budget_ms:
+        raise ConfigError("planner.max_wait_ms", f"{planner.max_wait_ms!r} is less than planner.max_budget_ms {planner.max_budget_ms!r}: "
+                          "a task with the largest budget would always be busy")
     stream = section("stream", StreamConfig)
     if stream.initial_position is not None and len(stream.initial_position) > planner.max_joints:
         raise ConfigError("stream.initial_position", f"has {len(stream.initial_position)} entries, more than planner.max_joints {planner.max_joints}")

@@ -71,7 +71,7 @@ def _load(client: Any, n: int, stop: threading.Event, answers: dict[str, list[di
 
 
 def test_workers_killed_repeatedly_under_load(daemon_factory) -> None:
-    d, client = daemon_factory(sets=[f"planner.workers={WORKERS}", "stream.queue_max=64"])
+    d, client = daemon_factory(sets=[f"planner.workers={WORKERS}", "stream.queue_max=64", "planner.max_wait_ms=600000"])
     t0 = time.time_ns()
     pids0 = worker_pids(d.proc.pid)
     assert len(pids0) == WORKERS, pids0

@@ -57,7 +57,7 @@ def test_notify_protocol_watchdog_period_reload_stall_and_stop(tmp_path: Path) -
     config = tmp_path / "config.yaml"
     config.write_text("planner:\n  weights: {time: 1.0, jerk: 0.05}\n")
     d = DaemonProcess(
-        tmp_path, sets=["recording.enabled=false"], args=["--config", str(config)],
+        tmp_path, sets=["recording.enabled=false", "stream.max_late_fraction=1"], args=["--config", str(config)],
         env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(WATCHDOG_USEC), "TJD_FAULT_STALL_S": str(STALL_S)},
     )
     try:

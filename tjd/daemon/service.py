@@ -25,24 +25,36 @@ from __future__ import annotations
 
 import collections
 import gc
-import json
 import logging
-import os
 import signal
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ..config import Config, load_config
 from ..errors import ConfigError, InputError, TjdError
-from ..task import BoundaryState, Task, TaskDefaults
+from ..task import BoundaryState, Task
 from .executor import Executor, HandOver, SampleValue
+from .health import LateWindow, StreamHealth
 from .intake import Refused, read_payload
 from .schedule import LatenessStats, SystemClock, Ticker
+from .support import (
+    _budget_of,
+    _env_seconds,
+    _is_delete,
+    _make_gate,
+    _make_notifier,
+    _quiet,
+    _task_id_of,
+    _try_decode,
+    decode_task,
+    dumps,
+    tjd_version,
+)
 from .workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
 
 __all__ = ["Daemon", "decode_task", "dumps", "tjd_version"]
@@ -56,48 +68,6 @@ REPLACE_MARGIN_MS = 5.0
 REPLACE_MIN_BUDGET_MS = 2.0
 #: Topics whose recording losses Status reports (tjd.recording.TOPICS).
 _RECORDED_TOPICS = ("/tjd/task", "/tjd/solution", "/tjd/setpoint", "/tjd/status", "/tjd/rejected")
-
-
-def dumps(message: Any) -> str:
-    """Compact JSON for the wire."""
-    return json.dumps(message, separators=(",", ":"))
-
-
-def tjd_version() -> str:
-    from .. import __version__
-
-    return __version__
-
-
-def _task_id_of(obj: Any) -> str | None:
-    if isinstance(obj, Mapping):
-        tid = obj.get("id")
-        if isinstance(tid, str) and 1 <= len(tid) <= 256:
-            return tid
-    return None
-
-
-def decode_task(payload: bytes, defaults: TaskDefaults, max_bytes: int) -> tuple[Any, Task | None, dict[str, Any] | None]:
-    """Decode and validate a task payload (the same rules as ``tjd.planner.plan_payload``).
-
-    Returns ``(decoded_object_or_None, task_or_None, rejected_solution_or_None)``:
-    exactly one of task / rejected solution is set. ``decoded`` is None when the
-    bytes were not JSON at all (those go to ``/tjd/rejected`` in recordings).
-    """
-    from ..planner import decode_payload
-
-    try:
-        obj = decode_payload(payload, max_bytes)
-    except InputError as exc:
-        return None, None, error_solution(None, exc.code, exc.message, exc.path)
-    try:
-        task = Task.from_dict(obj, defaults)
-    except InputError as exc:
-        return obj, None, error_solution(_task_id_of(obj), exc.code, exc.message, exc.path)
-    except Exception as exc:  # a validator bug must not stop the daemon
-        log.exception("task validation failed")
-        return obj, None, error_solution(_task_id_of(obj), "internal", f"task validation failed: {type(exc).__name__}: {exc}", "")
-    return obj, task, None
 
 
 @dataclass
@@ -125,6 +95,8 @@ class Daemon:
         s = config.stream
         self.period_ns = s.period_ns
         self.stats = LatenessStats(self.period_ns)
+        self.late_window = LateWindow(s.max_late_fraction)
+        self._late_cause: str | None = None
         self._stop = threading.Event()
         self._stopped = False
         self._started = False
@@ -435,22 +407,26 @@ class Daemon:
                 self.recorder.record("/tjd/solution", sol, log_time_ns=time.time_ns())
             self._reply(query, sol)
             return
-        with self._lock:
-            self.queries_received += 1
-            busy = self._queries_inflight >= self.config.stream.queue_max
-            if not busy:
-                self._queries_inflight += 1
         # Decode once here (size-capped): for the recording and the overrun guard's budget.
         decoded = _try_decode(payload)
+        budget = _budget_of(decoded, self.defaults)
+        with self._lock:
+            self.queries_received += 1
+            busy: str | None = None
+            if self._queries_inflight >= self.config.stream.queue_max:
+                busy = f"{self.config.stream.queue_max} plan queries are already being solved (stream.queue_max)"
+            else:
+                busy = self._wait_refusal(PRIORITY_QUERY, budget)
+            if busy is None:
+                self._queries_inflight += 1
         if self.recorder is not None:
             if isinstance(decoded, dict):
                 self.recorder.record("/tjd/task", decoded, log_time_ns=now)
-        if busy:
-            sol = error_solution(_task_id_of(decoded), "busy", f"{self.config.stream.queue_max} plan queries are already being solved (stream.queue_max)")
+        if busy is not None:
+            sol = error_solution(_task_id_of(decoded), "busy", busy)
             self._record_query(decoded, payload, sol, now)
             self._reply(query, sol)
             return
-        budget = _budget_of(decoded, self.defaults)
 
         def done(solution: dict[str, Any]) -> None:
             with self._lock:
@@ -568,7 +544,21 @@ class Daemon:
         tail_err = _mismatch(tail.joints, tail.waypoints[-1], task.joints, task.waypoints[0], self.executor.start_tolerance)
         return tail_err
 
+    def _wait_refusal(self, priority: int, budget_ms: float) -> str | None:
+        """Admission: why a job would wait too long (``busy``), None when it may be queued."""
+        assert self.pool is not None
+        wait_ms = self.pool.expected_wait_ms(priority)
+        bound = self.config.planner.max_wait_ms
+        if wait_ms + budget_ms <= bound:
+            return None
+        return (f"expected queue wait {wait_ms:.0f} ms + budget {budget_ms:g} ms exceeds planner.max_wait_ms "
+                f"{bound:g}; try again later")
+
     def _submit(self, pend: _Pending, planned: Task, priority: int) -> None:
+        refusal = self._wait_refusal(priority, planned.budget_ms)
+        if refusal is not None:
+            self._finish(error_solution(planned.id, "busy", refusal), None, pend.received_ns, admitted=True)
+            return
         pend.as_planned = planned
         with self._cond:
             self._pending.append(pend)
@@ -742,6 +732,7 @@ class Daemon:
         """The current Status message."""
         snap = self.executor.snapshot() if self.executor is not None else {"state": "idle", "active_task": None, "queued": 0, "tasks_completed": 0}
         lat = self.stats.snapshot()
+        health = self._stream_health(lat)
         with self._lock:
             pipeline = self._inflight
             received, rejected = self.tasks_received, self.tasks_rejected
@@ -768,6 +759,8 @@ class Daemon:
             "queries_received": self.queries_received,
             "planner_restarts": self.pool.restarts if self.pool is not None else 0,
             **self._recording_loss(),
+            "stream_late_fraction": round(health.late_fraction, 6),
+            "stream_unhealthy": health.cause,
         }
 
     def _recording_file(self) -> str | None:
@@ -829,6 +822,19 @@ class Daemon:
     def _planner_beat(self) -> None:
         self.gate.beat("planner")
 
+    def _stream_health(self, lat: Mapping[str, Any] | None = None) -> StreamHealth:
+        """Lateness over the last 5 s; logs when the stream turns unhealthy and when it recovers."""
+        lat = self.stats.snapshot() if lat is None else lat
+        health = self.late_window.update(time.monotonic(), int(lat["samples"]), int(lat["deadline_misses"]))
+        cause = health.cause
+        if (cause is None) != (self._late_cause is None):
+            if cause is not None:
+                log.error("unhealthy: %s (max lateness %.0f us since start)", cause, lat["max_lateness_us"])
+            else:
+                log.warning("setpoint stream on time again (%.2f %% late over the last %.1f s)", 100 * health.late_fraction, health.window_s)
+        self._late_cause = cause
+        return health
+
     def healthy(self) -> bool:
         """True while the setpoint loop and the planner workers are alive."""
         now = time.monotonic()
@@ -839,7 +845,8 @@ class Daemon:
         stale |= set(self.gate.stale(now, planner_age)) & {"planner"}
         if stale:
             log.debug("stale components: %s", sorted(stale))
-        return not stale and not self._stop.is_set()
+        late = not self._stream_health().healthy
+        return not stale and not late and not self._stop.is_set()
 
     def _health_loop(self) -> None:
         interval = self.notifier.watchdog_interval_s
@@ -849,15 +856,8 @@ class Daemon:
             if self.healthy():
                 self.notifier.watchdog()
             else:
-                log.error("unhealthy (setpoint loop or planner workers stalled): not pinging the watchdog")
-
-
-def _env_seconds(name: str) -> float:
-    """A non-negative number of seconds from the environment; 0 when unset or unreadable."""
-    try:
-        return max(0.0, float(os.environ.get(name, "0") or 0))
-    except ValueError:
-        return 0.0
+                log.error("unhealthy (setpoint loop or planner workers stalled, or the stream late: %s): not pinging the watchdog",
+                          self._late_cause or "on time")
 
 
 def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
@@ -871,95 +871,3 @@ def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
         "velocity": v.velocity,
         "acceleration": v.acceleration,
     }
-
-
-def _is_delete(sample: Any) -> bool:
-    try:
-        import zenoh
-
-        return sample.kind == zenoh.SampleKind.DELETE
-    except Exception:
-        return False
-
-
-def _try_decode(payload: bytes) -> Any:
-    """The decoded JSON value, or None when the bytes are not JSON (the worker says why)."""
-    try:
-        return json.loads(payload)
-    except (ValueError, RecursionError):
-        return None
-
-
-def _budget_of(decoded: Any, defaults: TaskDefaults) -> float:
-    """The budget [ms] a plan query asks for, for the overrun guard (no validation: the worker validates)."""
-    if isinstance(decoded, dict):
-        b = decoded.get("budget_ms", defaults.budget_ms)
-        if isinstance(b, (int, float)) and not isinstance(b, bool) and 0 < b <= defaults.max_budget_ms:
-            return float(b)
-    return float(defaults.max_budget_ms)
-
-
-def _quiet(fn: Callable[[], Any]) -> None:
-    try:
-        fn()
-    except Exception as exc:
-        log.debug("ignored during shutdown: %r", exc)
-
-
-class _NullNotifier:
-    enabled = False
-    watchdog_interval_s = None
-
-    def ready(self, status: str | None = None) -> bool:
-        return False
-
-    def status(self, text: str) -> bool:
-        return False
-
-    def watchdog(self) -> bool:
-        return False
-
-    def reloading(self) -> bool:
-        return False
-
-    def stopping(self) -> bool:
-        return False
-
-    def close(self) -> None:
-        pass
-
-
-class _SimpleGate:
-    """Fallback for tjd.sdnotify.WatchdogGate (same interface, monotonic seconds)."""
-
-    def __init__(self) -> None:
-        self._last: dict[str, float] = {}
-
-    def register(self, name: str, now_s: float | None = None) -> None:
-        self._last[name] = time.monotonic() if now_s is None else now_s
-
-    def beat(self, name: str, now_s: float | None = None) -> None:
-        self._last[name] = time.monotonic() if now_s is None else now_s
-
-    def stale(self, now_s: float | None = None, max_age_s: float = 1.0) -> list[str]:
-        now = time.monotonic() if now_s is None else now_s
-        return sorted(n for n, t in self._last.items() if now - t > max_age_s)
-
-
-def _make_gate() -> Any:
-    try:
-        from ..sdnotify import WatchdogGate
-
-        return WatchdogGate()
-    except Exception:
-        return _SimpleGate()
-
-
-def _make_notifier() -> Any:
-    try:
-        from ..sdnotify import Notifier
-
-        # Unset the variables so planner workers do not inherit NOTIFY_SOCKET.
-        return Notifier.from_env(unset_environment=True)
-    except Exception:
-        return _NullNotifier()
