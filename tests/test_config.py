@@ -49,7 +49,8 @@ def test_task_defaults_come_from_the_planner_section() -> None:
 
 
 def test_user_file_merges_over_defaults(tmp_path: Path) -> None:
-    path = write(tmp_path, {"robot": "left-arm", "stream": {"rate_hz": 1000, "initial_position": [0, 1.5]}})
+    path = write(tmp_path, {"robot": "left-arm", "stream": {"rate_hz": 1000, "initial_position": [0, 1.5]},
+                            "planner": {"max_joints": 16}})
     cfg = load_config(path)
     assert cfg.prefix == "tjd/left-arm"
     assert cfg.stream.rate_hz == 1000.0 and cfg.stream.period_ns == 1_000_000
@@ -135,7 +136,8 @@ def test_override_without_equals_and_unreadable_files(tmp_path: Path) -> None:
 def test_live_and_restart_changes() -> None:
     old = load_config()
     new = load_config(None, ["planner.budget_ms=20", "log.level=debug", "recording.setpoint_every=10",
-                             "stream.rate_hz=1000", "zenoh.listen=[tcp/127.0.0.1:1]", "planner.workers=2"])
+                             "stream.rate_hz=1000", "planner.max_joints=16", "zenoh.listen=[tcp/127.0.0.1:1]",
+                             "planner.workers=2"])
     assert old.restart_changes(new) == ["planner.workers", "stream.rate_hz", "zenoh.listen"]
     merged = old.with_live(new)
     assert merged.planner.budget_ms == 20.0 and merged.planner.workers == 1
@@ -167,3 +169,20 @@ def test_zenoh_config_file_is_the_base_and_only_explicit_keys_override(tmp_path:
     with pytest.raises(ConfigError) as info:
         bad.zenoh.to_zenoh()
     assert info.value.key == "zenoh.config_file"
+
+
+def test_joints_times_rate_beyond_the_stream_is_refused_naming_both() -> None:
+    with pytest.raises(ConfigError) as exc:
+        load_config(None, ["stream.rate_hz=1000"])  # with the default planner.max_joints 32
+    msg = str(exc.value)
+    assert "planner.max_joints" in msg and "32 joints x stream.rate_hz 1000 = 32000 joint samples/s" in msg
+    assert "at most 16 joints at this rate" in msg
+    cfg = load_config(None, ["stream.rate_hz=2000", "planner.max_joints=8"])
+    assert cfg.task_defaults().rate_hz == 2000.0 and cfg.task_defaults().max_joints == 8
+
+
+def test_max_wait_below_max_budget_is_refused() -> None:
+    with pytest.raises(ConfigError) as exc:
+        load_config(None, ["planner.max_wait_ms=1000"])
+    assert "planner.max_wait_ms" in str(exc.value) and "planner.max_budget_ms 2000" in str(exc.value)
+    assert load_config(None, ["planner.max_wait_ms=2000"]).planner.max_wait_ms == 2000.0

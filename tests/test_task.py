@@ -141,3 +141,27 @@ def test_plan_payload_too_large_and_keeps_task_id():
 def test_waypoints_array_shape():
     t = Task.from_dict(task(waypoints=[[0, 0, 0], [1, 2, 3]]))
     assert isinstance(t.waypoints, np.ndarray) and t.waypoints.dtype == float
+
+
+def test_joint_names_short_and_plain():
+    from tjd.task import MAX_JOINT_NAME_LENGTH
+
+    ok = task()
+    ok["joints"] = ["a" * MAX_JOINT_NAME_LENGTH, "arm/shoulder_pan-1.x:y", "j3"]
+    assert Task.from_dict(ok).joints[0] == "a" * 64
+    for bad in ("a" * 65, "x" * 4096, "sp ace", "jöint", "semi;colon", "new\nline"):
+        t = task()
+        t["joints"] = ["j1", bad, "j3"]
+        err = rejects(t, "invalid_value", "/joints/1")
+        assert "must be 1 to 64 characters of A-Z a-z 0-9 _ - . / :" in err.message and f"({len(bad)} characters)" in err.message
+
+
+def test_joints_times_stream_rate_capped():
+    from tjd.task import MAX_JOINT_SAMPLES_PER_S
+
+    t = task()  # 3 joints
+    assert Task.from_dict(t, TaskDefaults(rate_hz=MAX_JOINT_SAMPLES_PER_S / 3)).n_joints == 3
+    err = rejects(t, "too_large", "/joints", TaskDefaults(rate_hz=MAX_JOINT_SAMPLES_PER_S / 2))
+    assert "3 joints x stream.rate_hz 8000 = 24000 joint samples/s exceed the 16000" in err.message
+    assert "at most 2 joints at this rate" in err.message
+    assert Task.from_dict(t, TaskDefaults()).n_joints == 3  # planning only: no stream, no cap

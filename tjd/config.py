@@ -27,7 +27,7 @@ import yaml
 
 from .config_values import _bool, _endpoints, _float, _int, _opt_str, _position, _str, _type_name
 from .errors import ConfigError
-from .task import TaskDefaults
+from .task import TaskDefaults, stream_capacity_error
 
 __all__ = [
     "Config",
@@ -194,6 +194,7 @@ class Config:
             mode="queue",
             max_joints=p.max_joints,
             max_waypoints=p.max_waypoints,
+            rate_hz=self.stream.rate_hz,
             **_payload_cap(p.max_payload_bytes),
         )
 
@@ -376,6 +377,8 @@ def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
         raise ConfigError("planner.max_wait_ms", f"{planner.max_wait_ms!r} is less than planner.max_budget_ms {planner.max_budget_ms!r}: "
                           "a task with the largest budget would always be busy")
     stream = section("stream", StreamConfig)
+    if (why := stream_capacity_error(planner.max_joints, stream.rate_hz)) is not None:
+        raise ConfigError("planner.max_joints", f"{why}: lower planner.max_joints or stream.rate_hz")
     if stream.initial_position is not None and len(stream.initial_position) > planner.max_joints:
         raise ConfigError("stream.initial_position", f"has {len(stream.initial_position)} entries, more than planner.max_joints {planner.max_joints}")
     return Config(

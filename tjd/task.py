@@ -9,6 +9,7 @@ JSON pointer, the value and the rule. Everything downstream trusts a Task.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
@@ -37,6 +38,22 @@ _LIMIT_KEYS = {"velocity", "acceleration", "jerk", "position_min", "position_max
 _WEIGHT_KEYS = {"time", "jerk"}
 _STATE_KEYS = {"velocity", "acceleration"}
 MAX_ID_LENGTH = 256
+#: Joint names: every setpoint repeats them, so they are short and plain.
+MAX_JOINT_NAME_LENGTH = 64
+JOINT_NAME_CHARS = "A-Z a-z 0-9 _ - . / :"
+_JOINT_NAME_RE = re.compile(r"[A-Za-z0-9_.:/-]{1,%d}" % MAX_JOINT_NAME_LENGTH)
+#: What the setpoint stream carries: joints x stream.rate_hz [joint samples/s]
+#: (32 joints at 500 Hz, 16 at 1 kHz). One source of truth for task and config checks.
+MAX_JOINT_SAMPLES_PER_S = 16_000
+
+
+def stream_capacity_error(n_joints: int, rate_hz: float) -> str | None:
+    """Why ``n_joints`` at ``rate_hz`` [Hz] are more than the setpoint stream carries; None if they fit."""
+    product = n_joints * rate_hz
+    if product <= MAX_JOINT_SAMPLES_PER_S:
+        return None
+    return (f"{n_joints} joints x stream.rate_hz {rate_hz:g} = {product:g} joint samples/s exceed the "
+            f"{MAX_JOINT_SAMPLES_PER_S} the setpoint stream carries (at most {int(MAX_JOINT_SAMPLES_PER_S // rate_hz)} joints at this rate)")
 
 
 @dataclass(frozen=True)
@@ -53,6 +70,7 @@ class TaskDefaults:
     max_joints: int = 32
     max_waypoints: int = 1000
     max_payload_bytes: int = 1 << 20
+    rate_hz: float | None = None  # the stream's rate [Hz]; None: planning only, no stream check
 
 
 @dataclass(frozen=True)
@@ -280,10 +298,15 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
         raise InputError("invalid_task", "must name at least 1 joint", "/joints")
     if len(joints) > defaults.max_joints:
         raise InputError("too_large", f"{len(joints)} joints exceed the limit of {defaults.max_joints}", "/joints")
+    if defaults.rate_hz is not None and (why := stream_capacity_error(len(joints), defaults.rate_hz)):
+        raise InputError("too_large", why, "/joints")
     seen: dict[str, int] = {}
     for i, name in enumerate(joints):
         if not isinstance(name, str) or not name:
             raise InputError("invalid_task", f"must be a non-empty string, got {_short(name)}", f"/joints/{i}")
+        if not _JOINT_NAME_RE.fullmatch(name):
+            raise InputError("invalid_value", f"joint name {_short(name)} ({len(name)} characters) must be 1 to "
+                             f"{MAX_JOINT_NAME_LENGTH} characters of {JOINT_NAME_CHARS}", f"/joints/{i}")
         if name in seen:
             raise InputError("invalid_value", f"duplicate joint name {name!r} (also at index {seen[name]})", f"/joints/{i}")
         seen[name] = i
