@@ -368,9 +368,10 @@ class Daemon:
                 log.error("SIGHUP: cannot apply log.level: %s", exc)
         if self.recorder is not None and self.config.recording.setpoint_every != old.recording.setpoint_every:
             _quiet(lambda: self.recorder.set_setpoint_every(self.config.recording.setpoint_every))
-        if self.recorder is not None and self.config.to_dict() != old.to_dict():
+        if self.recorder is not None and self.config.to_dict()["planner"] != old.to_dict()["planner"]:
             # Replay reads each file's config for the task defaults: start a
-            # new file whose metadata is the config tasks are now planned with.
+            # new file whose metadata is the config tasks are now planned with
+            # (only then: log.level or setpoint_every do not change a plan).
             _quiet(lambda: self.recorder.rotate({"config": dumps(self.config.to_dict())}))
         log.info("SIGHUP: configuration reloaded")
         self.notifier.ready(status=self._status_line())
