@@ -282,16 +282,8 @@ def _vector(value: Any, path: str, n: int, positive: bool = False) -> np.ndarray
     return np.array([check(x, f"{path}/{i}") for i, x in enumerate(value)], dtype=float)
 
 
-def _read_task(data: Any, defaults: TaskDefaults) -> Task:
-    obj = _object(data, "", _TASK_KEYS, ("id", "joints", "waypoints", "limits"))
-
-    task_id = obj["id"]
-    if not isinstance(task_id, str):
-        raise InputError("invalid_task", f"must be a string, got {_type_name(task_id)}", "/id")
-    if not 1 <= len(task_id) <= MAX_ID_LENGTH:
-        raise InputError("invalid_task", f"must be 1 to {MAX_ID_LENGTH} characters, got {len(task_id)}", "/id")
-
-    joints = obj["joints"]
+def _read_joints(joints: Any, defaults: TaskDefaults) -> list[str]:
+    """The ``joints`` array: its size against the caps, each name's form, no duplicates."""
     if not isinstance(joints, (list, tuple)):
         raise InputError("invalid_task", f"must be an array of joint names, got {_type_name(joints)}", "/joints")
     if len(joints) < 1:
@@ -310,6 +302,19 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
         if name in seen:
             raise InputError("invalid_value", f"duplicate joint name {name!r} (also at index {seen[name]})", f"/joints/{i}")
         seen[name] = i
+    return list(joints)
+
+
+def _read_task(data: Any, defaults: TaskDefaults) -> Task:
+    obj = _object(data, "", _TASK_KEYS, ("id", "joints", "waypoints", "limits"))
+
+    task_id = obj["id"]
+    if not isinstance(task_id, str):
+        raise InputError("invalid_task", f"must be a string, got {_type_name(task_id)}", "/id")
+    if not 1 <= len(task_id) <= MAX_ID_LENGTH:
+        raise InputError("invalid_task", f"must be 1 to {MAX_ID_LENGTH} characters, got {len(task_id)}", "/id")
+
+    joints = _read_joints(obj["joints"], defaults)
     n = len(joints)
 
     rows = obj["waypoints"]
