@@ -167,7 +167,7 @@ class PlannerPool:
             if self._stop:
                 return
             self._stop = True
-        self._wake()
+            self._wake()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         with self._cond:
@@ -178,7 +178,9 @@ class PlannerPool:
         for w in workers:
             w.job = None
             _stop_worker(w, graceful=True)
-        for fd in (self._wake_r, self._wake_w):
+        with self._cond:
+            fds, self._wake_r, self._wake_w = (self._wake_r, self._wake_w), -1, -1
+        for fd in fds:
             try:
                 os.close(fd)
             except OSError:
@@ -213,10 +215,9 @@ class PlannerPool:
             stopped = self._stop
             if not stopped:
                 heapq.heappush(self._heap, job)
+                self._wake()  # under the lock: close() cannot have closed the pipe
         if stopped:
             callback(error_solution(task_id, "busy", "the daemon is shutting down; not planned"))
-        else:
-            self._wake()
 
     @property
     def backlog(self) -> int:
@@ -255,6 +256,8 @@ class PlannerPool:
     # ----------------------------------------------------------- dispatcher
 
     def _wake(self) -> None:
+        if self._wake_w < 0:
+            return
         try:
             os.write(self._wake_w, b"x")
         except (BlockingIOError, OSError):
@@ -271,16 +274,17 @@ class PlannerPool:
                 self._dispatch()
                 workers = [w for w in self._slots if w is not None]
                 timeout = self._next_timeout(workers)
-            objs: list[Any] = [self._wake_r]
+                wake_r = self._wake_r
+            objs: list[Any] = [wake_r]
             for w in workers:
                 objs += [w.conn, w.proc.sentinel]
             try:
                 ready = wait_ready(objs, timeout)
-            except OSError:  # a descriptor closed under us (close()): next loop decides
+            except (OSError, ValueError):  # a descriptor closed under us (close()): next loop decides
                 ready = []
-            if self._wake_r in ready:
+            if wake_r in ready:
                 try:
-                    os.read(self._wake_r, 4096)
+                    os.read(wake_r, 4096)
                 except OSError:
                     pass
             for w in workers:
@@ -354,12 +358,13 @@ class PlannerPool:
             self._deliver(job, error_solution(job.task_id, "internal", f"planner worker failed: {value}"))
 
     def _replace(self, w: _Worker, *, backoff: bool) -> None:
-        """Spawn a new worker in ``w``'s slot (after RESPAWN_BACKOFF_S when ``backoff``)."""
+        """End ``w`` and spawn a new worker in its slot (after RESPAWN_BACKOFF_S when ``backoff``)."""
         with self._cond:
             i = self._slots.index(w)
-            self._slots[i] = None
+            self._slots[i] = None  # first: nobody reads the old one once it is closed
             self._respawn_at[i] = time.monotonic() + (RESPAWN_BACKOFF_S if backoff else 0.0)
             self.restarts += 1
+        _stop_worker(w, graceful=False)
         self._respawn_due()
 
     def _respawn_due(self) -> None:
@@ -383,7 +388,6 @@ class PlannerPool:
         how = f"killed by signal {-code}" if isinstance(code, int) and code < 0 else f"exit code {code}"
         with self._cond:
             job, w.job = w.job, None
-        _stop_worker(w, graceful=False)
         if job is not None:
             log.error("planner worker %s died (%s) on task %r; answering internal and starting a new worker", w.pid, how, job.task_id)
             self._deliver(job, error_solution(job.task_id, "internal", f"the planner worker died ({how}) while planning this task; a new worker was started"))
@@ -404,7 +408,6 @@ class PlannerPool:
             with self._cond:
                 w.job = None
             self._deliver(job, error_solution(job.task_id, "internal", f"planner overran its budget of {job.budget_ms:g} ms (stopped after {limit:.2f} s)"))
-            _stop_worker(w, graceful=False)
             self._replace(w, backoff=False)
 
     def _beat(self) -> None:
