@@ -30,5 +30,9 @@ def test_exactly_at_the_limit_is_healthy_and_few_samples_say_nothing() -> None:
     assert not w.update(5.1, 1100, 12).healthy
     idle = LateWindow(0.01)
     idle.update(0.0, 0, 0)
-    h = idle.update(1.0, MIN_SAMPLES - 1, MIN_SAMPLES - 1)  # all late, but too few to judge
+    h = idle.update(5.0, MIN_SAMPLES - 1, MIN_SAMPLES - 1)  # all late, but too few to judge
     assert h.healthy and h.late_fraction == 1.0
+    young = LateWindow(0.01)
+    young.update(0.0, 0, 0)
+    h = young.update(2.0, 1000, 500)  # half late, but only 2 s since the first look: not judged yet
+    assert h.healthy and h.window_s == 2.0

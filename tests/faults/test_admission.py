@@ -103,3 +103,50 @@ def test_a_late_stream_is_unhealthy_with_its_cause(daemon_factory) -> None:
     assert "unhealthy: setpoint stream late" in d.log()
     print(f"\nafter a 0.4 s stall: {st['stream_unhealthy']}")
     json.dumps(st)  # Status stays plain JSON
+
+
+def test_a_late_stream_stops_the_watchdog_pings(daemon_factory, tmp_path) -> None:
+    """With systemd's watchdog (WATCHDOG_USEC 400 ms: pings every 0.2 s), a 0.9 s stall
+    (shorter than the loop-stall detector's 1 s) leaves 450 late samples (18 %) in the
+    5 s window: pings stop while they are in it, then resume."""
+    import socket
+
+    path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(0.05)
+    pings: list[float] = []
+
+    def pump(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                msg = sock.recv(4096).decode()
+            except socket.timeout:
+                continue
+            if "WATCHDOG=1" in msg.split("\n"):
+                pings.append(time.monotonic())
+
+    try:
+        d, client = daemon_factory(sets=["stream.initial_position=[0,0]", "stream.max_late_fraction=0.1", "recording.enabled=false"],
+                                   env={"TJD_FAULT_STALL_S": "0.9", "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"})
+        sol = client.execute(round_trip_task("wd-warmup", [2.0, -2.0]), timeout_s=10)
+        assert sol["status"] in ("optimal", "feasible"), sol
+        wait_idle(client)
+        # Healthy first (a loaded machine may need a while after start and the first task).
+        st = fresh_status(client, time.time_ns(), timeout_s=30, until=lambda s: s["stream_unhealthy"] is None)
+        assert st["stream_unhealthy"] is None, st
+        pings.clear()
+        pump(1.0)
+        assert pings, "no watchdog pings before the stall"
+        t_stall = time.monotonic()
+        d.proc.send_signal(signal.SIGUSR1)
+        pump(15.0)
+    finally:
+        sock.close()
+    after = [t for t in pings if t > t_stall]
+    assert after, "pings never resumed"
+    gap = max(b - a for a, b in zip([t_stall] + after, after))
+    assert gap > 2.0, f"pings went on through the late stream (largest gap {gap:.2f} s)"
+    assert "unhealthy: setpoint stream late" in d.log()
+    print(f"\nwatchdog pings paused {gap:.1f} s after a 0.9 s stall")

@@ -15,7 +15,8 @@ __all__ = ["StreamHealth", "LateWindow", "WINDOW_S", "MIN_SAMPLES"]
 
 #: Sliding window over which lateness is judged [s].
 WINDOW_S = 5.0
-#: Fewer samples than this in the window say nothing (start-up, idle silent).
+#: Fewer samples than this in the window say nothing (idle silent); nor does
+#: a window shorter than WINDOW_S (start-up).
 MIN_SAMPLES = 100
 #: Counter snapshots are kept at most this often [s].
 _SNAPSHOT_S = 0.1
@@ -36,7 +37,10 @@ class StreamHealth:
 
     @property
     def healthy(self) -> bool:
-        return self.samples < MIN_SAMPLES or self.late_fraction <= self.max_late_fraction
+        # Judged on a full window only: the first seconds after start say too little.
+        if self.samples < MIN_SAMPLES or self.window_s < WINDOW_S - 2 * _SNAPSHOT_S:
+            return True
+        return self.late_fraction <= self.max_late_fraction
 
     @property
     def cause(self) -> str | None:

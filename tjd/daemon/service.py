@@ -853,12 +853,15 @@ class Daemon:
         interval = self.notifier.watchdog_interval_s
         if interval is None:
             return
+        was_healthy = True
         while not self._stop.wait(interval):
-            if self.healthy():
+            ok = self.healthy()
+            if ok:
                 self.notifier.watchdog()
-            else:
+            elif was_healthy:  # once per episode, not every interval
                 log.error("unhealthy (setpoint loop or planner workers stalled, or the stream late: %s): not pinging the watchdog",
                           self._late_cause or "on time")
+            was_healthy = ok
 
 
 def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
