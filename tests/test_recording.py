@@ -358,8 +358,8 @@ def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
         while rec.error is None and time.monotonic() < deadline:
             rec.record("/tjd/setpoint", {"seq": i, "pad": os.urandom(200).hex()}, log_time_ns=i)
             i += 1
-            if i % 200 == 0:
-                time.sleep(0.01)
+            if i % 50 == 0:  # paced by the writer: little is produced after the disk is full
+                assert wait_for(lambda: not rec._queue, 5)
         assert rec.error is not None and "No space left" in rec.error
         assert rec.current_file is None
         for j in range(50):  # the caller keeps working

@@ -196,7 +196,11 @@ def read_recording(path: str | Path) -> Recording:
         except InvalidMagic as exc:
             raise RecordingError(f"recording {p}: not an MCAP file ({exc})") from exc
         rec.reader = "streaming"
-        rec.recovered = not complete
+        # A footer with the closing magic cut off is still a file cut short.
+        stream.seek(-8, io.SEEK_END)
+        rec.recovered = not complete or stream.read(8) != _MAGIC
+        if complete and rec.recovered and rec.stop_reason is None:
+            rec.stop_reason = "the closing magic after the footer is missing"
         if rec.recovered:
             log.info("recording %s: cut short; recovered %d messages (%s)", p,
                      len(rec.messages), rec.stop_reason)
