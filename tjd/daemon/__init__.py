@@ -4,9 +4,14 @@ Modules:
 
 - :mod:`~tjd.daemon.schedule` — the pure absolute-deadline clock (injected clock);
 - :mod:`~tjd.daemon.executor` — the pure execution timeline (queue, replace, hold);
-- :mod:`~tjd.daemon.workers` — spawned planner processes, priorities, overrun guard;
+- :mod:`~tjd.daemon.workers` — spawned planner processes, priorities, overrun guard,
+  healing (a dead worker's job answered ``internal``, a new worker started);
+  :mod:`~tjd.daemon.worker_main` what runs inside them;
+- :mod:`~tjd.daemon.intake` — size and encoding checks before a payload is used;
+- :mod:`~tjd.daemon.health` — setpoint lateness over a 5 s window;
 - :mod:`~tjd.daemon.service` — the :class:`Daemon` that wires them to Zenoh,
-  the recorder and systemd.
+  the recorder and systemd (its Zenoh callbacks in :mod:`~tjd.daemon.zenoh_in`,
+  helpers in :mod:`~tjd.daemon.support`).
 
 Behaviour worth knowing (decisions beyond DESIGN.md):
 
