@@ -33,7 +33,9 @@ Behaviour worth knowing (decisions beyond DESIGN.md):
   motion continues. A replace waits for earlier tasks to be committed first.
 - ``stream.queue_max`` bounds tasks admitted but not yet executing (being
   planned or queued on the timeline); plan queries have their own bound of
-  the same size. Beyond it: ``busy``.
+  the same size. Beyond it: ``busy``. A task or query whose expected queue
+  wait (every job ahead using its whole budget, over the workers) plus its own
+  budget exceeds ``planner.max_wait_ms`` is ``busy`` at once too.
 - Solutions are published in commit order; an immediate rejection may
   overtake a task that is still being planned.
 - Setpoints are published reliably (congestion control ``BLOCK``, express,
