@@ -63,11 +63,13 @@ def test_reloads_that_change_nothing_keep_the_file(daemon_factory, tmp_path: Pat
     d, client = daemon_factory(args=["--config", str(cfg)])
 
     def hup(times: int) -> None:
+        # One at a time: each waits for the previous reload's last line (signals sent
+        # closer together may be coalesced into one reload, which is fine but not counted).
         for _ in range(times):
-            n = d.log().count("SIGHUP:")
+            n = d.log().count("SIGHUP: configuration reloaded")
             d.proc.send_signal(signal.SIGHUP)
             deadline = time.monotonic() + 10
-            while d.log().count("SIGHUP:") <= n and time.monotonic() < deadline:
+            while d.log().count("SIGHUP: configuration reloaded") <= n and time.monotonic() < deadline:
                 time.sleep(0.02)
 
     hup(10)  # nothing changed
