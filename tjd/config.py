@@ -18,16 +18,16 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import math
 import re
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import yaml
 
+from .config_values import _bool, _endpoints, _float, _int, _opt_str, _position, _str, _type_name
 from .errors import ConfigError
-from .task import TaskDefaults
+from .task import TaskDefaults, stream_capacity_error
 
 __all__ = [
     "Config",
@@ -45,14 +45,13 @@ __all__ = [
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
-_FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 
 #: Dotted keys (or key prefixes) that SIGHUP can change while running.
 LIVE_KEYS = (
     "planner.method", "planner.budget_ms", "planner.max_budget_ms", "planner.weights",
     "planner.min_interval", "planner.max_joints", "planner.max_waypoints", "planner.max_payload_bytes",
-    "log.level", "recording.setpoint_every",
+    "log.level", "recording.setpoint_every", "planner.max_wait_ms",
 )
 #: Everything else needs a restart (logged on SIGHUP, old value kept).
 RESTART_KEYS = ("robot", "zenoh", "planner.workers", "stream", "recording")
@@ -124,6 +123,7 @@ class PlannerConfig:
     max_waypoints: int = 1000
     max_payload_bytes: int = 1048576
     workers: int = 1
+    max_wait_ms: float = 5000.0
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,7 @@ class StreamConfig:
     queue_max: int = 16
     initial_position: tuple[float, ...] | None = None
     handover_s: float = 0.05
+    max_late_fraction: float = 0.01
 
     @property
     def period_ns(self) -> int:
@@ -152,6 +153,7 @@ class RecordingConfig:
     rotate_seconds: float = 3600.0
     max_total_bytes: int = 1073741824
     setpoint_every: int = 1
+    queue_max: int = 100000
 
 
 @dataclass(frozen=True)
@@ -192,6 +194,7 @@ class Config:
             mode="queue",
             max_joints=p.max_joints,
             max_waypoints=p.max_waypoints,
+            rate_hz=self.stream.rate_hz,
             **_payload_cap(p.max_payload_bytes),
         )
 
@@ -236,99 +239,6 @@ def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-# --------------------------------------------------------------------------- #
-# validators: each takes (value, dotted key) and returns the typed value
-
-
-def _type_name(value: Any) -> str:
-    if value is None:
-        return "null"
-    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "list", dict: "mapping"}.get(
-        type(value), type(value).__name__
-    )
-
-
-def _str(choices: Sequence[str] | None = None, pattern: re.Pattern[str] | None = None) -> Callable[[Any, str], str]:
-    def check(value: Any, key: str) -> str:
-        if not isinstance(value, str):
-            raise ConfigError(key, f"must be a string, got {_type_name(value)} {value!r}")
-        if choices is not None and value not in choices:
-            raise ConfigError(key, f"must be one of {', '.join(choices)}, got {value!r}")
-        if pattern is not None and not pattern.match(value):
-            raise ConfigError(key, f"{value!r} does not match {pattern.pattern}")
-        return value
-
-    return check
-
-
-def _opt_str(value: Any, key: str) -> str | None:
-    if value is None:
-        return None
-    return _str()(value, key)
-
-
-def _bool(value: Any, key: str) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(key, f"must be true or false, got {_type_name(value)} {value!r}")
-    return value
-
-
-def _int(lo: int | None = None, hi: int | None = None) -> Callable[[Any, str], int]:
-    def check(value: Any, key: str) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(key, f"must be an integer, got {_type_name(value)} {value!r}")
-        if lo is not None and value < lo:
-            raise ConfigError(key, f"must be >= {lo}, got {value}")
-        if hi is not None and value > hi:
-            raise ConfigError(key, f"must be <= {hi}, got {value}")
-        return value
-
-    return check
-
-
-def _as_float(value: Any, key: str) -> float:
-    # YAML 1.1 reads "1e-6" as a string; accept numeric-looking strings.
-    if isinstance(value, str) and _FLOAT_RE.match(value.strip()):
-        value = float(value)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(key, f"must be a number, got {_type_name(value)} {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(key, f"must be finite, got {value!r}")
-    return number
-
-
-def _float(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False) -> Callable[[Any, str], float]:
-    def check(value: Any, key: str) -> float:
-        number = _as_float(value, key)
-        if lo is not None and (number <= lo if lo_open else number < lo):
-            raise ConfigError(key, f"must be {'>' if lo_open else '>='} {lo}, got {number!r}")
-        if hi is not None and number > hi:
-            raise ConfigError(key, f"must be <= {hi}, got {number!r}")
-        return number
-
-    return check
-
-
-def _endpoints(value: Any, key: str) -> tuple[str, ...]:
-    if not isinstance(value, list):
-        raise ConfigError(key, f"must be a list of endpoint strings, got {_type_name(value)} {value!r}")
-    out = []
-    for i, item in enumerate(value):
-        if not isinstance(item, str) or "/" not in item:
-            raise ConfigError(f"{key}[{i}]", f"must be an endpoint like 'tcp/127.0.0.1:7447', got {item!r}")
-        out.append(item)
-    return tuple(out)
-
-
-def _position(value: Any, key: str) -> tuple[float, ...] | None:
-    if value is None:
-        return None
-    if not isinstance(value, list) or not value:
-        raise ConfigError(key, f"must be null or a non-empty list of numbers, got {_type_name(value)} {value!r}")
-    return tuple(_as_float(v, f"{key}[{i}]") for i, v in enumerate(value))
-
-
 _SCHEMA: dict[str, Any] = {
     "robot": _str(pattern=_ROBOT_RE),
     "zenoh": {
@@ -348,6 +258,7 @@ _SCHEMA: dict[str, Any] = {
         "max_waypoints": _int(2),
         "max_payload_bytes": _int(1024),
         "workers": _int(1, 64),
+        "max_wait_ms": _float(0.0, lo_open=True),
     },
     "stream": {
         "rate_hz": _float(1.0, 2000.0),
@@ -356,6 +267,7 @@ _SCHEMA: dict[str, Any] = {
         "queue_max": _int(1),
         "initial_position": _position,
         "handover_s": _float(0.0, 10.0, lo_open=True),
+        "max_late_fraction": _float(0.0, 1.0, lo_open=True),
     },
     "recording": {
         "enabled": _bool,
@@ -365,6 +277,7 @@ _SCHEMA: dict[str, Any] = {
         "rotate_seconds": _float(0.0, lo_open=True),
         "max_total_bytes": _int(1),
         "setpoint_every": _int(0),
+        "queue_max": _int(1),
     },
     "log": {"level": _str(LOG_LEVELS)},
 }
@@ -460,7 +373,12 @@ def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
     planner = section("planner", PlannerConfig)
     if planner.budget_ms > planner.max_budget_ms:
         raise ConfigError("planner.budget_ms", f"{planner.budget_ms!r} exceeds planner.max_budget_ms {planner.max_budget_ms!r}")
+    if planner.max_wait_ms < planner.max_budget_ms:
+        raise ConfigError("planner.max_wait_ms", f"{planner.max_wait_ms!r} is less than planner.max_budget_ms {planner.max_budget_ms!r}: "
+                          "a task with the largest budget would always be busy")
     stream = section("stream", StreamConfig)
+    if (why := stream_capacity_error(planner.max_joints, stream.rate_hz)) is not None:
+        raise ConfigError("planner.max_joints", f"{why}: lower planner.max_joints or stream.rate_hz")
     if stream.initial_position is not None and len(stream.initial_position) > planner.max_joints:
         raise ConfigError("stream.initial_position", f"has {len(stream.initial_position)} entries, more than planner.max_joints {planner.max_joints}")
     return Config(

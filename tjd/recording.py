@@ -23,7 +23,6 @@ chunk), saying which it did.
 
 from __future__ import annotations
 
-import base64
 import collections
 import io
 import json
@@ -33,12 +32,21 @@ import os
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping
+from typing import Any, Callable, Mapping
 
 from .errors import RecordingError
+from .mcap_reader import FILE_SUFFIX, METADATA_NAME, Recording, read_recording, read_recordings
+from .recording_util import (
+    FILE_PREFIX,
+    _encode,
+    _tjd_version,
+    _utc_stamp,
+    _writer_flush,
+    recording_files,
+    rejected_message,
+    schema_text,
+)
 
 __all__ = [
     "Recorder",
@@ -71,107 +79,9 @@ SCHEMA_NAMES: dict[str, str] = {
     "status": "tjd.Status",
     "rejected": "tjd.Rejected",
 }
-FILE_PREFIX = "tjd-"
-FILE_SUFFIX = ".mcap"
-METADATA_NAME = "tjd"
 _PROFILE = ""  # no well-known MCAP profile fits JSON messages
-_MAGIC = b"\x89MCAP0\r\n"
-_RETRY_SECONDS = 5.0  # after an I/O error, try a new file this often [s]
+_RETRY_SECONDS = 0.5  # after an I/O error, try a new file this often [s]
 _BATCH = 1000  # messages written between two flush checks
-
-
-# --------------------------------------------------------------------------- schemas
-
-
-def _schema_file_text(name: str) -> str:
-    """Read ``schemas/<name>.schema.json`` from the source tree or the installed wheel."""
-    here = Path(__file__).resolve().parent
-    for base in (here / "_schemas", here.parent / "schemas"):
-        candidate = base / f"{name}.schema.json"
-        if candidate.is_file():
-            return candidate.read_text(encoding="utf-8")
-    raise RecordingError(f"schema {name!r}: file {name}.schema.json not found "
-                         f"under {here / '_schemas'} or {here.parent / 'schemas'}")
-
-
-def schema_text(name: str) -> str:
-    """JSON Schema text for message kind ``name`` (task, solution, setpoint, status, rejected).
-
-    Uses :func:`tjd.schemas.schema_text` when that module exists, else reads the
-    file itself. Raises :class:`~tjd.errors.RecordingError` when it is missing.
-    """
-    try:
-        from . import schemas as _schemas  # type: ignore[attr-defined]
-    except ImportError:
-        _schemas = None
-    if _schemas is not None and hasattr(_schemas, "schema_text"):
-        try:
-            return str(_schemas.schema_text(name))
-        except Exception as exc:  # fall back to the file: recording must not depend on it
-            log.debug("tjd.schemas.schema_text(%r) failed (%s); reading the file", name, exc)
-    return _schema_file_text(name)
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def _json_default(value: Any) -> Any:
-    # numpy arrays / scalars (duck-typed so that this module needs no numpy)
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if hasattr(value, "item"):
-        return value.item()
-    if isinstance(value, (set, frozenset, tuple)):
-        return list(value)
-    if isinstance(value, (bytes, bytearray)):
-        return base64.b64encode(bytes(value)).decode("ascii")
-    return str(value)
-
-
-def _encode(message: Any) -> bytes:
-    """Compact JSON; NaN/inf are written (non-standard) rather than losing the message."""
-    try:
-        text = json.dumps(message, separators=(",", ":"), allow_nan=False, default=_json_default)
-    except ValueError:
-        text = json.dumps(message, separators=(",", ":"), allow_nan=True, default=_json_default)
-    return text.encode("utf-8")
-
-
-def _utc_stamp(ns: int) -> str:
-    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-
-
-def _tjd_version() -> str:
-    from . import __version__  # at call time: tjd/__init__ need not import the recorder
-
-    return __version__
-
-
-def _writer_flush(writer: Any, stream: io.BufferedWriter) -> None:
-    """Close the chunk in progress and push everything to the OS (not yet fsync'ed).
-
-    mcap >= 1.6 has ``Writer.flush()`` for exactly this; older versions only
-    close a chunk when it reaches ``chunk_size``, so fall back to the same two
-    private steps that ``flush()`` performs.
-    """
-    flush = getattr(writer, "flush", None)
-    if callable(flush):
-        flush()
-        return
-    writer._Writer__finalize_chunk()
-    writer._Writer__flush()
-    stream.flush()
-
-
-def recording_files(directory: str | Path) -> list[Path]:
-    """The recorder's files in ``directory``, oldest first (names sort by start time)."""
-    d = Path(directory)
-    try:
-        names = [p for p in d.iterdir() if p.name.startswith(FILE_PREFIX)
-                 and p.name.endswith(FILE_SUFFIX) and p.is_file()]
-    except OSError:
-        return []
-    return sorted(names, key=lambda p: p.name)
 
 
 # --------------------------------------------------------------------------- recorder
@@ -254,6 +164,11 @@ class Recorder:
         self._setpoint_count = 0
         self._dropped = 0
         self._lost = 0
+        self._loss_by_topic: dict[str, int] = collections.Counter()
+        # Encoded messages handed to the current file since its last fsync (a
+        # write error would lose them), and those waiting for a writable file.
+        self._retained: collections.deque = collections.deque()
+        self._backlog: collections.deque = collections.deque()
         self._written = 0
         self._error: str | None = None
         self._closed = False
@@ -305,7 +220,7 @@ class Recorder:
         try:
             self._put((_KIND_MESSAGE, topic, message, log_time_ns, publish_time_ns))
         except Exception:  # never let recording disturb the caller
-            self._count_drop()
+            self._count_drop(topic=topic)
 
     def record_setpoint(self, message: Mapping, *, log_time_ns: int) -> None:
         """Queue a setpoint, keeping only every n-th (``setpoint_every``; 0 = none)."""
@@ -319,15 +234,24 @@ class Recorder:
                 return
             self._put((_KIND_MESSAGE, "/tjd/setpoint", message, log_time_ns, None))
         except Exception:
-            self._count_drop()
+            self._count_drop(topic="/tjd/setpoint")
 
-    def record_rejected(self, payload: bytes, error: Mapping, *, key: str, log_time_ns: int) -> None:
-        """Queue an unreadable payload (raw bytes, kept base64) with its ``error`` {code, message, path}."""
+    def record_rejected(self, payload: bytes, error: Mapping, *, key: str, log_time_ns: int,
+                        size_bytes: int | None = None, sha256: str | None = None,
+                        encoding: str | None = None) -> None:
+        """Queue an unreadable payload with its ``error`` {code, message, path}.
+
+        ``payload`` is all of it, or (``size_bytes`` larger) only its first
+        bytes with ``sha256`` the digest of all of it. The record keeps a
+        payload of up to ``REJECTED_FULL_BYTES`` whole, of a longer one its
+        first ``HEAD_BYTES``, its size and digest: a rejection costs the
+        recording little however big it was.
+        """
         try:
-            self._put((_KIND_REJECTED, "/tjd/rejected", (bytes(payload), error, key),
+            self._put((_KIND_REJECTED, "/tjd/rejected", (bytes(payload), error, key, size_bytes, sha256, encoding),
                        log_time_ns, None))
         except Exception:
-            self._count_drop()
+            self._count_drop(topic="/tjd/rejected")
 
     def rotate(self, metadata: Mapping[str, str] | None = None) -> None:
         """Finish the current file and start a new one, with ``metadata`` merged in.
@@ -366,8 +290,20 @@ class Recorder:
 
     @property
     def lost(self) -> int:
-        """Messages that could not be written (I/O error, unserialisable, after close)."""
+        """Messages that could not be written (unserialisable, after close, or an I/O
+        error lasting so long that the backlog overflowed)."""
         return self._lost
+
+    @property
+    def loss_by_topic(self) -> dict[str, int]:
+        """Messages not recorded (dropped or lost), per topic."""
+        with self._count_lock:
+            return dict(self._loss_by_topic)
+
+    @property
+    def backlog(self) -> int:
+        """Messages kept in memory while no file is writable (written when one is)."""
+        return len(self._backlog)
 
     @property
     def written(self) -> int:
@@ -396,22 +332,37 @@ class Recorder:
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise RecordingError(f"recording setpoint_every: {n!r} must be an integer >= 0")
 
-    def _count_drop(self, lost: bool = False) -> None:
+    def _count_drop(self, lost: bool = False, topic: Any = "?", n: int = 1) -> None:
         with self._count_lock:  # callers on several threads: += is not atomic
             if lost:
-                self._lost += 1
+                self._lost += n
             else:
-                self._dropped += 1
+                self._dropped += n
+            self._loss_by_topic[str(topic)] += n
 
     def _put(self, item: tuple) -> None:
         if self._closed:
-            self._count_drop(lost=True)
+            self._count_drop(lost=True, topic=item[1])
             return
         # deque.append is atomic under the GIL: no lock on the caller's path
         if len(self._queue) >= self._queue_max:
-            self._count_drop()
+            self._count_drop(topic=item[1])
             return
         self._queue.append(item)
+
+    def _keep(self, encoded: tuple) -> None:
+        """No writable file: keep an encoded message for the next one, up to queue_max."""
+        if len(self._backlog) >= self._queue_max:
+            self._count_drop(lost=True, topic=encoded[0])
+            return
+        self._backlog.append(encoded)
+
+    def _requeue_retained(self) -> None:
+        """A write error: what the file had not made durable goes back, oldest first."""
+        self._backlog.extendleft(reversed(self._retained))
+        self._retained.clear()
+        while len(self._backlog) > self._queue_max:  # the newest beyond the bound are lost
+            self._count_drop(lost=True, topic=self._backlog.pop()[0])
 
     def _run(self) -> None:
         while True:
@@ -422,17 +373,35 @@ class Recorder:
             except Exception as exc:  # a bug here must not kill recording silently
                 log.exception("recorder: unexpected error")
                 self._fail(f"internal: {type(exc).__name__}: {exc}")
-            if stopping and not self._queue:
+            if stopping and not self._queue and not self._flush_backlog_on_stop():
                 break
-            if not self._queue:
+            if not self._queue and not (self._backlog and self._file is not None):
                 self._stop.wait(self._poll_s)
         self._close_file(finish=True)
         self._enforce_cap()  # the summary written by finish() counts too
+
+    def _flush_backlog_on_stop(self) -> bool:
+        """On close: True while the backlog can still go to a file; else it is counted lost."""
+        if not self._backlog:
+            return False
+        if self._file is None:
+            self._retry_at = 0.0
+            if not self._try_reopen():
+                for item in self._backlog:
+                    self._count_drop(lost=True, topic=item[0])
+                self._backlog.clear()
+                return False
+        return True
 
     def _drain(self) -> None:
         queue = self._queue
         # a bounded batch: under sustained load the flush in _maintain still runs
         for _ in range(_BATCH):
+            if self._file is None and self._backlog:
+                self._try_reopen()
+            if self._file is not None and self._backlog:
+                self._write(*self._backlog.popleft())  # older than anything queued
+                continue
             if not queue:
                 break
             kind, topic, message, log_ns, pub_ns = queue.popleft()
@@ -443,35 +412,36 @@ class Recorder:
                 continue
             if self._file is not None and self._should_rotate(self._file):
                 self._rotate()  # before writing: a message belongs to the file of its time
+            encoded = self._encoded(kind, topic, message, log_ns, pub_ns)
+            if encoded is None:
+                continue
             if self._file is None and not self._try_reopen():
-                self._count_drop(lost=True)
+                self._keep(encoded)
                 continue
-            try:
-                if kind == _KIND_REJECTED:
-                    payload, error, key = message
-                    message = {
-                        "stamp_ns": int(log_ns),
-                        "key": str(key),
-                        "payload_base64": base64.b64encode(payload).decode("ascii"),
-                        "error": dict(error),
-                    }
-                data = _encode(message)
-                if pub_ns is None:
-                    stamp = message.get("stamp_ns") if isinstance(message, Mapping) else None
-                    pub_ns = stamp if isinstance(stamp, int) and not isinstance(stamp, bool) else log_ns
-                log_ns = int(log_ns)
-                pub_ns = int(pub_ns)
-                # bad arguments cost one message, not the file (MCAP times are uint64)
-                if not isinstance(topic, str) or not topic:
-                    raise ValueError(f"topic must be a non-empty string, got {topic!r}")
-                if not (0 <= log_ns < 1 << 64 and 0 <= pub_ns < 1 << 64):
-                    raise ValueError(f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
-                                     f"publish_time_ns={pub_ns}")
-            except Exception as exc:
-                self._count_drop(lost=True)
-                log.warning("recorder: %s message not recordable: %s", topic, exc)
-                continue
-            self._write(topic, data, log_ns, pub_ns)
+            self._write(*encoded)
+
+    def _encoded(self, kind: int, topic: Any, message: Any, log_ns: Any, pub_ns: Any) -> tuple[str, bytes, int, int] | None:
+        """(topic, JSON bytes, log_ns, pub_ns), or None (counted lost) when it cannot be recorded."""
+        try:
+            if kind == _KIND_REJECTED:
+                message = rejected_message(int(log_ns), *message)
+            data = _encode(message)
+            if pub_ns is None:
+                stamp = message.get("stamp_ns") if isinstance(message, Mapping) else None
+                pub_ns = stamp if isinstance(stamp, int) and not isinstance(stamp, bool) else log_ns
+            log_ns = int(log_ns)
+            pub_ns = int(pub_ns)
+            # bad arguments cost one message, not the file (MCAP times are uint64)
+            if not isinstance(topic, str) or not topic:
+                raise ValueError(f"topic must be a non-empty string, got {topic!r}")
+            if not (0 <= log_ns < 1 << 64 and 0 <= pub_ns < 1 << 64):
+                raise ValueError(f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
+                                 f"publish_time_ns={pub_ns}")
+        except Exception as exc:
+            self._count_drop(lost=True, topic=topic)
+            log.warning("recorder: %s message not recordable: %s", topic, exc)
+            return None
+        return topic, data, log_ns, pub_ns
 
     def _write(self, topic: str, data: bytes, log_ns: int, pub_ns: int) -> None:
         f = self._file
@@ -484,6 +454,7 @@ class Recorder:
             f.sequence[channel] = seq + 1
             if f.dirty_since is None:
                 f.dirty_since = time.monotonic()
+            self._retained.append((topic, data, log_ns, pub_ns))
             f.writer.add_message(channel_id=channel, log_time=log_ns, data=data,
                                  publish_time=pub_ns, sequence=seq)
             f.messages += 1
@@ -493,8 +464,7 @@ class Recorder:
             if tell != f.last_tell:  # the Writer closed a chunk by itself (chunk_size)
                 f.pending_bytes = 0
                 f.last_tell = tell
-        except Exception as exc:
-            self._count_drop(lost=True)
+        except Exception as exc:  # this message and the file's undurable ones go back
             self._fail(f"{f.path}: {exc}")
 
     def _register(self, f: _File, topic: str) -> int:
@@ -540,7 +510,9 @@ class Recorder:
                 f.ratio = 0.5 * f.ratio + 0.5 * max((f.last_tell - before) / pending, 0.01)
             f.pending_bytes = 0
             f.dirty_since = None
+            self._retained.clear()  # on disk now
             if self._error is not None:
+                log.info("recording: writing again to %s", f.path)
                 self._error = None
             self._enforce_cap()
         except Exception as exc:
@@ -615,8 +587,11 @@ class Recorder:
                 f.writer.finish()
                 f.stream.flush()
                 os.fsync(f.stream.fileno())
+                self._retained.clear()
         except Exception as exc:
             self._fail_message(f"{f.path}: {exc}")
+            self._requeue_retained()
+            self._retry_at = time.monotonic() + self.retry_seconds
         finally:
             try:
                 f.stream.close()
@@ -655,8 +630,10 @@ class Recorder:
         self._error = message
 
     def _fail(self, message: str) -> None:
-        """An I/O error: report it, abandon the file (a crash-style file stays readable)."""
+        """An I/O error: report it, abandon the file (a crash-style file stays readable);
+        its messages not yet on disk wait in the backlog for the next file."""
         self._fail_message(message)
+        self._requeue_retained()
         f = self._file
         self._close_file(finish=False)
         if f is not None and f.last_tell <= f.header_bytes:
@@ -665,211 +642,3 @@ class Recorder:
             except OSError:
                 pass
         self._retry_at = time.monotonic() + self.retry_seconds
-
-
-# --------------------------------------------------------------------------- reader
-
-
-@dataclass
-class Recording:
-    """The decoded content of one MCAP file.
-
-    ``messages``: (topic, log_time_ns, publish_time_ns, decoded dict) in file
-    order; ``metadata``: the ``tjd`` metadata record (version, host, config…);
-    ``recovered``: True when the file was cut short and read by the streaming
-    reader (up to the last complete chunk); ``reader``: ``"indexed"`` or
-    ``"streaming"``; ``stop_reason``: why streaming stopped, if it did early.
-    """
-
-    path: str
-    messages: list[tuple[str, int, int, dict]] = field(default_factory=list)
-    metadata: dict[str, str] = field(default_factory=dict)
-    recovered: bool = False
-    reader: str = "indexed"
-    schemas: dict[str, str] = field(default_factory=dict)      # topic -> schema name
-    all_metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    undecodable: int = 0
-    stop_reason: str | None = None
-    size_bytes: int = 0
-
-    def topic_counts(self) -> dict[str, int]:
-        """Message count per topic."""
-        counts: dict[str, int] = collections.Counter(m[0] for m in self.messages)
-        return dict(counts)
-
-    def by_topic(self, topic: str) -> list[tuple[int, int, dict]]:
-        """(log_time_ns, publish_time_ns, message) of one topic, in file order."""
-        return [(lt, pt, m) for t, lt, pt, m in self.messages if t == topic]
-
-    def describe(self) -> str:
-        """One line: how the file was read and how much came out."""
-        how = ("cut short, read with the streaming reader up to the last complete chunk"
-               if self.recovered else "finished, read through its index")
-        return f"{self.path}: {how}: {len(self.messages)} messages recovered" if self.recovered \
-            else f"{self.path}: {how}: {len(self.messages)} messages"
-
-
-def _decode(rec: Recording, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
-    try:
-        value = json.loads(data)
-    except (ValueError, UnicodeDecodeError):
-        rec.undecodable += 1
-        return
-    if not isinstance(value, dict):
-        rec.undecodable += 1
-        return
-    rec.messages.append((topic, int(log_ns), int(pub_ns), value))
-
-
-def _add_metadata(rec: Recording, name: str, data: Mapping[str, str]) -> None:
-    rec.all_metadata.setdefault(name, {}).update(data)
-    if name == METADATA_NAME:
-        rec.metadata.update(data)
-
-
-def _read_indexed(stream: io.BufferedReader, rec: Recording) -> bool:
-    """Read through the summary; False when the file has none usable (cut short)."""
-    from mcap.reader import SeekingReader
-
-    # a finished file ends with the magic; a torn one ends in the middle of a
-    # record, whose bytes could pass for a footer by chance: do not trust it
-    stream.seek(-8, io.SEEK_END)
-    if stream.read(8) != _MAGIC:
-        return False
-    stream.seek(0)
-    reader = SeekingReader(stream, validate_crcs=True)
-    try:
-        summary = reader.get_summary()
-    except Exception:
-        return False
-    if summary is None:
-        return False
-    for channel in summary.channels.values():
-        schema = summary.schemas.get(channel.schema_id)
-        rec.schemas[channel.topic] = schema.name if schema is not None else ""
-    for schema, channel, message in reader.iter_messages(log_time_order=False):
-        _decode(rec, channel.topic, message.log_time, message.publish_time, message.data)
-    for meta in reader.iter_metadata():
-        _add_metadata(rec, meta.name, meta.metadata)
-    return True
-
-
-def _read_streaming(stream: io.BufferedReader, rec: Recording) -> bool:
-    """Read records in order until the footer or the first damaged record.
-
-    Returns True when the footer was reached (the file is complete).
-    """
-    from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
-
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    reader = StreamReader(stream, emit_chunks=True, validate_crcs=False)
-
-    def handle(record: Any) -> None:
-        if isinstance(record, Schema):
-            schemas[record.id] = record
-        elif isinstance(record, Channel):
-            channels[record.id] = record
-            schema = schemas.get(record.schema_id)
-            rec.schemas[record.topic] = schema.name if schema is not None else ""
-        elif isinstance(record, Message):
-            channel = channels.get(record.channel_id)
-            if channel is None:
-                rec.undecodable += 1
-            else:
-                _decode(rec, channel.topic, record.log_time, record.publish_time, record.data)
-
-    try:
-        for record in reader.records:
-            if isinstance(record, Chunk):
-                # decode the whole chunk first (CRC checked): a torn chunk adds nothing
-                for inner in breakup_chunk(record, validate_crc=True):
-                    handle(inner)
-            elif isinstance(record, Metadata):
-                _add_metadata(rec, record.name, record.metadata)
-            elif isinstance(record, Footer):
-                return True
-            else:
-                handle(record)
-    except Exception as exc:  # EndOfFile, struct.error, zstd or CRC errors: the torn tail
-        rec.stop_reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        return False
-    return True
-
-
-def read_recording(path: str | Path) -> Recording:
-    """Read one MCAP file written by tjd (or any JSON-encoded MCAP).
-
-    A finished file is read through its index; a file cut short by a crash is
-    read with the streaming reader up to its last complete chunk
-    (``recovered=True``). Raises :class:`~tjd.errors.RecordingError` when the
-    file cannot be opened or is not MCAP at all.
-    """
-    from mcap.exceptions import InvalidMagic
-
-    p = Path(path)
-    rec = Recording(path=str(p))
-    try:
-        rec.size_bytes = p.stat().st_size
-        stream = open(p, "rb")
-    except OSError as exc:
-        raise RecordingError(f"recording {p}: cannot open: {exc}") from exc
-    with stream:
-        if rec.size_bytes < 8:
-            raise RecordingError(f"recording {p}: {rec.size_bytes} bytes, not an MCAP file "
-                                 f"(the 8-byte magic is missing)")
-        head = stream.read(8)
-        if head != _MAGIC:
-            raise RecordingError(f"recording {p}: not an MCAP file (starts with {head!r}, "
-                                 f"expected the MCAP magic {_MAGIC!r})")
-        stream.seek(0)
-        try:
-            if _read_indexed(stream, rec):
-                return rec
-        except InvalidMagic as exc:
-            raise RecordingError(f"recording {p}: not an MCAP file ({exc})") from exc
-        except Exception as exc:
-            # an index that lies (e.g. damaged file): fall back to the linear read below
-            log.warning("recording %s: indexed read failed (%s); reading linearly", p, exc)
-        rec = Recording(path=str(p), size_bytes=rec.size_bytes)
-        stream.seek(0)
-        try:
-            complete = _read_streaming(stream, rec)
-        except InvalidMagic as exc:
-            raise RecordingError(f"recording {p}: not an MCAP file ({exc})") from exc
-        rec.reader = "streaming"
-        rec.recovered = not complete
-        if rec.recovered:
-            log.info("recording %s: cut short; recovered %d messages (%s)", p,
-                     len(rec.messages), rec.stop_reason)
-        return rec
-
-
-def read_recordings(paths: Iterable[str | Path]) -> Iterator[tuple[Path, Recording | RecordingError]]:
-    """Read files and directories (their ``*.mcap``, sorted by name) one by one.
-
-    Yields ``(path, Recording)`` per readable file, or ``(path,
-    RecordingError)`` saying why a file (or a path) could not be read, so that
-    callers can report and go on.
-    """
-    for raw in paths:
-        p = Path(raw)
-        if p.is_dir():
-            try:
-                files = sorted(q for q in p.iterdir() if q.suffix == FILE_SUFFIX and q.is_file())
-            except OSError as exc:
-                yield p, RecordingError(f"recording directory {p}: cannot list: {exc}")
-                continue
-            if not files:
-                yield p, RecordingError(f"recording directory {p}: no *.mcap files")
-            for q in files:
-                try:
-                    yield q, read_recording(q)
-                except RecordingError as exc:
-                    yield q, exc
-        else:
-            try:
-                yield p, read_recording(p)
-            except RecordingError as exc:
-                yield p, exc

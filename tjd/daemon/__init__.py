@@ -4,9 +4,14 @@ Modules:
 
 - :mod:`~tjd.daemon.schedule` — the pure absolute-deadline clock (injected clock);
 - :mod:`~tjd.daemon.executor` — the pure execution timeline (queue, replace, hold);
-- :mod:`~tjd.daemon.workers` — spawned planner processes, priorities, overrun guard;
+- :mod:`~tjd.daemon.workers` — spawned planner processes, priorities, overrun guard,
+  healing (a dead worker's job answered ``internal``, a new worker started);
+  :mod:`~tjd.daemon.worker_main` what runs inside them;
+- :mod:`~tjd.daemon.intake` — size and encoding checks before a payload is used;
+- :mod:`~tjd.daemon.health` — setpoint lateness over a 5 s window;
 - :mod:`~tjd.daemon.service` — the :class:`Daemon` that wires them to Zenoh,
-  the recorder and systemd.
+  the recorder and systemd (its Zenoh callbacks in :mod:`~tjd.daemon.zenoh_in`,
+  helpers in :mod:`~tjd.daemon.support`).
 
 Behaviour worth knowing (decisions beyond DESIGN.md):
 
@@ -28,7 +33,9 @@ Behaviour worth knowing (decisions beyond DESIGN.md):
   motion continues. A replace waits for earlier tasks to be committed first.
 - ``stream.queue_max`` bounds tasks admitted but not yet executing (being
   planned or queued on the timeline); plan queries have their own bound of
-  the same size. Beyond it: ``busy``.
+  the same size. Beyond it: ``busy``. A task or query whose expected queue
+  wait (every job ahead using its whole budget, over the workers) plus its own
+  budget exceeds ``planner.max_wait_ms`` is ``busy`` at once too.
 - Solutions are published in commit order; an immediate rejection may
   overtake a task that is still being planned.
 - Setpoints are published reliably (congestion control ``BLOCK``, express,

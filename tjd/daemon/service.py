@@ -25,24 +25,36 @@ from __future__ import annotations
 
 import collections
 import gc
-import json
 import logging
-import os
 import signal
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ..config import Config, load_config
 from ..errors import ConfigError, InputError, TjdError
-from ..task import BoundaryState, Task, TaskDefaults
+from ..task import BoundaryState, Task
 from .executor import Executor, HandOver, SampleValue
+from .health import LateWindow, StreamHealth
+from .intake import Refused
+from .zenoh_in import ZenohIntake
 from .schedule import LatenessStats, SystemClock, Ticker
-from .workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
+from .support import (
+    _env_seconds,
+    _make_gate,
+    _make_notifier,
+    _quiet,
+    _task_id_of,
+    _try_decode,
+    decode_task,
+    dumps,
+    tjd_version,
+)
+from .workers import PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
 
 __all__ = ["Daemon", "decode_task", "dumps", "tjd_version"]
 
@@ -53,48 +65,8 @@ log = logging.getLogger("tjd.daemon")
 REPLACE_MARGIN_MS = 5.0
 #: Smallest budget worth trying for a replace re-plan [ms].
 REPLACE_MIN_BUDGET_MS = 2.0
-
-
-def dumps(message: Any) -> str:
-    """Compact JSON for the wire."""
-    return json.dumps(message, separators=(",", ":"))
-
-
-def tjd_version() -> str:
-    from .. import __version__
-
-    return __version__
-
-
-def _task_id_of(obj: Any) -> str | None:
-    if isinstance(obj, Mapping):
-        tid = obj.get("id")
-        if isinstance(tid, str) and 1 <= len(tid) <= 256:
-            return tid
-    return None
-
-
-def decode_task(payload: bytes, defaults: TaskDefaults, max_bytes: int) -> tuple[Any, Task | None, dict[str, Any] | None]:
-    """Decode and validate a task payload (the same rules as ``tjd.planner.plan_payload``).
-
-    Returns ``(decoded_object_or_None, task_or_None, rejected_solution_or_None)``:
-    exactly one of task / rejected solution is set. ``decoded`` is None when the
-    bytes were not JSON at all (those go to ``/tjd/rejected`` in recordings).
-    """
-    from ..planner import decode_payload
-
-    try:
-        obj = decode_payload(payload, max_bytes)
-    except InputError as exc:
-        return None, None, error_solution(None, exc.code, exc.message, exc.path)
-    try:
-        task = Task.from_dict(obj, defaults)
-    except InputError as exc:
-        return obj, None, error_solution(_task_id_of(obj), exc.code, exc.message, exc.path)
-    except Exception as exc:  # a validator bug must not stop the daemon
-        log.exception("task validation failed")
-        return obj, None, error_solution(_task_id_of(obj), "internal", f"task validation failed: {type(exc).__name__}: {exc}", "")
-    return obj, task, None
+#: Topics whose recording losses Status reports (tjd.recording.TOPICS).
+_RECORDED_TOPICS = ("/tjd/task", "/tjd/solution", "/tjd/setpoint", "/tjd/status", "/tjd/rejected")
 
 
 @dataclass
@@ -109,7 +81,7 @@ class _Pending:
     done: threading.Event = field(default_factory=threading.Event)
 
 
-class Daemon:
+class Daemon(ZenohIntake):
     """One running tjd daemon. Use :meth:`run` (blocking, handles signals) or
     :meth:`start` / :meth:`stop` (tests, embedding). A context manager."""
 
@@ -122,6 +94,8 @@ class Daemon:
         s = config.stream
         self.period_ns = s.period_ns
         self.stats = LatenessStats(self.period_ns)
+        self.late_window = LateWindow(s.max_late_fraction)
+        self._late_cause: str | None = None
         self._stop = threading.Event()
         self._stopped = False
         self._started = False
@@ -133,7 +107,7 @@ class Daemon:
         self.setpoints_published = 0
         self._inflight = 0  # tasks admitted, not yet committed or rejected
         self._queries_inflight = 0
-        self._intake: collections.deque[tuple[bytes, int, bool]] = collections.deque()
+        self._intake: collections.deque[tuple[bytes | Refused, int, bool]] = collections.deque()
         self._pending: collections.deque[_Pending] = collections.deque()
         self._status_event = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -262,7 +236,7 @@ class Daemon:
                 max_total_bytes=rc.max_total_bytes,
                 flush_seconds=rc.flush_seconds,
                 setpoint_every=rc.setpoint_every,
-                queue_max=100_000,
+                queue_max=rc.queue_max,
                 metadata={"config": dumps(self.config.to_dict()), "robot": self.config.robot},
             )
         except Exception as exc:  # recording must never stop the daemon
@@ -317,8 +291,7 @@ class Daemon:
             pending, self._pending = list(self._pending), collections.deque()
         msg = "the daemon is shutting down; the task was not executed"
         for payload, received_ns, admitted in intake:
-            max_bytes = self.config.planner.max_payload_bytes
-            decoded = _try_decode(payload) if len(payload) <= max_bytes else None
+            decoded = _try_decode(payload) if isinstance(payload, bytes) else None
             sol = error_solution(_task_id_of(decoded), "busy", msg)
             self._record_task(decoded, payload, sol, received_ns)
             self._finish(sol, None, received_ns, admitted=admitted)
@@ -394,87 +367,14 @@ class Daemon:
                 log.error("SIGHUP: cannot apply log.level: %s", exc)
         if self.recorder is not None and self.config.recording.setpoint_every != old.recording.setpoint_every:
             _quiet(lambda: self.recorder.set_setpoint_every(self.config.recording.setpoint_every))
-        if self.recorder is not None and self.config.to_dict() != old.to_dict():
+        if self.recorder is not None and self.config.to_dict()["planner"] != old.to_dict()["planner"]:
             # Replay reads each file's config for the task defaults: start a
-            # new file whose metadata is the config tasks are now planned with.
+            # new file whose metadata is the config tasks are now planned with
+            # (only then: log.level or setpoint_every do not change a plan).
             _quiet(lambda: self.recorder.rotate({"config": dumps(self.config.to_dict())}))
         log.info("SIGHUP: configuration reloaded")
         self.notifier.ready(status=self._status_line())
         return True
-
-    # ================================================================ Zenoh in
-
-    def _on_task(self, sample: Any) -> None:
-        # Zenoh callback thread: admit and enqueue only.
-        if _is_delete(sample):
-            return  # a DELETE on <prefix>/task carries no task
-        payload = sample.payload.to_bytes()
-        now = time.time_ns()
-        with self._cond:
-            self.tasks_received += 1
-            queued = self.executor.queued_count if self.executor is not None else 0
-            admitted = self._inflight + queued < self.config.stream.queue_max
-            if admitted:
-                self._inflight += 1
-            self._intake.append((payload, now, admitted))
-            self._cond.notify_all()
-
-    def _on_query(self, query: Any) -> None:
-        # Zenoh callback thread: hand the query to a worker and return at once.
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        now = time.time_ns()
-        max_bytes = self.config.planner.max_payload_bytes
-        with self._lock:
-            self.queries_received += 1
-            busy = self._queries_inflight >= self.config.stream.queue_max
-            fits = len(payload) <= max_bytes
-            if not busy and fits:
-                self._queries_inflight += 1
-        # Decode once here (size-capped): for the recording and the overrun guard's budget.
-        decoded = _try_decode(payload) if fits else None
-        if self.recorder is not None:
-            if isinstance(decoded, dict):
-                self.recorder.record("/tjd/task", decoded, log_time_ns=now)
-        if busy or not fits:
-            if not fits:
-                sol = error_solution(None, "too_large", f"payload of {len(payload)} bytes exceeds planner.max_payload_bytes {max_bytes}")
-            else:
-                sol = error_solution(_task_id_of(decoded), "busy", f"{self.config.stream.queue_max} plan queries are already being solved (stream.queue_max)")
-            self._record_query(decoded, payload, sol, now)
-            self._reply(query, sol)
-            return
-        budget = _budget_of(decoded, self.defaults)
-
-        def done(solution: dict[str, Any]) -> None:
-            with self._lock:
-                self._queries_inflight -= 1
-            self._record_query(decoded, payload, solution, now)
-            self._reply(query, solution)
-
-        assert self.pool is not None
-        self.pool.submit(payload, budget_ms=budget, callback=done, priority=PRIORITY_QUERY, received_ns=now, task_id=_task_id_of(decoded))
-
-    def _record_query(self, decoded: Any, payload: bytes, solution: dict[str, Any], received_ns: int) -> None:
-        """Plan queries are recorded like tasks: the task as received (above), then its Solution."""
-        if self.recorder is None:
-            return
-        if not isinstance(decoded, dict):
-            err = solution.get("error") or {"code": "invalid_task", "message": "not a JSON object", "path": ""}
-            self.recorder.record_rejected(payload, err, key=f"{self.prefix}/plan", log_time_ns=received_ns)
-        self.recorder.record("/tjd/solution", solution, log_time_ns=time.time_ns())
-
-    def _reply(self, query: Any, solution: dict[str, Any]) -> None:
-        try:
-            body = dumps(solution)
-            if solution.get("status") in ("optimal", "feasible"):
-                query.reply(f"{self.prefix}/plan", body, encoding=self._encoding)
-            else:
-                query.reply_err(body, encoding=self._encoding)
-        except Exception as exc:
-            log.warning("cannot reply to a plan query: %s", exc)
-        finally:
-            # Zenoh 1.x: the querier waits until every Query instance is finalized.
-            _quiet(query.drop)
 
     # ================================================================== intake
 
@@ -495,20 +395,15 @@ class Daemon:
                         self._inflight -= 1
                 self._finish(error_solution(None, "internal", f"{type(exc).__name__}: {exc}"), None, received_ns)
 
-    def _record_task(self, decoded: Any, payload: bytes, rejected: dict[str, Any] | None, received_ns: int) -> None:
-        if self.recorder is None:
-            return
-        if isinstance(decoded, dict):
-            self.recorder.record("/tjd/task", decoded, log_time_ns=received_ns)
-        else:
-            err = (rejected or {}).get("error") or {"code": "invalid_task", "message": "not a JSON object", "path": ""}
-            self.recorder.record_rejected(payload, err, key=f"{self.prefix}/task", log_time_ns=received_ns)
-
-    def _handle_task(self, payload: bytes, received_ns: int, admitted: bool) -> None:
+    def _handle_task(self, payload: bytes | Refused, received_ns: int, admitted: bool) -> None:
         max_bytes = self.config.planner.max_payload_bytes
+        if isinstance(payload, Refused):
+            self._record_refused(payload, f"{self.prefix}/task", received_ns)
+            self._finish(error_solution(None, payload.code.value, payload.message), None, received_ns)
+            return
         if not admitted:
             # Busy beats every other verdict: the task is not validated (cheap under a flood).
-            decoded = _try_decode(payload) if len(payload) <= max_bytes else None
+            decoded = _try_decode(payload)
             qm = self.config.stream.queue_max
             busy = error_solution(_task_id_of(decoded), "busy", f"the queue is full ({qm} tasks waiting, stream.queue_max); try again later")
             self._record_task(decoded, payload, busy, received_ns)
@@ -552,6 +447,10 @@ class Daemon:
         return tail_err
 
     def _submit(self, pend: _Pending, planned: Task, priority: int) -> None:
+        refusal = self._wait_refusal(priority, planned.budget_ms)
+        if refusal is not None:
+            self._finish(error_solution(planned.id, "busy", refusal), None, pend.received_ns, admitted=True)
+            return
         pend.as_planned = planned
         with self._cond:
             self._pending.append(pend)
@@ -725,6 +624,7 @@ class Daemon:
         """The current Status message."""
         snap = self.executor.snapshot() if self.executor is not None else {"state": "idle", "active_task": None, "queued": 0, "tasks_completed": 0}
         lat = self.stats.snapshot()
+        health = self._stream_health(lat)
         with self._lock:
             pipeline = self._inflight
             received, rejected = self.tasks_received, self.tasks_rejected
@@ -750,7 +650,9 @@ class Daemon:
             "version": tjd_version(),
             "queries_received": self.queries_received,
             "planner_restarts": self.pool.restarts if self.pool is not None else 0,
-            "recording_dropped": self._recording_dropped(),
+            **self._recording_loss(),
+            "stream_late_fraction": round(health.late_fraction, 6),
+            "stream_unhealthy": health.cause,
         }
 
     def _recording_file(self) -> str | None:
@@ -762,13 +664,16 @@ class Daemon:
         except Exception:
             return None
 
-    def _recording_dropped(self) -> int:
-        if self.recorder is None:
-            return 0
+    def _recording_loss(self) -> dict[str, Any]:
+        """Status fields: messages not recorded (in all, per topic) and held for a writable file."""
+        rec = self.recorder
         try:
-            return int(self.recorder.dropped)
+            by_topic = rec.loss_by_topic if rec is not None else {}
+            return {"recording_dropped": int(rec.dropped + rec.lost) if rec is not None else 0,
+                    "recording_lost": {t: by_topic.get(t, 0) for t in _RECORDED_TOPICS},
+                    "recording_backlog": int(rec.backlog) if rec is not None else 0}
         except Exception:
-            return 0
+            return {"recording_dropped": 0, "recording_lost": {}, "recording_backlog": 0}
 
     def _publish_status(self) -> dict[str, Any]:
         st = self.status()
@@ -809,6 +714,19 @@ class Daemon:
     def _planner_beat(self) -> None:
         self.gate.beat("planner")
 
+    def _stream_health(self, lat: Mapping[str, Any] | None = None) -> StreamHealth:
+        """Lateness over the last 5 s; logs when the stream turns unhealthy and when it recovers."""
+        lat = self.stats.snapshot() if lat is None else lat
+        health = self.late_window.update(time.monotonic(), int(lat["samples"]), int(lat["deadline_misses"]))
+        cause = health.cause
+        if (cause is None) != (self._late_cause is None):
+            if cause is not None:
+                log.error("unhealthy: %s (max lateness %.0f us since start)", cause, lat["max_lateness_us"])
+            else:
+                log.warning("setpoint stream on time again (%.2f %% late over the last %.1f s)", 100 * health.late_fraction, health.window_s)
+        self._late_cause = cause
+        return health
+
     def healthy(self) -> bool:
         """True while the setpoint loop and the planner workers are alive."""
         now = time.monotonic()
@@ -819,25 +737,22 @@ class Daemon:
         stale |= set(self.gate.stale(now, planner_age)) & {"planner"}
         if stale:
             log.debug("stale components: %s", sorted(stale))
-        return not stale and not self._stop.is_set()
+        late = not self._stream_health().healthy
+        return not stale and not late and not self._stop.is_set()
 
     def _health_loop(self) -> None:
         interval = self.notifier.watchdog_interval_s
         if interval is None:
             return
+        was_healthy = True
         while not self._stop.wait(interval):
-            if self.healthy():
+            ok = self.healthy()
+            if ok:
                 self.notifier.watchdog()
-            else:
-                log.error("unhealthy (setpoint loop or planner workers stalled): not pinging the watchdog")
-
-
-def _env_seconds(name: str) -> float:
-    """A non-negative number of seconds from the environment; 0 when unset or unreadable."""
-    try:
-        return max(0.0, float(os.environ.get(name, "0") or 0))
-    except ValueError:
-        return 0.0
+            elif was_healthy:  # once per episode, not every interval
+                log.error("unhealthy (setpoint loop or planner workers stalled, or the stream late: %s): not pinging the watchdog",
+                          self._late_cause or "on time")
+            was_healthy = ok
 
 
 def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
@@ -851,95 +766,3 @@ def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
         "velocity": v.velocity,
         "acceleration": v.acceleration,
     }
-
-
-def _is_delete(sample: Any) -> bool:
-    try:
-        import zenoh
-
-        return sample.kind == zenoh.SampleKind.DELETE
-    except Exception:
-        return False
-
-
-def _try_decode(payload: bytes) -> Any:
-    """The decoded JSON value, or None when the bytes are not JSON (the worker says why)."""
-    try:
-        return json.loads(payload)
-    except (ValueError, RecursionError):
-        return None
-
-
-def _budget_of(decoded: Any, defaults: TaskDefaults) -> float:
-    """The budget [ms] a plan query asks for, for the overrun guard (no validation: the worker validates)."""
-    if isinstance(decoded, dict):
-        b = decoded.get("budget_ms", defaults.budget_ms)
-        if isinstance(b, (int, float)) and not isinstance(b, bool) and 0 < b <= defaults.max_budget_ms:
-            return float(b)
-    return float(defaults.max_budget_ms)
-
-
-def _quiet(fn: Callable[[], Any]) -> None:
-    try:
-        fn()
-    except Exception as exc:
-        log.debug("ignored during shutdown: %r", exc)
-
-
-class _NullNotifier:
-    enabled = False
-    watchdog_interval_s = None
-
-    def ready(self, status: str | None = None) -> bool:
-        return False
-
-    def status(self, text: str) -> bool:
-        return False
-
-    def watchdog(self) -> bool:
-        return False
-
-    def reloading(self) -> bool:
-        return False
-
-    def stopping(self) -> bool:
-        return False
-
-    def close(self) -> None:
-        pass
-
-
-class _SimpleGate:
-    """Fallback for tjd.sdnotify.WatchdogGate (same interface, monotonic seconds)."""
-
-    def __init__(self) -> None:
-        self._last: dict[str, float] = {}
-
-    def register(self, name: str, now_s: float | None = None) -> None:
-        self._last[name] = time.monotonic() if now_s is None else now_s
-
-    def beat(self, name: str, now_s: float | None = None) -> None:
-        self._last[name] = time.monotonic() if now_s is None else now_s
-
-    def stale(self, now_s: float | None = None, max_age_s: float = 1.0) -> list[str]:
-        now = time.monotonic() if now_s is None else now_s
-        return sorted(n for n, t in self._last.items() if now - t > max_age_s)
-
-
-def _make_gate() -> Any:
-    try:
-        from ..sdnotify import WatchdogGate
-
-        return WatchdogGate()
-    except Exception:
-        return _SimpleGate()
-
-
-def _make_notifier() -> Any:
-    try:
-        from ..sdnotify import Notifier
-
-        # Unset the variables so planner workers do not inherit NOTIFY_SOCKET.
-        return Notifier.from_env(unset_environment=True)
-    except Exception:
-        return _NullNotifier()
