@@ -42,7 +42,7 @@ import io
 import threading
 import time
 from contextlib import contextmanager, nullcontext, redirect_stdout
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Callable
@@ -58,6 +58,8 @@ __all__ = ["Backend", "StructureKey", "quantised", "solve_simultaneous", "struct
 #: Problems with at most this many decision variables use SQP + qpOASES;
 #: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
 SMALL_PROBLEM_VARIABLES = 40
+#: Iterates kept for a run the budget cuts short.
+RECENT_ITERATES = 4
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
 
@@ -119,8 +121,8 @@ def structure_key(problem: Problem) -> StructureKey:
 class _IterationWatch(ca.Callback):
     """Called by the solver after every iteration: stops it at the deadline.
 
-    Keeps the latest iterate so that a run cut short still yields its last
-    point. Per-solve state (deadline, clock) is set before each call;
+    Keeps the latest iterates so that a run cut short still yields its
+    last points. Per-solve state (deadline, clock) is set before each call;
     solves of one built solver are serialised by a lock.
     """
 
@@ -129,18 +131,18 @@ class _IterationWatch(ca.Callback):
         self._dims = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
         self.deadline: float | None = None
         self.clock: Callable[[], float] = time.perf_counter
-        self.on_iterate: Callable[[np.ndarray], None] | None = None
         self.iterations = 0
-        self.last_x: ca.DM | None = None
+        self.recent: deque[ca.DM] = deque(maxlen=RECENT_ITERATES)
         self.deadline_hit = False
         self._last_tick = 0.0
         self.construct(name, {})
 
     def reset(
-        self, deadline: float | None, clock: Callable[[], float], on_iterate: Callable[[np.ndarray], None] | None
+        self, deadline: float | None, clock: Callable[[], float]
     ) -> None:
-        self.deadline, self.clock, self.on_iterate = deadline, clock, on_iterate
-        self.iterations, self.last_x, self.deadline_hit = 0, None, False
+        self.deadline, self.clock = deadline, clock
+        self.iterations, self.deadline_hit = 0, False
+        self.recent.clear()
         self._last_tick = clock()
 
     def get_n_in(self) -> int:
@@ -160,9 +162,7 @@ class _IterationWatch(ca.Callback):
 
     def eval(self, arg):  # noqa: ANN001 - CasADi's signature
         self.iterations += 1
-        self.last_x = arg[0]  # a CasADi DM; converted only when it is used
-        if self.on_iterate is not None:
-            self.on_iterate(np.array(self.last_x).ravel())
+        self.recent.append(arg[0])  # CasADi DMs; converted only when used
         now = self.clock()
         # Stop when the next iteration, as long as the last one, would end
         # past the deadline: the answer comes back within the budget.
@@ -367,20 +367,25 @@ def _run(built: _Built, problem: Problem, h0: np.ndarray, deadline: float | None
     """One solve with one built solver."""
     key, n_i = built.key, built.key.n_intervals
     inputs = _inputs(problem, built, np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
-    best = _BestScaled(problem, n_i) if key.backend is Backend.IPOPT and problem.rests_at_ends else None
     # qpOASES reports failed QPs on stdout whatever its print level.
     quiet = _silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
     with built.lock, quiet:
-        built.watch.reset(deadline, clock, best.offer if best is not None else None)
+        built.watch.reset(deadline, clock)
         out = built.solver(**inputs)
         stats = built.solver.stats()
-        iterations, deadline_hit, last_x = built.watch.iterations, built.watch.deadline_hit, built.watch.last_x
-    x = np.array(last_x if deadline_hit and last_x is not None else out["x"]).ravel()
+        iterations, deadline_hit, recent = built.watch.iterations, built.watch.deadline_hit, list(built.watch.recent)
+    x = np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
     h = quantised(np.maximum(x[:n_i], problem.min_interval))
     ev = problem.evaluate(h)
     best_h, best_f = (h, ev.objective) if ev.feasible else (None, float("inf"))
-    if best is not None and best.objective < best_f:
-        best_h, best_f = best.intervals, best.objective
+    if deadline_hit and key.backend is Backend.IPOPT and problem.rests_at_ends:
+        # IPOPT's iterates meet the inequality constraints only at
+        # convergence; the last few, scaled to feasibility, are answers.
+        best = _BestScaled(problem, n_i)
+        for iterate in recent:
+            best.offer(np.array(iterate).ravel())
+        if best.objective < best_f:
+            best_h, best_f = best.intervals, best.objective
     return SqpResult(
         intervals=h,
         converged=bool(stats.get("success", False)) and not deadline_hit,
@@ -416,9 +421,8 @@ def quantised(h: np.ndarray) -> np.ndarray:
 class _BestScaled:
     """The best iterate made exactly feasible by the scaling law (rest-to-rest).
 
-    IPOPT's iterates meet the inequality constraints only at convergence; each
-    iterate's intervals, scaled to feasibility in closed form, are a feasible
-    answer, so a run cut by the budget still returns the best one found.
+    Each iterate's intervals, scaled in closed form, are a feasible answer,
+    so a run cut by the budget returns the best of its last iterates.
     """
 
     def __init__(self, problem: Problem, n_intervals: int) -> None:
