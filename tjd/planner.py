@@ -14,6 +14,8 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .errors import InfeasibleError, InputError, TjdError
+from .free_knots import refine_with_free_knots
+from .knots import knot_layout
 from .problem import Problem
 from .solution import Solution
 from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
@@ -103,24 +105,38 @@ def plan(
             reason += " within the time budget"
         return Solution.rejected(task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms())
 
-    ks = problem.states(best_h)
+    positions = None
+    if task.free_knots > 0:
+        refined = refine_with_free_knots(problem, best_h, task.free_knots, deadline=deadline, clock=clock)
+        best_h, positions = refined.intervals, refined.knot_positions
+        finished = finished and refined.converged
+        iterations += refined.iterations
+    return _verified_solution(task, problem, best_h, positions, "optimal" if finished else "feasible", iterations, elapsed_ms())
+
+
+def _verified_solution(
+    task: Task, problem: Problem, h: np.ndarray, knot_positions: np.ndarray | None, status: str, iterations: int, solve_ms: float
+) -> Solution:
+    """The Solution for intervals ``h`` (and free knots' positions), checked by independent code."""
+    ks = problem.states(h, knot_positions=knot_positions)
     traj = Trajectory(ks.knot_times, ks.position, ks.acceleration)
     peaks = verify_trajectory(traj, task)  # raises VerificationError: a bug, never an output
     return Solution(
         task_id=task.id,
-        status="optimal" if finished else "feasible",
+        status=status,
         error=None,
         joints=task.joints,
-        intervals=best_h,
+        intervals=h,
         knot_times=traj.knot_times,
         knots=traj.positions,
         knot_accelerations=traj.accelerations,
+        knot_kinds=tuple(knot_layout(task.n_waypoints, task.free_knots).names()),
         duration=traj.duration,
         objective=float(task.weights.time * traj.duration + task.weights.jerk * float(np.sum(peaks["jerk"]))),
         peak=peaks,
         method=task.method,
         iterations=iterations,
-        solve_ms=elapsed_ms(),
+        solve_ms=solve_ms,
     )
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InfeasibleError
-from .spline import KnotStates, evaluate_knots
+from .spline import KnotStates, evaluate_knots, evaluate_spline
 from .task import Task
 
 __all__ = ["Problem", "Evaluation", "Constraints"]
@@ -99,13 +99,16 @@ class Problem:
     # ------------------------------------------------------------------ #
     # model evaluation
 
-    def states(self, h: np.ndarray, derivatives: bool = False) -> KnotStates:
+    def states(self, h: np.ndarray, derivatives: bool = False, knot_positions: np.ndarray | None = None) -> KnotStates:
+        """The exact spline for intervals ``h``; ``knot_positions`` shape (K, N) fixes free knots (tjd.knots)."""
+        if knot_positions is not None:
+            return evaluate_spline(h, knot_positions, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives)
         return evaluate_knots(h, self.waypoints, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives)
 
-    def evaluate(self, h: np.ndarray) -> Evaluation:
+    def evaluate(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> Evaluation:
         """Objective and worst violation at h (exact peaks from the knot states)."""
         h = np.asarray(h, dtype=float)
-        ks = self.states(h)
+        ks = self.states(h, knot_positions=knot_positions)
         objective = self.w_time * float(h.sum()) + self.w_jerk * float(np.abs(ks.jerk).max(axis=0).sum())
         return Evaluation(h, objective, self.violation(ks), ks)
 
@@ -229,31 +232,31 @@ class Problem:
             return np.full(self.n_intervals, self.min_interval)
         return np.maximum(h, 1e-3 * top)
 
-    def scale_factor(self, h: np.ndarray) -> float:
+    def scale_factor(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> float:
         """Smallest c with c * h meeting every limit that scales (rest-to-rest only).
 
         Velocity scales as 1/c, acceleration as 1/c^2, jerk as 1/c^3; the
         minimum interval also bounds c from below. Position limits do not
         scale and are not considered.
         """
-        ks = self.states(h)
+        ks = self.states(h, knot_positions=knot_positions)
         vpk, apk, jpk = self._peaks(ks)
         c = max(float(np.max(vpk / self.v_max)), float(np.sqrt(np.max(apk / self.a_max))))
         if self.j_max is not None:
             c = max(c, float(np.cbrt(np.max(jpk / self.j_max))))
         return max(c, float(self.min_interval / np.min(h)))
 
-    def scale_to_feasible(self, h: np.ndarray, allow_shrink: bool = True) -> np.ndarray:
+    def scale_to_feasible(self, h: np.ndarray, allow_shrink: bool = True, knot_positions: np.ndarray | None = None) -> np.ndarray:
         """``c * h`` with c from :meth:`scale_factor` (never below 1 unless ``allow_shrink``)."""
         if not self.rests_at_ends:
             raise ValueError("the scaling law holds only when the motion starts and ends at rest")
-        c = self.scale_factor(h)
+        c = self.scale_factor(h, knot_positions)
         if not allow_shrink:
             c = max(c, 1.0)
         # A hair over c absorbs the rounding of the power laws.
         return h * (c * (1.0 + 4e-15)) if c > 0 else h
 
-    def scale_to_best(self, h: np.ndarray, tight: np.ndarray | None = None) -> np.ndarray:
+    def scale_to_best(self, h: np.ndarray, tight: np.ndarray | None = None, knot_positions: np.ndarray | None = None) -> np.ndarray:
         """The best uniform rescaling ``c * h`` that is feasible (rest-to-rest only).
 
         Along c the objective is ``w_time * c * T0 + w_jerk * J0 / c^3``,
@@ -262,10 +265,10 @@ class Problem:
         tight fallback: fewer iterations, same optimum.
         ``tight`` is ``scale_to_feasible(h)`` when the caller has it already.
         """
-        tight = self.scale_to_feasible(h) if tight is None else tight
+        tight = self.scale_to_feasible(h, knot_positions=knot_positions) if tight is None else tight
         if self.w_jerk <= 0.0:
             return tight
-        jerk_sum = float(np.abs(self.states(tight).jerk).max(axis=0).sum())
+        jerk_sum = float(np.abs(self.states(tight, knot_positions=knot_positions).jerk).max(axis=0).sum())
         c = (3.0 * self.w_jerk * jerk_sum / (self.w_time * float(tight.sum()))) ** 0.25
         return tight * max(c, 1.0)
 

@@ -23,10 +23,12 @@ def _round_list(arr: np.ndarray | None) -> list | None:
 class Solution:
     """A planning result.
 
-    For ``optimal``/``feasible``: ``intervals`` shape (M+1,) in [s],
-    ``knot_times`` shape (M+2,), ``knots`` and ``knot_accelerations`` shape
-    (M+2, N); ``peak`` holds per-joint peaks (``velocity``, ``acceleration``,
-    ``jerk``, ``position_min``, ``position_max``). For ``infeasible``/
+    For ``optimal``/``feasible``: K = M + 2 + free_knots (M - 1) knots;
+    ``intervals`` shape (K-1,) in [s], ``knot_times`` shape (K,),
+    ``knots`` and ``knot_accelerations`` shape (K, N), ``knot_kinds`` (K,)
+    one of ``waypoint``/``virtual``/``free`` (:mod:`tjd.knots`); ``peak``
+    holds per-joint peaks (``velocity``, ``acceleration``, ``jerk``,
+    ``position_min``, ``position_max``). For ``infeasible``/
     ``rejected``: ``error`` is ``{"code", "message", "path"}`` and the
     trajectory fields are None.
     """
@@ -39,6 +41,7 @@ class Solution:
     knot_times: np.ndarray | None = None
     knots: np.ndarray | None = None
     knot_accelerations: np.ndarray | None = None
+    knot_kinds: tuple[str, ...] | None = None
     duration: float | None = None
     objective: float | None = None
     peak: dict[str, list[float]] | None = None
@@ -89,6 +92,7 @@ class Solution:
             "knot_times": _round_list(self.knot_times),
             "knots": _round_list(self.knots),
             "knot_accelerations": _round_list(self.knot_accelerations),
+            "knot_kinds": None if self.knot_kinds is None else list(self.knot_kinds),
             "duration": self.duration,
             "objective": self.objective,
             "peak": self.peak,
@@ -119,6 +123,7 @@ class Solution:
             knot_times=arr("knot_times"),
             knots=arr("knots"),
             knot_accelerations=arr("knot_accelerations"),
+            knot_kinds=None if data.get("knot_kinds") is None else tuple(data["knot_kinds"]),
             duration=data.get("duration"),
             objective=data.get("objective"),
             peak=data.get("peak"),

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgtsv
 
-__all__ = ["KnotStates", "KnotSensitivities", "evaluate_knots", "dense_knot_accelerations", "waypoints_to_knots"]
+__all__ = ["KnotStates", "KnotSensitivities", "evaluate_knots", "evaluate_spline", "dense_knot_accelerations", "waypoints_to_knots"]
 
 
 @dataclass(frozen=True)
@@ -107,19 +107,43 @@ def evaluate_knots(
     boundary states shape (N,), zero when None. With ``derivatives`` the
     result carries :class:`KnotSensitivities`.
     """
-    h = np.asarray(intervals, dtype=float)
     q = np.asarray(waypoints, dtype=float)
-    m, n = q.shape
-    k_count = m + 2
+    return evaluate_spline(
+        intervals, waypoints_to_knots(q), start_velocity, start_acceleration, end_velocity, end_acceleration,
+        derivatives=derivatives,
+    )
+
+
+def evaluate_spline(
+    intervals: np.ndarray,
+    knot_positions: np.ndarray,
+    start_velocity: np.ndarray | None = None,
+    start_acceleration: np.ndarray | None = None,
+    end_velocity: np.ndarray | None = None,
+    end_acceleration: np.ndarray | None = None,
+    *,
+    derivatives: bool = False,
+) -> KnotStates:
+    """Solve the spline through fixed knot positions, the two virtual ones solved for.
+
+    ``knot_positions`` shape (K, N): every knot's position; rows 1 and K-2
+    (the virtual knots) are ignored and come out of the boundary conditions.
+    ``intervals`` shape (K-1,) in [s]. This is the model with free knots
+    whose positions are given (:mod:`tjd.knots`); :func:`evaluate_knots` is
+    the paper's case.
+    """
+    h = np.asarray(intervals, dtype=float)
+    k_count, n = np.shape(knot_positions)
+    m = k_count - 2  # rows of the continuity system
     if h.shape != (k_count - 1,):
-        raise ValueError(f"intervals must have shape ({k_count - 1},) for {m} waypoints, got {h.shape}")
+        raise ValueError(f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}")
     v_s, a_s, v_e, a_e = _boundary(n, start_velocity, start_acceleration, end_velocity, end_acceleration)
 
     last = k_count - 1  # index of the final knot
     vlast = k_count - 2  # index of the second virtual knot (= last interval index)
     h0, hl = h[0], h[vlast]
 
-    p = waypoints_to_knots(q)
+    p = np.array(knot_positions, dtype=float)
     # Virtual knots as c + d * a (the a-independent part goes into the RHS).
     c_first = p[0] + h0 * v_s + h0 * h0 * a_s / 3.0
     c_last = p[last] - hl * v_e + hl * hl * a_e / 3.0

@@ -45,6 +45,8 @@ class SqpResult:
     best_feasible: np.ndarray | None
     best_objective: float
     message: str
+    knot_positions: np.ndarray | None = None  # (K, N) with free knots (tjd.knots); None: fixed by h
+    best_knot_positions: np.ndarray | None = None
 
 
 def solve_sqp(

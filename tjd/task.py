@@ -32,7 +32,7 @@ MODES = ("queue", "replace")
 
 _TASK_KEYS = {
     "id", "joints", "waypoints", "limits", "weights", "min_interval",
-    "method", "budget_ms", "mode", "start", "end", "seed",
+    "method", "budget_ms", "mode", "start", "end", "seed", "free_knots",
 }
 _LIMIT_KEYS = {"velocity", "acceleration", "jerk", "position_min", "position_max"}
 _WEIGHT_KEYS = {"time", "jerk"}
@@ -71,6 +71,8 @@ class TaskDefaults:
     max_waypoints: int = 1000
     max_payload_bytes: int = 1 << 20
     rate_hz: float | None = None  # the stream's rate [Hz]; None: planning only, no stream check
+    free_knots: int = 0  # free knots per waypoint gap (0: the paper's model)
+    max_knots: int = 4000  # cap on all knots, waypoints + 2 virtual + free
 
 
 @dataclass(frozen=True)
@@ -148,6 +150,7 @@ class Task:
     start: BoundaryState | None = None
     end: BoundaryState | None = None
     seed: int | None = None
+    free_knots: int = 0
 
     @property
     def n_joints(self) -> int:
@@ -193,6 +196,8 @@ class Task:
             out["end"] = self.end.to_dict()
         if self.seed is not None:
             out["seed"] = self.seed
+        if self.free_knots:
+            out["free_knots"] = self.free_knots
         return out
 
     @classmethod
@@ -398,6 +403,12 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
     if "seed" in obj and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise InputError("invalid_task", f"must be a non-negative integer, got {_short(seed)}", "/seed")
 
+    free_knots = _read_free_knots(obj, defaults, waypoints.shape[0])
+    if free_knots and method != "sqp":
+        raise InputError("invalid_value", f"free knots are planned by method sqp only, not {method!r}", "/free_knots")
+    if free_knots and (pos_min is not None or pos_max is not None):
+        raise InputError("invalid_value", "free knots cannot be combined with position limits yet", "/free_knots")
+
     return Task(
         id=task_id,
         joints=tuple(joints),
@@ -411,4 +422,22 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
         start=states["start"],
         end=states["end"],
         seed=seed,
+        free_knots=free_knots,
     )
+
+
+def _read_free_knots(obj: Mapping, defaults: TaskDefaults, n_waypoints: int) -> int:
+    """``free_knots`` (integer >= 0, default from the config) within the knot cap."""
+    value = obj.get("free_knots", defaults.free_knots)
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)  # JSON Schema's integer: a number with no fractional part
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise InputError("invalid_task", f"must be a non-negative integer, got {_short(value)}", "/free_knots")
+    knots = n_waypoints + 2 + value * (n_waypoints - 1)
+    if knots > defaults.max_knots:
+        raise InputError(
+            "too_large",
+            f"{n_waypoints} waypoints with {value} free knots per gap make {knots} knots, over the limit of {defaults.max_knots}",
+            "/free_knots",
+        )
+    return value

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import VerificationError
+from .knots import knot_layout
 from .task import Task
 from .trajectory import Trajectory
 
@@ -34,13 +35,13 @@ def verify_trajectory(traj: Trajectory, task: Task, *, rtol: float = LIMIT_RTOL)
     acceleration, jerk and position limits held (relative slack ``rtol``).
     """
     m, n = task.waypoints.shape
-    if traj.positions.shape != (m + 2, n):
-        _fail(task, f"trajectory has shape {traj.positions.shape}, expected {(m + 2, n)}")
+    layout = knot_layout(m, task.free_knots)
+    if traj.positions.shape != (layout.n_knots, n):
+        _fail(task, f"trajectory has shape {traj.positions.shape}, expected {(layout.n_knots, n)}")
     if not np.all(np.isfinite(traj.positions)) or not np.all(np.isfinite(traj.accelerations)):
         _fail(task, "trajectory has non-finite values")
     scale = max(1.0, float(np.max(np.abs(task.waypoints))))
-    knot_of_waypoint = np.concatenate(([0], np.arange(2, m), [m + 1]))
-    miss = np.abs(traj.positions[knot_of_waypoint] - task.waypoints)
+    miss = np.abs(traj.positions[layout.waypoint_knots] - task.waypoints)
     if miss.max() > 1e-9 * scale:
         i, j = np.unravel_index(int(miss.argmax()), miss.shape)
         _fail(task, f"waypoint {i} joint {task.joints[j]!r} missed by {miss[i, j]:.3g}")

@@ -50,7 +50,9 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from ..knots import KnotLayout, knot_layout
 from ..problem import LIMIT_MARGIN, Problem
+from ..spline import KnotStates
 from ..sqp import SqpResult
 
 __all__ = ["Backend", "StructureKey", "quantised", "solve_simultaneous", "structure_key", "warm_up", "SMALL_PROBLEM_VARIABLES"]
@@ -80,15 +82,29 @@ class StructureKey:
     has_jerk_limit: bool
     uses_epigraph: bool
     backend: Backend
+    free_knots: int = 0
+
+    @property
+    def layout(self) -> KnotLayout:
+        return knot_layout(self.n_waypoints, self.free_knots)
+
+    @property
+    def n_knots(self) -> int:
+        return self.n_waypoints + 2 + self.free_knots * (self.n_waypoints - 1)
 
     @property
     def n_intervals(self) -> int:
-        return self.n_waypoints + 1
+        return self.n_knots - 1
+
+    @property
+    def n_free_positions(self) -> int:
+        """Knots whose positions are variables: the two virtual ones and the free ones."""
+        return self.n_knots - self.n_waypoints
 
     @property
     def n_rows(self) -> int:
         """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows."""
-        k, n = self.n_waypoints + 2, self.n_joints
+        k, n = self.n_knots, self.n_joints
         jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
         return n * k + n * (k - 1) + jerk_rows
 
@@ -105,17 +121,15 @@ class StructureKey:
 
     @property
     def n_variables(self) -> int:
-        return self.n_intervals + self.n_waypoints * self.n_joints + 2 * self.n_joints + (self.n_joints if self.uses_epigraph else 0)
+        n = self.n_joints
+        return self.n_intervals + (self.n_knots - 2) * n + self.n_free_positions * n + (n if self.uses_epigraph else 0)
 
 
-def structure_key(problem: Problem) -> StructureKey:
-    """The structure of ``problem``, with the backend chosen by its size."""
+def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
+    """The structure of ``problem`` with ``free_knots`` per waypoint gap, the backend chosen by its size."""
     m, n = problem.waypoints.shape
-    uses_epigraph = problem.w_jerk > 0.0
-    has_jerk_limit = problem.j_max is not None
-    size = (m + 1) + m * n + 2 * n + (n if uses_epigraph else 0)
-    backend = Backend.SQP_QPOASES if size <= SMALL_PROBLEM_VARIABLES else Backend.IPOPT
-    return StructureKey(m, n, has_jerk_limit, uses_epigraph, backend)
+    key = StructureKey(m, n, problem.j_max is not None, problem.w_jerk > 0.0, Backend.IPOPT, free_knots)
+    return replace(key, backend=Backend.SQP_QPOASES) if key.n_variables <= SMALL_PROBLEM_VARIABLES else key
 
 
 class _IterationWatch(ca.Callback):
@@ -194,20 +208,27 @@ def _model(key: StructureKey):
     and its build time grow with N only, not with M.
     """
     sym = ca.SX if key.backend is Backend.SQP_QPOASES else ca.MX
-    m, n = key.n_waypoints, key.n_joints
+    m, n, layout = key.n_waypoints, key.n_joints, key.layout
     h = sym.sym("h", key.n_intervals)
-    acc = sym.sym("a", m, n)  # interior knots 1..K-2, / a_max
-    virt = sym.sym("pv", 2, n)  # knots 1 and K-2, / p_scale
+    acc = sym.sym("a", key.n_knots - 2, n)  # interior knots 1..K-2, / a_max
+    free = sym.sym("pf", key.n_free_positions, n)  # virtual and free knots, / p_scale
     eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
     q = sym.sym("q", m, n)  # waypoints / p_scale
     v_max, a_max, j_max, p_scale, j_ref = (sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref"))
     v_s, a_s, v_e, a_e = (sym.sym(name, n) for name in ("v_s", "a_s", "v_e", "a_e"))
     w = sym.sym("w", 2)
     p = ca.vertcat(ca.vec(q), v_max, a_max, j_max, p_scale, j_ref, v_s, a_s, v_e, a_e, w)
+    # Every knot's position, in layout order, as a selection of waypoints and free positions.
+    pick_q = ca.DM(ca.Sparsity.triplet(key.n_knots, m, list(layout.waypoint_knots), list(range(m))), 1.0)
+    free_knots = layout.free_position_knots
+    pick_f = ca.DM(ca.Sparsity.triplet(key.n_knots, len(free_knots), list(free_knots), list(range(len(free_knots)))), 1.0)
     equalities, velocity_rows, upper_rows = [], [], []
     for j in range(n):
         a = ca.vertcat(a_s[j], acc[:, j] * a_max[j], a_e[j])  # (K,)
-        pos = ca.vertcat(q[0, j], virt[0, j], q[1 : m - 1, j], virt[1, j], q[m - 1, j]) * p_scale[j]
+        if key.free_knots == 0:  # the paper's layout, written out (as before free knots existed)
+            pos = ca.vertcat(q[0, j], free[0, j], q[1 : m - 1, j], free[1, j], q[m - 1, j]) * p_scale[j]
+        else:
+            pos = (ca.mtimes(pick_q, q[:, j]) + ca.mtimes(pick_f, free[:, j])) * p_scale[j]
         slope = (pos[1:] - pos[:-1]) / h
         continuity = h[:-1] * a[:-2] + 2 * (h[:-1] + h[1:]) * a[1:-1] + h[1:] * a[2:] - 6 * (slope[1:] - slope[:-1])
         v = slope - h * (a[:-1] / 3 + a[1:] / 6)  # at the start of each interval
@@ -224,7 +245,7 @@ def _model(key: StructureKey):
     eq = ca.vertcat(*equalities)
     box = ca.vertcat(*velocity_rows)
     upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
-    x = ca.vertcat(h, ca.vec(acc), ca.vec(virt), eps)
+    x = ca.vertcat(h, ca.vec(acc), ca.vec(free), eps)
     f = w[0] * ca.sum1(h) + (w[1] * ca.dot(j_ref, eps) if key.uses_epigraph else 0)
     return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
 
@@ -307,40 +328,48 @@ def solve_simultaneous(
     *,
     deadline: float | None = None,
     clock: Callable[[], float] = time.perf_counter,
+    start: KnotStates | None = None,
+    free_knots: int = 0,
 ) -> SqpResult:
     """Optimise from ``h0`` (shape (I,), in [s]) until converged or ``deadline``.
 
     The start's knot accelerations and virtual knots come from the exact
-    spline through ``h0``. ``deadline`` is a value of ``clock()``. Returns
-    the same record as the reduced solver; ``best_feasible`` is the best
+    spline through ``h0``; with ``free_knots`` > 0 the start is ``start``,
+    the knot states of a trajectory in that layout (tjd.knots), and the
+    result carries the free knots' positions in ``knot_positions``.
+    ``deadline`` is a value of ``clock()``. ``best_feasible`` is the best
     point found that meets every limit in the exact model. When SQP +
     qpOASES stops without converging (its QP can fail far from the
     solution), IPOPT continues from the same start while time remains.
     """
-    key = structure_key(problem)
-    result = _run(_built(key), problem, h0, deadline, clock)
+    key = structure_key(problem, free_knots)
+    if start is None:
+        start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
+    result = _run(_built(key), problem, start, deadline, clock)
     if key.backend is Backend.SQP_QPOASES and not result.converged and not result.deadline_hit:
-        fallback = _run(_built(replace(key, backend=Backend.IPOPT)), problem, h0, deadline, clock)
-        better = fallback.best_objective < result.best_objective
-        best_h, best_f = (fallback.best_feasible, fallback.best_objective) if better else (result.best_feasible, result.best_objective)
-        result = replace(fallback, iterations=result.iterations + fallback.iterations, best_feasible=best_h, best_objective=best_f)
+        fallback = _run(_built(replace(key, backend=Backend.IPOPT)), problem, start, deadline, clock)
+        keep = result if result.best_objective <= fallback.best_objective else fallback
+        result = replace(
+            fallback, iterations=result.iterations + fallback.iterations, best_feasible=keep.best_feasible,
+            best_objective=keep.best_objective, best_knot_positions=keep.best_knot_positions,
+        )
     return result
 
 
-def _inputs(problem: Problem, built: _Built, h0: np.ndarray) -> dict[str, np.ndarray]:
-    """The solver's numeric inputs for ``problem`` from the start ``h0``."""
+def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.ndarray]:
+    """The solver's numeric inputs for ``problem`` from the knot states ``start``."""
     key = built.key
-    m, n, n_i = key.n_waypoints, key.n_joints, key.n_intervals
-    ks = problem.states(h0)
+    n, n_i = key.n_joints, key.n_intervals
     p_scale = np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0)
-    jerk0 = np.abs(ks.jerk).max(axis=0)
+    jerk0 = np.abs(start.jerk).max(axis=0)
     j_ref = np.where(jerk0 > 0.0, jerk0, 1.0)
     if problem.j_max is not None:
         j_ref = np.minimum(j_ref, problem.j_max)
     shrink = 1.0 - LIMIT_MARGIN
     v_lim, a_lim = problem.v_max * shrink, problem.a_max * shrink
     j_lim = problem.j_max * shrink if problem.j_max is not None else np.ones(n)
-    x0 = [h0, (ks.acceleration[1:-1] / a_lim).T.ravel(), (ks.position[[1, -2]] / p_scale).T.ravel()]
+    free = key.layout.free_position_knots
+    x0 = [start.intervals, (start.acceleration[1:-1] / a_lim).T.ravel(), (start.position[free] / p_scale).T.ravel()]
     if key.uses_epigraph:
         x0.append(jerk0 / j_ref)
     x0 = np.concatenate(x0)
@@ -348,9 +377,10 @@ def _inputs(problem: Problem, built: _Built, h0: np.ndarray) -> dict[str, np.nda
         [(problem.waypoints / p_scale).T.ravel(), v_lim, a_lim, j_lim, p_scale, j_ref,
          problem.v_s, problem.a_s, problem.v_e, problem.a_e, [problem.w_time, problem.w_jerk]]
     )
+    n_acc = (key.n_knots - 2) * n
     lbx, ubx = np.full(x0.size, -np.inf), np.full(x0.size, np.inf)
     lbx[:n_i] = problem.min_interval
-    lbx[n_i : n_i + m * n], ubx[n_i : n_i + m * n] = -1.0, 1.0
+    lbx[n_i : n_i + n_acc], ubx[n_i : n_i + n_acc] = -1.0, 1.0
     if key.uses_epigraph:
         lbx[-n:] = 0.0
         if problem.j_max is not None:
@@ -363,10 +393,25 @@ def _inputs(problem: Problem, built: _Built, h0: np.ndarray) -> dict[str, np.nda
     }
 
 
-def _run(built: _Built, problem: Problem, h0: np.ndarray, deadline: float | None, clock: Callable[[], float]) -> SqpResult:
+def _point(problem: Problem, key: StructureKey, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Intervals and (with free knots) all knot positions from a solver vector ``x``, rounded."""
+    n_i, n = key.n_intervals, key.n_joints
+    h = quantised(np.maximum(x[:n_i], problem.min_interval))
+    if key.free_knots == 0:
+        return h, None  # the virtual knots follow from h exactly
+    offset = n_i + (key.n_knots - 2) * n
+    free = x[offset : offset + key.n_free_positions * n].reshape(n, key.n_free_positions).T
+    layout = key.layout
+    positions = np.empty((key.n_knots, n))
+    positions[layout.waypoint_knots] = problem.waypoints
+    positions[layout.free_position_knots] = quantised(free * np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0))
+    return h, positions
+
+
+def _run(built: _Built, problem: Problem, start: KnotStates, deadline: float | None, clock: Callable[[], float]) -> SqpResult:
     """One solve with one built solver."""
-    key, n_i = built.key, built.key.n_intervals
-    inputs = _inputs(problem, built, np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
+    key = built.key
+    inputs = _inputs(problem, built, start)
     # qpOASES reports failed QPs on stdout whatever its print level.
     quiet = _silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
     with built.lock, quiet:
@@ -374,27 +419,27 @@ def _run(built: _Built, problem: Problem, h0: np.ndarray, deadline: float | None
         out = built.solver(**inputs)
         stats = built.solver.stats()
         iterations, deadline_hit, recent = built.watch.iterations, built.watch.deadline_hit, list(built.watch.recent)
-    x = np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
-    h = quantised(np.maximum(x[:n_i], problem.min_interval))
-    ev = problem.evaluate(h)
-    best_h, best_f = (h, ev.objective) if ev.feasible else (None, float("inf"))
+    h, positions = _point(problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel())
+    ev = problem.evaluate(h, positions)
+    best = _BestScaled(problem)
+    if ev.feasible:
+        best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
     if deadline_hit and key.backend is Backend.IPOPT and problem.rests_at_ends:
         # IPOPT's iterates meet the inequality constraints only at
         # convergence; the last few, scaled to feasibility, are answers.
-        best = _BestScaled(problem, n_i)
         for iterate in recent:
-            best.offer(np.array(iterate).ravel())
-        if best.objective < best_f:
-            best_h, best_f = best.intervals, best.objective
+            best.offer(*_point(problem, key, np.array(iterate).ravel()))
     return SqpResult(
         intervals=h,
         converged=bool(stats.get("success", False)) and not deadline_hit,
         deadline_hit=deadline_hit,
         iterations=int(stats.get("iter_count", iterations)),
         evaluations=iterations,
-        best_feasible=best_h,
-        best_objective=best_f,
+        best_feasible=best.intervals,
+        best_objective=best.objective,
         message=f"{key.backend.value}: {stats.get('return_status', '')}",
+        knot_positions=positions,
+        best_knot_positions=best.knot_positions,
     )
 
 
@@ -419,20 +464,20 @@ def quantised(h: np.ndarray) -> np.ndarray:
 
 
 class _BestScaled:
-    """The best iterate made exactly feasible by the scaling law (rest-to-rest).
+    """The best point made exactly feasible by the scaling law (rest-to-rest).
 
     Each iterate's intervals, scaled in closed form, are a feasible answer,
     so a run cut by the budget returns the best of its last iterates.
     """
 
-    def __init__(self, problem: Problem, n_intervals: int) -> None:
-        self.problem, self.n_intervals = problem, n_intervals
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
         self.intervals: np.ndarray | None = None
+        self.knot_positions: np.ndarray | None = None
         self.objective = float("inf")
 
-    def offer(self, x: np.ndarray) -> None:
-        h = np.maximum(x[: self.n_intervals], self.problem.min_interval)
-        scaled = self.problem.scale_to_best(h)  # the best point on the ray through h
-        ev = self.problem.evaluate(scaled)
+    def offer(self, h: np.ndarray, knot_positions: np.ndarray | None) -> None:
+        scaled = self.problem.scale_to_best(h, knot_positions=knot_positions)  # the best point on the ray through h
+        ev = self.problem.evaluate(scaled, knot_positions)
         if ev.feasible and ev.objective < self.objective:
-            self.intervals, self.objective = scaled, ev.objective
+            self.intervals, self.knot_positions, self.objective = scaled, knot_positions, ev.objective

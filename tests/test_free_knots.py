@@ -1,0 +1,124 @@
+"""Free knots between waypoints: layout, contract, never worse than the paper's model, near time-optimal."""
+
+from __future__ import annotations
+
+import copy
+
+import jsonschema
+import numpy as np
+import pytest
+
+import tjd
+from tjd import InputError, Task
+from tjd.knots import KnotKind, knot_layout
+from tjd.problem import Problem
+from tjd.schemas import load_schema
+from tjd.free_knots import subdivide
+from tjd.verify import dense_check, verify_trajectory
+
+from conftest import PAPER_TASK
+
+BUDGET_MS = 10_000.0  # the default cap; no test here comes near it
+
+
+def paper(jerk_weight: float, free_knots: int, jerk_limit: float = 400.0, **changes) -> dict:
+    data = copy.deepcopy(PAPER_TASK)
+    data.update(weights={"time": 1.0, "jerk": jerk_weight}, free_knots=free_knots, budget_ms=BUDGET_MS, **changes)
+    data["limits"]["jerk"] = [jerk_limit] * 3
+    return data
+
+
+def test_layout_orders_waypoints_virtual_and_free_knots():
+    layout = knot_layout(4, 2)
+    w, v, f = KnotKind.WAYPOINT, KnotKind.VIRTUAL, KnotKind.FREE
+    assert layout.kinds == (w, v, f, f, w, f, f, w, f, f, v, w)
+    np.testing.assert_array_equal(layout.waypoint_knots, [0, 4, 7, 11])
+    assert knot_layout(4, 0).kinds == (w, v, w, w, v, w)
+    assert knot_layout(2, 1).kinds == (w, v, f, v, w)
+
+
+def test_subdivided_paper_optimum_is_the_same_motion():
+    task = Task.from_dict(paper(0.02, 0))
+    problem = Problem(task)
+    base = tjd.plan(task)
+    split = subdivide(problem, problem.states(base.intervals), 2)
+    t = np.linspace(0.0, base.duration, 301)
+    for x, y in zip(base.trajectory().evaluate(t), tjd.Trajectory(split.knot_times, split.position, split.acceleration).evaluate(t)):
+        np.testing.assert_allclose(x, y, atol=1e-9)
+
+
+@pytest.mark.parametrize("jerk_weight", (0.0, 0.02, 0.3))
+@pytest.mark.parametrize("free_knots", (1, 2))
+def test_never_worse_than_the_paper_model_and_verified(jerk_weight, free_knots):
+    base = tjd.plan(paper(jerk_weight, 0))
+    task = Task.from_dict(paper(jerk_weight, free_knots))
+    sol = tjd.plan(task)
+    assert sol.ok and sol.objective <= base.objective * (1 + 1e-12)
+    traj = sol.trajectory()
+    verify_trajectory(traj, task)
+    dense_check(traj, task, samples_per_interval=100)
+    layout = knot_layout(4, free_knots)
+    assert sol.knot_kinds == tuple(layout.names())
+    assert len(sol.intervals) == layout.n_knots - 1 == len(sol.knot_times) - 1
+    np.testing.assert_allclose(sol.knots[layout.waypoint_knots], task.waypoints, atol=1e-9)
+    jsonschema.validate(sol.to_dict(), load_schema("solution"))
+
+
+@pytest.mark.parametrize("jerk_limit, bound_s", ((400.0, 5.00), (1000.0, 4.85)))
+def test_paper_minimum_time_with_two_free_knots(jerk_limit, bound_s):
+    # Reference: the issue's prototype (checked independently) reached ~4.99 s and ~4.84 s;
+    # the paper's own model gives 5.965 s and 5.868 s.
+    sol = tjd.plan(paper(0.0, 2, jerk_limit))
+    assert sol.status == "optimal"
+    assert sol.duration <= bound_s
+    assert max(sol.peak["jerk"]) <= jerk_limit * (1 + 1e-9)
+
+
+def test_moving_start_with_free_knots():
+    data = paper(0.02, 1, start={"velocity": [-10, 20, 0], "acceleration": [0, 5, 0]})
+    sol = tjd.plan(data)
+    assert sol.ok
+    _, v0, a0 = sol.trajectory().evaluate(0.0)
+    np.testing.assert_allclose(v0, [-10, 20, 0], atol=1e-9)
+    np.testing.assert_allclose(a0, [0, 5, 0], atol=1e-9)
+    dense_check(sol.trajectory(), Task.from_dict(data))
+
+
+def test_paper_model_solution_names_its_knots():
+    sol = tjd.plan(paper(0.02, 0))
+    assert sol.knot_kinds == ("waypoint", "virtual", "waypoint", "waypoint", "virtual", "waypoint")
+    again = tjd.Solution.from_dict(sol.to_dict())
+    assert again.knot_kinds == sol.knot_kinds
+
+
+@pytest.mark.parametrize(
+    "changes, code, path",
+    [
+        ({"free_knots": -1}, "invalid_task", "/free_knots"),
+        ({"free_knots": 1.5}, "invalid_task", "/free_knots"),
+        ({"free_knots": True}, "invalid_task", "/free_knots"),
+        ({"free_knots": 2, "method": "ga"}, "invalid_value", "/free_knots"),
+        ({"free_knots": 2000}, "too_large", "/free_knots"),
+    ],
+)
+def test_free_knots_validation_names_the_field(changes, code, path):
+    data = copy.deepcopy(PAPER_TASK)
+    data.update(changes)
+    with pytest.raises(InputError) as info:
+        Task.from_dict(data)
+    assert info.value.code == code and info.value.path == path
+
+
+def test_free_knots_with_position_limits_is_refused():
+    data = copy.deepcopy(PAPER_TASK)
+    data["limits"]["position_min"] = [-180, -180, -180]
+    data["free_knots"] = 1
+    with pytest.raises(InputError) as info:
+        Task.from_dict(data)
+    assert info.value.path == "/free_knots" and "position limits" in info.value.message
+
+
+def test_integral_number_is_accepted_as_the_integer():
+    data = copy.deepcopy(PAPER_TASK)
+    data["free_knots"] = 2.0
+    assert Task.from_dict(data).free_knots == 2
