@@ -34,6 +34,10 @@ planner:
   # using its whole budget, shared over the workers) plus its own budget
   # exceeds this is answered `busy` at once [ms]; >= max_budget_ms.
   max_wait_ms: 5000
+  # Free knots in each gap between consecutive waypoints, positions chosen by
+  # the optimiser (0 = the paper's model); a task's `free_knots` overrides it.
+  free_knots: 0
+  max_knots: 4000        # cap on all knots: waypoints + 2 virtual + free
 
 stream:
   rate_hz: 500           # setpoint rate [Hz], 1..2000

@@ -51,7 +51,7 @@ LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 LIVE_KEYS = (
     "planner.method", "planner.budget_ms", "planner.max_budget_ms", "planner.weights",
     "planner.min_interval", "planner.max_joints", "planner.max_waypoints", "planner.max_payload_bytes",
-    "log.level", "recording.setpoint_every", "planner.max_wait_ms",
+    "log.level", "recording.setpoint_every", "planner.max_wait_ms", "planner.free_knots", "planner.max_knots",
 )
 #: Everything else needs a restart (logged on SIGHUP, old value kept).
 RESTART_KEYS = ("robot", "zenoh", "planner.workers", "stream", "recording")
@@ -124,6 +124,8 @@ class PlannerConfig:
     max_payload_bytes: int = 1048576
     workers: int = 1
     max_wait_ms: float = 5000.0
+    free_knots: int = 0
+    max_knots: int = 4000
 
 
 @dataclass(frozen=True)
@@ -195,6 +197,8 @@ class Config:
             max_joints=p.max_joints,
             max_waypoints=p.max_waypoints,
             rate_hz=self.stream.rate_hz,
+            free_knots=p.free_knots,
+            max_knots=p.max_knots,
             **_payload_cap(p.max_payload_bytes),
         )
 
@@ -259,6 +263,8 @@ _SCHEMA: dict[str, Any] = {
         "max_payload_bytes": _int(1024),
         "workers": _int(1, 64),
         "max_wait_ms": _float(0.0, lo_open=True),
+        "free_knots": _int(0),
+        "max_knots": _int(4),
     },
     "stream": {
         "rate_hz": _float(1.0, 2000.0),
