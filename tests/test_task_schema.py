@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 jsonschema = pytest.importorskip("jsonschema")
 
@@ -57,7 +57,25 @@ def apply(data, mutation):
     return data
 
 
-@settings(max_examples=400, derandomize=True, deadline=None)
+# Edges the generated cases may or may not reach: hypothesis mixes constants from
+# every loaded module into its choices, so even derandomized runs differ between
+# a full run and this file alone. Explicit examples run first, every time.
+EDGES = [
+    [("set", "seed", 0)], [("set", "seed", 0.0)], [("set", "seed", 7.0)], [("set", "seed", 1.5)],
+    [("set", "seed", -1.0)], [("set", "seed", True)], [("set", "seed", 1e300)], [("set", "seed", float("inf"))],
+    [("set", "budget_ms", 0)], [("set", "min_interval", -0.0)], [("nested", ("weights", "time"), 0.0)],
+    [("cell", (1, 2), True)], [("del", "limits", None)], [("set", "bogus", None)],
+]
+
+
+def _with_edges(test):
+    for edge in EDGES:
+        test = example(edge)(test)
+    return test
+
+
+@_with_edges
+@settings(max_examples=400, derandomize=True, deadline=None, database=None)
 @given(st.lists(mutations(), min_size=1, max_size=3))
 def test_schema_and_validation_agree(mutations_list):
     data = copy.deepcopy(PAPER_TASK)
@@ -83,3 +101,18 @@ def test_schema_and_validation_agree(mutations_list):
 def test_paper_task_is_schema_valid_and_complete_form_too():
     assert VALIDATOR.is_valid(PAPER_TASK)
     assert VALIDATOR.is_valid(Task.from_dict(PAPER_TASK).to_dict())
+
+
+def test_integral_seed_is_the_integer_it_is():
+    # JSON has one number type; JSON Schema's "integer" is any number with a zero
+    # fractional part, so a client writing 0.0 means the integer 0.
+    for value, want in ((0.0, 0), (7.0, 7), (3, 3)):
+        data = {**copy.deepcopy(PAPER_TASK), "seed": value}
+        assert VALIDATOR.is_valid(data)
+        seed = Task.from_dict(data).seed
+        assert seed == want and type(seed) is int
+    for value in (1.5, -1.0, -1, True, float("nan"), "3"):
+        data = {**copy.deepcopy(PAPER_TASK), "seed": value}
+        with pytest.raises(InputError, match="non-negative integer") as err:
+            Task.from_dict(data)
+        assert err.value.path == "/seed" and not VALIDATOR.is_valid(data)

@@ -248,6 +248,16 @@ def _number(value: Any, path: str) -> float:
     return number
 
 
+def _non_negative_integer(value: Any, path: str) -> int:
+    """An integer >= 0 as JSON Schema reads "integer": any number with a zero fractional
+    part, so ``0.0`` from a client that writes every number as a float is the integer 0."""
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise InputError("invalid_task", f"must be a non-negative integer, got {_short(value)}", path)
+    return value
+
+
 def _positive(value: Any, path: str) -> float:
     number = _number(value, path)
     if number <= 0.0:
@@ -366,9 +376,7 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
             acc = _vector(st["acceleration"], f"/{name}/acceleration", n) if "acceleration" in st else np.zeros(n)
             states[name] = BoundaryState(vel, acc)
 
-    seed = obj.get("seed")
-    if "seed" in obj and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise InputError("invalid_task", f"must be a non-negative integer, got {_short(seed)}", "/seed")
+    seed = _non_negative_integer(obj["seed"], "/seed") if "seed" in obj else None
 
     return Task(
         id=task_id,
