@@ -18,7 +18,8 @@ def tjd(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
 
 
 def test_table_shows_peaks_against_limits():
-    out = tjd("plan", str(PAPER))
+    # a budget the solve cannot run out of (the file's 1000 ms): the numbers must not depend on speed
+    out = tjd("plan", str(PAPER), "--budget-ms", "2000")
     assert out.returncode == 0, out.stderr
     assert "optimal" in out.stdout and "duration: 7.2503 s" in out.stdout
     assert "objective: 9.6671" in out.stdout
@@ -29,7 +30,7 @@ def test_json_is_the_solution_message_and_validates():
     jsonschema = pytest.importorskip("jsonschema")
     from tjd.schemas import load_schema
 
-    out = tjd("plan", str(PAPER), "--json", "--set", "weights.jerk=0.3")
+    out = tjd("plan", str(PAPER), "--json", "--set", "weights.jerk=0.3", "--budget-ms", "2000")
     assert out.returncode == 0, out.stderr
     message = json.loads(out.stdout)
     jsonschema.validate(message, load_schema("solution"))

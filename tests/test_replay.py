@@ -177,12 +177,13 @@ def test_directory_of_rotated_files_and_one_bad_file(session: Path, tmp_path: Pa
 def test_defaults_come_from_the_recorded_config(tmp_path: Path) -> None:
     # a task without weights gets them from the recorded planner section
     task = {k: v for k, v in paper_task("cfg", 0.0).items() if k != "weights"}
-    cfg = "planner:\n  weights: {time: 1.0, jerk: 0.3}\n"
+    # a budget the solve cannot run out of: 'identical' must not depend on machine speed
+    cfg = "planner:\n  budget_ms: 2000\n  weights: {time: 1.0, jerk: 0.3}\n"
     path = record_session(tmp_path / "cfg", [task], config=cfg)
     assert replay_paths([path]).counts["identical"] == 1
     # the same recording replayed with other defaults would differ: prove the config is used
     d = defaults_from_config_text(cfg)
-    assert d.weight_jerk == 0.3 and d.weight_time == 1.0
+    assert d.weight_jerk == 0.3 and d.weight_time == 1.0 and d.budget_ms == 2000
     assert defaults_from_config_text(None) == TaskDefaults()
     assert defaults_from_config_text('{"planner": {"budget_ms": 5, "unknown": 1}}').budget_ms == 5
     other = rewrite(path, tmp_path / "cfg2", lambda t, m: m)
@@ -213,7 +214,7 @@ _CRASH_SCRIPT = textwrap.dedent("""
     while True:
         task = {"id": f"crash-{i}", "joints": ["a", "b"], "waypoints": [[0, 0], [1, -1], [2, 0.5]],
                 "limits": {"velocity": [2, 2], "acceleration": [4, 4]},
-                "weights": {"time": 1.0, "jerk": 0.01 * (i % 7)}}
+                "weights": {"time": 1.0, "jerk": 0.01 * (i % 7)}, "budget_ms": 2000}
         now = time.time_ns()
         rec.record("/tjd/task", task, log_time_ns=now)
         rec.record("/tjd/solution", plan_payload(task).to_dict(), log_time_ns=time.time_ns())

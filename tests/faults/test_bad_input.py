@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from tjd.recording import read_recording, recording_files
@@ -237,6 +237,58 @@ CATEGORIES = {"valid-unicode-id", "start-mismatch", "broken-json", "wrong-type",
               "deep", "nested", "duplicate-joints", "dims"}
 
 
+def _nonfinite(path: str, literal: bytes) -> Case:
+    task = _base("nf", [2.0, -2.0])
+    _set(task, path, "__NONFINITE__")
+    payload = _encode(task, False).replace(b'"__NONFINITE__"', literal)
+    return Case(f"nonfinite/{path}", payload, "invalid_value", "invalid_value", "nf")
+
+
+def _explicit_cases() -> list[Case]:
+    """At least one case of every category (and every huge/deep kind), built by hand:
+    what hypothesis happens to generate differs between its versions (6.173 never
+    drew 'huge' or 'nonfinite' at derandomize=True), so coverage must not rest on it."""
+    bad_value = _base("bv", [2.0, -2.0])
+    _set(bad_value, "limits/velocity/0", 0)
+    wrong = _base("wt", [2.0, -2.0])
+    _set(wrong, "seed", 1.5)
+    dup = dict(_base("dup", [2.0, -2.0]), joints=["j", "j"])
+    dims = _base("dims", [2.0, -2.0])
+    _set(dims, "limits/velocity", [0.5] * 3)
+    n = MAX_JOINTS + 1
+    many_joints = {"id": "hj", "joints": [f"j{i}" for i in range(n)], "waypoints": [[0] * n, [1] * n],
+                   "limits": {"velocity": [1] * n, "acceleration": [1] * n}}
+    deep_list = _encode(_base("dl", [2.0, -2.0]), False).replace(b'"dl"', b"[" * 5000 + b"]" * 5000)
+    nested = _encode(_base("ns", [2.0, -2.0]), False).replace(b'{"time":1.0,"jerk":0.0001}', b'{"a":' * 5 + b"1" + b"}" * 5)
+    assert b"[[[" in deep_list and b'{"a":{"a":' in nested
+    cases = [
+        Case("valid-unicode-id", _encode(_base("grüße-✓", [2.0, 3.0]), False), None, None, "grüße-✓"),
+        Case("valid-unicode-id/surrogate", _encode(_base("id-\ud83d", [-2.0, 3.0]), True), None, None, "id-\ud83d"),
+        Case("start-mismatch", _encode(quick_task("sm", [[20.0, -20.0], HOME]), True), "start_mismatch", None, "sm"),
+        Case("broken-json/prefix", b'{"id": "x", "joi', "invalid_json", "invalid_json", None),
+        Case("broken-json/bad-utf8", b'{"id": "\xff"}', "invalid_json", "invalid_json", None),
+        Case("wrong-type/top-level", b"[1, 2]", "invalid_task", "invalid_task", None),
+        Case("wrong-type/seed", _encode(wrong, False), "invalid_task", "invalid_task", "wt"),
+        _nonfinite("limits/jerk/1", b"NaN"), _nonfinite("waypoints/1/0", b"-Infinity"), _nonfinite("budget_ms", b"1e400"),
+        Case("bad-value/limits/velocity/0", _encode(bad_value, False), "invalid_value", "invalid_value", "bv"),
+        Case("huge/bytes", _encode(quick_task("hb", [[0.0, 0.0]] * (MAX_PAYLOAD // 8)), False), "too_large", "too_large", None),
+        Case("huge/waypoints", _encode(quick_task("hw", [[0, 0]] * (MAX_WAYPOINTS + 1)), False), "too_large", "too_large", "hw"),
+        Case("huge/joints", _encode(many_joints, False), "too_large", "too_large", "hj"),
+        Case("deep/id/list", deep_list, "invalid_json", "invalid_json", None),
+        Case("nested/weights/object", nested, "invalid_task", "invalid_task", "ns"),
+        Case("duplicate-joints", _encode(dup, False), "invalid_value", "invalid_value", "dup"),
+        Case("dims/limits/velocity", _encode(dims, False), "invalid_task", "invalid_task", "dims"),
+    ]
+    assert {c.category.split("/")[0] for c in cases} == CATEGORIES
+    return cases
+
+
+def _with_explicit_cases(test: Any) -> Any:
+    for case in _explicit_cases():  # hypothesis runs every @example before it generates
+        test = example(case)(test)
+    return test
+
+
 def _readable_object(payload: bytes) -> Any:
     """The decoded payload if it is a JSON object the daemon could read, else None (a /tjd/rejected record)."""
     if len(payload) > MAX_PAYLOAD:
@@ -271,6 +323,7 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
     seen_categories: set[str] = set()
     sols = client.subscribe_solutions()
 
+    @_with_explicit_cases
     @settings(derandomize=True, max_examples=60, deadline=None, database=None,
               suppress_health_check=list(HealthCheck))
     @given(CASES)
