@@ -150,7 +150,7 @@ def test_burst_of_replace_tasks_mid_move_stays_continuous(daemon_factory) -> Non
         while sps.get(5.0)["task_id"] != "replace-long":
             pass
         for i in range(n):
-            t = quick_task(f"replace-{i}", [[0, 0], [10.0 + i % 20, -10.0]], mode="replace", budget_ms=30)
+            t = quick_task(f"replace-{i}", [[0, 0], [10.0 + i % 20, -10.0]], mode="replace")  # budget: to the hand-over
             checker.add_task(t)
             client.put_task(t)
         got: dict[str, list[dict]] = collections.defaultdict(list)

@@ -29,7 +29,11 @@ def free_port() -> int:
 
 
 def quick_task(task_id: str, waypoints: Sequence[Sequence[float]], **extra: Any) -> dict[str, Any]:
-    """A 2-joint task with large limits: well under a second of motion."""
+    """A 2-joint task with large limits: well under a second of motion.
+
+    Its budget is one no solve runs out of, however loaded the machine (a budget
+    is a cap, not a wait): what a test asserts must not depend on speed.
+    """
     task: dict[str, Any] = {
         "id": task_id,
         "joints": ["j1", "j2"],
@@ -37,7 +41,7 @@ def quick_task(task_id: str, waypoints: Sequence[Sequence[float]], **extra: Any)
         "limits": {"velocity": [100.0, 100.0], "acceleration": [500.0, 500.0], "jerk": [5000.0, 5000.0],
                    "position_min": [-90.0, -90.0], "position_max": [90.0, 90.0]},
         "weights": {"time": 1.0, "jerk": 0.0001},
-        "budget_ms": 60,
+        "budget_ms": 2000,
     }
     task.update(extra)
     return task

@@ -191,7 +191,8 @@ def test_replace_mid_motion_switches_without_a_jump(daemon) -> None:
             sp = sps.get(5)
             if sp["task_id"] == "r-long" and sp["t"] > 0.3 * s1["duration"]:
                 break
-        replace = quick_task("r-new", [[0, 0], [10, -30]], mode="replace", budget_ms=30)
+        # Its budget is what is left before the hand-over (stream.handover_s 0.2 s), ~10x a solve.
+        replace = quick_task("r-new", [[0, 0], [10, -30]], mode="replace")
         s2 = client.execute(replace, timeout_s=10)
         assert s2["status"] in ("optimal", "feasible"), s2
         setpoints = collect_until_idle(sps, {"r-new"}, timeout_s=10)
