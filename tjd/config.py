@@ -26,8 +26,10 @@ from typing import Any, Callable, Mapping, Sequence
 
 import yaml
 
+from .endpoints import endpoint_problem
 from .errors import ConfigError
 from .task import TaskDefaults
+from .taskfile import yaml_error_text
 
 __all__ = [
     "Config",
@@ -313,12 +315,10 @@ def _float(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
 def _endpoints(value: Any, key: str) -> tuple[str, ...]:
     if not isinstance(value, list):
         raise ConfigError(key, f"must be a list of endpoint strings, got {_type_name(value)} {value!r}")
-    out = []
     for i, item in enumerate(value):
-        if not isinstance(item, str) or "/" not in item:
-            raise ConfigError(f"{key}[{i}]", f"must be an endpoint like 'tcp/127.0.0.1:7447', got {item!r}")
-        out.append(item)
-    return tuple(out)
+        if problem := endpoint_problem(item):
+            raise ConfigError(f"{key}[{i}]", problem)
+    return tuple(value)
 
 
 def _position(value: Any, key: str) -> tuple[float, ...] | None:
@@ -403,7 +403,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError as exc:
-        raise ConfigError(key, f"value {raw!r} is not valid YAML: {exc}") from exc
+        raise ConfigError(key, f"value {raw!r} is not valid YAML: {yaml_error_text(exc)}") from None
     return key, value
 
 
@@ -432,7 +432,7 @@ def _read_yaml(path: Path, what: str) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError("", f"{what} {str(path)!r} is not valid YAML: {exc}") from exc
+        raise ConfigError("", f"{what} {str(path)!r} is not valid YAML: {yaml_error_text(exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

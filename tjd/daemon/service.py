@@ -38,6 +38,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ..config import Config, load_config
+from ..endpoints import open_failure_text
 from ..errors import ConfigError, InputError, TjdError
 from ..task import BoundaryState, Task, TaskDefaults
 from .executor import Executor, HandOver, SampleValue
@@ -170,10 +171,11 @@ class Daemon:
         # Workers first: spawned before any Zenoh thread exists.
         self.pool = PlannerPool(cfg.planner.workers, self.defaults, on_beat=self._planner_beat)
         self.pool.start()
-        self._open_recorder()
+        # Zenoh before the recorder: a daemon that cannot open its endpoints leaves no recording.
         self.session = self._open_session()
         if self.session is None:
             return  # stop requested while waiting for a router
+        self._open_recorder()
         enc = zenoh.Encoding.APPLICATION_JSON
         p = self.prefix
         self._entities["solution"] = self.session.declare_publisher(f"{p}/solution", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -240,7 +242,7 @@ class Daemon:
                 raise
             except Exception as exc:  # zenoh.ZError
                 if z.mode != "client" or "connect" not in str(exc).lower():
-                    raise TjdError(f"cannot open the Zenoh session (mode {z.mode}, listen {list(z.listen)}, connect {list(z.connect)}): {exc}") from exc
+                    raise TjdError(f"cannot open the Zenoh session (mode {z.mode}, listen {list(z.listen)}, connect {list(z.connect)}): {open_failure_text(exc)}") from exc
                 if waited % 10 == 0:
                     log.warning("no Zenoh router reachable at %s yet; retrying every second", list(z.connect))
                 waited += 1
