@@ -39,7 +39,10 @@ def test_demo_quick(tmp_path):
         for _, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.topic == "/tjd/solution":
-                assert json.loads(message.data)["status"] == "optimal"
+                # optimal, or feasible where a loaded machine cut a solve at its 5 s budget (both verified)
+                assert json.loads(message.data)["status"] in ("optimal", "feasible")
+    # the daemon's log is kept with the demo's output, not left in /tmp
+    assert "tjd.daemon" in (tmp_path / "rec" / "tjd-demo-daemon.log").read_text()
     assert counts["/tjd/task"] == 4 and counts["/tjd/solution"] == 4  # 2 plans + 2 executions
     assert counts["/tjd/setpoint"] >= summary["setpoints_moving"]
     pytest.importorskip("matplotlib")

@@ -8,8 +8,9 @@ import sys
 from typing import Sequence
 
 from . import __version__
+from .errors import TjdError
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "COMMANDS", "one_line"]
 
 #: Sub-commands in the order ``tjd --help`` lists them.
 COMMANDS = ("demo", "plan", "run", "send", "replay", "info", "plot")
@@ -45,3 +46,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args._main(args))
     except KeyboardInterrupt:
         return 130
+    except (TjdError, OSError) as exc:
+        # A mistake the command did not word itself (a file, a directory): one line, no traceback.
+        print(f"tjd {args.command}: {one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def one_line(exc: BaseException) -> str:
+    """``exc`` as one line for a user: ``No such file or directory: 'x.png'`` for OSErrors."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.strerror}: {exc.filename!r}" if exc.filename else exc.strerror
+    return " ".join(str(exc).split())

@@ -16,7 +16,6 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -103,25 +102,47 @@ def _stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> int | None:
     return proc.returncode
 
 
+def _daemon_sets(endpoint: str, rec_dir: Path, args: argparse.Namespace) -> list[str]:
+    """The demo daemon's config overrides; a budget no solve runs out of (results must not depend on speed)."""
+    return [f"zenoh.listen=[{endpoint}]", f"recording.dir={rec_dir}", f"stream.rate_hz={args.rate_hz:g}",
+            "planner.budget_ms=5000", "planner.max_budget_ms=5000"]
+
+
+def _check_args(args: argparse.Namespace) -> str | None:
+    """What is wrong with the arguments, before any process starts (None: nothing)."""
+    from .config import load_config
+    from .errors import ConfigError
+
+    try:
+        load_config(None, _daemon_sets("tcp/127.0.0.1:7447", Path(args.dir).resolve(), args))
+    except ConfigError as exc:
+        return f"--rate-hz: {exc}"
+    if args.plot and not Path(args.plot).resolve().parent.is_dir():
+        return f"--plot {args.plot!r}: directory {str(Path(args.plot).resolve().parent)!r} does not exist"
+    try:
+        Path(args.dir).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"--dir {args.dir!r}: cannot create the recording directory: {exc.strerror or exc}"
+    if not os.access(args.dir, os.W_OK):
+        return f"--dir {args.dir!r}: the recording directory is not writable"
+    return None
+
+
 def main(args: argparse.Namespace) -> int:
     from .client import Client
     from .solution import Solution
     from .task import Task
 
     started = time.monotonic()
+    if problem := _check_args(args):
+        print(f"tjd demo: {problem}", file=sys.stderr)
+        return 2
     endpoint = _endpoint()
     rec_dir = Path(args.dir).resolve()
-    rec_dir.mkdir(parents=True, exist_ok=True)
     before = set(rec_dir.glob("*.mcap"))
-    log = tempfile.NamedTemporaryFile(prefix="tjd-demo-", suffix=".log", delete=False)
-    cmd = [
-        sys.executable, "-m", "tjd", "run",
-        "--set", f"zenoh.listen=[{endpoint}]",
-        "--set", f"recording.dir={rec_dir}",
-        "--set", f"stream.rate_hz={args.rate_hz:g}",
-        "--set", "planner.budget_ms=2000",
-        "--set", "planner.max_budget_ms=2000",
-    ]
+    # The daemon's log goes with the demo's output (one file, overwritten by the next run).
+    log = open(rec_dir / "tjd-demo-daemon.log", "wb")
+    cmd = [sys.executable, "-m", "tjd", "run", *(x for kv in _daemon_sets(endpoint, rec_dir, args) for x in ("--set", kv))]
     print(f"tjd demo: starting the daemon on {endpoint} (log: {log.name})")
     env = dict(os.environ)
     env.pop("NOTIFY_SOCKET", None)

@@ -6,19 +6,19 @@ import argparse
 import json
 import sys
 
-from .errors import InputError, VerificationError
+from .errors import InputError, TaskFileError, VerificationError
 from .planner import plan
 from .solution import Solution
 from .task import METHODS, Task
 from .taskfile import apply_overrides, read_task_file
 
-__all__ = ["add_arguments", "main", "format_solution", "HELP"]
+__all__ = ["add_arguments", "main", "format_solution", "input_error_text", "HELP"]
 
 HELP = "plan a task file (JSON or YAML) and print the solution"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("task", help="task file, JSON or YAML (DESIGN.md §4)")
+    parser.add_argument("task", help="task file, JSON or YAML (docs/contracts.md)")
     parser.add_argument("--json", action="store_true", help="print the Solution message as JSON")
     parser.add_argument("--method", choices=METHODS, help="optimiser (default: the task's, else sqp)")
     parser.add_argument("--budget-ms", type=float, metavar="MS", help="time budget in ms")
@@ -28,8 +28,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def format_solution(sol: Solution, task: Task) -> str:
-    """A readable table: intervals, duration, per-joint peaks against limits, cost."""
+def input_error_text(exc: InputError) -> str:
+    """``invalid task (code) at /path: message``; a file-level problem names no field."""
+    where = f" at {exc.path}" if exc.path else ""
+    return f"invalid task ({exc.code}){where}: {exc.message}"
+
+
+def format_solution(sol: Solution, task: Task, *, weights_known: bool = True) -> str:
+    """A readable table: intervals, duration, per-joint peaks against limits, cost.
+
+    ``weights_known``: False when the weights came from someone else's defaults (a daemon's).
+    """
     lines = [f"task {sol.task_id}: {sol.status}"]
     if not sol.ok:
         err = sol.error or {}
@@ -38,8 +47,8 @@ def format_solution(sol: Solution, task: Task) -> str:
         return "\n".join(lines)
     assert sol.intervals is not None and sol.peak is not None
     lines.append("  intervals [s]: " + ", ".join(f"{h:.4f}" for h in sol.intervals))
-    lines.append(f"  duration: {sol.duration:.4f} s   objective: {sol.objective:.4f}"
-                 f"   (w_time {task.weights.time:g}, w_jerk {task.weights.jerk:g})")
+    weights = f"w_time {task.weights.time:g}, w_jerk {task.weights.jerk:g}" if weights_known else "the daemon's weights"
+    lines.append(f"  duration: {sol.duration:.4f} s   objective: {sol.objective:.4f}   ({weights})")
     lines.append(f"  method: {sol.method}   iterations: {sol.iterations}   solve: {sol.solve_ms:.2f} ms")
     lim = task.limits
     rows = [("velocity", lim.velocity), ("acceleration", lim.acceleration), ("jerk", lim.jerk)]
@@ -67,8 +76,10 @@ def main(args: argparse.Namespace) -> int:
         task = Task.from_dict(data)
         sol = plan(task, method=args.method, budget_ms=args.budget_ms)
     except InputError as exc:
-        where = exc.path or "/"
-        print(f"tjd plan: invalid task ({exc.code}) at {where}: {exc.message}", file=sys.stderr)
+        print(f"tjd plan: {input_error_text(exc)}", file=sys.stderr)
+        return 2
+    except TaskFileError as exc:
+        print(f"tjd plan: {exc}", file=sys.stderr)
         return 2
     except VerificationError as exc:
         print(f"tjd plan: internal error, the planner produced an unverified trajectory: {exc}", file=sys.stderr)

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .cli_plan import input_error_text
 from .errors import InputError, TjdError
 from .planner import plan
 from .solution import Solution
@@ -62,6 +63,13 @@ def main(args: argparse.Namespace) -> int:
         print(f"tjd plot: {exc}", file=sys.stderr)
         return 2
     source = Path(args.source)
+    out_dir = Path(args.out).resolve().parent
+    if not out_dir.is_dir():  # before planning: say so at once, not after the work
+        print(f"tjd plot: cannot write {args.out!r}: directory {str(out_dir)!r} does not exist", file=sys.stderr)
+        return 2
+    if args.width < 100 or args.height < 100:
+        print(f"tjd plot: --width and --height must be at least 100 px, got {args.width} x {args.height}", file=sys.stderr)
+        return 2
     try:
         if source.suffix.lower() == ".mcap":
             pairs = _from_recording(source, args.task_id)
@@ -74,10 +82,13 @@ def main(args: argparse.Namespace) -> int:
             pairs = [(sol, task)]
         out = plot_solution(pairs, args.out, width_px=args.width, height_px=args.height)
     except InputError as exc:
-        print(f"tjd plot: invalid task ({exc.code}) at {exc.path or '/'}: {exc.message}", file=sys.stderr)
+        print(f"tjd plot: {input_error_text(exc)}", file=sys.stderr)
         return 2
     except TjdError as exc:
         print(f"tjd plot: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the PNG could not be written (permissions, disk full)
+        print(f"tjd plot: cannot write {args.out!r}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     print(out)
     return 0

@@ -38,7 +38,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     if args.json:
         print(json.dumps(report.to_dict(), indent=2, allow_nan=True))
-    else:
+    elif any(f.readable for f in report.files):  # nothing readable: the errors below say it all
         print(report.format_table())
     for f in report.files:
         if not f.readable:

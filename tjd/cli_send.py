@@ -4,9 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+
+from .cli_plan import input_error_text
+from .endpoints import DEFAULT_ENDPOINT, endpoint_problem
+from .errors import InputError, TaskFileError, TjdError
+from .solution import Solution
+from .task import Task, TaskDefaults
+from .taskfile import read_task_file
 
 __all__ = ["add_arguments", "main", "HELP", "load_task_file", "format_solution"]
 
@@ -17,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("task_file", metavar="TASK_FILE", help="task as JSON or YAML ('-' reads stdin)")
     parser.add_argument("--plan-only", action="store_true", help="query <prefix>/plan: plan, execute nothing")
     parser.add_argument("--connect", metavar="ENDPOINT", action="append", default=None,
-                        help="Zenoh endpoint of the daemon or a router (default tcp/127.0.0.1:7447); repeatable")
+                        help=f"Zenoh endpoint of the daemon or a router (default {DEFAULT_ENDPOINT}); repeatable")
     parser.add_argument("--prefix", default=None, help="key prefix (default tjd/<robot>)")
     parser.add_argument("--robot", default="arm", help="robot name, prefix tjd/<robot> (default arm)")
     parser.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh session mode (default client)")
@@ -27,68 +36,96 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the Solution message as JSON")
 
 
-def load_task_file(path: str) -> Any:
-    """Read a task from a JSON or YAML file (``-``: stdin). Raises ValueError with the reason."""
-    import yaml
+def load_task_file(path: str) -> dict[str, Any]:
+    """A task from a JSON or YAML file (``-``: stdin), unwrapping ``{task: {...}}``.
 
-    try:
-        text = sys.stdin.read() if path == "-" else Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"cannot read {path!r}: {exc.strerror or exc}") from exc
-    try:
-        return json.loads(text)
-    except ValueError:
-        pass
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{path!r} is neither JSON nor YAML: {exc}") from exc
-    # A task file may wrap the task: {task: {...}}.
-    if isinstance(data, dict) and set(data) == {"task"} and isinstance(data["task"], dict):
+    Raises TaskFileError (unreadable) or InputError (unparsable, empty, not a mapping).
+    """
+    data = read_task_file(path)
+    if set(data) == {"task"} and isinstance(data["task"], dict):
         data = data["task"]
     return data
 
 
-def format_solution(sol: dict[str, Any]) -> str:
-    """A short human-readable summary of a Solution message."""
-    lines = [f"task {sol.get('task_id')!r}: {sol.get('status')}"]
+# Reading the task here only lays out the answer (peaks against its limits):
+# the daemon's caps decide, so ours must not refuse what it may accept.
+_LOOSE = TaskDefaults(max_budget_ms=math.inf, max_joints=1 << 30, max_waypoints=1 << 30, max_payload_bytes=1 << 62)
+
+
+def _stamp_text(stamp_ns: int) -> str:
+    when = datetime.fromtimestamp(stamp_ns / 1e9, tz=timezone.utc)
+    return f"{when.isoformat(timespec='milliseconds')} (start_stamp_ns {stamp_ns})"
+
+
+def format_solution(sol: dict[str, Any], task: Any = None) -> str:
+    """A Solution message laid out like ``tjd plan``: peaks against the task's limits."""
+    from .cli_plan import format_solution as plan_table
+
+    try:
+        text = plan_table(Solution.from_dict(sol), Task.from_dict(task, _LOOSE),
+                          weights_known=isinstance(task.get("weights"), dict) and len(task["weights"]) == 2)
+    except (TjdError, AttributeError, KeyError, TypeError, ValueError):  # no usable task: the message alone
+        text = _plain(sol)
+    if sol.get("start_stamp_ns") is not None:
+        text += f"\n  starts at {_stamp_text(sol['start_stamp_ns'])}"
+    return text
+
+
+def _plain(sol: dict[str, Any]) -> str:
+    lines = [f"task {sol.get('task_id')}: {sol.get('status')}"]
     err = sol.get("error")
     if err:
-        lines.append(f"  error {err.get('code')} at {err.get('path') or '/'}: {err.get('message')}")
+        where = f" at {err.get('path')}" if err.get("path") else ""
+        lines.append(f"  {err.get('code')}{where}: {err.get('message')}")
     if sol.get("duration") is not None:
-        lines.append(f"  duration {sol['duration']:.4f} s, objective {sol.get('objective')}, method {sol.get('method')}, "
-                     f"{sol.get('iterations')} iterations, {sol.get('solve_ms')} ms")
+        lines.append(f"  duration: {sol['duration']:.4f} s   objective: {sol.get('objective', float('nan')):.4f}")
+        lines.append(f"  method: {sol.get('method')}   iterations: {sol.get('iterations')}   solve: {sol.get('solve_ms', float('nan')):.2f} ms")
         if sol.get("intervals") is not None:
-            lines.append("  intervals " + " ".join(f"{h:.4f}" for h in sol["intervals"]))
-        peak = sol.get("peak") or {}
-        for key in ("velocity", "acceleration", "jerk"):
-            if peak.get(key) is not None:
-                lines.append(f"  peak {key:<12} " + " ".join(f"{x:.4g}" for x in peak[key]))
-    if sol.get("start_stamp_ns") is not None:
-        lines.append(f"  starts at {sol['start_stamp_ns']} ns")
+            lines.append("  intervals [s]: " + ", ".join(f"{h:.4f}" for h in sol["intervals"]))
     return "\n".join(lines)
 
 
+def _connect_problem(endpoints: list[str]) -> str | None:
+    for endpoint in endpoints:
+        if problem := endpoint_problem(endpoint):
+            return f"--connect {problem}"
+    return None
+
+
 def main(args: argparse.Namespace) -> int:
-    """Exit 0 optimal/feasible, 1 infeasible or no answer, 2 rejected or unreadable file."""
-    from .client import Client, ClientError
+    """Exit 0 optimal/feasible, 1 infeasible or no answer, 2 rejected or a usage mistake."""
+    from .client import Client, ClientError, UnreachableError
 
     try:
         task = load_task_file(args.task_file)
-    except ValueError as exc:
+    except InputError as exc:
+        print(f"tjd send: {input_error_text(exc)}", file=sys.stderr)
+        return 2
+    except TaskFileError as exc:
         print(f"tjd send: {exc}", file=sys.stderr)
         return 2
-    connect = args.connect or ["tcp/127.0.0.1:7447"]
+    connect = args.connect or [DEFAULT_ENDPOINT]
+    if problem := _connect_problem(connect):
+        print(f"tjd send: {problem}", file=sys.stderr)
+        return 2
+    if args.zenoh_config and not Path(args.zenoh_config).is_file():
+        print(f"tjd send: --zenoh-config {args.zenoh_config!r}: no such file", file=sys.stderr)
+        return 2
     try:
         with Client(connect, robot=args.robot, prefix=args.prefix, mode=args.mode, config_file=args.zenoh_config) as client:
             if args.plan_only:
                 sol = client.plan(task, timeout_s=args.timeout)
             else:
                 sol = client.execute(task, timeout_s=args.timeout)
+    except UnreachableError as exc:
+        auth = ", or check the credentials in --zenoh-config" if args.zenoh_config else ""
+        print(f"tjd send: no daemon or Zenoh router accepted a connection at {', '.join(exc.endpoints)}: start one with "
+              f"`tjd run` (it listens on {DEFAULT_ENDPOINT} by default), or pass --connect ENDPOINT{auth}", file=sys.stderr)
+        return 1
     except ClientError as exc:
         print(f"tjd send: {exc}", file=sys.stderr)
         return 1
-    print(json.dumps(sol, indent=None if args.json else 2) if args.json else format_solution(sol))
+    print(json.dumps(sol) if args.json else format_solution(sol, task))
     status = sol.get("status")
     if status in ("optimal", "feasible"):
         return 0

@@ -20,13 +20,23 @@ import queue
 import time
 from typing import Any, Iterator, Mapping, Sequence
 
+from .endpoints import endpoint_problem, zenoh_error_text
 from .errors import TjdError
 
-__all__ = ["Client", "Subscription", "ClientError"]
+__all__ = ["Client", "Subscription", "ClientError", "UnreachableError"]
 
 
 class ClientError(TjdError):
     """No daemon answered, or it answered something unreadable."""
+
+
+class UnreachableError(ClientError):
+    """No Zenoh peer or router accepted a connection at any of the endpoints given
+    (none listens there, or it refused our credentials)."""
+
+    def __init__(self, endpoints: Sequence[str], detail: str) -> None:
+        super().__init__(f"cannot open a Zenoh session to {', '.join(endpoints)}: no peer or router accepted it ({detail})")
+        self.endpoints = list(endpoints)
 
 
 def _dumps(message: Any) -> str:
@@ -136,19 +146,29 @@ class Client:
             raise ValueError(f"mode must be 'client' or 'peer', got {mode!r}")
         self.prefix = prefix if prefix is not None else f"tjd/{robot}"
         endpoints = [connect] if isinstance(connect, str) else list(connect)
-        conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-        conf.insert_json5("mode", json.dumps(mode))
-        conf.insert_json5("connect/endpoints", json.dumps(endpoints))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        if mode == "peer":
-            conf.insert_json5("listen/endpoints", "[]")
-        if connect_timeout_s > 0:
-            conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
+        for endpoint in endpoints:
+            if problem := endpoint_problem(endpoint):
+                raise ClientError(f"endpoint {problem}")
+        try:
+            conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+            conf.insert_json5("mode", json.dumps(mode))
+            conf.insert_json5("connect/endpoints", json.dumps(endpoints))
+            conf.insert_json5("scouting/multicast/enabled", "false")
+            if mode == "peer":
+                conf.insert_json5("listen/endpoints", "[]")
+            if connect_timeout_s > 0:
+                conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
+        except Exception as exc:  # zenoh.ZError: a config file or endpoint Zenoh refuses
+            raise ClientError(f"Zenoh refuses the client configuration{f' in {config_file}' if config_file else ''}: "
+                              f"{zenoh_error_text(exc)}") from exc
         self._zenoh = zenoh
         try:
             self.session = zenoh.open(conf)
         except Exception as exc:
-            raise ClientError(f"cannot open a Zenoh session to {endpoints}: {exc}") from exc
+            text = zenoh_error_text(exc)
+            if "unable to connect" in text.lower():
+                raise UnreachableError(endpoints, text) from exc
+            raise ClientError(f"cannot open a Zenoh session to {', '.join(endpoints)}: {text}") from exc
         self._closed = False
         self._enc = zenoh.Encoding.APPLICATION_JSON
 

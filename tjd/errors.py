@@ -14,6 +14,7 @@ __all__ = [
     "VerificationError",
     "ConfigError",
     "RecordingError",
+    "TaskFileError",
 ]
 
 
@@ -69,3 +70,11 @@ class ConfigError(TjdError, ValueError):
 
 class RecordingError(TjdError):
     """The MCAP recorder could not write, or a recording could not be read."""
+
+
+class TaskFileError(TjdError):
+    """A task file that cannot be read at all (missing, a directory, no permission).
+
+    Not a wire error: nothing was received, so it has no wire ``code``; the CLI
+    reports it on one line and exits 2.
+    """

@@ -3,36 +3,61 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from .errors import InputError
+from .errors import InputError, TaskFileError
 
-__all__ = ["read_task_file", "apply_overrides"]
+__all__ = ["read_task_file", "apply_overrides", "yaml_error_text"]
+
+# What a task is, for messages about files that hold something else.
+_TASK_SHAPE = "a task is a mapping with id, joints, waypoints and limits (docs/contracts.md)"
 
 
-def read_task_file(path: str | Path) -> Any:
-    """The decoded task mapping of a ``.json`` or ``.yaml``/``.yml`` file.
+def yaml_error_text(exc: yaml.YAMLError) -> str:
+    """A YAML error on one line: ``line L, column C: problem`` (PyYAML's own text spans
+    several lines and names the stream ``"<unicode string>"``, not the file)."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    context = getattr(exc, "context", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return f"{where}{problem}" + (f" ({context})" if context else "")
 
-    Raises InputError (``invalid_json``) naming the file when it cannot be
-    read or parsed. YAML is a superset of JSON, so other suffixes are parsed
-    as YAML.
+
+def read_task_file(path: str | Path) -> dict[str, Any]:
+    """The decoded task mapping of a JSON or YAML file (``-``: standard input).
+
+    ``.json`` files are parsed as JSON; anything else as JSON if it is, else
+    YAML (a superset of JSON). Raises TaskFileError when the file cannot be
+    read and InputError (``invalid_json``; ``invalid_task`` for an empty file
+    or one that holds no mapping) naming the file, with line and column.
     """
-    path = Path(path)
+    name = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = sys.stdin.read() if name == "-" else Path(path).read_text(encoding="utf-8")
     except OSError as exc:
-        raise InputError("invalid_json", f"cannot read task file {str(path)!r}: {exc.strerror}", "") from None
-    except UnicodeDecodeError:
-        raise InputError("invalid_json", f"task file {str(path)!r} is not UTF-8", "") from None
+        raise TaskFileError(f"cannot read task file {name!r}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError("invalid_json", f"task file {name!r} is not UTF-8 (byte {exc.start})", "") from None
     try:
-        if path.suffix.lower() == ".json":
-            return json.loads(text)
-        return yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise InputError("invalid_json", f"cannot parse task file {str(path)!r}: {exc}", "") from None
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        if name.lower().endswith(".json"):
+            raise InputError("invalid_json", f"cannot parse task file {name!r}: line {exc.lineno}, "
+                             f"column {exc.colno}: {exc.msg}", "") from None
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as yexc:
+            raise InputError("invalid_json", f"cannot parse task file {name!r}: {yaml_error_text(yexc)}", "") from None
+    if data is None:
+        raise InputError("invalid_task", f"task file {name!r} is empty; {_TASK_SHAPE}", "")
+    if not isinstance(data, dict):
+        kind = "a list" if isinstance(data, list) else f"a {type(data).__name__}"
+        raise InputError("invalid_task", f"task file {name!r} holds {kind}, not a mapping; {_TASK_SHAPE}", "")
+    return data
 
 
 def apply_overrides(task: Any, overrides: list[str]) -> Any:
