@@ -52,3 +52,31 @@ def test_clear_message_without_matplotlib(tmp_path):
     assert out.returncode == 2
     assert "pip install 'tjd[plot]'" in out.stderr
     assert not (tmp_path / "n.png").exists()
+
+
+def test_figure_reads_without_the_readme():
+    plt = pytest.importorskip("matplotlib.pyplot")
+    import copy
+
+    from conftest import PAPER_TASK
+    from tjd.planner import plan
+    from tjd.plotting import _draw_column
+    from tjd.task import Task
+
+    task = Task.from_dict(copy.deepcopy(PAPER_TASK))
+    sol = plan(task)
+    fig, axes = plt.subplots(4, 1)
+    try:
+        _draw_column(axes, sol, task, ["r", "g", "b"], 200, "deg")
+        assert [ax.get_ylabel() for ax in axes] == [
+            "position [deg]", "velocity [deg/s]", "acceleration [deg/s²]", "jerk [deg/s³]"]
+        assert "objective" in axes[0].get_title() and "J =" not in axes[0].get_title()
+        legend = [t.get_text() for t in axes[0].get_legend().get_texts()]
+        assert legend == ["j1", "j2", "j3", "knot (waypoint)", "virtual knot", "limit ±"]
+        # The jerk panel is scaled to the jerks (peak 68), not to the ±400 limit, which is written.
+        assert max(abs(y) for y in axes[3].get_ylim()) < 100
+        assert any("±400" in t.get_text() and "off scale" in t.get_text() for t in axes[3].texts)
+        # The acceleration limit (j2 at 64 of 75) is near: drawn, in view.
+        assert max(axes[2].get_ylim()) >= 75
+    finally:
+        plt.close(fig)

@@ -223,7 +223,7 @@ def main(args: argparse.Namespace) -> int:
                 from .plotting import PlotUnavailable, plot_solution
 
                 pairs = [(Solution.from_dict(s), Task.from_dict(t)) for s, t in zip(executed, tasks)]
-                figure = str(plot_solution(pairs, args.plot))
+                figure = str(plot_solution(pairs, args.plot, unit="deg"))  # the paper's task is in degrees
             except PlotUnavailable as exc:
                 figure = f"(skipped: {exc})"
         summary["figure"] = figure

@@ -54,7 +54,7 @@ _LOOSE = TaskDefaults(max_budget_ms=math.inf, max_joints=1 << 30, max_waypoints=
 
 def _stamp_text(stamp_ns: int) -> str:
     when = datetime.fromtimestamp(stamp_ns / 1e9, tz=timezone.utc)
-    return f"{when.isoformat(timespec='milliseconds')} (start_stamp_ns {stamp_ns})"
+    return f"{when.isoformat(timespec='milliseconds')} (the exact stamp_ns: --json)"
 
 
 def format_solution(sol: dict[str, Any], task: Any = None) -> str:

@@ -1,13 +1,16 @@
 """Figures like the paper's Fig. 2: position, velocity, acceleration and jerk per joint.
 
 Needs matplotlib (the ``plot`` extra); imported lazily so that the planner
-and the daemon never depend on it.
+and the daemon never depend on it. A figure reads without the README: axes
+carry units, a legend names the joints, the knot markers and the dashed
+limits, and a limit far outside the motion is written, not drawn (it would
+squash the curve flat).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -15,7 +18,12 @@ from .errors import TjdError
 from .solution import Solution
 from .task import Task
 
-__all__ = ["plot_solution", "require_matplotlib", "PlotUnavailable"]
+__all__ = ["plot_solution", "require_matplotlib", "PlotUnavailable", "unit_label"]
+
+#: Rows of the figure: (quantity, power of 1/s in its unit).
+ROWS = (("position", 0), ("velocity", 1), ("acceleration", 2), ("jerk", 3))
+# A limit drawn only when it is within this factor of the curve's peak.
+_LIMIT_IN_VIEW = 2.0
 
 
 class PlotUnavailable(TjdError):
@@ -36,6 +44,16 @@ def require_matplotlib():
     return plt
 
 
+def unit_of(power: int, unit: str) -> str:
+    """``deg/s²``: position unit ``unit`` per second to the ``power``."""
+    return unit + {0: "", 1: "/s", 2: "/s²", 3: "/s³"}[power]
+
+
+def unit_label(quantity: str, power: int, unit: str) -> str:
+    """``velocity [deg/s]``: the axis label of ``quantity`` in position unit ``unit``."""
+    return f"{quantity} [{unit_of(power, unit)}]"
+
+
 def plot_solution(
     solutions: Sequence[tuple[Solution, Task]],
     out: str | Path,
@@ -44,9 +62,11 @@ def plot_solution(
     height_px: int = 1000,
     dpi: int = 100,
     samples: int = 2000,
+    unit: str = "u",
 ) -> Path:
     """Draw one column per solution (4 rows: q, dq, d2q, d3q) and save a PNG.
 
+    ``unit`` is the task's position unit (``deg``, ``rad``; ``u`` when unknown).
     Knots are circles, the two virtual knots crosses; limits are dashed.
     Returns the written path. The image is ``width_px`` x ``height_px``.
     """
@@ -54,45 +74,72 @@ def plot_solution(
     cols = len(solutions)
     fig, axes = plt.subplots(4, cols, figsize=(width_px / dpi, height_px / dpi), dpi=dpi, sharex="col", squeeze=False)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    labels = ("position", "velocity", "acceleration", "jerk")
     for c, (sol, task) in enumerate(solutions):
-        traj = sol.trajectory()
-        t = np.linspace(0.0, traj.duration, samples)
-        t = np.union1d(t, traj.knot_times)
-        pos, vel, acc = traj.evaluate(t)
-        # Jerk is piecewise constant: draw it as steps.
-        jerk_t = np.repeat(traj.knot_times, 2)[1:-1]
-        jerk_v = np.repeat(traj.jerks, 2, axis=0)
-        lim = task.limits
-        limits = (None, lim.velocity, lim.acceleration, lim.jerk)
-        for j, name in enumerate(task.joints):
-            colour = colours[j % len(colours)]
-            axes[0, c].plot(t, pos[:, j], color=colour, label=name)
-            real = np.r_[0, np.arange(2, traj.knot_times.size - 2), traj.knot_times.size - 1]
-            axes[0, c].plot(traj.knot_times[real], traj.positions[real, j], "o", color=colour, ms=5)
-            virtual = [1, traj.knot_times.size - 2]
-            axes[0, c].plot(traj.knot_times[virtual], traj.positions[virtual, j], "x", color=colour, ms=7, mew=2)
-            axes[1, c].plot(t, vel[:, j], color=colour)
-            axes[2, c].plot(t, acc[:, j], color=colour)
-            axes[3, c].plot(jerk_t, jerk_v[:, j], color=colour)
-            for row, limit in enumerate(limits):
-                if limit is not None:
-                    for sign in (1, -1):
-                        axes[row, c].axhline(sign * limit[j], color=colour, ls="--", lw=0.8, alpha=0.7)
-            for bound in (lim.position_min, lim.position_max):
-                if bound is not None:
-                    axes[0, c].axhline(bound[j], color=colour, ls="--", lw=0.8, alpha=0.7)
-        w = task.weights
-        axes[0, c].set_title(
-            f"{sol.task_id}: w_jerk/w_time = {w.jerk / w.time:g}, T = {traj.duration:.3f} s, J = {sol.objective:.3f}"
-        )
-        for row, label in enumerate(labels):
-            axes[row, c].set_ylabel(label)
-            axes[row, c].grid(True, alpha=0.3)
-        axes[3, c].set_xlabel("time [s]")
-        axes[0, c].legend(loc="best", fontsize="small")
+        _draw_column(axes[:, c], sol, task, colours, samples, unit)
     fig.tight_layout()
     out = Path(out)
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out
+
+
+def _draw_column(axes: Any, sol: Solution, task: Task, colours: list[str], samples: int, unit: str) -> None:
+    """One solution: curves per joint, knots, limits, labels, legend and title; ``axes`` shape (4,)."""
+    from matplotlib.lines import Line2D
+
+    traj = sol.trajectory()
+    t = np.union1d(np.linspace(0.0, traj.duration, samples), traj.knot_times)
+    pos, vel, acc = traj.evaluate(t)  # each shape (T, N)
+    # Jerk is piecewise constant: draw it as steps.
+    jerk_t = np.repeat(traj.knot_times, 2)[1:-1]
+    jerk_v = np.repeat(traj.jerks, 2, axis=0)
+    curves = ((t, pos), (t, vel), (t, acc), (jerk_t, jerk_v))
+    lim = task.limits
+    limits = (None, lim.velocity, lim.acceleration, lim.jerk)
+    n_knots = traj.knot_times.size
+    real = np.r_[0, np.arange(2, n_knots - 2), n_knots - 1]
+    virtual = [1, n_knots - 2]
+    for j, name in enumerate(task.joints):
+        colour = colours[j % len(colours)]
+        for row, (x, y) in enumerate(curves):
+            axes[row].plot(x, y[:, j], color=colour, label=name if row == 0 else None)
+        axes[0].plot(traj.knot_times[real], traj.positions[real, j], "o", color=colour, ms=5)
+        axes[0].plot(traj.knot_times[virtual], traj.positions[virtual, j], "x", color=colour, ms=7, mew=2)
+        for bound in (lim.position_min, lim.position_max):
+            if bound is not None:
+                axes[0].axhline(bound[j], color=colour, ls="--", lw=0.8, alpha=0.7)
+    for row in range(1, 4):
+        _draw_limits(axes[row], curves[row][1], limits[row], colours, ROWS[row], unit)
+    w = task.weights
+    axes[0].set_title(f"{sol.task_id}: w_jerk/w_time = {w.jerk / w.time:g}, "
+                      f"duration {traj.duration:.3f} s, objective {sol.objective:.3f}")
+    for row, (quantity, power) in enumerate(ROWS):
+        axes[row].set_ylabel(unit_label(quantity, power, unit))
+        axes[row].grid(True, alpha=0.3)
+    axes[3].set_xlabel("time [s]")
+    grey = "0.35"
+    extra = [Line2D([], [], color=grey, marker="o", ls="", label="knot (waypoint)"),
+             Line2D([], [], color=grey, marker="x", mew=2, ls="", label="virtual knot"),
+             Line2D([], [], color=grey, ls="--", lw=0.8, label="limit ±")]
+    handles, _ = axes[0].get_legend_handles_labels()
+    axes[0].legend(handles=handles + extra, loc="best", fontsize="small", ncol=2)
+
+
+def _draw_limits(ax: Any, values: np.ndarray, limit: np.ndarray | None, colours: list[str],
+                 row: tuple[str, int], unit: str) -> None:
+    """Dashed ±limit per joint where it is near the curve (``values`` shape (T, N)); the rest as text."""
+    if limit is None:
+        return
+    peak = float(np.max(np.abs(values))) or 1.0
+    off_scale = []
+    for j, value in enumerate(limit):
+        if value <= _LIMIT_IN_VIEW * peak:
+            for sign in (1, -1):
+                ax.axhline(sign * value, color=colours[j % len(colours)], ls="--", lw=0.8, alpha=0.7)
+        else:
+            off_scale.append(value)
+    if off_scale:
+        shown = sorted(set(f"{v:g}" for v in off_scale))
+        ax.text(0.99, 0.97, f"limit ±{' / ±'.join(shown)} {unit_of(row[1], unit)} off scale (peak {peak:.3g})",
+                transform=ax.transAxes, ha="right", va="top", fontsize="small", color="0.3",
+                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})

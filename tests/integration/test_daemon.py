@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import time
@@ -387,6 +388,11 @@ def test_send_cli_plan_only_and_execute(daemon, tmp_path: Path) -> None:
     out = subprocess.run(base, cwd=ROOT, capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     assert "cli-1" in out.stdout and "starts at" in out.stdout
+    # laid out like `tjd plan`: peaks against the limits, rounded numbers, a readable start time
+    assert "duration:" in out.stdout and "objective:" in out.stdout and "margin" in out.stdout, out.stdout
+    assert "j2      velocity" in out.stdout and "100.0000" in out.stdout, out.stdout
+    assert not re.search(r"\d\.\d{7,}|\d{12,}", out.stdout), out.stdout  # no raw floats or ns stamps
+    assert re.search(r"starts at \d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}\+00:00", out.stdout), out.stdout
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"id": "x"}))
     out = subprocess.run([sys.executable, "-m", "tjd", "send", str(bad), "--plan-only", "--connect", d.endpoint],
