@@ -210,8 +210,11 @@ _CRASH_SCRIPT = textwrap.dedent("""
     from tjd.planner import plan_payload
     rec = Recorder(sys.argv[1], flush_seconds=0.2, metadata={"config": ""})
     print(rec.current_file, flush=True)
-    i = 0
+    i, ready = 0, False
     while True:
+        if not ready and rec.written >= 40:  # 20 tasks with their solutions handed to the writer
+            print("ready", flush=True)
+            ready = True
         task = {"id": f"crash-{i}", "joints": ["a", "b"], "waypoints": [[0, 0], [1, -1], [2, 0.5]],
                 "limits": {"velocity": [2, 2], "acceleration": [4, 4]},
                 "weights": {"time": 1.0, "jerk": 0.01 * (i % 7)}, "budget_ms": 2000}
@@ -227,7 +230,9 @@ def test_replay_reads_a_file_cut_by_kill_9(tmp_path: Path) -> None:
                             stdout=subprocess.PIPE, cwd=REPO, text=True)
     try:
         path = Path(proc.stdout.readline().strip())
-        time.sleep(1.5)
+        # However slow the machine: 20 tasks written, then 10 flush periods (0.2 s) before the kill.
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(2.0)
         proc.kill()
         proc.wait(5)
     finally:
