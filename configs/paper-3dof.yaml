@@ -1,5 +1,5 @@
 # The paper's 3-DOF glass-substrate handling robot (Tables 1-2), in degrees.
-# Table 2 gives no jerk limits although eq. (9) has them (ERRATA.md); we use
+# Table 2 gives no jerk limits although eq. (9) has them (docs/errata.md); we use
 # 400 deg/s^3 for every joint, and min_interval 0.05 s so that the
 # w_jerk = 0 case stays well posed.
 id: paper-3dof

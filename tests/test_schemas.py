@@ -22,7 +22,7 @@ TITLES = {
     "rejected": "tjd.Rejected",
 }
 
-# DESIGN.md §4 examples (the setpoint's "..." filled in).
+# docs/contracts.md examples (the setpoint's "..." filled in).
 TASK = {
     "id": "pick-42",
     "joints": ["j1", "j2", "j3"],

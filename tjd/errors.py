@@ -25,7 +25,7 @@ class TjdError(Exception):
 class InputError(TjdError, ValueError):
     """A task (or payload) that breaks a rule; maps onto a ``rejected`` Solution.
 
-    ``code`` is one of the wire codes of DESIGN.md §4 (``invalid_json``,
+    ``code`` is one of the wire codes of docs/contracts.md (``invalid_json``,
     ``invalid_task``, ``invalid_value``, ``too_large``, ``busy``,
     ``start_mismatch``); ``path`` is a JSON pointer (``/limits/velocity/1``) or
     ``""`` when no single field is to blame.

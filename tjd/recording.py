@@ -3,7 +3,7 @@
 :class:`Recorder` is fed by the daemon from any thread (the setpoint clock
 among them): ``record*()`` only appends to a bounded in-memory queue and never
 blocks or raises. One writer thread serialises the messages to JSON and writes
-them with the ``mcap`` library's Writer into zstd chunks (DESIGN.md §6):
+them with the ``mcap`` library's Writer into zstd chunks (docs/contracts.md):
 
 - files ``tjd-<UTC start>-<index>.mcap`` under the directory, rotated by size
   and by duration, the oldest deleted once the directory holds more than

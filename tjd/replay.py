@@ -1,4 +1,4 @@
-"""Replay recorded sessions against today's planner (``tjd replay``, DESIGN.md §6).
+"""Replay recorded sessions against today's planner (``tjd replay``, docs/contracts.md).
 
 For every recorded ``/tjd/task`` with a recorded ``/tjd/solution`` (matched by
 task id, in order), the task message is planned again exactly as recorded,

@@ -1,4 +1,4 @@
-"""The Solution: what the planner answers for every task (DESIGN.md §4)."""
+"""The Solution: what the planner answers for every task (docs/contracts.md)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Task model: what a client asks the planner for, validated once at the boundary.
 
-A task is M >= 2 waypoints for N >= 1 joints plus per-joint limits (DESIGN.md
-§4). :meth:`Task.from_dict` turns a decoded JSON/YAML mapping into a
+A task is M >= 2 waypoints for N >= 1 joints plus per-joint limits
+(docs/contracts.md). :meth:`Task.from_dict` turns a decoded JSON/YAML mapping into a
 :class:`Task` or raises :class:`~tjd.errors.InputError` naming the field by
 JSON pointer, the value and the rule. Everything downstream trusts a Task.
 """

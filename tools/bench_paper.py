@@ -12,7 +12,7 @@ J1..J3 maxima ("Proposed method" columns of Table 3).
 
 A second table evaluates the paper's own intervals, for the two ratios it
 gives them (0.02 and 0.3), in our model and marks them INFEASIBLE where they
-break a limit (ERRATA.md: at 0.02 joint 2 peaks at 96.6 deg/s^2 > 75).
+break a limit (docs/errata.md: at 0.02 joint 2 peaks at 96.6 deg/s^2 > 75).
 
     python tools/bench_paper.py               # plain text
     python tools/bench_paper.py --markdown    # markdown for the README
@@ -179,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
          "paper J1", "paper J2", "paper J3"],
         rows, markdown=md,
     ))
-    print("\nThe paper's J1 and J3 at its own h are reproduced; its J2 is not (ERRATA.md), and at 0.02 its "
+    print("\nThe paper's J1 and J3 at its own h are reproduced; its J2 is not (docs/errata.md), and at 0.02 its "
           "timing breaks joint 2's acceleration limit, so Table 3's totals are not targets.")
     return 0
 

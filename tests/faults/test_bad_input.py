@@ -2,7 +2,7 @@
 
 Every payload goes to ``<prefix>/task`` (put) and to ``<prefix>/plan`` (get).
 Each generated case knows the verdict it must get (the oracle is the wire
-contract, DESIGN.md §4, not the daemon's code): a Solution with that code, the
+contract, docs/contracts.md, not the daemon's code): a Solution with that code, the
 task id echoed (or null when it could not be read). At the end the Status
 counters and the MCAP recording must account for every payload put.
 """

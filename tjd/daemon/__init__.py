@@ -8,7 +8,7 @@ Modules:
 - :mod:`~tjd.daemon.service` — the :class:`Daemon` that wires them to Zenoh,
   the recorder and systemd.
 
-Behaviour worth knowing (decisions beyond DESIGN.md):
+Behaviour worth knowing (details beyond docs/contracts.md):
 
 - Setpoints start once a position is known: before the first task (and with
   ``stream.initial_position`` too, because the joint names are not known yet)

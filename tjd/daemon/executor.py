@@ -6,7 +6,7 @@ no Zenoh. The service calls :meth:`Executor.sample` from the setpoint loop
 and :meth:`enqueue` / :meth:`replace` from the planning side, all under the
 executor's lock.
 
-Timeline rules (DESIGN.md §5):
+Timeline rules (docs/contracts.md, Execution):
 
 - a :class:`Segment` owns samples ``start_k .. last_k`` (inclusive) with
   ``last_k = start_k + ceil(duration / period)``: its last sample has
