@@ -28,6 +28,7 @@ pytestmark = pytest.mark.integration
 
 FLUSH_S = 0.25
 TRAFFIC_S = 1.5  # of answered tasks before the kill (several flush periods)
+MIN_TASKS = 24   # ... and at least this many, however slow the machine
 
 
 def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
@@ -63,21 +64,26 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(daemon_factory, 
     with client.subscribe_setpoints() as sps:
         move_id = None
         if phase != "recording":
+            # A slow move (~11 s): the traffic below ends long before it, even on a loaded machine.
             move = quick_task("crash-move", [[0, 0], [80, 80], [0, 0]])
-            move["limits"]["velocity"] = [60.0, 60.0]
+            move["limits"]["velocity"] = [15.0, 15.0]
             sol = client.execute(move, timeout_s=10)
             assert sol["status"] in ("optimal", "feasible"), sol
             answered[move["id"]] = time.monotonic()
             move_id = move["id"]
-            assert sol["duration"] > TRAFFIC_S + 1.0, sol["duration"]
+            assert sol["duration"] > 8.0, sol["duration"]
+            move_end = time.monotonic() + sol["duration"] - 2.0
         t_end = time.monotonic() + TRAFFIC_S
         n = 0
-        while time.monotonic() < t_end:
+        while time.monotonic() < t_end or n < MIN_TASKS:
+            if move_id is not None and time.monotonic() > move_end:
+                break  # keep the kill mid-move; too few tasks then fail below, saying so
             tid, task = _traffic(client, n, phase != "recording")
             sol = client.execute(task, timeout_s=10)
             assert sol["task_id"] == tid, sol
             answered[tid] = time.monotonic()
             n += 1
+        time.sleep(FLUSH_S + 0.05)  # every task so far answered more than flush_seconds before the kill
         if phase == "recording":
             client.plan(quick_task("crash-plan", [[0, 0], [10, 10]]), timeout_s=10)
         # The state right before the kill: the latest setpoint.

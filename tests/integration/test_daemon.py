@@ -16,8 +16,8 @@ import pytest
 from tjd.client import Client, ClientError
 
 from _support import (
-    PERIOD_NS, ROOT, DaemonProcess, check_values, collect_until_idle, current_position, quick_task, tmp_module,
-    trajectory_of, wait_idle,
+    PERIOD_NS, ROOT, DaemonProcess, check_values, collect_until_idle, current_position, quick_task, start_daemon,
+    tmp_module, trajectory_of, wait_idle,
 )
 
 pytestmark = pytest.mark.integration
@@ -178,21 +178,23 @@ def assert_continuous_and_within_limits(setpoints: list[dict[str, Any]]) -> None
     assert np.abs(np.diff(a, axis=0)).max() <= JMAX * dt + tol
 
 
-def test_replace_mid_motion_switches_without_a_jump(daemon) -> None:
-    _, client = daemon
+def test_replace_mid_motion_switches_without_a_jump(start_daemon) -> None:
+    # Its own daemon with a 1 s hand-over: the re-plan's budget is the time left until
+    # then, which must be one no solve runs out of on a loaded machine (0.2 s was not).
+    _, client = start_daemon(sets=["stream.handover_s=1.0"])
     go_to(client, [-40.0, -40.0], "home-replace")
     long_task = quick_task("r-long", [[-40, -40], [40, 40], [-40, 40]])
+    long_task["limits"]["velocity"] = [30.0, 30.0]  # ~6 s: still moving fast 1 s after the replace
     with client.subscribe_setpoints() as sps, client.subscribe_solutions() as sols:
         sps.settle()
         s1 = client.execute(long_task, timeout_s=10)
         assert s1["status"] in ("optimal", "feasible"), s1
-        assert s1["duration"] > 0.8
+        assert s1["duration"] > 4.0
         # Wait until it is well under way (moving fast), then replace.
         while True:
             sp = sps.get(5)
             if sp["task_id"] == "r-long" and sp["t"] > 0.3 * s1["duration"]:
                 break
-        # Its budget is what is left before the hand-over (stream.handover_s 0.2 s), ~10x a solve.
         replace = quick_task("r-new", [[0, 0], [10, -30]], mode="replace")
         s2 = client.execute(replace, timeout_s=10)
         assert s2["status"] in ("optimal", "feasible"), s2
