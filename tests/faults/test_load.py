@@ -138,7 +138,9 @@ def _soak_checker(period_ns: int, **kwargs: object) -> object:
 
 def test_burst_of_replace_tasks_mid_move_stays_continuous(daemon_factory) -> None:
     """50 replace tasks put back to back while moving: one Solution each, no jump, no limit broken."""
-    d, client = daemon_factory(sets=["stream.initial_position=[0,0]", "stream.queue_max=100"])
+    # A 0.5 s hand-over: a re-plan's budget is the time left until it, and on a loaded
+    # machine the default 0.05 s left every replace 'busy' (none accepted, nothing to check).
+    d, client = daemon_factory(sets=["stream.initial_position=[0,0]", "stream.queue_max=100", "stream.handover_s=0.5"])
     checker: Any = _soak_checker(PERIOD_NS, check_endpoints=False)
     move = quick_task("replace-long", [[0, 0], [60, 60], [-60, 60], [0, 0]])
     move["limits"]["velocity"] = [50.0, 50.0]

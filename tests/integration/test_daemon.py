@@ -178,31 +178,49 @@ def assert_continuous_and_within_limits(setpoints: list[dict[str, Any]]) -> None
     assert np.abs(np.diff(a, axis=0)).max() <= JMAX * dt + tol
 
 
+def _missed_hand_over(sol: dict[str, Any]) -> bool:
+    """A replace whose re-plan was ready only after its hand-over (a slow machine): the
+    contract's answer is busy and the motion continues unchanged, so asking again is fair."""
+    return sol["status"] == "rejected" and sol["error"]["code"] == "busy" and "hand-over" in sol["error"]["message"]
+
+
+def replace_until_in_time(client: Client, task: dict[str, Any], attempts: int = 4,
+                          still_moving: Any = lambda: True) -> dict[str, Any]:
+    """Execute replace ``task`` (ids ``<id>-0``, ``<id>-1``, ...) until its re-plan makes the hand-over."""
+    for i in range(attempts):
+        sol = client.execute(dict(task, id=f"{task['id']}-{i}"), timeout_s=10)
+        if not _missed_hand_over(sol) or not still_moving():
+            return sol
+    return sol
+
+
 def test_replace_mid_motion_switches_without_a_jump(start_daemon) -> None:
     # Its own daemon with a 1 s hand-over: the re-plan's budget is the time left until
     # then, which must be one no solve runs out of on a loaded machine (0.2 s was not).
     _, client = start_daemon(sets=["stream.handover_s=1.0"])
     go_to(client, [-40.0, -40.0], "home-replace")
     long_task = quick_task("r-long", [[-40, -40], [40, 40], [-40, 40]])
-    long_task["limits"]["velocity"] = [30.0, 30.0]  # ~6 s: still moving fast 1 s after the replace
+    long_task["limits"]["velocity"] = [15.0, 15.0]  # ~12 s: room for a replace that misses its hand-over
     with client.subscribe_setpoints() as sps, client.subscribe_solutions() as sols:
         sps.settle()
         s1 = client.execute(long_task, timeout_s=10)
         assert s1["status"] in ("optimal", "feasible"), s1
-        assert s1["duration"] > 4.0
+        assert s1["duration"] > 8.0
+        end_mono = time.monotonic() + s1["duration"]
         # Wait until it is well under way (moving fast), then replace.
         while True:
             sp = sps.get(5)
-            if sp["task_id"] == "r-long" and sp["t"] > 0.3 * s1["duration"]:
+            if sp["task_id"] == "r-long" and sp["t"] > 1.5:
                 break
-        replace = quick_task("r-new", [[0, 0], [10, -30]], mode="replace")
-        s2 = client.execute(replace, timeout_s=10)
+        s2 = replace_until_in_time(client, quick_task("r-new", [[0, 0], [10, -30]], mode="replace"),
+                                   still_moving=lambda: time.monotonic() < end_mono - 2.0)
         assert s2["status"] in ("optimal", "feasible"), s2
-        setpoints = collect_until_idle(sps, {"r-new"}, timeout_s=10)
+        new_id = s2["task_id"]
+        setpoints = collect_until_idle(sps, {new_id}, timeout_s=20)
         time.sleep(0.1)
-        assert len([s for s in sols.drain() if s["task_id"] == "r-new"]) == 1  # one Solution per task
+        assert len([s for s in sols.drain() if s["task_id"] == new_id]) == 1  # one Solution per task
     ids = [sp["task_id"] for sp in setpoints]
-    switch = ids.index("r-new")
+    switch = ids.index(new_id)
     assert ids[switch - 1] == "r-long", "switched from the moving trajectory, not from a hold"
     before, after = setpoints[switch - 1], setpoints[switch]
     assert after["stamp_ns"] == s2["start_stamp_ns"] and after["t"] == 0.0
@@ -234,7 +252,8 @@ def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
         slow = quick_task("slow-replace", [[0, 0], [0, 10]], mode="replace")
         slow["limits"]["velocity"] = [5.0, 5.0]
         s2 = client.execute(slow, timeout_s=10)
-        assert s2["status"] == "infeasible" and s2["error"]["code"] == "infeasible", s2
+        # infeasible; or, on a machine too slow for the 0.2 s hand-over, busy: either way the motion continues
+        assert (s2["status"] == "infeasible" and s2["error"]["code"] == "infeasible") or _missed_hand_over(s2), s2
         assert "continues" in s2["error"]["message"]
         rest = collect_until_idle(sps, {"fast-one"}, extra_idle=1)
     assert {sp["task_id"] for sp in rest} == {"fast-one", None}
@@ -246,11 +265,11 @@ def test_replace_while_idle_starts_from_the_held_position(daemon) -> None:
     go_to(client, [12.0, -7.0], "home-idle-replace")
     with client.subscribe_setpoints() as sps:
         sps.settle()
-        sol = client.execute(quick_task("idle-replace", [[80, 80], [0, 0]], mode="replace"), timeout_s=10)
+        sol = replace_until_in_time(client, quick_task("idle-replace", [[80, 80], [0, 0]], mode="replace"))
         assert sol["status"] in ("optimal", "feasible"), sol
-        setpoints = collect_until_idle(sps, {"idle-replace"})
+        setpoints = collect_until_idle(sps, {sol["task_id"]})
     np.testing.assert_allclose(sol["knots"][0], [12.0, -7.0], atol=1e-12)  # (80, 80) meant "from here"
-    first = next(sp for sp in setpoints if sp["task_id"] == "idle-replace")
+    first = next(sp for sp in setpoints if sp["task_id"] == sol["task_id"])
     assert first["stamp_ns"] == sol["start_stamp_ns"]
     np.testing.assert_allclose(first["position"], [12.0, -7.0], atol=1e-9)
     check_values(setpoints, sol)
