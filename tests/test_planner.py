@@ -60,7 +60,7 @@ def test_paper_task_reaches_the_best_of_many_starts(ratio):
 
 
 def test_paper_task_matches_design_reference():
-    # DESIGN.md §4 example: weights 1 / 0.02, min_interval 0.05, jerk limit 400.
+    # docs/contracts.md example: weights 1 / 0.02, min_interval 0.05, jerk limit 400.
     sol = tjd.plan(paper(0.02))
     np.testing.assert_allclose(sol.intervals, [0.761, 1.9649, 1.8686, 1.6248, 1.031], atol=6e-4)
     assert sol.objective == pytest.approx(9.6671, abs=1e-4)
@@ -71,7 +71,7 @@ def test_paper_task_matches_design_reference():
 
 def test_paper_task_beats_the_papers_reported_solution():
     # The paper's 0.02 intervals break joint 2's acceleration limit in its own
-    # model (ERRATA.md); ours are feasible and cheaper under the same model.
+    # model (docs/errata.md); ours are feasible and cheaper under the same model.
     task = Task.from_dict(paper(0.02))
     ev = Problem(task).evaluate(np.array([0.6017, 1.6992, 1.4349, 1.2623, 1.0895]))
     assert not ev.feasible

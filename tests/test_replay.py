@@ -177,12 +177,13 @@ def test_directory_of_rotated_files_and_one_bad_file(session: Path, tmp_path: Pa
 def test_defaults_come_from_the_recorded_config(tmp_path: Path) -> None:
     # a task without weights gets them from the recorded planner section
     task = {k: v for k, v in paper_task("cfg", 0.0).items() if k != "weights"}
-    cfg = "planner:\n  weights: {time: 1.0, jerk: 0.3}\n"
+    # a budget the solve cannot run out of: 'identical' must not depend on machine speed
+    cfg = "planner:\n  budget_ms: 2000\n  weights: {time: 1.0, jerk: 0.3}\n"
     path = record_session(tmp_path / "cfg", [task], config=cfg)
     assert replay_paths([path]).counts["identical"] == 1
     # the same recording replayed with other defaults would differ: prove the config is used
     d = defaults_from_config_text(cfg)
-    assert d.weight_jerk == 0.3 and d.weight_time == 1.0
+    assert d.weight_jerk == 0.3 and d.weight_time == 1.0 and d.budget_ms == 2000
     assert defaults_from_config_text(None) == TaskDefaults()
     assert defaults_from_config_text('{"planner": {"budget_ms": 5, "unknown": 1}}').budget_ms == 5
     other = rewrite(path, tmp_path / "cfg2", lambda t, m: m)
@@ -209,11 +210,14 @@ _CRASH_SCRIPT = textwrap.dedent("""
     from tjd.planner import plan_payload
     rec = Recorder(sys.argv[1], flush_seconds=0.2, metadata={"config": ""})
     print(rec.current_file, flush=True)
-    i = 0
+    i, ready = 0, False
     while True:
+        if not ready and rec.written >= 40:  # 20 tasks with their solutions handed to the writer
+            print("ready", flush=True)
+            ready = True
         task = {"id": f"crash-{i}", "joints": ["a", "b"], "waypoints": [[0, 0], [1, -1], [2, 0.5]],
                 "limits": {"velocity": [2, 2], "acceleration": [4, 4]},
-                "weights": {"time": 1.0, "jerk": 0.01 * (i % 7)}}
+                "weights": {"time": 1.0, "jerk": 0.01 * (i % 7)}, "budget_ms": 2000}
         now = time.time_ns()
         rec.record("/tjd/task", task, log_time_ns=now)
         rec.record("/tjd/solution", plan_payload(task).to_dict(), log_time_ns=time.time_ns())
@@ -226,7 +230,9 @@ def test_replay_reads_a_file_cut_by_kill_9(tmp_path: Path) -> None:
                             stdout=subprocess.PIPE, cwd=REPO, text=True)
     try:
         path = Path(proc.stdout.readline().strip())
-        time.sleep(1.5)
+        # However slow the machine: 20 tasks written, then 10 flush periods (0.2 s) before the kill.
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(2.0)
         proc.kill()
         proc.wait(5)
     finally:

@@ -27,7 +27,7 @@ def test_paper_joint_1_and_3_peak_jerks(h, j1, j3):
 
 
 def test_paper_0_02_solution_is_infeasible_in_its_own_model():
-    # ERRATA.md: joint 2 peak acceleration 96.6 deg/s^2 > 75, jerk 131.9.
+    # docs/errata.md: joint 2 peak acceleration 96.6 deg/s^2 > 75, jerk 131.9.
     ks = evaluate_knots(np.array([0.6017, 1.6992, 1.4349, 1.2623, 1.0895]), PAPER_Q)
     assert np.abs(ks.acceleration[:, 1]).max() == pytest.approx(96.6, abs=0.05)
     assert np.abs(ks.jerk[:, 1]).max() == pytest.approx(131.9, abs=0.05)

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .cli_plan import input_error_text
 from .errors import InputError, TjdError
 from .planner import plan
 from .solution import Solution
@@ -22,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task-id", action="append", default=[], help="task(s) to draw from a recording (repeatable; default: the last one)")
     parser.add_argument("--out", default="tjd-plot.png", help="output PNG (default: %(default)s)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override a task field (task files only)")
+    parser.add_argument("--unit", default="u", help="the task's position unit for the axes, e.g. deg or rad (default: %(default)s)")
     parser.add_argument("--width", type=int, default=1600, help="image width in px")
     parser.add_argument("--height", type=int, default=1000, help="image height in px")
 
@@ -62,6 +64,13 @@ def main(args: argparse.Namespace) -> int:
         print(f"tjd plot: {exc}", file=sys.stderr)
         return 2
     source = Path(args.source)
+    out_dir = Path(args.out).resolve().parent
+    if not out_dir.is_dir():  # before planning: say so at once, not after the work
+        print(f"tjd plot: cannot write {args.out!r}: directory {str(out_dir)!r} does not exist", file=sys.stderr)
+        return 2
+    if args.width < 100 or args.height < 100:
+        print(f"tjd plot: --width and --height must be at least 100 px, got {args.width} x {args.height}", file=sys.stderr)
+        return 2
     try:
         if source.suffix.lower() == ".mcap":
             pairs = _from_recording(source, args.task_id)
@@ -72,12 +81,15 @@ def main(args: argparse.Namespace) -> int:
                 print(f"tjd plot: task {task.id!r} is {sol.status}: {sol.error['message']}", file=sys.stderr)
                 return 1
             pairs = [(sol, task)]
-        out = plot_solution(pairs, args.out, width_px=args.width, height_px=args.height)
+        out = plot_solution(pairs, args.out, width_px=args.width, height_px=args.height, unit=args.unit)
     except InputError as exc:
-        print(f"tjd plot: invalid task ({exc.code}) at {exc.path or '/'}: {exc.message}", file=sys.stderr)
+        print(f"tjd plot: {input_error_text(exc)}", file=sys.stderr)
         return 2
     except TjdError as exc:
         print(f"tjd plot: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the PNG could not be written (permissions, disk full)
+        print(f"tjd plot: cannot write {args.out!r}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     print(out)
     return 0

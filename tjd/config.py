@@ -28,6 +28,7 @@ import yaml
 from .config_values import _bool, _endpoints, _float, _int, _opt_str, _position, _str, _type_name
 from .errors import ConfigError
 from .task import TaskDefaults, stream_capacity_error
+from .taskfile import yaml_error_text
 
 __all__ = [
     "Config",
@@ -322,7 +323,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError as exc:
-        raise ConfigError(key, f"value {raw!r} is not valid YAML: {exc}") from exc
+        raise ConfigError(key, f"value {raw!r} is not valid YAML: {yaml_error_text(exc)}") from None
     return key, value
 
 
@@ -351,7 +352,7 @@ def _read_yaml(path: Path, what: str) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError("", f"{what} {str(path)!r} is not valid YAML: {exc}") from exc
+        raise ConfigError("", f"{what} {str(path)!r} is not valid YAML: {yaml_error_text(exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -10,6 +10,7 @@ import math
 import re
 from typing import Any, Callable, Sequence
 
+from .endpoints import endpoint_problem
 from .errors import ConfigError
 
 _FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
@@ -88,12 +89,10 @@ def _float(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
 def _endpoints(value: Any, key: str) -> tuple[str, ...]:
     if not isinstance(value, list):
         raise ConfigError(key, f"must be a list of endpoint strings, got {_type_name(value)} {value!r}")
-    out = []
     for i, item in enumerate(value):
-        if not isinstance(item, str) or "/" not in item:
-            raise ConfigError(f"{key}[{i}]", f"must be an endpoint like 'tcp/127.0.0.1:7447', got {item!r}")
-        out.append(item)
-    return tuple(out)
+        if problem := endpoint_problem(item):
+            raise ConfigError(f"{key}[{i}]", problem)
+    return tuple(value)
 
 
 def _position(value: Any, key: str) -> tuple[float, ...] | None:

@@ -14,6 +14,7 @@ __all__ = [
     "VerificationError",
     "ConfigError",
     "RecordingError",
+    "TaskFileError",
 ]
 
 
@@ -24,7 +25,7 @@ class TjdError(Exception):
 class InputError(TjdError, ValueError):
     """A task (or payload) that breaks a rule; maps onto a ``rejected`` Solution.
 
-    ``code`` is one of the wire codes of DESIGN.md §4 (``invalid_json``,
+    ``code`` is one of the wire codes of docs/contracts.md (``invalid_json``,
     ``invalid_task``, ``invalid_value``, ``too_large``, ``busy``,
     ``start_mismatch``); ``path`` is a JSON pointer (``/limits/velocity/1``) or
     ``""`` when no single field is to blame.
@@ -69,3 +70,11 @@ class ConfigError(TjdError, ValueError):
 
 class RecordingError(TjdError):
     """The MCAP recorder could not write, or a recording could not be read."""
+
+
+class TaskFileError(TjdError):
+    """A task file that cannot be read at all (missing, a directory, no permission).
+
+    Not a wire error: nothing was received, so it has no wire ``code``; the CLI
+    reports it on one line and exits 2.
+    """

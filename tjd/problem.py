@@ -4,7 +4,7 @@
 ``w_time * sum(h) + w_jerk * sum_n max_i |jerk_{i,n}|`` of the intervals h
 in [s], the limits as smooth-by-pieces inequality constraints with analytic
 Jacobians, the paper's initial guess, and the closed-form scaling that makes
-any h feasible when the motion starts and ends at rest (DESIGN.md §1).
+any h feasible when the motion starts and ends at rest (docs/model.md).
 
 These constraint formulas are the optimiser's own; :mod:`tjd.verify` checks
 results with different code.
@@ -212,7 +212,7 @@ class Problem:
     # starting points and the scaling law
 
     def initial_guess(self) -> np.ndarray:
-        """The paper's §4.1 guess (ERRATA.md): each interval long enough for every joint.
+        """The paper's §4.1 guess (docs/errata.md): each interval long enough for every joint.
 
         The first and last waypoint segments are split at their midpoints by
         the virtual knots (in thirds when M = 2). Shape (M+1,) in [s].

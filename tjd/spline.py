@@ -12,7 +12,7 @@ Per joint the trajectory is the C2 piecewise cubic whose knot accelerations
         = 6 [(p_{k+1} - p_k) / h_k - (p_k - p_{k-1}) / h_{k-1}],   k = 1..K-2
 
 with the virtual positions eliminated through the boundary conditions
-(paper eqs. 4-5, see ERRATA.md)
+(paper eqs. 4-5, see docs/errata.md)
 
     p_1     = p_0     + h_0 v_s     + h_0^2 a_s / 3     + h_0^2 a_1 / 6
     p_{K-2} = p_{K-1} - h_{K-2} v_e + h_{K-2}^2 a_e / 3 + h_{K-2}^2 a_{K-2} / 6.

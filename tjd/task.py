@@ -1,7 +1,7 @@
 """Task model: what a client asks the planner for, validated once at the boundary.
 
-A task is M >= 2 waypoints for N >= 1 joints plus per-joint limits (DESIGN.md
-§4). :meth:`Task.from_dict` turns a decoded JSON/YAML mapping into a
+A task is M >= 2 waypoints for N >= 1 joints plus per-joint limits
+(docs/contracts.md). :meth:`Task.from_dict` turns a decoded JSON/YAML mapping into a
 :class:`Task` or raises :class:`~tjd.errors.InputError` naming the field by
 JSON pointer, the value and the rule. Everything downstream trusts a Task.
 """
@@ -271,6 +271,16 @@ def _number(value: Any, path: str) -> float:
     return number
 
 
+def _non_negative_integer(value: Any, path: str) -> int:
+    """An integer >= 0 as JSON Schema reads "integer": any number with a zero fractional
+    part, so ``0.0`` from a client that writes every number as a float is the integer 0."""
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise InputError("invalid_task", f"must be a non-negative integer, got {_short(value)}", path)
+    return value
+
+
 def _positive(value: Any, path: str) -> float:
     number = _number(value, path)
     if number <= 0.0:
@@ -399,9 +409,7 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
             acc = _vector(st["acceleration"], f"/{name}/acceleration", n) if "acceleration" in st else np.zeros(n)
             states[name] = BoundaryState(vel, acc)
 
-    seed = obj.get("seed")
-    if "seed" in obj and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise InputError("invalid_task", f"must be a non-negative integer, got {_short(seed)}", "/seed")
+    seed = _non_negative_integer(obj["seed"], "/seed") if "seed" in obj else None
 
     free_knots = _read_free_knots(obj, defaults, waypoints.shape[0])
     if free_knots and method != "sqp":

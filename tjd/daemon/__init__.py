@@ -13,7 +13,7 @@ Modules:
   the recorder and systemd (its Zenoh callbacks in :mod:`~tjd.daemon.zenoh_in`,
   helpers in :mod:`~tjd.daemon.support`).
 
-Behaviour worth knowing (decisions beyond DESIGN.md):
+Behaviour worth knowing (details beyond docs/contracts.md):
 
 - Setpoints start once a position is known: before the first task (and with
   ``stream.initial_position`` too, because the joint names are not known yet)
