@@ -13,7 +13,7 @@ from .errors import TjdError
 __all__ = ["main", "COMMANDS", "one_line"]
 
 #: Sub-commands in the order ``tjd --help`` lists them.
-COMMANDS = ("demo", "plan", "run", "send", "replay", "info", "plot")
+COMMANDS = ("demo", "plan", "run", "send", "replay", "info", "plot", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,10 +15,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import TjdError
+from .knots import KnotKind, knot_layout
 from .solution import Solution
 from .task import Task
 
-__all__ = ["plot_solution", "require_matplotlib", "PlotUnavailable", "unit_label"]
+__all__ = ["plot_solution", "plot_sweep", "require_matplotlib", "PlotUnavailable", "unit_label"]
 
 #: Rows of the figure: (quantity, power of 1/s in its unit).
 ROWS = (("position", 0), ("velocity", 1), ("acceleration", 2), ("jerk", 3))
@@ -67,7 +68,8 @@ def plot_solution(
     """Draw one column per solution (4 rows: q, dq, d2q, d3q) and save a PNG.
 
     ``unit`` is the task's position unit (``deg``, ``rad``; ``u`` when unknown).
-    Knots are circles, the two virtual knots crosses; limits are dashed.
+    Waypoint knots are circles, the two virtual knots crosses, free knots
+    open triangles; limits are dashed.
     Returns the written path. The image is ``width_px`` x ``height_px``.
     """
     plt = require_matplotlib()
@@ -96,15 +98,16 @@ def _draw_column(axes: Any, sol: Solution, task: Task, colours: list[str], sampl
     curves = ((t, pos), (t, vel), (t, acc), (jerk_t, jerk_v))
     lim = task.limits
     limits = (None, lim.velocity, lim.acceleration, lim.jerk)
-    n_knots = traj.knot_times.size
-    real = np.r_[0, np.arange(2, n_knots - 2), n_knots - 1]
-    virtual = [1, n_knots - 2]
+    kinds = np.array(sol.knot_kinds or knot_layout(task.n_waypoints, task.free_knots).names())
+    real, virtual, free = (np.flatnonzero(kinds == kind.value) for kind in KnotKind)
     for j, name in enumerate(task.joints):
         colour = colours[j % len(colours)]
         for row, (x, y) in enumerate(curves):
             axes[row].plot(x, y[:, j], color=colour, label=name if row == 0 else None)
         axes[0].plot(traj.knot_times[real], traj.positions[real, j], "o", color=colour, ms=5)
         axes[0].plot(traj.knot_times[virtual], traj.positions[virtual, j], "x", color=colour, ms=7, mew=2)
+        if free.size:
+            axes[0].plot(traj.knot_times[free], traj.positions[free, j], "^", color=colour, ms=5, mfc="none")
         for bound in (lim.position_min, lim.position_max):
             if bound is not None:
                 axes[0].axhline(bound[j], color=colour, ls="--", lw=0.8, alpha=0.7)
@@ -121,6 +124,8 @@ def _draw_column(axes: Any, sol: Solution, task: Task, colours: list[str], sampl
     extra = [Line2D([], [], color=grey, marker="o", ls="", label="knot (waypoint)"),
              Line2D([], [], color=grey, marker="x", mew=2, ls="", label="virtual knot"),
              Line2D([], [], color=grey, ls="--", lw=0.8, label="limit ±")]
+    if free.size:
+        extra.insert(2, Line2D([], [], color=grey, marker="^", mfc="none", ls="", label="free knot"))
     handles, _ = axes[0].get_legend_handles_labels()
     axes[0].legend(handles=handles + extra, loc="best", fontsize="small", ncol=2)
 
@@ -143,3 +148,38 @@ def _draw_limits(ax: Any, values: np.ndarray, limit: np.ndarray | None, colours:
         ax.text(0.99, 0.97, f"limit ±{' / ±'.join(shown)} {unit_of(row[1], unit)} off scale (peak {peak:.3g})",
                 transform=ax.transAxes, ha="right", va="top", fontsize="small", color="0.3",
                 bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
+
+
+def plot_sweep(result: Any, out: str | Path, *, unit: str = "u", width_px: int = 1000, height_px: int = 700, dpi: int = 100) -> Path:
+    """The trade-off curve of a :class:`tjd.sweep.Sweep`: duration against the sum of peak jerks.
+
+    One curve per free-knot count; the paper's Table 3 ratios are filled
+    markers, the others open; the suggested knee is ringed. Returns the path.
+    """
+    from .sweep import PAPER_RATIOS
+
+    plt = require_matplotlib()
+    fig, ax = plt.subplots(figsize=(width_px / dpi, height_px / dpi), dpi=dpi)
+    for k in sorted({p.free_knots for p in result.points}):
+        curve = [p for p in result.points if p.free_knots == k and p.solution.ok]
+        line, = ax.plot([p.duration for p in curve], [p.jerk_sum for p in curve], "-", label=f"{k} free knots per gap")
+        for p in curve:
+            paper = p.ratio in PAPER_RATIOS
+            ax.plot(p.duration, p.jerk_sum, "o", color=line.get_color(), mfc=line.get_color() if paper else "none")
+            ax.annotate(f"{p.ratio:g}", (p.duration, p.jerk_sum), textcoords="offset points", xytext=(4, 4), fontsize="x-small")
+    if result.knee is not None:
+        knee = result.points[result.knee]
+        ax.plot(knee.duration, knee.jerk_sum, "o", ms=16, mfc="none", mec="k", label=f"suggested knee (w_jerk/w_time = {knee.ratio:g})")
+    ax.plot([], [], "o", color="0.35", label="paper's Table 3 ratio (labels: w_jerk/w_time)")
+    ax.plot([], [], "o", color="0.35", mfc="none", label="other ratio")
+    ax.set_xlabel("duration [s]")
+    ax.set_ylabel(f"sum of per-joint peak |jerk| [{unit_of(3, unit)}]")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title("time-jerk trade-off: every point a verified plan")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
