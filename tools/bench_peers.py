@@ -172,9 +172,10 @@ def random_case(seed: int, index: int, n_joints: int = RANDOM_JOINTS) -> Case:
     )
 
 
-def tjd_task(case: Case, *, jerk: float | None, weight_jerk: float, min_interval: float = MIN_INTERVAL) -> Task:
+def tjd_task(case: Case, *, jerk: float | None, weight_jerk: float, min_interval: float = MIN_INTERVAL, free_knots: int = 0) -> Task:
     """The tjd Task for ``case``: jerk limit ``jerk`` [deg/s^3] on every joint (None: no jerk limit),
-    weights time 1 and jerk ``weight_jerk``, ``min_interval`` in [s], method sqp, budget 10 s."""
+    weights time 1 and jerk ``weight_jerk``, ``min_interval`` in [s], method sqp, budget 10 s,
+    ``free_knots`` per waypoint gap."""
     limits: dict[str, Any] = {"velocity": case.velocity.tolist(), "acceleration": case.acceleration.tolist()}
     if jerk is not None:
         limits["jerk"] = [float(jerk)] * case.n_joints
@@ -188,6 +189,7 @@ def tjd_task(case: Case, *, jerk: float | None, weight_jerk: float, min_interval
             "min_interval": float(min_interval),
             "method": "sqp",
             "budget_ms": BUDGET_MS,
+            "free_knots": free_knots,
         },
         TaskDefaults(max_budget_ms=BUDGET_MS),
     )
@@ -450,8 +452,11 @@ def _jerk_label(jerk: float) -> str:
 class _Bench:
     """Runs and memoises every solve, so a case asked for by two tables is solved (and timed) once."""
 
-    def __init__(self, repeats: int, random_repeats: int, ruckig_repeats: int, kind: str, gridpoints: int | None) -> None:
+    def __init__(
+        self, repeats: int, random_repeats: int, ruckig_repeats: int, kind: str, gridpoints: int | None, free_knots: int = 0
+    ) -> None:
         self.repeats, self.random_repeats, self.ruckig_repeats = repeats, random_repeats, ruckig_repeats
+        self.free_knots = free_knots
         self.kind, self.gridpoints = kind, gridpoints
         self._memo: dict[tuple[Any, ...], Any] = {}
 
@@ -459,7 +464,7 @@ class _Bench:
         """(median solve ms, solution, verified) for tjd on ``case``."""
         key = ("tjd", case.name, jerk, weight_jerk)
         if key not in self._memo:
-            task = tjd_task(case, jerk=jerk, weight_jerk=weight_jerk)
+            task = tjd_task(case, jerk=jerk, weight_jerk=weight_jerk, free_knots=self.free_knots)
             reps = self.repeats if case.name == "paper" else self.random_repeats
             ms, sol = median_ms(lambda: plan_tjd(task), reps, warm_up=case.name == "paper")
             self._memo[key] = (ms, sol, check_tjd(sol, task))
@@ -514,6 +519,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--ruckig-repeats", type=int, default=None, help="timed Ruckig runs per case (default 200; 20 with --quick)")
     parser.add_argument("--path-parameter", choices=("chord", "uniform"), default="chord", help="TOPP-RA path parameter of the waypoints (default chord)")
     parser.add_argument("--toppra-gridpoints", type=int, default=None, help="TOPP-RA grid size (default: toppra's automatic grid)")
+    parser.add_argument("--free-knots", type=int, default=0, help="tjd's free knots per waypoint gap (default 0: the paper's model)")
+    parser.add_argument("--joints", type=int, default=RANDOM_JOINTS, help=f"joints of the random tasks (default {RANDOM_JOINTS})")
     args = parser.parse_args(argv)
 
     ok, why = peers_available()
@@ -526,9 +533,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     repeats = args.repeats or (1 if quick else 5)
     ruckig_repeats = args.ruckig_repeats or (20 if quick else 200)
     md = args.markdown
-    bench = _Bench(repeats, max(1, args.random_repeats), ruckig_repeats, args.path_parameter, args.toppra_gridpoints)
+    bench = _Bench(repeats, max(1, args.random_repeats), ruckig_repeats, args.path_parameter, args.toppra_gridpoints, args.free_knots)
     paper = paper_case()
-    randoms = [random_case(args.seed, i) for i in range(n_tasks)]
+    randoms = [random_case(args.seed, i, args.joints) for i in range(n_tasks)]
     failures: list[str] = []
 
     title = "tjd against peers (Ruckig, TOPP-RA)" + (" (--quick)" if quick else "")
@@ -536,9 +543,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     versions = ", ".join(f"{p} {importlib.metadata.version(p)}" for p in ("ruckig", "toppra", "numpy", "scipy"))
     print(
         f"\npython {platform.python_version()}, {versions}, {platform.machine()}, {os.cpu_count()} cpus; "
-        f"tjd sqp, min_interval {MIN_INTERVAL} s, budget {BUDGET_MS:g} ms; paper-task solve times: median of "
+        f"tjd sqp with {args.free_knots} free knots per gap, min_interval {MIN_INTERVAL} s, budget {BUDGET_MS:g} ms; paper-task solve times: median of "
         f"{repeats} (tjd, TOPP-RA) after a warm-up; Ruckig: median of {ruckig_repeats} after a warm-up, every case; random tasks: seed {args.seed}, "
-        f"{n_tasks} tasks, {RANDOM_JOINTS} joints, M = 4..8, {args.random_repeats} timed run(s) each."
+        f"{n_tasks} tasks, {args.joints} joints, M = 4..8, {args.random_repeats} timed run(s) each."
     )
 
     # ------------------------------------------------ 1a: Ruckig, paper task
@@ -577,7 +584,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # ------------------------------------------------ 1b: Ruckig, random tasks
     if randoms:
-        print(_section(f"Ruckig vs tjd minimum time on {len(randoms)} random {RANDOM_JOINTS}-DOF tasks (M = 4..8)", md))
+        print(_section(f"Ruckig vs tjd minimum time on {len(randoms)} random {args.joints}-DOF tasks (M = 4..8)", md))
         rows = []
         for jerk in jerks:
             ratios, t_list, r_list, n_verified, n_checked = [], [], [], 0, 0
@@ -692,7 +699,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # ------------------------------------------------ 2b: TOPP-RA, random tasks
     if randoms:
-        print(_section(f"TOPP-RA vs tjd on the {len(randoms)} random {RANDOM_JOINTS}-DOF tasks", md))
+        print(_section(f"TOPP-RA vs tjd on the {len(randoms)} random {args.joints}-DOF tasks", md))
         per: dict[str, dict[str, list[float]]] = {}
         for case in randoms:
             p_ms_c, tpc = bench.toppra(case)
