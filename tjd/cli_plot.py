@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task-id", action="append", default=[], help="task(s) to draw from a recording (repeatable; default: the last one)")
     parser.add_argument("--out", default="tjd-plot.png", help="output PNG (default: %(default)s)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override a task field (task files only)")
+    parser.add_argument("--free-knots", type=int, nargs="+", metavar="K",
+                        help="task files: plan with each free-knot count, one column each (e.g. --free-knots 0 2)")
     parser.add_argument("--unit", default="u", help="the task's position unit for the axes, e.g. deg or rad (default: %(default)s)")
     parser.add_argument("--width", type=int, default=1600, help="image width in px")
     parser.add_argument("--height", type=int, default=1000, help="image height in px")
@@ -75,12 +77,13 @@ def main(args: argparse.Namespace) -> int:
         if source.suffix.lower() == ".mcap":
             pairs = _from_recording(source, args.task_id)
         else:
-            task = Task.from_dict(apply_overrides(read_task_file(source), args.overrides))
-            sol = plan(task)
-            if not sol.ok:
-                print(f"tjd plot: task {task.id!r} is {sol.status}: {sol.error['message']}", file=sys.stderr)
-                return 1
-            pairs = [(sol, task)]
+            data = apply_overrides(read_task_file(source), args.overrides)
+            tasks = [Task.from_dict({**data, "free_knots": k} if k is not None else data) for k in (args.free_knots or [None])]
+            pairs = [(plan(task), task) for task in tasks]
+            for sol, task in pairs:
+                if not sol.ok:
+                    print(f"tjd plot: task {task.id!r} is {sol.status}: {sol.error['message']}", file=sys.stderr)
+                    return 1
         out = plot_solution(pairs, args.out, width_px=args.width, height_px=args.height, unit=args.unit)
     except InputError as exc:
         print(f"tjd plot: {input_error_text(exc)}", file=sys.stderr)

@@ -114,7 +114,8 @@ def _draw_column(axes: Any, sol: Solution, task: Task, colours: list[str], sampl
     for row in range(1, 4):
         _draw_limits(axes[row], curves[row][1], limits[row], colours, ROWS[row], unit)
     w = task.weights
-    axes[0].set_title(f"{sol.task_id}: w_jerk/w_time = {w.jerk / w.time:g}, "
+    free_note = f", {task.free_knots} free knots per gap" if task.free_knots else ""
+    axes[0].set_title(f"{sol.task_id}: w_jerk/w_time = {w.jerk / w.time:g}{free_note}, "
                       f"duration {traj.duration:.3f} s, objective {sol.objective:.3f}")
     for row, (quantity, power) in enumerate(ROWS):
         axes[row].set_ylabel(unit_label(quantity, power, unit))
