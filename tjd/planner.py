@@ -65,31 +65,7 @@ def plan(
     except InfeasibleError as exc:
         return Solution.rejected(task.id, exc, method=task.method, solve_ms=elapsed_ms())
 
-    guess = problem.initial_guess()
-    candidates: list[np.ndarray] = []
-    if problem.rests_at_ends:
-        fallback = problem.scale_to_feasible(guess)  # always available
-        candidates.append(fallback)
-        start = problem.scale_to_best(guess, tight=fallback)
-    else:
-        # No scaling law with a moving start: begin from the rest-to-rest
-        # scaling (a good shape) and let the optimiser find feasibility.
-        start = guess * max(problem.scale_factor(guess), 1.0)
-
-    finished = False
-    iterations = 0
-    if task.method == "sqp" and not problem.has_position_limits:
-        finished, iterations = _run_simultaneous(problem, start, candidates, deadline, clock, task.seed)
-    elif task.method == "sqp":
-        finished, iterations = _run_reduced(problem, start, candidates, deadline, clock, task.seed)
-    else:
-        from .ga import solve_ga  # imported lazily: the daemon's default is sqp
-
-        ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
-        finished, iterations = not ga.deadline_hit, ga.generations
-        if ga.intervals is not None:
-            candidates.append(ga.intervals)
-
+    candidates, finished, iterations = _optimise(task, problem, deadline, clock)
     best_h, best_f = None, np.inf
     for h in candidates:
         ev = problem.evaluate(h)
@@ -138,6 +114,33 @@ def _verified_solution(
         iterations=iterations,
         solve_ms=solve_ms,
     )
+
+
+def _optimise(task: Task, problem: Problem, deadline: float, clock: Callable[[], float]) -> tuple[list[np.ndarray], bool, int]:
+    """Run ``task.method`` from the scaled initial guess; returns (candidate intervals, converged, iterations)."""
+    guess = problem.initial_guess()
+    candidates: list[np.ndarray] = []
+    if problem.rests_at_ends:
+        fallback = problem.scale_to_feasible(guess)  # always available
+        candidates.append(fallback)
+        start = problem.scale_to_best(guess, tight=fallback)
+    else:
+        # No scaling law with a moving start: begin from the rest-to-rest
+        # scaling (a good shape) and let the optimiser find feasibility.
+        start = guess * max(problem.scale_factor(guess), 1.0)
+
+    if task.method == "sqp" and not problem.has_position_limits:
+        finished, iterations = _run_simultaneous(problem, start, candidates, deadline, clock, task.seed)
+    elif task.method == "sqp":
+        finished, iterations = _run_reduced(problem, start, candidates, deadline, clock, task.seed)
+    else:
+        from .ga import solve_ga  # imported lazily: the daemon's default is sqp
+
+        ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
+        finished, iterations = not ga.deadline_hit, ga.generations
+        if ga.intervals is not None:
+            candidates.append(ga.intervals)
+    return candidates, finished, iterations
 
 
 def _run_simultaneous(

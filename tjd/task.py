@@ -411,11 +411,7 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
 
     seed = _non_negative_integer(obj["seed"], "/seed") if "seed" in obj else None
 
-    free_knots = _read_free_knots(obj, defaults, waypoints.shape[0])
-    if free_knots and method != "sqp":
-        raise InputError("invalid_value", f"free knots are planned by method sqp only, not {method!r}", "/free_knots")
-    if free_knots and (pos_min is not None or pos_max is not None):
-        raise InputError("invalid_value", "free knots cannot be combined with position limits yet", "/free_knots")
+    free_knots = _read_free_knots(obj, defaults, waypoints.shape[0], method, limits)
 
     return Task(
         id=task_id,
@@ -434,8 +430,8 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
     )
 
 
-def _read_free_knots(obj: Mapping, defaults: TaskDefaults, n_waypoints: int) -> int:
-    """``free_knots`` (integer >= 0, default from the config) within the knot cap."""
+def _read_free_knots(obj: Mapping, defaults: TaskDefaults, n_waypoints: int, method: str, limits: Limits) -> int:
+    """``free_knots`` (integer >= 0, default from the config) within the knot cap, for sqp without position limits."""
     value = obj.get("free_knots", defaults.free_knots)
     if isinstance(value, float) and value.is_integer():
         value = int(value)  # JSON Schema's integer: a number with no fractional part
@@ -448,4 +444,8 @@ def _read_free_knots(obj: Mapping, defaults: TaskDefaults, n_waypoints: int) -> 
             f"{n_waypoints} waypoints with {value} free knots per gap make {knots} knots, over the limit of {defaults.max_knots}",
             "/free_knots",
         )
+    if value and method != "sqp":
+        raise InputError("invalid_value", f"free knots are planned by method sqp only, not {method!r}", "/free_knots")
+    if value and (limits.position_min is not None or limits.position_max is not None):
+        raise InputError("invalid_value", "free knots cannot be combined with position limits yet", "/free_knots")
     return value
