@@ -520,8 +520,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--path-parameter", choices=("chord", "uniform"), default="chord", help="TOPP-RA path parameter of the waypoints (default chord)")
     parser.add_argument("--toppra-gridpoints", type=int, default=None, help="TOPP-RA grid size (default: toppra's automatic grid)")
     parser.add_argument("--free-knots", type=int, default=0, help="tjd's free knots per waypoint gap (default 0: the paper's model)")
+    parser.add_argument("--toppra-jerk", type=float, default=TOPPRA_JERK,
+                        help=f"tjd's jerk limit in the TOPP-RA comparison [deg/s^3] (default {TOPPRA_JERK:g})")
     parser.add_argument("--joints", type=int, default=RANDOM_JOINTS, help=f"joints of the random tasks (default {RANDOM_JOINTS})")
     args = parser.parse_args(argv)
+    toppra_jerk = args.toppra_jerk
 
     ok, why = peers_available()
     if not ok:
@@ -626,7 +629,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         )
         by_m: dict[int, list[float]] = {}
-        jerk_ref = TOPPRA_JERK if TOPPRA_JERK in jerks else jerks[-1]
+        jerk_ref = toppra_jerk if toppra_jerk in jerks else jerks[-1]
         for case in randoms:
             sol = bench.tjd(case, jerk_ref, 0.0)[1]
             by_m.setdefault(case.n_waypoints, []).append(sol.duration / bench.ruckig(case, jerk_ref)[1].duration)
@@ -640,8 +643,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(_section("TOPP-RA (velocity + acceleration only) vs tjd, paper task", md))
     p_ms, tp = bench.toppra(paper)
     variants = [
-        (f"tjd min-time jerk {TOPPRA_JERK:g}", TOPPRA_JERK, 0.0),
-        (f"tjd trade-off {TRADE_OFF:g} jerk {TOPPRA_JERK:g}", TOPPRA_JERK, TRADE_OFF),
+        (f"tjd min-time jerk {toppra_jerk:g}", toppra_jerk, 0.0),
+        (f"tjd trade-off {TRADE_OFF:g} jerk {toppra_jerk:g}", toppra_jerk, TRADE_OFF),
         ("tjd min-time no jerk limit", None, 0.0),
     ]
     rows = [
@@ -705,7 +708,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             p_ms_c, tpc = bench.toppra(case)
             entry = per.setdefault("TOPP-RA", {"ratio": [], "jerk": [], "acc": [], "ms": []})
             entry["ratio"].append(1.0)
-            entry["jerk"].append(float(np.max(tpc.peak_jerk / TOPPRA_JERK)))
+            entry["jerk"].append(float(np.max(tpc.peak_jerk / toppra_jerk)))
             entry["acc"].append(float(np.max(tpc.peak_acceleration / case.acceleration)))
             entry["ms"].append(p_ms_c)
             for label, jerk, wj in variants:
@@ -714,7 +717,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     failures.append(f"{case.name} {label}: {verified}")
                 entry = per.setdefault(label, {"ratio": [], "jerk": [], "acc": [], "ms": []})
                 entry["ratio"].append(sol.duration / tpc.duration)
-                entry["jerk"].append(float(np.max(np.asarray(sol.peak["jerk"]) / TOPPRA_JERK)))
+                entry["jerk"].append(float(np.max(np.asarray(sol.peak["jerk"]) / toppra_jerk)))
                 entry["acc"].append(float(np.max(np.asarray(sol.peak["acceleration"]) / case.acceleration)))
                 entry["ms"].append(t_ms)
         rows = [
@@ -731,7 +734,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ]
         print(
             table(
-                ["planner", "duration / TOPP-RA median", "min", "max", f"peak jerk / {TOPPRA_JERK:g} median",
+                ["planner", "duration / TOPP-RA median", "min", "max", f"peak jerk / {toppra_jerk:g} median",
                  "worst peak a / limit", "solve ms median"],
                 rows,
                 md,
@@ -739,14 +742,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
 
     # ------------------------------------------------ 3: solve times side by side
-    print(_section(f"Solve times, same run (jerk limit {TOPPRA_JERK:g} where it applies)", md))
+    print(_section(f"Solve times, same run (jerk limit {toppra_jerk:g} where it applies)", md))
     rows = []
-    t_ref = bench.tjd(paper, TOPPRA_JERK, 0.0)[0]
+    t_ref = bench.tjd(paper, toppra_jerk, 0.0)[0]
     entries: list[tuple[str, Callable[[Case], float]]] = [
-        (f"tjd sqp, min-time jerk {TOPPRA_JERK:g}", lambda c: bench.tjd(c, TOPPRA_JERK, 0.0)[0]),
-        (f"tjd sqp, trade-off {TRADE_OFF:g} jerk {TOPPRA_JERK:g}", lambda c: bench.tjd(c, TOPPRA_JERK, TRADE_OFF)[0]),
+        (f"tjd sqp, min-time jerk {toppra_jerk:g}", lambda c: bench.tjd(c, toppra_jerk, 0.0)[0]),
+        (f"tjd sqp, trade-off {TRADE_OFF:g} jerk {toppra_jerk:g}", lambda c: bench.tjd(c, toppra_jerk, TRADE_OFF)[0]),
         ("tjd sqp, min-time no jerk limit", lambda c: bench.tjd(c, None, 0.0)[0]),
-        (f"ruckig, rest-to-rest jerk {TOPPRA_JERK:g}", lambda c: bench.ruckig(c, TOPPRA_JERK)[0]),
+        (f"ruckig, rest-to-rest jerk {toppra_jerk:g}", lambda c: bench.ruckig(c, toppra_jerk)[0]),
         ("toppra, TOPPRA", lambda c: bench.toppra(c)[0]),
     ]
     for label, get in entries:
