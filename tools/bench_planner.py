@@ -322,6 +322,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table(["case", "repeats", "median ms", "status", "iterations"], n_rows))
 
     # -------------------------------------------------------------- targets
+    certificate = None
+    if not quick and 50 in by_m:
+        # The certificate at M = 50: the structured optimum against the reduced formulation's.
+        reference = reduced_optimum(random_task(7, 50, args.seed, args.budget_ms), starts=3)
+        found = float(by_m[50].solution.objective)
+        certificate = (found, reference, (found - reference) / reference)
+        print(f"\ncertificate N=7 M=50: structured {found:.7f}, reduced (SLSQP, 3 starts) {reference:.7f}, "
+              f"relative difference {certificate[2]:+.1e}")
     anytime, anytime_ok = anytime_row(100.0, args.seed) if not quick else (None, None)
     if anytime is not None:
         print("\n## Anytime\n")
@@ -345,6 +353,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         target(f"N=7, M={m} to optimal", f"<= {goal_ms:g} ms", "-" if t is None else f"{t.median_ms:.1f} ms ({t.solution.status})",
                None if t is None else (t.median_ms <= goal_ms and t.solution.status == "optimal"))
     target("growth exponent in M", f"<= {TARGET_EXPONENT:g}", f"{exponent:.2f}", None if math.isnan(exponent) else exponent <= TARGET_EXPONENT)
+    target("certificate N=7 M=50: structured <= reduced optimum (1e-7)", "met",
+           "-" if certificate is None else f"{certificate[2]:+.1e}", None if certificate is None else certificate[2] <= 1e-7)
     target("default budget / paper median", f">= {TARGET_HEADROOM:g}x", f"{headroom:.0f}x ({default_budget:g} ms)", headroom >= TARGET_HEADROOM)
     target("anytime M=200 at 100 ms: within budget + 10 ms and 0.5 %", "both", "-" if anytime is None else f"{anytime[1]} ms, {anytime[3]}", anytime_ok)
     print("\n## Targets\n")
