@@ -42,10 +42,12 @@ def test_bench_planner_quick():
     for n in (1, 2):
         assert float(row(out, f"scaling N={n} M=16")[2]) > 0.0
     assert re.search(r"fitted growth exponent in M .*: b = -?[0-9.]+", out)
-    for target in ("paper task sqp median", "N=7, M=50 sqp median", "sqp vs ga on paper task"):
+    for target in ("paper task sqp median", "N=7, M=50 to optimal", "sqp vs ga on paper task", "growth exponent in M"):
         verdict = row(out, target)[3]
         assert verdict in ("met", "NOT met", "not measured")
-    assert row(out, "N=7, M=50 sqp median")[3] == "not measured"  # --quick skips M = 50
+    assert row(out, "N=7, M=50 to optimal")[3] == "not measured"  # --quick skips M = 50
+    # every Table 3 ratio with and without the jerk limit, each optimal at the reduced formulation's optimum
+    assert row(out, "Table 3 x jerk limit: optimal, objective within 1e-7")[3] == "met"
 
 
 def test_bench_paper_quick_markdown():
