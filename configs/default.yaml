@@ -38,6 +38,11 @@ stream:
   queue_max: 16          # tasks waiting (planning or queued) beyond which tasks get `busy`
   initial_position: null # list of N numbers, or null: the first task defines it
   handover_s: 0.05       # replace mode: hand-over this far in the future [s]
+  # auto: the setpoint thread runs SCHED_FIFO when the OS allows it (root,
+  # CAP_SYS_NICE or LimitRTPRIO=), else SCHED_OTHER, and says so in the log and
+  # Status; on: SCHED_FIFO or the daemon does not start; off: SCHED_OTHER.
+  realtime: auto
+  realtime_priority: 40  # SCHED_FIFO priority of the setpoint thread, 1..99
 
 recording:
   enabled: true

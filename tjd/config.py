@@ -136,6 +136,8 @@ class StreamConfig:
     queue_max: int = 16
     initial_position: tuple[float, ...] | None = None
     handover_s: float = 0.05
+    realtime: str = "auto"
+    realtime_priority: int = 40
 
     @property
     def period_ns(self) -> int:
@@ -273,6 +275,13 @@ def _bool(value: Any, key: str) -> bool:
     return value
 
 
+def _realtime(value: Any, key: str) -> str:
+    # YAML 1.1 reads a bare on/off as a boolean: take it for the word it was.
+    if isinstance(value, bool):
+        value = "on" if value else "off"
+    return _str(("auto", "on", "off"))(value, key)
+
+
 def _int(lo: int | None = None, hi: int | None = None) -> Callable[[Any, str], int]:
     def check(value: Any, key: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -356,6 +365,8 @@ _SCHEMA: dict[str, Any] = {
         "queue_max": _int(1),
         "initial_position": _position,
         "handover_s": _float(0.0, 10.0, lo_open=True),
+        "realtime": _realtime,
+        "realtime_priority": _int(1, 99),
     },
     "recording": {
         "enabled": _bool,

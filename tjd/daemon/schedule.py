@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import threading
 import time
+from array import array
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["Clock", "SystemClock", "Tick", "Ticker", "LatenessStats", "DEFAULT_SPIN_NS"]
+__all__ = ["Clock", "SystemClock", "Tick", "Ticker", "LatenessStats", "LatenessSummary", "DEFAULT_SPIN_NS", "HISTOGRAM_MAX_US"]
 
 #: Final stretch before a deadline that is spun rather than slept [ns].
 DEFAULT_SPIN_NS = 50_000
@@ -134,28 +135,55 @@ class Ticker:
         return tick
 
 
+#: Since-start lateness histogram: 1 us buckets up to this bound [us], one overflow bucket above.
+HISTOGRAM_MAX_US = 20_000
+
+
+@dataclass(frozen=True)
+class LatenessSummary:
+    """Lateness percentiles of a set of samples, in [us]; all 0.0 when ``samples`` is 0."""
+
+    samples: int
+    p50_us: float
+    p99_us: float
+    max_us: float
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {"samples": self.samples, "p50_us": self.p50_us, "p99_us": self.p99_us, "max_us": self.max_us}
+
+
 class LatenessStats:
     """Per-sample lateness accounting.
 
     A sample is a *deadline miss* when it is published more than
     ``miss_threshold_ns`` (default: half a period) after its deadline;
-    ``max_lateness_ns`` is the largest lateness seen. Thread-safe reads.
+    ``max_lateness_ns`` is the largest lateness seen. Percentiles are kept
+    for the last ``window`` samples (default: one second of them, exact) and
+    since start (a 1 us histogram up to :data:`HISTOGRAM_MAX_US`, above that
+    the overflow reads as the exact maximum). :meth:`record` is O(1) and
+    cheap: it runs on the streaming thread. Thread-safe reads.
     """
 
-    def __init__(self, period_ns: int, miss_threshold_ns: int | None = None) -> None:
+    def __init__(self, period_ns: int, miss_threshold_ns: int | None = None, window: int | None = None) -> None:
         self.period_ns = int(period_ns)
         self.miss_threshold_ns = self.period_ns // 2 if miss_threshold_ns is None else int(miss_threshold_ns)
+        self.window = max(1, int(round(1e9 / self.period_ns)) if window is None else int(window))
         self.samples = 0
         self.deadline_misses = 0
         self.max_lateness_ns = 0
         self.total_lateness_ns = 0
+        self._ring = array("q", bytes(8 * self.window))  # last `window` lateness values [ns]
+        self._hist = array("q", bytes(8 * (HISTOGRAM_MAX_US + 1)))  # counts per whole us
         self._lock = threading.Lock()
 
     def record(self, lateness_ns: int) -> bool:
         """Account one published sample; returns True when it was a miss."""
         lateness_ns = max(0, int(lateness_ns))
         miss = lateness_ns > self.miss_threshold_ns
+        us = lateness_ns // 1000
         with self._lock:
+            self._ring[self.samples % self.window] = lateness_ns
+            self._hist[us if us < HISTOGRAM_MAX_US else HISTOGRAM_MAX_US] += 1
             self.samples += 1
             self.total_lateness_ns += lateness_ns
             if lateness_ns > self.max_lateness_ns:
@@ -169,6 +197,35 @@ class LatenessStats:
         """Largest lateness in [us]."""
         return self.max_lateness_ns / 1000.0
 
+    def recent(self) -> LatenessSummary:
+        """Percentiles of the last ``window`` samples (exact)."""
+        with self._lock:  # copy only (a memcpy): the streaming thread must not wait on a sort
+            n = min(self.samples, self.window)
+            ring = self._ring[:]
+        values = sorted(ring[:n]) if n < self.window else sorted(ring)
+        if not values:
+            return LatenessSummary(0, 0.0, 0.0, 0.0)
+        return LatenessSummary(n, _rank(values, 0.50) / 1e3, _rank(values, 0.99) / 1e3, values[-1] / 1e3)
+
+    def overall(self) -> LatenessSummary:
+        """Percentiles since start, to the histogram's 1 us (the upper edge of the bucket)."""
+        import numpy as np
+
+        with self._lock:
+            hist = np.frombuffer(self._hist, dtype=np.int64).copy()
+            n, max_ns = self.samples, self.max_lateness_ns
+        if n == 0:
+            return LatenessSummary(0, 0.0, 0.0, 0.0)
+        max_us = max_ns / 1e3
+        cumulative = np.cumsum(hist)
+
+        def quantile(q: float) -> float:
+            need = max(1, int(-(-q * n // 1)))  # ceil(q * n): the rank of the q-quantile
+            us = int(np.searchsorted(cumulative, need))
+            return min(max_us, float(us + 1)) if us < HISTOGRAM_MAX_US else max_us
+
+        return LatenessSummary(n, quantile(0.50), quantile(0.99), max_us)
+
     def snapshot(self) -> dict[str, float | int]:
         with self._lock:
             return {
@@ -177,3 +234,9 @@ class LatenessStats:
                 "max_lateness_us": self.max_lateness_ns / 1000.0,
                 "mean_lateness_us": (self.total_lateness_ns / self.samples / 1000.0) if self.samples else 0.0,
             }
+
+
+def _rank(sorted_values: list[int], q: float) -> int:
+    """The q-quantile of sorted values by rank ceil(q * n) (nearest rank)."""
+    n = len(sorted_values)
+    return sorted_values[min(n - 1, max(0, int(-(-q * n // 1)) - 1))]

@@ -4,8 +4,9 @@ Threads (one process, plus spawned planner workers):
 
 - Zenoh callback threads: only enqueue (tasks) or hand over (plan queries);
   never plan, never undeclare anything;
-- ``tjd-setpoint``: the absolute-deadline setpoint loop (schedule.py) reading
-  the execution timeline (executor.py);
+- ``tjd-setpoint``: the absolute-deadline setpoint loop (stream.py over
+  schedule.py) reading the execution timeline (executor.py), SCHED_FIFO when
+  allowed (realtime.py); ``tjd-stream-monitor`` logs what it cannot;
 - ``tjd-intake``: decodes and validates tasks from ``<prefix>/task`` in
   arrival order, computes replace hand-overs, submits planning jobs;
 - ``tjd-commit``: commits planned tasks to the timeline in arrival order and
@@ -40,8 +41,10 @@ import numpy as np
 from ..config import Config, load_config
 from ..errors import ConfigError, InputError, TjdError
 from ..task import BoundaryState, Task, TaskDefaults
-from .executor import Executor, HandOver, SampleValue
+from .executor import Executor, HandOver
+from .realtime import RealtimeMode
 from .schedule import LatenessStats, SystemClock, Ticker
+from .stream import StreamHooks, Streamer, tune_zenoh_config
 from .workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
 
 __all__ = ["Daemon", "decode_task", "dumps", "tjd_version"]
@@ -130,7 +133,7 @@ class Daemon:
         self.tasks_received = 0
         self.tasks_rejected = 0
         self.queries_received = 0
-        self.setpoints_published = 0
+        self.streamer: Streamer | None = None
         self._inflight = 0  # tasks admitted, not yet committed or rejected
         self._queries_inflight = 0
         self._intake: collections.deque[tuple[bytes, int, bool]] = collections.deque()
@@ -177,10 +180,12 @@ class Daemon:
         enc = zenoh.Encoding.APPLICATION_JSON
         p = self.prefix
         self._entities["solution"] = self.session.declare_publisher(f"{p}/solution", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+        # DROP: a subscriber that does not read loses its own setpoints (and
+        # Status, sent again within a second) instead of stalling the stream.
         self._entities["setpoint"] = self.session.declare_publisher(
-            f"{p}/setpoint", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.REAL_TIME, express=True
+            f"{p}/setpoint", encoding=enc, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME, express=True
         )
-        self._entities["status"] = self.session.declare_publisher(f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._entities["status"] = self.session.declare_publisher(f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.DROP)
         self._encoding = enc
 
         # The setpoint loop owns the schedule; the executor shares its grid.
@@ -200,8 +205,8 @@ class Daemon:
 
         gc.collect()
         gc.freeze()
+        self._start_stream()
         for name, target in (
-            ("tjd-setpoint", self._setpoint_loop),
             ("tjd-intake", self._intake_loop),
             ("tjd-commit", self._commit_loop),
             ("tjd-status", self._status_loop),
@@ -235,7 +240,9 @@ class Daemon:
         waited = 0
         while True:
             try:
-                return zenoh.open(z.to_zenoh())
+                conf = z.to_zenoh()
+                tune_zenoh_config(conf, self.period_ns)
+                return zenoh.open(conf)
             except ConfigError:
                 raise
             except Exception as exc:  # zenoh.ZError
@@ -289,6 +296,8 @@ class Daemon:
             self._cond.notify_all()
         for th in self._threads:
             th.join(timeout=1.0)
+        if self.streamer is not None:
+            self.streamer.join(1.0)
         # 3. workers: plan queries still in flight are answered (session still open)
         if self.pool is not None:
             _quiet(self.pool.close)
@@ -682,42 +691,27 @@ class Daemon:
 
     # ================================================================ setpoints
 
-    def _setpoint_loop(self) -> None:
+    def _start_stream(self) -> None:
+        """Start the setpoint thread (stream.py); ``stream.realtime: on`` without SCHED_FIFO raises ConfigError."""
         assert self.executor is not None
-        ticker, executor, stats = self._ticker, self.executor, self.stats
-        pub = self._entities["setpoint"]
-        clock = ticker.clock
-        last_state: tuple[str, str | None] = ("idle", None)
-        beat_every = self._beat_every
-        seq = 0
-        try:
-            while not self._stop.is_set():
-                tick = ticker.wait_next()
-                if self._stop.is_set():
-                    break
-                if self._stall_requested.is_set():
-                    self._stall_requested.clear()
-                    time.sleep(self._fault_stall_s)
-                value = executor.sample(tick.k)
-                if value is not None:
-                    msg = _setpoint_message(seq, value)
-                    body = dumps(msg)
-                    lateness = clock.monotonic_ns() - tick.deadline_mono_ns
-                    pub.put(body)
-                    if stats.record(lateness) and log.isEnabledFor(logging.DEBUG):
-                        log.debug("setpoint %d late by %.3f ms", seq, lateness / 1e6)
-                    seq += 1
-                    self.setpoints_published = seq
-                    if self.recorder is not None:
-                        self.recorder.record_setpoint(msg, log_time_ns=tick.stamp_ns)
-                if tick.k % beat_every == 0:  # ~50 beats/s is plenty and cheap
-                    self.gate.beat("setpoint")
-                state = (executor.state, executor.active_task)
-                if state != last_state:
-                    last_state = state
-                    self._status_event.set()
-        except Exception:
-            log.exception("setpoint loop failed; the watchdog will notice")
+        fault = self._fault_stall if self._fault_stall_s > 0 else None
+        hooks = StreamHooks(beat=lambda: self.gate.beat("setpoint"), state_changed=self._status_event.set, fault=fault)
+        cs = self.config.stream
+        self.streamer = Streamer(
+            self._ticker, self.executor, self.stats, self._entities["setpoint"], hooks, self._stop, recorder=self.recorder,
+            mode=RealtimeMode(cs.realtime), priority=cs.realtime_priority,
+        )
+        sched = self.streamer.start()
+        log.info("setpoint stream at %.6g Hz runs %s", 1e9 / self.period_ns, sched.describe())
+
+    def _fault_stall(self) -> None:
+        if self._stall_requested.is_set():
+            self._stall_requested.clear()
+            time.sleep(self._fault_stall_s)
+
+    @property
+    def setpoints_published(self) -> int:
+        return self.streamer.published if self.streamer is not None else 0
 
     # ================================================================== status
 
@@ -745,6 +739,7 @@ class Daemon:
             "setpoints_published": self.setpoints_published,
             "deadline_misses": lat["deadline_misses"],
             "max_lateness_us": lat["max_lateness_us"],
+            **(self.streamer.status_fields() if self.streamer is not None else {}),
             "recording": self._recording_file(),
             "recording_error": rec_err,
             "version": tjd_version(),
@@ -838,19 +833,6 @@ def _env_seconds(name: str) -> float:
         return max(0.0, float(os.environ.get(name, "0") or 0))
     except ValueError:
         return 0.0
-
-
-def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
-    return {
-        "seq": seq,
-        "stamp_ns": v.stamp_ns,
-        "task_id": v.task_id,
-        "t": v.t,
-        "joints": list(v.joints),
-        "position": v.position,
-        "velocity": v.velocity,
-        "acceleration": v.acceleration,
-    }
 
 
 def _is_delete(sample: Any) -> bool:

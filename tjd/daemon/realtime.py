@@ -1,0 +1,155 @@
+"""Scheduling for the setpoint stream: SCHED_FIFO when allowed, said out loud.
+
+``stream.realtime`` (:class:`RealtimeMode`):
+
+- ``auto``: SCHED_FIFO for the streaming thread when the OS allows it (root,
+  ``CAP_SYS_NICE`` or ``RLIMIT_RTPRIO`` >= the priority; under systemd
+  ``LimitRTPRIO=`` and ``RestrictRealtime=no``), SCHED_OTHER otherwise;
+- ``on``: SCHED_FIFO or the daemon does not start;
+- ``off``: SCHED_OTHER.
+
+Linux schedules threads, so :func:`enter_realtime` called *on* the streaming
+thread changes that thread only: Zenoh's threads, the recorder, the status
+thread and the planner workers (spawned, niced) stay SCHED_OTHER. The result
+(:class:`Scheduling`) says what the stream runs with and why, for the log and
+Status. Pure stdlib: no Zenoh.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import enum
+import os
+import sys
+from dataclasses import dataclass
+
+from ..errors import ConfigError
+
+__all__ = ["RealtimeMode", "SchedPolicy", "Scheduling", "enter_realtime", "switch_interval_s", "DEFAULT_RT_PRIORITY"]
+
+#: SCHED_FIFO priority of the streaming thread (1..99): above default kernel
+#: threaded IRQs (50) would starve the NIC; below them is enough against userland.
+DEFAULT_RT_PRIORITY = 40
+#: prctl(PR_SET_TIMERSLACK): a SCHED_OTHER thread's sleeps overshoot by its
+#: timer slack (50 us by default); 1 ns makes them as exact as the kernel can.
+_PR_SET_TIMERSLACK = 29
+
+
+class RealtimeMode(str, enum.Enum):
+    """``stream.realtime``: whether the streaming thread runs SCHED_FIFO."""
+
+    AUTO = "auto"
+    ON = "on"
+    OFF = "off"
+
+
+class SchedPolicy(str, enum.Enum):
+    """The scheduling class the streaming thread runs with (Status ``scheduling.policy``)."""
+
+    FIFO = "SCHED_FIFO"
+    OTHER = "SCHED_OTHER"
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """What the streaming thread runs with.
+
+    ``priority``: SCHED_FIFO priority (0 for SCHED_OTHER); ``cpu``: the CPU it
+    is pinned to, or None; ``switch_interval_us``: the interpreter's GIL switch
+    interval in [us]; ``reason``: why (one sentence, for the log and Status).
+    """
+
+    mode: RealtimeMode
+    policy: SchedPolicy
+    priority: int
+    cpu: int | None
+    switch_interval_us: float
+    reason: str
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "mode": self.mode.value,
+            "policy": self.policy.value,
+            "priority": self.priority,
+            "cpu": self.cpu,
+            "switch_interval_us": self.switch_interval_us,
+            "reason": self.reason,
+        }
+
+    def describe(self) -> str:
+        where = f", pinned to CPU {self.cpu}" if self.cpu is not None else ""
+        prio = f" priority {self.priority}" if self.policy is SchedPolicy.FIFO else ""
+        return f"{self.policy.value}{prio}{where} (stream.realtime {self.mode.value}: {self.reason})"
+
+
+def parse_mode(value: str) -> RealtimeMode:
+    try:
+        return RealtimeMode(value)
+    except ValueError:
+        raise ConfigError("stream.realtime", f"must be one of auto, on, off, got {value!r}") from None
+
+
+def switch_interval_s(period_ns: int) -> float:
+    """The GIL switch interval for a stream of ``period_ns``: a tenth of a period, at most Python's 5 ms.
+
+    A thread waking for its deadline waits up to this long for the GIL when
+    another Python thread holds it; shorter costs the other threads a little
+    more switching.
+    """
+    return max(50e-6, min(0.005, period_ns / 10 / 1e9))
+
+
+def enter_realtime(mode: RealtimeMode, priority: int, period_ns: int) -> Scheduling:
+    """Apply ``mode`` to the CALLING thread; returns what it runs with.
+
+    Raises :class:`~tjd.errors.ConfigError` (``stream.realtime``) when ``mode``
+    is ``on`` and SCHED_FIFO is not permitted.
+    """
+    interval = switch_interval_s(period_ns)
+    sys.setswitchinterval(interval)
+    _set_timer_slack_ns(1)
+    cpu = _pin_when_spare()
+    interval_us = sys.getswitchinterval() * 1e6
+    if mode is RealtimeMode.OFF:
+        return Scheduling(mode, SchedPolicy.OTHER, 0, cpu, interval_us, "real-time scheduling switched off")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc)
+        reason = (
+            f"SCHED_FIFO priority {priority} not permitted ({why}): it needs root, CAP_SYS_NICE or "
+            f"RLIMIT_RTPRIO >= {priority} (systemd: LimitRTPRIO={priority}, RestrictRealtime=no)"
+        )
+        if mode is RealtimeMode.ON:
+            raise ConfigError("stream.realtime", f"is on, but {reason}") from exc
+        return Scheduling(mode, SchedPolicy.OTHER, 0, cpu, interval_us, reason + "; lateness follows the machine's load")
+    return Scheduling(mode, SchedPolicy.FIFO, priority, cpu, interval_us, "permitted by the OS")
+
+
+def _set_timer_slack_ns(ns: int) -> None:
+    """Best effort: no libc or no prctl just leaves the default slack."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _pin_when_spare() -> int | None:
+    """Pin the calling thread to the last allowed CPU when there are >= 4 of them.
+
+    With fewer there is no core to spare: pinning would only forbid the
+    scheduler to move the stream away from a busy core.
+    """
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        return None
+    if len(allowed) < 4:
+        return None
+    try:
+        os.sched_setaffinity(0, {allowed[-1]})
+    except OSError:
+        return None
+    return allowed[-1]

@@ -1,0 +1,308 @@
+"""The setpoint stream: one thread nothing else in the daemon may hold up.
+
+:class:`Streamer` owns the absolute-deadline loop (schedule.py) over the
+execution timeline (executor.py). Per sample ``k``:
+
+1. right after sample ``k-1`` went out, sample ``k`` is taken from the
+   timeline and encoded (the timeline is deterministic: nothing that can
+   still change it may touch a sample already taken, see below);
+2. the thread sleeps until ``k``'s deadline, then hands the bytes to Zenoh:
+   lateness is the wake-up alone, not the sampling and the JSON.
+
+Taking sample ``k`` advances ``Executor.next_k`` past it, exactly as
+producing it did before: a replace whose hand-over sample was already taken
+is ``busy`` and a queued task starts at the next sample not yet taken
+(DESIGN.md §5 unchanged; the cut-off just moved up to one period earlier).
+
+Setpoints are published with congestion control DROP: a subscriber that
+does not read fills its own link's queue, and Zenoh then drops that link's
+samples after at most ``wait_before_drop`` (capped here to a 20th of a
+period, :func:`tune_zenoh_config`) instead of blocking the loop for seconds.
+Zenoh does not tell the publisher what it dropped (subscribers see gaps in
+``seq``); the kernel shows which link is stuck (its socket send queue,
+links.py). A monitor thread, never the streaming thread, checks every
+second, logs each congested link by its peer address as congestion starts
+and ends, publishes them in Status (``congested_links``) and counts the
+setpoints published while some link was congested (``setpoints_congested``:
+what that link's subscriber has most likely lost).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from .executor import Executor, SampleValue
+from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
+from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime
+from .schedule import LatenessStats, Ticker
+
+__all__ = ["Streamer", "StreamHooks", "tune_zenoh_config", "wait_before_drop_us", "setpoint_message", "WAIT_BEFORE_DROP_KEY"]
+
+log = logging.getLogger("tjd.daemon.stream")
+
+WAIT_BEFORE_DROP_KEY = "transport/link/tx/queue/congestion_control/drop/wait_before_drop"
+REAL_TIME_QUEUE_KEY = "transport/link/tx/queue/size/real_time"
+#: Zenoh's largest transmission queue [batches] (its default is 2).
+REAL_TIME_QUEUE_BATCHES = 16
+#: How often the monitor looks at the counters [s].
+MONITOR_PERIOD_S = 1.0
+#: A stream that missed more than this fraction of its samples over a monitor period is logged.
+LATE_FRACTION_LOGGED = 0.01
+#: At most one "stream late" warning per this many seconds [s].
+LATE_LOG_EVERY_S = 10.0
+
+
+def wait_before_drop_us(period_ns: int) -> int:
+    """The longest a DROP put may wait for a full link queue [us]: a 20th of a period, 10 us at least."""
+    return max(10, int(period_ns // 20_000))
+
+
+def tune_zenoh_config(conf: Any, period_ns: int) -> int:
+    """Tune ``conf`` (a ``zenoh.Config``) for the stream; returns ``wait_before_drop`` in [us].
+
+    Caps Zenoh's ``wait_before_drop`` (default 1000 us) so that a stuck
+    link costs a put at most a 20th of a period, and gives the real-time
+    priority the largest transmission queue (16 batches, default 2): with
+    ``express`` every setpoint is a batch of its own, so 2 would drop a
+    healthy link's setpoints whenever Zenoh's sending thread is 2 periods
+    behind on a loaded machine. Smaller or larger values from the user's
+    Zenoh config file are kept.
+    """
+    cap = wait_before_drop_us(period_ns)
+    current = _config_int(conf, WAIT_BEFORE_DROP_KEY, cap + 1)
+    if current > cap:
+        conf.insert_json5(WAIT_BEFORE_DROP_KEY, str(cap))
+        current = cap
+    if _config_int(conf, REAL_TIME_QUEUE_KEY, REAL_TIME_QUEUE_BATCHES) < REAL_TIME_QUEUE_BATCHES:
+        conf.insert_json5(REAL_TIME_QUEUE_KEY, str(REAL_TIME_QUEUE_BATCHES))
+    return current
+
+
+def _config_int(conf: Any, key: str, default: int) -> int:
+    try:
+        return int(json.loads(conf.get_json(key)))
+    except Exception:  # not readable: treat as unset
+        return default
+
+
+def setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
+    """The Setpoint message (schemas/setpoint.schema.json) of sample ``v``."""
+    return {
+        "seq": seq,
+        "stamp_ns": v.stamp_ns,
+        "task_id": v.task_id,
+        "t": v.t,
+        "joints": list(v.joints),
+        "position": v.position,
+        "velocity": v.velocity,
+        "acceleration": v.acceleration,
+    }
+
+
+def _dumps(message: Any) -> str:
+    return json.dumps(message, separators=(",", ":"))
+
+
+@dataclass(frozen=True)
+class StreamHooks:
+    """What the stream tells the rest of the daemon.
+
+    ``beat``: liveness, ~50 times a second; ``state_changed``: moving/idle or
+    the active task changed; ``fault``: test-only fault injection, called
+    each sample after the wake-up (None in production).
+    """
+
+    beat: Callable[[], None]
+    state_changed: Callable[[], None]
+    fault: Callable[[], None] | None = None
+
+
+@dataclass
+class _Prepared:
+    """Sample ``k`` taken from the timeline and encoded, waiting for its deadline."""
+
+    k: int
+    message: dict[str, Any] | None
+    body: str | None
+
+
+class Streamer:
+    """The setpoint loop of one daemon; :meth:`start` runs it on its own thread.
+
+    ``publisher``: a Zenoh publisher (``put(str)``) declared with congestion
+    control DROP; ``recorder``: a :class:`tjd.recording.Recorder` or None;
+    ``congestion_bytes``: unsent bytes from which a link counts as congested.
+    """
+
+    def __init__(
+        self,
+        ticker: Ticker,
+        executor: Executor,
+        stats: LatenessStats,
+        publisher: Any,
+        hooks: StreamHooks,
+        stop: threading.Event,
+        *,
+        recorder: Any = None,
+        mode: RealtimeMode = RealtimeMode.AUTO,
+        priority: int = 40,
+        congestion_bytes: int = CONGESTED_UNSENT_BYTES,
+    ) -> None:
+        self.ticker, self.executor, self.stats = ticker, executor, stats
+        self.publisher, self.hooks, self.recorder = publisher, hooks, recorder
+        self.mode, self.priority = mode, int(priority)
+        self._stop = stop
+        self.congestion_bytes = int(congestion_bytes)
+        self.published = 0  # setpoints published (the next seq)
+        self.congested = 0  # setpoints published while some link was congested
+        self.congested_links: tuple[TcpLink, ...] = ()
+        self.scheduling: Scheduling | None = None
+        self._scheduled = threading.Event()
+        self._start_error: BaseException | None = None
+        self._threads: list[threading.Thread] = []
+
+    # -------------------------------------------------------------- lifecycle
+
+    def start(self, timeout_s: float = 10.0) -> Scheduling:
+        """Start the streaming and monitor threads; returns the stream's scheduling.
+
+        Raises the ConfigError of ``stream.realtime: on`` when SCHED_FIFO is not permitted.
+        """
+        th = threading.Thread(target=self._run, name="tjd-setpoint", daemon=True)
+        th.start()
+        self._threads.append(th)
+        if not self._scheduled.wait(timeout_s):
+            raise RuntimeError("the setpoint thread did not start")
+        if self._start_error is not None:
+            th.join(1.0)
+            raise self._start_error
+        assert self.scheduling is not None
+        mon = threading.Thread(target=self._monitor, name="tjd-stream-monitor", daemon=True)
+        mon.start()
+        self._threads.append(mon)
+        return self.scheduling
+
+    def join(self, timeout_s: float = 1.0) -> None:
+        for th in self._threads:
+            th.join(timeout_s)
+
+    def status_fields(self) -> dict[str, Any]:
+        """The stream's part of Status (schemas/status.schema.json)."""
+        lat = self.stats.snapshot()
+        return {
+            "setpoints_published": self.published,
+            "deadline_misses": lat["deadline_misses"],
+            "max_lateness_us": lat["max_lateness_us"],
+            "lateness_us": {"last_second": self.stats.recent().to_dict(), "since_start": self.stats.overall().to_dict()},
+            "setpoints_congested": self.congested,
+            "congested_links": [link.peer for link in self.congested_links],
+            "scheduling": None if self.scheduling is None else self.scheduling.to_dict(),
+        }
+
+    # ----------------------------------------------------------------- stream
+
+    def _run(self) -> None:
+        try:
+            self.scheduling = enter_realtime(self.mode, self.priority, self.ticker.period_ns)
+        except BaseException as exc:
+            self._start_error = exc
+            self._scheduled.set()
+            return
+        if self.scheduling.policy is SchedPolicy.FIFO and hasattr(self.ticker.clock, "spin_ns"):
+            # A SCHED_FIFO thread wakes on time (no timer slack): spinning would
+            # only burn the CPU and hand the GIL to others just before the deadline.
+            self.ticker.clock.spin_ns = 0
+        self._scheduled.set()
+        try:
+            self._loop()
+        except Exception:
+            log.exception("setpoint loop failed; the watchdog will notice")
+
+    def _prepare(self, k: int, seq: int) -> _Prepared:
+        value = self.executor.sample(k)
+        if value is None:
+            return _Prepared(k, None, None)
+        msg = setpoint_message(seq, value)
+        return _Prepared(k, msg, _dumps(msg))
+
+    def _loop(self) -> None:
+        ticker, stats, pub, hooks = self.ticker, self.stats, self.publisher, self.hooks
+        monotonic_ns = ticker.clock.monotonic_ns
+        beat_every = max(1, int(1e9 / ticker.period_ns) // 50)  # ~50 beats/s is plenty and cheap
+        executor = self.executor
+        last_state: tuple[str, str | None] = ("idle", None)
+        seq = 0
+        nxt = self._prepare(ticker.peek().k, seq)
+        while not self._stop.is_set():
+            tick = ticker.wait_next()
+            if self._stop.is_set():
+                break
+            if hooks.fault is not None:
+                hooks.fault()
+            assert tick.k == nxt.k
+            if nxt.body is not None:
+                stats.record(monotonic_ns() - tick.deadline_mono_ns)
+                pub.put(nxt.body)
+                seq += 1
+                self.published = seq
+                if self.recorder is not None:
+                    self.recorder.record_setpoint(nxt.message, log_time_ns=tick.stamp_ns)
+            if tick.k % beat_every == 0:
+                hooks.beat()
+            nxt = self._prepare(tick.k + 1, seq)
+            state = (executor.state, executor.active_task)
+            if state != last_state:
+                last_state = state
+                hooks.state_changed()
+
+    # ---------------------------------------------------------------- monitor
+
+    def _monitor(self) -> None:
+        """Every second: congested links and a late stream, logged (never from the stream thread)."""
+        published_seen, samples_seen, misses_seen = self.published, 0, 0
+        last_late_log = -LATE_LOG_EVERY_S
+        while not self._stop.wait(MONITOR_PERIOD_S):
+            published = self.published
+            try:
+                links = tuple(congested_links(self.congestion_bytes))
+            except Exception:  # a /proc oddity must not end the monitor
+                log.debug("cannot read the TCP links", exc_info=True)
+                links = ()
+            self._note_links(links, published - published_seen)
+            published_seen = published
+            snap = self.stats.snapshot()
+            samples, misses = int(snap["samples"]), int(snap["deadline_misses"])
+            new_samples, new_misses = samples - samples_seen, misses - misses_seen
+            samples_seen, misses_seen = samples, misses
+            now = time.monotonic()
+            if new_samples and new_misses > LATE_FRACTION_LOGGED * new_samples and now - last_late_log >= LATE_LOG_EVERY_S:
+                last_late_log = now
+                recent = self.stats.recent()
+                sched = self.scheduling.describe() if self.scheduling is not None else "unknown scheduling"
+                log.warning(
+                    "setpoint stream late: %d of %d setpoints more than half a period late in the last %.0f s "
+                    "(p99 %.0f us, max %.0f us): the machine is overloaded for the stream, which runs %s",
+                    new_misses, new_samples, MONITOR_PERIOD_S, recent.p99_us, recent.max_us, sched,
+                )
+
+    def _note_links(self, links: tuple[TcpLink, ...], published: int) -> None:
+        """Log links that became congested or recovered; count setpoints published meanwhile."""
+        before = {link.peer for link in self.congested_links}
+        now = {link.peer for link in links}
+        if before or now:
+            self.congested += published
+        for link in links:
+            if link.peer not in before:
+                log.warning(
+                    "setpoint link to %s congested: its subscriber is not reading (%d bytes unsent); Zenoh drops "
+                    "setpoints for that link (congestion control DROP), the stream and the other subscribers go on",
+                    link.peer, link.unsent_bytes,
+                )
+        for peer in sorted(before - now):
+            log.warning("setpoint link to %s no longer congested (%d setpoints published while a link was congested, since start)", peer, self.congested)
+        self.congested_links = links
