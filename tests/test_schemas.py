@@ -296,6 +296,27 @@ def test_status_may_have_extra_fields() -> None:
     schemas.validate("status", dict(STATUS, uptime_s=12.5, state="idle", active_task=None, recording=None))
 
 
+STREAM_STATUS = dict(
+    STATUS,
+    lateness_us={"last_second": {"samples": 1000, "p50_us": 21.5, "p99_us": 180.0, "max_us": 412.0},
+                 "since_start": {"samples": 52000, "p50_us": 22.0, "p99_us": 190.0, "max_us": 3972.2}},
+    setpoints_congested=0, congested_links=[],
+    scheduling={"mode": "auto", "policy": "SCHED_FIFO", "priority": 40, "cpu": None, "switch_interval_us": 100.0, "reason": "permitted by the OS"},
+)
+
+
+def test_status_stream_fields() -> None:
+    schemas.validate("status", STREAM_STATUS)
+    for bad in (
+        dict(STREAM_STATUS, scheduling=dict(STREAM_STATUS["scheduling"], policy="SCHED_RR")),
+        dict(STREAM_STATUS, lateness_us={"last_second": STREAM_STATUS["lateness_us"]["last_second"]}),
+        dict(STREAM_STATUS, setpoints_congested=-1),
+        dict(STREAM_STATUS, congested_links=[7447]),
+    ):
+        with pytest.raises(jsonschema.ValidationError):
+            schemas.validate("status", bad)
+
+
 # --------------------------------------------------------------------------- #
 # broken messages
 

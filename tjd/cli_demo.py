@@ -19,9 +19,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Any, Mapping
 
-__all__ = ["add_arguments", "main", "HELP", "demo_tasks"]
+__all__ = ["add_arguments", "main", "HELP", "demo_tasks", "judge_stream", "StreamVerdict", "LATE_FRACTION_MAX"]
 
 HELP = "run the daemon on the embedded default: plan, execute, stream, record and replay the paper's task"
 
@@ -29,6 +30,56 @@ DEFAULT_ENDPOINT_PORT = 7447
 
 
 QUICK_SPEEDUP = 4.0
+#: More than this fraction of setpoints over half a period late and the demo says the stream was late.
+LATE_FRACTION_MAX = 0.001
+
+
+@dataclass(frozen=True)
+class StreamVerdict:
+    """The demo's judgement of its own stream, from the daemon's final Status.
+
+    ``late``: setpoints published more than half a period after their
+    deadline, of ``published``; ``ok`` when at most ``LATE_FRACTION_MAX`` of
+    them; ``message``: what it means, for people.
+    """
+
+    ok: bool
+    late: int
+    published: int
+    p99_us: float | None
+    max_us: float | None
+    policy: str | None
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def judge_stream(status: Mapping[str, Any], rate_hz: float) -> StreamVerdict:
+    """Judge the stream by the daemon's own count of late setpoints (Status ``deadline_misses``)."""
+    late = int(status.get("deadline_misses") or 0)
+    published = int(status.get("setpoints_published") or 0)
+    since = (status.get("lateness_us") or {}).get("since_start") or {}
+    p99, worst = since.get("p99_us"), status.get("max_lateness_us")
+    sched = status.get("scheduling") or {}
+    policy = sched.get("policy")
+    half_ms = 500.0 / rate_hz
+    if published == 0:
+        return StreamVerdict(False, late, 0, p99, worst, policy, "no setpoints were published: the stream did not run")
+    fraction = late / published
+    if fraction <= LATE_FRACTION_MAX:
+        return StreamVerdict(True, late, published, p99, worst, policy,
+                             f"{late} of {published} setpoints more than half a period ({half_ms:g} ms) late: on time")
+    if policy == "SCHED_FIFO":
+        why = ("the stream ran SCHED_FIFO, so the machine is overloaded (other processes, stolen virtual CPUs, or "
+               "the daemon's own threads holding Python's interpreter lock): a controller at this rate would miss these cycles here")
+    else:
+        why = (f"the stream ran {policy or 'without real-time scheduling'} ({sched.get('reason', 'reason unknown')}): "
+               "real-time scheduling is unavailable, so other load on the machine delays it; allow SCHED_FIFO "
+               "(root, CAP_SYS_NICE or LimitRTPRIO=) or unload the machine")
+    return StreamVerdict(False, late, published, p99, worst, policy,
+                         f"LATE: {late} of {published} setpoints ({100 * fraction:.2f} %, more than {100 * LATE_FRACTION_MAX:g} %) "
+                         f"were published more than half a period ({half_ms:g} ms) late, p99 {p99} us, max {worst} us; {why}")
 
 
 def demo_tasks(quick: bool) -> list[tuple[float, dict[str, Any]]]:
@@ -186,6 +237,7 @@ def main(args: argparse.Namespace) -> int:
             seq_gaps=gaps,
             deadline_misses=last_status.get("deadline_misses"),
             max_lateness_us=last_status.get("max_lateness_us"),
+            stream=judge_stream(last_status, args.rate_hz).to_dict(),
             daemon_exit=exit_code,
             recordings=[str(p) for p in new_files],
         )
@@ -208,7 +260,9 @@ def main(args: argparse.Namespace) -> int:
         summary["figure"] = figure
         _print_summary(summary)
         rc = 0 if exit_code == 0 and gaps == 0 and summary["replay_exit"] == 0 else 1
-        print(f"tjd demo: {'OK' if rc == 0 else 'FAILED'} in {stop_s - started:.1f} s")
+        # A late stream is said, not failed: the loop worked, the machine could not keep the rate.
+        word = "FAILED" if rc else ("OK" if summary["stream"]["ok"] else "LATE STREAM (everything else OK)")
+        print(f"tjd demo: {word} in {stop_s - started:.1f} s")
         return rc
     finally:
         _stop(proc)
@@ -232,6 +286,7 @@ def _print_summary(s: dict[str, Any]) -> None:
     print(f"setpoints received: {s['setpoints_received']} ({s['setpoints_moving']} while moving, {s['motion_s']:.3f} s of motion), "
           f"seq gaps: {s['seq_gaps']}")
     print(f"deadline misses: {s['deadline_misses']}, max lateness: {s['max_lateness_us']} us")
+    print(f"stream: {s['stream']['message']}")
     print(f"daemon exit code: {s['daemon_exit']}")
     for path in s["recordings"]:
         print(f"recording: {path}")

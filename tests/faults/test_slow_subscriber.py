@@ -25,6 +25,7 @@ from typing import Any
 
 import pytest
 
+from tjd import schemas
 from tests.integration._support import ROOT
 
 from .conftest import fresh_status
@@ -161,6 +162,7 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
 
     # The daemon saw it: the link is named in Status and the log, setpoints counted.
     assert st.get("congested_links"), st
+    schemas.validate("status", st)
     assert st["setpoints_congested"] > 0, st
     assert st["max_lateness_us"] < MAX_ARRIVAL_LATENESS_S * 1e6, st
     log_text = d.log()

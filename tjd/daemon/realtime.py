@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 from ..errors import ConfigError
 
-__all__ = ["RealtimeMode", "SchedPolicy", "Scheduling", "enter_realtime", "switch_interval_s", "DEFAULT_RT_PRIORITY"]
+__all__ = ["RealtimeMode", "SchedPolicy", "Scheduling", "enter_realtime", "switch_interval_s", "promote_threads", "DEFAULT_RT_PRIORITY"]
 
 #: SCHED_FIFO priority of the streaming thread (1..99): above default kernel
 #: threaded IRQs (50) would starve the NIC; below them is enough against userland.
@@ -153,3 +153,37 @@ def _pin_when_spare() -> int | None:
     except OSError:
         return None
     return allowed[-1]
+
+
+def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) -> list[str]:
+    """SCHED_FIFO ``priority`` for this process's threads whose name starts with one of ``prefixes``.
+
+    For Zenoh's sending threads (``tx-*``): a setpoint put only queues the
+    message, the socket write happens there, so a SCHED_OTHER sender makes
+    the stream as late as the machine's load. Zenoh starts them lazily (with
+    the first link), hence called periodically; ``done`` holds the thread
+    ids already promoted. Returns the names promoted now; failures are
+    silent (the caller only calls this when the stream itself got SCHED_FIFO).
+    """
+    promoted: list[str] = []
+    try:
+        tids = os.listdir("/proc/self/task")
+    except OSError:
+        return promoted
+    for tid in tids:
+        if not tid.isdigit() or int(tid) in done:
+            continue
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                name = f.read().strip()
+        except OSError:
+            continue
+        if not name.startswith(prefixes):
+            continue
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+        except OSError:
+            continue
+        done.add(int(tid))
+        promoted.append(name)
+    return promoted

@@ -38,7 +38,7 @@ from typing import Any, Callable
 
 from .executor import Executor, SampleValue
 from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
-from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime
+from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime, promote_threads
 from .schedule import LatenessStats, Ticker
 
 __all__ = ["Streamer", "StreamHooks", "tune_zenoh_config", "wait_before_drop_us", "setpoint_message", "WAIT_BEFORE_DROP_KEY"]
@@ -53,6 +53,8 @@ REAL_TIME_QUEUE_BATCHES = 16
 MONITOR_PERIOD_S = 1.0
 #: A stream that missed more than this fraction of its samples over a monitor period is logged.
 LATE_FRACTION_LOGGED = 0.01
+#: Name prefixes of Zenoh's threads that write setpoints to the sockets.
+ZENOH_SENDER_THREADS = ("tx-",)
 #: At most one "stream late" warning per this many seconds [s].
 LATE_LOG_EVERY_S = 10.0
 
@@ -266,7 +268,14 @@ class Streamer:
         """Every second: congested links and a late stream, logged (never from the stream thread)."""
         published_seen, samples_seen, misses_seen = self.published, 0, 0
         last_late_log = -LATE_LOG_EVERY_S
+        promoted: set[int] = set()
+        fifo = self.scheduling is not None and self.scheduling.policy is SchedPolicy.FIFO
         while not self._stop.wait(MONITOR_PERIOD_S):
+            if fifo:
+                # Zenoh's sender threads carry the setpoints to the sockets: just below the stream.
+                names = promote_threads(ZENOH_SENDER_THREADS, max(1, self.priority - 1), promoted)
+                if names:
+                    log.info("Zenoh sender thread(s) %s run SCHED_FIFO priority %d", ", ".join(names), max(1, self.priority - 1))
             published = self.published
             try:
                 links = tuple(congested_links(self.congestion_bytes))
