@@ -46,6 +46,11 @@ stream:
   # While no task runs: hold (publish the last position, zero velocity and
   # acceleration) or silent (publish nothing).
   idle: hold
+  # SCHED_FIFO for the setpoint thread: auto uses it when permitted (the unit's
+  # LimitRTPRIO=40 permits priority <= 40) and logs which scheduling it got;
+  # "on" refuses to start without it; "off" never asks. Quote on/off: YAML.
+  realtime: auto
+  realtime_priority: 40
 
 recording:
   enabled: true

@@ -105,7 +105,9 @@ def test_unit_directives() -> None:
         "RestrictNamespaces": "yes",
         "LockPersonality": "yes",
         "MemoryDenyWriteExecute": "yes",
-        "RestrictRealtime": "yes",
+        "RestrictRealtime": "no",
+        "LimitRTPRIO": "40",
+        "LimitRTTIME": "200ms",
         "SystemCallArchitectures": "native",
         "ProtectKernelTunables": "yes",
         "ProtectKernelModules": "yes",
@@ -125,6 +127,11 @@ def test_unit_directives() -> None:
     for key, value in expected.items():
         assert one.get(key) == value, f"{key}= is {values(svc, key)!r}, want {value!r}"
     assert values(svc, "SystemCallFilter")[0] == "@system-service"
+    # Of @resources only what SCHED_FIFO for the setpoint thread needs comes back.
+    assert values(svc, "SystemCallFilter")[1:] == ["~@privileged @resources", "sched_setscheduler"]
+    # The shipped default priority is one LimitRTPRIO= permits (a higher one falls back to SCHED_OTHER).
+    config_module = pytest.importorskip("tjd.config")
+    assert config_module.load_config(SAMPLE_CONFIG).stream.realtime_priority <= int(one["LimitRTPRIO"])
     # The service must still open TCP sockets and write its state directory.
     assert "PrivateNetwork" not in one
     assert "ReadOnlyPaths" not in one and "InaccessiblePaths" not in one
@@ -217,11 +224,11 @@ def test_security_key_checks_pass(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     checks = {item["json_field"]: item for item in json.loads(out.stdout)}
     must = [
-        "NoNewPrivileges", "MemoryDenyWriteExecute", "RestrictRealtime", "LockPersonality",
+        "NoNewPrivileges", "MemoryDenyWriteExecute", "LockPersonality",
         "ProtectHome", "PrivateTmp", "PrivateDevices", "ProtectKernelTunables",
         "ProtectKernelModules", "ProtectControlGroups", "ProtectClock", "SystemCallArchitectures",
         "RestrictNamespaces_user", "CapabilityBoundingSet_CAP_SYS_ADMIN", "UserOrDynamicUser",
-        "SystemCallFilter_privileged", "SystemCallFilter_resources", "RestrictAddressFamilies_AF_PACKET",
+        "SystemCallFilter_privileged", "RestrictAddressFamilies_AF_PACKET",
         "RestrictAddressFamilies_AF_NETLINK",
     ]
     for field in must:
@@ -231,6 +238,10 @@ def test_security_key_checks_pass(tmp_path: Path) -> None:
     # What stays open is networking (Zenoh needs TCP) and a few minor items.
     unset = {item["name"] for item in checks.values() if item["set"] is False}
     assert "PrivateNetwork=" in unset
+    # Real-time scheduling is open on purpose (the setpoint thread); nothing else of @resources.
+    for field in ("RestrictRealtime", "SystemCallFilter_resources"):
+        if field in checks:
+            assert checks[field]["set"] is False, checks[field]
     assert not any(name.startswith(("ProtectSystem", "CapabilityBoundingSet")) for name in unset), unset
 
 
@@ -268,6 +279,13 @@ PROBE = textwrap.dedent(
         try:
             mmap.mmap(-1, 4096, prot=mmap.PROT_READ | mmap.PROT_WRITE | mmap.PROT_EXEC)
             raise SystemExit("W+X mmap allowed")
+        except OSError as e:
+            assert e.errno == errno.EPERM, e
+        # SCHED_FIFO for the setpoint thread may be asked for (the kernel decides); pinning is refused.
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        try:
+            os.sched_setaffinity(0, os.sched_getaffinity(0))
+            raise SystemExit("sched_setaffinity allowed")
         except OSError as e:
             assert e.errno == errno.EPERM, e
         # numpy/OpenBLAS and SciPy's SLSQP (the planner's default solver).

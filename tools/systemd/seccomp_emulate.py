@@ -9,8 +9,9 @@ numpy, scipy, zstandard and Zenoh still work with the unit's settings:
 - ``MemoryDenyWriteExecute=yes``: ``mmap`` with PROT_WRITE|PROT_EXEC and
   ``mprotect``/``pkey_mprotect`` with PROT_EXEC fail with EPERM.
 - ``SystemCallFilter=~@resources`` + ``SystemCallErrorNumber=EPERM``, for the
-  one @resources call the stack makes (``mbind``, OpenBLAS) and the
-  scheduler calls a future real-time setpoint loop would need: EPERM.
+  @resources calls the stack makes (``mbind``, OpenBLAS; ``sched_setaffinity``,
+  CPU pinning of the setpoint thread): EPERM; except ``sched_setscheduler``,
+  which the unit allows back for the setpoint thread's SCHED_FIFO.
 
 Usage: ``python tools/systemd/seccomp_emulate.py COMMAND [ARG...]`` (execs
 COMMAND with the filter installed; Linux x86_64 or aarch64 only).
@@ -44,7 +45,8 @@ _ARCHES = {
         "setpriority": 140, "setrlimit": 164,
     },
 }
-_RESOURCES = ("mbind", "set_mempolicy", "sched_setaffinity", "sched_setscheduler",
+# @resources minus sched_setscheduler (SystemCallFilter=sched_setscheduler in the unit).
+_RESOURCES = ("mbind", "set_mempolicy", "sched_setaffinity",
               "sched_setparam", "sched_setattr", "setpriority", "setrlimit")
 
 AF_UNIX, AF_INET, AF_INET6 = 1, 2, 10
