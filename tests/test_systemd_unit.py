@@ -144,7 +144,7 @@ def test_sample_config_matches_the_unit() -> None:
         "robot": None,
         "zenoh": {"mode", "listen", "connect", "config_file"},
         "planner": {"method", "budget_ms", "weights", "min_interval"},
-        "stream": {"rate_hz", "idle"},
+        "stream": {"rate_hz", "idle", "realtime", "realtime_priority"},
         "recording": {"enabled", "dir", "flush_seconds", "rotate_bytes", "rotate_seconds",
                       "max_total_bytes", "setpoint_every"},
         "log": {"level"},
