@@ -209,3 +209,25 @@ def test_own_links_are_listed_with_their_send_queue() -> None:
     finally:
         for s in (cli, peer, srv):
             s.close()
+
+
+# ---------------------------------------------------- recording what was sent
+
+
+def test_recorder_keeps_the_published_bytes(tmp_path) -> None:
+    import json
+
+    from mcap.reader import make_reader
+
+    from tjd.recording import Recorder, recording_files
+
+    msgs = [{"seq": i, "stamp_ns": 1_765_000_000_000_000_000 + i * PERIOD, "task_id": None, "t": None, "joints": ["a"],
+             "position": [0.1 * i], "velocity": [0.0], "acceleration": [0.0]} for i in range(5)]
+    bodies = [json.dumps(m, separators=(",", ":")) for m in msgs]
+    with Recorder(tmp_path, setpoint_every=2) as rec:
+        for m, body in zip(msgs, bodies):
+            rec.record_setpoint(m, log_time_ns=m["stamp_ns"], encoded=body)
+    [path] = recording_files(tmp_path)
+    with open(path, "rb") as f:
+        got = [(msg.publish_time, msg.data) for _, ch, msg in make_reader(f).iter_messages() if ch.topic == "/tjd/setpoint"]
+    assert got == [(msgs[i]["stamp_ns"], bodies[i].encode()) for i in (0, 2, 4)]

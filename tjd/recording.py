@@ -179,6 +179,7 @@ def recording_files(directory: str | Path) -> list[Path]:
 _KIND_MESSAGE = 0
 _KIND_REJECTED = 1
 _KIND_ROTATE = 2
+_KIND_ENCODED = 3  # message already JSON (str or bytes): the setpoint thread encoded it once for Zenoh
 
 
 class _File:
@@ -307,8 +308,12 @@ class Recorder:
         except Exception:  # never let recording disturb the caller
             self._count_drop()
 
-    def record_setpoint(self, message: Mapping, *, log_time_ns: int) -> None:
-        """Queue a setpoint, keeping only every n-th (``setpoint_every``; 0 = none)."""
+    def record_setpoint(self, message: Mapping, *, log_time_ns: int, encoded: str | bytes | None = None) -> None:
+        """Queue a setpoint, keeping only every n-th (``setpoint_every``; 0 = none).
+
+        ``encoded``: ``message`` as compact JSON already (what was published);
+        recorded as is instead of being encoded a second time.
+        """
         try:
             every = self._setpoint_every
             if every <= 0:
@@ -317,7 +322,10 @@ class Recorder:
             self._setpoint_count = count + 1
             if count % every:
                 return
-            self._put((_KIND_MESSAGE, "/tjd/setpoint", message, log_time_ns, None))
+            if encoded is not None:
+                self._put((_KIND_ENCODED, "/tjd/setpoint", encoded, log_time_ns, message["stamp_ns"]))
+            else:
+                self._put((_KIND_MESSAGE, "/tjd/setpoint", message, log_time_ns, None))
         except Exception:
             self._count_drop()
 
@@ -455,7 +463,10 @@ class Recorder:
                         "payload_base64": base64.b64encode(payload).decode("ascii"),
                         "error": dict(error),
                     }
-                data = _encode(message)
+                if kind == _KIND_ENCODED:
+                    data = message.encode("utf-8") if isinstance(message, str) else bytes(message)
+                else:
+                    data = _encode(message)
                 if pub_ns is None:
                     stamp = message.get("stamp_ns") if isinstance(message, Mapping) else None
                     pub_ns = stamp if isinstance(stamp, int) and not isinstance(stamp, bool) else log_ns

@@ -253,7 +253,7 @@ class Streamer:
                 seq += 1
                 self.published = seq
                 if self.recorder is not None:
-                    self.recorder.record_setpoint(nxt.message, log_time_ns=tick.stamp_ns)
+                    self.recorder.record_setpoint(nxt.message, log_time_ns=tick.stamp_ns, encoded=nxt.body)
             if tick.k % beat_every == 0:
                 hooks.beat()
             nxt = self._prepare(tick.k + 1, seq)
