@@ -1,22 +1,29 @@
 #!/usr/bin/env python3
-"""Benchmark a real `tjd run` daemon over loopback Zenoh, side by side in one run.
+"""Benchmark a real `tjd run` daemon's setpoint stream over loopback Zenoh, side by side in one run.
 
-Measures, with the daemon and an independent subscriber process:
+For each scenario and each ``stream.realtime`` mode (auto, off) a fresh
+daemon streams while, at the same time and in processes of their own:
 
-1. plan-query round trip for the paper's task (p50 / p99), sequential queries;
-2. sustained plan queries per second (several queries in flight);
-3. setpoint lateness at 500 Hz and 1 kHz while 20 plan queries/s are solved:
-   as seen by the independent subscriber (arrival - stamp_ns: wake-up
-   lateness + serialisation + transport) p50 / p99 / max, gaps in ``seq``,
-   and the daemon's own accounting (Status: deadline_misses, max_lateness_us);
-4. recording on vs off at 1 kHz with ``recording.setpoint_every=1``: daemon
-   CPU (user+sys seconds per wall second from /proc/<pid>/stat, children
-   excluded) while streaming.
+- an independent subscriber measures arrival lateness (arrival - stamp_ns:
+  wake-up + serialisation + transport) and gaps in ``seq``; in ``auto`` it
+  runs SCHED_FIFO like a real-time controller would (when allowed);
+- "ctl", a bare absolute-deadline loop (no Zenoh, no JSON) with the same
+  scheduling as the daemon's stream: the machine's own noise.
 
-Targets (issue 3): round trip p50 <= 5 ms; >= 200 plans/s; at 1 kHz p99
-lateness <= 1 ms and zero gaps; recording every setpoint <= 5 % of a core.
+Scenarios: 1 kHz without plan load (recording off, then on: the recording
+cost in CPU), 1 kHz with 20 plan queries/s of the paper task and every
+setpoint recorded, 2 kHz without load and with it. Printed per row: p50 /
+p99 / max subscriber lateness, daemon-counted misses (> half a period
+late), gaps, the daemon's own p99 (Status), ctl p99, daemon CPU.
 
-    .venv/bin/python tools/bench_daemon.py [--quick] [--workers N] [--json OUT]
+Targets (issue 11): 1 kHz no load p99 <= 300 us, misses <= 0.01 %; 1 kHz
+with load p99 <= 500 us, misses <= 0.1 %, zero gaps; 2 kHz the same miss
+rates; recording every setpoint <= 3 % of a core; realtime off: the
+daemon's p99 within 2x the bare loop's.
+
+    .venv/bin/python tools/bench_daemon.py [--seconds 8] [--planning] [--json OUT]
+
+``--planning`` adds the plan round trip and throughput measurements.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -63,12 +70,21 @@ def cpu_seconds(pid: int) -> float:
 
 
 # --------------------------------------------------------------------------- #
-# the independent subscriber process
+# helper processes: the independent subscriber and the bare loop
 
 
-def subscriber_main(endpoint: str, prefix: str, out: str, duration: float) -> int:
+def _realtime_like_daemon(mode: str, priority: int, period_ns: int) -> str:
+    """Give the calling process's main thread the scheduling the daemon's stream gets; returns its policy."""
+    from tjd.daemon.realtime import RealtimeMode, enter_realtime
+
+    return enter_realtime(RealtimeMode(mode), priority, period_ns).policy.value
+
+
+def subscriber_main(endpoint: str, prefix: str, out: str, duration: float, mode: str, rate_hz: float) -> int:
     import zenoh
 
+    # Before zenoh.open: Zenoh's threads inherit the policy (a real-time controller's would).
+    policy = _realtime_like_daemon(mode, 30, int(round(1e9 / rate_hz)))
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -93,23 +109,23 @@ def subscriber_main(endpoint: str, prefix: str, out: str, duration: float) -> in
     with lock:
         gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
         missing = sum(b - a - 1 for a, b in zip(seqs, seqs[1:]) if b > a + 1)
-        # Drop the first 0.2 s: the subscription warming up.
-        Path(out).write_text(json.dumps({"n": len(seqs), "gaps": gaps, "missing": missing, "lat_ns": lat}))
+        Path(out).write_text(json.dumps({"n": len(seqs), "gaps": gaps, "missing": missing, "lat_ns": lat, "policy": policy}))
     return 0
 
 
-def control_main(rate_hz: int, seconds: float, out: str) -> int:
-    """The machine's own noise: a bare absolute-deadline loop (no Zenoh, no JSON), same clock code."""
+def control_main(rate_hz: int, seconds: float, out: str, mode: str) -> int:
+    """The machine's own noise: a bare absolute-deadline loop (no Zenoh, no JSON), the daemon's clock code and scheduling."""
     from tjd.daemon.schedule import SystemClock, Ticker
 
-    clock = SystemClock()
     period = int(round(1e9 / rate_hz))
+    policy = _realtime_like_daemon(mode, 40, period)
+    clock = SystemClock(spin_ns=0 if policy == "SCHED_FIFO" else 50_000)  # as the daemon's stream does
     ticker = Ticker(period, clock)
     lat = []
     for _ in range(int(seconds * rate_hz)):
         tick = ticker.wait_next()
         lat.append(clock.monotonic_ns() - tick.deadline_mono_ns)
-    Path(out).write_text(json.dumps(lat))
+    Path(out).write_text(json.dumps({"lat_ns": lat, "policy": policy}))
     return 0
 
 
@@ -117,14 +133,16 @@ def control_main(rate_hz: int, seconds: float, out: str) -> int:
 
 
 class Daemon:
-    def __init__(self, tmp: Path, rate_hz: int, *, recording: bool, workers: int) -> None:
+    def __init__(self, tmp: Path, rate_hz: int, *, recording: bool, workers: int, realtime: str = "auto") -> None:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.log = open(tmp / f"daemon-{self.port}.log", "wb")
+        self.log_path = tmp / f"daemon-{self.port}.log"
+        self.log = open(self.log_path, "wb")
         cmd = [sys.executable, "-m", "tjd", "run", "--set", f"zenoh.listen=[{self.endpoint}]",
                "--set", f"stream.rate_hz={rate_hz}", "--set", f"recording.enabled={'true' if recording else 'false'}",
                "--set", f"recording.dir={tmp / 'rec'}", "--set", "recording.setpoint_every=1",
-               "--set", f"planner.workers={workers}", "--set", "stream.queue_max=64", "--set", "log.level=warning"]
+               "--set", f"planner.workers={workers}", "--set", "stream.queue_max=64", "--set", "log.level=warning",
+               "--set", f"stream.realtime={realtime}"]
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         env.pop("NOTIFY_SOCKET", None)
         self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
@@ -135,7 +153,7 @@ class Daemon:
                     break
             except OSError:
                 if time.monotonic() > deadline or self.proc.poll() is not None:
-                    raise RuntimeError("daemon did not start")
+                    raise RuntimeError(f"daemon did not start: {self.log_path.read_text()[-2000:]}")
                 time.sleep(0.05)
         from tjd.client import Client
 
@@ -244,43 +262,69 @@ def query_load(d: Daemon, task: dict[str, Any], rate: float, stop: threading.Eve
         th.join(timeout=30)
 
 
-def bench_stream(tmp: Path, rate_hz: int, seconds: float, *, recording: bool, qps: float, workers: int,
-                 task: dict[str, Any]) -> dict[str, Any]:
-    d = Daemon(tmp, rate_hz, recording=recording, workers=workers)
+class Scenario(NamedTuple):
+    """One streaming measurement: rate [Hz], plan queries per second, recording every setpoint or not."""
+
+    name: str
+    rate_hz: int
+    qps: float
+    recording: bool
+
+
+SCENARIOS = (
+    Scenario("1 kHz, no load", 1000, 0, False),
+    Scenario("1 kHz, no load, recording", 1000, 0, True),
+    Scenario("1 kHz, 20 plans/s, recording", 1000, 20, True),
+    Scenario("2 kHz, no load", 2000, 0, False),
+    Scenario("2 kHz, 20 plans/s, recording", 2000, 20, True),
+)
+
+
+def bench_stream(tmp: Path, sc: Scenario, seconds: float, *, realtime: str, workers: int, task: dict[str, Any]) -> dict[str, Any]:
+    d = Daemon(tmp, sc.rate_hz, recording=sc.recording, workers=workers, realtime=realtime)
+    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}"
     try:
         d.hold()
         time.sleep(0.5)
-        out = tmp / f"sub-{rate_hz}-{int(recording)}.json"
-        sub = subprocess.Popen([sys.executable, __file__, "--subscriber", d.endpoint, "tjd/arm", str(out), str(seconds)],
-                               cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        out = tmp / f"sub-{tag}.json"
+        sub = subprocess.Popen([sys.executable, __file__, "--subscriber", d.endpoint, "tjd/arm", str(out), str(seconds), realtime, str(sc.rate_hz)],
+                               cwd=ROOT, stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
         assert sub.stdout is not None
         sub.stdout.readline()  # "ready"
         time.sleep(0.3)
-        ctl_out = tmp / f"ctl-{rate_hz}-{int(recording)}.json"
-        ctl = subprocess.Popen([sys.executable, __file__, "--control", str(rate_hz), str(seconds - 0.5), str(ctl_out)],
+        ctl_out = tmp / f"ctl-{tag}.json"
+        ctl = subprocess.Popen([sys.executable, __file__, "--control", str(sc.rate_hz), str(seconds - 0.5), str(ctl_out), realtime],
                                cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
         before = d.status()
         stop = threading.Event()
         counter = [0]
-        loader = threading.Thread(target=query_load, args=(d, task, qps, stop, counter)) if qps > 0 else None
+        loader = threading.Thread(target=query_load, args=(d, task, sc.qps, stop, counter)) if sc.qps > 0 else None
         cpu0, wall0 = cpu_seconds(d.proc.pid), time.monotonic()
         if loader:
             loader.start()
         sub.wait(seconds + 30)
         cpu1, wall1 = cpu_seconds(d.proc.pid), time.monotonic()
         ctl.wait(30)
-        ctl_us = [x / 1e3 for x in json.loads(ctl_out.read_text())]
+        ctl_data = json.loads(ctl_out.read_text())
+        ctl_us = [x / 1e3 for x in ctl_data["lat_ns"]]
         stop.set()
         if loader:
             loader.join()
         after = d.status()
         data = json.loads(out.read_text())
-        lat_us = [x / 1e3 for x in data["lat_ns"][int(0.2 * rate_hz):]]
+        lat_us = [x / 1e3 for x in data["lat_ns"][int(0.2 * sc.rate_hz):]]  # the subscription warming up
+        half_period_us = 0.5e6 / sc.rate_hz
+        published = after["setpoints_published"] - before["setpoints_published"]
         return {
-            "rate_hz": rate_hz, "recording": recording, "queries_per_s": counter[0] / max(1e-9, wall1 - wall0),
+            "scenario": sc.name, "rate_hz": sc.rate_hz, "recording": sc.recording, "realtime": realtime,
+            "policy": (after.get("scheduling") or {}).get("policy"), "sub_policy": data["policy"], "ctl_policy": ctl_data["policy"],
+            "queries_per_s": counter[0] / max(1e-9, wall1 - wall0),
             "samples": data["n"], "gaps": data["gaps"], "missing": data["missing"],
             "sub_p50_us": pct(lat_us, 50), "sub_p99_us": pct(lat_us, 99), "sub_max_us": max(lat_us) if lat_us else float("nan"),
-            "daemon_misses": after["deadline_misses"] - before["deadline_misses"],
+            "sub_late_fraction": sum(1 for x in lat_us if x > half_period_us) / max(1, len(lat_us)),
+            "daemon_misses": after["deadline_misses"] - before["deadline_misses"], "daemon_published": published,
+            "daemon_miss_fraction": (after["deadline_misses"] - before["deadline_misses"]) / max(1, published),
+            "daemon_p99_us": after["lateness_us"]["since_start"]["p99_us"],
             "daemon_max_lateness_us": after["max_lateness_us"],
             "cpu_core_fraction": (cpu1 - cpu0) / (wall1 - wall0),
             "recording_dropped": after.get("recording_dropped"),
@@ -290,71 +334,108 @@ def bench_stream(tmp: Path, rate_hz: int, seconds: float, *, recording: bool, qp
         d.close()
 
 
+def verdicts(rows: list[dict[str, Any]], rec_cost: dict[str, float]) -> list[str]:
+    """The issue's targets, each judged on this run's rows."""
+    out = []
+
+    def find(name: str, rt: str) -> dict[str, Any] | None:
+        return next((r for r in rows if r["scenario"] == name and r["realtime"] == rt), None)
+
+    def say(label: str, ok: bool, detail: str) -> None:
+        out.append(f"  {'MET    ' if ok else 'NOT MET'} {label}: {detail}")
+
+    for name, p99_max, miss_max, need_no_gaps in (
+        ("1 kHz, no load", 300, 1e-4, False), ("1 kHz, 20 plans/s, recording", 500, 1e-3, True),
+        ("2 kHz, no load", None, 1e-4, False), ("2 kHz, 20 plans/s, recording", None, 1e-3, True),
+    ):
+        r = find(name, "auto")
+        if r is None:
+            continue
+        ok = r["daemon_miss_fraction"] <= miss_max and (p99_max is None or r["sub_p99_us"] <= p99_max) and (not need_no_gaps or r["gaps"] == 0)
+        p99 = f"p99 {r['sub_p99_us']:.0f} us (<= {p99_max}), " if p99_max is not None else ""
+        say(f"{name} [{r['policy']}]", ok, f"{p99}misses {100 * r['daemon_miss_fraction']:.3f} % (<= {100 * miss_max:g} %), gaps {r['gaps']}")
+    for rt in ("auto", "off"):
+        if rt in rec_cost:
+            say(f"recording every setpoint at 1 kHz [{rt}]", rec_cost[rt] <= 0.03, f"{100 * rec_cost[rt]:.1f} % of a core (<= 3 %)")
+    for r in rows:
+        if r["realtime"] == "off":
+            ratio = r["daemon_p99_us"] / max(1.0, r["control_p99_us"])
+            say(f"off, {r['scenario']}: daemon p99 within 2x the bare loop's", ratio <= 2.0,
+                f"daemon {r['daemon_p99_us']:.0f} us vs ctl {r['control_p99_us']:.0f} us ({ratio:.1f}x)")
+    return out
+
+
+def print_planning(results: dict[str, Any]) -> None:
+    rt, tp = results["round_trip"], results["throughput"]
+    print(f"plan round trip (paper task, {rt['status']}): p50 {rt['p50_ms']:.2f} ms, p99 {rt['p99_ms']:.2f} ms "
+          f"(planner solve_ms p50 {rt['solve_p50_ms']:.2f})")
+    print(f"sustained plan queries: {tp['plans_per_s']:.1f} /s with {tp['in_flight']} in flight ({tp['errors']} errors)")
+
+
+def print_streams(rows: list[dict[str, Any]]) -> None:
+    head = (f"  {'scenario':<29} {'rt':>4} {'policy':>11} {'q/s':>5} {'samples':>7} {'gaps':>4} {'p50':>6} {'p99':>7} {'max':>8} "
+            f"{'misses':>14} {'dmn p99':>7} {'cpu %':>5} | {'ctl p50':>7} {'ctl p99':>7} {'ctl max':>8}")
+    print("setpoint lateness [us] at an independent subscriber (arrival - stamp); misses: daemon-counted, > half a period late")
+    print(head)
+    for s in rows:
+        misses = f"{s['daemon_misses']} ({100 * s['daemon_miss_fraction']:.3f}%)"
+        print(f"  {s['scenario']:<29} {s['realtime']:>4} {(s['policy'] or '?')[6:]:>11} {s['queries_per_s']:>5.1f} {s['samples']:>7} {s['gaps']:>4} "
+              f"{s['sub_p50_us']:>6.0f} {s['sub_p99_us']:>7.0f} {s['sub_max_us']:>8.0f} {misses:>14} {s['daemon_p99_us']:>7.0f} "
+              f"{100 * s['cpu_core_fraction']:>5.1f} | {s['control_p50_us']:>7.0f} {s['control_p99_us']:>7.0f} {s['control_max_us']:>8.0f}")
+    print("  ctl: a bare deadline loop in its own process at the same time, same scheduling (no Zenoh, no JSON);")
+    print("  dmn p99: the daemon's own wake-up lateness (Status lateness_us.since_start).")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     ap.add_argument("--workers", type=int, default=1, help="planner.workers for the daemon (default 1)")
-    ap.add_argument("--seconds", type=float, default=10.0, help="seconds per streaming measurement")
+    ap.add_argument("--seconds", type=float, default=8.0, help="seconds per streaming measurement")
+    ap.add_argument("--realtime", nargs="+", default=["auto", "off"], choices=["auto", "on", "off"], help="stream.realtime modes to measure")
+    ap.add_argument("--planning", action="store_true", help="also measure plan round trip and throughput")
     ap.add_argument("--in-flight", type=int, default=8, help="concurrent plan queries for the throughput run")
     ap.add_argument("--json", metavar="OUT", help="also write the results as JSON")
-    ap.add_argument("--subscriber", nargs=4, metavar=("ENDPOINT", "PREFIX", "OUT", "SECONDS"), help=argparse.SUPPRESS)
-    ap.add_argument("--control", nargs=3, metavar=("RATE", "SECONDS", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--subscriber", nargs=6, metavar=("ENDPOINT", "PREFIX", "OUT", "SECONDS", "REALTIME", "RATE"), help=argparse.SUPPRESS)
+    ap.add_argument("--control", nargs=4, metavar=("RATE", "SECONDS", "OUT", "REALTIME"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.control:
-        r, sec, o = args.control
-        return control_main(int(r), float(sec), o)
+        r, sec, o, mode = args.control
+        return control_main(int(r), float(sec), o, mode)
     if args.subscriber:
-        e, p, o, s = args.subscriber
-        return subscriber_main(e, p, o, float(s))
-    seconds = 3.0 if args.quick else args.seconds
+        e, p, o, sec, mode, rate = args.subscriber
+        return subscriber_main(e, p, o, float(sec), mode, float(rate))
+    seconds = 2.0 if args.quick else args.seconds
     task = load_paper_task()
     results: dict[str, Any] = {"cpus": os.cpu_count(), "workers": args.workers, "load_avg_start": os.getloadavg()}
+    scenarios = SCENARIOS[:3] if args.quick else SCENARIOS
     with tempfile.TemporaryDirectory(prefix="tjd-bench-") as tmpdir:
         tmp = Path(tmpdir)
-        d = Daemon(tmp, 500, recording=False, workers=args.workers)
-        try:
-            d.client.plan(task, timeout_s=30)  # warm-up
-            results["round_trip"] = bench_round_trip(d, task, 20 if args.quick else 100)
-            results["throughput"] = bench_throughput(d, task, 2.0 if args.quick else 5.0, args.in_flight)
-        finally:
-            d.close()
-        streams = []
-        for rate in (500, 1000):
-            streams.append(bench_stream(tmp, rate, seconds, recording=False, qps=20, workers=args.workers, task=task))
-        rec_off = bench_stream(tmp, 1000, seconds, recording=False, qps=0, workers=args.workers, task=task)
-        rec_on = bench_stream(tmp, 1000, seconds, recording=True, qps=0, workers=args.workers, task=task)
-        results["streams"] = streams
-        results["recording"] = {"off": rec_off, "on": rec_on,
-                                "cost_core_fraction": rec_on["cpu_core_fraction"] - rec_off["cpu_core_fraction"]}
+        if args.planning:
+            d = Daemon(tmp, 500, recording=False, workers=args.workers)
+            try:
+                d.client.plan(task, timeout_s=30)  # warm-up
+                results["round_trip"] = bench_round_trip(d, task, 20 if args.quick else 100)
+                results["throughput"] = bench_throughput(d, task, 2.0 if args.quick else 5.0, args.in_flight)
+            finally:
+                d.close()
+        rows = [bench_stream(tmp, sc, seconds, realtime=rt, workers=args.workers, task=task) for rt in args.realtime for sc in scenarios]
+    results["streams"] = rows
+    rec_cost = {}
+    for rt in args.realtime:
+        off = next((r for r in rows if r["realtime"] == rt and r["scenario"] == "1 kHz, no load"), None)
+        on = next((r for r in rows if r["realtime"] == rt and r["scenario"] == "1 kHz, no load, recording"), None)
+        if off and on:
+            rec_cost[rt] = on["cpu_core_fraction"] - off["cpu_core_fraction"]
+    results["recording_cost_core_fraction"] = rec_cost
     results["load_avg_end"] = os.getloadavg()
-
-    rt, tp = results["round_trip"], results["throughput"]
-    print(f"machine: {results['cpus']} CPUs, load average {results['load_avg_start'][0]:.2f} -> {results['load_avg_end'][0]:.2f}; planner workers {args.workers}")
-    print(f"plan round trip (paper task, {rt['status']}): p50 {rt['p50_ms']:.2f} ms, p99 {rt['p99_ms']:.2f} ms "
-          f"(planner solve_ms p50 {rt['solve_p50_ms']:.2f})   target p50 <= 5 ms")
-    print(f"sustained plan queries: {tp['plans_per_s']:.1f} /s with {tp['in_flight']} in flight ({tp['errors']} errors)   target >= 200 /s")
-    print("setpoints while ~20 plan queries/s are solved (independent subscriber: arrival - stamp):")
-    head = (f"  {'rate':>6} {'rec':>4} {'q/s':>5} {'samples':>8} {'gaps':>5} {'p50 us':>8} {'p99 us':>8} {'max us':>9} "
-            f"{'misses':>7} {'dmn max us':>10} | {'ctl p50':>7} {'ctl p99':>8} {'ctl max':>8}")
-
-    def row(s: dict[str, Any]) -> str:
-        return (f"  {s['rate_hz']:>6} {'on' if s['recording'] else 'off':>4} {s['queries_per_s']:>5.1f} {s['samples']:>8} {s['gaps']:>5} "
-                f"{s['sub_p50_us']:>8.0f} {s['sub_p99_us']:>8.0f} {s['sub_max_us']:>9.0f} {s['daemon_misses']:>7} "
-                f"{s['daemon_max_lateness_us']:>10.0f} | {s['control_p50_us']:>7.0f} {s['control_p99_us']:>8.0f} {s['control_max_us']:>8.0f}")
-
-    print(head)
-    for s in streams:
-        print(row(s))
-    print("   target at 1 kHz: p99 <= 1000 us, zero gaps. ctl = a bare deadline loop in its own process at the same")
-    print("   time (no Zenoh, no JSON): the machine's own scheduling noise.")
-    print("setpoints without plan load, recording off / on (1 kHz, setpoint_every=1):")
-    print(head)
-    print(row(results["recording"]["off"]))
-    print(row(results["recording"]["on"]))
-    r = results["recording"]
-    print(f"recording at 1 kHz, every setpoint: daemon CPU {r['off']['cpu_core_fraction'] * 100:.1f} % of a core off, "
-          f"{r['on']['cpu_core_fraction'] * 100:.1f} % on -> cost {r['cost_core_fraction'] * 100:.1f} % "
-          f"(dropped {r['on']['recording_dropped']}, gaps {r['on']['gaps']})   target <= 5 %")
+    print(f"machine: {results['cpus']} CPUs, load average {results['load_avg_start'][0]:.2f} -> {results['load_avg_end'][0]:.2f}; "
+          f"planner workers {args.workers}; {seconds:g} s per row")
+    if args.planning:
+        print_planning(results)
+    print_streams(rows)
+    print("targets:")
+    for line in verdicts(rows, rec_cost):
+        print(line)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return 0
