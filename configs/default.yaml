@@ -43,6 +43,12 @@ stream:
   # Status; on: SCHED_FIFO or the daemon does not start; off: SCHED_OTHER.
   realtime: auto
   realtime_priority: 40  # SCHED_FIFO priority of the setpoint thread, 1..99
+  # process: setpoints go out from a dedicated spawned process with its own
+  # Zenoh session (connected to this daemon), fed encoded setpoints ahead of
+  # their deadlines, so no other thread of the daemon can hold them up; the
+  # daemon falls back to its own thread (and says why) when that process
+  # cannot connect. thread: always publish from the daemon's own thread.
+  publisher: process
 
 recording:
   enabled: true

@@ -166,13 +166,13 @@ def test_stream_loop_publishes_each_sample_once_in_order_at_its_deadline() -> No
 def test_tune_zenoh_config_caps_wait_and_grows_the_real_time_queue() -> None:
     zenoh = pytest.importorskip("zenoh")
     conf = zenoh.Config()
-    assert tune_zenoh_config(conf, PERIOD) == wait_before_drop_us(PERIOD) == 50
-    assert conf.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop") == "50"
+    assert tune_zenoh_config(conf, PERIOD) == wait_before_drop_us(PERIOD) == 250
+    assert conf.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop") == "250"
     assert conf.get_json("transport/link/tx/queue/size/real_time") == "16"
     # A smaller value the user chose is kept.
     conf.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "20")
     assert tune_zenoh_config(conf, PERIOD) == 20
-    assert wait_before_drop_us(500_000) == 25 and wait_before_drop_us(10_000) == 10
+    assert wait_before_drop_us(500_000) == 125 and wait_before_drop_us(10_000) == 10
 
 
 # --------------------------------------------------------------- link table
@@ -231,3 +231,72 @@ def test_recorder_keeps_the_published_bytes(tmp_path) -> None:
     with open(path, "rb") as f:
         got = [(msg.publish_time, msg.data) for _, ch, msg in make_reader(f).iter_messages() if ch.topic == "/tjd/setpoint"]
     assert got == [(msgs[i]["stamp_ns"], bodies[i].encode()) for i in (0, 2, 4)]
+
+
+# ------------------------------------------------------ the publisher process
+
+
+def test_publisher_endpoints_and_lead() -> None:
+    from tjd.config import ZenohConfig
+    from tjd.daemon.publisher import lead_ns_for, publisher_endpoints
+
+    assert publisher_endpoints(ZenohConfig(listen=("tcp/0.0.0.0:7447", "tcp/[::]:7448"))) == ["tcp/127.0.0.1:7447", "tcp/[::1]:7448"]
+    assert publisher_endpoints(ZenohConfig(listen=("tcp/127.0.0.1:0",))) == []  # the port is not known yet
+    assert publisher_endpoints(ZenohConfig(mode="client", listen=(), connect=("tcp/10.0.0.2:7447",))) == ["tcp/10.0.0.2:7447"]
+    assert lead_ns_for(2_000_000, 0.05) == 12_500_000  # a quarter of the hand-over
+    assert lead_ns_for(2_000_000, 0.003) == 2_000_000  # at least a period
+    assert lead_ns_for(1_000_000, 10.0) == 20_000_000  # at most 20 ms
+
+
+def test_publisher_process_puts_every_sample_in_order_never_early(tmp_path) -> None:
+    import json
+    import socket
+    import time
+
+    zenoh = pytest.importorskip("zenoh")
+    from tjd.config import ZenohConfig
+    from tjd.daemon.publisher import PublisherLink, PublisherSpec
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    conf = zenoh.Config()
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    got: list[tuple[int, int]] = []  # (monotonic ns at arrival, k)
+    with zenoh.open(conf) as session:
+        sub = session.declare_subscriber("tjd/test/setpoint", lambda smp: got.append((time.monotonic_ns(), json.loads(smp.payload.to_bytes())["k"])))
+        start = time.monotonic_ns() + 300_000_000
+        spec = PublisherSpec(ZenohConfig(listen=()), (endpoint,), "tjd/test/setpoint", PERIOD, start, RealtimeMode.OFF, 1)
+        link = PublisherLink(spec)
+        try:
+            assert link.start()["policy"] == "SCHED_OTHER"
+            time.sleep(0.2)  # the subscription reaches the publisher's session through this one
+            k0 = max(0, -(-(time.monotonic_ns() + 200_000_000 - start) // PERIOD))  # deadlines still ahead
+            for k in range(k0, k0 + 200):
+                link.send(k, json.dumps({"k": k}))
+            deadline = time.monotonic() + 10
+            while len(got) < 200 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.8)  # one figures refresh while idle
+            figures = link.figures
+            assert figures.published() == 200 and figures.heartbeat_age_s() < 1.0
+            assert figures.summary(False).samples == 200
+        finally:
+            link.stop()
+        sub.undeclare()
+    assert [k for _, k in got] == list(range(k0, k0 + 200))
+    # Put at (never before) each deadline: arrival is after it.
+    assert all(t >= start + k * PERIOD for t, k in got)
+
+
+def test_publisher_that_cannot_connect_says_why() -> None:
+    from tjd.config import ZenohConfig
+    from tjd.daemon import publisher
+    from tjd.errors import TjdError
+
+    spec = publisher.PublisherSpec(ZenohConfig(listen=()), ("tcp/127.0.0.1:9",), "tjd/x/setpoint", PERIOD, 0, RealtimeMode.OFF, 1)
+    link = publisher.PublisherLink(spec)
+    with pytest.raises(TjdError, match="cannot open its Zenoh session"):
+        link.start()

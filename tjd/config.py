@@ -138,6 +138,7 @@ class StreamConfig:
     handover_s: float = 0.05
     realtime: str = "auto"
     realtime_priority: int = 40
+    publisher: str = "process"
 
     @property
     def period_ns(self) -> int:
@@ -367,6 +368,7 @@ _SCHEMA: dict[str, Any] = {
         "handover_s": _float(0.0, 10.0, lo_open=True),
         "realtime": _realtime,
         "realtime_priority": _int(1, 99),
+        "publisher": _str(("process", "thread")),
     },
     "recording": {
         "enabled": _bool,

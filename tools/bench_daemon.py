@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Benchmark a real `tjd run` daemon's setpoint stream over loopback Zenoh, side by side in one run.
 
-For each scenario and each ``stream.realtime`` mode (auto, off) a fresh
-daemon streams while, at the same time and in processes of their own:
+For each scenario, each ``stream.realtime`` mode (auto, off) and each
+``stream.publisher`` (process: the dedicated publisher process; thread: the
+daemon's own thread) a fresh daemon streams while, at the same time and in processes of their own:
 
 - an independent subscriber measures arrival lateness (arrival - stamp_ns:
   wake-up + serialisation + transport) and gaps in ``seq``; in ``auto`` it
@@ -21,7 +22,7 @@ with load p99 <= 500 us, misses <= 0.1 %, zero gaps; 2 kHz the same miss
 rates; recording every setpoint <= 3 % of a core; realtime off: the
 daemon's p99 within 2x the bare loop's.
 
-    .venv/bin/python tools/bench_daemon.py [--seconds 8] [--planning] [--json OUT]
+    .venv/bin/python tools/bench_daemon.py [--seconds 8] [--realtime auto off] [--publisher process thread] [--planning] [--json OUT]
 
 ``--planning`` adds the plan round trip and throughput measurements.
 """
@@ -133,7 +134,7 @@ def control_main(rate_hz: int, seconds: float, out: str, mode: str) -> int:
 
 
 class Daemon:
-    def __init__(self, tmp: Path, rate_hz: int, *, recording: bool, workers: int, realtime: str = "auto") -> None:
+    def __init__(self, tmp: Path, rate_hz: int, *, recording: bool, workers: int, realtime: str = "auto", publisher: str = "process") -> None:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.log_path = tmp / f"daemon-{self.port}.log"
@@ -142,7 +143,7 @@ class Daemon:
                "--set", f"stream.rate_hz={rate_hz}", "--set", f"recording.enabled={'true' if recording else 'false'}",
                "--set", f"recording.dir={tmp / 'rec'}", "--set", "recording.setpoint_every=1",
                "--set", f"planner.workers={workers}", "--set", "stream.queue_max=64", "--set", "log.level=warning",
-               "--set", f"stream.realtime={realtime}"]
+               "--set", f"stream.realtime={realtime}", "--set", f"stream.publisher={publisher}"]
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         env.pop("NOTIFY_SOCKET", None)
         self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
@@ -280,9 +281,9 @@ SCENARIOS = (
 )
 
 
-def bench_stream(tmp: Path, sc: Scenario, seconds: float, *, realtime: str, workers: int, task: dict[str, Any]) -> dict[str, Any]:
-    d = Daemon(tmp, sc.rate_hz, recording=sc.recording, workers=workers, realtime=realtime)
-    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}"
+def bench_stream(tmp: Path, sc: Scenario, seconds: float, *, realtime: str, publisher: str, workers: int, task: dict[str, Any]) -> dict[str, Any]:
+    d = Daemon(tmp, sc.rate_hz, recording=sc.recording, workers=workers, realtime=realtime, publisher=publisher)
+    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}"
     try:
         d.hold()
         time.sleep(0.5)
@@ -317,6 +318,7 @@ def bench_stream(tmp: Path, sc: Scenario, seconds: float, *, realtime: str, work
         published = after["setpoints_published"] - before["setpoints_published"]
         return {
             "scenario": sc.name, "rate_hz": sc.rate_hz, "recording": sc.recording, "realtime": realtime,
+            "publisher": publisher if "dedicated publisher" in str((after.get("scheduling") or {}).get("reason")) else "thread",
             "policy": (after.get("scheduling") or {}).get("policy"), "sub_policy": data["policy"], "ctl_policy": ctl_data["policy"],
             "queries_per_s": counter[0] / max(1e-9, wall1 - wall0),
             "samples": data["n"], "gaps": data["gaps"], "missing": data["missing"],
@@ -338,8 +340,8 @@ def verdicts(rows: list[dict[str, Any]], rec_cost: dict[str, float]) -> list[str
     """The issue's targets, each judged on this run's rows."""
     out = []
 
-    def find(name: str, rt: str) -> dict[str, Any] | None:
-        return next((r for r in rows if r["scenario"] == name and r["realtime"] == rt), None)
+    def find(name: str, rt: str, pub: str) -> dict[str, Any] | None:
+        return next((r for r in rows if r["scenario"] == name and r["realtime"] == rt and r["publisher"] == pub), None)
 
     def say(label: str, ok: bool, detail: str) -> None:
         out.append(f"  {'MET    ' if ok else 'NOT MET'} {label}: {detail}")
@@ -348,19 +350,19 @@ def verdicts(rows: list[dict[str, Any]], rec_cost: dict[str, float]) -> list[str
         ("1 kHz, no load", 300, 1e-4, False), ("1 kHz, 20 plans/s, recording", 500, 1e-3, True),
         ("2 kHz, no load", None, 1e-4, False), ("2 kHz, 20 plans/s, recording", None, 1e-3, True),
     ):
-        r = find(name, "auto")
-        if r is None:
-            continue
-        ok = r["daemon_miss_fraction"] <= miss_max and (p99_max is None or r["sub_p99_us"] <= p99_max) and (not need_no_gaps or r["gaps"] == 0)
-        p99 = f"p99 {r['sub_p99_us']:.0f} us (<= {p99_max}), " if p99_max is not None else ""
-        say(f"{name} [{r['policy']}]", ok, f"{p99}misses {100 * r['daemon_miss_fraction']:.3f} % (<= {100 * miss_max:g} %), gaps {r['gaps']}")
-    for rt in ("auto", "off"):
-        if rt in rec_cost:
-            say(f"recording every setpoint at 1 kHz [{rt}]", rec_cost[rt] <= 0.03, f"{100 * rec_cost[rt]:.1f} % of a core (<= 3 %)")
+        for pub in ("process", "thread"):
+            r = find(name, "auto", pub)
+            if r is None:
+                continue
+            ok = r["daemon_miss_fraction"] <= miss_max and (p99_max is None or r["sub_p99_us"] <= p99_max) and (not need_no_gaps or r["gaps"] == 0)
+            p99 = f"p99 {r['sub_p99_us']:.0f} us (<= {p99_max}), " if p99_max is not None else ""
+            say(f"{name} [{r['policy']}, {pub}]", ok, f"{p99}misses {100 * r['daemon_miss_fraction']:.3f} % (<= {100 * miss_max:g} %), gaps {r['gaps']}")
+    for key, cost in rec_cost.items():
+        say(f"recording every setpoint at 1 kHz [{key}]", cost <= 0.03, f"{100 * cost:.1f} % of a core (<= 3 %)")
     for r in rows:
         if r["realtime"] == "off":
             ratio = r["daemon_p99_us"] / max(1.0, r["control_p99_us"])
-            say(f"off, {r['scenario']}: daemon p99 within 2x the bare loop's", ratio <= 2.0,
+            say(f"off, {r['publisher']}, {r['scenario']}: daemon p99 within 2x the bare loop's", ratio <= 2.0,
                 f"daemon {r['daemon_p99_us']:.0f} us vs ctl {r['control_p99_us']:.0f} us ({ratio:.1f}x)")
     return out
 
@@ -373,13 +375,13 @@ def print_planning(results: dict[str, Any]) -> None:
 
 
 def print_streams(rows: list[dict[str, Any]]) -> None:
-    head = (f"  {'scenario':<29} {'rt':>4} {'policy':>11} {'q/s':>5} {'samples':>7} {'gaps':>4} {'p50':>6} {'p99':>7} {'max':>8} "
+    head = (f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'policy':>6} {'q/s':>5} {'samples':>7} {'gaps':>4} {'p50':>6} {'p99':>7} {'max':>8} "
             f"{'misses':>14} {'dmn p99':>7} {'cpu %':>5} | {'ctl p50':>7} {'ctl p99':>7} {'ctl max':>8}")
     print("setpoint lateness [us] at an independent subscriber (arrival - stamp); misses: daemon-counted, > half a period late")
     print(head)
     for s in rows:
         misses = f"{s['daemon_misses']} ({100 * s['daemon_miss_fraction']:.3f}%)"
-        print(f"  {s['scenario']:<29} {s['realtime']:>4} {(s['policy'] or '?')[6:]:>11} {s['queries_per_s']:>5.1f} {s['samples']:>7} {s['gaps']:>4} "
+        print(f"  {s['scenario']:<29} {s['realtime']:>4} {s['publisher']:>7} {(s['policy'] or '?')[6:]:>6} {s['queries_per_s']:>5.1f} {s['samples']:>7} {s['gaps']:>4} "
               f"{s['sub_p50_us']:>6.0f} {s['sub_p99_us']:>7.0f} {s['sub_max_us']:>8.0f} {misses:>14} {s['daemon_p99_us']:>7.0f} "
               f"{100 * s['cpu_core_fraction']:>5.1f} | {s['control_p50_us']:>7.0f} {s['control_p99_us']:>7.0f} {s['control_max_us']:>8.0f}")
     print("  ctl: a bare deadline loop in its own process at the same time, same scheduling (no Zenoh, no JSON);")
@@ -392,6 +394,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1, help="planner.workers for the daemon (default 1)")
     ap.add_argument("--seconds", type=float, default=8.0, help="seconds per streaming measurement")
     ap.add_argument("--realtime", nargs="+", default=["auto", "off"], choices=["auto", "on", "off"], help="stream.realtime modes to measure")
+    ap.add_argument("--publisher", nargs="+", default=["process", "thread"], choices=["process", "thread"], help="stream.publisher values to measure")
     ap.add_argument("--planning", action="store_true", help="also measure plan round trip and throughput")
     ap.add_argument("--in-flight", type=int, default=8, help="concurrent plan queries for the throughput run")
     ap.add_argument("--json", metavar="OUT", help="also write the results as JSON")
@@ -418,14 +421,17 @@ def main() -> int:
                 results["throughput"] = bench_throughput(d, task, 2.0 if args.quick else 5.0, args.in_flight)
             finally:
                 d.close()
-        rows = [bench_stream(tmp, sc, seconds, realtime=rt, workers=args.workers, task=task) for rt in args.realtime for sc in scenarios]
+        rows = [bench_stream(tmp, sc, seconds, realtime=rt, publisher=pub, workers=args.workers, task=task)
+                for rt in args.realtime for pub in args.publisher for sc in scenarios]
     results["streams"] = rows
     rec_cost = {}
     for rt in args.realtime:
-        off = next((r for r in rows if r["realtime"] == rt and r["scenario"] == "1 kHz, no load"), None)
-        on = next((r for r in rows if r["realtime"] == rt and r["scenario"] == "1 kHz, no load, recording"), None)
-        if off and on:
-            rec_cost[rt] = on["cpu_core_fraction"] - off["cpu_core_fraction"]
+        for pub in args.publisher:
+            same = [r for r in rows if r["realtime"] == rt and r["publisher"] == pub]
+            off = next((r for r in same if r["scenario"] == "1 kHz, no load"), None)
+            on = next((r for r in same if r["scenario"] == "1 kHz, no load, recording"), None)
+            if off and on:
+                rec_cost[f"{rt}, {pub}"] = on["cpu_core_fraction"] - off["cpu_core_fraction"]
     results["recording_cost_core_fraction"] = rec_cost
     results["load_avg_end"] = os.getloadavg()
     print(f"machine: {results['cpus']} CPUs, load average {results['load_avg_start'][0]:.2f} -> {results['load_avg_end'][0]:.2f}; "

@@ -156,6 +156,9 @@ class Executor:
         self.completed = 0
         self.dropped: list[str] = []  # queued tasks dropped by a replace (ids)
         self.version = 0  # bumps on every timeline change made by enqueue/replace
+        # How far ahead of its deadline the streamer takes a sample [ns] (a dedicated
+        # publisher puts it on time): a replace must be committed that much earlier.
+        self.lead_ns = 0
         self._hold: tuple[np.ndarray, list[float], list[float]] | None = None  # cached hold sample
         self.lock = threading.RLock()
 

@@ -162,7 +162,7 @@ def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) ->
     message, the socket write happens there, so a SCHED_OTHER sender makes
     the stream as late as the machine's load. Zenoh starts them lazily (with
     the first link), hence called periodically; ``done`` holds the thread
-    ids already promoted. Returns the names promoted now; failures are
+    ids already looked at. Returns the names promoted now; failures are
     silent (the caller only calls this when the stream itself got SCHED_FIFO).
     """
     promoted: list[str] = []
@@ -173,6 +173,7 @@ def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) ->
     for tid in tids:
         if not tid.isdigit() or int(tid) in done:
             continue
+        done.add(int(tid))  # looked at once: a thread's name is set when it starts
         try:
             with open(f"/proc/self/task/{tid}/comm") as f:
                 name = f.read().strip()
@@ -184,6 +185,5 @@ def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) ->
             os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
         except OSError:
             continue
-        done.add(int(tid))
         promoted.append(name)
     return promoted

@@ -44,7 +44,7 @@ from ..task import BoundaryState, Task, TaskDefaults
 from .executor import Executor, HandOver
 from .realtime import RealtimeMode
 from .schedule import LatenessStats, SystemClock, Ticker
-from .stream import StreamHooks, Streamer, tune_zenoh_config
+from .stream import StreamHooks, Streamer, publisher_plan, tune_zenoh_config
 from .workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
 
 __all__ = ["Daemon", "decode_task", "dumps", "tjd_version"]
@@ -601,7 +601,8 @@ class Daemon:
             self._record_task(decoded, payload, None, received_ns)
             self._finish(error_solution(task.id, "start_mismatch", f"task has {task.n_joints} joints, the robot has {ho.position.shape[0]}", "/joints"), None, received_ns, admitted=True)
             return
-        remaining_ms = (ho.stamp_ns - time.time_ns()) / 1e6 - REPLACE_MARGIN_MS
+        # A dedicated publisher takes samples lead_ns early: the commit must beat that.
+        remaining_ms = (ho.stamp_ns - time.time_ns() - self.executor.lead_ns) / 1e6 - REPLACE_MARGIN_MS
         budget = min(task.budget_ms, remaining_ms)
         waypoints = task.waypoints.copy()
         waypoints[0] = ho.position
@@ -697,12 +698,15 @@ class Daemon:
         fault = self._fault_stall if self._fault_stall_s > 0 else None
         hooks = StreamHooks(beat=lambda: self.gate.beat("setpoint"), state_changed=self._status_event.set, fault=fault)
         cs = self.config.stream
+        spec, lead_ns, why_not = publisher_plan(self.config, f"{self.prefix}/setpoint", self.period_ns, self._ticker.start_mono_ns)
         self.streamer = Streamer(
             self._ticker, self.executor, self.stats, self._entities["setpoint"], hooks, self._stop, recorder=self.recorder,
-            mode=RealtimeMode(cs.realtime), priority=cs.realtime_priority,
+            mode=RealtimeMode(cs.realtime), priority=cs.realtime_priority, publisher_spec=spec, lead_ns=lead_ns,
         )
-        sched = self.streamer.start()
-        log.info("setpoint stream at %.6g Hz runs %s", 1e9 / self.period_ns, sched.describe())
+        self.streamer.fallback_reason = why_not
+        self.streamer.start()
+        where = f"publisher process pid {self.streamer.link.pid}, fed {lead_ns / 1e6:g} ms ahead" if self.streamer.link else "the daemon's own thread"
+        log.info("setpoint stream at %.6g Hz runs %s from %s", 1e9 / self.period_ns, self.streamer.describe(), where)
 
     def _fault_stall(self) -> None:
         if self._stall_requested.is_set():

@@ -16,7 +16,7 @@ is ``busy`` and a queued task starts at the next sample not yet taken
 
 Setpoints are published with congestion control DROP: a subscriber that
 does not read fills its own link's queue, and Zenoh then drops that link's
-samples after at most ``wait_before_drop`` (capped here to a 20th of a
+samples after at most ``wait_before_drop`` (capped here to a quarter
 period, :func:`tune_zenoh_config`) instead of blocking the loop for seconds.
 Zenoh does not tell the publisher what it dropped (subscribers see gaps in
 ``seq``); the kernel shows which link is stuck (its socket send queue,
@@ -38,8 +38,10 @@ from typing import Any, Callable
 
 from .executor import Executor, SampleValue
 from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
+from .publisher import PublisherLink, PublisherSpec, lead_ns_for, publisher_endpoints
+from ..errors import TjdError
 from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime, promote_threads
-from .schedule import LatenessStats, Ticker
+from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
 
 __all__ = ["Streamer", "StreamHooks", "tune_zenoh_config", "wait_before_drop_us", "setpoint_message", "WAIT_BEFORE_DROP_KEY"]
 
@@ -53,22 +55,30 @@ REAL_TIME_QUEUE_BATCHES = 16
 MONITOR_PERIOD_S = 1.0
 #: A stream that missed more than this fraction of its samples over a monitor period is logged.
 LATE_FRACTION_LOGGED = 0.01
-#: Name prefixes of Zenoh's threads that write setpoints to the sockets.
+#: Name prefixes of Zenoh's threads that write setpoints to the sockets (and, with
+#: a dedicated publisher, route its samples on to the subscribers).
 ZENOH_SENDER_THREADS = ("tx-",)
+ZENOH_ROUTING_THREADS = ("tx-", "rx-")
 #: At most one "stream late" warning per this many seconds [s].
 LATE_LOG_EVERY_S = 10.0
 
 
 def wait_before_drop_us(period_ns: int) -> int:
-    """The longest a DROP put may wait for a full link queue [us]: a 20th of a period, 10 us at least."""
-    return max(10, int(period_ns // 20_000))
+    """The longest a DROP put may wait for a full link queue [us]: a quarter period, 10 us at least.
+
+    Long enough that a healthy link whose sender thread is briefly behind
+    loses nothing, short enough that a stuck one costs a put less than the
+    miss threshold (Zenoh then drops that link's samples at once until its
+    queue moves again).
+    """
+    return max(10, int(period_ns // 4_000))
 
 
 def tune_zenoh_config(conf: Any, period_ns: int) -> int:
     """Tune ``conf`` (a ``zenoh.Config``) for the stream; returns ``wait_before_drop`` in [us].
 
-    Caps Zenoh's ``wait_before_drop`` (default 1000 us) so that a stuck
-    link costs a put at most a 20th of a period, and gives the real-time
+    Caps Zenoh's ``wait_before_drop`` (default 1000 us) to
+    :func:`wait_before_drop_us`, and gives the real-time
     priority the largest transmission queue (16 batches, default 2): with
     ``express`` every setpoint is a batch of its own, so 2 would drop a
     healthy link's setpoints whenever Zenoh's sending thread is 2 periods
@@ -90,6 +100,18 @@ def _config_int(conf: Any, key: str, default: int) -> int:
         return int(json.loads(conf.get_json(key)))
     except Exception:  # not readable: treat as unset
         return default
+
+
+def publisher_plan(config: Any, key: str, period_ns: int, start_mono_ns: int) -> tuple[PublisherSpec | None, int, str | None]:
+    """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns], and why not."""
+    cs = config.stream
+    if cs.publisher != "process":
+        return None, 0, "stream.publisher is thread"
+    endpoints = publisher_endpoints(config.zenoh)
+    if not endpoints:
+        return None, 0, "no fixed endpoint to connect the publisher process to (zenoh.listen with port 0?)"
+    spec = PublisherSpec(config.zenoh, tuple(endpoints), key, period_ns, start_mono_ns, RealtimeMode(cs.realtime), cs.realtime_priority)
+    return spec, lead_ns_for(period_ns, cs.handover_s), None
 
 
 def setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
@@ -138,7 +160,10 @@ class Streamer:
 
     ``publisher``: a Zenoh publisher (``put(str)``) declared with congestion
     control DROP; ``recorder``: a :class:`tjd.recording.Recorder` or None;
-    ``congestion_bytes``: unsent bytes from which a link counts as congested.
+    ``congestion_bytes``: unsent bytes from which a link counts as congested;
+    ``publisher_spec``: run a dedicated publisher process (publisher.py),
+    handing it each sample ``lead_ns`` before its deadline; when it cannot
+    start, this thread publishes itself and the log says why.
     """
 
     def __init__(
@@ -154,6 +179,8 @@ class Streamer:
         mode: RealtimeMode = RealtimeMode.AUTO,
         priority: int = 40,
         congestion_bytes: int = CONGESTED_UNSENT_BYTES,
+        publisher_spec: PublisherSpec | None = None,
+        lead_ns: int = 0,
     ) -> None:
         self.ticker, self.executor, self.stats = ticker, executor, stats
         self.publisher, self.hooks, self.recorder = publisher, hooks, recorder
@@ -167,6 +194,10 @@ class Streamer:
         self._scheduled = threading.Event()
         self._start_error: BaseException | None = None
         self._threads: list[threading.Thread] = []
+        self.publisher_spec, self.lead_ns = publisher_spec, int(lead_ns)
+        self.link: PublisherLink | None = None
+        self._link_scheduling: dict[str, Any] | None = None
+        self.fallback_reason: str | None = None  # why there is no dedicated publisher
 
     # -------------------------------------------------------------- lifecycle
 
@@ -175,6 +206,8 @@ class Streamer:
 
         Raises the ConfigError of ``stream.realtime: on`` when SCHED_FIFO is not permitted.
         """
+        if self.publisher_spec is not None:
+            self._start_link(self.publisher_spec)
         th = threading.Thread(target=self._run, name="tjd-setpoint", daemon=True)
         th.start()
         self._threads.append(th)
@@ -189,21 +222,57 @@ class Streamer:
         self._threads.append(mon)
         return self.scheduling
 
+    def _start_link(self, spec: PublisherSpec) -> None:
+        link = PublisherLink(spec)
+        try:
+            self._link_scheduling = link.start()
+        except TjdError as exc:
+            self.fallback_reason = str(exc)
+            log.warning("no dedicated setpoint publisher (%s): the daemon's own thread publishes", exc)
+            return
+        self.link = link
+        self.executor.lead_ns = self.lead_ns
+
     def join(self, timeout_s: float = 1.0) -> None:
         for th in self._threads:
             th.join(timeout_s)
+        if self.link is not None:
+            self.link.stop()
+
+    def numbers(self) -> tuple[int, int, float, LatenessSummary, LatenessSummary]:
+        """Published, misses, max lateness [us], last second and since start, from whoever publishes."""
+        if self.link is not None:
+            f = self.link.figures
+            return f.published(), f.misses(), f.max_lateness_us(), f.summary(True), f.summary(False)
+        lat = self.stats.snapshot()
+        return self.published, int(lat["deadline_misses"]), float(lat["max_lateness_us"]), self.stats.recent(), self.stats.overall()
+
+    def scheduling_dict(self) -> dict[str, Any] | None:
+        if self._link_scheduling is not None:
+            return self._link_scheduling
+        if self.scheduling is None:
+            return None
+        out = self.scheduling.to_dict()
+        if self.fallback_reason is not None:
+            out["reason"] = f"{out['reason']}; published from the daemon's thread: {self.fallback_reason}"
+        return out
+
+    def describe(self) -> str:
+        d = self.scheduling_dict() or {}
+        prio = f" priority {d.get('priority')}" if d.get("policy") == SchedPolicy.FIFO.value else ""
+        return f"{d.get('policy')}{prio} (stream.realtime {d.get('mode')}: {d.get('reason')})"
 
     def status_fields(self) -> dict[str, Any]:
         """The stream's part of Status (schemas/status.schema.json)."""
-        lat = self.stats.snapshot()
+        published, misses, max_us, recent, overall = self.numbers()
         return {
-            "setpoints_published": self.published,
-            "deadline_misses": lat["deadline_misses"],
-            "max_lateness_us": lat["max_lateness_us"],
-            "lateness_us": {"last_second": self.stats.recent().to_dict(), "since_start": self.stats.overall().to_dict()},
+            "setpoints_published": published,
+            "deadline_misses": misses,
+            "max_lateness_us": max_us,
+            "lateness_us": {"last_second": recent.to_dict(), "since_start": overall.to_dict()},
             "setpoints_congested": self.congested,
             "congested_links": [link.peer for link in self.congested_links],
-            "scheduling": None if self.scheduling is None else self.scheduling.to_dict(),
+            "scheduling": self.scheduling_dict(),
         }
 
     # ----------------------------------------------------------------- stream
@@ -222,6 +291,9 @@ class Streamer:
         self._scheduled.set()
         try:
             self._loop()
+        except (BrokenPipeError, EOFError, ConnectionError):
+            log.error("the setpoint publisher process is gone (pid %s): no more setpoints; the watchdog will notice",
+                      self.link.pid if self.link else None)
         except Exception:
             log.exception("setpoint loop failed; the watchdog will notice")
 
@@ -233,7 +305,7 @@ class Streamer:
         return _Prepared(k, msg, _dumps(msg))
 
     def _loop(self) -> None:
-        ticker, stats, pub, hooks = self.ticker, self.stats, self.publisher, self.hooks
+        ticker, stats, pub, hooks, link = self.ticker, self.stats, self.publisher, self.hooks, self.link
         monotonic_ns = ticker.clock.monotonic_ns
         beat_every = max(1, int(1e9 / ticker.period_ns) // 50)  # ~50 beats/s is plenty and cheap
         executor = self.executor
@@ -241,20 +313,23 @@ class Streamer:
         seq = 0
         nxt = self._prepare(ticker.peek().k, seq)
         while not self._stop.is_set():
-            tick = ticker.wait_next()
+            tick = self._wait_next(ticker, link)
             if self._stop.is_set():
                 break
             if hooks.fault is not None:
                 hooks.fault()
             assert tick.k == nxt.k
             if nxt.body is not None:
-                stats.record(monotonic_ns() - tick.deadline_mono_ns)
-                pub.put(nxt.body)
+                if link is not None:
+                    link.send(tick.k, nxt.body)  # put at its deadline by the publisher process
+                else:
+                    stats.record(monotonic_ns() - tick.deadline_mono_ns)
+                    pub.put(nxt.body)
                 seq += 1
                 self.published = seq
                 if self.recorder is not None:
                     self.recorder.record_setpoint(nxt.message, log_time_ns=tick.stamp_ns, encoded=nxt.body)
-            if tick.k % beat_every == 0:
+            if tick.k % beat_every == 0 and (link is None or link.figures.heartbeat_age_s() < 1.0):
                 hooks.beat()
             nxt = self._prepare(tick.k + 1, seq)
             state = (executor.state, executor.active_task)
@@ -262,21 +337,37 @@ class Streamer:
                 last_state = state
                 hooks.state_changed()
 
+    def _wait_next(self, ticker: Ticker, link: PublisherLink | None) -> Tick:
+        """The next sample, due now; with a publisher process, ``lead_ns`` early while a motion is on the timeline.
+
+        While idle the lead is nothing but the one sample taken ahead: a task
+        that arrives starts at the next sample, as without a publisher.
+        """
+        if link is None or not self.executor.segments:
+            return ticker.wait_next()
+        k = ticker.next_k
+        target = ticker.deadline(k) - self.lead_ns
+        if ticker.clock.monotonic_ns() < target:
+            ticker.clock.sleep_until(target)
+        ticker.next_k = k + 1
+        return Tick(k, ticker.deadline(k), ticker.stamp(k))
+
     # ---------------------------------------------------------------- monitor
 
     def _monitor(self) -> None:
         """Every second: congested links and a late stream, logged (never from the stream thread)."""
-        published_seen, samples_seen, misses_seen = self.published, 0, 0
+        published_seen, samples_seen, misses_seen = 0, 0, 0
         last_late_log = -LATE_LOG_EVERY_S
         promoted: set[int] = set()
         fifo = self.scheduling is not None and self.scheduling.policy is SchedPolicy.FIFO
+        carriers = ZENOH_ROUTING_THREADS if self.link is not None else ZENOH_SENDER_THREADS
         while not self._stop.wait(MONITOR_PERIOD_S):
             if fifo:
-                # Zenoh's sender threads carry the setpoints to the sockets: just below the stream.
-                names = promote_threads(ZENOH_SENDER_THREADS, max(1, self.priority - 1), promoted)
+                # Zenoh's threads carry the setpoints to the sockets: just below the stream.
+                names = promote_threads(carriers, max(1, self.priority - 1), promoted)
                 if names:
                     log.info("Zenoh sender thread(s) %s run SCHED_FIFO priority %d", ", ".join(names), max(1, self.priority - 1))
-            published = self.published
+            published, misses, _, recent, _ = self.numbers()
             try:
                 links = tuple(congested_links(self.congestion_bytes))
             except Exception:  # a /proc oddity must not end the monitor
@@ -284,15 +375,13 @@ class Streamer:
                 links = ()
             self._note_links(links, published - published_seen)
             published_seen = published
-            snap = self.stats.snapshot()
-            samples, misses = int(snap["samples"]), int(snap["deadline_misses"])
+            samples = published
             new_samples, new_misses = samples - samples_seen, misses - misses_seen
             samples_seen, misses_seen = samples, misses
             now = time.monotonic()
             if new_samples and new_misses > LATE_FRACTION_LOGGED * new_samples and now - last_late_log >= LATE_LOG_EVERY_S:
                 last_late_log = now
-                recent = self.stats.recent()
-                sched = self.scheduling.describe() if self.scheduling is not None else "unknown scheduling"
+                sched = self.describe()
                 log.warning(
                     "setpoint stream late: %d of %d setpoints more than half a period late in the last %.0f s "
                     "(p99 %.0f us, max %.0f us): the machine is overloaded for the stream, which runs %s",
