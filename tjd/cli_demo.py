@@ -231,13 +231,12 @@ def main(args: argparse.Namespace) -> int:
             })
         new_files = sorted(set(rec_dir.glob("*.mcap")) - before)
         summary.update(
-            motion_s=total,
+            motion_s=total, stream=judge_stream(last_status, args.rate_hz).to_dict(),
             setpoints_received=len(received),
             setpoints_moving=len(moving),
             seq_gaps=gaps,
             deadline_misses=last_status.get("deadline_misses"),
             max_lateness_us=last_status.get("max_lateness_us"),
-            stream=judge_stream(last_status, args.rate_hz).to_dict(),
             daemon_exit=exit_code,
             recordings=[str(p) for p in new_files],
         )
@@ -260,13 +259,18 @@ def main(args: argparse.Namespace) -> int:
         summary["figure"] = figure
         _print_summary(summary)
         rc = 0 if exit_code == 0 and gaps == 0 and summary["replay_exit"] == 0 else 1
-        # A late stream is said, not failed: the loop worked, the machine could not keep the rate.
-        word = "FAILED" if rc else ("OK" if summary["stream"]["ok"] else "LATE STREAM (everything else OK)")
-        print(f"tjd demo: {word} in {stop_s - started:.1f} s")
+        print(f"tjd demo: {_verdict_word(rc, summary)} in {stop_s - started:.1f} s")
         return rc
     finally:
         _stop(proc)
         log.close()
+
+
+def _verdict_word(rc: int, summary: Mapping[str, Any]) -> str:
+    # A late stream is said, not failed: the loop worked, the machine could not keep the rate.
+    if rc:
+        return "FAILED"
+    return "OK" if summary["stream"]["ok"] else "LATE STREAM (everything else OK)"
 
 
 def _print_summary(s: dict[str, Any]) -> None:
