@@ -6,7 +6,10 @@ Threads (one process, plus spawned planner workers):
   never plan, never undeclare anything;
 - ``tjd-setpoint``: the absolute-deadline setpoint loop (stream.py over
   schedule.py) reading the execution timeline (executor.py), SCHED_FIFO when
-  allowed (realtime.py); ``tjd-stream-monitor`` logs what it cannot;
+  allowed (realtime.py); it hands each encoded setpoint to the spawned
+  publisher process (publisher.py), which puts it at its deadline, or puts
+  it itself (``stream.publisher: thread``); ``tjd-stream-monitor`` logs
+  congested links and a late stream;
 - ``tjd-intake``: decodes and validates tasks from ``<prefix>/task`` in
   arrival order, computes replace hand-overs, submits planning jobs;
 - ``tjd-commit``: commits planned tasks to the timeline in arrival order and
