@@ -43,12 +43,13 @@ stream:
   # Status; on: SCHED_FIFO or the daemon does not start; off: SCHED_OTHER.
   realtime: auto
   realtime_priority: 40  # SCHED_FIFO priority of the setpoint thread, 1..99
-  # process: setpoints go out from a dedicated spawned process with its own
-  # Zenoh session (connected to this daemon), fed encoded setpoints ahead of
-  # their deadlines, so no other thread of the daemon can hold them up; the
-  # daemon falls back to its own thread (and says why) when that process
-  # cannot connect. thread: always publish from the daemon's own thread.
-  publisher: process
+  # thread: the daemon's own setpoint thread puts the setpoints (the default:
+  # measured better on a 2-core machine, tools/bench_daemon.py). process: a
+  # dedicated spawned process with its own Zenoh session (a client of this
+  # daemon's) puts them, fed encoded setpoints ahead of their deadlines, so no
+  # other thread of the daemon can hold them up, at the cost of one more hop;
+  # the daemon falls back to its thread (and says why) when it cannot connect.
+  publisher: thread
 
 recording:
   enabled: true

@@ -138,7 +138,7 @@ class StreamConfig:
     handover_s: float = 0.05
     realtime: str = "auto"
     realtime_priority: int = 40
-    publisher: str = "process"
+    publisher: str = "thread"
 
     @property
     def period_ns(self) -> int:

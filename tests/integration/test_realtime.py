@@ -98,8 +98,10 @@ def test_auto_without_permission_runs_and_says_why(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
-def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(tmp_path: Path) -> None:
-    d = DaemonProcess(tmp_path, sets=["recording.enabled=false", "stream.initial_position=[0,0]", "stream.realtime_priority=37"])
+@pytest.mark.parametrize("publisher", ["thread", "process"])
+def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(tmp_path: Path, publisher: str) -> None:
+    d = DaemonProcess(tmp_path, sets=["recording.enabled=false", "stream.initial_position=[0,0]", "stream.realtime_priority=37",
+                                      f"stream.publisher={publisher}"])
     try:
         st = _status(d)
         assert st["scheduling"]["policy"] == "SCHED_FIFO" and st["scheduling"]["priority"] == 37, st["scheduling"]
@@ -108,12 +110,15 @@ def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(tmp_p
         assert fifo.count(37) == 1 and set(fifo) <= {36, 37}, fifo
         log = d.log()
         assert "setpoint stream at 500 Hz runs SCHED_FIFO priority 37" in log
-        # The dedicated publisher process puts the setpoints: SCHED_FIFO 37 too, its Zenoh threads inherit it.
         match = re.search(r"publisher process pid (\d+)", log)
-        assert match, log
-        publisher = int(match.group(1))
-        assert (os.SCHED_FIFO, 37) in _policies(publisher).values()
-        workers = [pid for pid in _children(d.proc.pid) if pid != publisher]
+        publisher_pid = int(match.group(1)) if match else None
+        if publisher == "process":
+            # The dedicated publisher process puts the setpoints: SCHED_FIFO 37, its Zenoh threads just below.
+            assert publisher_pid is not None, log
+            assert sorted(_policies(publisher_pid).values())[-1] == (os.SCHED_FIFO, 37)
+        else:
+            assert publisher_pid is None and "from the daemon's own thread" in log
+        workers = [pid for pid in _children(d.proc.pid) if pid != publisher_pid]
         assert workers, "no planner worker process found"
         for pid in workers:
             assert all(policy == os.SCHED_OTHER for policy, _ in _policies(pid).values()), pid

@@ -12,8 +12,8 @@ routes its samples to the subscribers) and nothing else to do:
   encodes it ``lead_ns`` before its deadline, and sends ``(k, bytes)`` here
   through a pipe (:class:`PublisherLink`);
 - :func:`publisher_main` sleeps until each sample's deadline (SCHED_FIFO when
-  permitted: its Zenoh threads inherit it) and puts it, congestion control
-  DROP, recording its lateness;
+  permitted; its Zenoh threads one priority below) and puts it, congestion
+  control DROP, recording its lateness;
 - counters and lateness figures go back through shared memory
   (:class:`SharedFigures`), never blocking either side.
 
@@ -27,6 +27,7 @@ from __future__ import annotations
 import collections
 import logging
 import multiprocessing
+import os
 import signal
 import struct
 import time
@@ -215,11 +216,18 @@ def publisher_main(conn: Any, figures: Any, spec: PublisherSpec) -> None:
     except TjdError as exc:
         conn.send(("error", str(exc)))
         return
+    fifo = sched.policy is SchedPolicy.FIFO
+    if fifo:
+        # Zenoh's threads, created by zenoh.open, inherit this: one below the putting thread, or
+        # at equal SCHED_FIFO priority (no time slicing) they could keep it from its deadline.
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, spec.priority - 1)))
     try:
         session, pub = _open_session(spec)
     except Exception as exc:  # zenoh.ZError: unreachable, refused, not authenticated
         conn.send(("error", f"the setpoint publisher process cannot open its Zenoh session to {list(spec.endpoints)}: {exc}"))
         return
+    if fifo:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(spec.priority))
     detail = sched.to_dict()
     detail["reason"] = f"{detail['reason']}; dedicated publisher process"
     conn.send(("ready", detail))
