@@ -160,6 +160,9 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
     worst_ping_gap = max(b - a for a, b in zip(edges, edges[1:]))
     assert worst_ping_gap < WATCHDOG_USEC / 1e6, f"{worst_ping_gap:.2f} s without WATCHDOG=1 ({len(pings)} pings)"
 
+    print(f"slow subscriber: {len(items)} setpoints, no gap, worst arrival {1e3 * worst_s:.1f} ms after stamp, "
+          f"{len(pings)} pings, longest without one {worst_ping_gap:.2f} s")
+
     # The daemon saw it: the link is named in Status and the log, setpoints counted.
     assert st.get("congested_links"), st
     schemas.validate("status", st)
