@@ -407,6 +407,8 @@ def main() -> int:
     if args.subscriber:
         e, p, o, sec, mode, rate = args.subscriber
         return subscriber_main(e, p, o, float(sec), mode, float(rate))
+    # SIGTERM runs the finally blocks too: no daemon of a stopped benchmark is left streaming.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     seconds = 2.0 if args.quick else args.seconds
     task = load_paper_task()
     results: dict[str, Any] = {"cpus": os.cpu_count(), "workers": args.workers, "load_avg_start": os.getloadavg()}
