@@ -50,6 +50,18 @@ stream:
   # the last 5 s makes the daemon unhealthy (logged with the cause, Status
   # stream_unhealthy, no systemd watchdog ping). 1 = never.
   max_late_fraction: 0.01
+  # auto: the setpoint thread runs SCHED_FIFO when the OS allows it (root,
+  # CAP_SYS_NICE or LimitRTPRIO=), else SCHED_OTHER, and says so in the log and
+  # Status; on: SCHED_FIFO or the daemon does not start; off: SCHED_OTHER.
+  realtime: auto
+  realtime_priority: 40  # SCHED_FIFO priority of the setpoint thread, 1..99
+  # thread: the daemon's own setpoint thread puts the setpoints (the default:
+  # measured better on a 2-core machine, tools/bench_daemon.py). process: a
+  # dedicated spawned process with its own Zenoh session (a client of this
+  # daemon's) puts them, fed encoded setpoints ahead of their deadlines, so no
+  # other thread of the daemon can hold them up, at the cost of one more hop;
+  # the daemon falls back to its thread (and says why) when it cannot connect.
+  publisher: thread
 
 recording:
   enabled: true

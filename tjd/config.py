@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
-from .config_values import _bool, _endpoints, _float, _int, _opt_str, _position, _str, _type_name
+from .config_values import _bool, _endpoints, _float, _int, _opt_str, _position, _realtime, _str, _type_name
 from .errors import ConfigError
 from .task import TaskDefaults, stream_capacity_error
 from .taskfile import yaml_error_text
@@ -140,6 +140,9 @@ class StreamConfig:
     initial_position: tuple[float, ...] | None = None
     handover_s: float = 0.05
     max_late_fraction: float = 0.01
+    realtime: str = "auto"
+    realtime_priority: int = 40
+    publisher: str = "thread"
 
     @property
     def period_ns(self) -> int:
@@ -275,6 +278,9 @@ _SCHEMA: dict[str, Any] = {
         "initial_position": _position,
         "handover_s": _float(0.0, 10.0, lo_open=True),
         "max_late_fraction": _float(0.0, 1.0, lo_open=True),
+        "realtime": _realtime,
+        "realtime_priority": _int(1, 99),
+        "publisher": _str(("process", "thread")),
     },
     "recording": {
         "enabled": _bool,

@@ -49,6 +49,13 @@ def _bool(value: Any, key: str) -> bool:
     return value
 
 
+def _realtime(value: Any, key: str) -> str:
+    # YAML 1.1 reads a bare on/off as a boolean: take it for the word it was.
+    if isinstance(value, bool):
+        value = "on" if value else "off"
+    return _str(("auto", "on", "off"))(value, key)
+
+
 def _int(lo: int | None = None, hi: int | None = None) -> Callable[[Any, str], int]:
     def check(value: Any, key: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):

@@ -4,8 +4,12 @@ Threads (one process, plus spawned planner workers):
 
 - Zenoh callback threads: only enqueue (tasks) or hand over (plan queries);
   never plan, never undeclare anything;
-- ``tjd-setpoint``: the absolute-deadline setpoint loop (schedule.py) reading
-  the execution timeline (executor.py);
+- ``tjd-setpoint``: the absolute-deadline setpoint loop (stream.py over
+  schedule.py) reading the execution timeline (executor.py), SCHED_FIFO when
+  allowed (realtime.py); it hands each encoded setpoint to the spawned
+  publisher process (publisher.py), which puts it at its deadline, or puts
+  it itself (``stream.publisher: thread``); ``tjd-stream-monitor`` logs
+  congested links and a late stream;
 - ``tjd-intake``: decodes and validates tasks from ``<prefix>/task`` in
   arrival order, computes replace hand-overs, submits planning jobs;
 - ``tjd-commit``: commits planned tasks to the timeline in arrival order and
@@ -39,11 +43,13 @@ from ..config import Config, load_config
 from ..endpoints import open_failure_text
 from ..errors import ConfigError, InputError, TjdError
 from ..task import BoundaryState, Task
-from .executor import Executor, HandOver, SampleValue
+from .executor import Executor, HandOver
 from .health import LateWindow, StreamHealth
 from .intake import Refused
+from .realtime import RealtimeMode
 from .zenoh_in import ZenohIntake
 from .schedule import LatenessStats, SystemClock, Ticker
+from .stream import StreamHooks, Streamer, publisher_plan, tune_zenoh_config
 from .support import (
     _env_seconds,
     _make_gate,
@@ -105,7 +111,7 @@ class Daemon(ZenohIntake):
         self.tasks_received = 0
         self.tasks_rejected = 0
         self.queries_received = 0
-        self.setpoints_published = 0
+        self.streamer: Streamer | None = None
         self._inflight = 0  # tasks admitted, not yet committed or rejected
         self._queries_inflight = 0
         self._intake: collections.deque[tuple[bytes | Refused, int, bool]] = collections.deque()
@@ -153,10 +159,12 @@ class Daemon(ZenohIntake):
         enc = zenoh.Encoding.APPLICATION_JSON
         p = self.prefix
         self._entities["solution"] = self.session.declare_publisher(f"{p}/solution", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+        # DROP: a subscriber that does not read loses its own setpoints (and
+        # Status, sent again within a second) instead of stalling the stream.
         self._entities["setpoint"] = self.session.declare_publisher(
-            f"{p}/setpoint", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.REAL_TIME, express=True
+            f"{p}/setpoint", encoding=enc, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME, express=True
         )
-        self._entities["status"] = self.session.declare_publisher(f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._entities["status"] = self.session.declare_publisher(f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.DROP)
         self._encoding = enc
 
         # The setpoint loop owns the schedule; the executor shares its grid.
@@ -176,8 +184,8 @@ class Daemon(ZenohIntake):
 
         gc.collect()
         gc.freeze()
+        self._start_stream()
         for name, target in (
-            ("tjd-setpoint", self._setpoint_loop),
             ("tjd-intake", self._intake_loop),
             ("tjd-commit", self._commit_loop),
             ("tjd-status", self._status_loop),
@@ -211,7 +219,9 @@ class Daemon(ZenohIntake):
         waited = 0
         while True:
             try:
-                return zenoh.open(z.to_zenoh())
+                conf = z.to_zenoh()
+                tune_zenoh_config(conf, self.period_ns)
+                return zenoh.open(conf)
             except ConfigError:
                 raise
             except Exception as exc:  # zenoh.ZError
@@ -265,6 +275,8 @@ class Daemon(ZenohIntake):
             self._cond.notify_all()
         for th in self._threads:
             th.join(timeout=1.0)
+        if self.streamer is not None:
+            self.streamer.join(1.0)
         # 3. workers: plan queries still in flight are answered (session still open)
         if self.pool is not None:
             _quiet(self.pool.close)
@@ -493,7 +505,8 @@ class Daemon(ZenohIntake):
             self._record_task(decoded, payload, None, received_ns)
             self._finish(error_solution(task.id, "start_mismatch", f"task has {task.n_joints} joints, the robot has {ho.position.shape[0]}", "/joints"), None, received_ns, admitted=True)
             return
-        remaining_ms = (ho.stamp_ns - time.time_ns()) / 1e6 - REPLACE_MARGIN_MS
+        # A dedicated publisher takes samples lead_ns early: the commit must beat that.
+        remaining_ms = (ho.stamp_ns - time.time_ns() - self.executor.lead_ns) / 1e6 - REPLACE_MARGIN_MS
         budget = min(task.budget_ms, remaining_ms)
         waypoints = task.waypoints.copy()
         waypoints[0] = ho.position
@@ -583,42 +596,30 @@ class Daemon(ZenohIntake):
 
     # ================================================================ setpoints
 
-    def _setpoint_loop(self) -> None:
+    def _start_stream(self) -> None:
+        """Start the setpoint thread (stream.py); ``stream.realtime: on`` without SCHED_FIFO raises ConfigError."""
         assert self.executor is not None
-        ticker, executor, stats = self._ticker, self.executor, self.stats
-        pub = self._entities["setpoint"]
-        clock = ticker.clock
-        last_state: tuple[str, str | None] = ("idle", None)
-        beat_every = self._beat_every
-        seq = 0
-        try:
-            while not self._stop.is_set():
-                tick = ticker.wait_next()
-                if self._stop.is_set():
-                    break
-                if self._stall_requested.is_set():
-                    self._stall_requested.clear()
-                    time.sleep(self._fault_stall_s)
-                value = executor.sample(tick.k)
-                if value is not None:
-                    msg = _setpoint_message(seq, value)
-                    body = dumps(msg)
-                    lateness = clock.monotonic_ns() - tick.deadline_mono_ns
-                    pub.put(body)
-                    if stats.record(lateness) and log.isEnabledFor(logging.DEBUG):
-                        log.debug("setpoint %d late by %.3f ms", seq, lateness / 1e6)
-                    seq += 1
-                    self.setpoints_published = seq
-                    if self.recorder is not None:
-                        self.recorder.record_setpoint(msg, log_time_ns=tick.stamp_ns)
-                if tick.k % beat_every == 0:  # ~50 beats/s is plenty and cheap
-                    self.gate.beat("setpoint")
-                state = (executor.state, executor.active_task)
-                if state != last_state:
-                    last_state = state
-                    self._status_event.set()
-        except Exception:
-            log.exception("setpoint loop failed; the watchdog will notice")
+        fault = self._fault_stall if self._fault_stall_s > 0 else None
+        hooks = StreamHooks(beat=lambda: self.gate.beat("setpoint"), state_changed=self._status_event.set, fault=fault)
+        cs = self.config.stream
+        spec, lead_ns, why_not = publisher_plan(self.config, f"{self.prefix}/setpoint", self.period_ns, self._ticker.start_mono_ns)
+        self.streamer = Streamer(
+            self._ticker, self.executor, self.stats, self._entities["setpoint"], hooks, self._stop, recorder=self.recorder,
+            mode=RealtimeMode(cs.realtime), priority=cs.realtime_priority, publisher_spec=spec, lead_ns=lead_ns,
+        )
+        self.streamer.fallback_reason = why_not
+        self.streamer.start()
+        where = f"publisher process pid {self.streamer.link.pid}, fed {lead_ns / 1e6:g} ms ahead" if self.streamer.link else "the daemon's own thread"
+        log.info("setpoint stream at %.6g Hz runs %s from %s", 1e9 / self.period_ns, self.streamer.describe(), where)
+
+    def _fault_stall(self) -> None:
+        if self._stall_requested.is_set():
+            self._stall_requested.clear()
+            time.sleep(self._fault_stall_s)
+
+    @property
+    def setpoints_published(self) -> int:
+        return self.streamer.published if self.streamer is not None else 0
 
     # ================================================================== status
 
@@ -647,6 +648,7 @@ class Daemon(ZenohIntake):
             "setpoints_published": self.setpoints_published,
             "deadline_misses": lat["deadline_misses"],
             "max_lateness_us": lat["max_lateness_us"],
+            **(self.streamer.status_fields() if self.streamer is not None else {}),
             "recording": self._recording_file(),
             "recording_error": rec_err,
             "version": tjd_version(),
@@ -757,14 +759,3 @@ class Daemon(ZenohIntake):
             was_healthy = ok
 
 
-def _setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
-    return {
-        "seq": seq,
-        "stamp_ns": v.stamp_ns,
-        "task_id": v.task_id,
-        "t": v.t,
-        "joints": list(v.joints),
-        "position": v.position,
-        "velocity": v.velocity,
-        "acceleration": v.acceleration,
-    }
