@@ -45,6 +45,8 @@ from typing import Any, NamedTuple
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tjd.task import MAX_JOINT_SAMPLES_PER_S  # noqa: E402 - after the path set-up
+
 PAPER_TASK = ROOT / "configs" / "paper-3dof.yaml"
 
 
@@ -140,7 +142,8 @@ class Daemon:
         self.log_path = tmp / f"daemon-{self.port}.log"
         self.log = open(self.log_path, "wb")
         cmd = [sys.executable, "-m", "tjd", "run", "--set", f"zenoh.listen=[{self.endpoint}]",
-               "--set", f"stream.rate_hz={rate_hz}", "--set", f"recording.enabled={'true' if recording else 'false'}",
+               "--set", f"stream.rate_hz={rate_hz}", "--set", f"planner.max_joints={MAX_JOINT_SAMPLES_PER_S // rate_hz}",
+               "--set", f"recording.enabled={'true' if recording else 'false'}",
                "--set", f"recording.dir={tmp / 'rec'}", "--set", "recording.setpoint_every=1",
                "--set", f"planner.workers={workers}", "--set", "stream.queue_max=64", "--set", "log.level=warning",
                "--set", f"stream.realtime={realtime}", "--set", f"stream.publisher={publisher}"]

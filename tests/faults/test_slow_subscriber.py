@@ -122,7 +122,10 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
     sock = str(tmp_path / "notify.sock")
     dg = Datagrams(sock)
     d, client = daemon_factory(
-        sets=[f"stream.rate_hz={RATE_HZ}", "recording.enabled=false"],
+        # joints x rate within what the stream carries (16000 joint samples/s);
+        # max_late_fraction 1: the watchdog judges the loop's beat here, not a
+        # loaded machine's lateness (tests/faults/test_admission.py covers that).
+        sets=[f"stream.rate_hz={RATE_HZ}", f"planner.max_joints={N_JOINTS}", "stream.max_late_fraction=1", "recording.enabled=false"],
         env={"NOTIFY_SOCKET": sock, "WATCHDOG_USEC": str(WATCHDOG_USEC)},
     )
     period_ns = 1_000_000_000 // RATE_HZ

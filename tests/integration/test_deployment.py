@@ -17,7 +17,9 @@ pytestmark = pytest.mark.integration
 
 def test_burst_beyond_queue_max_gets_busy_and_every_task_a_solution(start_daemon) -> None:
     queue_max = 4
-    _, client = start_daemon(sets=[f"stream.queue_max={queue_max}", "recording.enabled=false"])
+    # The queue bound is under test, not admission's wait bound: quick_task's
+    # 2 s budget would make the third queued task's expected wait exceed it.
+    _, client = start_daemon(sets=[f"stream.queue_max={queue_max}", "planner.max_wait_ms=120000", "recording.enabled=false"])
     first = client.execute(quick_task("burst-home", [[0, 0], [1, 1]]), timeout_s=10)
     assert first["status"] in ("optimal", "feasible")
     wait_idle(client)
