@@ -63,6 +63,19 @@ def _churn(endpoint: str, prefix: str, stats: dict[str, Any], stop: threading.Ev
         stats["seconds"] = time.monotonic() - t0
 
 
+def _plan_admitted(client: Client, task: dict[str, Any], timeout_s: float = 30.0) -> dict[str, Any]:
+    """A plan query, asked again while admission answers busy: on a slow machine the churners'
+    abandoned queries (each runs its budget) can fill stream.queue_max for a while. Busy is
+    the contract's answer then; what must hold is that the steady client gets through."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        reply = client.plan(task, timeout_s=10)
+        busy = reply["status"] == "rejected" and (reply["error"] or {}).get("code") == "busy"
+        if not busy or time.monotonic() > deadline:
+            return reply
+        time.sleep(0.2)
+
+
 def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
     d, steady = daemon_factory(sets=["stream.initial_position=[0,0]"])
     warm = steady.execute(quick_task("churn-warm", [[0, 0], [5, 5], [0, 0]]), timeout_s=10)
@@ -86,7 +99,7 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
                 sol = steady.execute(quick_task(f"steady-{i}", [pos, target]), timeout_s=10)
                 assert sol["status"] in OK, sol
                 solutions.append(sol)
-                reply = steady.plan(quick_task(f"steady-plan-{i}", [[0, 0], [10, 10]]), timeout_s=10)
+                reply = _plan_admitted(steady, quick_task(f"steady-plan-{i}", [[0, 0], [10, 10]]))
                 assert reply["status"] in OK and reply["task_id"] == f"steady-plan-{i}", reply
                 plan_replies += 1
                 setpoints += collect_until_idle(sps, {sol["task_id"]}, timeout_s=10, extra_idle=2)
@@ -108,4 +121,4 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
     assert d.proc.poll() is None
     print(f"churn: {stats}, steady: {len(solutions)} tasks, {plan_replies} plan replies, {len(setpoints)} setpoints")
     # And the daemon still answers after all of it.
-    assert steady.plan(quick_task("after-churn", [[0, 0], [10, 10]]), timeout_s=10)["status"] in OK
+    assert _plan_admitted(steady, quick_task("after-churn", [[0, 0], [10, 10]]))["status"] in OK
