@@ -260,8 +260,9 @@ def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
     np.testing.assert_allclose(rest[-1]["position"], [40, 0], atol=1e-9)
 
 
-def test_replace_while_idle_starts_from_the_held_position(daemon) -> None:
-    _, client = daemon
+def test_replace_while_idle_starts_from_the_held_position(start_daemon) -> None:
+    # Its own daemon with a 1 s hand-over (the re-plan's budget): 0.2 s was missed 4 times in a row on a loaded core.
+    _, client = start_daemon(sets=["stream.handover_s=1.0"])
     go_to(client, [12.0, -7.0], "home-idle-replace")
     with client.subscribe_setpoints() as sps:
         sps.settle()
