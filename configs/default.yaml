@@ -20,7 +20,7 @@ zenoh:
 
 planner:
   method: sqp            # sqp | ga
-  budget_ms: 100         # default per-task budget [ms]
+  budget_ms: 250         # default per-task budget [ms]: 20x the paper task's median here
   max_budget_ms: 2000    # largest budget a task may ask for [ms]
   weights:
     time: 1.0

@@ -32,7 +32,7 @@ planner:
   method: sqp
   # Default planning budget per task in [ms]; the best feasible solution by
   # then is returned (status "feasible" when the budget cut it short).
-  budget_ms: 100
+  budget_ms: 250
   # Objective: time * duration [s] + jerk * sum_j max_t |jerk_j| [u/s^3].
   weights:
     time: 1.0

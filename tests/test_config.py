@@ -27,7 +27,7 @@ def test_defaults_match_the_shipped_file_and_the_issue() -> None:
     assert cfg.zenoh.listen == ("tcp/127.0.0.1:7447",)
     assert cfg.zenoh.connect == () and cfg.zenoh.multicast_scouting is False and cfg.zenoh.config_file is None
     p = cfg.planner
-    assert (p.method, p.budget_ms, p.max_budget_ms, p.weights.time, p.weights.jerk) == ("sqp", 100.0, 2000.0, 1.0, 0.02)
+    assert (p.method, p.budget_ms, p.max_budget_ms, p.weights.time, p.weights.jerk) == ("sqp", 250.0, 2000.0, 1.0, 0.02)
     assert (p.min_interval, p.max_joints, p.max_waypoints, p.max_payload_bytes, p.workers) == (0.01, 32, 1000, 1048576, 1)
     s = cfg.stream
     assert (s.rate_hz, s.idle, s.start_tolerance, s.queue_max, s.initial_position, s.handover_s) == (500.0, "hold", 1e-6, 16, None, 0.05)

@@ -116,7 +116,7 @@ class PlannerConfig:
     """Planner defaults; ``budget_ms`` / ``max_budget_ms`` in [ms], ``min_interval`` in [s]."""
 
     method: str = "sqp"
-    budget_ms: float = 100.0
+    budget_ms: float = 250.0
     max_budget_ms: float = 2000.0
     weights: WeightsConfig = field(default_factory=WeightsConfig)
     min_interval: float = 0.01

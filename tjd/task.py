@@ -61,7 +61,7 @@ class TaskDefaults:
     """Defaults and size caps applied while reading a task (from the config)."""
 
     method: str = "sqp"
-    budget_ms: float = 100.0
+    budget_ms: float = 250.0
     max_budget_ms: float = 10_000.0
     weight_time: float = 1.0
     weight_jerk: float = 0.02
@@ -145,7 +145,7 @@ class Task:
     weights: Weights = field(default_factory=Weights)
     min_interval: float = 0.01
     method: str = "sqp"
-    budget_ms: float = 100.0
+    budget_ms: float = 250.0
     mode: str = "queue"
     start: BoundaryState | None = None
     end: BoundaryState | None = None
