@@ -13,10 +13,9 @@ import pytest
 
 import tjd
 from tjd import Task
-from tjd.planner import _polish
 from tjd.problem import Problem
 from tjd.solvers.simultaneous import Backend, quantised, solve_simultaneous, structure_key
-from tjd.sqp import solve_sqp
+from tjd.sqp import reduced_optimum as sqp_reduced_optimum
 from tjd.verify import dense_check, verify_trajectory
 
 BUDGET_MS = 60_000.0  # no test here may run out of budget, however slow the machine
@@ -44,18 +43,7 @@ def random_task(n_joints: int, n_waypoints: int, seed: int, jerk_weight: float =
 
 
 def reduced_optimum(task: Task, starts: int = 8, seed: int = 3) -> float:
-    """SLSQP on the intervals from many seeded starts: the reference optimum."""
-    problem = Problem(task)
-    rng = np.random.default_rng(seed)
-    base = problem.scale_to_feasible(problem.initial_guess())
-    best = np.inf
-    for k in range(starts):
-        h0 = base if k == 0 else problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size))
-        result = solve_sqp(problem, h0)
-        for h in (result.best_feasible, _polish(problem, result.intervals)):
-            if h is not None and (ev := problem.evaluate(h)).feasible:
-                best = min(best, ev.objective)
-    return best
+    return sqp_reduced_optimum(Problem(task), starts, seed)
 
 
 # Explicit cases, not drawn: each backend, with and without a jerk weight or a jerk limit.

@@ -165,3 +165,24 @@ def solve_sqp(
         best_objective=float(best["f"]),  # type: ignore[arg-type]
         message=message,
     )
+
+
+def reduced_optimum(problem: Problem, starts: int = 8, seed: int = 3) -> float:
+    """The best objective SLSQP reaches from ``starts`` seeded feasible starts: a reference optimum.
+
+    The first start is the scaled initial guess, the others random
+    rescalings of it per interval (0.3x to 3x); rest-to-rest tasks only.
+    Tests and tools/bench_planner.py compare the structured solver with it.
+    """
+    from .planner import _polish  # the planner's own tolerance polish, not a copy of it
+
+    rng = np.random.default_rng(seed)
+    base = problem.scale_to_feasible(problem.initial_guess())
+    best = np.inf
+    for k in range(starts):
+        h0 = base if k == 0 else problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size))
+        result = solve_sqp(problem, h0)
+        for h in (result.best_feasible, _polish(problem, result.intervals)):
+            if h is not None and (ev := problem.evaluate(h)).feasible:
+                best = min(best, ev.objective)
+    return float(best)

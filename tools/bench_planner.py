@@ -171,21 +171,10 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bo
 
 def reduced_optimum(task: Task, starts: int = 12, seed: int = 1) -> float:
     """The reduced formulation's optimum (SLSQP from many seeded starts): the reference."""
-    from tjd.planner import _polish
     from tjd.problem import Problem
-    from tjd.sqp import solve_sqp
+    from tjd.sqp import reduced_optimum as best_of_starts
 
-    problem = Problem(task)
-    rng = np.random.default_rng(seed)
-    base = problem.scale_to_feasible(problem.initial_guess())
-    best = math.inf
-    for k in range(starts):
-        h0 = base if k == 0 else problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size))
-        result = solve_sqp(problem, h0)
-        for h in (result.best_feasible, _polish(problem, result.intervals)):
-            if h is not None and (ev := problem.evaluate(h)).feasible:
-                best = min(best, ev.objective)
-    return best
+    return best_of_starts(Problem(task), starts, seed)
 
 
 def table3_rows(repeats: int) -> tuple[list[list[object]], bool, float]:
