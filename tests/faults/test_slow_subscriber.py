@@ -34,7 +34,7 @@ pytestmark = pytest.mark.integration
 
 RATE_HZ = 1000
 N_JOINTS = 16
-WATCHDOG_USEC = 2_000_000  # pings every 1 s; systemd restarts after 2 s without one
+WATCHDOG_USEC = 5_000_000  # the shipped unit's WatchdogSec=5s: pings every 2.5 s, a restart after 5 s without one
 COLLECT_S = 8.0
 #: No setpoint may arrive later than this after its stamp [s]: a BLOCK stall lasts 5 s.
 MAX_ARRIVAL_LATENESS_S = 1.0
