@@ -20,7 +20,7 @@ from .solution import Solution
 from .task import BoundaryState, Limits, Task, TaskDefaults, Weights
 from .trajectory import Trajectory
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "__version__",
