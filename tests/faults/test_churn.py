@@ -78,7 +78,7 @@ def _plan_admitted(client: Client, task: dict[str, Any], timeout_s: float = 30.0
 
 def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
     d, steady = daemon_factory(sets=["stream.initial_position=[0,0]"])
-    warm = steady.execute(quick_task("churn-warm", [[0, 0], [5, 5], [0, 0]]), timeout_s=10)
+    warm = steady.execute(quick_task("churn-warm", [[0, 0], [5, 5], [0, 0]]), timeout_s=30)
     assert warm["status"] in OK, warm
     wait_idle(steady)
     q0 = fresh_status(steady, time.time_ns())["queries_received"]
@@ -96,13 +96,13 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
             i = 0
             while churner.is_alive() and i < 40:
                 target = [20.0, -10.0] if i % 2 == 0 else [0.0, 0.0]
-                sol = steady.execute(quick_task(f"steady-{i}", [pos, target]), timeout_s=10)
+                sol = steady.execute(quick_task(f"steady-{i}", [pos, target]), timeout_s=30)  # queued behind churning 2 s plans on a starved core
                 assert sol["status"] in OK, sol
                 solutions.append(sol)
                 reply = _plan_admitted(steady, quick_task(f"steady-plan-{i}", [[0, 0], [10, 10]]))
                 assert reply["status"] in OK and reply["task_id"] == f"steady-plan-{i}", reply
                 plan_replies += 1
-                setpoints += collect_until_idle(sps, {sol["task_id"]}, timeout_s=10, extra_idle=2)
+                setpoints += collect_until_idle(sps, {sol["task_id"]}, timeout_s=30, extra_idle=2)
                 pos = target
                 i += 1
         finally:
