@@ -20,6 +20,7 @@ from .knots import knot_layout
 from .problem import Problem
 from .solvers.simultaneous import solve_simultaneous
 from .spline import KnotStates
+from .trajectory import Trajectory
 
 __all__ = ["FreeKnotPlan", "refine_with_free_knots", "subdivide"]
 
@@ -44,8 +45,6 @@ def subdivide(problem: Problem, base: KnotStates, free_knots: int) -> KnotStates
     :func:`tjd.knots.knot_layout` expects them. The result is the same
     trajectory, re-solved exactly through the new knots.
     """
-    from .trajectory import Trajectory
-
     n_base = base.intervals.size
     times = [0.0]
     t = 0.0
