@@ -19,7 +19,11 @@ if str(ROOT) not in sys.path:
 from tjd.taskfile import read_task_file  # noqa: E402
 
 # The paper's task as shipped (configs/paper-3dof.yaml), with a roomy budget.
-PAPER_TASK = {**read_task_file(ROOT / "configs" / "paper-3dof.yaml"), "id": "paper", "budget_ms": 5000}
+PAPER_TASK = {
+    **read_task_file(ROOT / "configs" / "paper-3dof.yaml"),
+    "id": "paper",
+    "budget_ms": 5000,
+}
 
 
 @pytest.fixture

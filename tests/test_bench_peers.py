@@ -14,7 +14,6 @@ from types import ModuleType
 
 import numpy as np
 import pytest
-
 from conftest import row
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,12 +30,15 @@ def _peers_importable() -> bool:
 
 
 needs_peers = pytest.mark.skipif(
-    not _peers_importable(), reason="ruckig and toppra (the bench extra) are not installed: pip install ruckig toppra"
+    not _peers_importable(),
+    reason="ruckig and toppra (the bench extra) are not installed: pip install ruckig toppra",
 )
 
 
 def run(args: list[str], timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -59,7 +61,9 @@ def bench() -> ModuleType:
 @pytest.fixture(scope="module")
 def quick_output() -> str:
     proc = run([sys.executable, str(SCRIPT), "--quick", "--markdown"])
-    assert proc.returncode == 0, f"exit {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    assert proc.returncode == 0, (
+        f"exit {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    )
     return proc.stdout
 
 
@@ -70,7 +74,9 @@ def test_quick_ruckig_tables(quick_output: str, bench: ModuleType) -> None:
         cells = row(quick_output, f"paper jerk {jerk:g}")
         t_tjd, t_ruckig, ratio = float(cells[1]), float(cells[2]), float(cells[3])
         assert t_tjd > 0.0 and t_ruckig > 0.0
-        assert ratio == pytest.approx(t_tjd / t_ruckig, abs=1.5e-3)  # printed side by side, same run
+        assert ratio == pytest.approx(
+            t_tjd / t_ruckig, abs=1.5e-3
+        )  # printed side by side, same run
         assert cells[4] == ("tjd" if t_tjd < t_ruckig else "ruckig")
         assert cells[5] == "optimal" and cells[6] == "yes" and cells[7] == "yes"
         assert float(cells[8]) > 0.0 and float(cells[9]) > 0.0
@@ -78,14 +84,20 @@ def test_quick_ruckig_tables(quick_output: str, bench: ModuleType) -> None:
         assert cells[1] == "2"
         lo, med, hi = float(cells[3]), float(cells[2]), float(cells[4])
         assert 0.0 < lo <= med <= hi
-        assert cells[6] == "2/2" and cells[7] == "2/2"  # every tjd plan verified, every ruckig one checked
+        assert (
+            cells[6] == "2/2" and cells[7] == "2/2"
+        )  # every tjd plan verified, every ruckig one checked
 
 
 @needs_peers
 def test_quick_toppra_and_timing_tables(quick_output: str) -> None:
     toppra = row(quick_output, "TOPP-RA")
     assert float(toppra[1]) > 0.0 and toppra[2] == "1.000"
-    for label in ("tjd min-time jerk 400", "tjd trade-off 0.02 jerk 400", "tjd min-time no jerk limit"):
+    for label in (
+        "tjd min-time jerk 400",
+        "tjd trade-off 0.02 jerk 400",
+        "tjd min-time no jerk limit",
+    ):
         cells = row(quick_output, label)
         assert float(cells[2]) == pytest.approx(float(cells[1]) / float(toppra[1]), abs=1.5e-3)
         assert cells[8] == "yes"
@@ -95,8 +107,13 @@ def test_quick_toppra_and_timing_tables(quick_output: str) -> None:
         peaks = [float(v) for v in row(quick_output, "tjd min-time jerk 400")[col].split(" / ")]
         assert max(peaks) <= 400.0 + 0.5
     assert "grid points" in quick_output
-    for label in ("tjd sqp, min-time jerk 400", "tjd sqp, trade-off 0.02 jerk 400", "tjd sqp, min-time no jerk limit",
-                  "ruckig, rest-to-rest jerk 400", "toppra, TOPPRA"):
+    for label in (
+        "tjd sqp, min-time jerk 400",
+        "tjd sqp, trade-off 0.02 jerk 400",
+        "tjd sqp, min-time no jerk limit",
+        "ruckig, rest-to-rest jerk 400",
+        "toppra, TOPPRA",
+    ):
         cells = row(quick_output, label)  # paper median ms, x tjd min-time, random median ms
         assert float(cells[1]) > 0.0 and float(cells[2]) > 0.0 and float(cells[3]) > 0.0
     assert float(row(quick_output, "tjd sqp, min-time jerk 400")[2]) == 1.0
@@ -125,7 +142,9 @@ def test_one_case_feasible_and_positive(bench: ModuleType) -> None:
     assert bench.check_ruckig(case, 100.0, rk) == "yes"
 
     tp = bench.toppra_time_optimal(case)
-    assert tp.duration > float(np.max(np.abs(case.waypoints[-1] - case.waypoints[0]) / case.velocity))
+    assert tp.duration > float(
+        np.max(np.abs(case.waypoints[-1] - case.waypoints[0]) / case.velocity)
+    )
     assert tp.gridpoints >= 2 and np.all(tp.peak_jerk > 0.0)
 
 

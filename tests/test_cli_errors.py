@@ -19,8 +19,14 @@ PAPER = str(ROOT / "configs" / "paper-3dof.yaml")
 
 
 def tjd(*args: str, cwd: Path, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "tjd", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "tjd", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def free_port() -> int:
@@ -35,7 +41,9 @@ def files(tmp_path: Path) -> Path:
     (tmp_path / "empty.yaml").write_text("")
     (tmp_path / "syntax.yaml").write_text("id: x\njoints: [a\nwaypoints: 1\n")
     (tmp_path / "syntax.json").write_text('{"id": "x",\n "joints": }')
-    (tmp_path / "neg.yaml").write_text(Path(PAPER).read_text().replace("velocity: [100, 95, 100]", "velocity: [100, -95, 100]"))
+    (tmp_path / "neg.yaml").write_text(
+        Path(PAPER).read_text().replace("velocity: [100, 95, 100]", "velocity: [100, -95, 100]")
+    )
     (tmp_path / "not.mcap").write_bytes(b"not an mcap file at all")
     (tmp_path / "nothing-here").mkdir()
     return tmp_path
@@ -72,16 +80,26 @@ CASES = [
     (["run", "--config", "list.yaml"], ["list.yaml", "mapping"]),
     (["run", "--config", "syntax.yaml"], ["syntax.yaml", "line 3", "column 10"]),
     (["run", "--set", "stream.rate_hz=fast"], ["stream.rate_hz"]),
-    (["run", "--set", "zenoh.listen=[tcp/127.0.0.1:99999]", "--set", "recording.dir=rec"], ["zenoh.listen[0]", "99999"]),
-    (["run", "--set", "zenoh.listen=[127.0.0.1:7447]", "--set", "recording.dir=rec"], ["zenoh.listen[0]", "tcp/"]),
+    (
+        ["run", "--set", "zenoh.listen=[tcp/127.0.0.1:99999]", "--set", "recording.dir=rec"],
+        ["zenoh.listen[0]", "99999"],
+    ),
+    (
+        ["run", "--set", "zenoh.listen=[127.0.0.1:7447]", "--set", "recording.dir=rec"],
+        ["zenoh.listen[0]", "tcp/"],
+    ),
     (["demo", "--dir", "empty.yaml/rec"], ["--dir", "empty.yaml/rec"]),
     (["demo", "--plot", "no-such-dir/x.png"], ["--plot", "does not exist"]),
     (["demo", "--rate-hz", "-5"], ["--rate-hz", "stream.rate_hz"]),
 ]
 
 
-@pytest.mark.parametrize("argv,words", CASES, ids=[" ".join(Path(a).name for a in c[0]) for c in CASES])
-def test_a_mistake_is_one_line_and_exit_2(files: Path, argv: list[str], words: list[str], monkeypatch, capsys) -> None:
+@pytest.mark.parametrize(
+    "argv,words", CASES, ids=[" ".join(Path(a).name for a in c[0]) for c in CASES]
+)
+def test_a_mistake_is_one_line_and_exit_2(
+    files: Path, argv: list[str], words: list[str], monkeypatch, capsys
+) -> None:
     # In-process for speed (the subprocess tests below run the real command): an
     # exception escaping main() is what would print a traceback.
     from tjd.cli import main
@@ -102,7 +120,11 @@ def test_a_mistake_is_one_line_and_exit_2(files: Path, argv: list[str], words: l
 
 
 def test_a_mistake_from_the_shell_has_no_traceback(files: Path) -> None:
-    for argv in (["send", "list.yaml"], ["plot", PAPER, "--out", "no-such-dir/x.png"], ["demo", "--dir", "empty.yaml/x"]):
+    for argv in (
+        ["send", "list.yaml"],
+        ["plot", PAPER, "--out", "no-such-dir/x.png"],
+        ["demo", "--dir", "empty.yaml/x"],
+    ):
         out = tjd(*argv, cwd=files)
         assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
         assert len(out.stderr.strip().splitlines()) == 1 and out.stdout == "", out.stderr
@@ -111,7 +133,9 @@ def test_a_mistake_from_the_shell_has_no_traceback(files: Path) -> None:
 def test_a_missing_task_file_is_not_invalid_json(files: Path) -> None:
     for command in ("plan", "send", "plot"):
         out = tjd(command, "missing.yaml", cwd=files)
-        assert out.returncode == 2 and "invalid_json" not in out.stderr and "cannot read" in out.stderr, out.stderr
+        assert (
+            out.returncode == 2 and "invalid_json" not in out.stderr and "cannot read" in out.stderr
+        ), out.stderr
 
 
 def test_send_without_a_daemon_names_the_endpoint_and_what_to_do(files: Path) -> None:
@@ -128,9 +152,13 @@ def test_run_on_a_port_in_use_says_so_and_leaves_no_recording(files: Path) -> No
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         endpoint = f"tcp/127.0.0.1:{busy.getsockname()[1]}"
-        out = tjd("run", "--set", f"zenoh.listen=[{endpoint}]", "--set", "recording.dir=rec", cwd=files)
+        out = tjd(
+            "run", "--set", f"zenoh.listen=[{endpoint}]", "--set", "recording.dir=rec", cwd=files
+        )
     assert out.returncode == 1, out.stderr
     assert "Traceback" not in out.stderr and ".rs:" not in out.stderr, out.stderr
     (line,) = [ln for ln in out.stderr.splitlines() if "cannot run" in ln]
-    assert endpoint.removeprefix("tcp/") in line and "in use" in line and "zenoh.listen" in line, line
+    assert endpoint.removeprefix("tcp/") in line and "in use" in line and "zenoh.listen" in line, (
+        line
+    )
     assert not list(files.glob("rec/*.mcap")), "a daemon that could not start left a recording"

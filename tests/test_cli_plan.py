@@ -14,7 +14,9 @@ PAPER = ROOT / "configs" / "paper-3dof.yaml"
 
 
 def tjd(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "tjd", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "tjd", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_table_shows_peaks_against_limits():

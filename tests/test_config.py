@@ -25,16 +25,46 @@ def test_defaults_match_the_shipped_file_and_the_issue() -> None:
     assert cfg.robot == "arm" and cfg.prefix == "tjd/arm"
     assert cfg.zenoh.mode == "peer"
     assert cfg.zenoh.listen == ("tcp/127.0.0.1:7447",)
-    assert cfg.zenoh.connect == () and cfg.zenoh.multicast_scouting is False and cfg.zenoh.config_file is None
+    assert (
+        cfg.zenoh.connect == ()
+        and cfg.zenoh.multicast_scouting is False
+        and cfg.zenoh.config_file is None
+    )
     p = cfg.planner
-    assert (p.method, p.budget_ms, p.max_budget_ms, p.weights.time, p.weights.jerk) == ("sqp", 250.0, 2000.0, 1.0, 0.02)
-    assert (p.min_interval, p.max_joints, p.max_waypoints, p.max_payload_bytes, p.workers) == (0.01, 32, 1000, 1048576, 1)
+    assert (p.method, p.budget_ms, p.max_budget_ms, p.weights.time, p.weights.jerk) == (
+        "sqp",
+        250.0,
+        2000.0,
+        1.0,
+        0.02,
+    )
+    assert (p.min_interval, p.max_joints, p.max_waypoints, p.max_payload_bytes, p.workers) == (
+        0.01,
+        32,
+        1000,
+        1048576,
+        1,
+    )
     s = cfg.stream
-    assert (s.rate_hz, s.idle, s.start_tolerance, s.queue_max, s.initial_position, s.handover_s) == (500.0, "hold", 1e-6, 16, None, 0.05)
+    assert (
+        s.rate_hz,
+        s.idle,
+        s.start_tolerance,
+        s.queue_max,
+        s.initial_position,
+        s.handover_s,
+    ) == (500.0, "hold", 1e-6, 16, None, 0.05)
     assert s.period_ns == 2_000_000
     r = cfg.recording
-    assert (r.enabled, r.dir, r.flush_seconds, r.rotate_bytes, r.rotate_seconds, r.max_total_bytes, r.setpoint_every) == (
-        True, "./recordings", 1.0, 67108864, 3600.0, 1073741824, 1)
+    assert (
+        r.enabled,
+        r.dir,
+        r.flush_seconds,
+        r.rotate_bytes,
+        r.rotate_seconds,
+        r.max_total_bytes,
+        r.setpoint_every,
+    ) == (True, "./recordings", 1.0, 67108864, 3600.0, 1073741824, 1)
     assert cfg.log.level == "info"
     # The dict form is the default.yaml shape, JSON-ready.
     assert json.loads(json.dumps(cfg.to_dict()))["stream"]["rate_hz"] == 500.0
@@ -42,15 +72,29 @@ def test_defaults_match_the_shipped_file_and_the_issue() -> None:
 
 
 def test_task_defaults_come_from_the_planner_section() -> None:
-    cfg = load_config(None, ["planner.budget_ms=50", "planner.weights.jerk=0.5", "planner.max_joints=6"])
+    cfg = load_config(
+        None, ["planner.budget_ms=50", "planner.weights.jerk=0.5", "planner.max_joints=6"]
+    )
     d = cfg.task_defaults()
     assert isinstance(d, TaskDefaults)
-    assert (d.budget_ms, d.weight_jerk, d.max_joints, d.max_budget_ms, d.min_interval) == (50.0, 0.5, 6, 2000.0, 0.01)
+    assert (d.budget_ms, d.weight_jerk, d.max_joints, d.max_budget_ms, d.min_interval) == (
+        50.0,
+        0.5,
+        6,
+        2000.0,
+        0.01,
+    )
 
 
 def test_user_file_merges_over_defaults(tmp_path: Path) -> None:
-    path = write(tmp_path, {"robot": "left-arm", "stream": {"rate_hz": 1000, "initial_position": [0, 1.5]},
-                            "planner": {"max_joints": 16}})
+    path = write(
+        tmp_path,
+        {
+            "robot": "left-arm",
+            "stream": {"rate_hz": 1000, "initial_position": [0, 1.5]},
+            "planner": {"max_joints": 16},
+        },
+    )
     cfg = load_config(path)
     assert cfg.prefix == "tjd/left-arm"
     assert cfg.stream.rate_hz == 1000.0 and cfg.stream.period_ns == 1_000_000
@@ -61,8 +105,16 @@ def test_user_file_merges_over_defaults(tmp_path: Path) -> None:
 
 def test_overrides_are_yaml_values_applied_last(tmp_path: Path) -> None:
     path = write(tmp_path, {"stream": {"rate_hz": 1000}})
-    cfg = load_config(path, ["stream.rate_hz=250", "zenoh.listen=[tcp/127.0.0.1:7999]", "recording.enabled=false",
-                             "stream.start_tolerance=1e-3", "stream.idle=silent"])
+    cfg = load_config(
+        path,
+        [
+            "stream.rate_hz=250",
+            "zenoh.listen=[tcp/127.0.0.1:7999]",
+            "recording.enabled=false",
+            "stream.start_tolerance=1e-3",
+            "stream.idle=silent",
+        ],
+    )
     assert cfg.stream.rate_hz == 250.0
     assert cfg.zenoh.listen == ("tcp/127.0.0.1:7999",)
     assert cfg.recording.enabled is False
@@ -135,9 +187,18 @@ def test_override_without_equals_and_unreadable_files(tmp_path: Path) -> None:
 
 def test_live_and_restart_changes() -> None:
     old = load_config()
-    new = load_config(None, ["planner.budget_ms=20", "log.level=debug", "recording.setpoint_every=10",
-                             "stream.rate_hz=1000", "planner.max_joints=16", "zenoh.listen=[tcp/127.0.0.1:1]",
-                             "planner.workers=2"])
+    new = load_config(
+        None,
+        [
+            "planner.budget_ms=20",
+            "log.level=debug",
+            "recording.setpoint_every=10",
+            "stream.rate_hz=1000",
+            "planner.max_joints=16",
+            "zenoh.listen=[tcp/127.0.0.1:1]",
+            "planner.workers=2",
+        ],
+    )
     assert old.restart_changes(new) == ["planner.workers", "stream.rate_hz", "zenoh.listen"]
     merged = old.with_live(new)
     assert merged.planner.budget_ms == 20.0 and merged.planner.workers == 1
@@ -147,9 +208,14 @@ def test_live_and_restart_changes() -> None:
 
 def test_zenoh_config_applies_our_keys() -> None:
     zenoh = pytest.importorskip("zenoh")
-    conf = load_config(None, ["zenoh.listen=[tcp/127.0.0.1:7111]", "zenoh.connect=[tcp/127.0.0.1:7112]"]).zenoh.to_zenoh()
+    conf = load_config(
+        None, ["zenoh.listen=[tcp/127.0.0.1:7111]", "zenoh.connect=[tcp/127.0.0.1:7112]"]
+    ).zenoh.to_zenoh()
     assert isinstance(conf, zenoh.Config)
-    assert json.loads(conf.get_json("listen/endpoints")) in (["tcp/127.0.0.1:7111"], {"router": ["tcp/127.0.0.1:7111"], "peer": ["tcp/127.0.0.1:7111"]})
+    assert json.loads(conf.get_json("listen/endpoints")) in (
+        ["tcp/127.0.0.1:7111"],
+        {"router": ["tcp/127.0.0.1:7111"], "peer": ["tcp/127.0.0.1:7111"]},
+    )
     assert "tcp/127.0.0.1:7112" in conf.get_json("connect/endpoints")
     assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
     assert json.loads(conf.get_json("mode")) == "peer"
@@ -158,7 +224,9 @@ def test_zenoh_config_applies_our_keys() -> None:
 def test_zenoh_config_file_is_the_base_and_only_explicit_keys_override(tmp_path: Path) -> None:
     pytest.importorskip("zenoh")
     zfile = tmp_path / "z.json5"
-    zfile.write_text('{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7333"] }, scouting: { multicast: { enabled: false } } }')
+    zfile.write_text(
+        '{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7333"] }, scouting: { multicast: { enabled: false } } }'
+    )
     cfg = load_config(None, [f"zenoh.config_file={zfile}"])
     conf = cfg.zenoh.to_zenoh()
     assert json.loads(conf.get_json("mode")) == "client"  # the file's, not our default "peer"
@@ -175,7 +243,10 @@ def test_joints_times_rate_beyond_the_stream_is_refused_naming_both() -> None:
     with pytest.raises(ConfigError) as exc:
         load_config(None, ["stream.rate_hz=1000"])  # with the default planner.max_joints 32
     msg = str(exc.value)
-    assert "planner.max_joints" in msg and "32 joints x stream.rate_hz 1000 = 32000 joint samples/s" in msg
+    assert (
+        "planner.max_joints" in msg
+        and "32 joints x stream.rate_hz 1000 = 32000 joint samples/s" in msg
+    )
     assert "at most 16 joints at this rate" in msg
     cfg = load_config(None, ["stream.rate_hz=2000", "planner.max_joints=8"])
     assert cfg.task_defaults().rate_hz == 2000.0 and cfg.task_defaults().max_joints == 8
@@ -184,5 +255,7 @@ def test_joints_times_rate_beyond_the_stream_is_refused_naming_both() -> None:
 def test_max_wait_below_max_budget_is_refused() -> None:
     with pytest.raises(ConfigError) as exc:
         load_config(None, ["planner.max_wait_ms=1000"])
-    assert "planner.max_wait_ms" in str(exc.value) and "planner.max_budget_ms 2000" in str(exc.value)
+    assert "planner.max_wait_ms" in str(exc.value) and "planner.max_budget_ms 2000" in str(
+        exc.value
+    )
     assert load_config(None, ["planner.max_wait_ms=2000"]).planner.max_wait_ms == 2000.0

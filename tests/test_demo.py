@@ -23,8 +23,21 @@ def png_size(path) -> tuple[int, int]:
 
 def test_demo_quick(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "tjd", "demo", "--quick", "--dir", str(tmp_path / "rec"), "--plot", str(tmp_path / "demo.png")],
-        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        [
+            sys.executable,
+            "-m",
+            "tjd",
+            "demo",
+            "--quick",
+            "--dir",
+            str(tmp_path / "rec"),
+            "--plot",
+            str(tmp_path / "demo.png"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
     )
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(out.stdout.split("summary json: ", 1)[1].splitlines()[0])
@@ -56,14 +69,29 @@ def test_demo_quick(tmp_path):
 def test_demo_judges_its_stream() -> None:
     from tjd.cli_demo import judge_stream
 
-    base = {"setpoints_published": 10_000, "max_lateness_us": 5200.0,
-            "lateness_us": {"since_start": {"samples": 10_000, "p50_us": 30.0, "p99_us": 900.0, "max_us": 5200.0}},
-            "scheduling": {"policy": "SCHED_OTHER", "reason": "SCHED_FIFO priority 40 not permitted (Operation not permitted)"}}
+    base = {
+        "setpoints_published": 10_000,
+        "max_lateness_us": 5200.0,
+        "lateness_us": {
+            "since_start": {"samples": 10_000, "p50_us": 30.0, "p99_us": 900.0, "max_us": 5200.0}
+        },
+        "scheduling": {
+            "policy": "SCHED_OTHER",
+            "reason": "SCHED_FIFO priority 40 not permitted (Operation not permitted)",
+        },
+    }
     ok = judge_stream(dict(base, deadline_misses=10), 500.0)  # 0.1 %: still on time
     assert ok.ok and "on time" in ok.message
     late = judge_stream(dict(base, deadline_misses=11), 500.0)
     assert not late.ok and late.message.startswith("LATE: 11 of 10000")
     assert "real-time scheduling is unavailable" in late.message and "not permitted" in late.message
-    fifo = judge_stream(dict(base, deadline_misses=500, scheduling={"policy": "SCHED_FIFO", "reason": "permitted by the OS"}), 1000.0)
+    fifo = judge_stream(
+        dict(
+            base,
+            deadline_misses=500,
+            scheduling={"policy": "SCHED_FIFO", "reason": "permitted by the OS"},
+        ),
+        1000.0,
+    )
     assert not fifo.ok and "machine is overloaded" in fifo.message and "0.5 ms" in fifo.message
     assert not judge_stream({"deadline_misses": 0, "setpoints_published": 0}, 500.0).ok

@@ -7,23 +7,27 @@ import copy
 import jsonschema
 import numpy as np
 import pytest
+from conftest import PAPER_TASK
 
 import tjd
 from tjd import InputError, Task
+from tjd.free_knots import subdivide
 from tjd.knots import KnotKind, knot_layout
 from tjd.problem import Problem
 from tjd.schemas import load_schema
-from tjd.free_knots import subdivide
 from tjd.verify import dense_check, verify_trajectory
-
-from conftest import PAPER_TASK
 
 BUDGET_MS = 10_000.0  # the default cap; no test here comes near it
 
 
 def paper(jerk_weight: float, free_knots: int, jerk_limit: float = 400.0, **changes) -> dict:
     data = copy.deepcopy(PAPER_TASK)
-    data.update(weights={"time": 1.0, "jerk": jerk_weight}, free_knots=free_knots, budget_ms=BUDGET_MS, **changes)
+    data.update(
+        weights={"time": 1.0, "jerk": jerk_weight},
+        free_knots=free_knots,
+        budget_ms=BUDGET_MS,
+        **changes,
+    )
     data["limits"]["jerk"] = [jerk_limit] * 3
     return data
 
@@ -43,7 +47,10 @@ def test_subdivided_paper_optimum_is_the_same_motion():
     base = tjd.plan(task)
     split = subdivide(problem, problem.states(base.intervals), 2)
     t = np.linspace(0.0, base.duration, 301)
-    for x, y in zip(base.trajectory().evaluate(t), tjd.Trajectory(split.knot_times, split.position, split.acceleration).evaluate(t)):
+    for x, y in zip(
+        base.trajectory().evaluate(t),
+        tjd.Trajectory(split.knot_times, split.position, split.acceleration).evaluate(t),
+    ):
         np.testing.assert_allclose(x, y, atol=1e-9)
 
 

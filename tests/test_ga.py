@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import PAPER_TASK
 
 import tjd
 from tjd.errors import InputError
@@ -13,8 +14,6 @@ from tjd.ga import GaResult, solve_ga
 from tjd.problem import Problem
 from tjd.task import Task
 from tjd.verify import dense_check, verify_trajectory
-
-from conftest import PAPER_TASK  # noqa: E402
 
 # The paper's task (§5, Tables 1-2) as shipped in configs/paper-3dof.yaml.
 PAPER = {**PAPER_TASK, "id": "paper-3dof", "budget_ms": 10_000}
@@ -60,7 +59,9 @@ def assert_feasible(problem: Problem, h: np.ndarray) -> None:
 def paper_runs() -> dict[int, GaResult]:
     """GA on the paper task (ratio 0.02) for seeds 0, 1 and 0 again."""
     problem = problem_of(paper())
-    return {key: solve_ga(problem, seed=seed, deadline=None) for key, seed in ((0, 0), (1, 1), (2, 0))}
+    return {
+        key: solve_ga(problem, seed=seed, deadline=None) for key, seed in ((0, 0), (1, 1), (2, 0))
+    }
 
 
 # --------------------------------------------------------------------------- #
@@ -271,7 +272,9 @@ def test_position_limits_at_the_waypoints():
     # forbidden, which the scaling law cannot fix; the GA must still only
     # return trajectories inside them.
     task = paper(0.02)
-    task["limits"] = dict(task["limits"], position_min=[-1, -10.5, -22], position_max=[120, 100, 70])
+    task["limits"] = dict(
+        task["limits"], position_min=[-1, -10.5, -22], position_max=[120, 100, 70]
+    )
     problem = problem_of(task)
     res = solve_ga(problem, seed=0, deadline=None, generations=20)
     assert res.intervals is not None

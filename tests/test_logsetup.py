@@ -8,15 +8,17 @@ import os
 import re
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 
 from tjd.errors import ConfigError
 from tjd.logsetup import configure_logging, is_journal_stream, parse_level
 
-TIMESTAMPED = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} (DEBUG|INFO|WARNING|ERROR|CRITICAL) [\w.]+: ")
+TIMESTAMPED = re.compile(
+    r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} (DEBUG|INFO|WARNING|ERROR|CRITICAL) [\w.]+: "
+)
 
 
 @pytest.fixture(autouse=True)
@@ -50,7 +52,9 @@ def test_text_format_and_level(monkeypatch: pytest.MonkeyPatch) -> None:
     log.error("boom")
     lines = buf.getvalue().splitlines()
     assert len(lines) == 2
-    assert TIMESTAMPED.match(lines[0]) and lines[0].endswith(" WARNING tjd.test: limit velocity exceeded")
+    assert TIMESTAMPED.match(lines[0]) and lines[0].endswith(
+        " WARNING tjd.test: limit velocity exceeded"
+    )
     assert TIMESTAMPED.match(lines[1]) and lines[1].endswith(" ERROR tjd.test: boom")
     assert logging.getLogger().level == logging.WARNING
 
@@ -120,7 +124,9 @@ def test_journald_format(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
     assert rest[-1] == "<3>RuntimeError: kaput"
 
 
-def test_journal_stream_must_match_the_stream(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_journal_stream_must_match_the_stream(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     other = tmp_path / "other"
     other.write_text("")
     path = tmp_path / "stderr.log"

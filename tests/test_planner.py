@@ -6,7 +6,9 @@ import copy
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from conftest import PAPER_TASK
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import tjd
 from tjd import Task
@@ -14,8 +16,6 @@ from tjd.planner import _polish
 from tjd.problem import Problem
 from tjd.sqp import solve_sqp
 from tjd.verify import dense_check, verify_trajectory
-
-from conftest import PAPER_TASK
 
 TABLE3_RATIOS = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05, 0.02, 0.0)
 
@@ -34,7 +34,9 @@ def best_of_random_starts(task: Task, count: int, seed: int) -> float:
     base = problem.scale_to_feasible(problem.initial_guess())
     best = np.inf
     for _ in range(count):
-        result = solve_sqp(problem, problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size)))
+        result = solve_sqp(
+            problem, problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size))
+        )
         for h in (result.best_feasible, _polish(problem, result.intervals)):
             if h is not None:
                 ev = problem.evaluate(h)
@@ -119,7 +121,9 @@ def test_position_limits_are_held_between_knots():
     # Unconstrained, joint 3 undershoots its -20 deg waypoint between knots.
     free = tjd.plan(paper(0.02))
     assert free.peak["position_min"][2] < -20.5
-    limits = dict(PAPER_TASK["limits"], position_min=[-170, -120, -20.3], position_max=[170, 120, 170])
+    limits = dict(
+        PAPER_TASK["limits"], position_min=[-170, -120, -20.3], position_max=[170, 120, 170]
+    )
     sol = tjd.plan(paper(0.02, limits=limits))
     assert sol.ok and sol.peak["position_min"][2] >= -20.3 - 1e-9
     assert sol.objective > free.objective  # the bound costs time
@@ -142,7 +146,8 @@ def test_zero_jerk_weight_needs_limit_or_min_interval_and_respects_both():
 
 def test_repeated_waypoints_and_a_still_joint():
     data = {
-        "id": "still", "joints": ["a", "b"],
+        "id": "still",
+        "joints": ["a", "b"],
         "waypoints": [[0, 5], [1, 5], [1, 5], [2, 5]],
         "limits": {"velocity": [1, 1], "acceleration": [1, 1]},
     }
@@ -171,7 +176,10 @@ def random_tasks(draw, max_joints=7, max_waypoints=30, moving=True):
             "velocity": rng.uniform(10, 200, n).tolist(),
             "acceleration": rng.uniform(10, 300, n).tolist(),
         },
-        "weights": {"time": 1.0, "jerk": float(draw(st.sampled_from([0.0, 0.005, 0.02, 0.1, 0.5])))},
+        "weights": {
+            "time": 1.0,
+            "jerk": float(draw(st.sampled_from([0.0, 0.005, 0.02, 0.1, 0.5]))),
+        },
         "min_interval": float(draw(st.sampled_from([0.01, 0.05]))),
         "budget_ms": 10_000,
     }
@@ -187,7 +195,9 @@ def random_tasks(draw, max_joints=7, max_waypoints=30, moving=True):
     return data
 
 
-@settings(max_examples=30, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=30, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(random_tasks())
 def test_every_returned_solution_passes_dense_verification(data):
     sol = tjd.plan(data)
@@ -202,7 +212,9 @@ def test_every_returned_solution_passes_dense_verification(data):
         assert sol.status == "infeasible" and sol.error["code"] == "infeasible"
 
 
-@settings(max_examples=12, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=12, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(random_tasks(max_joints=3, max_waypoints=6, moving=False))
 def test_objective_within_1e6_of_the_best_of_many_random_starts(data):
     task = Task.from_dict(data)
@@ -212,7 +224,9 @@ def test_objective_within_1e6_of_the_best_of_many_random_starts(data):
     assert sol.objective <= reference * (1 + 1e-6)
 
 
-@settings(max_examples=6, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=6, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(random_tasks(max_joints=3, max_waypoints=6, moving=False))
 def test_sqp_is_never_worse_than_ga(data):
     sqp = tjd.plan(data)
@@ -227,7 +241,9 @@ def test_scaled_fallback_is_feasible_and_tight(data):
     # The closed-form fallback: c * h meets every limit with one of them active.
     task = Task.from_dict(data)
     problem = Problem(task)
-    h = problem.scale_to_feasible(problem.initial_guess() * np.random.default_rng(0).uniform(0.2, 5, task.n_waypoints + 1))
+    h = problem.scale_to_feasible(
+        problem.initial_guess() * np.random.default_rng(0).uniform(0.2, 5, task.n_waypoints + 1)
+    )
     ev = problem.evaluate(h)
     assert ev.feasible
     assert ev.violation > -1e-9 or np.min(h) == pytest.approx(task.min_interval)
@@ -241,7 +257,8 @@ def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
     rng = np.random.default_rng(0)
     n, m = 32, 200
     data = {
-        "id": "big", "joints": [f"j{i}" for i in range(n)],
+        "id": "big",
+        "joints": [f"j{i}" for i in range(n)],
         "waypoints": rng.uniform(-100, 100, (m, n)).tolist(),
         "limits": {"velocity": [100.0] * n, "acceleration": [200.0] * n, "jerk": [1000.0] * n},
         "budget_ms": 100,

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from test_demo import png_size
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -15,7 +14,9 @@ PAPER = ROOT / "configs" / "paper-3dof.yaml"
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "tjd", "plot", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "tjd", "plot", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_plot_from_task_file(tmp_path):
@@ -34,7 +35,11 @@ def test_plot_from_recording_by_task_id(tmp_path):
     from tjd.recording import read_recording
 
     rec = read_recording(fixtures[0])
-    ok = [m["task_id"] for t, _, _, m in rec.messages if t == "/tjd/solution" and m["status"] in ("optimal", "feasible")]
+    ok = [
+        m["task_id"]
+        for t, _, _, m in rec.messages
+        if t == "/tjd/solution" and m["status"] in ("optimal", "feasible")
+    ]
     out = run(str(fixtures[0]), "--task-id", ok[0], "--out", str(tmp_path / "r.png"))
     assert out.returncode == 0, out.stderr
     assert png_size(tmp_path / "r.png") == (1600, 1000)
@@ -59,6 +64,7 @@ def test_figure_reads_without_the_readme():
     import copy
 
     from conftest import PAPER_TASK
+
     from tjd.planner import plan
     from tjd.plotting import _draw_column
     from tjd.task import Task
@@ -69,7 +75,11 @@ def test_figure_reads_without_the_readme():
     try:
         _draw_column(axes, sol, task, ["r", "g", "b"], 200, "deg")
         assert [ax.get_ylabel() for ax in axes] == [
-            "position [deg]", "velocity [deg/s]", "acceleration [deg/s²]", "jerk [deg/s³]"]
+            "position [deg]",
+            "velocity [deg/s]",
+            "acceleration [deg/s²]",
+            "jerk [deg/s³]",
+        ]
         assert "objective" in axes[0].get_title() and "J =" not in axes[0].get_title()
         legend = [t.get_text() for t in axes[0].get_legend().get_texts()]
         assert legend == ["j1", "j2", "j3", "knot (waypoint)", "virtual knot", "limit ±"]

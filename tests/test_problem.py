@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tjd import Task
 from tjd.problem import Problem
@@ -12,23 +13,35 @@ from tjd.problem import Problem
 
 @settings(max_examples=30, derandomize=True, deadline=None)
 @given(
-    st.integers(1, 5), st.integers(2, 9), st.integers(0, 2**32 - 1),
-    st.sampled_from([0.0, 0.1]), st.booleans(), st.booleans(), st.booleans(),
+    st.integers(1, 5),
+    st.integers(2, 9),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([0.0, 0.1]),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
 )
-def test_constraint_jacobian_matches_finite_differences(n, m, seed, w_jerk, jerk_limit, position_limits, moving):
+def test_constraint_jacobian_matches_finite_differences(
+    n, m, seed, w_jerk, jerk_limit, position_limits, moving
+):
     rng = np.random.default_rng(seed)
     data = {
-        "id": "fd", "joints": [f"j{i}" for i in range(n)],
+        "id": "fd",
+        "joints": [f"j{i}" for i in range(n)],
         "waypoints": rng.uniform(-50, 50, (m, n)).tolist(),
         "limits": {"velocity": [50.0] * n, "acceleration": [60.0] * n},
-        "weights": {"time": 1.0, "jerk": w_jerk}, "min_interval": 0.01,
+        "weights": {"time": 1.0, "jerk": w_jerk},
+        "min_interval": 0.01,
     }
     if jerk_limit:
         data["limits"]["jerk"] = [300.0] * n
     if position_limits:
         data["limits"].update(position_min=[-60.0] * n, position_max=[60.0] * n)
     if moving:
-        data["start"] = {"velocity": rng.uniform(-10, 10, n).tolist(), "acceleration": rng.uniform(-10, 10, n).tolist()}
+        data["start"] = {
+            "velocity": rng.uniform(-10, 10, n).tolist(),
+            "acceleration": rng.uniform(-10, 10, n).tolist(),
+        }
     problem = Problem(Task.from_dict(data))
     h = problem.initial_guess() * rng.uniform(0.8, 1.6, m + 1) + 0.1
     ref = rng.uniform(1, 5, n)
@@ -59,7 +72,9 @@ def test_constraint_jacobian_matches_finite_differences(n, m, seed, w_jerk, jerk
 
 def test_initial_guess_covers_every_joint_and_scaling_makes_it_tight():
     data = {
-        "id": "g", "joints": ["a", "b"], "waypoints": [[0, 0], [10, 1], [10, 30], [0, 0]],
+        "id": "g",
+        "joints": ["a", "b"],
+        "waypoints": [[0, 0], [10, 1], [10, 30], [0, 0]],
         "limits": {"velocity": [5, 5], "acceleration": [10, 10], "jerk": [50, 50]},
     }
     problem = Problem(Task.from_dict(data))

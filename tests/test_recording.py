@@ -38,36 +38,77 @@ def _validator(kind: str) -> jsonschema.Draft202012Validator:
 
 
 def task_msg(i: int) -> dict:
-    return {"id": f"t-{i}", "joints": ["j1", "j2", "j3"],
-            "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-            "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75]},
-            "weights": {"time": 1.0, "jerk": 0.02}, "mode": "queue"}
+    return {
+        "id": f"t-{i}",
+        "joints": ["j1", "j2", "j3"],
+        "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
+        "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75]},
+        "weights": {"time": 1.0, "jerk": 0.02},
+        "mode": "queue",
+    }
 
 
 def solution_msg(i: int) -> dict:
-    knots = [[120, -10, 0], [118.7, -4.9, -1.9], [90, 60, -20], [45, 40, 30],
-             [4.4, 91.7, 66.6], [0, 100, 70]]
-    return {"task_id": f"t-{i}", "status": "optimal", "error": None, "joints": ["j1", "j2", "j3"],
-            "intervals": [0.761, 1.9649, 1.8686, 1.6248, 1.031],
-            "knot_times": [0, 0.761, 2.7259, 4.5945, 6.2193, 7.2503],
-            "knots": knots, "knot_accelerations": [[0, 0, 0]] * 6,
-            "duration": 7.2503, "objective": 9.6671,
-            "peak": {"velocity": [29.4, 42.7, 33.9], "acceleration": [25.1, 64.2, 35.3],
-                     "jerk": [24.3, 68.2, 28.2]},
-            "method": "sqp", "iterations": 17, "solve_ms": 0.9, "start_stamp_ns": None}
+    knots = [
+        [120, -10, 0],
+        [118.7, -4.9, -1.9],
+        [90, 60, -20],
+        [45, 40, 30],
+        [4.4, 91.7, 66.6],
+        [0, 100, 70],
+    ]
+    return {
+        "task_id": f"t-{i}",
+        "status": "optimal",
+        "error": None,
+        "joints": ["j1", "j2", "j3"],
+        "intervals": [0.761, 1.9649, 1.8686, 1.6248, 1.031],
+        "knot_times": [0, 0.761, 2.7259, 4.5945, 6.2193, 7.2503],
+        "knots": knots,
+        "knot_accelerations": [[0, 0, 0]] * 6,
+        "duration": 7.2503,
+        "objective": 9.6671,
+        "peak": {
+            "velocity": [29.4, 42.7, 33.9],
+            "acceleration": [25.1, 64.2, 35.3],
+            "jerk": [24.3, 68.2, 28.2],
+        },
+        "method": "sqp",
+        "iterations": 17,
+        "solve_ms": 0.9,
+        "start_stamp_ns": None,
+    }
 
 
 def setpoint_msg(seq: int) -> dict:
-    return {"seq": seq, "stamp_ns": 1_765_000_000_000_000_000 + seq * 2_000_000, "task_id": "t-0",
-            "t": seq * 0.002, "joints": ["j1", "j2", "j3"], "position": [1.0 * seq, 2.0, 3.0],
-            "velocity": [0.0, 0.1, 0.2], "acceleration": [0.0, 0.0, -0.5]}
+    return {
+        "seq": seq,
+        "stamp_ns": 1_765_000_000_000_000_000 + seq * 2_000_000,
+        "task_id": "t-0",
+        "t": seq * 0.002,
+        "joints": ["j1", "j2", "j3"],
+        "position": [1.0 * seq, 2.0, 3.0],
+        "velocity": [0.0, 0.1, 0.2],
+        "acceleration": [0.0, 0.0, -0.5],
+    }
 
 
 def status_msg(i: int) -> dict:
-    return {"stamp_ns": 1_765_000_000_000_000_000 + i, "state": "moving", "active_task": "t-0",
-            "queued": 0, "tasks_received": i, "tasks_rejected": 0, "tasks_completed": 0,
-            "setpoints_published": i, "deadline_misses": 0, "max_lateness_us": 12.5,
-            "recording": "x.mcap", "recording_error": None, "version": "0.1.0"}
+    return {
+        "stamp_ns": 1_765_000_000_000_000_000 + i,
+        "state": "moving",
+        "active_task": "t-0",
+        "queued": 0,
+        "tasks_received": i,
+        "tasks_rejected": 0,
+        "tasks_completed": 0,
+        "setpoints_published": i,
+        "deadline_misses": 0,
+        "max_lateness_us": 12.5,
+        "recording": "x.mcap",
+        "recording_error": None,
+        "version": "0.1.0",
+    }
 
 
 def wait_for(cond, timeout: float = 5.0) -> bool:
@@ -131,7 +172,8 @@ def test_round_trip_every_message_once_in_order_schema_valid(tmp_path: Path) -> 
             assert schema.encoding == "jsonschema"
             assert schema.name == SCHEMA_NAMES[TOPICS[topic]]
             assert json.loads(schema.data) == json.loads(
-                (REPO / "schemas" / f"{TOPICS[topic]}.schema.json").read_text())
+                (REPO / "schemas" / f"{TOPICS[topic]}.schema.json").read_text()
+            )
         assert all(ci.compression == "zstd" for ci in summary.chunk_indexes)
         assert summary.statistics.message_count == len(expected) + 1
         metas = list(reader.iter_metadata())
@@ -141,9 +183,11 @@ def test_round_trip_every_message_once_in_order_schema_valid(tmp_path: Path) -> 
 def test_concurrent_writers_keep_each_threads_order(tmp_path: Path) -> None:
     n_threads, per_thread = 4, 500
     with Recorder(tmp_path) as rec:
+
         def work(k: int) -> None:
             for i in range(per_thread):
                 rec.record("/tjd/status", {"thread": k, "i": i}, log_time_ns=1 + i)
+
         threads = [threading.Thread(target=work, args=(k,)) for k in range(n_threads)]
         for th in threads:
             th.start()
@@ -159,8 +203,11 @@ def test_concurrent_writers_keep_each_threads_order(tmp_path: Path) -> None:
 def test_nan_numpy_and_non_json_values_are_kept(tmp_path: Path) -> None:
     np = pytest.importorskip("numpy")
     with Recorder(tmp_path) as rec:
-        rec.record("/tjd/status", {"x": float("nan"), "a": np.arange(3.0), "s": np.float64(2.5),
-                                   "inf": float("inf")}, log_time_ns=1)
+        rec.record(
+            "/tjd/status",
+            {"x": float("nan"), "a": np.arange(3.0), "s": np.float64(2.5), "inf": float("inf")},
+            log_time_ns=1,
+        )
         rec.record("/tjd/debug", {"free": "topic"}, log_time_ns=2)
     got = read_recording(recording_files(tmp_path)[0])
     (_, _, _, m), (t2, _, _, m2) = got.messages
@@ -237,8 +284,11 @@ def test_rotation_by_size_gives_valid_files_whose_union_is_the_session(tmp_path:
     with Recorder(tmp_path, rotate_bytes=rotate, chunk_size=16_000) as rec:
         for i in range(n):
             # varied payload so zstd cannot squeeze it to nothing
-            rec.record("/tjd/setpoint", {"seq": i, "v": [math.sin(i * k) for k in range(1, 6)]},
-                       log_time_ns=1000 + i)
+            rec.record(
+                "/tjd/setpoint",
+                {"seq": i, "v": [math.sin(i * k) for k in range(1, 6)]},
+                log_time_ns=1000 + i,
+            )
     files = recording_files(tmp_path)
     assert len(files) >= 3
     seen = []
@@ -282,8 +332,11 @@ def test_total_size_cap_deletes_the_oldest(tmp_path: Path) -> None:
     cap = 350_000
     with Recorder(tmp_path, rotate_bytes=rotate, max_total_bytes=cap, chunk_size=16_000) as rec:
         for i in range(12_000):
-            rec.record("/tjd/setpoint", {"seq": i, "v": [math.cos(i * k) for k in range(1, 6)]},
-                       log_time_ns=1000 + i)
+            rec.record(
+                "/tjd/setpoint",
+                {"seq": i, "v": [math.cos(i * k) for k in range(1, 6)]},
+                log_time_ns=1000 + i,
+            )
         assert wait_for(lambda: rec.written == 12_000, 20)
     files = recording_files(tmp_path)
     total = sum(p.stat().st_size for p in files)
@@ -311,8 +364,12 @@ def test_unwritable_directory_keeps_a_bounded_backlog_then_writes_it(tmp_path: P
         for i in range(100):
             rec.record("/tjd/status", {"i": i}, log_time_ns=i + 1)
             rec.record_setpoint(setpoint_msg(i), log_time_ns=i + 1)
-            rec.record_rejected(b"x", {"code": "invalid_json", "message": "m", "path": ""},
-                                key="k", log_time_ns=i + 1)
+            rec.record_rejected(
+                b"x",
+                {"code": "invalid_json", "message": "m", "path": ""},
+                key="k",
+                log_time_ns=i + 1,
+            )
             if i % 20 == 0:
                 assert wait_for(lambda: not rec._queue)  # the writer keeps up: nothing dropped
         assert wait_for(lambda: rec.backlog == 250 and not rec._queue)
@@ -337,8 +394,11 @@ def test_unwritable_directory_keeps_a_bounded_backlog_then_writes_it(tmp_path: P
 def small_tmpfs(tmp_path: Path):
     mnt = tmp_path / "tiny"
     mnt.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
+        capture_output=True,
+        text=True,
+    )
     if r.returncode != 0:
         pytest.skip(f"cannot mount a small tmpfs to fill: {r.stderr.strip()}")
     try:
@@ -348,8 +408,7 @@ def small_tmpfs(tmp_path: Path):
 
 
 def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
-    rec = Recorder(small_tmpfs, flush_seconds=0.05, chunk_size=8_000,
-                   max_total_bytes=10 << 20)
+    rec = Recorder(small_tmpfs, flush_seconds=0.05, chunk_size=8_000, max_total_bytes=10 << 20)
     rec.retry_seconds = 0.2  # default 0.5 s
     try:
         assert rec.error is None
@@ -366,8 +425,9 @@ def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
             rec.record("/tjd/status", {"j": j}, log_time_ns=j)
         time.sleep(0.5)  # some retries on the still full disk
         # (a retry's file exists for an instant between its open and its removal)
-        assert wait_for(lambda: len(recording_files(small_tmpfs)) == 1, 1), \
+        assert wait_for(lambda: len(recording_files(small_tmpfs)) == 1, 1), (
             "failed retries leave no empty files behind"
+        )
         files = recording_files(small_tmpfs)
         torn = files[0]
         assert torn.name.endswith("-000.mcap")
@@ -388,7 +448,9 @@ def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
     # Nothing buffered was discarded: what the torn file lacks is in the new one.
     seqs2 = [m["seq"] for t, _, _, m in got2.messages if t == "/tjd/setpoint"]
     assert set(seqs) | set(seqs2) == set(range(i)), (len(seqs), len(seqs2), i)
-    assert [m for t, _, _, m in got2.messages if t == "/tjd/status"][:50] == [{"j": j} for j in range(50)]
+    assert [m for t, _, _, m in got2.messages if t == "/tjd/status"][:50] == [
+        {"j": j} for j in range(50)
+    ]
     assert rec.lost == 0 and rec.dropped == 0
 
 
@@ -411,8 +473,12 @@ _WRITER_SCRIPT = textwrap.dedent("""
 def test_kill_9_loses_at_most_flush_seconds(tmp_path: Path) -> None:
     flush = 0.3
     margin = 0.4  # scheduling on 2 shared cores
-    proc = subprocess.Popen([PY, "-c", _WRITER_SCRIPT, str(tmp_path / "rec"), str(flush)],
-                            stdout=subprocess.PIPE, cwd=REPO, text=True)
+    proc = subprocess.Popen(
+        [PY, "-c", _WRITER_SCRIPT, str(tmp_path / "rec"), str(flush)],
+        stdout=subprocess.PIPE,
+        cwd=REPO,
+        text=True,
+    )
     try:
         path = Path(proc.stdout.readline().strip())
         time.sleep(1.5)
@@ -502,7 +568,9 @@ def test_flush_fallback_for_mcap_without_writer_flush(tmp_path: Path) -> None:
         w.start()
         ch = w.register_channel(topic="/t", message_encoding="json", schema_id=0)
         for i in range(3):
-            w.add_message(channel_id=ch, log_time=i, data=json.dumps({"i": i}).encode(), publish_time=i)
+            w.add_message(
+                channel_id=ch, log_time=i, data=json.dumps({"i": i}).encode(), publish_time=i
+            )
         assert not hasattr(OldWriter(w), "flush")
         _writer_flush(OldWriter(w), stream)
         got = read_recording(path)  # read while the file is still open: a torn file
@@ -539,17 +607,29 @@ def test_rejected_records_are_small_whatever_the_payload(tmp_path: Path) -> None
     with Recorder(tmp_path) as rec:
         rec.record_rejected(small, err, key="tjd/arm/task", log_time_ns=1)
         rec.record_rejected(big, err, key="tjd/arm/task", log_time_ns=2)
-        rec.record_rejected(huge_head, dict(err, code="too_large"), key="tjd/arm/plan", log_time_ns=3,
-                            size_bytes=50_000_000, sha256=huge_sha)
+        rec.record_rejected(
+            huge_head,
+            dict(err, code="too_large"),
+            key="tjd/arm/plan",
+            log_time_ns=3,
+            size_bytes=50_000_000,
+            sha256=huge_sha,
+        )
         rec.record_rejected(b"{}", err, key="tjd/arm/task", log_time_ns=4, encoding="text/plain")
     got = [m for _, _, m in read_recording(recording_files(tmp_path)[0]).by_topic("/tjd/rejected")]
     for m in got:
         _validator("rejected").validate(m)
     assert base64.b64decode(got[0]["payload_base64"]) == small and got[0]["truncated"] is False
-    assert got[0]["size_bytes"] == len(small) and got[0]["sha256"] == hashlib.sha256(small).hexdigest()
+    assert (
+        got[0]["size_bytes"] == len(small) and got[0]["sha256"] == hashlib.sha256(small).hexdigest()
+    )
     assert base64.b64decode(got[1]["payload_base64"]) == big[:256] and got[1]["truncated"] is True
     assert got[1]["size_bytes"] == 5000 and got[1]["sha256"] == hashlib.sha256(big).hexdigest()
-    assert got[2]["size_bytes"] == 50_000_000 and got[2]["sha256"] == huge_sha and got[2]["truncated"] is True
+    assert (
+        got[2]["size_bytes"] == 50_000_000
+        and got[2]["sha256"] == huge_sha
+        and got[2]["truncated"] is True
+    )
     assert base64.b64decode(got[2]["payload_base64"]) == huge_head
     assert got[3]["encoding"] == "text/plain" and "encoding" not in got[0]
     assert all(len(json.dumps(m)) < 1000 for m in got)

@@ -22,21 +22,27 @@ REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 DATA = REPO / "tests" / "data"
 
-PAPER = {"joints": ["j1", "j2", "j3"],
-         "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-         "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75],
-                    "jerk": [400, 400, 400]},
-         "min_interval": 0.05}
+PAPER = {
+    "joints": ["j1", "j2", "j3"],
+    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
+    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
+    "min_interval": 0.05,
+}
 CONFIG = "planner:\n  method: sqp\n  budget_ms: 2000\n  max_budget_ms: 5000\n  weights: {time: 1.0, jerk: 0.02}\n"
 
 
 def paper_task(tid: str, jerk_weight: float, **extra) -> dict:
-    return {"id": tid, **json.loads(json.dumps(PAPER)), "weights": {"time": 1.0, "jerk": jerk_weight},
-            **extra}
+    return {
+        "id": tid,
+        **json.loads(json.dumps(PAPER)),
+        "weights": {"time": 1.0, "jerk": jerk_weight},
+        **extra,
+    }
 
 
-def record_session(directory: Path, tasks: list, bad_payloads: list[bytes] = (),
-                   config: str = CONFIG) -> Path:
+def record_session(
+    directory: Path, tasks: list, bad_payloads: list[bytes] = (), config: str = CONFIG
+) -> Path:
     """Plan each task like the daemon does and record task + solution (and unreadable payloads)."""
     defaults = defaults_from_config_text(config)
     t = 1_765_000_000_000_000_000
@@ -66,18 +72,27 @@ def rewrite(src: Path, dst_dir: Path, edit) -> Path:
 
 
 def run_cli(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-m", "tjd.cli_replay", *argv], cwd=REPO, capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [PY, "-m", "tjd.cli_replay", *argv], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
 
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("session")
-    tasks = [paper_task("paper-w0.02", 0.02), paper_task("paper-w0.5", 0.5),
-             {"id": "two-joint", "joints": ["a", "b"], "waypoints": [[0, 0], [1, -1], [2, 0.5]],
-              "limits": {"velocity": [2, 2], "acceleration": [4, 4]}},
-             paper_task("bad-limit", 0.02, limits={"velocity": [100, -1, 100],
-                                                   "acceleration": [70, 75, 75]})]
+    tasks = [
+        paper_task("paper-w0.02", 0.02),
+        paper_task("paper-w0.5", 0.5),
+        {
+            "id": "two-joint",
+            "joints": ["a", "b"],
+            "waypoints": [[0, 0], [1, -1], [2, 0.5]],
+            "limits": {"velocity": [2, 2], "acceleration": [4, 4]},
+        },
+        paper_task(
+            "bad-limit", 0.02, limits={"velocity": [100, -1, 100], "acceleration": [70, 75, 75]}
+        ),
+    ]
     return record_session(d, tasks, bad_payloads=[b'{"id": "x", oops', b"\xff\xfe"])
 
 
@@ -97,7 +112,11 @@ def test_unmodified_recording_replays_clean(session: Path) -> None:
     data = json.loads(j.stdout)
     assert data["exit_code"] == 0 and data["counts"]["identical"] == 3
     assert {c["task_id"] for c in data["cases"] if c["kind"] == "task"} == {
-        "paper-w0.02", "paper-w0.5", "two-joint", "bad-limit"}
+        "paper-w0.02",
+        "paper-w0.5",
+        "two-joint",
+        "bad-limit",
+    }
 
 
 def test_better_recorded_objective_is_a_regression_named(session: Path, tmp_path: Path) -> None:
@@ -109,7 +128,9 @@ def test_better_recorded_objective_is_a_regression_named(session: Path, tmp_path
     edited = rewrite(session, tmp_path / "edited", edit)
     r = run_cli(str(edited))
     assert r.returncode == 1, r.stdout + r.stderr
-    assert "REGRESSIONS: 1" in r.stdout and "paper-w0.5" in r.stdout and "objective worse" in r.stdout
+    assert (
+        "REGRESSIONS: 1" in r.stdout and "paper-w0.5" in r.stdout and "objective worse" in r.stdout
+    )
     report = replay_paths([edited])
     (reg,) = report.regressions
     assert reg.outcome == "worse" and reg.objective_rel_diff == pytest.approx(1 / 0.9 - 1, rel=1e-6)
@@ -119,10 +140,14 @@ def test_shorter_recorded_intervals_break_limits_and_regress(session: Path, tmp_
     def edit(topic: str, msg: dict) -> dict:
         if topic == "/tjd/solution" and msg.get("task_id") == "paper-w0.02":
             # a "faster" recorded motion: same knots in 80 % of the time, too fast for the limits
-            msg = dict(msg, intervals=[h * 0.8 for h in msg["intervals"]],
-                       knot_times=[t * 0.8 for t in msg["knot_times"]],
-                       knot_accelerations=[[a / 0.64 for a in row] for row in msg["knot_accelerations"]],
-                       duration=msg["duration"] * 0.8, objective=msg["objective"] * 0.8)
+            msg = dict(
+                msg,
+                intervals=[h * 0.8 for h in msg["intervals"]],
+                knot_times=[t * 0.8 for t in msg["knot_times"]],
+                knot_accelerations=[[a / 0.64 for a in row] for row in msg["knot_accelerations"]],
+                duration=msg["duration"] * 0.8,
+                objective=msg["objective"] * 0.8,
+            )
         return msg
 
     report = replay_paths([rewrite(session, tmp_path / "fast", edit)])
@@ -137,10 +162,17 @@ def test_rejected_task_now_accepted_is_a_regression(session: Path, tmp_path: Pat
         if topic == "/tjd/task" and msg.get("id") == "bad-limit":
             msg = json.loads(json.dumps(msg))
             msg["limits"]["velocity"][1] = 95  # now a valid task, recorded as rejected
-        if topic == "/tjd/rejected" and msg["error"]["code"] == "invalid_json" \
-                and base64.b64decode(msg["payload_base64"]).startswith(b"{"):
-            msg = dict(msg, payload_base64=base64.b64encode(
-                json.dumps(paper_task("was-garbage", 0.1)).encode()).decode())
+        if (
+            topic == "/tjd/rejected"
+            and msg["error"]["code"] == "invalid_json"
+            and base64.b64decode(msg["payload_base64"]).startswith(b"{")
+        ):
+            msg = dict(
+                msg,
+                payload_base64=base64.b64encode(
+                    json.dumps(paper_task("was-garbage", 0.1)).encode()
+                ).decode(),
+            )
         return msg
 
     r = run_cli(str(rewrite(session, tmp_path / "acc", edit)))
@@ -192,16 +224,29 @@ def test_defaults_come_from_the_recorded_config(tmp_path: Path) -> None:
 
 
 def test_check_limits_names_joint_and_limit() -> None:
-    from tjd.task import Limits
     import numpy as np
 
-    lim = Limits(velocity=np.array([1.0, 2.0]), acceleration=np.array([1.0, 1.0]), jerk=None,
-                 position_min=np.array([-1.0, -1.0]), position_max=np.array([1.0, 1.0]))
-    peak = {"velocity": [1.0, 2.5], "acceleration": [0.5, 0.5], "jerk": [9.0, 9.0],
-            "position_min": [-1.2, 0.0], "position_max": [0.0, 1.0]}
+    from tjd.task import Limits
+
+    lim = Limits(
+        velocity=np.array([1.0, 2.0]),
+        acceleration=np.array([1.0, 1.0]),
+        jerk=None,
+        position_min=np.array([-1.0, -1.0]),
+        position_max=np.array([1.0, 1.0]),
+    )
+    peak = {
+        "velocity": [1.0, 2.5],
+        "acceleration": [0.5, 0.5],
+        "jerk": [9.0, 9.0],
+        "position_min": [-1.2, 0.0],
+        "position_max": [0.0, 1.0],
+    }
     probs = check_limits(peak, lim, ["a", "b"])
     assert len(probs) == 2
-    assert probs[0].startswith("/limits/velocity/1 (b)") and "/limits/position_min/0 (a)" in probs[1]
+    assert (
+        probs[0].startswith("/limits/velocity/1 (b)") and "/limits/position_min/0 (a)" in probs[1]
+    )
 
 
 _CRASH_SCRIPT = textwrap.dedent("""
@@ -226,8 +271,9 @@ _CRASH_SCRIPT = textwrap.dedent("""
 
 
 def test_replay_reads_a_file_cut_by_kill_9(tmp_path: Path) -> None:
-    proc = subprocess.Popen([PY, "-c", _CRASH_SCRIPT, str(tmp_path / "c")],
-                            stdout=subprocess.PIPE, cwd=REPO, text=True)
+    proc = subprocess.Popen(
+        [PY, "-c", _CRASH_SCRIPT, str(tmp_path / "c")], stdout=subprocess.PIPE, cwd=REPO, text=True
+    )
     try:
         path = Path(proc.stdout.readline().strip())
         # However slow the machine: 20 tasks written, then 10 flush periods (0.2 s) before the kill.
@@ -262,7 +308,9 @@ def test_info_cli(session: Path, capsys) -> None:
     assert cli_info.main(p.parse_args([str(session), "--json"])) == 0
     d = json.loads(capsys.readouterr().out)
     counts = {t["topic"]: t["messages"] for t in d["topics"]}
-    assert counts["/tjd/task"] == 4 and counts["/tjd/solution"] == 6 and counts["/tjd/rejected"] == 2
+    assert (
+        counts["/tjd/task"] == 4 and counts["/tjd/solution"] == 6 and counts["/tjd/rejected"] == 2
+    )
     assert d["tjd_version"] and d["recovered"] is False and d["duration_s"] > 0
     bad = session.parent / "bad.mcap"
     bad.write_bytes(b"x" * 100)
@@ -289,8 +337,9 @@ def test_feasible_rtol_only_loosens_budget_cut_answers(tmp_path: Path) -> None:
     # a budget too small for any iteration: the closed-form fallback, "feasible", reproducible
     cut = dict(paper_task("cut", 0.02), budget_ms=0.001)
     path = record_session(tmp_path / "s", [cut, paper_task("converged", 0.02)])
-    assert [m["status"] for t, _, _, m in read_recording(path).messages if t == "/tjd/solution"] == \
-        ["feasible", "optimal"]
+    assert [
+        m["status"] for t, _, _, m in read_recording(path).messages if t == "/tjd/solution"
+    ] == ["feasible", "optimal"]
 
     def edit(topic: str, msg: dict) -> dict:  # both recorded objectives 2 % better than reachable
         if topic == "/tjd/solution":

@@ -28,10 +28,13 @@ REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 DATA = REPO / "tests" / "data"
 
-PAPER = {"joints": ["j1", "j2", "j3"],
-         "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-         "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
-         "min_interval": 0.05, "budget_ms": 2000}
+PAPER = {
+    "joints": ["j1", "j2", "j3"],
+    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
+    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
+    "min_interval": 0.05,
+    "budget_ms": 2000,
+}
 
 
 def _free_port() -> int:
@@ -41,16 +44,24 @@ def _free_port() -> int:
 
 
 def _validators() -> dict[str, jsonschema.Draft202012Validator]:
-    return {kind: jsonschema.Draft202012Validator(
-        json.loads((REPO / "schemas" / f"{kind}.schema.json").read_text())) for kind in set(TOPICS.values())}
+    return {
+        kind: jsonschema.Draft202012Validator(
+            json.loads((REPO / "schemas" / f"{kind}.schema.json").read_text())
+        )
+        for kind in set(TOPICS.values())
+    }
 
 
 def assert_schema_valid(messages) -> None:
     """Every recorded message matches its topic's schema, except tasks the daemon rejected
     as invalid (a received task that breaks the Task schema is recorded as received)."""
     validators = _validators()
-    invalid_ids = {m["task_id"] for t, _, _, m in messages if t == "/tjd/solution"
-                   and (m.get("error") or {}).get("code") in ("invalid_task", "invalid_value")}
+    invalid_ids = {
+        m["task_id"]
+        for t, _, _, m in messages
+        if t == "/tjd/solution"
+        and (m.get("error") or {}).get("code") in ("invalid_task", "invalid_value")
+    }
     for topic, _, _, msg in messages:
         if topic == "/tjd/task" and msg.get("id") in invalid_ids:
             continue
@@ -62,17 +73,24 @@ class Daemon:
     def __init__(self, tmp: Path) -> None:
         self.port = _free_port()
         self.recdir = tmp / "rec"
-        cfg = {"zenoh": {"listen": [f"tcp/127.0.0.1:{self.port}"], "multicast_scouting": False},
-               "planner": {"budget_ms": 2000, "max_budget_ms": 5000, "workers": 1},
-               "stream": {"rate_hz": 100},
-               "recording": {"dir": str(self.recdir), "flush_seconds": 0.2, "setpoint_every": 5}}
+        cfg = {
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{self.port}"], "multicast_scouting": False},
+            "planner": {"budget_ms": 2000, "max_budget_ms": 5000, "workers": 1},
+            "stream": {"rate_hz": 100},
+            "recording": {"dir": str(self.recdir), "flush_seconds": 0.2, "setpoint_every": 5},
+        }
         path = tmp / "config.json"
         path.write_text(json.dumps(cfg))
         self.log = open(tmp / "daemon.log", "w+")
         # own process group: a kill takes the planner workers with the daemon,
         # as systemd's control group would
-        self.proc = subprocess.Popen([PY, "-m", "tjd", "run", "--config", str(path)], cwd=REPO,
-                                     stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [PY, "-m", "tjd", "run", "--config", str(path)],
+            cwd=REPO,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         from tjd.client import Client, ClientError
 
         self.client = None
@@ -123,8 +141,12 @@ def _session(c) -> None:
     sol = c.execute({"id": "paper", **PAPER, "weights": {"time": 1.0, "jerk": 0.02}}, timeout_s=30)
     assert sol["status"] == "optimal", sol
     back = dict(PAPER, waypoints=PAPER["waypoints"][::-1])
-    assert c.execute({"id": "back", **back, "weights": {"time": 1.0, "jerk": 0.2}},
-                     timeout_s=30)["status"] == "optimal"
+    assert (
+        c.execute({"id": "back", **back, "weights": {"time": 1.0, "jerk": 0.2}}, timeout_s=30)[
+            "status"
+        ]
+        == "optimal"
+    )
     bad = dict(PAPER, limits=dict(PAPER["limits"], acceleration=[70, 0, 75]))
     assert c.execute({"id": "bad", **bad}, timeout_s=30)["error"]["code"] == "invalid_value"
     c.put_task(b'{"id": "torn", "joints": ["j1"')
@@ -147,11 +169,18 @@ def test_daemon_session_sigterm_then_replay_clean(tmp_path: Path) -> None:
         assert counts.get(topic, 0) >= 1, (topic, counts)
     assert json.loads(rec.metadata["config"])["recording"]["setpoint_every"] == 5
     assert_schema_valid(rec.messages)
-    r = subprocess.run([PY, "-m", "tjd", "replay", str(path)], cwd=REPO, capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [PY, "-m", "tjd", "replay", str(path)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     report = replay_paths([path])
-    assert report.counts["identical"] == 2 and report.counts["rejected-ok"] == 2, report.format_table()
+    assert report.counts["identical"] == 2 and report.counts["rejected-ok"] == 2, (
+        report.format_table()
+    )
 
 
 def test_daemon_kill_9_recording_is_recovered_and_replays(tmp_path: Path) -> None:

@@ -48,15 +48,29 @@ SOLUTION = {
     "joints": ["j1", "j2", "j3"],
     "intervals": [0.761, 1.9649, 1.8686, 1.6248, 1.031],
     "knot_times": [0, 0.761, 2.7259, 4.5945, 6.2193, 7.2503],
-    "knots": [[120, -10, 0], [118.716, -4.986, -1.937], [90, 60, -20],
-              [45, 40, 30], [4.451, 91.745, 66.616], [0, 100, 70]],
-    "knot_accelerations": [[0, 0, 0], [-10.1, 25.3, -7.4], [-20.5, 12.0, 5.2],
-                           [3.3, -40.1, 20.0], [15.0, -30.2, -12.1], [0, 0, 0]],
+    "knots": [
+        [120, -10, 0],
+        [118.716, -4.986, -1.937],
+        [90, 60, -20],
+        [45, 40, 30],
+        [4.451, 91.745, 66.616],
+        [0, 100, 70],
+    ],
+    "knot_accelerations": [
+        [0, 0, 0],
+        [-10.1, 25.3, -7.4],
+        [-20.5, 12.0, 5.2],
+        [3.3, -40.1, 20.0],
+        [15.0, -30.2, -12.1],
+        [0, 0, 0],
+    ],
     "duration": 7.2503,
     "objective": 9.6671,
-    "peak": {"velocity": [29.474, 42.776, 33.979],
-             "acceleration": [25.123, 64.291, 35.385],
-             "jerk": [24.368, 68.249, 28.222]},
+    "peak": {
+        "velocity": [29.474, 42.776, 33.979],
+        "acceleration": [25.123, 64.291, 35.385],
+        "jerk": [24.368, 68.249, 28.222],
+    },
     "method": "sqp",
     "iterations": 17,
     "solve_ms": 0.9,
@@ -66,7 +80,11 @@ SOLUTION = {
 REJECTED_SOLUTION = {
     "task_id": "pick-42",
     "status": "rejected",
-    "error": {"code": "invalid_value", "message": "must be > 0, got -1.0", "path": "/limits/velocity/1"},
+    "error": {
+        "code": "invalid_value",
+        "message": "must be > 0, got -1.0",
+        "path": "/limits/velocity/1",
+    },
     "joints": ["j1", "j2", "j3"],
     "intervals": None,
     "knot_times": None,
@@ -207,9 +225,21 @@ def test_additional_properties_as_specified() -> None:
 
 def test_required_keys_match_contract() -> None:
     assert set(schemas.load_schema("solution")["required"]) == {
-        "task_id", "status", "error", "joints", "intervals", "knot_times", "knots",
-        "knot_accelerations", "duration", "objective", "peak", "method", "iterations",
-        "solve_ms", "start_stamp_ns",
+        "task_id",
+        "status",
+        "error",
+        "joints",
+        "intervals",
+        "knot_times",
+        "knots",
+        "knot_accelerations",
+        "duration",
+        "objective",
+        "peak",
+        "method",
+        "iterations",
+        "solve_ms",
+        "start_stamp_ns",
     }
     assert set(schemas.load_schema("task")["required"]) == {"id", "joints", "waypoints", "limits"}
     assert set(schemas.load_schema("setpoint")["required"]) == set(SETPOINT)
@@ -268,11 +298,17 @@ def test_task_minimal_and_full_optional() -> None:
 
 
 def test_setpoint_idle_and_infeasible_solution() -> None:
-    schemas.validate("setpoint", dict(SETPOINT, task_id=None, t=None, velocity=[0, 0, 0], acceleration=[0, 0, 0]))
+    schemas.validate(
+        "setpoint", dict(SETPOINT, task_id=None, t=None, velocity=[0, 0, 0], acceleration=[0, 0, 0])
+    )
     infeasible = dict(
         REJECTED_SOLUTION,
         status="infeasible",
-        error={"code": "infeasible", "message": "start velocity exceeds limit", "path": "/start/velocity/0"},
+        error={
+            "code": "infeasible",
+            "message": "start velocity exceeds limit",
+            "path": "/start/velocity/0",
+        },
         method="sqp",
         iterations=0,
         solve_ms=0.2,
@@ -285,23 +321,41 @@ def test_setpoint_idle_and_infeasible_solution() -> None:
         error={"code": "invalid_json", "message": "not JSON", "path": ""},
     )
     schemas.validate("solution", unreadable)
-    schemas.validate("solution", dict(SOLUTION, status="feasible", start_stamp_ns=1765000000000000000))
+    schemas.validate(
+        "solution", dict(SOLUTION, status="feasible", start_stamp_ns=1765000000000000000)
+    )
     schemas.validate(
         "solution",
-        _set(SOLUTION, "/peak", dict(SOLUTION["peak"], position_min=[0, -10, -20], position_max=[120, 100, 70])),
+        _set(
+            SOLUTION,
+            "/peak",
+            dict(SOLUTION["peak"], position_min=[0, -10, -20], position_max=[120, 100, 70]),
+        ),
     )
 
 
 def test_status_may_have_extra_fields() -> None:
-    schemas.validate("status", dict(STATUS, uptime_s=12.5, state="idle", active_task=None, recording=None))
+    schemas.validate(
+        "status", dict(STATUS, uptime_s=12.5, state="idle", active_task=None, recording=None)
+    )
 
 
 STREAM_STATUS = dict(
     STATUS,
-    lateness_us={"last_second": {"samples": 1000, "p50_us": 21.5, "p99_us": 180.0, "max_us": 412.0},
-                 "since_start": {"samples": 52000, "p50_us": 22.0, "p99_us": 190.0, "max_us": 3972.2}},
-    setpoints_congested=0, congested_links=[],
-    scheduling={"mode": "auto", "policy": "SCHED_FIFO", "priority": 40, "cpu": None, "switch_interval_us": 100.0, "reason": "permitted by the OS"},
+    lateness_us={
+        "last_second": {"samples": 1000, "p50_us": 21.5, "p99_us": 180.0, "max_us": 412.0},
+        "since_start": {"samples": 52000, "p50_us": 22.0, "p99_us": 190.0, "max_us": 3972.2},
+    },
+    setpoints_congested=0,
+    congested_links=[],
+    scheduling={
+        "mode": "auto",
+        "policy": "SCHED_FIFO",
+        "priority": 40,
+        "cpu": None,
+        "switch_interval_us": 100.0,
+        "reason": "permitted by the OS",
+    },
 )
 
 
@@ -309,7 +363,9 @@ def test_status_stream_fields() -> None:
     schemas.validate("status", STREAM_STATUS)
     for bad in (
         dict(STREAM_STATUS, scheduling=dict(STREAM_STATUS["scheduling"], policy="SCHED_RR")),
-        dict(STREAM_STATUS, lateness_us={"last_second": STREAM_STATUS["lateness_us"]["last_second"]}),
+        dict(
+            STREAM_STATUS, lateness_us={"last_second": STREAM_STATUS["lateness_us"]["last_second"]}
+        ),
         dict(STREAM_STATUS, setpoints_congested=-1),
         dict(STREAM_STATUS, congested_links=[7447]),
     ):
@@ -380,7 +436,9 @@ BAD_SOLUTIONS = [
 ]
 
 
-@pytest.mark.parametrize("message", [m for _, m in BAD_SOLUTIONS], ids=[n for n, _ in BAD_SOLUTIONS])
+@pytest.mark.parametrize(
+    "message", [m for _, m in BAD_SOLUTIONS], ids=[n for n, _ in BAD_SOLUTIONS]
+)
 def test_bad_solutions_fail(message: Any) -> None:
     with pytest.raises(jsonschema.ValidationError):
         schemas.validate("solution", message)
@@ -427,7 +485,9 @@ def test_installed_copy_is_preferred_and_missing_files_reported(tmp_path, monkey
 
     reset()
     try:
-        monkeypatch.setattr(schemas, "_CANDIDATE_DIRS", (installed, schemas._PACKAGE_DIR.parent / "schemas"))
+        monkeypatch.setattr(
+            schemas, "_CANDIDATE_DIRS", (installed, schemas._PACKAGE_DIR.parent / "schemas")
+        )
         assert schemas.schema_dir() == installed
         assert schemas.load_schema("status")["description"] == "installed copy"
         reset()

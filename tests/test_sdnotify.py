@@ -8,8 +8,8 @@ import socket
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 
@@ -32,7 +32,7 @@ class Receiver:
         self.sock.settimeout(timeout)
         try:
             self.sock.recv(65536)
-        except socket.timeout:
+        except TimeoutError:
             return True
         return False
 
@@ -96,7 +96,14 @@ def test_silent_without_notify_socket(tmp_path: Path, monkeypatch: pytest.Monkey
     n = Notifier.from_env()
     assert not n.enabled
     assert n.watchdog_interval_s is None
-    for call in (n.ready, n.watchdog, n.reloading, n.stopping, lambda: n.status("x"), lambda: n.notify(A=1)):
+    for call in (
+        n.ready,
+        n.watchdog,
+        n.reloading,
+        n.stopping,
+        lambda: n.status("x"),
+        lambda: n.notify(A=1),
+    ):
         assert call() is False
     assert n._sock is None  # no socket was even created
     n.close()
@@ -131,7 +138,9 @@ def test_bad_watchdog_usec_means_no_watchdog(receiver: Receiver, value: str) -> 
         assert n.enabled
 
 
-def test_send_errors_never_raise_and_log_once(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+def test_send_errors_never_raise_and_log_once(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     missing = str(tmp_path / "nobody-listens.sock")
     caplog.set_level(logging.DEBUG, logger="tjd.sdnotify")
     with Notifier.from_env({"NOTIFY_SOCKET": missing, "WATCHDOG_USEC": "1000000"}) as n:
@@ -170,6 +179,7 @@ def test_unset_environment(receiver: Receiver, monkeypatch: pytest.MonkeyPatch) 
 
 def test_concurrent_senders_each_datagram_intact(receiver: Receiver) -> None:
     with Notifier.from_env({"NOTIFY_SOCKET": receiver.env_name}) as n:
+
         def worker(k: int) -> None:
             for i in range(20):
                 n.status(f"w{k} #{i}")

@@ -21,10 +21,21 @@ from tjd.verify import dense_check, verify_trajectory
 BUDGET_MS = 60_000.0  # no test here may run out of budget, however slow the machine
 
 
-def random_task(n_joints: int, n_waypoints: int, seed: int, jerk_weight: float = 0.02, jerk_limit: float | None = 600.0) -> Task:
+def random_task(
+    n_joints: int,
+    n_waypoints: int,
+    seed: int,
+    jerk_weight: float = 0.02,
+    jerk_limit: float | None = 600.0,
+) -> Task:
     rng = np.random.default_rng([seed, n_joints, n_waypoints])
     start = rng.uniform(-30.0, 30.0, size=(1, n_joints))
-    waypoints = np.vstack([start, start + np.cumsum(rng.uniform(-40.0, 40.0, size=(n_waypoints - 1, n_joints)), axis=0)])
+    waypoints = np.vstack(
+        [
+            start,
+            start + np.cumsum(rng.uniform(-40.0, 40.0, size=(n_waypoints - 1, n_joints)), axis=0),
+        ]
+    )
     limits = {"velocity": [100.0] * n_joints, "acceleration": [150.0] * n_joints}
     if jerk_limit is not None:
         limits["jerk"] = [jerk_limit] * n_joints

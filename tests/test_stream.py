@@ -11,15 +11,14 @@ from unittest import mock
 import numpy as np
 import pytest
 
+from tests.test_streamer import FakeClock
 from tjd.config import load_config
 from tjd.daemon import links, realtime
 from tjd.daemon.executor import Executor
 from tjd.daemon.realtime import RealtimeMode, SchedPolicy, enter_realtime
 from tjd.daemon.schedule import HISTOGRAM_MAX_US, LatenessStats, Ticker
-from tjd.daemon.stream import StreamHooks, Streamer, tune_zenoh_config, wait_before_drop_us
+from tjd.daemon.stream import Streamer, StreamHooks, tune_zenoh_config, wait_before_drop_us
 from tjd.errors import ConfigError
-
-from tests.test_streamer import FakeClock
 
 PERIOD = 1_000_000
 
@@ -115,14 +114,21 @@ def test_overall_histogram_percentiles_and_overflow() -> None:
 
 def test_empty_stats() -> None:
     stats = LatenessStats(PERIOD)
-    assert stats.recent().samples == 0 and stats.overall().to_dict() == {"samples": 0, "p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0}
+    assert stats.recent().samples == 0 and stats.overall().to_dict() == {
+        "samples": 0,
+        "p50_us": 0.0,
+        "p99_us": 0.0,
+        "max_us": 0.0,
+    }
 
 
 # ----------------------------------------------------- encode-ahead stream loop
 
 
 class FakePublisher:
-    def __init__(self, clock: FakeClock, stop: threading.Event, n: int, put_cost_ns: int = 0) -> None:
+    def __init__(
+        self, clock: FakeClock, stop: threading.Event, n: int, put_cost_ns: int = 0
+    ) -> None:
         self.clock, self.stop, self.n, self.put_cost_ns = clock, stop, n, put_cost_ns
         self.sent: list[tuple[int, str]] = []  # (monotonic ns at put, body)
 
@@ -144,8 +150,15 @@ def test_stream_loop_publishes_each_sample_once_in_order_at_its_deadline() -> No
     pub = FakePublisher(clock, stop, 200, put_cost_ns=300_000)  # every put costs 0.3 periods
     stats = LatenessStats(PERIOD)
     beats = []
-    streamer = Streamer(ticker, executor, stats, pub, StreamHooks(beat=lambda: beats.append(1), state_changed=lambda: None), stop,
-                        mode=RealtimeMode.OFF)
+    streamer = Streamer(
+        ticker,
+        executor,
+        stats,
+        pub,
+        StreamHooks(beat=lambda: beats.append(1), state_changed=lambda: None),
+        stop,
+        mode=RealtimeMode.OFF,
+    )
     streamer.scheduling = enter_realtime(RealtimeMode.OFF, 1, PERIOD)
     streamer._loop()  # on this thread: the fake clock is not thread-safe
     msgs = [json.loads(body) for _, body in pub.sent]
@@ -156,7 +169,10 @@ def test_stream_loop_publishes_each_sample_once_in_order_at_its_deadline() -> No
     assert stats.samples == 200 and stats.max_lateness_ns == 0 and stats.deadline_misses == 0
     assert streamer.published == 200 and beats
     fields = streamer.status_fields()
-    assert fields["setpoints_published"] == 200 and fields["lateness_us"]["since_start"]["samples"] == 200
+    assert (
+        fields["setpoints_published"] == 200
+        and fields["lateness_us"]["since_start"]["samples"] == 200
+    )
     assert fields["scheduling"]["policy"] == "SCHED_OTHER" and fields["congested_links"] == []
 
 
@@ -167,7 +183,9 @@ def test_tune_zenoh_config_caps_wait_and_grows_the_real_time_queue() -> None:
     zenoh = pytest.importorskip("zenoh")
     conf = zenoh.Config()
     assert tune_zenoh_config(conf, PERIOD) == wait_before_drop_us(PERIOD) == 250
-    assert conf.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop") == "250"
+    assert (
+        conf.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop") == "250"
+    )
     assert conf.get_json("transport/link/tx/queue/size/real_time") == "16"
     # A smaller value the user chose is kept.
     conf.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "20")
@@ -204,7 +222,9 @@ def test_own_links_are_listed_with_their_send_queue() -> None:
         port = cli.getsockname()[1]
         mine = [link for link in links.tcp_links() if link.peer == f"127.0.0.1:{port}"]
         assert len(mine) == 1 and mine[0].unsent_bytes > 0
-        congested = links.congested_links(threshold_bytes=min(sent, links.CONGESTED_UNSENT_BYTES) // 2)
+        congested = links.congested_links(
+            threshold_bytes=min(sent, links.CONGESTED_UNSENT_BYTES) // 2
+        )
         assert f"127.0.0.1:{port}" in [link.peer for link in congested]
     finally:
         for s in (cli, peer, srv):
@@ -221,15 +241,30 @@ def test_recorder_keeps_the_published_bytes(tmp_path) -> None:
 
     from tjd.recording import Recorder, recording_files
 
-    msgs = [{"seq": i, "stamp_ns": 1_765_000_000_000_000_000 + i * PERIOD, "task_id": None, "t": None, "joints": ["a"],
-             "position": [0.1 * i], "velocity": [0.0], "acceleration": [0.0]} for i in range(5)]
+    msgs = [
+        {
+            "seq": i,
+            "stamp_ns": 1_765_000_000_000_000_000 + i * PERIOD,
+            "task_id": None,
+            "t": None,
+            "joints": ["a"],
+            "position": [0.1 * i],
+            "velocity": [0.0],
+            "acceleration": [0.0],
+        }
+        for i in range(5)
+    ]
     bodies = [json.dumps(m, separators=(",", ":")) for m in msgs]
     with Recorder(tmp_path, setpoint_every=2) as rec:
         for m, body in zip(msgs, bodies):
             rec.record_setpoint(m, log_time_ns=m["stamp_ns"], encoded=body)
     [path] = recording_files(tmp_path)
     with open(path, "rb") as f:
-        got = [(msg.publish_time, msg.data) for _, ch, msg in make_reader(f).iter_messages() if ch.topic == "/tjd/setpoint"]
+        got = [
+            (msg.publish_time, msg.data)
+            for _, ch, msg in make_reader(f).iter_messages()
+            if ch.topic == "/tjd/setpoint"
+        ]
     assert got == [(msgs[i]["stamp_ns"], bodies[i].encode()) for i in (0, 2, 4)]
 
 
@@ -240,9 +275,16 @@ def test_publisher_endpoints_and_lead() -> None:
     from tjd.config import ZenohConfig
     from tjd.daemon.publisher import lead_ns_for, publisher_endpoints
 
-    assert publisher_endpoints(ZenohConfig(listen=("tcp/0.0.0.0:7447", "tcp/[::]:7448"))) == ["tcp/127.0.0.1:7447", "tcp/[::1]:7448"]
-    assert publisher_endpoints(ZenohConfig(listen=("tcp/127.0.0.1:0",))) == []  # the port is not known yet
-    assert publisher_endpoints(ZenohConfig(mode="client", listen=(), connect=("tcp/10.0.0.2:7447",))) == ["tcp/10.0.0.2:7447"]
+    assert publisher_endpoints(ZenohConfig(listen=("tcp/0.0.0.0:7447", "tcp/[::]:7448"))) == [
+        "tcp/127.0.0.1:7447",
+        "tcp/[::1]:7448",
+    ]
+    assert (
+        publisher_endpoints(ZenohConfig(listen=("tcp/127.0.0.1:0",))) == []
+    )  # the port is not known yet
+    assert publisher_endpoints(
+        ZenohConfig(mode="client", listen=(), connect=("tcp/10.0.0.2:7447",))
+    ) == ["tcp/10.0.0.2:7447"]
     assert lead_ns_for(2_000_000, 0.05) == 12_500_000  # a quarter of the hand-over
     assert lead_ns_for(2_000_000, 0.003) == 2_000_000  # at least a period
     assert lead_ns_for(1_000_000, 10.0) == 20_000_000  # at most 20 ms
@@ -266,14 +308,27 @@ def test_publisher_process_puts_every_sample_in_order_never_early(tmp_path) -> N
     conf.insert_json5("scouting/multicast/enabled", "false")
     got: list[tuple[int, int]] = []  # (monotonic ns at arrival, k)
     with zenoh.open(conf) as session:
-        sub = session.declare_subscriber("tjd/test/setpoint", lambda smp: got.append((time.monotonic_ns(), json.loads(smp.payload.to_bytes())["k"])))
+        sub = session.declare_subscriber(
+            "tjd/test/setpoint",
+            lambda smp: got.append((time.monotonic_ns(), json.loads(smp.payload.to_bytes())["k"])),
+        )
         start = time.monotonic_ns() + 300_000_000
-        spec = PublisherSpec(ZenohConfig(listen=()), (endpoint,), "tjd/test/setpoint", PERIOD, start, RealtimeMode.OFF, 1)
+        spec = PublisherSpec(
+            ZenohConfig(listen=()),
+            (endpoint,),
+            "tjd/test/setpoint",
+            PERIOD,
+            start,
+            RealtimeMode.OFF,
+            1,
+        )
         link = PublisherLink(spec)
         try:
             assert link.start()["policy"] == "SCHED_OTHER"
             time.sleep(0.2)  # the subscription reaches the publisher's session through this one
-            k0 = max(0, -(-(time.monotonic_ns() + 200_000_000 - start) // PERIOD))  # deadlines still ahead
+            k0 = max(
+                0, -(-(time.monotonic_ns() + 200_000_000 - start) // PERIOD)
+            )  # deadlines still ahead
             for k in range(k0, k0 + 200):
                 link.send(k, json.dumps({"k": k}))
             deadline = time.monotonic() + 10
@@ -296,7 +351,15 @@ def test_publisher_that_cannot_connect_says_why() -> None:
     from tjd.daemon import publisher
     from tjd.errors import TjdError
 
-    spec = publisher.PublisherSpec(ZenohConfig(listen=()), ("tcp/127.0.0.1:9",), "tjd/x/setpoint", PERIOD, 0, RealtimeMode.OFF, 1)
+    spec = publisher.PublisherSpec(
+        ZenohConfig(listen=()),
+        ("tcp/127.0.0.1:9",),
+        "tjd/x/setpoint",
+        PERIOD,
+        0,
+        RealtimeMode.OFF,
+        1,
+    )
     link = publisher.PublisherLink(spec)
     with pytest.raises(TjdError, match="cannot open its Zenoh session"):
         link.start()

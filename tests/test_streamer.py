@@ -23,7 +23,12 @@ class FakeClock:
     sleep; ``stall(ns)`` makes time jump as if the thread had been descheduled.
     """
 
-    def __init__(self, mono: int = 10_000_000_000, real: int = 1_765_000_000_123_456_789, oversleep=lambda i: 0) -> None:
+    def __init__(
+        self,
+        mono: int = 10_000_000_000,
+        real: int = 1_765_000_000_123_456_789,
+        oversleep=lambda i: 0,
+    ) -> None:
         self.mono = mono
         self.real_offset = real - mono
         self.oversleep = oversleep
@@ -47,7 +52,9 @@ class FakeClock:
 # ----------------------------------------------------------------- schedule
 
 
-def run(ticker: Ticker, clock: FakeClock, stats: LatenessStats, n: int, work=lambda k: None) -> list:
+def run(
+    ticker: Ticker, clock: FakeClock, stats: LatenessStats, n: int, work=lambda k: None
+) -> list:
     ticks = []
     for _ in range(n):
         tick = ticker.wait_next()
@@ -154,7 +161,9 @@ def test_system_clock_holds_the_grid() -> None:
     assert [t.stamp_ns - ticks[0].stamp_ns for t in ticks] == [k * period for k in range(300)]
     # No drift: the deadlines themselves are the grid, however late each wake-up was
     # (how late is the machine's business, not this test's).
-    assert [t.deadline_mono_ns - ticks[0].deadline_mono_ns for t in ticks] == [k * period for k in range(300)]
+    assert [t.deadline_mono_ns - ticks[0].deadline_mono_ns for t in ticks] == [
+        k * period for k in range(300)
+    ]
     assert [t.k for t in ticks] == list(range(ticks[0].k, ticks[0].k + 300))
     with pytest.raises(ValueError):
         SystemClock(spin_ns=500_000)
@@ -197,7 +206,11 @@ def test_nothing_before_the_first_task_then_hold_after_it() -> None:
         t = (v.stamp_ns - seg.start_stamp_ns) / 1e9
         assert v.t == t
         p, vel, acc = traj.evaluate(t)
-        assert np.array_equal(v.position, p) and np.array_equal(v.velocity, vel) and np.array_equal(v.acceleration, acc)
+        assert (
+            np.array_equal(v.position, p)
+            and np.array_equal(v.velocity, vel)
+            and np.array_equal(v.acceleration, acc)
+        )
     assert np.array_equal(moving[-1].position, [1, 2])
     held = [v for v in values if v.task_id is None]
     assert held and all(v.t is None and np.array_equal(v.position, [1, 2]) for v in held)
@@ -218,7 +231,7 @@ def test_queue_continues_where_the_last_one_ends_and_checks_the_start() -> None:
         ex.enqueue("d", ("x", "y"), line([2, 0], [0, 0], 0.05))
     assert info.value.code == "start_mismatch" and info.value.path == "/joints"
     ex.enqueue("e", J, line([2, 0 + 5e-7], [0, 0], 0.05))  # within the tolerance
-    ids = [ex.sample(k).task_id for k in range(0, 200)]
+    ids = [ex.sample(k).task_id for k in range(200)]
     assert ids.index("b") == ids.index("a") + a.last_k - a.start_k + 1
     assert [i for i in dict.fromkeys(ids)] == ["a", "b", "e", None]
     assert ex.completed == 3
@@ -244,13 +257,17 @@ def test_replace_switches_at_the_hand_over_without_a_jump() -> None:
     ex = Executor(PERIOD, 1_000)
     a = ex.enqueue("a", J, line([0, 0], [10, -10], 1.0))
     queued = ex.enqueue("q", J, line([10, -10], [0, 0], 1.0))
-    for k in range(0, 100):
+    for k in range(100):
         ex.sample(k)
     ho = ex.hand_over(ex.stamp(100) + 50_000_000)  # 50 ms ahead -> sample 125
     assert ho.k == 125 and ho.stamp_ns == ex.stamp(125)
     t_h = (ho.stamp_ns - a.start_stamp_ns) / 1e9
     p, v, acc = a.trajectory.evaluate(t_h)
-    assert np.array_equal(ho.position, p) and np.array_equal(ho.velocity, v) and np.array_equal(ho.acceleration, acc)
+    assert (
+        np.array_equal(ho.position, p)
+        and np.array_equal(ho.velocity, v)
+        and np.array_equal(ho.acceleration, acc)
+    )
     assert np.abs(ho.velocity).max() > 1  # mid-motion
 
     # A new motion starting exactly in that state: a quintic-free trick is to
@@ -274,9 +291,15 @@ def test_replace_switches_at_the_hand_over_without_a_jump() -> None:
     samples = [ex.sample(k) for k in range(100, 125 + seg.last_k - seg.start_k + 5)]
     before, after = samples[24], samples[25]
     assert before.task_id == "a" and after.task_id == "r" and after.t == 0.0
-    assert np.allclose(after.position, p) and np.allclose(after.velocity, v) and np.allclose(after.acceleration, acc)
+    assert (
+        np.allclose(after.position, p)
+        and np.allclose(after.velocity, v)
+        and np.allclose(after.acceleration, acc)
+    )
     dt = PERIOD / 1e9
-    assert np.all(np.abs(np.subtract(after.position, before.position)) <= np.abs(v) * dt * 1.5 + 1e-9)
+    assert np.all(
+        np.abs(np.subtract(after.position, before.position)) <= np.abs(v) * dt * 1.5 + 1e-9
+    )
     assert ex.completed == 1  # 'a' was cut (not completed), 'r' ran to its end
     assert samples[-1].task_id is None and np.allclose(samples[-1].position, [10, -10])
 
@@ -286,7 +309,9 @@ def test_scalar_evaluator_is_bit_identical_to_trajectory_evaluate() -> None:
     times = np.cumsum(np.concatenate([[0.0], rng.uniform(0.01, 0.5, 9)]))
     traj = Trajectory(times, rng.normal(size=(10, 4)) * 50, rng.normal(size=(10, 4)) * 100)
     ev = ScalarEvaluator(traj)
-    samples = np.concatenate([rng.uniform(-0.1, traj.duration + 0.1, 3000), times, [0.0, traj.duration, -1.0, 1e9]])
+    samples = np.concatenate(
+        [rng.uniform(-0.1, traj.duration + 0.1, 3000), times, [0.0, traj.duration, -1.0, 1e9]]
+    )
     for t in samples:
         p, v, a = traj.evaluate(float(t))
         fp, fv, fa = ev(float(t))

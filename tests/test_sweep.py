@@ -23,7 +23,9 @@ def test_sweep_is_a_monotone_trade_off_and_free_knots_never_lose():
         curve = [p for p in result.points if p.free_knots == k]
         assert [p.ratio for p in curve] == [0.5, 0.1, 0.02, 0.0]
         # more jerk weight: longer and smoother
-        assert all(a.duration > b.duration and a.jerk_sum < b.jerk_sum for a, b in zip(curve, curve[1:]))
+        assert all(
+            a.duration > b.duration and a.jerk_sum < b.jerk_sum for a, b in zip(curve, curve[1:])
+        )
     by = {(p.free_knots, p.ratio): p.solution.objective for p in result.points}
     assert all(by[(2, r)] <= by[(0, r)] * (1 + 1e-12) for r in (0.5, 0.1, 0.02, 0.0))
     assert result.knee is not None and result.points[result.knee].free_knots == 2
@@ -31,13 +33,17 @@ def test_sweep_is_a_monotone_trade_off_and_free_knots_never_lose():
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "tjd", "sweep", *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "tjd", "sweep", *args], capture_output=True, text=True, timeout=300
+    )
 
 
 def test_cli_prints_the_table_and_draws_the_figure(tmp_path: Path):
     pytest.importorskip("matplotlib")
     out = tmp_path / "sweep.png"
-    res = run(str(config_path("paper-3dof.yaml")), "--ratios", "0.3", "0.05", "0.02", "--out", str(out))
+    res = run(
+        str(config_path("paper-3dof.yaml")), "--ratios", "0.3", "0.05", "0.02", "--out", str(out)
+    )
     assert res.returncode == 0, res.stderr
     rows = [line for line in res.stdout.splitlines() if line.strip().startswith("0 ")]
     assert len(rows) == 3 and all("optimal" in r and "paper Table 3" in r for r in rows)
@@ -45,7 +51,9 @@ def test_cli_prints_the_table_and_draws_the_figure(tmp_path: Path):
     assert out.stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("args, text", [(["--ratios", "-1"], ">= 0"), (["--free-knots", "-2"], ">= 0")])
+@pytest.mark.parametrize(
+    "args, text", [(["--ratios", "-1"], ">= 0"), (["--free-knots", "-2"], ">= 0")]
+)
 def test_cli_bad_arguments_exit_2_in_one_line(args, text):
     res = run(str(config_path("paper-3dof.yaml")), *args)
     assert res.returncode == 2 and text in res.stderr and "Traceback" not in res.stderr

@@ -131,7 +131,9 @@ def test_unit_directives() -> None:
     assert values(svc, "SystemCallFilter")[1:] == ["~@privileged @resources", "sched_setscheduler"]
     # The shipped default priority is one LimitRTPRIO= permits (a higher one falls back to SCHED_OTHER).
     config_module = pytest.importorskip("tjd.config")
-    assert config_module.load_config(SAMPLE_CONFIG).stream.realtime_priority <= int(one["LimitRTPRIO"])
+    assert config_module.load_config(SAMPLE_CONFIG).stream.realtime_priority <= int(
+        one["LimitRTPRIO"]
+    )
     # The service must still open TCP sockets and write its state directory.
     assert "PrivateNetwork" not in one
     assert "ReadOnlyPaths" not in one and "InaccessiblePaths" not in one
@@ -145,8 +147,15 @@ def test_sample_config_matches_the_unit() -> None:
         "zenoh": {"mode", "listen", "connect", "config_file"},
         "planner": {"method", "budget_ms", "weights", "min_interval"},
         "stream": {"rate_hz", "idle", "realtime", "realtime_priority"},
-        "recording": {"enabled", "dir", "flush_seconds", "rotate_bytes", "rotate_seconds",
-                      "max_total_bytes", "setpoint_every"},
+        "recording": {
+            "enabled",
+            "dir",
+            "flush_seconds",
+            "rotate_bytes",
+            "rotate_seconds",
+            "max_total_bytes",
+            "setpoint_every",
+        },
         "log": {"level"},
     }
     assert set(config) == set(allowed)
@@ -224,11 +233,22 @@ def test_security_key_checks_pass(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     checks = {item["json_field"]: item for item in json.loads(out.stdout)}
     must = [
-        "NoNewPrivileges", "MemoryDenyWriteExecute", "LockPersonality",
-        "ProtectHome", "PrivateTmp", "PrivateDevices", "ProtectKernelTunables",
-        "ProtectKernelModules", "ProtectControlGroups", "ProtectClock", "SystemCallArchitectures",
-        "RestrictNamespaces_user", "CapabilityBoundingSet_CAP_SYS_ADMIN", "UserOrDynamicUser",
-        "SystemCallFilter_privileged", "RestrictAddressFamilies_AF_PACKET",
+        "NoNewPrivileges",
+        "MemoryDenyWriteExecute",
+        "LockPersonality",
+        "ProtectHome",
+        "PrivateTmp",
+        "PrivateDevices",
+        "ProtectKernelTunables",
+        "ProtectKernelModules",
+        "ProtectControlGroups",
+        "ProtectClock",
+        "SystemCallArchitectures",
+        "RestrictNamespaces_user",
+        "CapabilityBoundingSet_CAP_SYS_ADMIN",
+        "UserOrDynamicUser",
+        "SystemCallFilter_privileged",
+        "RestrictAddressFamilies_AF_PACKET",
         "RestrictAddressFamilies_AF_NETLINK",
     ]
     for field in must:
@@ -242,7 +262,9 @@ def test_security_key_checks_pass(tmp_path: Path) -> None:
     for field in ("RestrictRealtime", "SystemCallFilter_resources"):
         if field in checks:
             assert checks[field]["set"] is False, checks[field]
-    assert not any(name.startswith(("ProtectSystem", "CapabilityBoundingSet")) for name in unset), unset
+    assert not any(name.startswith(("ProtectSystem", "CapabilityBoundingSet")) for name in unset), (
+        unset
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -349,7 +371,10 @@ def test_stack_runs_in_emulated_sandbox(tmp_path: Path) -> None:
     env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1", "HOME": str(tmp_path)}
     proc = subprocess.run(
         [sys.executable, str(EMULATOR), sys.executable, str(probe), str(state)],
-        capture_output=True, text=True, timeout=120, env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
     )
     assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
     assert proc.stdout.strip().endswith("SANDBOX-OK")

@@ -7,11 +7,10 @@ import math
 
 import numpy as np
 import pytest
+from conftest import PAPER_TASK
 
 from tjd import InputError, Task, TaskDefaults
 from tjd.planner import plan_payload
-
-from conftest import PAPER_TASK
 
 
 def task(**changes):
@@ -64,11 +63,33 @@ def test_defaults_come_from_settings():
         (task(waypoints=[[0, 0, 0], [1, math.nan, 1]]), "invalid_value", "/waypoints/1/1"),
         (task(waypoints=[[0, 0, math.inf], [1, 1, 1]]), "invalid_value", "/waypoints/0/2"),
         (task(limits={"velocity": [1, 1, 1]}), "invalid_task", "/limits"),
-        (task(limits={"velocity": [1, 1, 1], "acceleration": [1, 1, 1], "snap": [1, 1, 1]}), "invalid_task", "/limits/snap"),
-        (task(limits={"velocity": [1, 0, 1], "acceleration": [1, 1, 1]}), "invalid_value", "/limits/velocity/1"),
-        (task(limits={"velocity": [1, 1, 1], "acceleration": [1, 1, -2]}), "invalid_value", "/limits/acceleration/2"),
-        (task(limits={"velocity": [1, 1, 1], "acceleration": [1, 1, 1], "jerk": [1, 1]}), "invalid_task", "/limits/jerk"),
-        (task(limits={"velocity": [1, 1, 1], "acceleration": [1, 1, 1], "jerk": [1, math.inf, 1]}), "invalid_value", "/limits/jerk/1"),
+        (
+            task(limits={"velocity": [1, 1, 1], "acceleration": [1, 1, 1], "snap": [1, 1, 1]}),
+            "invalid_task",
+            "/limits/snap",
+        ),
+        (
+            task(limits={"velocity": [1, 0, 1], "acceleration": [1, 1, 1]}),
+            "invalid_value",
+            "/limits/velocity/1",
+        ),
+        (
+            task(limits={"velocity": [1, 1, 1], "acceleration": [1, 1, -2]}),
+            "invalid_value",
+            "/limits/acceleration/2",
+        ),
+        (
+            task(limits={"velocity": [1, 1, 1], "acceleration": [1, 1, 1], "jerk": [1, 1]}),
+            "invalid_task",
+            "/limits/jerk",
+        ),
+        (
+            task(
+                limits={"velocity": [1, 1, 1], "acceleration": [1, 1, 1], "jerk": [1, math.inf, 1]}
+            ),
+            "invalid_value",
+            "/limits/jerk/1",
+        ),
         (task(weights={"time": -1}), "invalid_value", "/weights/time"),
         (task(weights={"time": 0, "jerk": 0}), "invalid_value", "/weights"),
         (task(weights={"time": 0, "jerk": 1}), "invalid_value", "/weights/time"),
@@ -107,7 +128,11 @@ def test_size_caps():
 
 
 def test_messages_name_value_and_rule():
-    err = rejects(task(limits={"velocity": [1, -3, 1], "acceleration": [1, 1, 1]}), "invalid_value", "/limits/velocity/1")
+    err = rejects(
+        task(limits={"velocity": [1, -3, 1], "acceleration": [1, 1, 1]}),
+        "invalid_value",
+        "/limits/velocity/1",
+    )
     assert "-3" in err.message and "> 0" in err.message
 
 
@@ -118,10 +143,23 @@ def test_messages_name_value_and_rule():
         (b"\xff\xfe", "invalid_json"),
         (b"[" * 100_000 + b"]" * 100_000, "invalid_json"),
         (b"[1, 2]", "invalid_task"),
-        (b'{"id": "x", "joints": ["a"], "waypoints": [[0], [1' + b"0" * 400 + b']], "limits": {"velocity": [1], "acceleration": [1]}}', "invalid_value"),
-        (b'{"id": "x", "joints": ["a"], "waypoints": [[0], [1' + b"0" * 5000 + b']], "limits": {"velocity": [1], "acceleration": [1]}}', "invalid_json"),
+        (
+            b'{"id": "x", "joints": ["a"], "waypoints": [[0], [1'
+            + b"0" * 400
+            + b']], "limits": {"velocity": [1], "acceleration": [1]}}',
+            "invalid_value",
+        ),
+        (
+            b'{"id": "x", "joints": ["a"], "waypoints": [[0], [1'
+            + b"0" * 5000
+            + b']], "limits": {"velocity": [1], "acceleration": [1]}}',
+            "invalid_json",
+        ),
         (b'{"id": "x"}', "invalid_task"),
-        (b'{"id": "x", "joints": ["a"], "waypoints": [[0], [NaN]], "limits": {"velocity": [1], "acceleration": [1]}}', "invalid_value"),
+        (
+            b'{"id": "x", "joints": ["a"], "waypoints": [[0], [NaN]], "limits": {"velocity": [1], "acceleration": [1]}}',
+            "invalid_value",
+        ),
     ],
 )
 def test_plan_payload_rejects_without_raising(payload, code):
@@ -132,7 +170,9 @@ def test_plan_payload_rejects_without_raising(payload, code):
 
 
 def test_plan_payload_too_large_and_keeps_task_id():
-    sol = plan_payload(b'{"id": "big", "pad": "' + b"x" * 2000 + b'"}', TaskDefaults(max_payload_bytes=1000))
+    sol = plan_payload(
+        b'{"id": "big", "pad": "' + b"x" * 2000 + b'"}', TaskDefaults(max_payload_bytes=1000)
+    )
     assert sol.error["code"] == "too_large" and sol.task_id is None
     sol = plan_payload(b'{"id": "named", "joints": [], "waypoints": [], "limits": {}}')
     assert sol.task_id == "named" and sol.error["path"] == "/joints"
@@ -153,7 +193,10 @@ def test_joint_names_short_and_plain():
         t = task()
         t["joints"] = ["j1", bad, "j3"]
         err = rejects(t, "invalid_value", "/joints/1")
-        assert "must be 1 to 64 characters of A-Z a-z 0-9 _ - . / :" in err.message and f"({len(bad)} characters)" in err.message
+        assert (
+            "must be 1 to 64 characters of A-Z a-z 0-9 _ - . / :" in err.message
+            and f"({len(bad)} characters)" in err.message
+        )
 
 
 def test_joints_times_stream_rate_capped():

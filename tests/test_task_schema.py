@@ -10,27 +10,52 @@ from __future__ import annotations
 import copy
 
 import pytest
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 jsonschema = pytest.importorskip("jsonschema")
+
+from conftest import PAPER_TASK  # noqa: E402
 
 from tjd import InputError, Task  # noqa: E402
 from tjd.schemas import load_schema  # noqa: E402
 
-from conftest import PAPER_TASK  # noqa: E402
-
 VALIDATOR = jsonschema.Draft202012Validator(load_schema("task"))
 
 scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-5, 5), st.floats(-10, 10, allow_nan=False),
-    st.text(max_size=3), st.just([]), st.just({}),
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 5),
+    st.floats(-10, 10, allow_nan=False),
+    st.text(max_size=3),
+    st.just([]),
+    st.just({}),
 )
 
 
 def mutations():
-    keys = ["id", "joints", "waypoints", "limits", "weights", "min_interval", "method",
-            "budget_ms", "mode", "start", "end", "seed", "bogus"]
-    paths = [("limits", "velocity"), ("limits", "jerk"), ("weights", "time"), ("start", "velocity"), ("limits", "extra")]
+    keys = [
+        "id",
+        "joints",
+        "waypoints",
+        "limits",
+        "weights",
+        "min_interval",
+        "method",
+        "budget_ms",
+        "mode",
+        "start",
+        "end",
+        "seed",
+        "bogus",
+    ]
+    paths = [
+        ("limits", "velocity"),
+        ("limits", "jerk"),
+        ("weights", "time"),
+        ("start", "velocity"),
+        ("limits", "extra"),
+    ]
     return st.one_of(
         st.tuples(st.just("set"), st.sampled_from(keys), scalars),
         st.tuples(st.just("del"), st.sampled_from(keys), st.none()),
@@ -61,10 +86,20 @@ def apply(data, mutation):
 # every loaded module into its choices, so even derandomized runs differ between
 # a full run and this file alone. Explicit examples run first, every time.
 EDGES = [
-    [("set", "seed", 0)], [("set", "seed", 0.0)], [("set", "seed", 7.0)], [("set", "seed", 1.5)],
-    [("set", "seed", -1.0)], [("set", "seed", True)], [("set", "seed", 1e300)], [("set", "seed", float("inf"))],
-    [("set", "budget_ms", 0)], [("set", "min_interval", -0.0)], [("nested", ("weights", "time"), 0.0)],
-    [("cell", (1, 2), True)], [("del", "limits", None)], [("set", "bogus", None)],
+    [("set", "seed", 0)],
+    [("set", "seed", 0.0)],
+    [("set", "seed", 7.0)],
+    [("set", "seed", 1.5)],
+    [("set", "seed", -1.0)],
+    [("set", "seed", True)],
+    [("set", "seed", 1e300)],
+    [("set", "seed", float("inf"))],
+    [("set", "budget_ms", 0)],
+    [("set", "min_interval", -0.0)],
+    [("nested", ("weights", "time"), 0.0)],
+    [("cell", (1, 2), True)],
+    [("del", "limits", None)],
+    [("set", "bogus", None)],
 ]
 
 

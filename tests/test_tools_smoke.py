@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import row
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,7 +41,12 @@ def test_bench_planner_quick():
     for n in (1, 2):
         assert float(row(out, f"scaling N={n} M=16")[2]) > 0.0
     assert re.search(r"fitted growth exponent in M .*: b = -?[0-9.]+", out)
-    for target in ("paper task sqp median", "N=7, M=50 to optimal", "sqp vs ga on paper task", "growth exponent in M"):
+    for target in (
+        "paper task sqp median",
+        "N=7, M=50 to optimal",
+        "sqp vs ga on paper task",
+        "growth exponent in M",
+    ):
         verdict = row(out, target)[3]
         assert verdict in ("met", "NOT met", "not measured")
     assert row(out, "N=7, M=50 to optimal")[3] == "not measured"  # --quick skips M = 50

@@ -14,7 +14,14 @@ recorder and CLI sit around it.
 
 from __future__ import annotations
 
-from .errors import ConfigError, InfeasibleError, InputError, RecordingError, TjdError, VerificationError
+from .errors import (
+    ConfigError,
+    InfeasibleError,
+    InputError,
+    RecordingError,
+    TjdError,
+    VerificationError,
+)
 from .planner import plan, plan_payload
 from .solution import Solution
 from .task import BoundaryState, Limits, Task, TaskDefaults, Weights
@@ -23,20 +30,20 @@ from .trajectory import Trajectory
 __version__ = "0.2.0"
 
 __all__ = [
+    "BoundaryState",
+    "ConfigError",
+    "InfeasibleError",
+    "InputError",
+    "Limits",
+    "RecordingError",
+    "Solution",
+    "Task",
+    "TaskDefaults",
+    "TjdError",
+    "Trajectory",
+    "VerificationError",
+    "Weights",
     "__version__",
     "plan",
     "plan_payload",
-    "Task",
-    "TaskDefaults",
-    "Limits",
-    "Weights",
-    "BoundaryState",
-    "Solution",
-    "Trajectory",
-    "TjdError",
-    "InputError",
-    "InfeasibleError",
-    "VerificationError",
-    "ConfigError",
-    "RecordingError",
 ]

@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from . import __version__
 from .errors import TjdError
 
-__all__ = ["main", "COMMANDS", "one_line"]
+__all__ = ["COMMANDS", "main", "one_line"]
 
 #: Sub-commands in the order ``tjd --help`` lists them.
 COMMANDS = ("demo", "plan", "run", "send", "replay", "info", "plot", "sweep")

@@ -17,11 +17,20 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Mapping
+from pathlib import Path
+from typing import Any
 
-__all__ = ["add_arguments", "main", "HELP", "demo_tasks", "judge_stream", "StreamVerdict", "LATE_FRACTION_MAX"]
+__all__ = [
+    "HELP",
+    "LATE_FRACTION_MAX",
+    "StreamVerdict",
+    "add_arguments",
+    "demo_tasks",
+    "judge_stream",
+    "main",
+]
 
 HELP = "run the daemon on the embedded default: plan, execute, stream, record and replay the paper's task"
 
@@ -64,21 +73,47 @@ def judge_stream(status: Mapping[str, Any], rate_hz: float) -> StreamVerdict:
     policy = sched.get("policy")
     half_ms = 500.0 / rate_hz
     if published == 0:
-        return StreamVerdict(False, late, 0, p99, worst, policy, "no setpoints were published: the stream did not run")
+        return StreamVerdict(
+            False,
+            late,
+            0,
+            p99,
+            worst,
+            policy,
+            "no setpoints were published: the stream did not run",
+        )
     fraction = late / published
     if fraction <= LATE_FRACTION_MAX:
-        return StreamVerdict(True, late, published, p99, worst, policy,
-                             f"{late} of {published} setpoints more than half a period ({half_ms:g} ms) late: on time")
+        return StreamVerdict(
+            True,
+            late,
+            published,
+            p99,
+            worst,
+            policy,
+            f"{late} of {published} setpoints more than half a period ({half_ms:g} ms) late: on time",
+        )
     if policy == "SCHED_FIFO":
-        why = ("the stream ran SCHED_FIFO, so the machine is overloaded (other processes, stolen virtual CPUs, or "
-               "the daemon's own threads holding Python's interpreter lock): a controller at this rate would miss these cycles here")
+        why = (
+            "the stream ran SCHED_FIFO, so the machine is overloaded (other processes, stolen virtual CPUs, or "
+            "the daemon's own threads holding Python's interpreter lock): a controller at this rate would miss these cycles here"
+        )
     else:
-        why = (f"the stream ran {policy or 'without real-time scheduling'} ({sched.get('reason', 'reason unknown')}): "
-               "real-time scheduling is unavailable, so other load on the machine delays it; allow SCHED_FIFO "
-               "(root, CAP_SYS_NICE or LimitRTPRIO=) or unload the machine")
-    return StreamVerdict(False, late, published, p99, worst, policy,
-                         f"LATE: {late} of {published} setpoints ({100 * fraction:.2f} %, more than {100 * LATE_FRACTION_MAX:g} %) "
-                         f"were published more than half a period ({half_ms:g} ms) late, p99 {p99} us, max {worst} us; {why}")
+        why = (
+            f"the stream ran {policy or 'without real-time scheduling'} ({sched.get('reason', 'reason unknown')}): "
+            "real-time scheduling is unavailable, so other load on the machine delays it; allow SCHED_FIFO "
+            "(root, CAP_SYS_NICE or LimitRTPRIO=) or unload the machine"
+        )
+    return StreamVerdict(
+        False,
+        late,
+        published,
+        p99,
+        worst,
+        policy,
+        f"LATE: {late} of {published} setpoints ({100 * fraction:.2f} %, more than {100 * LATE_FRACTION_MAX:g} %) "
+        f"were published more than half a period ({half_ms:g} ms) late, p99 {p99} us, max {worst} us; {why}",
+    )
 
 
 def demo_tasks(quick: bool) -> list[tuple[float, dict[str, Any]]]:
@@ -100,9 +135,14 @@ def demo_tasks(quick: bool) -> list[tuple[float, dict[str, Any]]]:
     lim["jerk"] = [c**3 * j for j in lim["jerk"]]
     base["min_interval"] = base["min_interval"] / c
     out = []
-    for ratio, name, reverse in ((0.02, "paper-forward-0.02", False), (0.3, "paper-back-0.3", True)):
+    for ratio, name, reverse in (
+        (0.02, "paper-forward-0.02", False),
+        (0.3, "paper-back-0.3", True),
+    ):
         task = copy.deepcopy(base)
-        task.update(id=name + ("-quick" if quick else ""), weights={"time": 1.0, "jerk": ratio / c**4})
+        task.update(
+            id=name + ("-quick" if quick else ""), weights={"time": 1.0, "jerk": ratio / c**4}
+        )
         if reverse:
             task["waypoints"] = list(reversed(base["waypoints"]))
         out.append((ratio, task))
@@ -110,11 +150,23 @@ def demo_tasks(quick: bool) -> list[tuple[float, dict[str, Any]]]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quick", action="store_true", help="4x faster motions (limits scaled); for tests")
-    parser.add_argument("--dir", default="recordings", help="recording directory (default: ./%(default)s)")
-    parser.add_argument("--plot", default="tjd-demo.png", help="figure to write when matplotlib is installed (default: %(default)s); '' for none")
-    parser.add_argument("--rate-hz", type=float, default=500.0, help="setpoint rate (default: %(default)s)")
-    parser.add_argument("--timeout", type=float, default=60.0, help="give up after this many seconds")
+    parser.add_argument(
+        "--quick", action="store_true", help="4x faster motions (limits scaled); for tests"
+    )
+    parser.add_argument(
+        "--dir", default="recordings", help="recording directory (default: ./%(default)s)"
+    )
+    parser.add_argument(
+        "--plot",
+        default="tjd-demo.png",
+        help="figure to write when matplotlib is installed (default: %(default)s); '' for none",
+    )
+    parser.add_argument(
+        "--rate-hz", type=float, default=500.0, help="setpoint rate (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--timeout", type=float, default=60.0, help="give up after this many seconds"
+    )
 
 
 def _endpoint() -> str:
@@ -155,8 +207,13 @@ def _stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> int | None:
 
 def _daemon_sets(endpoint: str, rec_dir: Path, args: argparse.Namespace) -> list[str]:
     """The demo daemon's config overrides; a budget no solve runs out of (results must not depend on speed)."""
-    return [f"zenoh.listen=[{endpoint}]", f"recording.dir={rec_dir}", f"stream.rate_hz={args.rate_hz:g}",
-            "planner.budget_ms=5000", "planner.max_budget_ms=5000"]
+    return [
+        f"zenoh.listen=[{endpoint}]",
+        f"recording.dir={rec_dir}",
+        f"stream.rate_hz={args.rate_hz:g}",
+        "planner.budget_ms=5000",
+        "planner.max_budget_ms=5000",
+    ]
 
 
 def _check_args(args: argparse.Namespace) -> str | None:
@@ -193,17 +250,28 @@ def main(args: argparse.Namespace) -> int:
     before = set(rec_dir.glob("*.mcap"))
     # The daemon's log goes with the demo's output (one file, overwritten by the next run).
     log = open(rec_dir / "tjd-demo-daemon.log", "wb")
-    cmd = [sys.executable, "-m", "tjd", "run", *(x for kv in _daemon_sets(endpoint, rec_dir, args) for x in ("--set", kv))]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tjd",
+        "run",
+        *(x for kv in _daemon_sets(endpoint, rec_dir, args) for x in ("--set", kv)),
+    ]
     print(f"tjd demo: starting the daemon on {endpoint} (log: {log.name})")
     env = dict(os.environ)
     env.pop("NOTIFY_SOCKET", None)
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+    proc = subprocess.Popen(
+        cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env
+    )
     ratios, tasks = zip(*demo_tasks(args.quick))
     summary: dict[str, Any] = {"endpoint": endpoint, "daemon_pid": proc.pid, "tasks": []}
     rc = 1
     try:
         if not _wait_listening(endpoint, proc, 20.0):
-            print(f"tjd demo: the daemon did not start listening on {endpoint}; see {log.name}", file=sys.stderr)
+            print(
+                f"tjd demo: the daemon did not start listening on {endpoint}; see {log.name}",
+                file=sys.stderr,
+            )
             return 1
         with Client(endpoint) as client:
             if not client.wait_alive(15.0):
@@ -217,7 +285,10 @@ def main(args: argparse.Namespace) -> int:
                 executed.append(client.execute(t, timeout_s=15.0))
             for sol in executed:
                 if sol["status"] not in ("optimal", "feasible"):
-                    print(f"tjd demo: task {sol['task_id']} was {sol['status']}: {sol['error']}", file=sys.stderr)
+                    print(
+                        f"tjd demo: task {sol['task_id']} was {sol['status']}: {sol['error']}",
+                        file=sys.stderr,
+                    )
                     return 1
             total = sum(s["duration"] for s in executed)
             end_ns = executed[-1]["start_stamp_ns"] + int(executed[-1]["duration"] * 1e9)
@@ -240,19 +311,22 @@ def main(args: argparse.Namespace) -> int:
         stop_s = time.monotonic()
         for plan_msg, exec_msg, task, ratio in zip(planned, executed, tasks, ratios):
             t = Task.from_dict(task)
-            summary["tasks"].append({
-                "task_id": exec_msg["task_id"],
-                "ratio": ratio,
-                "status": exec_msg["status"],
-                "duration_s": exec_msg["duration"],
-                "objective": exec_msg["objective"],
-                "solve_ms": plan_msg["solve_ms"],
-                "peak": exec_msg["peak"],
-                "limits": t.limits.to_dict(),
-            })
+            summary["tasks"].append(
+                {
+                    "task_id": exec_msg["task_id"],
+                    "ratio": ratio,
+                    "status": exec_msg["status"],
+                    "duration_s": exec_msg["duration"],
+                    "objective": exec_msg["objective"],
+                    "solve_ms": plan_msg["solve_ms"],
+                    "peak": exec_msg["peak"],
+                    "limits": t.limits.to_dict(),
+                }
+            )
         new_files = sorted(set(rec_dir.glob("*.mcap")) - before)
         summary.update(
-            motion_s=total, stream=judge_stream(last_status, args.rate_hz).to_dict(),
+            motion_s=total,
+            stream=judge_stream(last_status, args.rate_hz).to_dict(),
             setpoints_received=len(received),
             setpoints_moving=len(moving),
             seq_gaps=gaps,
@@ -261,10 +335,16 @@ def main(args: argparse.Namespace) -> int:
             daemon_exit=exit_code,
             recordings=[str(p) for p in new_files],
         )
-        replay = subprocess.run(
-            [sys.executable, "-m", "tjd", "replay", "--json", *map(str, new_files)],
-            capture_output=True, text=True, timeout=120,
-        ) if new_files else None
+        replay = (
+            subprocess.run(
+                [sys.executable, "-m", "tjd", "replay", "--json", *map(str, new_files)],
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+            if new_files
+            else None
+        )
         summary["replay_exit"] = None if replay is None else replay.returncode
         if replay is not None and replay.returncode != 0:
             print(replay.stdout + replay.stderr, file=sys.stderr)
@@ -273,8 +353,12 @@ def main(args: argparse.Namespace) -> int:
             try:
                 from .plotting import PlotUnavailable, plot_solution
 
-                pairs = [(Solution.from_dict(s), Task.from_dict(t)) for s, t in zip(executed, tasks)]
-                figure = str(plot_solution(pairs, args.plot, unit="deg"))  # the paper's task is in degrees
+                pairs = [
+                    (Solution.from_dict(s), Task.from_dict(t)) for s, t in zip(executed, tasks)
+                ]
+                figure = str(
+                    plot_solution(pairs, args.plot, unit="deg")
+                )  # the paper's task is in degrees
             except PlotUnavailable as exc:
                 figure = f"(skipped: {exc})"
         summary["figure"] = figure
@@ -296,26 +380,37 @@ def _verdict_word(rc: int, summary: Mapping[str, Any]) -> str:
 
 def _print_summary(s: dict[str, Any]) -> None:
     print()
-    print(f"{'task':<24} {'K_J/K_T':>8} {'status':>8} {'T [s]':>8} {'objective':>10} {'solve ms':>9}   peak/limit (v, a, j) per joint")
+    print(
+        f"{'task':<24} {'K_J/K_T':>8} {'status':>8} {'T [s]':>8} {'objective':>10} {'solve ms':>9}   peak/limit (v, a, j) per joint"
+    )
     for t in s["tasks"]:
         lim, peak = t["limits"], t["peak"]
         ratios = []
         for j in range(len(lim["velocity"])):
-            parts = [peak["velocity"][j] / lim["velocity"][j], peak["acceleration"][j] / lim["acceleration"][j]]
+            parts = [
+                peak["velocity"][j] / lim["velocity"][j],
+                peak["acceleration"][j] / lim["acceleration"][j],
+            ]
             if "jerk" in lim:
                 parts.append(peak["jerk"][j] / lim["jerk"][j])
             ratios.append("/".join(f"{100 * r:.0f}%" for r in parts))
-        print(f"{t['task_id']:<24} {t['ratio']:>8g} {t['status']:>8} {t['duration_s']:>8.3f} {t['objective']:>10.4f} "
-              f"{t['solve_ms']:>9.2f}   {'  '.join(ratios)}")
+        print(
+            f"{t['task_id']:<24} {t['ratio']:>8g} {t['status']:>8} {t['duration_s']:>8.3f} {t['objective']:>10.4f} "
+            f"{t['solve_ms']:>9.2f}   {'  '.join(ratios)}"
+        )
     print()
-    print(f"setpoints received: {s['setpoints_received']} ({s['setpoints_moving']} while moving, {s['motion_s']:.3f} s of motion), "
-          f"seq gaps: {s['seq_gaps']}")
+    print(
+        f"setpoints received: {s['setpoints_received']} ({s['setpoints_moving']} while moving, {s['motion_s']:.3f} s of motion), "
+        f"seq gaps: {s['seq_gaps']}"
+    )
     print(f"deadline misses: {s['deadline_misses']}, max lateness: {s['max_lateness_us']} us")
     print(f"stream: {s['stream']['message']}")
     print(f"daemon exit code: {s['daemon_exit']}")
     for path in s["recordings"]:
         print(f"recording: {path}")
-    verdict = {0: "clean (no regression)", 1: "REGRESSION", 2: "unreadable", None: "no recording"}[s["replay_exit"]]
+    verdict = {0: "clean (no regression)", 1: "REGRESSION", 2: "unreadable", None: "no recording"}[
+        s["replay_exit"]
+    ]
     print(f"replay: {verdict}")
     if s["figure"]:
         print(f"figure: {s['figure']}")

@@ -7,7 +7,7 @@ import json
 import sys
 from datetime import datetime, timezone
 
-__all__ = ["add_arguments", "main", "HELP", "info_dict"]
+__all__ = ["HELP", "add_arguments", "info_dict", "main"]
 
 HELP = "show the topics, message counts, time span and tjd version of MCAP recordings"
 
@@ -35,8 +35,10 @@ def info_dict(rec) -> dict:
         "stop_reason": rec.stop_reason,
         "messages": len(rec.messages),
         "undecodable": rec.undecodable,
-        "topics": [{"topic": t, "schema": rec.schemas.get(t, ""), "messages": counts.get(t, 0)}
-                   for t in topics],
+        "topics": [
+            {"topic": t, "schema": rec.schemas.get(t, ""), "messages": counts.get(t, 0)}
+            for t in topics
+        ],
         "start_ns": min(times) if times else None,
         "end_ns": max(times) if times else None,
         "duration_s": (max(times) - min(times)) / 1e9 if times else None,
@@ -49,13 +51,17 @@ def info_dict(rec) -> dict:
 def _text(d: dict) -> str:
     lines = [f"file:      {d['path']} ({d['size_bytes']} bytes)"]
     if d["recovered"]:
-        lines.append(f"state:     cut short (crash?): streaming reader recovered {d['messages']} "
-                     f"messages up to the last complete chunk ({d['stop_reason']})")
+        lines.append(
+            f"state:     cut short (crash?): streaming reader recovered {d['messages']} "
+            f"messages up to the last complete chunk ({d['stop_reason']})"
+        )
     else:
         lines.append(f"state:     finished (read through its index), {d['messages']} messages")
     lines.append(f"tjd:       {d['tjd_version'] or 'unknown'} on host {d['host'] or 'unknown'}")
     if d["start_ns"] is not None:
-        lines.append(f"span:      {_iso(d['start_ns'])} .. {_iso(d['end_ns'])} ({d['duration_s']:.3f} s)")
+        lines.append(
+            f"span:      {_iso(d['start_ns'])} .. {_iso(d['end_ns'])} ({d['duration_s']:.3f} s)"
+        )
     else:
         lines.append("span:      (no messages)")
     width = max([len(t["topic"]) for t in d["topics"]] + [5])

@@ -12,7 +12,7 @@ from .solution import Solution
 from .task import METHODS, Task
 from .taskfile import apply_overrides, read_task_file
 
-__all__ = ["add_arguments", "main", "format_solution", "input_error_text", "HELP"]
+__all__ = ["HELP", "add_arguments", "format_solution", "input_error_text", "main"]
 
 HELP = "plan a task file (JSON or YAML) and print the solution"
 
@@ -20,10 +20,16 @@ HELP = "plan a task file (JSON or YAML) and print the solution"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("task", help="task file, JSON or YAML (docs/contracts.md)")
     parser.add_argument("--json", action="store_true", help="print the Solution message as JSON")
-    parser.add_argument("--method", choices=METHODS, help="optimiser (default: the task's, else sqp)")
+    parser.add_argument(
+        "--method", choices=METHODS, help="optimiser (default: the task's, else sqp)"
+    )
     parser.add_argument("--budget-ms", type=float, metavar="MS", help="time budget in ms")
     parser.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="override a task field, e.g. --set weights.jerk=0.3 (repeatable)",
     )
 
@@ -47,9 +53,15 @@ def format_solution(sol: Solution, task: Task, *, weights_known: bool = True) ->
         return "\n".join(lines)
     assert sol.intervals is not None and sol.peak is not None
     lines.append("  intervals [s]: " + ", ".join(f"{h:.4f}" for h in sol.intervals))
-    weights = f"w_time {task.weights.time:g}, w_jerk {task.weights.jerk:g}" if weights_known else "the daemon's weights"
+    weights = (
+        f"w_time {task.weights.time:g}, w_jerk {task.weights.jerk:g}"
+        if weights_known
+        else "the daemon's weights"
+    )
     lines.append(f"  duration: {sol.duration:.4f} s   objective: {sol.objective:.4f}   ({weights})")
-    lines.append(f"  method: {sol.method}   iterations: {sol.iterations}   solve: {sol.solve_ms:.2f} ms")
+    lines.append(
+        f"  method: {sol.method}   iterations: {sol.iterations}   solve: {sol.solve_ms:.2f} ms"
+    )
     lim = task.limits
     rows = [("velocity", lim.velocity), ("acceleration", lim.acceleration), ("jerk", lim.jerk)]
     width = max(6, *(len(j) for j in task.joints))
@@ -61,12 +73,18 @@ def format_solution(sol: Solution, task: Task, *, weights_known: bool = True) ->
                 lines.append(f"  {name:<{width}}  {quantity:<12} {peak:12.4f} {'-':>12} {'-':>8}")
             else:
                 margin = 100.0 * (1.0 - peak / limit[j])
-                lines.append(f"  {name:<{width}}  {quantity:<12} {peak:12.4f} {limit[j]:12.4f} {margin:7.2f}%")
+                lines.append(
+                    f"  {name:<{width}}  {quantity:<12} {peak:12.4f} {limit[j]:12.4f} {margin:7.2f}%"
+                )
         if lim.position_min is not None or lim.position_max is not None:
             lo, hi = sol.peak["position_min"][j], sol.peak["position_max"][j]
-            bounds = f"[{'-inf' if lim.position_min is None else f'{lim.position_min[j]:g}'}, " \
-                     f"{'inf' if lim.position_max is None else f'{lim.position_max[j]:g}'}]"
-            lines.append(f"  {name:<{width}}  {'position':<12} [{lo:.3f}, {hi:.3f}] within {bounds}")
+            bounds = (
+                f"[{'-inf' if lim.position_min is None else f'{lim.position_min[j]:g}'}, "
+                f"{'inf' if lim.position_max is None else f'{lim.position_max[j]:g}'}]"
+            )
+            lines.append(
+                f"  {name:<{width}}  {'position':<12} [{lo:.3f}, {hi:.3f}] within {bounds}"
+            )
     return "\n".join(lines)
 
 
@@ -82,7 +100,10 @@ def main(args: argparse.Namespace) -> int:
         print(f"tjd plan: {exc}", file=sys.stderr)
         return 2
     except VerificationError as exc:
-        print(f"tjd plan: internal error, the planner produced an unverified trajectory: {exc}", file=sys.stderr)
+        print(
+            f"tjd plan: internal error, the planner produced an unverified trajectory: {exc}",
+            file=sys.stderr,
+        )
         return 3
     if args.json:
         print(json.dumps(sol.to_dict()))

@@ -8,19 +8,31 @@ import sys
 
 from .errors import ConfigError, TjdError
 
-__all__ = ["add_arguments", "main", "HELP"]
+__all__ = ["HELP", "add_arguments", "main"]
 
 HELP = "run the daemon: Zenoh intake, planning, fixed-rate setpoints"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="YAML config merged over the shipped default.yaml")
     parser.add_argument(
-        "--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
+        "--config", metavar="FILE", help="YAML config merged over the shipped default.yaml"
+    )
+    parser.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
         help="override one config key (YAML value), e.g. --set stream.rate_hz=1000; repeatable",
     )
-    parser.add_argument("--log-level", choices=("debug", "info", "warning", "error", "critical"), help="overrides log.level")
-    parser.add_argument("--print-config", action="store_true", help="print the effective config as JSON and exit")
+    parser.add_argument(
+        "--log-level",
+        choices=("debug", "info", "warning", "error", "critical"),
+        help="overrides log.level",
+    )
+    parser.add_argument(
+        "--print-config", action="store_true", help="print the effective config as JSON and exit"
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -44,7 +56,9 @@ def main(args: argparse.Namespace) -> int:
 
         configure_logging(config.log.level)
     except ImportError:  # pragma: no cover - ops module missing
-        logging.basicConfig(level=config.log.level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+        logging.basicConfig(
+            level=config.log.level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+        )
     # Switch threads often: Zenoh callbacks and the intake must not keep the
     # setpoint loop waiting for the GIL for the default 5 ms.
     sys.setswitchinterval(0.0005)

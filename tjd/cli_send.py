@@ -17,22 +17,48 @@ from .solution import Solution
 from .task import Task, TaskDefaults
 from .taskfile import read_task_file
 
-__all__ = ["add_arguments", "main", "HELP", "load_task_file", "format_solution"]
+__all__ = ["HELP", "add_arguments", "format_solution", "load_task_file", "main"]
 
 HELP = "send a task (JSON or YAML) to a running daemon; print its Solution"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("task_file", metavar="TASK_FILE", help="task as JSON or YAML ('-' reads stdin)")
-    parser.add_argument("--plan-only", action="store_true", help="query <prefix>/plan: plan, execute nothing")
-    parser.add_argument("--connect", metavar="ENDPOINT", action="append", default=None,
-                        help=f"Zenoh endpoint of the daemon or a router (default {DEFAULT_ENDPOINT}); repeatable")
+    parser.add_argument(
+        "task_file", metavar="TASK_FILE", help="task as JSON or YAML ('-' reads stdin)"
+    )
+    parser.add_argument(
+        "--plan-only", action="store_true", help="query <prefix>/plan: plan, execute nothing"
+    )
+    parser.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        default=None,
+        help=f"Zenoh endpoint of the daemon or a router (default {DEFAULT_ENDPOINT}); repeatable",
+    )
     parser.add_argument("--prefix", default=None, help="key prefix (default tjd/<robot>)")
-    parser.add_argument("--robot", default="arm", help="robot name, prefix tjd/<robot> (default arm)")
-    parser.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh session mode (default client)")
-    parser.add_argument("--zenoh-config", metavar="FILE", default=None,
-                        help="Zenoh JSON5 config for the client session (TLS, user/password)")
-    parser.add_argument("--timeout", type=float, default=10.0, metavar="S", help="seconds to wait for the Solution (default 10)")
+    parser.add_argument(
+        "--robot", default="arm", help="robot name, prefix tjd/<robot> (default arm)"
+    )
+    parser.add_argument(
+        "--mode",
+        choices=("client", "peer"),
+        default="client",
+        help="Zenoh session mode (default client)",
+    )
+    parser.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        default=None,
+        help="Zenoh JSON5 config for the client session (TLS, user/password)",
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for the Solution (default 10)",
+    )
     parser.add_argument("--json", action="store_true", help="print the Solution message as JSON")
 
 
@@ -49,7 +75,9 @@ def load_task_file(path: str) -> dict[str, Any]:
 
 # Reading the task here only lays out the answer (peaks against its limits):
 # the daemon's caps decide, so ours must not refuse what it may accept.
-_LOOSE = TaskDefaults(max_budget_ms=math.inf, max_joints=1 << 30, max_waypoints=1 << 30, max_payload_bytes=1 << 62)
+_LOOSE = TaskDefaults(
+    max_budget_ms=math.inf, max_joints=1 << 30, max_waypoints=1 << 30, max_payload_bytes=1 << 62
+)
 
 
 def _stamp_text(stamp_ns: int) -> str:
@@ -62,9 +90,18 @@ def format_solution(sol: dict[str, Any], task: Any = None) -> str:
     from .cli_plan import format_solution as plan_table
 
     try:
-        text = plan_table(Solution.from_dict(sol), Task.from_dict(task, _LOOSE),
-                          weights_known=isinstance(task.get("weights"), dict) and len(task["weights"]) == 2)
-    except (TjdError, AttributeError, KeyError, TypeError, ValueError):  # no usable task: the message alone
+        text = plan_table(
+            Solution.from_dict(sol),
+            Task.from_dict(task, _LOOSE),
+            weights_known=isinstance(task.get("weights"), dict) and len(task["weights"]) == 2,
+        )
+    except (
+        TjdError,
+        AttributeError,
+        KeyError,
+        TypeError,
+        ValueError,
+    ):  # no usable task: the message alone
         text = _plain(sol)
     if sol.get("start_stamp_ns") is not None:
         text += f"\n  starts at {_stamp_text(sol['start_stamp_ns'])}"
@@ -78,8 +115,12 @@ def _plain(sol: dict[str, Any]) -> str:
         where = f" at {err.get('path')}" if err.get("path") else ""
         lines.append(f"  {err.get('code')}{where}: {err.get('message')}")
     if sol.get("duration") is not None:
-        lines.append(f"  duration: {sol['duration']:.4f} s   objective: {sol.get('objective', float('nan')):.4f}")
-        lines.append(f"  method: {sol.get('method')}   iterations: {sol.get('iterations')}   solve: {sol.get('solve_ms', float('nan')):.2f} ms")
+        lines.append(
+            f"  duration: {sol['duration']:.4f} s   objective: {sol.get('objective', float('nan')):.4f}"
+        )
+        lines.append(
+            f"  method: {sol.get('method')}   iterations: {sol.get('iterations')}   solve: {sol.get('solve_ms', float('nan')):.2f} ms"
+        )
         if sol.get("intervals") is not None:
             lines.append("  intervals [s]: " + ", ".join(f"{h:.4f}" for h in sol["intervals"]))
     return "\n".join(lines)
@@ -112,15 +153,24 @@ def main(args: argparse.Namespace) -> int:
         print(f"tjd send: --zenoh-config {args.zenoh_config!r}: no such file", file=sys.stderr)
         return 2
     try:
-        with Client(connect, robot=args.robot, prefix=args.prefix, mode=args.mode, config_file=args.zenoh_config) as client:
+        with Client(
+            connect,
+            robot=args.robot,
+            prefix=args.prefix,
+            mode=args.mode,
+            config_file=args.zenoh_config,
+        ) as client:
             if args.plan_only:
                 sol = client.plan(task, timeout_s=args.timeout)
             else:
                 sol = client.execute(task, timeout_s=args.timeout)
     except UnreachableError as exc:
         auth = ", or check the credentials in --zenoh-config" if args.zenoh_config else ""
-        print(f"tjd send: no daemon or Zenoh router accepted a connection at {', '.join(exc.endpoints)}: start one with "
-              f"`tjd run` (it listens on {DEFAULT_ENDPOINT} by default), or pass --connect ENDPOINT{auth}", file=sys.stderr)
+        print(
+            f"tjd send: no daemon or Zenoh router accepted a connection at {', '.join(exc.endpoints)}: start one with "
+            f"`tjd run` (it listens on {DEFAULT_ENDPOINT} by default), or pass --connect ENDPOINT{auth}",
+            file=sys.stderr,
+        )
         return 1
     except ClientError as exc:
         print(f"tjd send: {exc}", file=sys.stderr)

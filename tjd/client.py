@@ -18,12 +18,13 @@ from __future__ import annotations
 import json
 import queue
 import time
-from typing import Any, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
 
 from .endpoints import endpoint_problem, zenoh_error_text
 from .errors import TjdError
 
-__all__ = ["Client", "Subscription", "ClientError", "UnreachableError"]
+__all__ = ["Client", "ClientError", "Subscription", "UnreachableError"]
 
 
 class ClientError(TjdError):
@@ -35,7 +36,9 @@ class UnreachableError(ClientError):
     (none listens there, or it refused our credentials)."""
 
     def __init__(self, endpoints: Sequence[str], detail: str) -> None:
-        super().__init__(f"cannot open a Zenoh session to {', '.join(endpoints)}: no peer or router accepted it ({detail})")
+        super().__init__(
+            f"cannot open a Zenoh session to {', '.join(endpoints)}: no peer or router accepted it ({detail})"
+        )
         self.endpoints = list(endpoints)
 
 
@@ -116,7 +119,7 @@ class Subscription:
         except Exception:
             pass
 
-    def __enter__(self) -> "Subscription":
+    def __enter__(self) -> Subscription:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -159,8 +162,10 @@ class Client:
             if connect_timeout_s > 0:
                 conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
         except Exception as exc:  # zenoh.ZError: a config file or endpoint Zenoh refuses
-            raise ClientError(f"Zenoh refuses the client configuration{f' in {config_file}' if config_file else ''}: "
-                              f"{zenoh_error_text(exc)}") from exc
+            raise ClientError(
+                f"Zenoh refuses the client configuration{f' in {config_file}' if config_file else ''}: "
+                f"{zenoh_error_text(exc)}"
+            ) from exc
         self._zenoh = zenoh
         try:
             self.session = zenoh.open(conf)
@@ -168,7 +173,9 @@ class Client:
             text = zenoh_error_text(exc)
             if "unable to connect" in text.lower():
                 raise UnreachableError(endpoints, text) from exc
-            raise ClientError(f"cannot open a Zenoh session to {', '.join(endpoints)}: {text}") from exc
+            raise ClientError(
+                f"cannot open a Zenoh session to {', '.join(endpoints)}: {text}"
+            ) from exc
         self._closed = False
         self._enc = zenoh.Encoding.APPLICATION_JSON
 
@@ -182,14 +189,18 @@ class Client:
             if remaining <= 0:
                 return False
             try:
-                for reply in self.session.liveliness().get(f"{self.prefix}/alive", timeout=min(1.0, remaining)):
+                for reply in self.session.liveliness().get(
+                    f"{self.prefix}/alive", timeout=min(1.0, remaining)
+                ):
                     if reply.ok is not None:
                         return True
             except Exception:
                 pass
             time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
 
-    def plan(self, task: Mapping[str, Any] | str | bytes, timeout_s: float = 10.0) -> dict[str, Any]:
+    def plan(
+        self, task: Mapping[str, Any] | str | bytes, timeout_s: float = 10.0
+    ) -> dict[str, Any]:
         """Plan only (``<prefix>/plan``): the Solution, accepted or not.
 
         Raises :class:`ClientError` when nothing answered within ``timeout_s`` [s].
@@ -210,7 +221,9 @@ class Client:
         return answer
 
     def _plan_once(self, payload: str | bytes, timeout_s: float) -> dict[str, Any] | None:
-        replies = self.session.get(f"{self.prefix}/plan", payload=payload, encoding=self._enc, timeout=timeout_s)
+        replies = self.session.get(
+            f"{self.prefix}/plan", payload=payload, encoding=self._enc, timeout=timeout_s
+        )
         for reply in replies:
             sample = reply.ok if reply.ok is not None else reply.err
             if sample is None:
@@ -231,9 +244,16 @@ class Client:
     def put_task(self, task: Mapping[str, Any] | str | bytes) -> None:
         """Put a task on ``<prefix>/task`` without waiting."""
         payload = task if isinstance(task, (str, bytes)) else _dumps(task)
-        self.session.put(f"{self.prefix}/task", payload, encoding=self._enc, congestion_control=self._zenoh.CongestionControl.BLOCK)
+        self.session.put(
+            f"{self.prefix}/task",
+            payload,
+            encoding=self._enc,
+            congestion_control=self._zenoh.CongestionControl.BLOCK,
+        )
 
-    def execute(self, task: Mapping[str, Any] | str | bytes, timeout_s: float = 10.0) -> dict[str, Any]:
+    def execute(
+        self, task: Mapping[str, Any] | str | bytes, timeout_s: float = 10.0
+    ) -> dict[str, Any]:
         """Put ``task`` on ``<prefix>/task`` and wait for its Solution on ``<prefix>/solution``.
 
         The Solution is matched by ``task_id`` (the task's ``id``). Raises
@@ -255,7 +275,9 @@ class Client:
             while True:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
-                    raise ClientError(f"no Solution for task {task_id!r} on {self.prefix}/solution within {timeout_s:g} s")
+                    raise ClientError(
+                        f"no Solution for task {task_id!r} on {self.prefix}/solution within {timeout_s:g} s"
+                    )
                 try:
                     msg = sub.get(timeout_s=remaining)
                 except queue.Empty:
@@ -283,7 +305,7 @@ class Client:
         except Exception:
             pass
 
-    def __enter__(self) -> "Client":
+    def __enter__(self) -> Client:
         return self
 
     def __exit__(self, *exc: object) -> None:

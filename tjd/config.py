@@ -19,29 +19,40 @@ import copy
 import dataclasses
 import json
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import yaml
 
-from .config_values import _bool, _endpoints, _float, _int, _opt_str, _position, _realtime, _str, _type_name
+from .config_values import (
+    _bool,
+    _endpoints,
+    _float,
+    _int,
+    _opt_str,
+    _position,
+    _realtime,
+    _str,
+    _type_name,
+)
 from .errors import ConfigError
 from .task import TaskDefaults, stream_capacity_error
 from .taskfile import yaml_error_text
 
 __all__ = [
-    "Config",
-    "ZenohConfig",
-    "PlannerConfig",
-    "StreamConfig",
-    "RecordingConfig",
-    "LogConfig",
-    "load_config",
-    "default_config_path",
-    "parse_override",
     "LIVE_KEYS",
     "RESTART_KEYS",
+    "Config",
+    "LogConfig",
+    "PlannerConfig",
+    "RecordingConfig",
+    "StreamConfig",
+    "ZenohConfig",
+    "default_config_path",
+    "load_config",
+    "parse_override",
 ]
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
@@ -50,9 +61,19 @@ LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 
 #: Dotted keys (or key prefixes) that SIGHUP can change while running.
 LIVE_KEYS = (
-    "planner.method", "planner.budget_ms", "planner.max_budget_ms", "planner.weights",
-    "planner.min_interval", "planner.max_joints", "planner.max_waypoints", "planner.max_payload_bytes",
-    "log.level", "recording.setpoint_every", "planner.max_wait_ms", "planner.free_knots", "planner.max_knots",
+    "planner.method",
+    "planner.budget_ms",
+    "planner.max_budget_ms",
+    "planner.weights",
+    "planner.min_interval",
+    "planner.max_joints",
+    "planner.max_waypoints",
+    "planner.max_payload_bytes",
+    "log.level",
+    "recording.setpoint_every",
+    "planner.max_wait_ms",
+    "planner.free_knots",
+    "planner.max_knots",
 )
 #: Everything else needs a restart (logged on SIGHUP, old value kept).
 RESTART_KEYS = ("robot", "zenoh", "planner.workers", "stream", "recording")
@@ -60,10 +81,16 @@ RESTART_KEYS = ("robot", "zenoh", "planner.workers", "stream", "recording")
 
 def default_config_path() -> Path:
     """The shipped default.yaml: inside the wheel, else ``../configs/`` of a source checkout."""
-    for candidate in (_PACKAGE_DIR / "_configs" / "default.yaml", _PACKAGE_DIR.parent / "configs" / "default.yaml"):
+    for candidate in (
+        _PACKAGE_DIR / "_configs" / "default.yaml",
+        _PACKAGE_DIR.parent / "configs" / "default.yaml",
+    ):
         if candidate.is_file():
             return candidate
-    raise ConfigError("", f"default.yaml not found in {_PACKAGE_DIR / '_configs'} or {_PACKAGE_DIR.parent / 'configs'}")
+    raise ConfigError(
+        "",
+        f"default.yaml not found in {_PACKAGE_DIR / '_configs'} or {_PACKAGE_DIR.parent / 'configs'}",
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -89,7 +116,9 @@ class ZenohConfig:
             try:
                 conf = zenoh.Config.from_file(self.config_file)
             except Exception as exc:  # zenoh raises its own ZError
-                raise ConfigError("zenoh.config_file", f"cannot load {self.config_file!r}: {exc}") from exc
+                raise ConfigError(
+                    "zenoh.config_file", f"cannot load {self.config_file!r}: {exc}"
+                ) from exc
             apply = self.explicit
         else:
             conf = zenoh.Config()
@@ -206,18 +235,20 @@ class Config:
             **_payload_cap(p.max_payload_bytes),
         )
 
-    def with_live(self, new: "Config") -> "Config":
+    def with_live(self, new: Config) -> Config:
         """This config with the live-reloadable parts (:data:`LIVE_KEYS`) taken from ``new``."""
         planner = dataclasses.replace(new.planner, workers=self.planner.workers)
         recording = dataclasses.replace(self.recording, setpoint_every=new.recording.setpoint_every)
         return dataclasses.replace(self, planner=planner, log=new.log, recording=recording)
 
-    def restart_changes(self, other: "Config") -> list[str]:
+    def restart_changes(self, other: Config) -> list[str]:
         """Dotted keys that differ between ``self`` and ``other`` and need a restart."""
         a, b = _flatten(self.to_dict()), _flatten(other.to_dict())
         out = []
         for key in sorted(set(a) | set(b)):
-            if a.get(key) != b.get(key) and not any(key == k or key.startswith(k + ".") for k in LIVE_KEYS):
+            if a.get(key) != b.get(key) and not any(
+                key == k or key.startswith(k + ".") for k in LIVE_KEYS
+            ):
                 out.append(key)
         return out
 
@@ -230,7 +261,9 @@ def _payload_cap(max_payload_bytes: int) -> dict[str, int]:
 
 def _to_plain(value: Any) -> Any:
     if is_dataclass(value):
-        return {f.name: _to_plain(getattr(value, f.name)) for f in fields(value) if f.name != "explicit"}
+        return {
+            f.name: _to_plain(getattr(value, f.name)) for f in fields(value) if f.name != "explicit"
+        }
     if isinstance(value, (tuple, list)):
         return [_to_plain(v) for v in value]
     return value
@@ -299,7 +332,9 @@ _SCHEMA: dict[str, Any] = {
 def _check_keys(data: Any, schema: Mapping[str, Any], prefix: str) -> None:
     """Reject unknown keys and non-mappings where a section is expected."""
     if not isinstance(data, Mapping):
-        raise ConfigError(prefix.rstrip(".") or "", f"must be a mapping, got {_type_name(data)} {data!r}")
+        raise ConfigError(
+            prefix.rstrip(".") or "", f"must be a mapping, got {_type_name(data)} {data!r}"
+        )
     for key, value in data.items():
         dotted = f"{prefix}{key}"
         if not isinstance(key, str) or key not in schema:
@@ -358,7 +393,9 @@ def _read_yaml(path: Path, what: str) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError("", f"{what} {str(path)!r} is not valid YAML: {yaml_error_text(exc)}") from None
+        raise ConfigError(
+            "", f"{what} {str(path)!r} is not valid YAML: {yaml_error_text(exc)}"
+        ) from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -375,25 +412,40 @@ def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
                 continue
             if isinstance(check, dict):
                 sub = raw[key]
-                kwargs[key] = WeightsConfig(**{k: c(sub[k], f"{name}.{key}.{k}") for k, c in check.items() if k in sub})
+                kwargs[key] = WeightsConfig(
+                    **{k: c(sub[k], f"{name}.{key}.{k}") for k, c in check.items() if k in sub}
+                )
             else:
                 kwargs[key] = check(raw[key], f"{name}.{key}")
         return cls(**kwargs)
 
     robot = _SCHEMA["robot"](data.get("robot", "arm"), "robot")
     zenoh = section("zenoh", ZenohConfig)
-    zenoh = ZenohConfig(**{**{f.name: getattr(zenoh, f.name) for f in fields(zenoh)}, "explicit": explicit_zenoh})
+    zenoh = ZenohConfig(
+        **{**{f.name: getattr(zenoh, f.name) for f in fields(zenoh)}, "explicit": explicit_zenoh}
+    )
     planner = section("planner", PlannerConfig)
     if planner.budget_ms > planner.max_budget_ms:
-        raise ConfigError("planner.budget_ms", f"{planner.budget_ms!r} exceeds planner.max_budget_ms {planner.max_budget_ms!r}")
+        raise ConfigError(
+            "planner.budget_ms",
+            f"{planner.budget_ms!r} exceeds planner.max_budget_ms {planner.max_budget_ms!r}",
+        )
     if planner.max_wait_ms < planner.max_budget_ms:
-        raise ConfigError("planner.max_wait_ms", f"{planner.max_wait_ms!r} is less than planner.max_budget_ms {planner.max_budget_ms!r}: "
-                          "a task with the largest budget would always be busy")
+        raise ConfigError(
+            "planner.max_wait_ms",
+            f"{planner.max_wait_ms!r} is less than planner.max_budget_ms {planner.max_budget_ms!r}: "
+            "a task with the largest budget would always be busy",
+        )
     stream = section("stream", StreamConfig)
     if (why := stream_capacity_error(planner.max_joints, stream.rate_hz)) is not None:
-        raise ConfigError("planner.max_joints", f"{why}: lower planner.max_joints or stream.rate_hz")
+        raise ConfigError(
+            "planner.max_joints", f"{why}: lower planner.max_joints or stream.rate_hz"
+        )
     if stream.initial_position is not None and len(stream.initial_position) > planner.max_joints:
-        raise ConfigError("stream.initial_position", f"has {len(stream.initial_position)} entries, more than planner.max_joints {planner.max_joints}")
+        raise ConfigError(
+            "stream.initial_position",
+            f"has {len(stream.initial_position)} entries, more than planner.max_joints {planner.max_joints}",
+        )
     return Config(
         robot=robot,
         zenoh=zenoh,

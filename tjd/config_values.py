@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from .endpoints import endpoint_problem
 from .errors import ConfigError
@@ -19,12 +20,19 @@ _FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 def _type_name(value: Any) -> str:
     if value is None:
         return "null"
-    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "list", dict: "mapping"}.get(
-        type(value), type(value).__name__
-    )
+    return {
+        bool: "boolean",
+        int: "integer",
+        float: "number",
+        str: "string",
+        list: "list",
+        dict: "mapping",
+    }.get(type(value), type(value).__name__)
 
 
-def _str(choices: Sequence[str] | None = None, pattern: re.Pattern[str] | None = None) -> Callable[[Any, str], str]:
+def _str(
+    choices: Sequence[str] | None = None, pattern: re.Pattern[str] | None = None
+) -> Callable[[Any, str], str]:
     def check(value: Any, key: str) -> str:
         if not isinstance(value, str):
             raise ConfigError(key, f"must be a string, got {_type_name(value)} {value!r}")
@@ -81,7 +89,9 @@ def _as_float(value: Any, key: str) -> float:
     return number
 
 
-def _float(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False) -> Callable[[Any, str], float]:
+def _float(
+    lo: float | None = None, hi: float | None = None, *, lo_open: bool = False
+) -> Callable[[Any, str], float]:
     def check(value: Any, key: str) -> float:
         number = _as_float(value, key)
         if lo is not None and (number <= lo if lo_open else number < lo):
@@ -95,7 +105,9 @@ def _float(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
 
 def _endpoints(value: Any, key: str) -> tuple[str, ...]:
     if not isinstance(value, list):
-        raise ConfigError(key, f"must be a list of endpoint strings, got {_type_name(value)} {value!r}")
+        raise ConfigError(
+            key, f"must be a list of endpoint strings, got {_type_name(value)} {value!r}"
+        )
     for i, item in enumerate(value):
         if problem := endpoint_problem(item):
             raise ConfigError(f"{key}[{i}]", problem)
@@ -106,5 +118,7 @@ def _position(value: Any, key: str) -> tuple[float, ...] | None:
     if value is None:
         return None
     if not isinstance(value, list) or not value:
-        raise ConfigError(key, f"must be null or a non-empty list of numbers, got {_type_name(value)} {value!r}")
+        raise ConfigError(
+            key, f"must be null or a non-empty list of numbers, got {_type_name(value)} {value!r}"
+        )
     return tuple(_as_float(v, f"{key}[{i}]") for i, v in enumerate(value))

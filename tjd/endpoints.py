@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["endpoint_problem", "zenoh_error_text", "open_failure_text", "DEFAULT_ENDPOINT"]
+__all__ = ["DEFAULT_ENDPOINT", "endpoint_problem", "open_failure_text", "zenoh_error_text"]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -45,6 +45,8 @@ def open_failure_text(exc: BaseException) -> str:
     """Why a daemon's Zenoh session did not open, with what to do about a busy port."""
     text = zenoh_error_text(exc)
     if "in use" in text:
-        text += ("; another tjd run (or another program) listens there: stop it, or choose"
-                 " another port with --set zenoh.listen=[tcp/127.0.0.1:PORT]")
+        text += (
+            "; another tjd run (or another program) listens there: stop it, or choose"
+            " another port with --set zenoh.listen=[tcp/127.0.0.1:PORT]"
+        )
     return text

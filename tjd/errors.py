@@ -8,13 +8,13 @@ task) so that the same object becomes the ``error`` of a rejected Solution.
 from __future__ import annotations
 
 __all__ = [
-    "TjdError",
-    "InputError",
-    "InfeasibleError",
-    "VerificationError",
     "ConfigError",
+    "InfeasibleError",
+    "InputError",
     "RecordingError",
     "TaskFileError",
+    "TjdError",
+    "VerificationError",
 ]
 
 

@@ -11,8 +11,8 @@ free knots is never worse than without.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -53,7 +53,9 @@ def subdivide(problem: Problem, base: KnotStates, free_knots: int) -> KnotStates
         times.extend(t + h * np.arange(1, pieces + 1) / pieces)
         t += h
     knot_times = np.asarray(times)
-    positions, _, _ = Trajectory(base.knot_times, base.position, base.acceleration).evaluate(knot_times)
+    positions, _, _ = Trajectory(base.knot_times, base.position, base.acceleration).evaluate(
+        knot_times
+    )
     layout = knot_layout(problem.waypoints.shape[0], free_knots)
     positions[layout.waypoint_knots] = problem.waypoints  # exactly, not as evaluated
     return problem.states(np.diff(knot_times), knot_positions=positions)
@@ -71,11 +73,18 @@ def refine_with_free_knots(
     start = subdivide(problem, problem.states(base_intervals), free_knots)
     start_ev = problem.evaluate(start.intervals, start.position)
     best = (start.intervals, start.position, start_ev.objective if start_ev.feasible else np.inf)
-    result = solve_simultaneous(problem, start.intervals, deadline=deadline, clock=clock, start=start, free_knots=free_knots)
+    result = solve_simultaneous(
+        problem, start.intervals, deadline=deadline, clock=clock, start=start, free_knots=free_knots
+    )
     found = [(result.best_feasible, result.best_knot_positions)]
     if result.best_feasible is None and problem.rests_at_ends and result.knot_positions is not None:
         # IPOPT meets its constraints to its tolerance only: stretch time by the tiny factor that removes the excess.
-        found.append((problem.scale_to_feasible(result.intervals, False, result.knot_positions), result.knot_positions))
+        found.append(
+            (
+                problem.scale_to_feasible(result.intervals, False, result.knot_positions),
+                result.knot_positions,
+            )
+        )
     for h, positions in found:
         if h is None or positions is None:
             continue

@@ -22,8 +22,8 @@ no deadline cuts it short.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -81,7 +81,9 @@ class _DeadlineReached(Exception):
 class _Evaluator:
     """Counts evaluations, enforces the deadline and tracks the best feasible point."""
 
-    def __init__(self, problem: Problem, deadline: float | None, clock: Callable[[], float]) -> None:
+    def __init__(
+        self, problem: Problem, deadline: float | None, clock: Callable[[], float]
+    ) -> None:
         self.problem = problem
         self.deadline = deadline
         self.clock = clock
@@ -106,13 +108,25 @@ class _Evaluator:
 
 
 def _check_parameters(generations: int, population: int, crossover: float, mutation: float) -> None:
-    if isinstance(generations, bool) or not isinstance(generations, (int, np.integer)) or generations < 0:
-        raise InputError("invalid_value", f"generations must be an integer >= 0, got {generations!r}")
-    if isinstance(population, bool) or not isinstance(population, (int, np.integer)) or population < 2:
+    if (
+        isinstance(generations, bool)
+        or not isinstance(generations, (int, np.integer))
+        or generations < 0
+    ):
+        raise InputError(
+            "invalid_value", f"generations must be an integer >= 0, got {generations!r}"
+        )
+    if (
+        isinstance(population, bool)
+        or not isinstance(population, (int, np.integer))
+        or population < 2
+    ):
         raise InputError("invalid_value", f"population must be an integer >= 2, got {population!r}")
     for name, value in (("crossover", crossover), ("mutation", mutation)):
         if not (isinstance(value, (int, float, np.floating)) and 0.0 <= float(value) <= 1.0):
-            raise InputError("invalid_value", f"{name} probability must be in [0, 1], got {value!r}")
+            raise InputError(
+                "invalid_value", f"{name} probability must be in [0, 1], got {value!r}"
+            )
 
 
 def _starting_points(problem: Problem) -> list[np.ndarray]:
@@ -157,7 +171,9 @@ def solve_ga(
         starts = _starting_points(problem)
         seeds: list[tuple[np.ndarray, float]] = []
         for k, h in enumerate(starts):
-            f = evaluate(h, force=(k == 0))  # the first is always evaluated: the run then has an answer
+            f = evaluate(
+                h, force=(k == 0)
+            )  # the first is always evaluated: the run then has an answer
             if f is not None:
                 seeds.append((h, f))
         centres = [h for h, _ in seeds] or starts
@@ -236,7 +252,9 @@ def _tournament(fit: np.ndarray, rng: np.random.Generator, count: int) -> np.nda
     return np.where(fit[a] <= fit[b], a, b)
 
 
-def _mutate(h: np.ndarray, rng: np.random.Generator, rate: float, sigma: float, lo: float, hi: float) -> np.ndarray:
+def _mutate(
+    h: np.ndarray, rng: np.random.Generator, rate: float, sigma: float, lo: float, hi: float
+) -> np.ndarray:
     """Each gene, with probability ``rate``, times exp(sigma * N(0, 1)), clipped to [lo, hi]."""
     mask = rng.random(h.size) < rate
     if not mask.any():

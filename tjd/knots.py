@@ -44,7 +44,9 @@ class KnotLayout:
     @property
     def free_position_knots(self) -> np.ndarray:
         """Shape (F,): knots whose positions the optimiser chooses (virtual and free)."""
-        return np.array([i for i, kind in enumerate(self.kinds) if kind is not KnotKind.WAYPOINT], dtype=int)
+        return np.array(
+            [i for i, kind in enumerate(self.kinds) if kind is not KnotKind.WAYPOINT], dtype=int
+        )
 
     @property
     def virtual_knots(self) -> tuple[int, int]:
@@ -58,7 +60,9 @@ class KnotLayout:
 def knot_layout(n_waypoints: int, free_knots: int = 0) -> KnotLayout:
     """The layout for ``n_waypoints`` >= 2 waypoints and ``free_knots`` >= 0 per waypoint gap."""
     if n_waypoints < 2 or free_knots < 0:
-        raise ValueError(f"need n_waypoints >= 2 and free_knots >= 0, got {n_waypoints} and {free_knots}")
+        raise ValueError(
+            f"need n_waypoints >= 2 and free_knots >= 0, got {n_waypoints} and {free_knots}"
+        )
     kinds: list[KnotKind] = []
     waypoint_knots: list[int] = []
     for i in range(n_waypoints):

@@ -20,10 +20,10 @@ from .errors import ConfigError
 __all__ = [
     "LEVELS",
     "SYSLOG_PRIORITIES",
-    "configure_logging",
-    "parse_level",
-    "is_journal_stream",
     "JournalFormatter",
+    "configure_logging",
+    "is_journal_stream",
+    "parse_level",
 ]
 
 LEVELS: dict[str, int] = {
@@ -88,7 +88,9 @@ class JournalFormatter(logging.Formatter):
         return "\n".join(prefix + line for line in text.split("\n"))
 
 
-def is_journal_stream(stream: TextIO, environ: "os._Environ[str] | dict[str, str] | None" = None) -> bool:
+def is_journal_stream(
+    stream: TextIO, environ: os._Environ[str] | dict[str, str] | None = None
+) -> bool:
     """True when ``stream`` is the journal connection named by ``$JOURNAL_STREAM``.
 
     systemd sets ``JOURNAL_STREAM=<device>:<inode>`` (decimal) for the
@@ -121,7 +123,9 @@ def configure_logging(level: str = "info", *, stream: TextIO | None = None) -> N
     levelno = parse_level(level)
     out = sys.stderr if stream is None else stream
     handler = logging.StreamHandler(out)
-    handler.setFormatter(JournalFormatter() if is_journal_stream(out) else logging.Formatter(TEXT_FORMAT))
+    handler.setFormatter(
+        JournalFormatter() if is_journal_stream(out) else logging.Formatter(TEXT_FORMAT)
+    )
     setattr(handler, _HANDLER_ATTR, True)
 
     root = logging.getLogger()

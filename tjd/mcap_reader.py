@@ -11,13 +11,21 @@ import collections
 import io
 import json
 import logging
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any
 
 from .errors import RecordingError
 
-__all__ = ["Recording", "read_recording", "read_recordings", "FILE_SUFFIX", "METADATA_NAME", "MAGIC"]
+__all__ = [
+    "FILE_SUFFIX",
+    "MAGIC",
+    "METADATA_NAME",
+    "Recording",
+    "read_recording",
+    "read_recordings",
+]
 
 log = logging.getLogger("tjd.recording")
 
@@ -43,7 +51,7 @@ class Recording:
     metadata: dict[str, str] = field(default_factory=dict)
     recovered: bool = False
     reader: str = "indexed"
-    schemas: dict[str, str] = field(default_factory=dict)      # topic -> schema name
+    schemas: dict[str, str] = field(default_factory=dict)  # topic -> schema name
     all_metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     undecodable: int = 0
     stop_reason: str | None = None
@@ -60,10 +68,16 @@ class Recording:
 
     def describe(self) -> str:
         """One line: how the file was read and how much came out."""
-        how = ("cut short, read with the streaming reader up to the last complete chunk"
-               if self.recovered else "finished, read through its index")
-        return f"{self.path}: {how}: {len(self.messages)} messages recovered" if self.recovered \
+        how = (
+            "cut short, read with the streaming reader up to the last complete chunk"
+            if self.recovered
+            else "finished, read through its index"
+        )
+        return (
+            f"{self.path}: {how}: {len(self.messages)} messages recovered"
+            if self.recovered
             else f"{self.path}: {how}: {len(self.messages)} messages"
+        )
 
 
 def _decode(rec: Recording, topic: str, log_ns: int, pub_ns: int, data: bytes) -> None:
@@ -174,12 +188,16 @@ def read_recording(path: str | Path) -> Recording:
         raise RecordingError(f"recording {p}: cannot open: {exc}") from exc
     with stream:
         if rec.size_bytes < 8:
-            raise RecordingError(f"recording {p}: {rec.size_bytes} bytes, not an MCAP file "
-                                 f"(the 8-byte magic is missing)")
+            raise RecordingError(
+                f"recording {p}: {rec.size_bytes} bytes, not an MCAP file "
+                f"(the 8-byte magic is missing)"
+            )
         head = stream.read(8)
         if head != _MAGIC:
-            raise RecordingError(f"recording {p}: not an MCAP file (starts with {head!r}, "
-                                 f"expected the MCAP magic {_MAGIC!r})")
+            raise RecordingError(
+                f"recording {p}: not an MCAP file (starts with {head!r}, "
+                f"expected the MCAP magic {_MAGIC!r})"
+            )
         stream.seek(0)
         try:
             if _read_indexed(stream, rec):
@@ -202,12 +220,18 @@ def read_recording(path: str | Path) -> Recording:
         if complete and rec.recovered and rec.stop_reason is None:
             rec.stop_reason = "the closing magic after the footer is missing"
         if rec.recovered:
-            log.info("recording %s: cut short; recovered %d messages (%s)", p,
-                     len(rec.messages), rec.stop_reason)
+            log.info(
+                "recording %s: cut short; recovered %d messages (%s)",
+                p,
+                len(rec.messages),
+                rec.stop_reason,
+            )
         return rec
 
 
-def read_recordings(paths: Iterable[str | Path]) -> Iterator[tuple[Path, Recording | RecordingError]]:
+def read_recordings(
+    paths: Iterable[str | Path],
+) -> Iterator[tuple[Path, Recording | RecordingError]]:
     """Read files and directories (their ``*.mcap``, sorted by name) one by one.
 
     Yields ``(path, Recording)`` per readable file, or ``(path,

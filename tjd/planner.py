@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,14 @@ from .task import METHODS, Task, TaskDefaults
 from .trajectory import Trajectory
 from .verify import verify_trajectory
 
-__all__ = ["plan", "plan_payload", "decode_payload", "sqp_iteration_seconds", "warm_up", "SQP_EXTRA_STARTS"]
+__all__ = [
+    "SQP_EXTRA_STARTS",
+    "decode_payload",
+    "plan",
+    "plan_payload",
+    "sqp_iteration_seconds",
+    "warm_up",
+]
 
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
 SQP_EXTRA_STARTS = 2
@@ -49,7 +57,9 @@ def plan(
         task = Task.from_dict(task, defaults)
     if method is not None:
         if method not in METHODS:
-            raise InputError("invalid_task", f"must be one of {', '.join(METHODS)}, got {method!r}", "/method")
+            raise InputError(
+                "invalid_task", f"must be one of {', '.join(METHODS)}, got {method!r}", "/method"
+            )
         task = task.with_changes(method=method)
     if budget_ms is not None:
         if not budget_ms > 0:
@@ -79,19 +89,37 @@ def plan(
             reason += " (position limits cannot be met by any timing found)"
         if not finished:
             reason += " within the time budget"
-        return Solution.rejected(task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms())
+        return Solution.rejected(
+            task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms()
+        )
 
     positions = None
     if task.free_knots > 0:
-        refined = refine_with_free_knots(problem, best_h, task.free_knots, deadline=deadline, clock=clock)
+        refined = refine_with_free_knots(
+            problem, best_h, task.free_knots, deadline=deadline, clock=clock
+        )
         best_h, positions = refined.intervals, refined.knot_positions
         finished = finished and refined.converged
         iterations += refined.iterations
-    return _verified_solution(task, problem, best_h, positions, "optimal" if finished else "feasible", iterations, elapsed_ms())
+    return _verified_solution(
+        task,
+        problem,
+        best_h,
+        positions,
+        "optimal" if finished else "feasible",
+        iterations,
+        elapsed_ms(),
+    )
 
 
 def _verified_solution(
-    task: Task, problem: Problem, h: np.ndarray, knot_positions: np.ndarray | None, status: str, iterations: int, solve_ms: float
+    task: Task,
+    problem: Problem,
+    h: np.ndarray,
+    knot_positions: np.ndarray | None,
+    status: str,
+    iterations: int,
+    solve_ms: float,
 ) -> Solution:
     """The Solution for intervals ``h`` (and free knots' positions), checked by independent code."""
     ks = problem.states(h, knot_positions=knot_positions)
@@ -108,7 +136,9 @@ def _verified_solution(
         knot_accelerations=traj.accelerations,
         knot_kinds=tuple(knot_layout(task.n_waypoints, task.free_knots).names()),
         duration=traj.duration,
-        objective=float(task.weights.time * traj.duration + task.weights.jerk * float(np.sum(peaks["jerk"]))),
+        objective=float(
+            task.weights.time * traj.duration + task.weights.jerk * float(np.sum(peaks["jerk"]))
+        ),
         peak=peaks,
         method=task.method,
         iterations=iterations,
@@ -116,7 +146,9 @@ def _verified_solution(
     )
 
 
-def _optimise(task: Task, problem: Problem, deadline: float, clock: Callable[[], float]) -> tuple[list[np.ndarray], bool, int]:
+def _optimise(
+    task: Task, problem: Problem, deadline: float, clock: Callable[[], float]
+) -> tuple[list[np.ndarray], bool, int]:
     """Run ``task.method`` from the scaled initial guess; returns (candidate intervals, converged, iterations)."""
     guess = problem.initial_guess()
     candidates: list[np.ndarray] = []
@@ -130,7 +162,9 @@ def _optimise(task: Task, problem: Problem, deadline: float, clock: Callable[[],
         start = guess * max(problem.scale_factor(guess), 1.0)
 
     if task.method == "sqp" and not problem.has_position_limits:
-        finished, iterations = _run_simultaneous(problem, start, candidates, deadline, clock, task.seed)
+        finished, iterations = _run_simultaneous(
+            problem, start, candidates, deadline, clock, task.seed
+        )
     elif task.method == "sqp":
         finished, iterations = _run_reduced(problem, start, candidates, deadline, clock, task.seed)
     else:
@@ -164,7 +198,9 @@ def _run_simultaneous(
         # fallback (feasible by construction for rest-to-rest tasks).
         return False, 0
     extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
-    return _multi_start(problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous)
+    return _multi_start(
+        problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous
+    )
 
 
 def _run_reduced(
@@ -181,7 +217,9 @@ def _run_reduced(
         # Jacobian cannot be interrupted) would overrun the budget: answer
         # with the closed-form fallback, feasible by construction.
         return False, 0
-    return _multi_start(problem, start, candidates, deadline, clock, seed, SQP_EXTRA_STARTS, solve_sqp)
+    return _multi_start(
+        problem, start, candidates, deadline, clock, seed, SQP_EXTRA_STARTS, solve_sqp
+    )
 
 
 def _multi_start(
@@ -215,7 +253,9 @@ def _multi_start(
         # best_feasible is the final point itself when that meets every limit.
         if result.best_feasible is not None:
             candidates.append(result.best_feasible)
-        if result.best_feasible is None or not np.array_equal(result.best_feasible, result.intervals):
+        if result.best_feasible is None or not np.array_equal(
+            result.best_feasible, result.intervals
+        ):
             candidates.append(_polish(problem, result.intervals))
         if k == 0:
             first_converged = result.converged
@@ -233,8 +273,8 @@ def warm_up() -> None:
     shape, the demo's and the examples', pays no build.
     """
     from .resources import config_path
-    from .taskfile import read_task_file
     from .task import Weights
+    from .taskfile import read_task_file
 
     task = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
     for jerk_weight in (task.weights.jerk, 0.0):
@@ -275,17 +315,25 @@ def decode_payload(payload: bytes | str | Mapping[str, Any], max_bytes: int | No
     if isinstance(payload, str):
         payload = payload.encode("utf-8", errors="surrogatepass")
     if max_bytes is not None and len(payload) > max_bytes:
-        raise InputError("too_large", f"payload of {len(payload)} bytes exceeds the limit of {max_bytes} bytes", "")
+        raise InputError(
+            "too_large",
+            f"payload of {len(payload)} bytes exceeds the limit of {max_bytes} bytes",
+            "",
+        )
     try:
         text = bytes(payload).decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise InputError("invalid_json", f"payload is not UTF-8: {exc.reason} at byte {exc.start}", "") from None
+        raise InputError(
+            "invalid_json", f"payload is not UTF-8: {exc.reason} at byte {exc.start}", ""
+        ) from None
     try:
         return json.loads(text)
     except RecursionError:
         raise InputError("invalid_json", "payload nests too deeply to decode", "") from None
     except json.JSONDecodeError as exc:
-        raise InputError("invalid_json", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", "") from None
+        raise InputError(
+            "invalid_json", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", ""
+        ) from None
     except ValueError as exc:  # e.g. an integer literal past Python's digit limit
         raise InputError("invalid_json", f"not decodable: {exc}", "") from None
 
@@ -314,7 +362,15 @@ def plan_payload(
         task = Task.from_dict(data, defaults)
         return plan(task)
     except InputError as exc:
-        return Solution.rejected(task_id, exc, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3)
+        return Solution.rejected(
+            task_id, exc, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3
+        )
     except (TjdError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-        err = {"code": "internal", "message": f"planner failed: {type(exc).__name__}: {exc}", "path": ""}
-        return Solution(task_id, "rejected", err, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3)
+        err = {
+            "code": "internal",
+            "message": f"planner failed: {type(exc).__name__}: {exc}",
+            "path": "",
+        }
+        return Solution(
+            task_id, "rejected", err, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3
+        )

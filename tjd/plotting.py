@@ -9,8 +9,9 @@ squash the curve flat).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from .knots import KnotKind, knot_layout
 from .solution import Solution
 from .task import Task
 
-__all__ = ["plot_solution", "plot_sweep", "require_matplotlib", "PlotUnavailable", "unit_label"]
+__all__ = ["PlotUnavailable", "plot_solution", "plot_sweep", "require_matplotlib", "unit_label"]
 
 #: Rows of the figure: (quantity, power of 1/s in its unit).
 ROWS = (("position", 0), ("velocity", 1), ("acceleration", 2), ("jerk", 3))
@@ -74,7 +75,9 @@ def plot_solution(
     """
     plt = require_matplotlib()
     cols = len(solutions)
-    fig, axes = plt.subplots(4, cols, figsize=(width_px / dpi, height_px / dpi), dpi=dpi, sharex="col", squeeze=False)
+    fig, axes = plt.subplots(
+        4, cols, figsize=(width_px / dpi, height_px / dpi), dpi=dpi, sharex="col", squeeze=False
+    )
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for c, (sol, task) in enumerate(solutions):
         _draw_column(axes[:, c], sol, task, colours, samples, unit)
@@ -85,7 +88,9 @@ def plot_solution(
     return out
 
 
-def _draw_column(axes: Any, sol: Solution, task: Task, colours: list[str], samples: int, unit: str) -> None:
+def _draw_column(
+    axes: Any, sol: Solution, task: Task, colours: list[str], samples: int, unit: str
+) -> None:
     """One solution: curves per joint, knots, limits, labels, legend and title; ``axes`` shape (4,)."""
     from matplotlib.lines import Line2D
 
@@ -105,9 +110,13 @@ def _draw_column(axes: Any, sol: Solution, task: Task, colours: list[str], sampl
         for row, (x, y) in enumerate(curves):
             axes[row].plot(x, y[:, j], color=colour, label=name if row == 0 else None)
         axes[0].plot(traj.knot_times[real], traj.positions[real, j], "o", color=colour, ms=5)
-        axes[0].plot(traj.knot_times[virtual], traj.positions[virtual, j], "x", color=colour, ms=7, mew=2)
+        axes[0].plot(
+            traj.knot_times[virtual], traj.positions[virtual, j], "x", color=colour, ms=7, mew=2
+        )
         if free.size:
-            axes[0].plot(traj.knot_times[free], traj.positions[free, j], "^", color=colour, ms=5, mfc="none")
+            axes[0].plot(
+                traj.knot_times[free], traj.positions[free, j], "^", color=colour, ms=5, mfc="none"
+            )
         for bound in (lim.position_min, lim.position_max):
             if bound is not None:
                 axes[0].axhline(bound[j], color=colour, ls="--", lw=0.8, alpha=0.7)
@@ -115,24 +124,36 @@ def _draw_column(axes: Any, sol: Solution, task: Task, colours: list[str], sampl
         _draw_limits(axes[row], curves[row][1], limits[row], colours, ROWS[row], unit)
     w = task.weights
     free_note = f", {task.free_knots} free knots per gap" if task.free_knots else ""
-    axes[0].set_title(f"{sol.task_id}: w_jerk/w_time = {w.jerk / w.time:g}{free_note}, "
-                      f"duration {traj.duration:.3f} s, objective {sol.objective:.3f}")
+    axes[0].set_title(
+        f"{sol.task_id}: w_jerk/w_time = {w.jerk / w.time:g}{free_note}, "
+        f"duration {traj.duration:.3f} s, objective {sol.objective:.3f}"
+    )
     for row, (quantity, power) in enumerate(ROWS):
         axes[row].set_ylabel(unit_label(quantity, power, unit))
         axes[row].grid(True, alpha=0.3)
     axes[3].set_xlabel("time [s]")
     grey = "0.35"
-    extra = [Line2D([], [], color=grey, marker="o", ls="", label="knot (waypoint)"),
-             Line2D([], [], color=grey, marker="x", mew=2, ls="", label="virtual knot"),
-             Line2D([], [], color=grey, ls="--", lw=0.8, label="limit ±")]
+    extra = [
+        Line2D([], [], color=grey, marker="o", ls="", label="knot (waypoint)"),
+        Line2D([], [], color=grey, marker="x", mew=2, ls="", label="virtual knot"),
+        Line2D([], [], color=grey, ls="--", lw=0.8, label="limit ±"),
+    ]
     if free.size:
-        extra.insert(2, Line2D([], [], color=grey, marker="^", mfc="none", ls="", label="free knot"))
+        extra.insert(
+            2, Line2D([], [], color=grey, marker="^", mfc="none", ls="", label="free knot")
+        )
     handles, _ = axes[0].get_legend_handles_labels()
     axes[0].legend(handles=handles + extra, loc="best", fontsize="small", ncol=2)
 
 
-def _draw_limits(ax: Any, values: np.ndarray, limit: np.ndarray | None, colours: list[str],
-                 row: tuple[str, int], unit: str) -> None:
+def _draw_limits(
+    ax: Any,
+    values: np.ndarray,
+    limit: np.ndarray | None,
+    colours: list[str],
+    row: tuple[str, int],
+    unit: str,
+) -> None:
     """Dashed ±limit per joint where it is near the curve (``values`` shape (T, N)); the rest as text."""
     if limit is None:
         return
@@ -141,17 +162,35 @@ def _draw_limits(ax: Any, values: np.ndarray, limit: np.ndarray | None, colours:
     for j, value in enumerate(limit):
         if value <= _LIMIT_IN_VIEW * peak:
             for sign in (1, -1):
-                ax.axhline(sign * value, color=colours[j % len(colours)], ls="--", lw=0.8, alpha=0.7)
+                ax.axhline(
+                    sign * value, color=colours[j % len(colours)], ls="--", lw=0.8, alpha=0.7
+                )
         else:
             off_scale.append(value)
     if off_scale:
         shown = sorted(set(f"{v:g}" for v in off_scale))
-        ax.text(0.99, 0.97, f"limit ±{' / ±'.join(shown)} {unit_of(row[1], unit)} off scale (peak {peak:.3g})",
-                transform=ax.transAxes, ha="right", va="top", fontsize="small", color="0.3",
-                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
+        ax.text(
+            0.99,
+            0.97,
+            f"limit ±{' / ±'.join(shown)} {unit_of(row[1], unit)} off scale (peak {peak:.3g})",
+            transform=ax.transAxes,
+            ha="right",
+            va="top",
+            fontsize="small",
+            color="0.3",
+            bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"},
+        )
 
 
-def plot_sweep(result: Any, out: str | Path, *, unit: str = "u", width_px: int = 1000, height_px: int = 700, dpi: int = 100) -> Path:
+def plot_sweep(
+    result: Any,
+    out: str | Path,
+    *,
+    unit: str = "u",
+    width_px: int = 1000,
+    height_px: int = 700,
+    dpi: int = 100,
+) -> Path:
     """The trade-off curve of a :class:`tjd.sweep.Sweep`: duration against the sum of peak jerks.
 
     One curve per free-knot count; the paper's Table 3 ratios are filled
@@ -163,14 +202,39 @@ def plot_sweep(result: Any, out: str | Path, *, unit: str = "u", width_px: int =
     fig, ax = plt.subplots(figsize=(width_px / dpi, height_px / dpi), dpi=dpi)
     for k in sorted({p.free_knots for p in result.points}):
         curve = [p for p in result.points if p.free_knots == k and p.solution.ok]
-        line, = ax.plot([p.duration for p in curve], [p.jerk_sum for p in curve], "-", label=f"{k} free knots per gap")
+        (line,) = ax.plot(
+            [p.duration for p in curve],
+            [p.jerk_sum for p in curve],
+            "-",
+            label=f"{k} free knots per gap",
+        )
         for p in curve:
             paper = p.ratio in PAPER_RATIOS
-            ax.plot(p.duration, p.jerk_sum, "o", color=line.get_color(), mfc=line.get_color() if paper else "none")
-            ax.annotate(f"{p.ratio:g}", (p.duration, p.jerk_sum), textcoords="offset points", xytext=(4, 4), fontsize="x-small")
+            ax.plot(
+                p.duration,
+                p.jerk_sum,
+                "o",
+                color=line.get_color(),
+                mfc=line.get_color() if paper else "none",
+            )
+            ax.annotate(
+                f"{p.ratio:g}",
+                (p.duration, p.jerk_sum),
+                textcoords="offset points",
+                xytext=(4, 4),
+                fontsize="x-small",
+            )
     if result.knee is not None:
         knee = result.points[result.knee]
-        ax.plot(knee.duration, knee.jerk_sum, "o", ms=16, mfc="none", mec="k", label=f"suggested knee (w_jerk/w_time = {knee.ratio:g})")
+        ax.plot(
+            knee.duration,
+            knee.jerk_sum,
+            "o",
+            ms=16,
+            mfc="none",
+            mec="k",
+            label=f"suggested knee (w_jerk/w_time = {knee.ratio:g})",
+        )
     ax.plot([], [], "o", color="0.35", label="paper's Table 3 ratio (labels: w_jerk/w_time)")
     ax.plot([], [], "o", color="0.35", mfc="none", label="other ratio")
     ax.set_xlabel("duration [s]")

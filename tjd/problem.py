@@ -20,7 +20,7 @@ from .errors import InfeasibleError
 from .spline import KnotStates, evaluate_knots, evaluate_spline
 from .task import Task
 
-__all__ = ["Problem", "Evaluation", "Constraints"]
+__all__ = ["Constraints", "Evaluation", "Problem"]
 
 # The optimiser aims this far inside every limit (relative), so that a
 # converged SQP point passes exact verification despite its own tolerance.
@@ -99,17 +99,25 @@ class Problem:
     # ------------------------------------------------------------------ #
     # model evaluation
 
-    def states(self, h: np.ndarray, derivatives: bool = False, knot_positions: np.ndarray | None = None) -> KnotStates:
+    def states(
+        self, h: np.ndarray, derivatives: bool = False, knot_positions: np.ndarray | None = None
+    ) -> KnotStates:
         """The exact spline for intervals ``h``; ``knot_positions`` shape (K, N) fixes free knots (tjd.knots)."""
         if knot_positions is not None:
-            return evaluate_spline(h, knot_positions, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives)
-        return evaluate_knots(h, self.waypoints, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives)
+            return evaluate_spline(
+                h, knot_positions, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
+            )
+        return evaluate_knots(
+            h, self.waypoints, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
+        )
 
     def evaluate(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> Evaluation:
         """Objective and worst violation at h (exact peaks from the knot states)."""
         h = np.asarray(h, dtype=float)
         ks = self.states(h, knot_positions=knot_positions)
-        objective = self.w_time * float(h.sum()) + self.w_jerk * float(np.abs(ks.jerk).max(axis=0).sum())
+        objective = self.w_time * float(h.sum()) + self.w_jerk * float(
+            np.abs(ks.jerk).max(axis=0).sum()
+        )
         return Evaluation(h, objective, self.violation(ks), ks)
 
     def violation(self, ks: KnotStates) -> float:
@@ -186,7 +194,9 @@ class Problem:
             # Envelope theorem: the root moves but v = 0 there, so only the
             # explicit dependence counts. The end candidate tau = h_i moves
             # with h_i; its derivative is the knot position's at i + 1.
-            g = s.position[:-1] + t * (s.velocity[:-1] + t * (s.acceleration[:-1] / 2.0 + t * s.jerk / 6.0))
+            g = s.position[:-1] + t * (
+                s.velocity[:-1] + t * (s.acceleration[:-1] / 2.0 + t * s.jerk / 6.0)
+            )
             at_end = (idx == 1)[:, None, :]
             return np.where(at_end, s.position[1:], g).reshape(n_i, n_i, -1)
 
@@ -246,7 +256,9 @@ class Problem:
             c = max(c, float(np.cbrt(np.max(jpk / self.j_max))))
         return max(c, float(self.min_interval / np.min(h)))
 
-    def scale_to_feasible(self, h: np.ndarray, allow_shrink: bool = True, knot_positions: np.ndarray | None = None) -> np.ndarray:
+    def scale_to_feasible(
+        self, h: np.ndarray, allow_shrink: bool = True, knot_positions: np.ndarray | None = None
+    ) -> np.ndarray:
         """``c * h`` with c from :meth:`scale_factor` (never below 1 unless ``allow_shrink``)."""
         if not self.rests_at_ends:
             raise ValueError("the scaling law holds only when the motion starts and ends at rest")
@@ -256,7 +268,12 @@ class Problem:
         # A hair over c absorbs the rounding of the power laws.
         return h * (c * (1.0 + 4e-15)) if c > 0 else h
 
-    def scale_to_best(self, h: np.ndarray, tight: np.ndarray | None = None, knot_positions: np.ndarray | None = None) -> np.ndarray:
+    def scale_to_best(
+        self,
+        h: np.ndarray,
+        tight: np.ndarray | None = None,
+        knot_positions: np.ndarray | None = None,
+    ) -> np.ndarray:
         """The best uniform rescaling ``c * h`` that is feasible (rest-to-rest only).
 
         Along c the objective is ``w_time * c * T0 + w_jerk * J0 / c^3``,
@@ -268,7 +285,9 @@ class Problem:
         tight = self.scale_to_feasible(h, knot_positions=knot_positions) if tight is None else tight
         if self.w_jerk <= 0.0:
             return tight
-        jerk_sum = float(np.abs(self.states(tight, knot_positions=knot_positions).jerk).max(axis=0).sum())
+        jerk_sum = float(
+            np.abs(self.states(tight, knot_positions=knot_positions).jerk).max(axis=0).sum()
+        )
         c = (3.0 * self.w_jerk * jerk_sum / (self.w_time * float(tight.sum()))) ** 0.25
         return tight * max(c, 1.0)
 
@@ -344,8 +363,12 @@ class Problem:
         g = np.concatenate(values).reshape(-1)  # row r * N + n: joint n
         # Limit rows are all but the epigraph pair; >= -LIMIT_MARGIN / 2 there
         # still means every true limit holds (the rows aim LIMIT_MARGIN inside).
-        limit_rows = g if jerk_bound is None else np.delete(g, np.s_[ratio.size : ratio.size + ks.jerk.size])
-        limits_met = bool(limit_rows.min() >= -0.5 * LIMIT_MARGIN) and bool(h.min() >= self.min_interval)
+        limit_rows = (
+            g if jerk_bound is None else np.delete(g, np.s_[ratio.size : ratio.size + ks.jerk.size])
+        )
+        limits_met = bool(limit_rows.min() >= -0.5 * LIMIT_MARGIN) and bool(
+            h.min() >= self.min_interval
+        )
         if not derivatives:
             return Constraints(g, None, None, ks, limits_met)
         dg_dh = np.concatenate(grads).transpose(0, 2, 1).reshape(-1, n_i)

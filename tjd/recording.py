@@ -32,8 +32,9 @@ import os
 import socket
 import threading
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from .errors import RecordingError
 from .mcap_reader import FILE_SUFFIX, METADATA_NAME, Recording, read_recording, read_recordings
@@ -49,16 +50,16 @@ from .recording_util import (
 )
 
 __all__ = [
+    "FILE_PREFIX",
+    "METADATA_NAME",
+    "SCHEMA_NAMES",
+    "TOPICS",
     "Recorder",
     "Recording",
     "read_recording",
     "read_recordings",
     "recording_files",
     "schema_text",
-    "TOPICS",
-    "SCHEMA_NAMES",
-    "FILE_PREFIX",
-    "METADATA_NAME",
 ]
 
 log = logging.getLogger(__name__)
@@ -89,14 +90,17 @@ _BATCH = 1000  # messages written between two flush checks
 _KIND_MESSAGE = 0
 _KIND_REJECTED = 1
 _KIND_ROTATE = 2
-_KIND_ENCODED = 3  # message already JSON (str or bytes): the setpoint thread encoded it once for Zenoh
+_KIND_ENCODED = (
+    3  # message already JSON (str or bytes): the setpoint thread encoded it once for Zenoh
+)
 
 
 class _File:
     """One open MCAP file: the stream, the Writer and its channel ids."""
 
-    def __init__(self, path: Path, stream: io.BufferedWriter, writer: Any,
-                 start_ns: int, start_mono: float) -> None:
+    def __init__(
+        self, path: Path, stream: io.BufferedWriter, writer: Any, start_ns: int, start_mono: float
+    ) -> None:
         self.path = path
         self.stream = stream
         self.writer = writer
@@ -105,14 +109,14 @@ class _File:
         self.start_ns = start_ns
         self.start_mono = start_mono
         self.messages = 0
-        self.pending_bytes = 0      # uncompressed bytes in the chunk in progress
+        self.pending_bytes = 0  # uncompressed bytes in the chunk in progress
         # monotonic time of the first message since the last flush (None: all on disk);
         # not only the chunk in progress: chunks the Writer closed by itself sit in
         # the stream's buffer until flushed
         self.dirty_since: float | None = None
         self.last_tell = 0
-        self.ratio = 1.0            # observed compressed/uncompressed size of chunks
-        self.header_bytes = 0       # size after header + metadata: no message on disk yet
+        self.ratio = 1.0  # observed compressed/uncompressed size of chunks
+        self.header_bytes = 0  # size after header + metadata: no message on disk yet
 
 
 class Recorder:
@@ -137,13 +141,26 @@ class Recorder:
     #: After an I/O error, a new file is tried this often [s].
     retry_seconds: float = _RETRY_SECONDS
 
-    def __init__(self, directory: str | Path, *, rotate_bytes: int = 64 << 20,
-                 rotate_seconds: float = 3600.0, max_total_bytes: int = 1 << 30,
-                 flush_seconds: float = 1.0, setpoint_every: int = 1, queue_max: int = 100_000,
-                 metadata: Mapping[str, str] | None = None, chunk_size: int = 1 << 20,
-                 clock_ns: Callable[[], int] = time.time_ns) -> None:
-        for key, value, low in (("rotate_bytes", rotate_bytes, 1), ("max_total_bytes", max_total_bytes, 1),
-                                ("queue_max", queue_max, 1), ("chunk_size", chunk_size, 1)):
+    def __init__(
+        self,
+        directory: str | Path,
+        *,
+        rotate_bytes: int = 64 << 20,
+        rotate_seconds: float = 3600.0,
+        max_total_bytes: int = 1 << 30,
+        flush_seconds: float = 1.0,
+        setpoint_every: int = 1,
+        queue_max: int = 100_000,
+        metadata: Mapping[str, str] | None = None,
+        chunk_size: int = 1 << 20,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
+        for key, value, low in (
+            ("rotate_bytes", rotate_bytes, 1),
+            ("max_total_bytes", max_total_bytes, 1),
+            ("queue_max", queue_max, 1),
+            ("chunk_size", chunk_size, 1),
+        ):
             if not isinstance(value, int) or value < low:
                 raise RecordingError(f"recording {key}: {value!r} must be an integer >= {low}")
         for key, fvalue in (("rotate_seconds", rotate_seconds), ("flush_seconds", flush_seconds)):
@@ -196,7 +213,8 @@ class Recorder:
                 # a broken install must not stop the daemon; Foxglove still opens the file
                 log.warning("recording without schema: %s", exc)
                 self._schemas[kind] = json.dumps(
-                    {"title": SCHEMA_NAMES[kind], "type": "object"}).encode("utf-8")
+                    {"title": SCHEMA_NAMES[kind], "type": "object"}
+                ).encode("utf-8")
         # open the first file now so that current_file / error are meaningful at once
         self._open_next()
         self._thread = threading.Thread(target=self._run, name="tjd-recorder", daemon=True)
@@ -204,14 +222,15 @@ class Recorder:
 
     # ------------------------------------------------------------------ public API
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def record(self, topic: str, message: Mapping, *, log_time_ns: int,
-               publish_time_ns: int | None = None) -> None:
+    def record(
+        self, topic: str, message: Mapping, *, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
         """Queue ``message`` for ``topic``; non-blocking, never raises.
 
         ``log_time_ns`` [ns] is when tjd received or published it;
@@ -223,7 +242,9 @@ class Recorder:
         except Exception:  # never let recording disturb the caller
             self._count_drop(topic=topic)
 
-    def record_setpoint(self, message: Mapping, *, log_time_ns: int, encoded: str | bytes | None = None) -> None:
+    def record_setpoint(
+        self, message: Mapping, *, log_time_ns: int, encoded: str | bytes | None = None
+    ) -> None:
         """Queue a setpoint, keeping only every n-th (``setpoint_every``; 0 = none).
 
         ``encoded``: ``message`` as compact JSON already (what was published);
@@ -238,15 +259,25 @@ class Recorder:
             if count % every:
                 return
             if encoded is not None:
-                self._put((_KIND_ENCODED, "/tjd/setpoint", encoded, log_time_ns, message["stamp_ns"]))
+                self._put(
+                    (_KIND_ENCODED, "/tjd/setpoint", encoded, log_time_ns, message["stamp_ns"])
+                )
             else:
                 self._put((_KIND_MESSAGE, "/tjd/setpoint", message, log_time_ns, None))
         except Exception:
             self._count_drop(topic="/tjd/setpoint")
 
-    def record_rejected(self, payload: bytes, error: Mapping, *, key: str, log_time_ns: int,
-                        size_bytes: int | None = None, sha256: str | None = None,
-                        encoding: str | None = None) -> None:
+    def record_rejected(
+        self,
+        payload: bytes,
+        error: Mapping,
+        *,
+        key: str,
+        log_time_ns: int,
+        size_bytes: int | None = None,
+        sha256: str | None = None,
+        encoding: str | None = None,
+    ) -> None:
         """Queue an unreadable payload with its ``error`` {code, message, path}.
 
         ``payload`` is all of it, or (``size_bytes`` larger) only its first
@@ -256,8 +287,15 @@ class Recorder:
         recording little however big it was.
         """
         try:
-            self._put((_KIND_REJECTED, "/tjd/rejected", (bytes(payload), error, key, size_bytes, sha256, encoding),
-                       log_time_ns, None))
+            self._put(
+                (
+                    _KIND_REJECTED,
+                    "/tjd/rejected",
+                    (bytes(payload), error, key, size_bytes, sha256, encoding),
+                    log_time_ns,
+                    None,
+                )
+            )
         except Exception:
             self._count_drop(topic="/tjd/rejected")
 
@@ -428,7 +466,9 @@ class Recorder:
                 continue
             self._write(*encoded)
 
-    def _encoded(self, kind: int, topic: Any, message: Any, log_ns: Any, pub_ns: Any) -> tuple[str, bytes, int, int] | None:
+    def _encoded(
+        self, kind: int, topic: Any, message: Any, log_ns: Any, pub_ns: Any
+    ) -> tuple[str, bytes, int, int] | None:
         """(topic, JSON bytes, log_ns, pub_ns), or None (counted lost) when it cannot be recorded."""
         try:
             if kind == _KIND_REJECTED:
@@ -446,8 +486,10 @@ class Recorder:
             if not isinstance(topic, str) or not topic:
                 raise ValueError(f"topic must be a non-empty string, got {topic!r}")
             if not (0 <= log_ns < 1 << 64 and 0 <= pub_ns < 1 << 64):
-                raise ValueError(f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
-                                 f"publish_time_ns={pub_ns}")
+                raise ValueError(
+                    f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
+                    f"publish_time_ns={pub_ns}"
+                )
         except Exception as exc:
             self._count_drop(lost=True, topic=topic)
             log.warning("recorder: %s message not recordable: %s", topic, exc)
@@ -466,8 +508,9 @@ class Recorder:
             if f.dirty_since is None:
                 f.dirty_since = time.monotonic()
             self._retained.append((topic, data, log_ns, pub_ns))
-            f.writer.add_message(channel_id=channel, log_time=log_ns, data=data,
-                                 publish_time=pub_ns, sequence=seq)
+            f.writer.add_message(
+                channel_id=channel, log_time=log_ns, data=data, publish_time=pub_ns, sequence=seq
+            )
             f.messages += 1
             self._written += 1
             f.pending_bytes += len(data) + 32
@@ -482,9 +525,12 @@ class Recorder:
         kind = TOPICS.get(topic)
         schema_id = 0
         if kind is not None:
-            schema_id = f.writer.register_schema(name=SCHEMA_NAMES[kind], encoding="jsonschema",
-                                                 data=self._schemas[kind])
-        channel = f.writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+            schema_id = f.writer.register_schema(
+                name=SCHEMA_NAMES[kind], encoding="jsonschema", data=self._schemas[kind]
+            )
+        channel = f.writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=schema_id
+        )
         f.channels[topic] = channel
         return channel
 
@@ -505,7 +551,8 @@ class Recorder:
             self._try_reopen()
             return
         if f.dirty_since is not None and time.monotonic() - f.dirty_since >= max(
-                self._flush_s - 2 * self._poll_s, 0.0):
+            self._flush_s - 2 * self._poll_s, 0.0
+        ):
             self._flush(f)
         # rotation is decided when the next message comes (in _drain): an idle
         # recorder keeps its file instead of leaving empty ones behind

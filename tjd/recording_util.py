@@ -7,14 +7,22 @@ import hashlib
 import io
 import json
 import logging
+from collections.abc import Mapping
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from .errors import RecordingError
 from .mcap_reader import FILE_SUFFIX
 
-__all__ = ["schema_text", "recording_files", "rejected_message", "FILE_PREFIX", "REJECTED_FULL_BYTES", "HEAD_BYTES"]
+__all__ = [
+    "FILE_PREFIX",
+    "HEAD_BYTES",
+    "REJECTED_FULL_BYTES",
+    "recording_files",
+    "rejected_message",
+    "schema_text",
+]
 
 log = logging.getLogger("tjd.recording")
 
@@ -35,8 +43,10 @@ def _schema_file_text(name: str) -> str:
         candidate = base / f"{name}.schema.json"
         if candidate.is_file():
             return candidate.read_text(encoding="utf-8")
-    raise RecordingError(f"schema {name!r}: file {name}.schema.json not found "
-                         f"under {here / '_schemas'} or {here.parent / 'schemas'}")
+    raise RecordingError(
+        f"schema {name!r}: file {name}.schema.json not found "
+        f"under {here / '_schemas'} or {here.parent / 'schemas'}"
+    )
 
 
 def schema_text(name: str) -> str:
@@ -112,15 +122,25 @@ def recording_files(directory: str | Path) -> list[Path]:
     """The recorder's files in ``directory``, oldest first (names sort by start time)."""
     d = Path(directory)
     try:
-        names = [p for p in d.iterdir() if p.name.startswith(FILE_PREFIX)
-                 and p.name.endswith(FILE_SUFFIX) and p.is_file()]
+        names = [
+            p
+            for p in d.iterdir()
+            if p.name.startswith(FILE_PREFIX) and p.name.endswith(FILE_SUFFIX) and p.is_file()
+        ]
     except OSError:
         return []
     return sorted(names, key=lambda p: p.name)
 
 
-def rejected_message(stamp_ns: int, payload: bytes, error: Mapping, key: str, size_bytes: int | None,
-                     sha256: str | None, encoding: str | None) -> dict[str, Any]:
+def rejected_message(
+    stamp_ns: int,
+    payload: bytes,
+    error: Mapping,
+    key: str,
+    size_bytes: int | None,
+    sha256: str | None,
+    encoding: str | None,
+) -> dict[str, Any]:
     """The ``/tjd/rejected`` record (schemas/rejected.schema.json) of a refused payload.
 
     ``payload``: all of it, or its first bytes when ``size_bytes`` is larger

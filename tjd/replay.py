@@ -25,9 +25,10 @@ import base64
 import binascii
 import collections
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -36,16 +37,16 @@ from .recording import Recording, read_recordings
 from .replay_partial import judge_unreplayable
 
 __all__ = [
+    "OPTIMAL_BUDGET_SCALE",
+    "OUTCOMES",
+    "STATE_CODES",
     "CaseResult",
     "FileResult",
     "ReplayReport",
+    "check_limits",
+    "defaults_from_config_text",
     "replay_paths",
     "replay_recordings",
-    "defaults_from_config_text",
-    "check_limits",
-    "OUTCOMES",
-    "STATE_CODES",
-    "OPTIMAL_BUDGET_SCALE",
 ]
 
 OUTCOMES = ("identical", "better", "worse", "changed", "rejected-ok", "skipped")
@@ -61,11 +62,11 @@ OPTIMAL_BUDGET_SCALE = 10.0
 class CaseResult:
     """The comparison of one recorded answer with today's."""
 
-    kind: str                      # "task" or "rejected" (a /tjd/rejected payload)
+    kind: str  # "task" or "rejected" (a /tjd/rejected payload)
     task_id: str | None
     file: str
     log_time_ns: int
-    outcome: str                   # one of OUTCOMES
+    outcome: str  # one of OUTCOMES
     regression: bool
     reasons: list[str] = field(default_factory=list)
     recorded_status: str | None = None
@@ -74,7 +75,7 @@ class CaseResult:
     replay_code: str | None = None
     recorded_objective: float | None = None
     replay_objective: float | None = None
-    objective_rel_diff: float | None = None   # (replay - recorded) / |recorded|; < 0 is better
+    objective_rel_diff: float | None = None  # (replay - recorded) / |recorded|; < 0 is better
     intervals_max_rel_diff: float | None = None
 
 
@@ -117,7 +118,9 @@ class ReplayReport:
 
     @property
     def worst_intervals_diff(self) -> float | None:
-        diffs = [r.intervals_max_rel_diff for r in self.cases if r.intervals_max_rel_diff is not None]
+        diffs = [
+            r.intervals_max_rel_diff for r in self.cases if r.intervals_max_rel_diff is not None
+        ]
         return max(diffs) if diffs else None
 
     @property
@@ -148,8 +151,10 @@ class ReplayReport:
             if not f.readable:
                 lines.append(f"{f.path}: UNREADABLE: {f.error}")
             elif f.recovered:
-                lines.append(f"{f.path}: cut short (crash?), streaming reader recovered "
-                             f"{f.messages} messages up to the last complete chunk")
+                lines.append(
+                    f"{f.path}: cut short (crash?), streaming reader recovered "
+                    f"{f.messages} messages up to the last complete chunk"
+                )
             else:
                 lines.append(f"{f.path}: {f.messages} messages (indexed)")
         lines.append("")
@@ -160,13 +165,18 @@ class ReplayReport:
             lines.append(f"{name:<{width}}  {counts[name]:5d}")
         lines.append(f"{'total':<{width}}  {len(self.cases):5d}")
         if self.unmatched_tasks or self.unmatched_solutions:
-            lines.append(f"not compared: {self.unmatched_tasks} tasks without a recorded solution, "
-                         f"{self.unmatched_solutions} solutions without a recorded task")
+            lines.append(
+                f"not compared: {self.unmatched_tasks} tasks without a recorded solution, "
+                f"{self.unmatched_solutions} solutions without a recorded task"
+            )
         wo, wi = self.worst_objective_diff, self.worst_intervals_diff
-        lines.append("worst objective difference: "
-                     + ("n/a" if wo is None else f"{wo:+.3e} (relative, + is worse)"))
-        lines.append("worst interval difference:  "
-                     + ("n/a" if wi is None else f"{wi:.3e} (relative)"))
+        lines.append(
+            "worst objective difference: "
+            + ("n/a" if wo is None else f"{wo:+.3e} (relative, + is worse)")
+        )
+        lines.append(
+            "worst interval difference:  " + ("n/a" if wi is None else f"{wi:.3e} (relative)")
+        )
         regs = self.regressions
         changed = [r for r in self.cases if r.outcome == "changed" and not r.regression]
         if changed:
@@ -228,8 +238,12 @@ def defaults_from_config_text(text: str | None) -> Any:
 # --------------------------------------------------------------------------- limits
 
 
-def check_limits(peak: Mapping[str, Sequence[float]], limits: Any, joints: Sequence[str],
-                 rtol: float = _LIMIT_RTOL) -> list[str]:
+def check_limits(
+    peak: Mapping[str, Sequence[float]],
+    limits: Any,
+    joints: Sequence[str],
+    rtol: float = _LIMIT_RTOL,
+) -> list[str]:
     """Limit violations of per-joint ``peak`` values (from Trajectory.peaks()) against ``limits``.
 
     Returns one message per violated limit, naming the JSON pointer
@@ -254,7 +268,9 @@ def check_limits(peak: Mapping[str, Sequence[float]], limits: Any, joints: Seque
     return out
 
 
-def _flag_limit_problems(res: CaseResult, solution: Any, limits: Any, joints: Sequence[str], what: str) -> None:
+def _flag_limit_problems(
+    res: CaseResult, solution: Any, limits: Any, joints: Sequence[str], what: str
+) -> None:
     """Mark ``res`` a regression, with the reasons, when ``solution`` breaks a limit (no-op without limits)."""
     if limits is None:
         return
@@ -264,7 +280,9 @@ def _flag_limit_problems(res: CaseResult, solution: Any, limits: Any, joints: Se
         res.reasons += probs
 
 
-def _solution_limit_problems(solution: Any, limits: Any, joints: Sequence[str], what: str) -> list[str]:
+def _solution_limit_problems(
+    solution: Any, limits: Any, joints: Sequence[str], what: str
+) -> list[str]:
     try:
         peaks = solution.trajectory().peaks()
     except (TjdError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
@@ -295,13 +313,23 @@ def _scaled(task_msg: Mapping, defaults: Any, scale: float) -> tuple[dict, Any]:
     budget = msg.get("budget_ms", defaults.budget_ms)
     if isinstance(budget, (int, float)) and not isinstance(budget, bool):
         msg["budget_ms"] = float(budget) * scale
-    return msg, replace(defaults, budget_ms=defaults.budget_ms * scale,
-                        max_budget_ms=defaults.max_budget_ms * max(scale, 1.0))
+    return msg, replace(
+        defaults,
+        budget_ms=defaults.budget_ms * scale,
+        max_budget_ms=defaults.max_budget_ms * max(scale, 1.0),
+    )
 
 
-def _compare_task(task_msg: Mapping, recorded: Mapping, defaults: Any, rtol: float,
-                  file: str, log_ns: int, budget_scale: float = 1.0,
-                  feasible_rtol: float | None = None) -> CaseResult:
+def _compare_task(
+    task_msg: Mapping,
+    recorded: Mapping,
+    defaults: Any,
+    rtol: float,
+    file: str,
+    log_ns: int,
+    budget_scale: float = 1.0,
+    feasible_rtol: float | None = None,
+) -> CaseResult:
     from .planner import plan_payload
     from .solution import Solution
     from .task import Task
@@ -310,10 +338,17 @@ def _compare_task(task_msg: Mapping, recorded: Mapping, defaults: Any, rtol: flo
     if task_id is None:
         raw = task_msg.get("id")
         task_id = raw if isinstance(raw, str) else None
-    res = CaseResult(kind="task", task_id=task_id, file=file, log_time_ns=log_ns,
-                     outcome="changed", regression=False,
-                     recorded_status=recorded.get("status"), recorded_code=_code(recorded),
-                     recorded_objective=recorded.get("objective"))
+    res = CaseResult(
+        kind="task",
+        task_id=task_id,
+        file=file,
+        log_time_ns=log_ns,
+        outcome="changed",
+        regression=False,
+        recorded_status=recorded.get("status"),
+        recorded_code=_code(recorded),
+        recorded_objective=recorded.get("objective"),
+    )
     if res.recorded_code in STATE_CODES:
         res.outcome = "skipped"
         res.reasons.append(f"recorded answer {res.recorded_code!r} depends on the daemon's state")
@@ -369,8 +404,10 @@ def _compare_task(task_msg: Mapping, recorded: Mapping, defaults: Any, rtol: flo
     if not new.ok:
         res.outcome = "changed"
         res.regression = True
-        res.reasons.append(f"status lost: recorded {rec_sol.status}, now {new.status}"
-                           + (f" ({res.replay_code}: {new.error.get('message')})" if new.error else ""))
+        res.reasons.append(
+            f"status lost: recorded {rec_sol.status}, now {new.status}"
+            + (f" ({res.replay_code}: {new.error.get('message')})" if new.error else "")
+        )
         return res
     _flag_limit_problems(res, new, limits, joints, "replayed")
 
@@ -380,13 +417,16 @@ def _compare_task(task_msg: Mapping, recorded: Mapping, defaults: Any, rtol: flo
     same_intervals = None
     if rec_sol.intervals is not None and new.intervals is not None:
         if rec_sol.intervals.shape == new.intervals.shape:
-            diff = np.abs(new.intervals - rec_sol.intervals) / np.maximum(np.abs(rec_sol.intervals), 1e-300)
+            diff = np.abs(new.intervals - rec_sol.intervals) / np.maximum(
+                np.abs(rec_sol.intervals), 1e-300
+            )
             res.intervals_max_rel_diff = float(diff.max())
             same_intervals = bool(res.intervals_max_rel_diff <= rtol)
         else:
             same_intervals = False
-            res.reasons.append(f"interval count changed: {rec_sol.intervals.shape[0]} -> "
-                               f"{new.intervals.shape[0]}")
+            res.reasons.append(
+                f"interval count changed: {rec_sol.intervals.shape[0]} -> {new.intervals.shape[0]}"
+            )
 
     if not (math.isfinite(rec_obj) and math.isfinite(new_obj)):
         res.outcome = "changed"
@@ -395,12 +435,22 @@ def _compare_task(task_msg: Mapping, recorded: Mapping, defaults: Any, rtol: flo
     elif res.objective_rel_diff > rtol:
         res.outcome = "worse"
         # a budget-cut answer depends on the machine's speed: its own tolerance
-        allowed = rtol if rec_sol.status == "optimal" or feasible_rtol is None else max(rtol, feasible_rtol)
+        allowed = (
+            rtol
+            if rec_sol.status == "optimal" or feasible_rtol is None
+            else max(rtol, feasible_rtol)
+        )
         res.regression = res.objective_rel_diff > allowed
-        res.reasons.append(f"objective worse: {rec_obj:.9g} -> {new_obj:.9g} "
-                           f"({res.objective_rel_diff:+.3e} relative"
-                           + ("" if res.regression else
-                              f", within --feasible-rtol {allowed:g} for a budget-cut run") + ")")
+        res.reasons.append(
+            f"objective worse: {rec_obj:.9g} -> {new_obj:.9g} "
+            f"({res.objective_rel_diff:+.3e} relative"
+            + (
+                ""
+                if res.regression
+                else f", within --feasible-rtol {allowed:g} for a budget-cut run"
+            )
+            + ")"
+        )
     elif res.objective_rel_diff < -rtol:
         res.outcome = "better"
     elif rec_sol.status == "optimal":
@@ -412,16 +462,19 @@ def _compare_task(task_msg: Mapping, recorded: Mapping, defaults: Any, rtol: flo
             if new.status != "optimal":
                 res.reasons.append(f"recorded optimal, now {new.status} (budget ran out?)")
             if same_intervals is False:
-                res.reasons.append(f"intervals differ by up to {res.intervals_max_rel_diff:.3e} "
-                                   f"(relative) at the same objective")
+                res.reasons.append(
+                    f"intervals differ by up to {res.intervals_max_rel_diff:.3e} "
+                    f"(relative) at the same objective"
+                )
     else:
         # recorded "feasible": the budget cut that run, intervals need not agree
         if new.status == rec_sol.status:
             res.outcome = "identical"
         else:
             res.outcome = "changed"
-            res.reasons.append(f"recorded {rec_sol.status} (budget cut), now {new.status} "
-                               f"at the same objective")
+            res.reasons.append(
+                f"recorded {rec_sol.status} (budget cut), now {new.status} at the same objective"
+            )
     return res
 
 
@@ -429,9 +482,16 @@ def _compare_rejected(record: Mapping, defaults: Any, file: str, log_ns: int) ->
     from .planner import plan_payload
 
     err = record.get("error") if isinstance(record.get("error"), Mapping) else {}
-    res = CaseResult(kind="rejected", task_id=None, file=file, log_time_ns=log_ns,
-                     outcome="changed", regression=False, recorded_status="rejected",
-                     recorded_code=err.get("code"))
+    res = CaseResult(
+        kind="rejected",
+        task_id=None,
+        file=file,
+        log_time_ns=log_ns,
+        outcome="changed",
+        regression=False,
+        recorded_status="rejected",
+        recorded_code=err.get("code"),
+    )
     try:
         payload = base64.b64decode(str(record.get("payload_base64", "")), validate=True)
     except (binascii.Error, ValueError) as exc:
@@ -453,17 +513,24 @@ def _compare_rejected(record: Mapping, defaults: Any, file: str, log_ns: int) ->
     else:
         res.regression = True
         shown = payload[:60].decode("utf-8", errors="replace")
-        res.reasons.append(f"payload {shown!r}{'…' if len(payload) > 60 else ''} was rejected "
-                           f"({res.recorded_code}), now {new.status}"
-                           + (f" ({res.replay_code})" if res.replay_code else ""))
+        res.reasons.append(
+            f"payload {shown!r}{'…' if len(payload) > 60 else ''} was rejected "
+            f"({res.recorded_code}), now {new.status}"
+            + (f" ({res.replay_code})" if res.replay_code else "")
+        )
     return res
 
 
 # --------------------------------------------------------------------------- driver
 
 
-def replay_recordings(recordings: Iterable[Recording], *, rtol: float = 1e-6,
-                      budget_scale: float = 1.0, feasible_rtol: float | None = None) -> ReplayReport:
+def replay_recordings(
+    recordings: Iterable[Recording],
+    *,
+    rtol: float = 1e-6,
+    budget_scale: float = 1.0,
+    feasible_rtol: float | None = None,
+) -> ReplayReport:
     """Replay already-read recordings (in the order given) and compare.
 
     ``rtol``: relative tolerance on objectives and intervals. ``budget_scale``:
@@ -482,8 +549,15 @@ def replay_recordings(recordings: Iterable[Recording], *, rtol: float = 1e-6,
     report = ReplayReport(rtol=rtol)
     pending: dict[str, collections.deque] = collections.defaultdict(collections.deque)
     for rec in recordings:
-        report.files.append(FileResult(path=rec.path, readable=True, recovered=rec.recovered,
-                                       reader=rec.reader, messages=len(rec.messages)))
+        report.files.append(
+            FileResult(
+                path=rec.path,
+                readable=True,
+                recovered=rec.recovered,
+                reader=rec.reader,
+                messages=len(rec.messages),
+            )
+        )
         try:
             defaults = defaults_from_config_text(rec.metadata.get("config"))
         except RecordingError as exc:
@@ -505,16 +579,31 @@ def replay_recordings(recordings: Iterable[Recording], *, rtol: float = 1e-6,
                     report.unmatched_solutions += 1
                     continue
                 task_msg, task_defaults, task_ns = queue.popleft()
-                report.cases.append(_compare_task(task_msg, msg, task_defaults, rtol,
-                                                  rec.path, task_ns, budget_scale, feasible_rtol))
+                report.cases.append(
+                    _compare_task(
+                        task_msg,
+                        msg,
+                        task_defaults,
+                        rtol,
+                        rec.path,
+                        task_ns,
+                        budget_scale,
+                        feasible_rtol,
+                    )
+                )
             elif topic == "/tjd/rejected":
                 report.cases.append(_compare_rejected(msg, defaults, rec.path, log_ns))
     report.unmatched_tasks += sum(len(q) for q in pending.values())
     return report
 
 
-def replay_paths(paths: Iterable[str | Path], *, rtol: float = 1e-6,
-                 budget_scale: float = 1.0, feasible_rtol: float | None = None) -> ReplayReport:
+def replay_paths(
+    paths: Iterable[str | Path],
+    *,
+    rtol: float = 1e-6,
+    budget_scale: float = 1.0,
+    feasible_rtol: float | None = None,
+) -> ReplayReport:
     """Read files and directories (their ``*.mcap``, by name) and replay them together.
 
     Unreadable files are listed in the report; the exit code is 2 only when
@@ -531,7 +620,8 @@ def replay_paths(paths: Iterable[str | Path], *, rtol: float = 1e-6,
             unreadable.append(FileResult(path=str(path), readable=False, error=str(item)))
         else:
             readable.append(item)
-    report = replay_recordings(readable, rtol=rtol, budget_scale=budget_scale,
-                               feasible_rtol=feasible_rtol)
+    report = replay_recordings(
+        readable, rtol=rtol, budget_scale=budget_scale, feasible_rtol=feasible_rtol
+    )
     report.files = unreadable + report.files
     return report

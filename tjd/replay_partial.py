@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 __all__ = ["judge_unreplayable"]
 
@@ -17,7 +18,9 @@ def judge_unreplayable(record: Mapping[str, Any], defaults: Any, res: Any) -> An
         res.outcome = "rejected-ok" if size > max_bytes else "changed"
         res.regression = size <= max_bytes
         if res.regression:
-            res.reasons.append(f"payload of {size} bytes was too_large, now fits planner.max_payload_bytes {max_bytes}")
+            res.reasons.append(
+                f"payload of {size} bytes was too_large, now fits planner.max_payload_bytes {max_bytes}"
+            )
         return res
     if record.get("encoding") and res.recorded_code == "invalid_json":
         res.replay_status, res.replay_code, res.outcome = "rejected", "invalid_json", "rejected-ok"

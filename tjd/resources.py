@@ -20,4 +20,6 @@ def config_path(name: str) -> Path:
     for candidate in (_PACKAGE_DIR / "_configs" / name, _PACKAGE_DIR.parent / "configs" / name):
         if candidate.is_file():
             return candidate
-    raise TjdError(f"shipped file {name!r} not found in {_PACKAGE_DIR / '_configs'} or {_PACKAGE_DIR.parent / 'configs'}")
+    raise TjdError(
+        f"shipped file {name!r} not found in {_PACKAGE_DIR / '_configs'} or {_PACKAGE_DIR.parent / 'configs'}"
+    )

@@ -23,9 +23,9 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "SCHEMA_NAMES",
     "SchemaNotFoundError",
+    "load_schema",
     "schema_dir",
     "schema_path",
-    "load_schema",
     "schema_text",
     "schema_title",
     "validate",
@@ -68,13 +68,13 @@ def schema_path(name: str) -> Path:
     return path
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def schema_text(name: str) -> str:
     """The schema file's text, exactly as shipped (what MCAP records embed)."""
     return schema_path(name).read_text(encoding="utf-8")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _parsed(name: str) -> dict[str, Any]:
     return json.loads(schema_text(name))
 
@@ -93,8 +93,8 @@ def schema_title(name: str) -> str:
     return str(_parsed(name)["title"])
 
 
-@functools.lru_cache(maxsize=None)
-def _validator(name: str) -> "Validator":
+@functools.cache
+def _validator(name: str) -> Validator:
     import jsonschema  # lazy: a test extra, not a daemon dependency
 
     schema = _parsed(name)

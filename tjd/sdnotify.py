@@ -21,7 +21,7 @@ import os
 import socket
 import threading
 import time
-from typing import Mapping
+from collections.abc import Mapping
 
 __all__ = ["Notifier", "WatchdogGate"]
 
@@ -81,7 +81,7 @@ class Notifier:
     @classmethod
     def from_env(
         cls, environ: Mapping[str, str] | None = None, *, unset_environment: bool = False
-    ) -> "Notifier":
+    ) -> Notifier:
         """Build from ``$NOTIFY_SOCKET``, ``$WATCHDOG_USEC`` and ``$WATCHDOG_PID``.
 
         ``environ`` defaults to ``os.environ``. With ``unset_environment`` the
@@ -194,7 +194,7 @@ class Notifier:
                 self._sock.close()
                 self._sock = None
 
-    def __enter__(self) -> "Notifier":
+    def __enter__(self) -> Notifier:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from .errors import InfeasibleError, InputError, TjdError
 from .trajectory import Trajectory
 
-__all__ = ["Solution", "STATUSES"]
+__all__ = ["STATUSES", "Solution"]
 
 STATUSES = ("optimal", "feasible", "infeasible", "rejected")
 
@@ -57,16 +58,30 @@ class Solution:
 
     def trajectory(self) -> Trajectory:
         """The exact piecewise-cubic motion; raises TjdError when there is none."""
-        if not self.ok or self.knot_times is None or self.knots is None or self.knot_accelerations is None:
-            raise TjdError(f"solution for task {self.task_id!r} has status {self.status!r}: no trajectory")
+        if (
+            not self.ok
+            or self.knot_times is None
+            or self.knots is None
+            or self.knot_accelerations is None
+        ):
+            raise TjdError(
+                f"solution for task {self.task_id!r} has status {self.status!r}: no trajectory"
+            )
         return Trajectory(self.knot_times, self.knots, self.knot_accelerations)
 
-    def with_start_stamp(self, stamp_ns: int | None) -> "Solution":
+    def with_start_stamp(self, stamp_ns: int | None) -> Solution:
         return replace(self, start_stamp_ns=stamp_ns)
 
-    def with_error(self, status: str, error: Mapping[str, str]) -> "Solution":
+    def with_error(self, status: str, error: Mapping[str, str]) -> Solution:
         """The same task answered with ``status`` and ``error``, trajectory dropped."""
-        return Solution(self.task_id, status, dict(error), method=self.method, iterations=self.iterations, solve_ms=self.solve_ms)
+        return Solution(
+            self.task_id,
+            status,
+            dict(error),
+            method=self.method,
+            iterations=self.iterations,
+            solve_ms=self.solve_ms,
+        )
 
     @classmethod
     def rejected(
@@ -76,7 +91,7 @@ class Solution:
         *,
         method: str | None = None,
         solve_ms: float | None = None,
-    ) -> "Solution":
+    ) -> Solution:
         err = error.to_dict() if isinstance(error, (InputError, InfeasibleError)) else dict(error)
         status = "infeasible" if err.get("code") == "infeasible" else "rejected"
         return cls(task_id, status, err, method=method, solve_ms=solve_ms)
@@ -103,7 +118,7 @@ class Solution:
         }
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "Solution":
+    def from_dict(cls, data: Mapping[str, Any]) -> Solution:
         """Rebuild a Solution from its wire form (as recorded or received)."""
 
         def arr(key: str) -> np.ndarray | None:

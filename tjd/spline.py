@@ -33,7 +33,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgtsv
 
-__all__ = ["KnotStates", "KnotSensitivities", "evaluate_knots", "evaluate_spline", "dense_knot_accelerations", "waypoints_to_knots"]
+__all__ = [
+    "KnotSensitivities",
+    "KnotStates",
+    "dense_knot_accelerations",
+    "evaluate_knots",
+    "evaluate_spline",
+    "waypoints_to_knots",
+]
 
 
 @dataclass(frozen=True)
@@ -109,7 +116,12 @@ def evaluate_knots(
     """
     q = np.asarray(waypoints, dtype=float)
     return evaluate_spline(
-        intervals, waypoints_to_knots(q), start_velocity, start_acceleration, end_velocity, end_acceleration,
+        intervals,
+        waypoints_to_knots(q),
+        start_velocity,
+        start_acceleration,
+        end_velocity,
+        end_acceleration,
         derivatives=derivatives,
     )
 
@@ -136,8 +148,12 @@ def evaluate_spline(
     k_count, n = np.shape(knot_positions)
     m = k_count - 2  # rows of the continuity system
     if h.shape != (k_count - 1,):
-        raise ValueError(f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}")
-    v_s, a_s, v_e, a_e = _boundary(n, start_velocity, start_acceleration, end_velocity, end_acceleration)
+        raise ValueError(
+            f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}"
+        )
+    v_s, a_s, v_e, a_e = _boundary(
+        n, start_velocity, start_acceleration, end_velocity, end_acceleration
+    )
 
     last = k_count - 1  # index of the final knot
     vlast = k_count - 2  # index of the second virtual knot (= last interval index)
@@ -280,7 +296,9 @@ def dense_knot_accelerations(
     q = np.asarray(waypoints, dtype=float)
     m, n = q.shape
     k_count = m + 2
-    v_s, a_s, v_e, a_e = _boundary(n, start_velocity, start_acceleration, end_velocity, end_acceleration)
+    v_s, a_s, v_e, a_e = _boundary(
+        n, start_velocity, start_acceleration, end_velocity, end_acceleration
+    )
     p_known = waypoints_to_knots(q)
     last, vlast = k_count - 1, k_count - 2
     # Unknown vector: [a_0..a_{K-1}, p_0..p_{K-1}] with the knowns pinned by

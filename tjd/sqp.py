@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from scipy.optimize import minimize
@@ -114,7 +114,9 @@ def solve_sqp(
         cache.update(x=x.copy(), g=c.values, jac=jac)
         counters["evaluations"] += 1
         if c.limits_met:
-            f_true = problem.w_time * float(h.sum()) + problem.w_jerk * float(np.abs(ks.jerk).max(axis=0).sum())
+            f_true = problem.w_time * float(h.sum()) + problem.w_jerk * float(
+                np.abs(ks.jerk).max(axis=0).sum()
+            )
             if f_true < best["f"]:
                 best.update(h=h.copy(), f=f_true)
 

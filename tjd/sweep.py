@@ -9,8 +9,8 @@ jerk. Pure: no plotting here (see :mod:`tjd.plotting`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from .planner import plan
 from .solution import Solution
 from .task import Task, Weights
 
-__all__ = ["SweepPoint", "Sweep", "sweep", "PAPER_RATIOS", "DEFAULT_RATIOS"]
+__all__ = ["DEFAULT_RATIOS", "PAPER_RATIOS", "Sweep", "SweepPoint", "sweep"]
 
 #: The weight ratios K_J/K_T of the paper's Table 3.
 PAPER_RATIOS = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05, 0.02, 0.0)
@@ -51,14 +51,19 @@ class Sweep:
     knee: int | None
 
 
-def sweep(task: Task, ratios: Sequence[float] = DEFAULT_RATIOS, free_knots: Sequence[int] = (0,)) -> Sweep:
+def sweep(
+    task: Task, ratios: Sequence[float] = DEFAULT_RATIOS, free_knots: Sequence[int] = (0,)
+) -> Sweep:
     """Plan ``task`` at every ratio and free-knot count (each plan verified by the planner)."""
     points = []
     for k in free_knots:
         for ratio in sorted(set(float(r) for r in ratios), reverse=True):
             changed = task.with_changes(weights=Weights(1.0, ratio), free_knots=int(k))
             points.append(SweepPoint(ratio, int(k), plan(changed)))
-    return Sweep(tuple(points), _knee([p for p in points if p.solution.ok and p.free_knots == free_knots[-1]], points))
+    return Sweep(
+        tuple(points),
+        _knee([p for p in points if p.solution.ok and p.free_knots == free_knots[-1]], points),
+    )
 
 
 def _knee(curve: list[SweepPoint], points: list[SweepPoint]) -> int | None:

@@ -10,29 +10,41 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from .errors import InputError
 
 __all__ = [
-    "Limits",
-    "Weights",
-    "BoundaryState",
-    "TaskDefaults",
-    "Task",
     "METHODS",
     "MODES",
+    "BoundaryState",
+    "Limits",
+    "Task",
+    "TaskDefaults",
+    "Weights",
 ]
 
 METHODS = ("sqp", "ga")
 MODES = ("queue", "replace")
 
 _TASK_KEYS = {
-    "id", "joints", "waypoints", "limits", "weights", "min_interval",
-    "method", "budget_ms", "mode", "start", "end", "seed", "free_knots",
+    "id",
+    "joints",
+    "waypoints",
+    "limits",
+    "weights",
+    "min_interval",
+    "method",
+    "budget_ms",
+    "mode",
+    "start",
+    "end",
+    "seed",
+    "free_knots",
 }
 _LIMIT_KEYS = {"velocity", "acceleration", "jerk", "position_min", "position_max"}
 _WEIGHT_KEYS = {"time", "jerk"}
@@ -52,8 +64,10 @@ def stream_capacity_error(n_joints: int, rate_hz: float) -> str | None:
     product = n_joints * rate_hz
     if product <= MAX_JOINT_SAMPLES_PER_S:
         return None
-    return (f"{n_joints} joints x stream.rate_hz {rate_hz:g} = {product:g} joint samples/s exceed the "
-            f"{MAX_JOINT_SAMPLES_PER_S} the setpoint stream carries (at most {int(MAX_JOINT_SAMPLES_PER_S // rate_hz)} joints at this rate)")
+    return (
+        f"{n_joints} joints x stream.rate_hz {rate_hz:g} = {product:g} joint samples/s exceed the "
+        f"{MAX_JOINT_SAMPLES_PER_S} the setpoint stream carries (at most {int(MAX_JOINT_SAMPLES_PER_S // rate_hz)} joints at this rate)"
+    )
 
 
 @dataclass(frozen=True)
@@ -117,7 +131,7 @@ class BoundaryState:
     acceleration: np.ndarray
 
     @staticmethod
-    def zero(n_joints: int) -> "BoundaryState":
+    def zero(n_joints: int) -> BoundaryState:
         return BoundaryState(np.zeros(n_joints), np.zeros(n_joints))
 
     @property
@@ -173,7 +187,7 @@ class Task:
         """True when both boundary states are zero (the scaling law holds)."""
         return self.start_state.is_zero and self.end_state.is_zero
 
-    def with_changes(self, **changes: Any) -> "Task":
+    def with_changes(self, **changes: Any) -> Task:
         """A copy with some fields replaced (not re-validated: callers pass valid values)."""
         return replace(self, **changes)
 
@@ -201,7 +215,7 @@ class Task:
         return out
 
     @classmethod
-    def from_dict(cls, data: Any, defaults: TaskDefaults | None = None) -> "Task":
+    def from_dict(cls, data: Any, defaults: TaskDefaults | None = None) -> Task:
         """Validate a decoded message and build a Task.
 
         Raises :class:`InputError` with code ``invalid_task`` (shape, type,
@@ -261,11 +275,15 @@ def _object(value: Any, path: str, allowed: set[str], required: tuple[str, ...] 
 
 def _number(value: Any, path: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError("invalid_task", f"must be a number, got {_type_name(value)} {_short(value)}", path)
+        raise InputError(
+            "invalid_task", f"must be a number, got {_type_name(value)} {_short(value)}", path
+        )
     try:
         number = float(value)
     except OverflowError:  # an integer literal beyond any float
-        raise InputError("invalid_value", f"must be finite, got an integer of {len(str(value))} digits", path) from None
+        raise InputError(
+            "invalid_value", f"must be finite, got an integer of {len(str(value))} digits", path
+        ) from None
     if not math.isfinite(number):
         raise InputError("invalid_value", f"must be finite, got {value!r}", path)
     return number
@@ -277,7 +295,9 @@ def _non_negative_integer(value: Any, path: str) -> int:
     if isinstance(value, float) and math.isfinite(value) and value.is_integer():
         value = int(value)
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise InputError("invalid_task", f"must be a non-negative integer, got {_short(value)}", path)
+        raise InputError(
+            "invalid_task", f"must be a non-negative integer, got {_short(value)}", path
+        )
     return value
 
 
@@ -290,9 +310,13 @@ def _positive(value: Any, path: str) -> float:
 
 def _vector(value: Any, path: str, n: int, positive: bool = False) -> np.ndarray:
     if not isinstance(value, (list, tuple)):
-        raise InputError("invalid_task", f"must be an array of {n} numbers, got {_type_name(value)}", path)
+        raise InputError(
+            "invalid_task", f"must be an array of {n} numbers, got {_type_name(value)}", path
+        )
     if len(value) != n:
-        raise InputError("invalid_task", f"must have {n} entries (one per joint), got {len(value)}", path)
+        raise InputError(
+            "invalid_task", f"must have {n} entries (one per joint), got {len(value)}", path
+        )
     check = _positive if positive else _number
     return np.array([check(x, f"{path}/{i}") for i, x in enumerate(value)], dtype=float)
 
@@ -300,22 +324,40 @@ def _vector(value: Any, path: str, n: int, positive: bool = False) -> np.ndarray
 def _read_joints(joints: Any, defaults: TaskDefaults) -> list[str]:
     """The ``joints`` array: its size against the caps, each name's form, no duplicates."""
     if not isinstance(joints, (list, tuple)):
-        raise InputError("invalid_task", f"must be an array of joint names, got {_type_name(joints)}", "/joints")
+        raise InputError(
+            "invalid_task", f"must be an array of joint names, got {_type_name(joints)}", "/joints"
+        )
     if len(joints) < 1:
         raise InputError("invalid_task", "must name at least 1 joint", "/joints")
     if len(joints) > defaults.max_joints:
-        raise InputError("too_large", f"{len(joints)} joints exceed the limit of {defaults.max_joints}", "/joints")
-    if defaults.rate_hz is not None and (why := stream_capacity_error(len(joints), defaults.rate_hz)):
+        raise InputError(
+            "too_large",
+            f"{len(joints)} joints exceed the limit of {defaults.max_joints}",
+            "/joints",
+        )
+    if defaults.rate_hz is not None and (
+        why := stream_capacity_error(len(joints), defaults.rate_hz)
+    ):
         raise InputError("too_large", why, "/joints")
     seen: dict[str, int] = {}
     for i, name in enumerate(joints):
         if not isinstance(name, str) or not name:
-            raise InputError("invalid_task", f"must be a non-empty string, got {_short(name)}", f"/joints/{i}")
+            raise InputError(
+                "invalid_task", f"must be a non-empty string, got {_short(name)}", f"/joints/{i}"
+            )
         if not _JOINT_NAME_RE.fullmatch(name):
-            raise InputError("invalid_value", f"joint name {_short(name)} ({len(name)} characters) must be 1 to "
-                             f"{MAX_JOINT_NAME_LENGTH} characters of {JOINT_NAME_CHARS}", f"/joints/{i}")
+            raise InputError(
+                "invalid_value",
+                f"joint name {_short(name)} ({len(name)} characters) must be 1 to "
+                f"{MAX_JOINT_NAME_LENGTH} characters of {JOINT_NAME_CHARS}",
+                f"/joints/{i}",
+            )
         if name in seen:
-            raise InputError("invalid_value", f"duplicate joint name {name!r} (also at index {seen[name]})", f"/joints/{i}")
+            raise InputError(
+                "invalid_value",
+                f"duplicate joint name {name!r} (also at index {seen[name]})",
+                f"/joints/{i}",
+            )
         seen[name] = i
     return list(joints)
 
@@ -327,26 +369,40 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
     if not isinstance(task_id, str):
         raise InputError("invalid_task", f"must be a string, got {_type_name(task_id)}", "/id")
     if not 1 <= len(task_id) <= MAX_ID_LENGTH:
-        raise InputError("invalid_task", f"must be 1 to {MAX_ID_LENGTH} characters, got {len(task_id)}", "/id")
+        raise InputError(
+            "invalid_task", f"must be 1 to {MAX_ID_LENGTH} characters, got {len(task_id)}", "/id"
+        )
 
     joints = _read_joints(obj["joints"], defaults)
     n = len(joints)
 
     rows = obj["waypoints"]
     if not isinstance(rows, (list, tuple)):
-        raise InputError("invalid_task", f"must be an array of waypoints, got {_type_name(rows)}", "/waypoints")
+        raise InputError(
+            "invalid_task", f"must be an array of waypoints, got {_type_name(rows)}", "/waypoints"
+        )
     if len(rows) > defaults.max_waypoints:
-        raise InputError("too_large", f"{len(rows)} waypoints exceed the limit of {defaults.max_waypoints}", "/waypoints")
+        raise InputError(
+            "too_large",
+            f"{len(rows)} waypoints exceed the limit of {defaults.max_waypoints}",
+            "/waypoints",
+        )
     if len(rows) < 2:
-        raise InputError("invalid_task", f"needs at least 2 waypoints, got {len(rows)}", "/waypoints")
+        raise InputError(
+            "invalid_task", f"needs at least 2 waypoints, got {len(rows)}", "/waypoints"
+        )
     waypoints = np.stack([_vector(row, f"/waypoints/{i}", n) for i, row in enumerate(rows)])
 
     lim = _object(obj["limits"], "/limits", _LIMIT_KEYS, ("velocity", "acceleration"))
     velocity = _vector(lim["velocity"], "/limits/velocity", n, positive=True)
     acceleration = _vector(lim["acceleration"], "/limits/acceleration", n, positive=True)
     jerk = _vector(lim["jerk"], "/limits/jerk", n, positive=True) if "jerk" in lim else None
-    pos_min = _vector(lim["position_min"], "/limits/position_min", n) if "position_min" in lim else None
-    pos_max = _vector(lim["position_max"], "/limits/position_max", n) if "position_max" in lim else None
+    pos_min = (
+        _vector(lim["position_min"], "/limits/position_min", n) if "position_min" in lim else None
+    )
+    pos_max = (
+        _vector(lim["position_max"], "/limits/position_max", n) if "position_max" in lim else None
+    )
     if pos_min is not None and pos_max is not None:
         for j in range(n):
             if not pos_min[j] < pos_max[j]:
@@ -379,34 +435,60 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
         w_jerk = _number(w["jerk"], "/weights/jerk") if "jerk" in w else weights.jerk
         for name, value in (("time", w_time), ("jerk", w_jerk)):
             if value < 0.0:
-                raise InputError("invalid_value", f"must be >= 0, got {value!r}", f"/weights/{name}")
+                raise InputError(
+                    "invalid_value", f"must be >= 0, got {value!r}", f"/weights/{name}"
+                )
         weights = Weights(w_time, w_jerk)
     if weights.time == 0.0 and weights.jerk == 0.0:
         raise InputError("invalid_value", "weights time and jerk must not both be 0", "/weights")
     if weights.time == 0.0:
         # Without a time weight the optimum is an infinitely slow motion.
-        raise InputError("invalid_value", "must be > 0 (with no time weight the optimum is infinitely slow)", "/weights/time")
+        raise InputError(
+            "invalid_value",
+            "must be > 0 (with no time weight the optimum is infinitely slow)",
+            "/weights/time",
+        )
 
-    min_interval = _positive(obj["min_interval"], "/min_interval") if "min_interval" in obj else defaults.min_interval
+    min_interval = (
+        _positive(obj["min_interval"], "/min_interval")
+        if "min_interval" in obj
+        else defaults.min_interval
+    )
 
     method = obj.get("method", defaults.method)
     if method not in METHODS:
-        raise InputError("invalid_task", f"must be one of {', '.join(METHODS)}, got {_short(method)}", "/method")
+        raise InputError(
+            "invalid_task", f"must be one of {', '.join(METHODS)}, got {_short(method)}", "/method"
+        )
 
-    budget_ms = _positive(obj["budget_ms"], "/budget_ms") if "budget_ms" in obj else defaults.budget_ms
+    budget_ms = (
+        _positive(obj["budget_ms"], "/budget_ms") if "budget_ms" in obj else defaults.budget_ms
+    )
     if budget_ms > defaults.max_budget_ms:
-        raise InputError("invalid_value", f"{budget_ms!r} exceeds the maximum budget of {defaults.max_budget_ms!r} ms", "/budget_ms")
+        raise InputError(
+            "invalid_value",
+            f"{budget_ms!r} exceeds the maximum budget of {defaults.max_budget_ms!r} ms",
+            "/budget_ms",
+        )
 
     mode = obj.get("mode", defaults.mode)
     if mode not in MODES:
-        raise InputError("invalid_task", f"must be one of {', '.join(MODES)}, got {_short(mode)}", "/mode")
+        raise InputError(
+            "invalid_task", f"must be one of {', '.join(MODES)}, got {_short(mode)}", "/mode"
+        )
 
     states: dict[str, BoundaryState | None] = {"start": None, "end": None}
     for name in states:
         if name in obj:
             st = _object(obj[name], f"/{name}", _STATE_KEYS)
-            vel = _vector(st["velocity"], f"/{name}/velocity", n) if "velocity" in st else np.zeros(n)
-            acc = _vector(st["acceleration"], f"/{name}/acceleration", n) if "acceleration" in st else np.zeros(n)
+            vel = (
+                _vector(st["velocity"], f"/{name}/velocity", n) if "velocity" in st else np.zeros(n)
+            )
+            acc = (
+                _vector(st["acceleration"], f"/{name}/acceleration", n)
+                if "acceleration" in st
+                else np.zeros(n)
+            )
             states[name] = BoundaryState(vel, acc)
 
     seed = _non_negative_integer(obj["seed"], "/seed") if "seed" in obj else None
@@ -430,13 +512,17 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
     )
 
 
-def _read_free_knots(obj: Mapping, defaults: TaskDefaults, n_waypoints: int, method: str, limits: Limits) -> int:
+def _read_free_knots(
+    obj: Mapping, defaults: TaskDefaults, n_waypoints: int, method: str, limits: Limits
+) -> int:
     """``free_knots`` (integer >= 0, default from the config) within the knot cap, for sqp without position limits."""
     value = obj.get("free_knots", defaults.free_knots)
     if isinstance(value, float) and value.is_integer():
         value = int(value)  # JSON Schema's integer: a number with no fractional part
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise InputError("invalid_task", f"must be a non-negative integer, got {_short(value)}", "/free_knots")
+        raise InputError(
+            "invalid_task", f"must be a non-negative integer, got {_short(value)}", "/free_knots"
+        )
     knots = n_waypoints + 2 + value * (n_waypoints - 1)
     if knots > defaults.max_knots:
         raise InputError(
@@ -445,7 +531,13 @@ def _read_free_knots(obj: Mapping, defaults: TaskDefaults, n_waypoints: int, met
             "/free_knots",
         )
     if value and method != "sqp":
-        raise InputError("invalid_value", f"free knots are planned by method sqp only, not {method!r}", "/free_knots")
+        raise InputError(
+            "invalid_value",
+            f"free knots are planned by method sqp only, not {method!r}",
+            "/free_knots",
+        )
     if value and (limits.position_min is not None or limits.position_max is not None):
-        raise InputError("invalid_value", "free knots cannot be combined with position limits yet", "/free_knots")
+        raise InputError(
+            "invalid_value", "free knots cannot be combined with position limits yet", "/free_knots"
+        )
     return value

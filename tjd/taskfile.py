@@ -11,7 +11,7 @@ import yaml
 
 from .errors import InputError, TaskFileError
 
-__all__ = ["read_task_file", "apply_overrides", "yaml_error_text"]
+__all__ = ["apply_overrides", "read_task_file", "yaml_error_text"]
 
 # What a task is, for messages about files that hold something else.
 _TASK_SHAPE = "a task is a mapping with id, joints, waypoints and limits (docs/contracts.md)"
@@ -41,22 +41,32 @@ def read_task_file(path: str | Path) -> dict[str, Any]:
     except OSError as exc:
         raise TaskFileError(f"cannot read task file {name!r}: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
-        raise InputError("invalid_json", f"task file {name!r} is not UTF-8 (byte {exc.start})", "") from None
+        raise InputError(
+            "invalid_json", f"task file {name!r} is not UTF-8 (byte {exc.start})", ""
+        ) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         if name.lower().endswith(".json"):
-            raise InputError("invalid_json", f"cannot parse task file {name!r}: line {exc.lineno}, "
-                             f"column {exc.colno}: {exc.msg}", "") from None
+            raise InputError(
+                "invalid_json",
+                f"cannot parse task file {name!r}: line {exc.lineno}, "
+                f"column {exc.colno}: {exc.msg}",
+                "",
+            ) from None
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as yexc:
-            raise InputError("invalid_json", f"cannot parse task file {name!r}: {yaml_error_text(yexc)}", "") from None
+            raise InputError(
+                "invalid_json", f"cannot parse task file {name!r}: {yaml_error_text(yexc)}", ""
+            ) from None
     if data is None:
         raise InputError("invalid_task", f"task file {name!r} is empty; {_TASK_SHAPE}", "")
     if not isinstance(data, dict):
         kind = "a list" if isinstance(data, list) else f"a {type(data).__name__}"
-        raise InputError("invalid_task", f"task file {name!r} holds {kind}, not a mapping; {_TASK_SHAPE}", "")
+        raise InputError(
+            "invalid_task", f"task file {name!r} holds {kind}, not a mapping; {_TASK_SHAPE}", ""
+        )
     return data
 
 
@@ -70,11 +80,17 @@ def apply_overrides(task: Any, overrides: list[str]) -> Any:
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep or not key:
-            raise InputError("invalid_task", f"override {item!r} must look like key=value (e.g. weights.jerk=0.3)", "")
+            raise InputError(
+                "invalid_task",
+                f"override {item!r} must look like key=value (e.g. weights.jerk=0.3)",
+                "",
+            )
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError as exc:
-            raise InputError("invalid_task", f"override {item!r}: value is not valid YAML: {exc}", "") from None
+            raise InputError(
+                "invalid_task", f"override {item!r}: value is not valid YAML: {exc}", ""
+            ) from None
         node: Any = task
         parts = key.split(".")
         for depth, part in enumerate(parts):
@@ -82,7 +98,11 @@ def apply_overrides(task: Any, overrides: list[str]) -> Any:
             where = "/" + "/".join(parts[: depth + 1])
             if isinstance(node, list):
                 if not part.isdigit() or int(part) >= len(node):
-                    raise InputError("invalid_task", f"override {item!r}: {part!r} is not an index of the array", where)
+                    raise InputError(
+                        "invalid_task",
+                        f"override {item!r}: {part!r} is not an index of the array",
+                        where,
+                    )
                 if last:
                     node[int(part)] = value
                 else:
@@ -93,5 +113,9 @@ def apply_overrides(task: Any, overrides: list[str]) -> Any:
                 else:
                     node = node.setdefault(part, {})
             else:
-                raise InputError("invalid_task", f"override {item!r}: {'/'.join(parts[:depth])!r} is not an object or array", where)
+                raise InputError(
+                    "invalid_task",
+                    f"override {item!r}: {'/'.join(parts[:depth])!r} is not an object or array",
+                    where,
+                )
     return task

@@ -24,16 +24,20 @@ class Trajectory:
     ``positions`` and ``accelerations`` shape (K, N) in the task's units.
     """
 
-    __slots__ = ("knot_times", "positions", "velocities", "accelerations", "jerks", "_h")
+    __slots__ = ("_h", "accelerations", "jerks", "knot_times", "positions", "velocities")
 
-    def __init__(self, knot_times: np.ndarray, positions: np.ndarray, accelerations: np.ndarray) -> None:
+    def __init__(
+        self, knot_times: np.ndarray, positions: np.ndarray, accelerations: np.ndarray
+    ) -> None:
         t = np.asarray(knot_times, dtype=float)
         p = np.asarray(positions, dtype=float)
         a = np.asarray(accelerations, dtype=float)
         if t.ndim != 1 or t.size < 2:
             raise ValueError(f"knot_times must have shape (K,) with K >= 2, got {t.shape}")
         if p.shape != a.shape or p.ndim != 2 or p.shape[0] != t.size:
-            raise ValueError(f"positions {p.shape} and accelerations {a.shape} must both be ({t.size}, N)")
+            raise ValueError(
+                f"positions {p.shape} and accelerations {a.shape} must both be ({t.size}, N)"
+            )
         h = np.diff(t)
         if not np.all(h > 0):
             raise ValueError("knot_times must be strictly increasing")
@@ -79,7 +83,12 @@ class Trajectory:
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         idx, tau = self._locate(tt)
         tau = tau[:, None]
-        p0, v0, a0, j0 = self.positions[idx], self.velocities[idx], self.accelerations[idx], self.jerks[idx]
+        p0, v0, a0, j0 = (
+            self.positions[idx],
+            self.velocities[idx],
+            self.accelerations[idx],
+            self.jerks[idx],
+        )
         pos = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j0 / 6.0))
         vel = v0 + tau * (a0 + tau * j0 / 2.0)
         acc = a0 + tau * j0
@@ -119,7 +128,12 @@ class Trajectory:
     def polynomial_coefficients(self) -> np.ndarray:
         """Shape (K-1, 4, N): position on interval i is sum_d c[i, d] * tau^d, tau in [0, h_i]."""
         return np.stack(
-            [self.positions[:-1], self.velocities[:-1], self.accelerations[:-1] / 2.0, self.jerks / 6.0],
+            [
+                self.positions[:-1],
+                self.velocities[:-1],
+                self.accelerations[:-1] / 2.0,
+                self.jerks / 6.0,
+            ],
             axis=1,
         )
 
@@ -132,7 +146,10 @@ class Trajectory:
         coeffs = self.polynomial_coefficients()  # (I, 4, N)
         h = self._h
         pos_lo, pos_hi = _poly_range(coeffs, h)
-        vel_coeffs = np.stack([coeffs[:, 1], 2.0 * coeffs[:, 2], 3.0 * coeffs[:, 3], np.zeros_like(coeffs[:, 0])], axis=1)
+        vel_coeffs = np.stack(
+            [coeffs[:, 1], 2.0 * coeffs[:, 2], 3.0 * coeffs[:, 3], np.zeros_like(coeffs[:, 0])],
+            axis=1,
+        )
         vel_lo, vel_hi = _poly_range(vel_coeffs, h)
         return {
             "velocity": np.maximum(np.abs(vel_lo), np.abs(vel_hi)).max(axis=0).tolist(),

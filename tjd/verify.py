@@ -16,7 +16,7 @@ from .knots import knot_layout
 from .task import Task
 from .trajectory import Trajectory
 
-__all__ = ["verify_trajectory", "dense_check", "LIMIT_RTOL"]
+__all__ = ["LIMIT_RTOL", "dense_check", "verify_trajectory"]
 
 # Relative slack for limits: rounding of the power laws and of the spline
 # solve, far below anything a controller could notice.
@@ -27,7 +27,9 @@ def _fail(task: Task, what: str) -> None:
     raise VerificationError(f"task {task.id!r}: {what}")
 
 
-def verify_trajectory(traj: Trajectory, task: Task, *, rtol: float = LIMIT_RTOL) -> dict[str, list[float]]:
+def verify_trajectory(
+    traj: Trajectory, task: Task, *, rtol: float = LIMIT_RTOL
+) -> dict[str, list[float]]:
     """Check ``traj`` against ``task``; return its exact peaks.
 
     Checks: waypoints hit at their knots, boundary states met, C2 continuity
@@ -61,7 +63,10 @@ def verify_trajectory(traj: Trajectory, task: Task, *, rtol: float = LIMIT_RTOL)
         gap = np.abs(left - right) / lim
         if gap.max() > 1e-7:
             i, j = np.unravel_index(int(gap.argmax()), gap.shape)
-            _fail(task, f"{name} jumps at knot {i + 1} joint {task.joints[j]!r} by {gap[i, j]:.3g} (relative)")
+            _fail(
+                task,
+                f"{name} jumps at knot {i + 1} joint {task.joints[j]!r} by {gap[i, j]:.3g} (relative)",
+            )
 
     start, end = task.start_state, task.end_state
     for name, got, want, lim in (
@@ -73,12 +78,18 @@ def verify_trajectory(traj: Trajectory, task: Task, *, rtol: float = LIMIT_RTOL)
         gap = np.abs(got - want) / lim
         if gap.max() > 1e-7:
             j = int(gap.argmax())
-            _fail(task, f"{name} of joint {task.joints[j]!r} is {float(got[j])!r}, expected {float(want[j])!r}")
+            _fail(
+                task,
+                f"{name} of joint {task.joints[j]!r} is {float(got[j])!r}, expected {float(want[j])!r}",
+            )
 
     short = traj.intervals < task.min_interval * (1.0 - 1e-12)
     if np.any(short):
         i = int(np.argmax(short))
-        _fail(task, f"interval {i} is {float(traj.intervals[i])!r} s, below min_interval {task.min_interval!r} s")
+        _fail(
+            task,
+            f"interval {i} is {float(traj.intervals[i])!r} s, below min_interval {task.min_interval!r} s",
+        )
 
     peaks = traj.peaks()
     lim = task.limits
@@ -90,22 +101,33 @@ def verify_trajectory(traj: Trajectory, task: Task, *, rtol: float = LIMIT_RTOL)
         over = peak > limit * (1.0 + rtol)
         if np.any(over):
             j = int(np.argmax(peak / limit))
-            _fail(task, f"joint {task.joints[j]!r}: peak {name} {float(peak[j])!r} exceeds the limit {float(limit[j])!r}")
+            _fail(
+                task,
+                f"joint {task.joints[j]!r}: peak {name} {float(peak[j])!r} exceeds the limit {float(limit[j])!r}",
+            )
     span = max(1.0, scale)
     if lim.position_max is not None:
         top = np.asarray(peaks["position_max"])
         if np.any(top > lim.position_max + rtol * span):
             j = int(np.argmax(top - lim.position_max))
-            _fail(task, f"joint {task.joints[j]!r}: position {float(top[j])!r} exceeds position_max {float(lim.position_max[j])!r}")
+            _fail(
+                task,
+                f"joint {task.joints[j]!r}: position {float(top[j])!r} exceeds position_max {float(lim.position_max[j])!r}",
+            )
     if lim.position_min is not None:
         bottom = np.asarray(peaks["position_min"])
         if np.any(bottom < lim.position_min - rtol * span):
             j = int(np.argmax(lim.position_min - bottom))
-            _fail(task, f"joint {task.joints[j]!r}: position {float(bottom[j])!r} is below position_min {float(lim.position_min[j])!r}")
+            _fail(
+                task,
+                f"joint {task.joints[j]!r}: position {float(bottom[j])!r} is below position_min {float(lim.position_min[j])!r}",
+            )
     return peaks
 
 
-def dense_check(traj: Trajectory, task: Task, *, samples_per_interval: int = 200, rtol: float = 1e-9) -> dict[str, float]:
+def dense_check(
+    traj: Trajectory, task: Task, *, samples_per_interval: int = 200, rtol: float = 1e-9
+) -> dict[str, float]:
     """Sample every interval densely and return the worst limit ratio per quantity.
 
     Independent of :meth:`Trajectory.peaks`: plain evaluation at
@@ -114,7 +136,10 @@ def dense_check(traj: Trajectory, task: Task, *, samples_per_interval: int = 200
     exceeds a limit by more than ``rtol``.
     """
     ts = np.concatenate(
-        [np.linspace(a, b, samples_per_interval) for a, b in zip(traj.knot_times[:-1], traj.knot_times[1:])]
+        [
+            np.linspace(a, b, samples_per_interval)
+            for a, b in zip(traj.knot_times[:-1], traj.knot_times[1:])
+        ]
     )
     pos, vel, acc = traj.evaluate(ts)
     lim = task.limits

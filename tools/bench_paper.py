@@ -25,23 +25,23 @@ import argparse
 import statistics
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_planner, when run as a script
-from bench_planner import PAPER, paper_task, table  # noqa: E402
+from bench_planner import PAPER, paper_task, table
 
-import tjd  # noqa: E402  (bench_planner made it importable)
-from tjd.errors import VerificationError  # noqa: E402
-from tjd.problem import Problem  # noqa: E402
-from tjd.solution import Solution  # noqa: E402
-from tjd.task import Task  # noqa: E402
-from tjd.trajectory import Trajectory  # noqa: E402
-from tjd.verify import dense_check, verify_trajectory  # noqa: E402
+import tjd
+from tjd.errors import VerificationError
+from tjd.problem import Problem
+from tjd.solution import Solution
+from tjd.task import Task
+from tjd.trajectory import Trajectory
+from tjd.verify import dense_check, verify_trajectory
 
-__all__ = ["main", "TABLE3", "PAPER_INTERVALS", "check", "evaluate_paper_intervals"]
+__all__ = ["PAPER_INTERVALS", "TABLE3", "check", "evaluate_paper_intervals", "main"]
 
 # Table 3, "Proposed method": K_J/K_T -> (duration [s], J1, J2, J3 max [deg/s^3]).
 TABLE3: dict[float, tuple[float, float, float, float]] = {
@@ -77,7 +77,11 @@ def limit_breaches(peaks: dict[str, list[float]], task: Task) -> list[str]:
     """Human-readable list of limits the peaks exceed (``joint quantity peak > limit``)."""
     lim = task.limits
     out = []
-    for name, limit in (("velocity", lim.velocity), ("acceleration", lim.acceleration), ("jerk", lim.jerk)):
+    for name, limit in (
+        ("velocity", lim.velocity),
+        ("acceleration", lim.acceleration),
+        ("jerk", lim.jerk),
+    ):
         if limit is None:
             continue
         for j, (peak, cap) in enumerate(zip(peaks[name], limit)):
@@ -119,9 +123,20 @@ def solve(ratio: float, method: str, repeats: int) -> tuple[Solution, float]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--markdown", action="store_true", help="print markdown (headings, pipe tables)")
-    parser.add_argument("--quick", action="store_true", help="smoke run: ratios 0.3, 0.02, 0 with one timed run each")
-    parser.add_argument("--repeats", type=int, default=None, help="timed runs per method and ratio (default 5; 1 with --quick)")
+    parser.add_argument(
+        "--markdown", action="store_true", help="print markdown (headings, pipe tables)"
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke run: ratios 0.3, 0.02, 0 with one timed run each",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=None,
+        help="timed runs per method and ratio (default 5; 1 with --quick)",
+    )
     args = parser.parse_args(argv)
     md = args.markdown
     repeats = args.repeats or (1 if args.quick else 5)
@@ -129,7 +144,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     h2 = (lambda s: f"### {s}\n") if md else (lambda s: f"{s}\n{'=' * len(s)}\n")
 
     lim = PAPER["limits"]
-    print(h2("tjd against the paper (Table 3, proposed method)" + (" (--quick)" if args.quick else "")))
+    print(
+        h2(
+            "tjd against the paper (Table 3, proposed method)"
+            + (" (--quick)" if args.quick else "")
+        )
+    )
     print(
         f"Task: paper §5, waypoints {PAPER['waypoints']} deg; limits velocity {lim['velocity']} deg/s, "
         f"acceleration {lim['acceleration']} deg/s^2, jerk {lim['jerk']} deg/s^3; min_interval "
@@ -147,19 +167,45 @@ def main(argv: Sequence[str] | None = None) -> int:
             all_ok &= verdict == "yes"
             jerk = sol.peak["jerk"] if sol.peak else [float("nan")] * 3
             rows.append(
-                [f"{ratio:g}", method, f"{sol.objective:.4f}", f"{sol.duration:.4f}",
-                 *(f"{x:.2f}" for x in jerk), verdict, f"{ms:.1f}",
-                 f"{paper[0]:.3f}", *(f"{x:.2f}" for x in paper[1:])]
+                [
+                    f"{ratio:g}",
+                    method,
+                    f"{sol.objective:.4f}",
+                    f"{sol.duration:.4f}",
+                    *(f"{x:.2f}" for x in jerk),
+                    verdict,
+                    f"{ms:.1f}",
+                    f"{paper[0]:.3f}",
+                    *(f"{x:.2f}" for x in paper[1:]),
+                ]
             )
         sqp_obj, ga_obj = results["sqp"][0].objective, results["ga"][0].objective
         sqp_not_worse &= sqp_obj <= ga_obj * (1.0 + 1e-9)
-    print(table(
-        ["K_J/K_T", "method", "objective", "duration s", "J1 max", "J2 max", "J3 max", "feasible",
-         "solve ms", "paper duration s", "paper J1", "paper J2", "paper J3"],
-        rows, markdown=md,
-    ))
-    print(f"\nsqp objective <= ga objective on every row: {'yes' if sqp_not_worse else 'NO'}; "
-          f"every trajectory verified feasible: {'yes' if all_ok else 'NO'}\n")
+    print(
+        table(
+            [
+                "K_J/K_T",
+                "method",
+                "objective",
+                "duration s",
+                "J1 max",
+                "J2 max",
+                "J3 max",
+                "feasible",
+                "solve ms",
+                "paper duration s",
+                "paper J1",
+                "paper J2",
+                "paper J3",
+            ],
+            rows,
+            markdown=md,
+        )
+    )
+    print(
+        f"\nsqp objective <= ga objective on every row: {'yes' if sqp_not_worse else 'NO'}; "
+        f"every trajectory verified feasible: {'yes' if all_ok else 'NO'}\n"
+    )
 
     print(h2("The paper's own intervals evaluated in our model"))
     rows = []
@@ -167,20 +213,51 @@ def main(argv: Sequence[str] | None = None) -> int:
         ev = evaluate_paper_intervals(ratio, h)
         pk = ev["peaks"]
         breaches = ev["breaches"]
-        verdict = "INFEASIBLE: " + "; ".join(breaches) if breaches else ("feasible" if ev["verified"] == "yes" else ev["verified"])
-        rows.append(
-            [f"{ratio:g}", "[" + ", ".join(f"{x:.4f}" for x in h) + "]", f"{ev['duration']:.4f}", f"{ev['objective']:.4f}",
-             *(f"{x:.2f}" for x in pk["jerk"]), f"{pk['acceleration'][1]:.2f}", f"{pk['velocity'][1]:.2f}", verdict,
-             f"{TABLE3[ratio][0]:.3f}", *(f"{x:.2f}" for x in TABLE3[ratio][1:])]
+        verdict = (
+            "INFEASIBLE: " + "; ".join(breaches)
+            if breaches
+            else ("feasible" if ev["verified"] == "yes" else ev["verified"])
         )
-    print(table(
-        ["K_J/K_T", "paper h s", "duration s", "objective", "J1 max", "J2 max", "J3 max", "j2 accel peak",
-         "j2 vel peak", "verdict in our model", "paper duration s",
-         "paper J1", "paper J2", "paper J3"],
-        rows, markdown=md,
-    ))
-    print("\nThe paper's J1 and J3 at its own h are reproduced; its J2 is not (docs/errata.md), and at 0.02 its "
-          "timing breaks joint 2's acceleration limit, so Table 3's totals are not targets.")
+        rows.append(
+            [
+                f"{ratio:g}",
+                "[" + ", ".join(f"{x:.4f}" for x in h) + "]",
+                f"{ev['duration']:.4f}",
+                f"{ev['objective']:.4f}",
+                *(f"{x:.2f}" for x in pk["jerk"]),
+                f"{pk['acceleration'][1]:.2f}",
+                f"{pk['velocity'][1]:.2f}",
+                verdict,
+                f"{TABLE3[ratio][0]:.3f}",
+                *(f"{x:.2f}" for x in TABLE3[ratio][1:]),
+            ]
+        )
+    print(
+        table(
+            [
+                "K_J/K_T",
+                "paper h s",
+                "duration s",
+                "objective",
+                "J1 max",
+                "J2 max",
+                "J3 max",
+                "j2 accel peak",
+                "j2 vel peak",
+                "verdict in our model",
+                "paper duration s",
+                "paper J1",
+                "paper J2",
+                "paper J3",
+            ],
+            rows,
+            markdown=md,
+        )
+    )
+    print(
+        "\nThe paper's J1 and J3 at its own h are reproduced; its J2 is not (docs/errata.md), and at 0.02 its "
+        "timing breaks joint 2's acceleration limit, so Table 3's totals are not targets."
+    )
     return 0
 
 

@@ -63,9 +63,10 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -81,27 +82,27 @@ from tjd.task import Task, TaskDefaults
 from tjd.verify import dense_check, verify_trajectory
 
 __all__ = [
+    "JERK_SWEEP",
+    "QUICK_JERKS",
     "Case",
     "PeerUnavailable",
     "RuckigResult",
     "ToppraResult",
-    "JERK_SWEEP",
-    "QUICK_JERKS",
-    "main",
-    "paper_case",
-    "random_case",
-    "tjd_task",
-    "plan_tjd",
-    "check_tjd",
-    "ruckig_rest_to_rest",
-    "check_ruckig",
-    "toppra_time_optimal",
     "analyse_toppra",
-    "toppra_const_accel",
-    "path_parameter",
+    "check_ruckig",
+    "check_tjd",
     "dense_jerk_fd",
+    "main",
     "median_ms",
+    "paper_case",
+    "path_parameter",
     "peers_available",
+    "plan_tjd",
+    "random_case",
+    "ruckig_rest_to_rest",
+    "tjd_task",
+    "toppra_const_accel",
+    "toppra_time_optimal",
 ]
 
 JERK_SWEEP: tuple[float, ...] = (20.0, 50.0, 100.0, 200.0, 400.0, 1000.0)
@@ -172,11 +173,21 @@ def random_case(seed: int, index: int, n_joints: int = RANDOM_JOINTS) -> Case:
     )
 
 
-def tjd_task(case: Case, *, jerk: float | None, weight_jerk: float, min_interval: float = MIN_INTERVAL, free_knots: int = 0) -> Task:
+def tjd_task(
+    case: Case,
+    *,
+    jerk: float | None,
+    weight_jerk: float,
+    min_interval: float = MIN_INTERVAL,
+    free_knots: int = 0,
+) -> Task:
     """The tjd Task for ``case``: jerk limit ``jerk`` [deg/s^3] on every joint (None: no jerk limit),
     weights time 1 and jerk ``weight_jerk``, ``min_interval`` in [s], method sqp, budget 10 s,
     ``free_knots`` per waypoint gap."""
-    limits: dict[str, Any] = {"velocity": case.velocity.tolist(), "acceleration": case.acceleration.tolist()}
+    limits: dict[str, Any] = {
+        "velocity": case.velocity.tolist(),
+        "acceleration": case.acceleration.tolist(),
+    }
     if jerk is not None:
         limits["jerk"] = [float(jerk)] * case.n_joints
     return Task.from_dict(
@@ -199,7 +210,9 @@ def plan_tjd(task: Task) -> Solution:
     """``tjd.plan(task)``; raises TjdError when the plan is not optimal or feasible."""
     sol = tjd.plan(task)
     if not sol.ok:
-        raise TjdError(f"tjd could not plan task {task.id!r}: status {sol.status!r}, error {sol.error!r}")
+        raise TjdError(
+            f"tjd could not plan task {task.id!r}: status {sol.status!r}, error {sol.error!r}"
+        )
     return sol
 
 
@@ -218,7 +231,9 @@ def _import(name: str) -> Any:
     try:
         return importlib.import_module(name)
     except ImportError as exc:
-        raise PeerUnavailable(f"{name} is not importable ({exc}); install the bench extra: pip install ruckig toppra") from exc
+        raise PeerUnavailable(
+            f"{name} is not importable ({exc}); install the bench extra: pip install ruckig toppra"
+        ) from exc
 
 
 def peers_available() -> tuple[bool, str]:
@@ -272,13 +287,17 @@ def ruckig_rest_to_rest(case: Case, jerk: float) -> RuckigResult:
         traj = ruckig.Trajectory(n)
         result = otg.calculate(inp, traj)
         if result != ruckig.Result.Working:
-            raise TjdError(f"ruckig failed on case {case.name!r} segment {k} (jerk {jerk:g}): {result!r}")
+            raise TjdError(
+                f"ruckig failed on case {case.name!r} segment {k} (jerk {jerk:g}): {result!r}"
+            )
         durations.append(float(traj.duration))
         trajs.append(traj)
     return RuckigResult(float(sum(durations)), tuple(durations), tuple(trajs))
 
 
-def check_ruckig(case: Case, jerk: float, result: RuckigResult, rate_hz: float = 1000.0, rtol: float = 1e-6) -> str:
+def check_ruckig(
+    case: Case, jerk: float, result: RuckigResult, rate_hz: float = 1000.0, rtol: float = 1e-6
+) -> str:
     """Sample every Ruckig segment at about ``rate_hz`` [Hz]; ``"yes"`` when velocity, acceleration and
     (finite-difference) jerk stay within the limits and each segment starts and ends at its waypoints at
     rest, else ``"NO: <why>"``. Proves the peer was called right, not that it is optimal."""
@@ -295,7 +314,10 @@ def check_ruckig(case: Case, jerk: float, result: RuckigResult, rate_hz: float =
         ):
             if np.max(np.abs(got - want)) > 1e-6 * scale:
                 return f"NO: segment {k} {what} {got.tolist()} != {want.tolist()}"
-        for what, got, lim in (("end velocity", vel[-1], case.velocity), ("end acceleration", acc[-1], case.acceleration)):
+        for what, got, lim in (
+            ("end velocity", vel[-1], case.velocity),
+            ("end acceleration", acc[-1], case.acceleration),
+        ):
             if np.max(np.abs(got) / lim) > 1e-6:
                 return f"NO: segment {k} {what} {got.tolist()} is not 0"
         jer = np.diff(acc, axis=0) / np.diff(ts)[:, None]
@@ -344,10 +366,12 @@ def path_parameter(waypoints: np.ndarray, kind: str) -> np.ndarray:
     return s / s[-1]
 
 
-def _toppra_solve(case: Case, kind: str, gridpoints: int | None, parametrizer: str | None = None) -> tuple[Any, int]:
+def _toppra_solve(
+    case: Case, kind: str, gridpoints: int | None, parametrizer: str | None = None
+) -> tuple[Any, int]:
     ta = _import("toppra")
-    import toppra.algorithm as algo  # noqa: PLC0415  (peer imported lazily: benchmark-only dependency)
-    import toppra.constraint as constraint  # noqa: PLC0415
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
 
     ss = path_parameter(case.waypoints, kind)
     path = ta.SplineInterpolator(ss, case.waypoints)
@@ -366,14 +390,18 @@ def _toppra_solve(case: Case, kind: str, gridpoints: int | None, parametrizer: s
     return traj, len(inst.problem_data.gridpoints)
 
 
-def toppra_time_optimal(case: Case, *, kind: str = "chord", gridpoints: int | None = None) -> ToppraResult:
+def toppra_time_optimal(
+    case: Case, *, kind: str = "chord", gridpoints: int | None = None
+) -> ToppraResult:
     """TOPP-RA time-optimal parameterisation of toppra's spline through ``case``'s waypoints under its
     velocity and acceleration limits (no jerk limit: TOPP-RA has none). ``gridpoints`` None: toppra's
     automatic grid."""
     return analyse_toppra(*_toppra_solve(case, kind, gridpoints))
 
 
-def toppra_const_accel(case: Case, *, kind: str = "chord", gridpoints: int | None = None) -> tuple[float, np.ndarray]:
+def toppra_const_accel(
+    case: Case, *, kind: str = "chord", gridpoints: int | None = None
+) -> tuple[float, np.ndarray]:
     """The same TOPP-RA problem with toppra's other output, ``ParametrizeConstAccel`` (piecewise-constant
     acceleration, so unbounded jerk): its duration [s] and peak |acceleration| / limit per joint, shape (N,)
     (sampled at 1 kHz plus the grid instants)."""
@@ -432,9 +460,14 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bo
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     if markdown:
         fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
-        return "\n".join([fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [fmt(r) for r in cells[1:]])
+        return "\n".join(
+            [fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+            + [fmt(r) for r in cells[1:]]
+        )
     fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()  # noqa: E731
-    return "\n".join([fmt(cells[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in cells[1:]])
+    return "\n".join(
+        [fmt(cells[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in cells[1:]]
+    )
 
 
 def _per_joint(values: Sequence[float] | np.ndarray, digits: int = 1) -> str:
@@ -453,14 +486,26 @@ class _Bench:
     """Runs and memoises every solve, so a case asked for by two tables is solved (and timed) once."""
 
     def __init__(
-        self, repeats: int, random_repeats: int, ruckig_repeats: int, kind: str, gridpoints: int | None, free_knots: int = 0
+        self,
+        repeats: int,
+        random_repeats: int,
+        ruckig_repeats: int,
+        kind: str,
+        gridpoints: int | None,
+        free_knots: int = 0,
     ) -> None:
-        self.repeats, self.random_repeats, self.ruckig_repeats = repeats, random_repeats, ruckig_repeats
+        self.repeats, self.random_repeats, self.ruckig_repeats = (
+            repeats,
+            random_repeats,
+            ruckig_repeats,
+        )
         self.free_knots = free_knots
         self.kind, self.gridpoints = kind, gridpoints
         self._memo: dict[tuple[Any, ...], Any] = {}
 
-    def tjd(self, case: Case, jerk: float | None, weight_jerk: float) -> tuple[float, Solution, str]:
+    def tjd(
+        self, case: Case, jerk: float | None, weight_jerk: float
+    ) -> tuple[float, Solution, str]:
         """(median solve ms, solution, verified) for tjd on ``case``."""
         key = ("tjd", case.name, jerk, weight_jerk)
         if key not in self._memo:
@@ -484,7 +529,9 @@ class _Bench:
         if key not in self._memo:
             reps = self.repeats if case.name == "paper" else self.random_repeats
             ms, (traj, n_grid) = median_ms(
-                lambda: _toppra_solve(case, self.kind, self.gridpoints), reps, warm_up=case.name == "paper"
+                lambda: _toppra_solve(case, self.kind, self.gridpoints),
+                reps,
+                warm_up=case.name == "paper",
             )
             self._memo[key] = (ms, analyse_toppra(traj, n_grid))
         return self._memo[key]
@@ -509,20 +556,71 @@ def _section(title: str, markdown: bool) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its tables; exit 0, 1 when a tjd or Ruckig trajectory failed its check, 2 when a peer is missing."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="smoke run: 2 jerk limits, 2 random tasks, 1 repeat")
-    parser.add_argument("--markdown", action="store_true", help="print markdown tables (for the README)")
-    parser.add_argument("--jerks", type=float, nargs="+", default=None, help="jerk limits to sweep in [deg/s^3] (default 20 50 100 200 400 1000)")
-    parser.add_argument("--tasks", type=int, default=None, help="number of random 6-DOF tasks (default 20; 2 with --quick)")
+    parser.add_argument(
+        "--quick", action="store_true", help="smoke run: 2 jerk limits, 2 random tasks, 1 repeat"
+    )
+    parser.add_argument(
+        "--markdown", action="store_true", help="print markdown tables (for the README)"
+    )
+    parser.add_argument(
+        "--jerks",
+        type=float,
+        nargs="+",
+        default=None,
+        help="jerk limits to sweep in [deg/s^3] (default 20 50 100 200 400 1000)",
+    )
+    parser.add_argument(
+        "--tasks",
+        type=int,
+        default=None,
+        help="number of random 6-DOF tasks (default 20; 2 with --quick)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the random tasks (default 0)")
-    parser.add_argument("--repeats", type=int, default=None, help="timed runs per paper-task solve (default 5; 1 with --quick)")
-    parser.add_argument("--random-repeats", type=int, default=1, help="timed runs per random-task solve (default 1)")
-    parser.add_argument("--ruckig-repeats", type=int, default=None, help="timed Ruckig runs per case (default 200; 20 with --quick)")
-    parser.add_argument("--path-parameter", choices=("chord", "uniform"), default="chord", help="TOPP-RA path parameter of the waypoints (default chord)")
-    parser.add_argument("--toppra-gridpoints", type=int, default=None, help="TOPP-RA grid size (default: toppra's automatic grid)")
-    parser.add_argument("--free-knots", type=int, default=0, help="tjd's free knots per waypoint gap (default 0: the paper's model)")
-    parser.add_argument("--toppra-jerk", type=float, default=TOPPRA_JERK,
-                        help=f"tjd's jerk limit in the TOPP-RA comparison [deg/s^3] (default {TOPPRA_JERK:g})")
-    parser.add_argument("--joints", type=int, default=RANDOM_JOINTS, help=f"joints of the random tasks (default {RANDOM_JOINTS})")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=None,
+        help="timed runs per paper-task solve (default 5; 1 with --quick)",
+    )
+    parser.add_argument(
+        "--random-repeats", type=int, default=1, help="timed runs per random-task solve (default 1)"
+    )
+    parser.add_argument(
+        "--ruckig-repeats",
+        type=int,
+        default=None,
+        help="timed Ruckig runs per case (default 200; 20 with --quick)",
+    )
+    parser.add_argument(
+        "--path-parameter",
+        choices=("chord", "uniform"),
+        default="chord",
+        help="TOPP-RA path parameter of the waypoints (default chord)",
+    )
+    parser.add_argument(
+        "--toppra-gridpoints",
+        type=int,
+        default=None,
+        help="TOPP-RA grid size (default: toppra's automatic grid)",
+    )
+    parser.add_argument(
+        "--free-knots",
+        type=int,
+        default=0,
+        help="tjd's free knots per waypoint gap (default 0: the paper's model)",
+    )
+    parser.add_argument(
+        "--toppra-jerk",
+        type=float,
+        default=TOPPRA_JERK,
+        help=f"tjd's jerk limit in the TOPP-RA comparison [deg/s^3] (default {TOPPRA_JERK:g})",
+    )
+    parser.add_argument(
+        "--joints",
+        type=int,
+        default=RANDOM_JOINTS,
+        help=f"joints of the random tasks (default {RANDOM_JOINTS})",
+    )
     args = parser.parse_args(argv)
     toppra_jerk = args.toppra_jerk
 
@@ -536,14 +634,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     repeats = args.repeats or (1 if quick else 5)
     ruckig_repeats = args.ruckig_repeats or (20 if quick else 200)
     md = args.markdown
-    bench = _Bench(repeats, max(1, args.random_repeats), ruckig_repeats, args.path_parameter, args.toppra_gridpoints, args.free_knots)
+    bench = _Bench(
+        repeats,
+        max(1, args.random_repeats),
+        ruckig_repeats,
+        args.path_parameter,
+        args.toppra_gridpoints,
+        args.free_knots,
+    )
     paper = paper_case()
     randoms = [random_case(args.seed, i, args.joints) for i in range(n_tasks)]
     failures: list[str] = []
 
     title = "tjd against peers (Ruckig, TOPP-RA)" + (" (--quick)" if quick else "")
     print(f"### {title}" if md else f"# {title}")
-    versions = ", ".join(f"{p} {importlib.metadata.version(p)}" for p in ("ruckig", "toppra", "numpy", "scipy"))
+    versions = ", ".join(
+        f"{p} {importlib.metadata.version(p)}" for p in ("ruckig", "toppra", "numpy", "scipy")
+    )
     print(
         f"\npython {platform.python_version()}, {versions}, {platform.machine()}, {os.cpu_count()} cpus; "
         f"tjd sqp with {args.free_knots} free knots per gap, min_interval {MIN_INTERVAL} s, budget {BUDGET_MS:g} ms; paper-task solve times: median of "
@@ -552,7 +659,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
 
     # ------------------------------------------------ 1a: Ruckig, paper task
-    print(_section("Ruckig rest-to-rest at every waypoint vs tjd minimum time (weights 1/0), paper task", md))
+    print(
+        _section(
+            "Ruckig rest-to-rest at every waypoint vs tjd minimum time (weights 1/0), paper task",
+            md,
+        )
+    )
     rows = []
     for jerk in jerks:
         t_ms, sol, verified = bench.tjd(paper, jerk, 0.0)
@@ -578,8 +690,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     print(
         table(
-            ["case", "tjd [s]", "ruckig [s]", "tjd/ruckig", "faster", "tjd status", "tjd verified", "ruckig checked",
-             "tjd ms", "ruckig ms", "tjd/ruckig ms"],
+            [
+                "case",
+                "tjd [s]",
+                "ruckig [s]",
+                "tjd/ruckig",
+                "faster",
+                "tjd status",
+                "tjd verified",
+                "ruckig checked",
+                "tjd ms",
+                "ruckig ms",
+                "tjd/ruckig ms",
+            ],
             rows,
             md,
         )
@@ -587,7 +710,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # ------------------------------------------------ 1b: Ruckig, random tasks
     if randoms:
-        print(_section(f"Ruckig vs tjd minimum time on {len(randoms)} random {args.joints}-DOF tasks (M = 4..8)", md))
+        print(
+            _section(
+                f"Ruckig vs tjd minimum time on {len(randoms)} random {args.joints}-DOF tasks (M = 4..8)",
+                md,
+            )
+        )
         rows = []
         for jerk in jerks:
             ratios, t_list, r_list, n_verified, n_checked = [], [], [], 0, 0
@@ -621,9 +749,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         print(
             table(
-                ["case", "tasks", "tjd/ruckig median", "min", "max", "tjd faster", "tjd verified", "ruckig checked",
-                 "tjd ms median",
-                 "ruckig ms median"],
+                [
+                    "case",
+                    "tasks",
+                    "tjd/ruckig median",
+                    "min",
+                    "max",
+                    "tjd faster",
+                    "tjd verified",
+                    "ruckig checked",
+                    "tjd ms median",
+                    "ruckig ms median",
+                ],
                 rows,
                 md,
             )
@@ -632,11 +769,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         jerk_ref = toppra_jerk if toppra_jerk in jerks else jerks[-1]
         for case in randoms:
             sol = bench.tjd(case, jerk_ref, 0.0)[1]
-            by_m.setdefault(case.n_waypoints, []).append(sol.duration / bench.ruckig(case, jerk_ref)[1].duration)
+            by_m.setdefault(case.n_waypoints, []).append(
+                sol.duration / bench.ruckig(case, jerk_ref)[1].duration
+            )
         print(
             ("\n" if md else "")
             + f"tjd/ruckig median by M at jerk {jerk_ref:g}: "
-            + ", ".join(f"M={m}: {statistics.median(v):.3f} (n={len(v)})" for m, v in sorted(by_m.items()))
+            + ", ".join(
+                f"M={m}: {statistics.median(v):.3f} (n={len(v)})" for m, v in sorted(by_m.items())
+            )
         )
 
     # ------------------------------------------------ 2: TOPP-RA, paper task
@@ -682,8 +823,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     print(
         table(
-            ["planner", "duration [s]", "/ TOPP-RA", "peak jerk (exact)", "peak jerk (1 kHz FD)", "peak v / limit",
-             "peak a / limit", "max abs a(0), a(T)", "verified", "solve ms"],
+            [
+                "planner",
+                "duration [s]",
+                "/ TOPP-RA",
+                "peak jerk (exact)",
+                "peak jerk (1 kHz FD)",
+                "peak v / limit",
+                "peak a / limit",
+                "max abs a(0), a(T)",
+                "verified",
+                "solve ms",
+            ],
             rows,
             md,
         )
@@ -693,7 +844,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         + f"TOPP-RA: path parameter {args.path_parameter}, {tp.gridpoints} grid points, output ParametrizeSpline; "
         f"peaks per joint j1 / j2 / j3 (jerk in deg/s^3)."
     )
-    ca_duration, ca_acc = toppra_const_accel(paper, kind=args.path_parameter, gridpoints=args.toppra_gridpoints)
+    ca_duration, ca_acc = toppra_const_accel(
+        paper, kind=args.path_parameter, gridpoints=args.toppra_gridpoints
+    )
     print(
         ("\n" if md else "")
         + f"TOPP-RA with output ParametrizeConstAccel instead (same run): duration {ca_duration:.4f} s, "
@@ -718,7 +871,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 entry = per.setdefault(label, {"ratio": [], "jerk": [], "acc": [], "ms": []})
                 entry["ratio"].append(sol.duration / tpc.duration)
                 entry["jerk"].append(float(np.max(np.asarray(sol.peak["jerk"]) / toppra_jerk)))
-                entry["acc"].append(float(np.max(np.asarray(sol.peak["acceleration"]) / case.acceleration)))
+                entry["acc"].append(
+                    float(np.max(np.asarray(sol.peak["acceleration"]) / case.acceleration))
+                )
                 entry["ms"].append(t_ms)
         rows = [
             [
@@ -734,8 +889,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         ]
         print(
             table(
-                ["planner", "duration / TOPP-RA median", "min", "max", f"peak jerk / {toppra_jerk:g} median",
-                 "worst peak a / limit", "solve ms median"],
+                [
+                    "planner",
+                    "duration / TOPP-RA median",
+                    "min",
+                    "max",
+                    f"peak jerk / {toppra_jerk:g} median",
+                    "worst peak a / limit",
+                    "solve ms median",
+                ],
                 rows,
                 md,
             )
@@ -747,7 +909,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     t_ref = bench.tjd(paper, toppra_jerk, 0.0)[0]
     entries: list[tuple[str, Callable[[Case], float]]] = [
         (f"tjd sqp, min-time jerk {toppra_jerk:g}", lambda c: bench.tjd(c, toppra_jerk, 0.0)[0]),
-        (f"tjd sqp, trade-off {TRADE_OFF:g} jerk {toppra_jerk:g}", lambda c: bench.tjd(c, toppra_jerk, TRADE_OFF)[0]),
+        (
+            f"tjd sqp, trade-off {TRADE_OFF:g} jerk {toppra_jerk:g}",
+            lambda c: bench.tjd(c, toppra_jerk, TRADE_OFF)[0],
+        ),
         ("tjd sqp, min-time no jerk limit", lambda c: bench.tjd(c, None, 0.0)[0]),
         (f"ruckig, rest-to-rest jerk {toppra_jerk:g}", lambda c: bench.ruckig(c, toppra_jerk)[0]),
         ("toppra, TOPPRA", lambda c: bench.toppra(c)[0]),
@@ -756,7 +921,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         p = get(paper)
         rnd = statistics.median(get(c) for c in randoms) if randoms else float("nan")
         rows.append([label, _ms(p), f"{p / t_ref:.3g}", _ms(rnd) if randoms else "-"])
-    print(table(["solver", "paper median ms", "x tjd min-time", "random median ms (over tasks)"], rows, md))
+    print(
+        table(
+            ["solver", "paper median ms", "x tjd min-time", "random median ms (over tasks)"],
+            rows,
+            md,
+        )
+    )
 
     if failures:
         print("\nFAILED verification:\n" + "\n".join(failures), file=sys.stderr)

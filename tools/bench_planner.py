@@ -30,9 +30,9 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -47,7 +47,7 @@ from tjd.solution import Solution
 from tjd.task import Task, TaskDefaults
 from tjd.taskfile import read_task_file
 
-__all__ = ["main", "paper_task", "random_task", "time_plan", "Timing"]
+__all__ = ["Timing", "main", "paper_task", "random_task", "time_plan"]
 
 # The paper's task (§5, Tables 1-2) as shipped in configs/paper-3dof.yaml.
 PAPER = {**read_task_file(config_path("paper-3dof.yaml")), "budget_ms": 10_000}
@@ -162,7 +162,9 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bo
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     if not markdown:
         fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()  # noqa: E731
-        return "\n".join([fmt(cells[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in cells[1:]])
+        return "\n".join(
+            [fmt(cells[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in cells[1:]]
+        )
     fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
     lines = [fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
     lines += [fmt(r) for r in cells[1:]]
@@ -184,15 +186,27 @@ def table3_rows(repeats: int) -> tuple[list[list[object]], bool, float]:
         for ratio in TABLE3_RATIOS:
             task = paper_task(ratio)
             if not jerk_limit:
-                task = task.with_changes(limits=tjd.Limits(task.limits.velocity, task.limits.acceleration))
+                task = task.with_changes(
+                    limits=tjd.Limits(task.limits.velocity, task.limits.acceleration)
+                )
             t = time_plan(task, "sqp", repeats)
             ref = reduced_optimum(task)
             rel = (t.solution.objective - ref) / ref
             ok = t.solution.status == "optimal" and rel <= 1e-7
             all_ok &= ok
             medians.append(t.median_ms)
-            rows.append([ratio, "400" if jerk_limit else "none", t.solution.status, f"{t.solution.objective:.7f}",
-                         f"{ref:.7f}", f"{rel:+.1e}", f"{t.median_ms:.2f}", "yes" if ok else "NO"])
+            rows.append(
+                [
+                    ratio,
+                    "400" if jerk_limit else "none",
+                    t.solution.status,
+                    f"{t.solution.objective:.7f}",
+                    f"{ref:.7f}",
+                    f"{rel:+.1e}",
+                    f"{t.median_ms:.2f}",
+                    "yes" if ok else "NO",
+                ]
+            )
     return rows, all_ok, statistics.median(medians)
 
 
@@ -221,19 +235,55 @@ def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
     wall_ms = (time.perf_counter() - t0) * 1e3
     gap = (sol.objective - optimum) / optimum
     ok = wall_ms <= budget_ms + 10.0 and gap <= 0.005
-    return [f"N=7 M=200 budget {budget_ms:g} ms", f"{wall_ms:.1f}", sol.status, f"{gap * 100:.2f} %"], ok
+    return [
+        f"N=7 M=200 budget {budget_ms:g} ms",
+        f"{wall_ms:.1f}",
+        sol.status,
+        f"{gap * 100:.2f} %",
+    ], ok
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="smoke run: few repeats, small M and N only")
-    parser.add_argument("--sqp-repeats", type=int, default=None, help="timed sqp runs on the paper task (default 30; 3 with --quick)")
-    parser.add_argument("--ga-repeats", type=int, default=None, help="timed ga runs on the paper task (default 5; 1 with --quick)")
-    parser.add_argument("--scale-repeats", type=int, default=None, help="timed runs per scaling case (default 5; 1 with --quick)")
-    parser.add_argument("--case-cap-s", type=float, default=10.0, help="stop repeating a scaling case after this many seconds (default 10)")
-    parser.add_argument("--budget-ms", type=float, default=300_000.0, help="planner budget for scaling cases in ms (default 300000: no cut)")
-    parser.add_argument("--max-m", type=int, default=None, help="skip scaling cases with more waypoints than this")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random scaling tasks (default 0)")
+    parser.add_argument(
+        "--quick", action="store_true", help="smoke run: few repeats, small M and N only"
+    )
+    parser.add_argument(
+        "--sqp-repeats",
+        type=int,
+        default=None,
+        help="timed sqp runs on the paper task (default 30; 3 with --quick)",
+    )
+    parser.add_argument(
+        "--ga-repeats",
+        type=int,
+        default=None,
+        help="timed ga runs on the paper task (default 5; 1 with --quick)",
+    )
+    parser.add_argument(
+        "--scale-repeats",
+        type=int,
+        default=None,
+        help="timed runs per scaling case (default 5; 1 with --quick)",
+    )
+    parser.add_argument(
+        "--case-cap-s",
+        type=float,
+        default=10.0,
+        help="stop repeating a scaling case after this many seconds (default 10)",
+    )
+    parser.add_argument(
+        "--budget-ms",
+        type=float,
+        default=300_000.0,
+        help="planner budget for scaling cases in ms (default 300000: no cut)",
+    )
+    parser.add_argument(
+        "--max-m", type=int, default=None, help="skip scaling cases with more waypoints than this"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the random scaling tasks (default 0)"
+    )
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target is not met")
     args = parser.parse_args(argv)
 
@@ -249,7 +299,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}, "
         f"{os.cpu_count()} cpus, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}"
     )
-    print("solve time = wall time of tjd.plan on a validated Task (problem setup, optimisation, verification)\n")
+    print(
+        "solve time = wall time of tjd.plan on a validated Task (problem setup, optimisation, verification)\n"
+    )
 
     # ---------------------------------------------------------------- paper
     task = paper_task(0.02)
@@ -258,56 +310,139 @@ def main(argv: Sequence[str] | None = None) -> int:
     ratio = ga.median_ms / sqp.median_ms
     sqp_obj, ga_obj = float(sqp.solution.objective), float(ga.solution.objective)
     sqp_not_worse = sqp_obj <= ga_obj * (1.0 + 1e-9)
-    print("## Paper task (3 joints, 4 waypoints, weights time 1 / jerk 0.02, jerk limit 400, min_interval 0.05)\n")
+    print(
+        "## Paper task (3 joints, 4 waypoints, weights time 1 / jerk 0.02, jerk limit 400, min_interval 0.05)\n"
+    )
     print(
         table(
-            ["method", "repeats", "median ms", "min ms", "status", "objective", "duration s", "iterations"],
             [
-                [name, t.repeats, f"{t.median_ms:.3f}", f"{min(t.times_ms):.3f}", t.solution.status,
-                 f"{t.solution.objective:.6f}", f"{t.solution.duration:.4f}", t.solution.iterations]
+                "method",
+                "repeats",
+                "median ms",
+                "min ms",
+                "status",
+                "objective",
+                "duration s",
+                "iterations",
+            ],
+            [
+                [
+                    name,
+                    t.repeats,
+                    f"{t.median_ms:.3f}",
+                    f"{min(t.times_ms):.3f}",
+                    t.solution.status,
+                    f"{t.solution.objective:.6f}",
+                    f"{t.solution.duration:.4f}",
+                    t.solution.iterations,
+                ]
                 for name, t in (("paper sqp", sqp), ("paper ga", ga))
             ],
         )
     )
-    print(f"\nga/sqp time ratio: {ratio:.1f}x   objective sqp - ga: {sqp_obj - ga_obj:+.6g}"
-          f" ({'sqp better or equal' if sqp_not_worse else 'GA BETTER'})\n")
+    print(
+        f"\nga/sqp time ratio: {ratio:.1f}x   objective sqp - ga: {sqp_obj - ga_obj:+.6g}"
+        f" ({'sqp better or equal' if sqp_not_worse else 'GA BETTER'})\n"
+    )
     ruckig_ms = ruckig_paper_ms(max(sqp_repeats, 50))
     ruckig_ratio = None if ruckig_ms is None else sqp.median_ms / ruckig_ms
-    print("Ruckig, the paper task's three rest-to-rest segments: "
-          + ("not installed (pip install -e '.[bench]')" if ruckig_ms is None else f"{ruckig_ms * 1e3:.1f} us; sqp / ruckig = {ruckig_ratio:.0f}x")
-          + "\n")
+    print(
+        "Ruckig, the paper task's three rest-to-rest segments: "
+        + (
+            "not installed (pip install -e '.[bench]')"
+            if ruckig_ms is None
+            else f"{ruckig_ms * 1e3:.1f} us; sqp / ruckig = {ruckig_ratio:.0f}x"
+        )
+        + "\n"
+    )
 
     print("## Paper task, every Table 3 ratio, with and without the jerk limit\n")
-    print("reference: the reduced formulation (SLSQP) from 12 seeded starts, the optimum before the structured solver\n")
+    print(
+        "reference: the reduced formulation (SLSQP) from 12 seeded starts, the optimum before the structured solver\n"
+    )
     t3_rows, t3_ok, t3_median = table3_rows(max(3, sqp_repeats // 5))
-    print(table(["K_J/K_T", "jerk limit", "status", "objective", "reference", "rel. diff", "median ms", "ok"], t3_rows))
+    print(
+        table(
+            [
+                "K_J/K_T",
+                "jerk limit",
+                "status",
+                "objective",
+                "reference",
+                "rel. diff",
+                "median ms",
+                "ok",
+            ],
+            t3_rows,
+        )
+    )
     print(f"\nmedian over the 18 cases: {t3_median:.2f} ms\n")
 
     # -------------------------------------------------------------- scaling
-    print(f"## Scaling of sqp: N = 7 joints, M waypoints (seed {args.seed}, budget {args.budget_ms:g} ms)\n")
+    print(
+        f"## Scaling of sqp: N = 7 joints, M waypoints (seed {args.seed}, budget {args.budget_ms:g} ms)\n"
+    )
     m_rows, fit_m, fit_t = [], [], []
     by_m: dict[int, Timing] = {}
     for m in m_values:
-        t = time_plan(random_task(7, m, args.seed, args.budget_ms), "sqp", scale_repeats, cap_s=args.case_cap_s)
+        t = time_plan(
+            random_task(7, m, args.seed, args.budget_ms),
+            "sqp",
+            scale_repeats,
+            cap_s=args.case_cap_s,
+        )
         by_m[m] = t
         cut = t.solution.status != "optimal"
         if not cut:
             fit_m.append(m)
             fit_t.append(t.median_ms)
-        m_rows.append([f"scaling N=7 M={m}", m + 1, t.repeats, f"{t.median_ms:.1f}", t.solution.status,
-                       t.solution.iterations, f"{t.solution.objective:.4f}"])
+        m_rows.append(
+            [
+                f"scaling N=7 M={m}",
+                m + 1,
+                t.repeats,
+                f"{t.median_ms:.1f}",
+                t.solution.status,
+                t.solution.iterations,
+                f"{t.solution.objective:.4f}",
+            ]
+        )
         sys.stdout.flush()  # progress on stderr must not interleave with buffered tables
-        print(f"  measured M={m}: {t.median_ms:.1f} ms ({t.solution.status})", file=sys.stderr, flush=True)
-    print(table(["case", "intervals", "repeats", "median ms", "status", "iterations", "objective"], m_rows))
+        print(
+            f"  measured M={m}: {t.median_ms:.1f} ms ({t.solution.status})",
+            file=sys.stderr,
+            flush=True,
+        )
+    print(
+        table(
+            ["case", "intervals", "repeats", "median ms", "status", "iterations", "objective"],
+            m_rows,
+        )
+    )
     exponent = growth_exponent(fit_m, fit_t)
     print("\nstatus feasible: sqp's first start did not report convergence, or the budget cut it")
-    print(f"\nfitted growth exponent in M (log t = a + b log M, optimal cases M = {fit_m}): b = {exponent:.2f}\n")
+    print(
+        f"\nfitted growth exponent in M (log t = a + b log M, optimal cases M = {fit_m}): b = {exponent:.2f}\n"
+    )
 
     print(f"## Scaling of sqp in N at M = {SCAN_M}\n")
     n_rows = []
     for n in n_values:
-        t = time_plan(random_task(n, SCAN_M, args.seed, args.budget_ms), "sqp", scale_repeats, cap_s=args.case_cap_s)
-        n_rows.append([f"scaling N={n} M={SCAN_M}", t.repeats, f"{t.median_ms:.1f}", t.solution.status, t.solution.iterations])
+        t = time_plan(
+            random_task(n, SCAN_M, args.seed, args.budget_ms),
+            "sqp",
+            scale_repeats,
+            cap_s=args.case_cap_s,
+        )
+        n_rows.append(
+            [
+                f"scaling N={n} M={SCAN_M}",
+                t.repeats,
+                f"{t.median_ms:.1f}",
+                t.solution.status,
+                t.solution.iterations,
+            ]
+        )
     print(table(["case", "repeats", "median ms", "status", "iterations"], n_rows))
 
     # -------------------------------------------------------------- targets
@@ -317,8 +452,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         reference = reduced_optimum(random_task(7, 50, args.seed, args.budget_ms), starts=3)
         found = float(by_m[50].solution.objective)
         certificate = (found, reference, (found - reference) / reference)
-        print(f"\ncertificate N=7 M=50: structured {found:.7f}, reduced (SLSQP, 3 starts) {reference:.7f}, "
-              f"relative difference {certificate[2]:+.1e}")
+        print(
+            f"\ncertificate N=7 M=50: structured {found:.7f}, reduced (SLSQP, 3 starts) {reference:.7f}, "
+            f"relative difference {certificate[2]:+.1e}"
+        )
     anytime, anytime_ok = anytime_row(100.0, args.seed) if not quick else (None, None)
     if anytime is not None:
         print("\n## Anytime\n")
@@ -331,21 +468,62 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows.append([name, goal, measured, verdict(ok)])
         oks.append(ok)
 
-    target("paper task sqp median", f"<= {TARGET_PAPER_MS:g} ms", f"{sqp.median_ms:.3f} ms", sqp.median_ms <= TARGET_PAPER_MS)
-    target("Table 3 x jerk limit: optimal, objective within 1e-7", "all 18", "all" if t3_ok else "NOT all", t3_ok)
-    target("sqp vs ga on paper task", f">= {TARGET_SPEEDUP:g}x faster, objective <=",
-           f"{ratio:.1f}x, {sqp_obj:.6f} vs {ga_obj:.6f}", ratio >= TARGET_SPEEDUP and sqp_not_worse)
-    target("sqp / Ruckig (3 segments)", f"<= {TARGET_RUCKIG_RATIO:g}x", "-" if ruckig_ratio is None else f"{ruckig_ratio:.0f}x",
-           None if ruckig_ratio is None else ruckig_ratio <= TARGET_RUCKIG_RATIO)
+    target(
+        "paper task sqp median",
+        f"<= {TARGET_PAPER_MS:g} ms",
+        f"{sqp.median_ms:.3f} ms",
+        sqp.median_ms <= TARGET_PAPER_MS,
+    )
+    target(
+        "Table 3 x jerk limit: optimal, objective within 1e-7",
+        "all 18",
+        "all" if t3_ok else "NOT all",
+        t3_ok,
+    )
+    target(
+        "sqp vs ga on paper task",
+        f">= {TARGET_SPEEDUP:g}x faster, objective <=",
+        f"{ratio:.1f}x, {sqp_obj:.6f} vs {ga_obj:.6f}",
+        ratio >= TARGET_SPEEDUP and sqp_not_worse,
+    )
+    target(
+        "sqp / Ruckig (3 segments)",
+        f"<= {TARGET_RUCKIG_RATIO:g}x",
+        "-" if ruckig_ratio is None else f"{ruckig_ratio:.0f}x",
+        None if ruckig_ratio is None else ruckig_ratio <= TARGET_RUCKIG_RATIO,
+    )
     for m, goal_ms in TARGET_M_MS.items():
         t = by_m.get(m)
-        target(f"N=7, M={m} to optimal", f"<= {goal_ms:g} ms", "-" if t is None else f"{t.median_ms:.1f} ms ({t.solution.status})",
-               None if t is None else (t.median_ms <= goal_ms and t.solution.status == "optimal"))
-    target("growth exponent in M", f"<= {TARGET_EXPONENT:g}", f"{exponent:.2f}", None if math.isnan(exponent) else exponent <= TARGET_EXPONENT)
-    target("certificate N=7 M=50: structured <= reduced optimum (1e-7)", "met",
-           "-" if certificate is None else f"{certificate[2]:+.1e}", None if certificate is None else certificate[2] <= 1e-7)
-    target("default budget / paper median", f">= {TARGET_HEADROOM:g}x", f"{headroom:.0f}x ({default_budget:g} ms)", headroom >= TARGET_HEADROOM)
-    target("anytime M=200 at 100 ms: within budget + 10 ms and 0.5 %", "both", "-" if anytime is None else f"{anytime[1]} ms, {anytime[3]}", anytime_ok)
+        target(
+            f"N=7, M={m} to optimal",
+            f"<= {goal_ms:g} ms",
+            "-" if t is None else f"{t.median_ms:.1f} ms ({t.solution.status})",
+            None if t is None else (t.median_ms <= goal_ms and t.solution.status == "optimal"),
+        )
+    target(
+        "growth exponent in M",
+        f"<= {TARGET_EXPONENT:g}",
+        f"{exponent:.2f}",
+        None if math.isnan(exponent) else exponent <= TARGET_EXPONENT,
+    )
+    target(
+        "certificate N=7 M=50: structured <= reduced optimum (1e-7)",
+        "met",
+        "-" if certificate is None else f"{certificate[2]:+.1e}",
+        None if certificate is None else certificate[2] <= 1e-7,
+    )
+    target(
+        "default budget / paper median",
+        f">= {TARGET_HEADROOM:g}x",
+        f"{headroom:.0f}x ({default_budget:g} ms)",
+        headroom >= TARGET_HEADROOM,
+    )
+    target(
+        "anytime M=200 at 100 ms: within budget + 10 ms and 0.5 %",
+        "both",
+        "-" if anytime is None else f"{anytime[1]} ms, {anytime[3]}",
+        anytime_ok,
+    )
     print("\n## Targets\n")
     print(table(["target", "goal", "measured", "verdict"], rows))
     failed = any(ok is False for ok in oks)

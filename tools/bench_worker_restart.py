@@ -22,10 +22,16 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tjd.daemon.workers import PlannerPool  # noqa: E402
+from tjd.daemon.workers import PlannerPool
 
-TASK = {"id": "bench", "joints": ["a", "b"], "waypoints": [[0, 0], [10, 5], [20, -5], [0, 0]],
-        "limits": {"velocity": [10, 10], "acceleration": [100, 100]}, "method": "ga", "budget_ms": 2000}
+TASK = {
+    "id": "bench",
+    "joints": ["a", "b"],
+    "waypoints": [[0, 0], [10, 5], [20, -5], [0, 0]],
+    "limits": {"velocity": [10, 10], "acceleration": [100, 100]},
+    "method": "ga",
+    "budget_ms": 2000,
+}
 
 
 def _wait(pred, timeout_s: float = 60.0) -> float:
@@ -41,13 +47,23 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
-    rows: dict[str, list[float]] = {"answered internal": [], "new process": [], "new worker ready": [], "next plan answered": []}
+    rows: dict[str, list[float]] = {
+        "answered internal": [],
+        "new process": [],
+        "new worker ready": [],
+        "next plan answered": [],
+    }
     with PlannerPool(1, None) as pool:
         pool.start()
         for _ in range(args.rounds):
             done = threading.Event()
             answers: list[dict] = []
-            pool.submit(TASK, budget_ms=2000, callback=lambda s: (answers.append(s), done.set()), task_id="victim")
+            pool.submit(
+                TASK,
+                budget_ms=2000,
+                callback=lambda s: (answers.append(s), done.set()),
+                task_id="victim",
+            )
             _wait(lambda: pool._slots[0] is not None and pool._slots[0].job is not None)
             old = pool._slots[0].proc.pid
             time.sleep(0.05)
@@ -55,10 +71,19 @@ def main() -> int:
             t0 = time.monotonic()
             rows["answered internal"].append(_wait(done.is_set) - t0)
             assert answers[0]["error"]["code"] == "internal", answers
-            rows["new process"].append(_wait(lambda: bool(pool.worker_pids) and pool.worker_pids[0] != old) - t0)
-            rows["new worker ready"].append(_wait(lambda: pool._slots[0] is not None and pool._slots[0].ready) - t0)
+            rows["new process"].append(
+                _wait(lambda: bool(pool.worker_pids) and pool.worker_pids[0] != old) - t0
+            )
+            rows["new worker ready"].append(
+                _wait(lambda: pool._slots[0] is not None and pool._slots[0].ready) - t0
+            )
             nxt = threading.Event()
-            pool.submit(dict(TASK, method="sqp"), budget_ms=2000, callback=lambda s: nxt.set(), task_id="next")
+            pool.submit(
+                dict(TASK, method="sqp"),
+                budget_ms=2000,
+                callback=lambda s: nxt.set(),
+                task_id="next",
+            )
             rows["next plan answered"].append(_wait(nxt.is_set) - t0)
     print(f"{args.rounds} rounds, load average {os.getloadavg()[0]:.1f}\n")
     print("| after SIGKILL of the worker | median ms | max ms |\n| --- | --- | --- |")

@@ -45,12 +45,16 @@ from tjd.recording import Recorder, read_recording, recording_files  # noqa: E40
 from tjd.replay import defaults_from_config_text, replay_paths  # noqa: E402
 
 PAPER_WAYPOINTS = [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]]
-PAPER_LIMITS = {"velocity": [100, 95, 100], "acceleration": [70, 75, 75],
-                "jerk": [400, 400, 400],
-                "position_min": [-170, -120, -170], "position_max": [170, 120, 170]}
+PAPER_LIMITS = {
+    "velocity": [100, 95, 100],
+    "acceleration": [70, 75, 75],
+    "jerk": [400, 400, 400],
+    "position_min": [-170, -120, -170],
+    "position_max": [170, 120, 170],
+}
 JOINTS3 = ["j1", "j2", "j3"]
-BUDGET_MS = 1500        # generous: the fixture's tasks converge (status optimal) ...
-BIG_BUDGET_MS = 400     # ... except the M=50 one, cut by its budget on purpose (status feasible)
+BUDGET_MS = 1500  # generous: the fixture's tasks converge (status optimal) ...
+BIG_BUDGET_MS = 400  # ... except the M=50 one, cut by its budget on purpose (status feasible)
 MAX_FIXTURE_BYTES = 1 << 20
 REPLAY_BUDGET_SCALE = 3.0  # as tests/test_replay.py replays the fixtures
 REPLAY_FEASIBLE_RTOL = 0.05
@@ -64,25 +68,43 @@ def free_port() -> int:
 
 def paper_task(tid: str, jerk_weight: float, reverse: bool = False) -> dict[str, Any]:
     wp = PAPER_WAYPOINTS[::-1] if reverse else PAPER_WAYPOINTS
-    return {"id": tid, "joints": JOINTS3, "waypoints": [list(map(float, w)) for w in wp],
-            "limits": PAPER_LIMITS, "weights": {"time": 1.0, "jerk": jerk_weight},
-            "min_interval": 0.05, "budget_ms": BUDGET_MS}
+    return {
+        "id": tid,
+        "joints": JOINTS3,
+        "waypoints": [list(map(float, w)) for w in wp],
+        "limits": PAPER_LIMITS,
+        "weights": {"time": 1.0, "jerk": jerk_weight},
+        "min_interval": 0.05,
+        "budget_ms": BUDGET_MS,
+    }
 
 
-def random_task(rng: np.random.Generator, tid: str, n: int, m: int, start: list[float] | None,
-                budget_ms: float = BUDGET_MS) -> dict[str, Any]:
+def random_task(
+    rng: np.random.Generator,
+    tid: str,
+    n: int,
+    m: int,
+    start: list[float] | None,
+    budget_ms: float = BUDGET_MS,
+) -> dict[str, Any]:
     """A random but sane task: bounded steps between waypoints, within +-150."""
     first = np.asarray(start, dtype=float) if start is not None else rng.uniform(-60, 60, n)
     steps = rng.uniform(-40, 40, (m - 1, n))
     wp = np.clip(first + np.cumsum(steps, axis=0), -150, 150)
     waypoints = np.vstack([first, wp]).round(3)
     waypoints[0] = first  # exact: the daemon checks the start position
-    return {"id": tid, "joints": [f"j{k + 1}" for k in range(n)], "waypoints": waypoints.tolist(),
-            "limits": {"velocity": rng.uniform(60, 120, n).round(1).tolist(),
-                       "acceleration": rng.uniform(60, 150, n).round(1).tolist(),
-                       "jerk": rng.uniform(300, 900, n).round(1).tolist()},
-            "weights": {"time": 1.0, "jerk": float(rng.choice([0.0, 0.01, 0.05, 0.2]))},
-            "budget_ms": budget_ms}
+    return {
+        "id": tid,
+        "joints": [f"j{k + 1}" for k in range(n)],
+        "waypoints": waypoints.tolist(),
+        "limits": {
+            "velocity": rng.uniform(60, 120, n).round(1).tolist(),
+            "acceleration": rng.uniform(60, 150, n).round(1).tolist(),
+            "jerk": rng.uniform(300, 900, n).round(1).tolist(),
+        },
+        "weights": {"time": 1.0, "jerk": float(rng.choice([0.0, 0.01, 0.05, 0.2]))},
+        "budget_ms": budget_ms,
+    }
 
 
 def invalid_tasks() -> list[Any]:
@@ -103,8 +125,11 @@ class DaemonSession:
         self.recdir = workdir / "recordings"
         self.port = free_port()
         cfg = {
-            "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{self.port}"],
-                      "multicast_scouting": False},
+            "zenoh": {
+                "mode": "peer",
+                "listen": [f"tcp/127.0.0.1:{self.port}"],
+                "multicast_scouting": False,
+            },
             "planner": {"budget_ms": BUDGET_MS, "max_budget_ms": 5000},
             "stream": {"rate_hz": 100, "queue_max": 32, "handover_s": 0.5},
             # every 20th setpoint: a few per second keep the fixture small
@@ -113,9 +138,13 @@ class DaemonSession:
         self.config_path = workdir / "config.json"  # JSON is YAML
         self.config_path.write_text(json.dumps(cfg))
         self.log = open(workdir / "daemon.log", "w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "tjd", "run", "--config", str(self.config_path)],
-                                     cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tjd", "run", "--config", str(self.config_path)],
+            cwd=REPO,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         from tjd.client import Client
 
         self.client = None
@@ -123,7 +152,9 @@ class DaemonSession:
             deadline = time.monotonic() + 30
             while self.client is None:
                 if self.proc.poll() is not None:
-                    raise RuntimeError(f"daemon exited with {self.proc.returncode}; see {workdir / 'daemon.log'}")
+                    raise RuntimeError(
+                        f"daemon exited with {self.proc.returncode}; see {workdir / 'daemon.log'}"
+                    )
                 try:
                     c = Client(f"tcp/127.0.0.1:{self.port}")
                     if c.wait_alive(2.0):
@@ -158,7 +189,9 @@ class DaemonSession:
                 pass
         self._kill()  # whatever is left of the group
         if self.proc.returncode != 0:
-            raise RuntimeError(f"daemon exit code {self.proc.returncode}; see {self.workdir / 'daemon.log'}")
+            raise RuntimeError(
+                f"daemon exit code {self.proc.returncode}; see {self.workdir / 'daemon.log'}"
+            )
         return recording_files(self.recdir)
 
 
@@ -167,8 +200,10 @@ def _expect(sol: dict[str, Any], status: str | tuple[str, ...], what: str) -> No
     if sol.get("status") not in want:
         raise RuntimeError(f"{what}: expected {want}, got {sol.get('status')} {sol.get('error')}")
     err = sol.get("error") or {}
-    print(f"  {what:<34} {sol['status']:<10} {err.get('code') or ''} "
-          f"{'' if sol.get('objective') is None else round(sol['objective'], 4)}")
+    print(
+        f"  {what:<34} {sol['status']:<10} {err.get('code') or ''} "
+        f"{'' if sol.get('objective') is None else round(sol['objective'], 4)}"
+    )
 
 
 def session_paper_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
@@ -179,7 +214,7 @@ def session_paper_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
         for i, (w, rev) in enumerate([(0.02, False), (0.1, True), (0.5, False), (0.0, True)]):
             sol = c.execute(paper_task(f"paper-w{w:g}-{i}", w, reverse=rev), timeout_s=30)
             _expect(sol, "optimal", f"paper task, jerk weight {w:g}")
-            position = (PAPER_WAYPOINTS[0] if rev else PAPER_WAYPOINTS[-1])
+            position = PAPER_WAYPOINTS[0] if rev else PAPER_WAYPOINTS[-1]
         for i, m in enumerate((3, 5, 6)):
             task = random_task(rng, f"random-3dof-{i}", 3, m, position)
             sol = c.execute(task, timeout_s=30)
@@ -239,7 +274,9 @@ def _direct(workdir: Path, items: list[Any]) -> list[Path]:
     config = json.dumps({"planner": {"budget_ms": BUDGET_MS, "max_budget_ms": 5000}})
     defaults = defaults_from_config_text(config)
     recdir = workdir / "recordings"
-    with Recorder(recdir, metadata={"config": config, "mode": "direct (make_fixture --direct)"}) as rec:
+    with Recorder(
+        recdir, metadata={"config": config, "mode": "direct (make_fixture --direct)"}
+    ) as rec:
         for item in items:
             now = time.time_ns()
             if isinstance(item, bytes):
@@ -249,7 +286,9 @@ def _direct(workdir: Path, items: list[Any]) -> list[Path]:
                 rec.record("/tjd/task", item, log_time_ns=now)
                 sol = plan_payload(item, defaults)
             rec.record("/tjd/solution", sol.to_dict(), log_time_ns=time.time_ns())
-            print(f"  {str(item.get('id') if isinstance(item, dict) else item[:20]):<34} {sol.status}")
+            print(
+                f"  {item.get('id') if isinstance(item, dict) else item[:20]!s:<34} {sol.status}"
+            )
     return recording_files(recdir)
 
 
@@ -273,8 +312,9 @@ def session_paper_direct(workdir: Path, rng: np.random.Generator) -> list[Path]:
     repl.update(mode="replace", start={"velocity": v.tolist(), "acceleration": a.tolist()})
     items.append(repl)
     for n, m in ((7, 12), (5, 20), (7, 50)):
-        items.append(random_task(rng, f"query-{n}x{m}", n, m, None,
-                                 BIG_BUDGET_MS if m >= 50 else BUDGET_MS))
+        items.append(
+            random_task(rng, f"query-{n}x{m}", n, m, None, BIG_BUDGET_MS if m >= 50 else BUDGET_MS)
+        )
     return _direct(workdir, items)
 
 
@@ -282,8 +322,16 @@ def session_7dof_direct(workdir: Path, rng: np.random.Generator) -> list[Path]:
     items: list[Any] = []
     position = None
     for i, m in enumerate((4, 10, 50)):
-        items.append(random_task(rng, f"random-7dof-{i}-m{m}", 7, m, position,
-                                 BIG_BUDGET_MS if m >= 50 else BUDGET_MS))
+        items.append(
+            random_task(
+                rng,
+                f"random-7dof-{i}-m{m}",
+                7,
+                m,
+                position,
+                BIG_BUDGET_MS if m >= 50 else BUDGET_MS,
+            )
+        )
         position = items[-1]["waypoints"][-1]
     return _direct(workdir, items)
 
@@ -293,15 +341,22 @@ def session_7dof_direct(workdir: Path, rng: np.random.Generator) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--direct", action="store_true", help="no daemon: call the planner and Recorder directly")
-    ap.add_argument("--out", default=str(REPO / "tests" / "data"), help="output directory (tests/data)")
+    ap.add_argument(
+        "--direct", action="store_true", help="no daemon: call the planner and Recorder directly"
+    )
+    ap.add_argument(
+        "--out", default=str(REPO / "tests" / "data"), help="output directory (tests/data)"
+    )
     ap.add_argument("--seed", type=int, default=20261212)
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
-    sessions = ([("paper-3dof", session_paper_direct), ("random-7dof", session_7dof_direct)] if args.direct
-                else [("paper-3dof", session_paper_daemon), ("random-7dof", session_7dof_daemon)])
+    sessions = (
+        [("paper-3dof", session_paper_direct), ("random-7dof", session_7dof_direct)]
+        if args.direct
+        else [("paper-3dof", session_paper_daemon), ("random-7dof", session_7dof_daemon)]
+    )
     status = 0
     for name, make in sessions:
         print(f"session {name} ({'direct' if args.direct else 'daemon'}):")
@@ -319,13 +374,17 @@ def main(argv: list[str] | None = None) -> int:
         for t in targets:
             rec = read_recording(t)
             size = t.stat().st_size
-            print(f"  -> {t.relative_to(REPO) if t.is_relative_to(REPO) else t}: {size} bytes, "
-                  f"{len(rec.messages)} messages {rec.topic_counts()}")
+            print(
+                f"  -> {t.relative_to(REPO) if t.is_relative_to(REPO) else t}: {size} bytes, "
+                f"{len(rec.messages)} messages {rec.topic_counts()}"
+            )
             if size > MAX_FIXTURE_BYTES or rec.recovered:
                 print(f"  !! {t} is too large or not finished", file=sys.stderr)
                 status = 1
         # the M=50 task is cut by its budget: give the replay the slack CI needs too
-        report = replay_paths(targets, budget_scale=REPLAY_BUDGET_SCALE, feasible_rtol=REPLAY_FEASIBLE_RTOL)
+        report = replay_paths(
+            targets, budget_scale=REPLAY_BUDGET_SCALE, feasible_rtol=REPLAY_FEASIBLE_RTOL
+        )
         print("\n".join("     " + line for line in report.format_table().splitlines()))
         if report.exit_code != 0:
             status = 1

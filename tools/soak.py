@@ -48,9 +48,10 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -58,7 +59,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-__all__ = ["SetpointChecker", "TaskLimits", "random_task", "main"]
+__all__ = ["SetpointChecker", "TaskLimits", "main", "random_task"]
 
 #: Relative slack on limits: rounding only (as tjd.verify).
 LIMIT_RTOL = 1e-9
@@ -79,15 +80,22 @@ class TaskLimits:
     last: np.ndarray
 
     @staticmethod
-    def of(task: dict[str, Any]) -> "TaskLimits":
+    def of(task: dict[str, Any]) -> TaskLimits:
         lim = task["limits"]
 
         def arr(key: str) -> np.ndarray | None:
             return None if lim.get(key) is None else np.asarray(lim[key], dtype=float)
 
         wp = np.asarray(task["waypoints"], dtype=float)
-        return TaskLimits(arr("velocity"), arr("acceleration"), arr("jerk"), arr("position_min"),  # type: ignore[arg-type]
-                          arr("position_max"), wp[0], wp[-1])
+        return TaskLimits(
+            arr("velocity"),
+            arr("acceleration"),
+            arr("jerk"),
+            arr("position_min"),  # type: ignore[arg-type]
+            arr("position_max"),
+            wp[0],
+            wp[-1],
+        )
 
 
 @dataclass
@@ -121,8 +129,9 @@ class SetpointChecker:
     boundaries: int = 0
     seq_gaps: int = 0
     tasks_seen: set = field(default_factory=set)
-    peak_ratio: dict[str, float] = field(default_factory=lambda: {k: 0.0 for k in (
-        "velocity", "acceleration", "fd_velocity", "fd_acceleration", "fd_jerk")})
+    peak_ratio: dict[str, float] = field(
+        default_factory=lambda: dict.fromkeys(("velocity", "acceleration", "fd_velocity", "fd_acceleration", "fd_jerk"), 0.0)
+    )
     _win: list[_Sample] = field(default_factory=list)
 
     @property
@@ -161,9 +170,15 @@ class SetpointChecker:
 
     def feed(self, msg: dict[str, Any]) -> None:
         """Check one setpoint message (in publication order)."""
-        sp = _Sample(int(msg["seq"]), int(msg["stamp_ns"]), msg["task_id"], msg["t"],
-                     np.asarray(msg["position"], dtype=float), np.asarray(msg["velocity"], dtype=float),
-                     np.asarray(msg["acceleration"], dtype=float))
+        sp = _Sample(
+            int(msg["seq"]),
+            int(msg["stamp_ns"]),
+            msg["task_id"],
+            msg["t"],
+            np.asarray(msg["position"], dtype=float),
+            np.asarray(msg["velocity"], dtype=float),
+            np.asarray(msg["acceleration"], dtype=float),
+        )
         self.samples += 1
         dt = self.dt
         prev = self._win[-1] if self._win else None
@@ -178,8 +193,14 @@ class SetpointChecker:
         self._check_sample(sp)
         if prev is not None and prev.task_id != sp.task_id:
             self._check_boundary(prev, sp)
-        if prev is not None and sp.task_id is not None and prev.task_id == sp.task_id and prev.t is not None \
-                and sp.t is not None and abs(sp.t - prev.t - dt) > 1e-9:
+        if (
+            prev is not None
+            and sp.task_id is not None
+            and prev.task_id == sp.task_id
+            and prev.t is not None
+            and sp.t is not None
+            and abs(sp.t - prev.t - dt) > 1e-9
+        ):
             self._fail("t_step", sp, f"t {prev.t} -> {sp.t}")
         self._win.append(sp)
         if len(self._win) > 4:
@@ -216,11 +237,15 @@ class SetpointChecker:
         if prev.task_id is not None:
             tl = self.tasks.get(prev.task_id)
             if tl is not None and np.any(np.abs(prev.q - tl.last) > atol):
-                self._fail("end_not_last_waypoint", prev, f"{prev.q.tolist()} vs {tl.last.tolist()}")
+                self._fail(
+                    "end_not_last_waypoint", prev, f"{prev.q.tolist()} vs {tl.last.tolist()}"
+                )
         if sp.task_id is not None:
             tl = self.tasks.get(sp.task_id)
             if tl is not None and np.any(np.abs(sp.q - tl.first) > atol):
-                self._fail("start_not_first_waypoint", sp, f"{sp.q.tolist()} vs {tl.first.tolist()}")
+                self._fail(
+                    "start_not_first_waypoint", sp, f"{sp.q.tolist()} vs {tl.first.tolist()}"
+                )
             if sp.t is None or sp.t < 0 or sp.t > self.dt:
                 self._fail("start_t", sp, f"t {sp.t}")
 
@@ -242,34 +267,48 @@ class SetpointChecker:
             jb = self._bound(pair, "jerk")
             ab = self._bound(pair, "acceleration")
             # Continuity of the reported values (at task boundaries above all).
-            for name, dx, bound in (("jump_velocity", pair[1].v - pair[0].v, ab),
-                                    ("jump_acceleration", pair[1].a - pair[0].a, jb)):
-                if bound is not None and np.any(np.abs(dx) > bound * dt * (1 + 1e-6) + 1e-9 * (1 + bound * dt)):
+            for name, dx, bound in (
+                ("jump_velocity", pair[1].v - pair[0].v, ab),
+                ("jump_acceleration", pair[1].a - pair[0].a, jb),
+            ):
+                if bound is not None and np.any(
+                    np.abs(dx) > bound * dt * (1 + 1e-6) + 1e-9 * (1 + bound * dt)
+                ):
                     self._fail(name, last, f"step {dx.tolist()} > {(bound * dt).tolist()}")
             if jb is not None:
                 mean_v = (pair[0].v + pair[1].v) / 2
                 tol = jb * dt * dt / 12 * (1 + 1e-6) + 2 * err_q / dt + 1e-9 * (1 + np.abs(mean_v))
                 if np.any(np.abs(fd_v - mean_v) > tol):
-                    self._fail("velocity_vs_positions", last, f"dq/dt {fd_v.tolist()} vs mean v {mean_v.tolist()}")
+                    self._fail(
+                        "velocity_vs_positions",
+                        last,
+                        f"dq/dt {fd_v.tolist()} vs mean v {mean_v.tolist()}",
+                    )
                 fd_a = (pair[1].v - pair[0].v) / dt
                 mean_a = (pair[0].a + pair[1].a) / 2
-                tol = jb * dt / 2 * (1 + 1e-6) + 1e-9 * (1 + np.abs(mean_a) + (ab if ab is not None else 0) * dt)
+                tol = jb * dt / 2 * (1 + 1e-6) + 1e-9 * (
+                    1 + np.abs(mean_a) + (ab if ab is not None else 0) * dt
+                )
                 if np.any(np.abs(fd_a - mean_a) > tol):
-                    self._fail("acceleration_vs_velocities", last, f"dv/dt {fd_a.tolist()} vs mean a {mean_a.tolist()}")
+                    self._fail(
+                        "acceleration_vs_velocities",
+                        last,
+                        f"dv/dt {fd_a.tolist()} vs mean a {mean_a.tolist()}",
+                    )
         if len(w) >= 3:
             tri = w[-3:]
-            d2 = (tri[2].q - 2 * tri[1].q + tri[0].q) / dt ** 2
+            d2 = (tri[2].q - 2 * tri[1].q + tri[0].q) / dt**2
             ab = self._bound(tri, "acceleration")
             if ab is not None:
                 self._ratio("fd_acceleration", d2, ab)
-                if np.any(np.abs(d2) > ab * (1 + LIMIT_RTOL) + 4 * err_q / dt ** 2):
+                if np.any(np.abs(d2) > ab * (1 + LIMIT_RTOL) + 4 * err_q / dt**2):
                     self._fail("fd_acceleration", last, f"d2q/dt2 {d2.tolist()} vs {ab.tolist()}")
         if len(w) >= 4:
-            d3 = (w[3].q - 3 * w[2].q + 3 * w[1].q - w[0].q) / dt ** 3
+            d3 = (w[3].q - 3 * w[2].q + 3 * w[1].q - w[0].q) / dt**3
             jb = self._bound(w, "jerk")
             if jb is not None:
                 self._ratio("fd_jerk", d3, jb)
-                if np.any(np.abs(d3) > jb * (1 + LIMIT_RTOL) + 8 * err_q / dt ** 3):
+                if np.any(np.abs(d3) > jb * (1 + LIMIT_RTOL) + 8 * err_q / dt**3):
                     self._fail("fd_jerk", last, f"d3q/dt3 {d3.tolist()} vs {jb.tolist()}")
 
     @property
@@ -277,7 +316,9 @@ class SetpointChecker:
         return not self.violations
 
 
-def random_task(rng: random.Random, task_id: str, start: Sequence[float], *, budget_ms: float = 50.0) -> dict[str, Any]:
+def random_task(
+    rng: random.Random, task_id: str, start: Sequence[float], *, budget_ms: float = 50.0
+) -> dict[str, Any]:
     """A valid random task from ``start`` (shape (N,)): 2..5 waypoints, random limits, weights and method."""
     n = len(start)
     m = rng.randint(2, 4)
@@ -352,14 +393,28 @@ class OwnDaemon:
         self.port = _free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.log_path = workdir / "daemon.log"
-        sets = [f"zenoh.listen=[{self.endpoint}]", f"recording.dir={workdir / 'recordings'}", "robot=soak",
-                f"stream.rate_hz={rate_hz}", *extra_sets]
+        sets = [
+            f"zenoh.listen=[{self.endpoint}]",
+            f"recording.dir={workdir / 'recordings'}",
+            "robot=soak",
+            f"stream.rate_hz={rate_hz}",
+            *extra_sets,
+        ]
         cmd = [sys.executable, "-m", "tjd", "run", *[a for s in sets for a in ("--set", s)]]
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+        env = dict(
+            os.environ,
+            PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
+        )
         env.pop("NOTIFY_SOCKET", None)
         self._log = open(self.log_path, "wb")
-        self.proc = subprocess.Popen(cmd, cwd=str(ROOT), env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
+        self.proc = subprocess.Popen(
+            cmd,
+            cwd=str(ROOT),
+            env=env,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         self._closed = False
 
     def wait_listening(self, timeout_s: float = 30.0) -> None:
@@ -405,7 +460,7 @@ class OwnDaemon:
         self._log.close()
         return self.proc.returncode
 
-    def __enter__(self) -> "OwnDaemon":
+    def __enter__(self) -> OwnDaemon:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -428,8 +483,17 @@ def _wait_ready(client: Any, timeout_s: float = 30.0) -> None:
 # --------------------------------------------------------------------------- the soak
 
 
-def soak(client: Any, *, seconds: float, rate_hz: int, joints: int, seed: int, pid: int | None,
-         pgid: int | None, verbose: bool) -> dict[str, Any]:
+def soak(
+    client: Any,
+    *,
+    seconds: float,
+    rate_hz: int,
+    joints: int,
+    seed: int,
+    pid: int | None,
+    pgid: int | None,
+    verbose: bool,
+) -> dict[str, Any]:
     """Run the soak against a connected client; returns the summary dict."""
     rng = random.Random(seed)
     period_ns = round(1e9 / rate_hz)
@@ -470,12 +534,16 @@ def soak(client: Any, *, seconds: float, rate_hz: int, joints: int, seed: int, p
                 outstanding = None
                 if s["status"] in ("optimal", "feasible"):
                     verdicts[s["status"]] += 1
-                    last_end_ns = max(last_end_ns, int(s["start_stamp_ns"]) + int(s["duration"] * 1e9))
+                    last_end_ns = max(
+                        last_end_ns, int(s["start_stamp_ns"]) + int(s["duration"] * 1e9)
+                    )
                     chain = checker.tasks[s["task_id"]].last.tolist()
                 else:
                     code = (s.get("error") or {}).get("code")
                     verdicts[code] += 1
-                    if code != "infeasible":  # a valid task from the right start: nothing else is acceptable
+                    if (
+                        code != "infeasible"
+                    ):  # a valid task from the right start: nothing else is acceptable
                         unexpected.append(f"task {s['task_id']} {s['status']} {s.get('error')}")
             if outstanding is not None and now - sent_at > 10.0:
                 unexpected.append(f"no Solution for {outstanding} within 10 s")
@@ -490,10 +558,19 @@ def soak(client: Any, *, seconds: float, rate_hz: int, joints: int, seed: int, p
                     group_peak = max(group_peak, _group_rss_kb(pgid))
                 next_rss = now + 1.0
                 if verbose:
-                    lat = "" if status is None else (f"  misses {status['deadline_misses']}"
-                                                     f"  max lateness {status['max_lateness_us']:.0f} us")
-                    print(f"  t={now - t_start:6.1f} s  tasks {n}  setpoints {checker.samples}  "
-                          f"violations {sum(checker.violations.values())}  VmRSS {rss} kB{lat}", flush=True)
+                    lat = (
+                        ""
+                        if status is None
+                        else (
+                            f"  misses {status['deadline_misses']}"
+                            f"  max lateness {status['max_lateness_us']:.0f} us"
+                        )
+                    )
+                    print(
+                        f"  t={now - t_start:6.1f} s  tasks {n}  setpoints {checker.samples}  "
+                        f"violations {sum(checker.violations.values())}  VmRSS {rss} kB{lat}",
+                        flush=True,
+                    )
             if now >= t_end:
                 if outstanding is None:
                     break
@@ -511,7 +588,9 @@ def soak(client: Any, *, seconds: float, rate_hz: int, joints: int, seed: int, p
         # Let the last task finish and a few hold samples follow.
         deadline = time.monotonic() + 30.0
         holds = 0
-        while time.monotonic() < deadline and (time.time_ns() < last_end_ns + 50_000_000 or holds < 10):
+        while time.monotonic() < deadline and (
+            time.time_ns() < last_end_ns + 50_000_000 or holds < 10
+        ):
             try:
                 sp = sps.get(1.0)
             except queue.Empty:
@@ -549,11 +628,27 @@ def soak(client: Any, *, seconds: float, rate_hz: int, joints: int, seed: int, p
         "violation_examples": checker.examples,
         "unexpected": unexpected[:MAX_EXAMPLES],
         "peak_ratio_to_limit": {k: round(v, 6) for k, v in checker.peak_ratio.items()},
-        "daemon_rss_kb": {"first": rss_first or None, "last": rss_last, "peak_sampled": rss_peak or None,
-                          "VmHWM": hwm, "group_peak_sampled": group_peak or None},
-        "daemon_status": None if status is None else {k: status.get(k) for k in (
-            "tasks_received", "tasks_rejected", "setpoints_published", "deadline_misses", "max_lateness_us",
-            "recording_dropped", "planner_restarts")},
+        "daemon_rss_kb": {
+            "first": rss_first or None,
+            "last": rss_last,
+            "peak_sampled": rss_peak or None,
+            "VmHWM": hwm,
+            "group_peak_sampled": group_peak or None,
+        },
+        "daemon_status": None
+        if status is None
+        else {
+            k: status.get(k)
+            for k in (
+                "tasks_received",
+                "tasks_rejected",
+                "setpoints_published",
+                "deadline_misses",
+                "max_lateness_us",
+                "recording_dropped",
+                "planner_restarts",
+            )
+        },
         "ok": checker.ok and not unexpected and checker.moving_samples > 0,
     }
 
@@ -571,18 +666,33 @@ def format_summary(s: dict[str, Any]) -> str:
         ("task boundaries checked", s["task_boundaries"]),
         ("seq gaps", s["seq_gaps"]),
         ("violations", ", ".join(f"{k} {v}" for k, v in sorted(s["violations"].items())) or "none"),
-        ("peak |value| / limit", ", ".join(f"{k} {v:.4f}" for k, v in s["peak_ratio_to_limit"].items())),
+        (
+            "peak |value| / limit",
+            ", ".join(f"{k} {v:.4f}" for k, v in s["peak_ratio_to_limit"].items()),
+        ),
     ]
     rss = s["daemon_rss_kb"]
     if rss["first"] is not None:
-        rows.append(("daemon VmRSS first / last / peak [kB]", f"{rss['first']} / {rss['last']} / {rss['peak_sampled']}"))
+        rows.append(
+            (
+                "daemon VmRSS first / last / peak [kB]",
+                f"{rss['first']} / {rss['last']} / {rss['peak_sampled']}",
+            )
+        )
         rows.append(("daemon VmHWM [kB]", rss["VmHWM"]))
         if rss["group_peak_sampled"]:
             rows.append(("daemon + workers peak RSS [kB]", rss["group_peak_sampled"]))
     st = s["daemon_status"]
     if st:
-        rows.append(("daemon deadline misses / max lateness [us]", f"{st['deadline_misses']} / {st['max_lateness_us']:.0f}"))
-        rows.append(("daemon tasks received / rejected", f"{st['tasks_received']} / {st['tasks_rejected']}"))
+        rows.append(
+            (
+                "daemon deadline misses / max lateness [us]",
+                f"{st['deadline_misses']} / {st['max_lateness_us']:.0f}",
+            )
+        )
+        rows.append(
+            ("daemon tasks received / rejected", f"{st['tasks_received']} / {st['tasks_rejected']}")
+        )
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
     for ex in s["violation_examples"] + s["unexpected"]:
@@ -594,18 +704,34 @@ def format_summary(s: dict[str, Any]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line entry point; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--seconds", type=float, default=10.0, help="how long to send tasks [s] (default 10)")
+    p.add_argument(
+        "--seconds", type=float, default=10.0, help="how long to send tasks [s] (default 10)"
+    )
     p.add_argument("--long", action="store_true", help="10 minutes (600 s), progress every second")
-    p.add_argument("--rate", type=int, default=500, help="setpoint rate of the daemon started here [Hz]")
+    p.add_argument(
+        "--rate", type=int, default=500, help="setpoint rate of the daemon started here [Hz]"
+    )
     p.add_argument("--joints", type=int, default=3, help="joints per task (default 3)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    p.add_argument("--connect", metavar="ENDPOINT", help="soak a running daemon instead of starting one")
+    p.add_argument(
+        "--connect", metavar="ENDPOINT", help="soak a running daemon instead of starting one"
+    )
     p.add_argument("--robot", default=None, help="robot name of the --connect daemon (default arm)")
     p.add_argument("--pid", type=int, default=None, help="pid of the --connect daemon, for RSS")
-    p.add_argument("--zenoh-config", metavar="FILE", default=None,
-                   help="Zenoh JSON5 file for the soak's own session (e.g. usrpwd credentials)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="extra `tjd run --set` for the daemon started here")
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        default=None,
+        help="Zenoh JSON5 file for the soak's own session (e.g. usrpwd credentials)",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra `tjd run --set` for the daemon started here",
+    )
     p.add_argument("--json", action="store_true", help="also print the summary as one JSON line")
     p.add_argument("-v", "--verbose", action="store_true", help="progress every second")
     args = p.parse_args(argv)
@@ -620,13 +746,29 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 daemon = OwnDaemon(args.rate, Path(tmp), args.sets)
                 daemon.wait_listening()
-                endpoint, robot, pid, pgid = daemon.endpoint, "soak", daemon.proc.pid, daemon.proc.pid
+                endpoint, robot, pid, pgid = (
+                    daemon.endpoint,
+                    "soak",
+                    daemon.proc.pid,
+                    daemon.proc.pid,
+                )
             client = Client(endpoint, robot=robot, config_file=args.zenoh_config)
             try:
                 _wait_ready(client)
-                print(f"soak: {seconds:g} s of random tasks on {endpoint} (tjd/{robot}), seed {args.seed}", flush=True)
-                summary = soak(client, seconds=seconds, rate_hz=args.rate, joints=args.joints, seed=args.seed,
-                               pid=pid, pgid=pgid, verbose=args.verbose or args.long)
+                print(
+                    f"soak: {seconds:g} s of random tasks on {endpoint} (tjd/{robot}), seed {args.seed}",
+                    flush=True,
+                )
+                summary = soak(
+                    client,
+                    seconds=seconds,
+                    rate_hz=args.rate,
+                    joints=args.joints,
+                    seed=args.seed,
+                    pid=pid,
+                    pgid=pgid,
+                    verbose=args.verbose or args.long,
+                )
             finally:
                 client.close()
         except Exception as exc:

@@ -12,23 +12,24 @@ import os
 import signal
 import subprocess
 import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 from unittest import mock
 
 import pytest
 
-from tjd.client import Client
-
 from tests.integration._support import PERIOD_NS, DaemonProcess, free_port
+from tjd.client import Client
 
 __all__ = [
     "GroupDaemon",
-    "fresh_status",
-    "rss_kb",
     "assert_contiguous",
+    "fresh_status",
     "round_trip_task",
+    "rss_kb",
 ]
+
 
 class GroupDaemon(DaemonProcess):
     """A :class:`DaemonProcess` started as the leader of a new session (own process group).
@@ -112,8 +113,12 @@ def daemon_factory(tmp_path: Path) -> Iterator[Callable[..., tuple[GroupDaemon, 
         d.close()
 
 
-def fresh_status(client: Client, after_ns: int, timeout_s: float = 5.0,
-                 until: Callable[[dict[str, Any]], bool] | None = None) -> dict[str, Any]:
+def fresh_status(
+    client: Client,
+    after_ns: int,
+    timeout_s: float = 5.0,
+    until: Callable[[dict[str, Any]], bool] | None = None,
+) -> dict[str, Any]:
     """The first Status stamped after ``after_ns`` (CLOCK_REALTIME [ns]) for which ``until`` holds.
 
     ``until`` lets a caller wait for counters that are updated a moment after
@@ -156,8 +161,9 @@ def assert_contiguous(setpoints: Sequence[dict[str, Any]], period_ns: int = PERI
     assert not bad, f"stamps not periodic (first 5 of {len(bad)}): {bad[:5]}"
 
 
-def round_trip_task(task_id: str, via: Sequence[float], home: Sequence[float] = (0.0, 0.0),
-                    **extra: Any) -> dict[str, Any]:
+def round_trip_task(
+    task_id: str, via: Sequence[float], home: Sequence[float] = (0.0, 0.0), **extra: Any
+) -> dict[str, Any]:
     """A quick 2-joint task home -> via -> home (ends where it starts, so tasks chain)."""
     from tests.integration._support import quick_task
 
@@ -170,4 +176,4 @@ def write_json(path: Path, obj: Any) -> Path:
     return path
 
 
-__all__ += ["write_json", "free_port"]
+__all__ += ["free_port", "write_json"]

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -23,8 +22,16 @@ from .conftest import free_port, round_trip_task
 
 pytestmark = pytest.mark.integration
 
-FORGED = {"seq": 0, "stamp_ns": 1, "task_id": "forged", "t": 0.0, "joints": ["j1", "j2"],
-          "position": [99.0, 99.0], "velocity": [0.0, 0.0], "acceleration": [0.0, 0.0]}
+FORGED = {
+    "seq": 0,
+    "stamp_ns": 1,
+    "task_id": "forged",
+    "t": 0.0,
+    "joints": ["j1", "j2"],
+    "position": [99.0, 99.0],
+    "velocity": [0.0, 0.0],
+    "acceleration": [0.0, 0.0],
+}
 
 
 def _session(endpoint: str, mode: str) -> Any:
@@ -53,13 +60,20 @@ def test_only_the_daemon_publishes_setpoints_and_solutions(daemon_factory, acl: 
         for s in evil:
             for i in range(20):
                 s.put(f"{client.prefix}/setpoint", json.dumps(dict(FORGED, seq=i)))
-            s.put(f"{client.prefix}/solution", json.dumps({"task_id": "forged", "status": "optimal"}))
+            s.put(
+                f"{client.prefix}/solution", json.dumps({"task_id": "forged", "status": "optimal"})
+            )
         # A task from a forger is still a task: executed, its Solution from the daemon.
-        evil[0].put(f"{client.prefix}/task", json.dumps(round_trip_task("from-anyone", [2.0, -2.0])),
-                    encoding=zenoh.Encoding.APPLICATION_JSON)
+        evil[0].put(
+            f"{client.prefix}/task",
+            json.dumps(round_trip_task("from-anyone", [2.0, -2.0])),
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+        )
         deadline = time.monotonic() + 10
         got_sols: list[dict[str, Any]] = []
-        while time.monotonic() < deadline and not any(s.get("task_id") == "from-anyone" for s in got_sols):
+        while time.monotonic() < deadline and not any(
+            s.get("task_id") == "from-anyone" for s in got_sols
+        ):
             try:
                 got_sols.append(sols.get(0.2))
             except Exception:
@@ -77,7 +91,9 @@ def test_only_the_daemon_publishes_setpoints_and_solutions(daemon_factory, acl: 
     forged_sols = [s for s in got_sols if s.get("task_id") == "forged"]
     real = [s for s in got_sols if s.get("task_id") == "from-anyone"]
     assert len(real) == 1 and real[0]["status"] in ("optimal", "feasible"), got_sols
-    assert any(sp.get("task_id") == "from-anyone" for sp in got_sps), "the daemon's own setpoints arrive"
+    assert any(sp.get("task_id") == "from-anyone" for sp in got_sps), (
+        "the daemon's own setpoints arrive"
+    )
     if acl:
         assert forged_sps == [] and forged_sols == [], (len(forged_sps), forged_sols)
     else:

@@ -29,16 +29,22 @@ pytestmark = pytest.mark.integration
 MAX_WAIT_MS = 3000
 BUDGET_MS = 2000
 N_QUERIES = 12
-BUSY_RE = re.compile(r"expected queue wait (\d+) ms \+ budget (\d+) ms exceeds planner.max_wait_ms (\d+)")
+BUSY_RE = re.compile(
+    r"expected queue wait (\d+) ms \+ budget (\d+) ms exceeds planner.max_wait_ms (\d+)"
+)
 
 
 def _ga(tid: str) -> dict[str, Any]:
     # Takes a good fraction of a second to plan: the first job still runs when the others arrive.
-    return quick_task(tid, [[0, 0], [10, 5], [20, -5], [5, 5], [0, 0]], method="ga", budget_ms=BUDGET_MS)
+    return quick_task(
+        tid, [[0, 0], [10, 5], [20, -5], [5, 5], [0, 0]], method="ga", budget_ms=BUDGET_MS
+    )
 
 
 def test_queries_beyond_the_wait_bound_are_busy_at_once(daemon_factory) -> None:
-    d, client = daemon_factory(sets=["planner.workers=1", f"planner.max_wait_ms={MAX_WAIT_MS}", "stream.queue_max=64"])
+    d, client = daemon_factory(
+        sets=["planner.workers=1", f"planner.max_wait_ms={MAX_WAIT_MS}", "stream.queue_max=64"]
+    )
     answers: dict[str, list[dict[str, Any]]] = {}
     took_s: dict[str, float] = {}
     lock = threading.Lock()
@@ -66,13 +72,17 @@ def test_queries_beyond_the_wait_bound_are_busy_at_once(daemon_factory) -> None:
         assert m, sol["error"]["message"]
         wait, budget, bound = map(int, m.groups())
         assert budget == BUDGET_MS and bound == MAX_WAIT_MS and wait + budget > bound
-    print(f"\n{len(ok)} admitted (answered in {sorted(round(took_s[k], 2) for k in ok)} s), "
-          f"{len(busy)} busy (answered in at most {max(took_s[k] for k in busy):.3f} s)")
+    print(
+        f"\n{len(ok)} admitted (answered in {sorted(round(took_s[k], 2) for k in ok)} s), "
+        f"{len(busy)} busy (answered in at most {max(took_s[k] for k in busy):.3f} s)"
+    )
 
     # Tasks on <prefix>/task: the same rule, answered on <prefix>/solution.
     with client.subscribe_solutions() as sols:
         for i in range(4):
-            client.put_task(round_trip_task(f"adm-task-{i}", [2.0 + i, 1.0], method="ga", budget_ms=BUDGET_MS))
+            client.put_task(
+                round_trip_task(f"adm-task-{i}", [2.0 + i, 1.0], method="ga", budget_ms=BUDGET_MS)
+            )
         got: dict[str, dict[str, Any]] = {}
         deadline = time.monotonic() + 60
         while len(got) < 4 and time.monotonic() < deadline:
@@ -87,15 +97,20 @@ def test_queries_beyond_the_wait_bound_are_busy_at_once(daemon_factory) -> None:
 
 
 def test_a_late_stream_is_unhealthy_with_its_cause(daemon_factory) -> None:
-    d, client = daemon_factory(sets=["stream.initial_position=[0,0]", "stream.max_late_fraction=0.03"],
-                               env={"TJD_FAULT_STALL_S": "0.4"})
+    d, client = daemon_factory(
+        sets=["stream.initial_position=[0,0]", "stream.max_late_fraction=0.03"],
+        env={"TJD_FAULT_STALL_S": "0.4"},
+    )
     sol = client.execute(round_trip_task("late-warmup", [2.0, -2.0]), timeout_s=10)
     assert sol["status"] in ("optimal", "feasible"), sol
     wait_idle(client)
     d.proc.send_signal(signal.SIGUSR1)  # the loop sleeps 0.4 s: 200 samples at 500 Hz come late
     st = fresh_status(client, time.time_ns(), until=lambda s: s["stream_unhealthy"] is not None)
     assert st["stream_unhealthy"] is not None, st
-    assert "setpoint stream late" in st["stream_unhealthy"] and "stream.max_late_fraction 3 %" in st["stream_unhealthy"]
+    assert (
+        "setpoint stream late" in st["stream_unhealthy"]
+        and "stream.max_late_fraction 3 %" in st["stream_unhealthy"]
+    )
     assert st["stream_late_fraction"] > 0.03
     deadline = time.monotonic() + 5
     while "unhealthy: setpoint stream late" not in d.log() and time.monotonic() < deadline:
@@ -122,19 +137,27 @@ def test_a_late_stream_stops_the_watchdog_pings(daemon_factory, tmp_path) -> Non
         while time.monotonic() < end:
             try:
                 msg = sock.recv(4096).decode()
-            except socket.timeout:
+            except TimeoutError:
                 continue
             if "WATCHDOG=1" in msg.split("\n"):
                 pings.append(time.monotonic())
 
     try:
-        d, client = daemon_factory(sets=["stream.initial_position=[0,0]", "stream.max_late_fraction=0.1", "recording.enabled=false"],
-                                   env={"TJD_FAULT_STALL_S": "0.9", "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"})
+        d, client = daemon_factory(
+            sets=[
+                "stream.initial_position=[0,0]",
+                "stream.max_late_fraction=0.1",
+                "recording.enabled=false",
+            ],
+            env={"TJD_FAULT_STALL_S": "0.9", "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"},
+        )
         sol = client.execute(round_trip_task("wd-warmup", [2.0, -2.0]), timeout_s=10)
         assert sol["status"] in ("optimal", "feasible"), sol
         wait_idle(client)
         # Healthy first (a loaded machine may need a while after start and the first task).
-        st = fresh_status(client, time.time_ns(), timeout_s=30, until=lambda s: s["stream_unhealthy"] is None)
+        st = fresh_status(
+            client, time.time_ns(), timeout_s=30, until=lambda s: s["stream_unhealthy"] is None
+        )
         assert st["stream_unhealthy"] is None, st
         pings.clear()
         pump(1.0)

@@ -21,9 +21,8 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from tjd.recording import read_recording, recording_files
-
 from tests.integration._support import quick_task
+from tjd.recording import read_recording, recording_files
 
 pytestmark = pytest.mark.integration
 
@@ -63,7 +62,9 @@ def valid_cases(draw: st.DrawFn) -> Case:
     tid = draw(ids)
     ascii_only = draw(st.booleans())
     kind = "valid-unicode-id"
-    if draw(st.integers(0, 4)) == 0:  # a lone surrogate: legal in JSON text (as an escape), not in UTF-8
+    if (
+        draw(st.integers(0, 4)) == 0
+    ):  # a lone surrogate: legal in JSON text (as an escape), not in UTF-8
         tid = tid[:39] + "\ud83d"
         ascii_only, kind = True, "valid-unicode-id/surrogate"
     task = _base(tid, [draw(coords), draw(coords)])
@@ -87,7 +88,11 @@ def broken_json_cases(draw: st.DrawFn) -> Case:
         payload = text[: draw(st.integers(0, len(text) - 1))]
     elif kind == "bad-utf8":
         at = draw(st.integers(0, len(text)))
-        payload = text[:at] + draw(st.sampled_from([b"\xff", b"\xc3\x28", b"\xed\xa0\x80", b"\x80"])) + text[at:]
+        payload = (
+            text[:at]
+            + draw(st.sampled_from([b"\xff", b"\xc3\x28", b"\xed\xa0\x80", b"\x80"]))
+            + text[at:]
+        )
     elif kind == "trailing":
         payload = text + draw(st.sampled_from([b"}", b"x", b",", b"{}", b"]"]))
     elif kind == "single-quotes":
@@ -99,19 +104,48 @@ def broken_json_cases(draw: st.DrawFn) -> Case:
 
 # (mutation, keeps the id readable) -> all give invalid_task
 WRONG_TYPES: list[tuple[str, Any, bool]] = [
-    ("id", 5, False), ("id", None, False), ("id", ["a"], False), ("id", {"a": 1}, False), ("id", True, False),
-    ("id", "", False), ("id", "x" * 257, False),
-    ("joints", "j1", True), ("joints", 3, True), ("joints", {"j1": 1}, True), ("joints", [1, 2], True),
-    ("joints", ["", "j2"], True), ("joints", [], True),
-    ("waypoints", "abc", True), ("waypoints", {"0": [0, 0]}, True), ("waypoints", [[0, "x"], [1, 1]], True),
-    ("waypoints", [[0, True], [1, 1]], True), ("waypoints", [[0, 0]], True), ("waypoints", [0, 1], True),
-    ("limits", [], True), ("limits", "fast", True), ("limits", {"velocity": [1, 1]}, True),
-    ("limits/velocity", "fast", True), ("limits/velocity", [1, "2"], True), ("limits/acceleration", [None, 1], True),
+    ("id", 5, False),
+    ("id", None, False),
+    ("id", ["a"], False),
+    ("id", {"a": 1}, False),
+    ("id", True, False),
+    ("id", "", False),
+    ("id", "x" * 257, False),
+    ("joints", "j1", True),
+    ("joints", 3, True),
+    ("joints", {"j1": 1}, True),
+    ("joints", [1, 2], True),
+    ("joints", ["", "j2"], True),
+    ("joints", [], True),
+    ("waypoints", "abc", True),
+    ("waypoints", {"0": [0, 0]}, True),
+    ("waypoints", [[0, "x"], [1, 1]], True),
+    ("waypoints", [[0, True], [1, 1]], True),
+    ("waypoints", [[0, 0]], True),
+    ("waypoints", [0, 1], True),
+    ("limits", [], True),
+    ("limits", "fast", True),
+    ("limits", {"velocity": [1, 1]}, True),
+    ("limits/velocity", "fast", True),
+    ("limits/velocity", [1, "2"], True),
+    ("limits/acceleration", [None, 1], True),
     ("limits/tolerance", [1, 1], True),
-    ("weights", 3, True), ("weights", {"time": "1"}, True), ("weights", {"speed": 1}, True),
-    ("method", "rrt", True), ("method", 1, True), ("mode", "now", True), ("seed", -1, True), ("seed", 1.5, True),
-    ("seed", "x", True), ("budget_ms", "100", True), ("min_interval", [0.1], True), ("extra", 1, True),
-    ("-limits", None, True), ("-joints", None, True), ("-id", None, False), ("start", {"velocity": 0}, True),
+    ("weights", 3, True),
+    ("weights", {"time": "1"}, True),
+    ("weights", {"speed": 1}, True),
+    ("method", "rrt", True),
+    ("method", 1, True),
+    ("mode", "now", True),
+    ("seed", -1, True),
+    ("seed", 1.5, True),
+    ("seed", "x", True),
+    ("budget_ms", "100", True),
+    ("min_interval", [0.1], True),
+    ("extra", 1, True),
+    ("-limits", None, True),
+    ("-joints", None, True),
+    ("-id", None, False),
+    ("start", {"velocity": 0}, True),
 ]
 
 
@@ -129,24 +163,51 @@ def _set(task: dict[str, Any], path: str, value: Any) -> None:
 @st.composite
 def wrong_type_cases(draw: st.DrawFn) -> Case:
     if draw(st.integers(0, 9)) == 0:  # not an object at all
-        payload = json.dumps(draw(st.sampled_from([[], [1, 2], 1, -0.5, "task", None, True]))).encode()
+        payload = json.dumps(
+            draw(st.sampled_from([[], [1, 2], 1, -0.5, "task", None, True]))
+        ).encode()
         return Case("wrong-type/top-level", payload, "invalid_task", "invalid_task", None)
     tid = draw(ids)
     task = _base(tid, [2.0, -2.0])
     path, value, keeps_id = draw(st.sampled_from(WRONG_TYPES))
     _set(task, path, copy.deepcopy(value))
-    return Case(f"wrong-type/{path}", _encode(task, False), "invalid_task", "invalid_task", tid if keeps_id else None)
+    return Case(
+        f"wrong-type/{path}",
+        _encode(task, False),
+        "invalid_task",
+        "invalid_task",
+        tid if keeps_id else None,
+    )
 
 
 NONFINITE = [b"NaN", b"Infinity", b"-Infinity", b"1e400", b"-1e999"]
-NUMERIC_FIELDS = ["waypoints/1/0", "waypoints/0/1", "limits/velocity/1", "limits/acceleration/0", "limits/jerk/1",
-                  "limits/position_max/0", "weights/time", "weights/jerk", "min_interval", "budget_ms"]
+NUMERIC_FIELDS = [
+    "waypoints/1/0",
+    "waypoints/0/1",
+    "limits/velocity/1",
+    "limits/acceleration/0",
+    "limits/jerk/1",
+    "limits/position_max/0",
+    "weights/time",
+    "weights/jerk",
+    "min_interval",
+    "budget_ms",
+]
 # Finite values that break a value rule (non-positive limit, waypoint outside the position
 # limits, budget over planner.max_budget_ms, position_max <= position_min, negative weight).
 BAD_VALUES: list[tuple[str, Any]] = [
-    ("limits/velocity/0", 0), ("limits/acceleration/1", -5.0), ("limits/jerk/0", -1e-9), ("waypoints/1/1", 95.0),
-    ("waypoints/2/0", -90.5), ("budget_ms", 1e6), ("budget_ms", 0), ("min_interval", -0.1),
-    ("limits/position_max/1", -95.0), ("weights/time", -1.0), ("weights/time", 0), ("weights/jerk", -0.5),
+    ("limits/velocity/0", 0),
+    ("limits/acceleration/1", -5.0),
+    ("limits/jerk/0", -1e-9),
+    ("waypoints/1/1", 95.0),
+    ("waypoints/2/0", -90.5),
+    ("budget_ms", 1e6),
+    ("budget_ms", 0),
+    ("min_interval", -0.1),
+    ("limits/position_max/1", -95.0),
+    ("weights/time", -1.0),
+    ("weights/time", 0),
+    ("weights/jerk", -0.5),
 ]
 
 
@@ -181,8 +242,12 @@ def huge_cases(draw: st.DrawFn) -> Case:
         assert len(payload) <= MAX_PAYLOAD
         return Case("huge/waypoints", payload, "too_large", "too_large", tid)
     n = draw(st.integers(MAX_JOINTS + 1, 60))
-    task = {"id": tid, "joints": [f"j{i}" for i in range(n)], "waypoints": [[0] * n, [1] * n],
-            "limits": {"velocity": [1] * n, "acceleration": [1] * n}}
+    task = {
+        "id": tid,
+        "joints": [f"j{i}" for i in range(n)],
+        "waypoints": [[0] * n, [1] * n],
+        "limits": {"velocity": [1] * n, "acceleration": [1] * n},
+    }
     return Case("huge/joints", _encode(task, False), "too_large", "too_large", tid)
 
 
@@ -204,7 +269,13 @@ def deep_cases(draw: st.DrawFn) -> Case:
     assert len(payload) <= MAX_PAYLOAD
     if deep:  # deeper than any JSON decoder will go: unreadable
         return Case(f"deep/{where}/{brackets}", payload, "invalid_json", "invalid_json", None)
-    return Case(f"nested/{where}/{brackets}", payload, "invalid_task", "invalid_task", None if where == "id" else tid)
+    return Case(
+        f"nested/{where}/{brackets}",
+        payload,
+        "invalid_task",
+        "invalid_task",
+        None if where == "id" else tid,
+    )
 
 
 @st.composite
@@ -220,8 +291,18 @@ def duplicate_joint_cases(draw: st.DrawFn) -> Case:
 def mismatched_dims_cases(draw: st.DrawFn) -> Case:
     tid = draw(ids)
     task = _base(tid, [2.0, -2.0])
-    field = draw(st.sampled_from(["waypoints/1", "limits/velocity", "limits/acceleration", "limits/jerk",
-                                  "limits/position_min", "joints"]))
+    field = draw(
+        st.sampled_from(
+            [
+                "waypoints/1",
+                "limits/velocity",
+                "limits/acceleration",
+                "limits/jerk",
+                "limits/position_min",
+                "joints",
+            ]
+        )
+    )
     n = draw(st.sampled_from([1, 3, 7]))
     if field == "joints":
         task["joints"] = [f"j{i}" for i in range(n)]  # the arrays keep 2 entries
@@ -231,11 +312,29 @@ def mismatched_dims_cases(draw: st.DrawFn) -> Case:
 
 
 CASES = st.one_of(
-    valid_cases(), mismatch_cases(), broken_json_cases(), wrong_type_cases(), nonfinite_cases(), huge_cases(),
-    deep_cases(), duplicate_joint_cases(), mismatched_dims_cases(),
+    valid_cases(),
+    mismatch_cases(),
+    broken_json_cases(),
+    wrong_type_cases(),
+    nonfinite_cases(),
+    huge_cases(),
+    deep_cases(),
+    duplicate_joint_cases(),
+    mismatched_dims_cases(),
 )
-CATEGORIES = {"valid-unicode-id", "start-mismatch", "broken-json", "wrong-type", "nonfinite", "bad-value", "huge",
-              "deep", "nested", "duplicate-joints", "dims"}
+CATEGORIES = {
+    "valid-unicode-id",
+    "start-mismatch",
+    "broken-json",
+    "wrong-type",
+    "nonfinite",
+    "bad-value",
+    "huge",
+    "deep",
+    "nested",
+    "duplicate-joints",
+    "dims",
+}
 
 
 def _nonfinite(path: str, literal: bytes) -> Case:
@@ -257,23 +356,63 @@ def _explicit_cases() -> list[Case]:
     dims = _base("dims", [2.0, -2.0])
     _set(dims, "limits/velocity", [0.5] * 3)
     n = MAX_JOINTS + 1
-    many_joints = {"id": "hj", "joints": [f"j{i}" for i in range(n)], "waypoints": [[0] * n, [1] * n],
-                   "limits": {"velocity": [1] * n, "acceleration": [1] * n}}
+    many_joints = {
+        "id": "hj",
+        "joints": [f"j{i}" for i in range(n)],
+        "waypoints": [[0] * n, [1] * n],
+        "limits": {"velocity": [1] * n, "acceleration": [1] * n},
+    }
     deep_list = _encode(_base("dl", [2.0, -2.0]), False).replace(b'"dl"', b"[" * 5000 + b"]" * 5000)
-    nested = _encode(_base("ns", [2.0, -2.0]), False).replace(b'{"time":1.0,"jerk":0.0001}', b'{"a":' * 5 + b"1" + b"}" * 5)
+    nested = _encode(_base("ns", [2.0, -2.0]), False).replace(
+        b'{"time":1.0,"jerk":0.0001}', b'{"a":' * 5 + b"1" + b"}" * 5
+    )
     assert b"[[[" in deep_list and b'{"a":{"a":' in nested
     cases = [
-        Case("valid-unicode-id", _encode(_base("grüße-✓", [2.0, 3.0]), False), None, None, "grüße-✓"),
-        Case("valid-unicode-id/surrogate", _encode(_base("id-\ud83d", [-2.0, 3.0]), True), None, None, "id-\ud83d"),
-        Case("start-mismatch", _encode(quick_task("sm", [[20.0, -20.0], HOME]), True), "start_mismatch", None, "sm"),
+        Case(
+            "valid-unicode-id", _encode(_base("grüße-✓", [2.0, 3.0]), False), None, None, "grüße-✓"
+        ),
+        Case(
+            "valid-unicode-id/surrogate",
+            _encode(_base("id-\ud83d", [-2.0, 3.0]), True),
+            None,
+            None,
+            "id-\ud83d",
+        ),
+        Case(
+            "start-mismatch",
+            _encode(quick_task("sm", [[20.0, -20.0], HOME]), True),
+            "start_mismatch",
+            None,
+            "sm",
+        ),
         Case("broken-json/prefix", b'{"id": "x", "joi', "invalid_json", "invalid_json", None),
         Case("broken-json/bad-utf8", b'{"id": "\xff"}', "invalid_json", "invalid_json", None),
         Case("wrong-type/top-level", b"[1, 2]", "invalid_task", "invalid_task", None),
         Case("wrong-type/seed", _encode(wrong, False), "invalid_task", "invalid_task", "wt"),
-        _nonfinite("limits/jerk/1", b"NaN"), _nonfinite("waypoints/1/0", b"-Infinity"), _nonfinite("budget_ms", b"1e400"),
-        Case("bad-value/limits/velocity/0", _encode(bad_value, False), "invalid_value", "invalid_value", "bv"),
-        Case("huge/bytes", _encode(quick_task("hb", [[0.0, 0.0]] * (MAX_PAYLOAD // 8)), False), "too_large", "too_large", None),
-        Case("huge/waypoints", _encode(quick_task("hw", [[0, 0]] * (MAX_WAYPOINTS + 1)), False), "too_large", "too_large", "hw"),
+        _nonfinite("limits/jerk/1", b"NaN"),
+        _nonfinite("waypoints/1/0", b"-Infinity"),
+        _nonfinite("budget_ms", b"1e400"),
+        Case(
+            "bad-value/limits/velocity/0",
+            _encode(bad_value, False),
+            "invalid_value",
+            "invalid_value",
+            "bv",
+        ),
+        Case(
+            "huge/bytes",
+            _encode(quick_task("hb", [[0.0, 0.0]] * (MAX_PAYLOAD // 8)), False),
+            "too_large",
+            "too_large",
+            None,
+        ),
+        Case(
+            "huge/waypoints",
+            _encode(quick_task("hw", [[0, 0]] * (MAX_WAYPOINTS + 1)), False),
+            "too_large",
+            "too_large",
+            "hw",
+        ),
         Case("huge/joints", _encode(many_joints, False), "too_large", "too_large", "hj"),
         Case("deep/id/list", deep_list, "invalid_json", "invalid_json", None),
         Case("nested/weights/object", nested, "invalid_task", "invalid_task", "ns"),
@@ -316,17 +455,27 @@ def _check(sol: dict[str, Any], code: str | None, case: Case, where: str) -> Non
 
 
 def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> None:
-    d, client = daemon_factory(sets=[
-        f"planner.max_payload_bytes={MAX_PAYLOAD}", f"planner.max_waypoints={MAX_WAYPOINTS}",
-        "stream.initial_position=[0,0]", "stream.queue_max=100", "recording.flush_seconds=0.2",
-    ])
+    d, client = daemon_factory(
+        sets=[
+            f"planner.max_payload_bytes={MAX_PAYLOAD}",
+            f"planner.max_waypoints={MAX_WAYPOINTS}",
+            "stream.initial_position=[0,0]",
+            "stream.queue_max=100",
+            "recording.flush_seconds=0.2",
+        ]
+    )
     sent: list[Case] = []
     seen_categories: set[str] = set()
     sols = client.subscribe_solutions()
 
     @_with_explicit_cases
-    @settings(derandomize=True, max_examples=60, deadline=None, database=None,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        derandomize=True,
+        max_examples=60,
+        deadline=None,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
     @given(CASES)
     def one_payload(case: Case) -> None:
         sent.append(case)
@@ -337,12 +486,16 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
         try:
             reply = client.plan(case.payload, timeout_s=10.0)
         except Exception as exc:
-            raise AssertionError(f"plan query unanswered for {case.category} {case.payload[:120]!r}: {exc}") from exc
+            raise AssertionError(
+                f"plan query unanswered for {case.category} {case.payload[:120]!r}: {exc}"
+            ) from exc
         _check(reply, case.plan_code, case, "plan")
         assert d.proc.poll() is None, f"daemon died on {case.category}: {d.log()}"
 
     one_payload()
-    assert CATEGORIES <= seen_categories, f"categories never generated: {CATEGORIES - seen_categories}"
+    assert seen_categories >= CATEGORIES, (
+        f"categories never generated: {CATEGORIES - seen_categories}"
+    )
     assert any(c.category == "valid-unicode-id/surrogate" for c in sent)
 
     # Exactly one Solution per payload put: nothing extra arrives later.
@@ -370,8 +523,12 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
         for _, _, m in rec.by_topic("/tjd/rejected"):
             # Long payloads are recorded as their first bytes, size and sha256: compare by digest.
             kept = base64.b64decode(m["payload_base64"])
-            assert kept == b"" or m["truncated"] or hashlib.sha256(kept).hexdigest() == m["sha256"], m
-            rejected_records.setdefault(m["key"], []).append((m["sha256"], m["size_bytes"], m["error"]["code"]))
+            assert (
+                kept == b"" or m["truncated"] or hashlib.sha256(kept).hexdigest() == m["sha256"]
+            ), m
+            rejected_records.setdefault(m["key"], []).append(
+                (m["sha256"], m["size_bytes"], m["error"]["code"])
+            )
     expected_tasks, expected_rejected = [], []
     for c in sent:
         obj = _readable_object(c.payload)
@@ -387,15 +544,24 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
     for t in expected_tasks:
         assert t in remaining, f"task payload put but not recorded: {t[:300]}"
         remaining.remove(t)
-    assert sorted(remaining) in ([], sorted(expected_tasks)), f"{len(remaining)} unexplained /tjd/task records"
-    assert set(rejected_records) <= {f"{client.prefix}/plan"}, f"unexpected keys {set(rejected_records)}"
+    assert sorted(remaining) in ([], sorted(expected_tasks)), (
+        f"{len(remaining)} unexplained /tjd/task records"
+    )
+    assert set(rejected_records) <= {f"{client.prefix}/plan"}, (
+        f"unexpected keys {set(rejected_records)}"
+    )
     if remaining:
         # (b"x" are the readiness probes of DaemonProcess.wait_ready; the fuzz cannot produce it)
-        got_q = sorted(r for r in rejected_records.get(f"{client.prefix}/plan", []) if r[:2] != _digest(b"x"))
-        want_q = sorted(_digest(c.payload) + (c.plan_code,) for c in sent if _readable_object(c.payload) is None)
+        got_q = sorted(
+            r for r in rejected_records.get(f"{client.prefix}/plan", []) if r[:2] != _digest(b"x")
+        )
+        want_q = sorted(
+            _digest(c.payload) + (c.plan_code,) for c in sent if _readable_object(c.payload) is None
+        )
         assert got_q == want_q, (
             f"plan-query rejected records: extra {[r for r in got_q if r not in want_q]}, "
-            f"missing {[r for r in want_q if r not in got_q]}")
+            f"missing {[r for r in want_q if r not in got_q]}"
+        )
     assert len(expected_tasks) + len(put_rejected) == len(sent)
 
 
@@ -409,21 +575,31 @@ def _status_counting(client: Any, n: int) -> dict[str, Any]:
     # The counters are updated just before each Solution is published; a Status
     # stamped after the last Solution can still have been composed before it,
     # so wait (bounded) for one that has counted everything, then assert.
-    return fresh_status(client, time.time_ns(), timeout_s=5.0, until=lambda s: s["tasks_received"] >= n)
+    return fresh_status(
+        client, time.time_ns(), timeout_s=5.0, until=lambda s: s["tasks_received"] >= n
+    )
 
 
 def test_huge_integer_literal_and_empty_query(daemon_factory) -> None:
     """Two edges outside the fuzz: an integer literal beyond any float (was 'internal', an
     OverflowError, until fixed) and a plan query with no payload at all."""
     d, client = daemon_factory(sets=["stream.initial_position=[0,0]"])
-    task = json.dumps(_base("bigint", [2.0, -2.0])).replace("[2.0, -2.0]", "[1" + "0" * 400 + ", -2.0]")
+    task = json.dumps(_base("bigint", [2.0, -2.0])).replace(
+        "[2.0, -2.0]", "[1" + "0" * 400 + ", -2.0]"
+    )
     sol = client.execute(task, timeout_s=10)
     reply = client.plan(task, timeout_s=10)
     assert d.proc.poll() is None
     for s in (sol, reply):
         assert s["status"] == "rejected" and s["task_id"] == "bigint", s
-        assert s["error"]["code"] == "invalid_value" and s["error"]["path"] == "/waypoints/1/0", s["error"]
+        assert s["error"]["code"] == "invalid_value" and s["error"]["path"] == "/waypoints/1/0", s[
+            "error"
+        ]
     replies = list(client.session.get(f"{client.prefix}/plan", timeout=10.0))
     assert len(replies) == 1 and replies[0].err is not None, replies
     empty = json.loads(replies[0].err.payload.to_bytes())
-    assert empty["status"] == "rejected" and empty["error"]["code"] == "invalid_json" and empty["task_id"] is None
+    assert (
+        empty["status"] == "rejected"
+        and empty["error"]["code"] == "invalid_json"
+        and empty["task_id"] is None
+    )

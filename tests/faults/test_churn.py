@@ -16,9 +16,8 @@ from typing import Any
 
 import pytest
 
-from tjd.client import Client
-
 from tests.integration._support import check_values, collect_until_idle, quick_task, wait_idle
+from tjd.client import Client
 
 from .conftest import assert_contiguous, fresh_status
 
@@ -35,8 +34,12 @@ OK = ("optimal", "feasible")
 
 def _slow_query() -> dict[str, Any]:
     """A plan query that takes its whole budget (the GA runs until the deadline)."""
-    return quick_task("churn-slow", [[0, 0], [40, -20], [-30, 35], [20, 20], [0, 0]], method="ga",
-                      budget_ms=QUERY_BUDGET_MS)
+    return quick_task(
+        "churn-slow",
+        [[0, 0], [40, -20], [-30, 35], [20, 20], [0, 0]],
+        method="ga",
+        budget_ms=QUERY_BUDGET_MS,
+    )
 
 
 def _churn(endpoint: str, prefix: str, stats: dict[str, Any], stop: threading.Event) -> None:
@@ -49,8 +52,12 @@ def _churn(endpoint: str, prefix: str, stats: dict[str, Any], stop: threading.Ev
         try:
             replied = threading.Event()
             sub = c.subscribe_setpoints()
-            c.session.get(f"{prefix}/plan", handler=lambda reply, ev=replied: ev.set(),
-                          payload=json.dumps(_slow_query()), timeout=5.0)
+            c.session.get(
+                f"{prefix}/plan",
+                handler=lambda reply, ev=replied: ev.set(),
+                payload=json.dumps(_slow_query()),
+                timeout=5.0,
+            )
             # Long enough for the query to leave, far less than its budget.
             time.sleep(0.02 + 0.002 * (i % 5))
             stats["early_close"] += 0 if replied.is_set() else 1
@@ -85,7 +92,9 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
 
     stats: dict[str, Any] = {"cycles": 0, "early_close": 0}
     stop = threading.Event()
-    churner = threading.Thread(target=_churn, args=(d.endpoint, steady.prefix, stats, stop), daemon=True)
+    churner = threading.Thread(
+        target=_churn, args=(d.endpoint, steady.prefix, stats, stop), daemon=True
+    )
     solutions: list[dict[str, Any]] = []
     plan_replies = 0
     setpoints: list[dict[str, Any]] = []
@@ -96,7 +105,9 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
             i = 0
             while churner.is_alive() and i < 40:
                 target = [20.0, -10.0] if i % 2 == 0 else [0.0, 0.0]
-                sol = steady.execute(quick_task(f"steady-{i}", [pos, target]), timeout_s=30)  # queued behind churning 2 s plans on a starved core
+                sol = steady.execute(
+                    quick_task(f"steady-{i}", [pos, target]), timeout_s=30
+                )  # queued behind churning 2 s plans on a starved core
                 assert sol["status"] in OK, sol
                 solutions.append(sol)
                 reply = _plan_admitted(steady, quick_task(f"steady-plan-{i}", [[0, 0], [10, 10]]))
@@ -110,7 +121,9 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
             churner.join(60)
     assert not churner.is_alive()
     assert stats["cycles"] == CYCLES, stats
-    assert stats["early_close"] >= CYCLES * 0.8, f"most sessions must close before their reply: {stats}"
+    assert stats["early_close"] >= CYCLES * 0.8, (
+        f"most sessions must close before their reply: {stats}"
+    )
     assert len(solutions) >= 3 and plan_replies == len(solutions)
     assert_contiguous(setpoints)
     for sol in solutions:
@@ -119,6 +132,8 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
     # Every churn query reached the daemon (the steady client's too).
     assert st["queries_received"] - q0 >= CYCLES + plan_replies, (st, q0, stats)
     assert d.proc.poll() is None
-    print(f"churn: {stats}, steady: {len(solutions)} tasks, {plan_replies} plan replies, {len(setpoints)} setpoints")
+    print(
+        f"churn: {stats}, steady: {len(solutions)} tasks, {plan_replies} plan replies, {len(setpoints)} setpoints"
+    )
     # And the daemon still answers after all of it.
     assert _plan_admitted(steady, quick_task("after-churn", [[0, 0], [10, 10]]))["status"] in OK

@@ -18,9 +18,8 @@ from typing import Any
 
 import pytest
 
-from tjd.recording import read_recording, recording_files
-
 from tests.integration._support import ROOT, quick_task, wait_idle
+from tjd.recording import read_recording, recording_files
 
 from .conftest import round_trip_task
 
@@ -28,7 +27,7 @@ pytestmark = pytest.mark.integration
 
 FLUSH_S = 0.25
 TRAFFIC_S = 1.5  # of answered tasks before the kill (several flush periods)
-MIN_TASKS = 24   # ... and at least this many, however slow the machine
+MIN_TASKS = 24  # ... and at least this many, however slow the machine
 
 
 def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
@@ -47,11 +46,17 @@ def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
 
 
 @pytest.mark.parametrize("phase", ["recording", "moving", "rotating"])
-def test_kill9_then_restart_recovers_and_loses_no_answered_task(daemon_factory, tmp_path: Path, phase: str) -> None:
+def test_kill9_then_restart_recovers_and_loses_no_answered_task(
+    daemon_factory, tmp_path: Path, phase: str
+) -> None:
     """``rotating``: as ``moving``, with files rotated every 0.4 s (the kill finds several files)."""
     recdir = tmp_path / "recordings"
-    sets = [f"recording.dir={recdir}", f"recording.flush_seconds={FLUSH_S}", "stream.initial_position=[0,0]",
-            "stream.queue_max=200"]
+    sets = [
+        f"recording.dir={recdir}",
+        f"recording.flush_seconds={FLUSH_S}",
+        "stream.initial_position=[0,0]",
+        "stream.queue_max=200",
+    ]
     if phase == "rotating":
         sets.append("recording.rotate_seconds=0.4")
     d, client = daemon_factory(sets=sets)
@@ -83,7 +88,9 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(daemon_factory, 
             assert sol["task_id"] == tid, sol
             answered[tid] = time.monotonic()
             n += 1
-        time.sleep(FLUSH_S + 0.05)  # every task so far answered more than flush_seconds before the kill
+        time.sleep(
+            FLUSH_S + 0.05
+        )  # every task so far answered more than flush_seconds before the kill
         if phase == "recording":
             client.plan(quick_task("crash-plan", [[0, 0], [10, 10]]), timeout_s=10)
         # The state right before the kill: the latest setpoint.
@@ -108,7 +115,9 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(daemon_factory, 
     d2, client2 = daemon_factory(sets=sets)
     sol = client2.plan(quick_task("after-restart", [[0, 0], [10, 10]]), timeout_s=10)
     assert sol["status"] in ("optimal", "feasible")
-    assert set(recording_files(recdir)) > set(dead_files), "the restarted daemon records to a new file"
+    assert set(recording_files(recdir)) > set(dead_files), (
+        "the restarted daemon records to a new file"
+    )
 
     last_file = dead_files[-1]
     rec = read_recording(last_file)
@@ -126,16 +135,27 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(daemon_factory, 
         recorded_solutions |= {m.get("task_id") for _, _, m in r.by_topic("/tjd/solution")}
         setpoints += len(r.by_topic("/tjd/setpoint"))
     early = {tid for tid, t in answered.items() if t < t_kill - FLUSH_S}
-    assert len(early) >= 20, f"too few tasks answered before the kill to mean anything: {len(early)}"
+    assert len(early) >= 20, (
+        f"too few tasks answered before the kill to mean anything: {len(early)}"
+    )
     # The NaN task ids are readable (the payload is a JSON object), so all are /tjd/task records.
     missing_tasks = sorted(early - recorded_tasks)
     missing_solutions = sorted(early - recorded_solutions)
-    assert not missing_tasks, f"{len(missing_tasks)} answered tasks missing from {last_file}: {missing_tasks[:10]}"
-    assert not missing_solutions, f"{len(missing_solutions)} answered Solutions missing: {missing_solutions[:10]}"
+    assert not missing_tasks, (
+        f"{len(missing_tasks)} answered tasks missing from {last_file}: {missing_tasks[:10]}"
+    )
+    assert not missing_solutions, (
+        f"{len(missing_solutions)} answered Solutions missing: {missing_solutions[:10]}"
+    )
     assert setpoints > 0, "setpoints were recorded before the kill"
 
-    proc = subprocess.run([sys.executable, "-m", "tjd", "replay", *map(str, dead_files)], cwd=str(ROOT),
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "tjd", "replay", *map(str, dead_files)],
+        cwd=str(ROOT),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     out = proc.stdout + proc.stderr
     assert last_file.name in out and "recovered" in out, out[-2000:]

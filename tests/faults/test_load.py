@@ -26,7 +26,9 @@ RSS_GROWTH_KB = 100 * 1024
 
 
 def test_burst_of_2000_tasks(daemon_factory) -> None:
-    d, client = daemon_factory(sets=[f"stream.queue_max={QUEUE_MAX}", "stream.initial_position=[0,0]"])
+    d, client = daemon_factory(
+        sets=[f"stream.queue_max={QUEUE_MAX}", "stream.initial_position=[0,0]"]
+    )
     # Move once so the daemon streams (it is silent before it knows the joints), then settle.
     first = client.execute(round_trip_task("load-warmup", [3.0, 3.0]), timeout_s=10)
     assert first["status"] in ("optimal", "feasible"), first
@@ -85,7 +87,9 @@ def test_burst_of_2000_tasks(daemon_factory) -> None:
     assert not dup, f"tasks with more than one Solution: {dict(list(dup.items())[:5])}"
     assert set(got) == ids, f"Solutions for unknown ids: {sorted(set(got) - ids)[:5]}"
     verdicts = collections.Counter(
-        s["status"] if s["status"] in ("optimal", "feasible") else s["error"]["code"] for v in got.values() for s in v
+        s["status"] if s["status"] in ("optimal", "feasible") else s["error"]["code"]
+        for v in got.values()
+        for s in v
     )
     assert set(verdicts) <= {"optimal", "feasible", "busy", "start_mismatch"}, verdicts
     busy = verdicts["busy"]
@@ -112,13 +116,17 @@ def test_burst_of_2000_tasks(daemon_factory) -> None:
 
     # Setpoint rate held through the burst: no gap, exactly periodic, and it ran the whole time.
     assert_contiguous(setpoints)
-    assert setpoints[0]["stamp_ns"] <= wall0 and setpoints[-1]["stamp_ns"] >= wall_end, "setpoints cover the burst"
+    assert setpoints[0]["stamp_ns"] <= wall0 and setpoints[-1]["stamp_ns"] >= wall_end, (
+        "setpoints cover the burst"
+    )
     assert rss_after - rss_before < RSS_GROWTH_KB, f"VmRSS grew {rss_before} -> {rss_after} kB"
     assert d.proc.poll() is None
-    print(f"burst {BURST} puts in {t_burst:.2f} s, all Solutions after {t_solutions:.2f} s: "
-          f"{dict(verdicts)}; peak Status queued {peak_queued}; "
-          f"{len(setpoints)} setpoints, no gap; VmRSS {rss_before} -> {rss_after} kB; "
-          f"deadline_misses {st0['deadline_misses']} -> {st['deadline_misses']}, max lateness {st['max_lateness_us']:.0f} us")
+    print(
+        f"burst {BURST} puts in {t_burst:.2f} s, all Solutions after {t_solutions:.2f} s: "
+        f"{dict(verdicts)}; peak Status queued {peak_queued}; "
+        f"{len(setpoints)} setpoints, no gap; VmRSS {rss_before} -> {rss_after} kB; "
+        f"deadline_misses {st0['deadline_misses']} -> {st['deadline_misses']}, max lateness {st['max_lateness_us']:.0f} us"
+    )
 
 
 def _soak_checker(period_ns: int, **kwargs: object) -> object:
@@ -140,7 +148,9 @@ def test_burst_of_replace_tasks_mid_move_stays_continuous(daemon_factory) -> Non
     """50 replace tasks put back to back while moving: one Solution each, no jump, no limit broken."""
     # A 0.5 s hand-over: a re-plan's budget is the time left until it, and on a loaded
     # machine the default 0.05 s left every replace 'busy' (none accepted, nothing to check).
-    d, client = daemon_factory(sets=["stream.initial_position=[0,0]", "stream.queue_max=100", "stream.handover_s=0.5"])
+    d, client = daemon_factory(
+        sets=["stream.initial_position=[0,0]", "stream.queue_max=100", "stream.handover_s=0.5"]
+    )
     checker: Any = _soak_checker(PERIOD_NS, check_endpoints=False)
     move = quick_task("replace-long", [[0, 0], [60, 60], [-60, 60], [0, 0]])
     move["limits"]["velocity"] = [50.0, 50.0]
@@ -152,7 +162,9 @@ def test_burst_of_replace_tasks_mid_move_stays_continuous(daemon_factory) -> Non
         while sps.get(5.0)["task_id"] != "replace-long":
             pass
         for i in range(n):
-            t = quick_task(f"replace-{i}", [[0, 0], [10.0 + i % 20, -10.0]], mode="replace")  # budget: to the hand-over
+            t = quick_task(
+                f"replace-{i}", [[0, 0], [10.0 + i % 20, -10.0]], mode="replace"
+            )  # budget: to the hand-over
             checker.add_task(t)
             client.put_task(t)
         got: dict[str, list[dict]] = collections.defaultdict(list)
@@ -161,11 +173,16 @@ def test_burst_of_replace_tasks_mid_move_stays_continuous(daemon_factory) -> Non
             s = sols.get(max(0.01, deadline - time.monotonic()))
             if s["task_id"] != move["id"]:
                 got[s["task_id"]].append(s)
-        assert len(got) == n and all(len(v) == 1 for v in got.values()), {k: len(v) for k, v in got.items()}
+        assert len(got) == n and all(len(v) == 1 for v in got.values()), {
+            k: len(v) for k, v in got.items()
+        }
         # A short replace can end before the next one starts (a hold in between): wait for
         # a hold sample after the end of every accepted trajectory, not just for any hold.
-        ends = [v[0]["start_stamp_ns"] + int(v[0]["duration"] * 1e9) for v in got.values()
-                if v[0]["status"] in ("optimal", "feasible")]
+        ends = [
+            v[0]["start_stamp_ns"] + int(v[0]["duration"] * 1e9)
+            for v in got.values()
+            if v[0]["status"] in ("optimal", "feasible")
+        ]
         setpoints = []
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
@@ -182,7 +199,9 @@ def test_burst_of_replace_tasks_mid_move_stays_continuous(daemon_factory) -> Non
     # The last accepted replace is where the robot ends.
     last = max(ok, key=lambda k: int(k.split("-")[1]))
     target = [10.0 + int(last.split("-")[1]) % 20, -10.0]
-    assert setpoints[-1]["task_id"] is None and setpoints[-1]["position"] == pytest.approx(target, abs=1e-9)
+    assert setpoints[-1]["task_id"] is None and setpoints[-1]["position"] == pytest.approx(
+        target, abs=1e-9
+    )
 
 
 def test_sigterm_during_a_burst_answers_and_records_every_received_task(daemon_factory) -> None:

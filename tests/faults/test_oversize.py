@@ -14,17 +14,16 @@ import time
 
 import pytest
 
-from tjd.recording import read_recording, recording_files
-
 from tests.integration._support import wait_idle
+from tjd.recording import read_recording, recording_files
 
 from .conftest import assert_contiguous, fresh_status, round_trip_task, rss_kb
 
 pytestmark = pytest.mark.integration
 
 BIG = 32 << 20  # [bytes] each
-N_BIG = 8       # half on /task, half on /plan
-CAP = 4 << 20   # recording.max_total_bytes: a fraction of ONE payload
+N_BIG = 8  # half on /task, half on /plan
+CAP = 4 << 20  # recording.max_total_bytes: a fraction of ONE payload
 RSS_BOUND_KB = 48 * 1024
 
 
@@ -35,8 +34,14 @@ def _payload(i: int) -> bytes:
 
 
 def test_big_payloads_cost_neither_memory_nor_the_record(daemon_factory) -> None:
-    d, client = daemon_factory(sets=["stream.initial_position=[0,0]", f"recording.max_total_bytes={CAP}",
-                                     "recording.rotate_bytes=1048576", "recording.flush_seconds=0.2"])
+    d, client = daemon_factory(
+        sets=[
+            "stream.initial_position=[0,0]",
+            f"recording.max_total_bytes={CAP}",
+            "recording.rotate_bytes=1048576",
+            "recording.flush_seconds=0.2",
+        ]
+    )
     legit = client.execute(round_trip_task("legit", [3.0, -3.0]), timeout_s=10)
     assert legit["status"] in ("optimal", "feasible"), legit
     wait_idle(client)
@@ -52,16 +57,26 @@ def test_big_payloads_cost_neither_memory_nor_the_record(daemon_factory) -> None
         for i in range(N_BIG):
             data = _payload(i)
             sent[i] = data
-            sol = client.execute(data, timeout_s=30) if i % 2 == 0 else client.plan(data, timeout_s=30)
+            sol = (
+                client.execute(data, timeout_s=30)
+                if i % 2 == 0
+                else client.plan(data, timeout_s=30)
+            )
             assert sol["status"] == "rejected" and sol["error"]["code"] == "too_large", sol
             assert f"payload of {BIG} bytes" in sol["error"]["message"] and sol["task_id"] is None
         stream = sps.drain()
     time.sleep(0.5)
     rss_after = rss_kb(d.proc.pid)
-    st1 = fresh_status(client, time.time_ns(), until=lambda s: s["tasks_received"] >= st0["tasks_received"] + N_BIG // 2)
-    print(f"\nRSS {rss_before} -> {rss_after} kB after {N_BIG} x {BIG >> 20} MiB; "
-          f"max_lateness_us {st0['max_lateness_us']:.0f} -> {st1['max_lateness_us']:.0f}, "
-          f"deadline_misses {st0['deadline_misses']} -> {st1['deadline_misses']}; {len(stream)} setpoints")
+    st1 = fresh_status(
+        client,
+        time.time_ns(),
+        until=lambda s: s["tasks_received"] >= st0["tasks_received"] + N_BIG // 2,
+    )
+    print(
+        f"\nRSS {rss_before} -> {rss_after} kB after {N_BIG} x {BIG >> 20} MiB; "
+        f"max_lateness_us {st0['max_lateness_us']:.0f} -> {st1['max_lateness_us']:.0f}, "
+        f"deadline_misses {st0['deadline_misses']} -> {st1['deadline_misses']}; {len(stream)} setpoints"
+    )
     assert rss_after - rss_before < RSS_BOUND_KB, (rss_before, rss_after)
     assert_contiguous(stream)
     assert st1["tasks_received"] == st0["tasks_received"] + N_BIG // 2
@@ -77,7 +92,12 @@ def test_big_payloads_cost_neither_memory_nor_the_record(daemon_factory) -> None
     tasks = {m.get("id") for r in recs for _, _, m in r.by_topic("/tjd/task")}
     sols = {m.get("task_id") for r in recs for _, _, m in r.by_topic("/tjd/solution")}
     assert "legit" in tasks and "legit" in sols
-    rejected = [m for r in recs for _, _, m in r.by_topic("/tjd/rejected") if m["error"]["code"] == "too_large"]
+    rejected = [
+        m
+        for r in recs
+        for _, _, m in r.by_topic("/tjd/rejected")
+        if m["error"]["code"] == "too_large"
+    ]
     by_sha = {m["sha256"]: m for m in rejected}
     for i, data in sent.items():
         m = by_sha[hashlib.sha256(data).hexdigest()]

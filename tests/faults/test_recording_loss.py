@@ -10,7 +10,6 @@ buffered is discarded) within about a second; a fault that outlasts
 from __future__ import annotations
 
 import errno
-import os
 import subprocess
 import time
 from pathlib import Path
@@ -18,9 +17,8 @@ from typing import Any
 
 import pytest
 
-from tjd.recording import read_recording, recording_files
-
 from tests.integration._support import wait_idle
+from tjd.recording import read_recording, recording_files
 
 from .conftest import fresh_status, round_trip_task
 
@@ -33,7 +31,9 @@ QUEUE_MAX = 1500  # recording.queue_max: 3 s of setpoints at 500 Hz
 def tiny_disk(tmp_path: Path):
     mnt = tmp_path / "tiny"
     mnt.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True, text=True)
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True, text=True
+    )
     if r.returncode != 0:
         pytest.skip(f"cannot mount a small tmpfs: {r.stderr.strip()}")
     try:
@@ -65,15 +65,24 @@ def status_until(client: Any, pred: Any, timeout_s: float = 20.0) -> dict[str, A
 
 
 def test_full_disk_backlog_then_counted_loss(daemon_factory, tiny_disk: Path) -> None:
-    d, client = daemon_factory(sets=[f"recording.dir={tiny_disk / 'rec'}", "recording.flush_seconds=0.2",
-                                     f"recording.queue_max={QUEUE_MAX}", "stream.initial_position=[0,0]"])
+    d, client = daemon_factory(
+        sets=[
+            f"recording.dir={tiny_disk / 'rec'}",
+            "recording.flush_seconds=0.2",
+            f"recording.queue_max={QUEUE_MAX}",
+            "stream.initial_position=[0,0]",
+        ]
+    )
     first = client.execute(round_trip_task("before", [2.0, -2.0]), timeout_s=10)
     assert first["status"] in ("optimal", "feasible")
     wait_idle(client)
     filler = tiny_disk / "filler"
     # 1. A short fault: held back, then written.
     fill(filler)
-    status_until(client, lambda s: s["recording_error"] is not None and "No space left" in s["recording_error"])
+    status_until(
+        client,
+        lambda s: s["recording_error"] is not None and "No space left" in s["recording_error"],
+    )
     during = []
     for i in range(5):
         sol = client.execute(round_trip_task(f"during-{i}", [1.0 + i, -1.0]), timeout_s=10)
@@ -83,7 +92,9 @@ def test_full_disk_backlog_then_counted_loss(daemon_factory, tiny_disk: Path) ->
     assert st["recording_dropped"] == 0 and set(st["recording_lost"].values()) == {0}, st
     filler.unlink()
     t_clear = time.monotonic()
-    st = status_until(client, lambda s: s["recording_error"] is None and s["recording_backlog"] == 0)
+    st = status_until(
+        client, lambda s: s["recording_error"] is None and s["recording_backlog"] == 0
+    )
     resumed_s = time.monotonic() - t_clear
     assert st["recording_dropped"] == 0, st
 
@@ -93,7 +104,12 @@ def test_full_disk_backlog_then_counted_loss(daemon_factory, tiny_disk: Path) ->
     for i in range(3):
         sol = client.execute(round_trip_task(f"lost-{i}", [1.0, -1.0 - i]), timeout_s=10)
         assert sol["status"] in ("optimal", "feasible"), sol
-    st = status_until(client, lambda s: s["recording_lost"]["/tjd/task"] >= 3 and s["recording_lost"]["/tjd/solution"] >= 3)
+    st = status_until(
+        client,
+        lambda s: (
+            s["recording_lost"]["/tjd/task"] >= 3 and s["recording_lost"]["/tjd/solution"] >= 3
+        ),
+    )
     assert st["recording_backlog"] == QUEUE_MAX, st
     assert st["recording_dropped"] == sum(st["recording_lost"].values()), st
     lost_at_end = st["recording_dropped"]
@@ -101,8 +117,10 @@ def test_full_disk_backlog_then_counted_loss(daemon_factory, tiny_disk: Path) ->
     status_until(client, lambda s: s["recording_error"] is None and s["recording_backlog"] == 0)
     client.close()
     assert d.terminate() == 0, d.log()
-    print(f"\nshort fault: backlog written {resumed_s:.2f} s after space came back; "
-          f"long fault: {lost_at_end} messages lost, per topic {st['recording_lost']}")
+    print(
+        f"\nshort fault: backlog written {resumed_s:.2f} s after space came back; "
+        f"long fault: {lost_at_end} messages lost, per topic {st['recording_lost']}"
+    )
 
     tasks: set[str] = set()
     sols: set[str] = set()

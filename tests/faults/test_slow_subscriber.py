@@ -25,8 +25,8 @@ from typing import Any
 
 import pytest
 
-from tjd import schemas
 from tests.integration._support import ROOT
+from tjd import schemas
 
 from .conftest import fresh_status
 
@@ -67,7 +67,7 @@ class Datagrams:
         while time.monotonic() < deadline:
             try:
                 data = self.sock.recv(4096)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             self.items.append((time.monotonic(), data.decode()))
 
@@ -125,7 +125,12 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
         # joints x rate within what the stream carries (16000 joint samples/s);
         # max_late_fraction 1: the watchdog judges the loop's beat here, not a
         # loaded machine's lateness (tests/faults/test_admission.py covers that).
-        sets=[f"stream.rate_hz={RATE_HZ}", f"planner.max_joints={N_JOINTS}", "stream.max_late_fraction=1", "recording.enabled=false"],
+        sets=[
+            f"stream.rate_hz={RATE_HZ}",
+            f"planner.max_joints={N_JOINTS}",
+            "stream.max_late_fraction=1",
+            "recording.enabled=false",
+        ],
         env={"NOTIFY_SOCKET": sock, "WATCHDOG_USEC": str(WATCHDOG_USEC)},
     )
     period_ns = 1_000_000_000 // RATE_HZ
@@ -133,8 +138,12 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
     assert sol["status"] in ("optimal", "feasible"), sol
     assert sol["duration"] > 2.0, sol["duration"]
     arrivals = ArrivalSubscriber(d.endpoint, f"tjd/{d.robot}/setpoint")
-    slow = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, d.endpoint], cwd=str(ROOT),
-                            stdout=subprocess.PIPE, text=True)
+    slow = subprocess.Popen(
+        [sys.executable, "-c", SLOW_SUBSCRIBER, d.endpoint],
+        cwd=str(ROOT),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert slow.stdout is not None and slow.stdout.readline().strip() == "ready"
         arrivals.take()  # from here on the slow subscriber is attached
@@ -142,7 +151,9 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
         dg.pump(COLLECT_S)  # the watchdog pings meanwhile
         items = arrivals.take()
         pings = dg.times("WATCHDOG=1", since=t0)
-        st = fresh_status(client, time.time_ns(), timeout_s=10, until=lambda s: bool(s.get("congested_links")))
+        st = fresh_status(
+            client, time.time_ns(), timeout_s=10, until=lambda s: bool(s.get("congested_links"))
+        )
     finally:
         slow.kill()
         slow.wait(10)
@@ -161,10 +172,14 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
     # The watchdog was pinged throughout: never the 2 s without one that gets the unit restarted.
     edges = [t0, *pings, t0 + COLLECT_S]
     worst_ping_gap = max(b - a for a, b in zip(edges, edges[1:]))
-    assert worst_ping_gap < WATCHDOG_USEC / 1e6, f"{worst_ping_gap:.2f} s without WATCHDOG=1 ({len(pings)} pings)"
+    assert worst_ping_gap < WATCHDOG_USEC / 1e6, (
+        f"{worst_ping_gap:.2f} s without WATCHDOG=1 ({len(pings)} pings)"
+    )
 
-    print(f"slow subscriber: {len(items)} setpoints, no gap, worst arrival {1e3 * worst_s:.1f} ms after stamp, "
-          f"{len(pings)} pings, longest without one {worst_ping_gap:.2f} s")
+    print(
+        f"slow subscriber: {len(items)} setpoints, no gap, worst arrival {1e3 * worst_s:.1f} ms after stamp, "
+        f"{len(pings)} pings, longest without one {worst_ping_gap:.2f} s"
+    )
 
     # The daemon saw it: the link is named in Status and the log, setpoints counted.
     assert st.get("congested_links"), st

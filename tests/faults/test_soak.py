@@ -27,8 +27,13 @@ def _load_soak() -> Any:
 
 
 def test_soak_every_setpoint_checked() -> None:
-    proc = subprocess.run([sys.executable, str(SOAK), "--seconds", "8", "--json", "--seed", "7"], cwd=str(ROOT),
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, str(SOAK), "--seconds", "8", "--json", "--seed", "7"],
+        cwd=str(ROOT),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     out = proc.stdout
     assert proc.returncode == 0, out[-4000:] + proc.stderr[-4000:]
     summary = json.loads(out.strip().splitlines()[-1])
@@ -51,9 +56,18 @@ AMP, DUR = 30.0, 1.0  # minimum-jerk moves of 30 units in 1 s: peaks v 56.25, a 
 
 
 def _task(task_id: str, start: float, end: float) -> dict[str, Any]:
-    return {"id": task_id, "joints": ["j1"], "waypoints": [[start], [end]],
-            "limits": {"velocity": [50.0], "acceleration": [150.0], "jerk": [500.0],
-                       "position_min": [-100.0], "position_max": [100.0]}}
+    return {
+        "id": task_id,
+        "joints": ["j1"],
+        "waypoints": [[start], [end]],
+        "limits": {
+            "velocity": [50.0],
+            "acceleration": [150.0],
+            "jerk": [500.0],
+            "position_min": [-100.0],
+            "position_max": [100.0],
+        },
+    }
 
 
 def _smooth_stream() -> list[dict[str, Any]]:
@@ -69,12 +83,32 @@ def _smooth_stream() -> list[dict[str, Any]]:
             q = q0 + d * (10 * x**3 - 15 * x**4 + 6 * x**5)
             v = d * (30 * x**2 - 60 * x**3 + 30 * x**4) / DUR
             a = d * (60 * x - 180 * x**2 + 120 * x**3) / DUR**2
-            out.append({"seq": seq, "stamp_ns": seq * PERIOD_NS, "task_id": tid, "t": k * dt, "joints": ["j1"],
-                        "position": [q], "velocity": [v], "acceleration": [a]})
+            out.append(
+                {
+                    "seq": seq,
+                    "stamp_ns": seq * PERIOD_NS,
+                    "task_id": tid,
+                    "t": k * dt,
+                    "joints": ["j1"],
+                    "position": [q],
+                    "velocity": [v],
+                    "acceleration": [a],
+                }
+            )
             seq += 1
     for _ in range(5):
-        out.append({"seq": seq, "stamp_ns": seq * PERIOD_NS, "task_id": None, "t": None, "joints": ["j1"],
-                    "position": [0.0], "velocity": [0.0], "acceleration": [0.0]})
+        out.append(
+            {
+                "seq": seq,
+                "stamp_ns": seq * PERIOD_NS,
+                "task_id": None,
+                "t": None,
+                "joints": ["j1"],
+                "position": [0.0],
+                "velocity": [0.0],
+                "acceleration": [0.0],
+            }
+        )
         seq += 1
     return out
 
@@ -97,16 +131,19 @@ def test_checker_passes_a_smooth_stream() -> None:
     assert c.boundaries == 2 and c.moving_samples == 2 * 501
 
 
-@pytest.mark.parametrize("fault, kind", [
-    ("seq_gap", "seq_gap"),
-    ("position_jump", "fd_velocity"),
-    ("velocity_over", "reported_velocity"),
-    ("velocity_lies", "velocity_vs_positions"),
-    ("boundary_jump", "start_not_first_waypoint"),
-    ("hold_moving", "hold_not_at_rest"),
-    ("jerk_limit_lower", "fd_jerk"),
-    ("stamp", "stamp_period"),
-])
+@pytest.mark.parametrize(
+    "fault, kind",
+    [
+        ("seq_gap", "seq_gap"),
+        ("position_jump", "fd_velocity"),
+        ("velocity_over", "reported_velocity"),
+        ("velocity_lies", "velocity_vs_positions"),
+        ("boundary_jump", "start_not_first_waypoint"),
+        ("hold_moving", "hold_not_at_rest"),
+        ("jerk_limit_lower", "fd_jerk"),
+        ("stamp", "stamp_period"),
+    ],
+)
 def test_checker_catches(fault: str, kind: str) -> None:
     s = _smooth_stream()
     jerk = 2000.0

@@ -51,16 +51,25 @@ def test_joints_times_rate_checked_on_start_and_on_sighup(daemon_factory, tmp_pa
     cfg.write_text("planner:\n  max_joints: 16\n")
     d, client = daemon_factory(args=["--config", str(cfg)], sets=["stream.rate_hz=1000"])
     sol = client.plan(wide_task("wide-17", 17), timeout_s=30)
-    assert sol["error"]["code"] == "too_large" and "17 joints exceed the limit of 16" in sol["error"]["message"]
+    assert (
+        sol["error"]["code"] == "too_large"
+        and "17 joints exceed the limit of 16" in sol["error"]["message"]
+    )
     # 32 joints at the daemon's 1 kHz: more than the stream carries; the reload is refused, naming why.
     cfg.write_text("planner:\n  max_joints: 32\n")
     d.proc.send_signal(signal.SIGHUP)
     deadline = time.monotonic() + 10
     while "new config rejected" not in d.log() and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert "SIGHUP: new config rejected, keeping the old one: config planner.max_joints: 32 joints x stream.rate_hz 1000" in d.log()
+    assert (
+        "SIGHUP: new config rejected, keeping the old one: config planner.max_joints: 32 joints x stream.rate_hz 1000"
+        in d.log()
+    )
     sol = client.plan(wide_task("wide-20", 20), timeout_s=30)
-    assert sol["error"]["code"] == "too_large" and "20 joints exceed the limit of 16" in sol["error"]["message"], sol
+    assert (
+        sol["error"]["code"] == "too_large"
+        and "20 joints exceed the limit of 16" in sol["error"]["message"]
+    ), sol
     ok = client.plan(wide_task("wide-16", 16), timeout_s=30)
     assert ok["status"] in ("optimal", "feasible"), ok
     assert d.proc.poll() is None

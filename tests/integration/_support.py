@@ -9,8 +9,9 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 import pytest
@@ -38,8 +39,13 @@ def quick_task(task_id: str, waypoints: Sequence[Sequence[float]], **extra: Any)
         "id": task_id,
         "joints": ["j1", "j2"],
         "waypoints": [list(map(float, w)) for w in waypoints],
-        "limits": {"velocity": [100.0, 100.0], "acceleration": [500.0, 500.0], "jerk": [5000.0, 5000.0],
-                   "position_min": [-90.0, -90.0], "position_max": [90.0, 90.0]},
+        "limits": {
+            "velocity": [100.0, 100.0],
+            "acceleration": [500.0, 500.0],
+            "jerk": [5000.0, 5000.0],
+            "position_min": [-90.0, -90.0],
+            "position_max": [90.0, 90.0],
+        },
         "weights": {"time": 1.0, "jerk": 0.0001},
         "budget_ms": 2000,
     }
@@ -50,24 +56,46 @@ def quick_task(task_id: str, waypoints: Sequence[Sequence[float]], **extra: Any)
 class DaemonProcess:
     """`python -m tjd run` on a free loopback port; SIGTERM + kill on close."""
 
-    def __init__(self, tmp: Path, *, robot: str = "arm", sets: Sequence[str] = (), port: int | None = None,
-                 zenoh_sets: Sequence[str] | None = None, args: Sequence[str] = (),
-                 env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        tmp: Path,
+        *,
+        robot: str = "arm",
+        sets: Sequence[str] = (),
+        port: int | None = None,
+        zenoh_sets: Sequence[str] | None = None,
+        args: Sequence[str] = (),
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.port = port or free_port()
         self.robot = robot
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.recdir = tmp / f"rec-{robot}-{self.port}"
         self.log_path = tmp / f"daemon-{robot}-{self.port}.log"
         zs = list(zenoh_sets) if zenoh_sets is not None else [f"zenoh.listen=[{self.endpoint}]"]
-        self.cmd = [sys.executable, "-m", "tjd", "run", *args, *[a for s in zs for a in ("--set", s)],
-                    "--set", f"recording.dir={self.recdir}", "--set", f"robot={robot}",
-                    "--set", f"stream.rate_hz={RATE_HZ}", *[a for s in sets for a in ("--set", s)]]
+        self.cmd = [
+            sys.executable,
+            "-m",
+            "tjd",
+            "run",
+            *args,
+            *[a for s in zs for a in ("--set", s)],
+            "--set",
+            f"recording.dir={self.recdir}",
+            "--set",
+            f"robot={robot}",
+            "--set",
+            f"stream.rate_hz={RATE_HZ}",
+            *[a for s in sets for a in ("--set", s)],
+        ]
         extra_env = env or {}
         env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
         env.pop("NOTIFY_SOCKET", None)
         env.update(extra_env)
         self._log = open(self.log_path, "wb")
-        self.proc = subprocess.Popen(self.cmd, cwd=str(ROOT), env=env, stdout=self._log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            self.cmd, cwd=str(ROOT), env=env, stdout=self._log, stderr=subprocess.STDOUT
+        )
 
     def wait_listening(self, timeout_s: float = 30.0) -> None:
         """Until the daemon's TCP endpoint accepts connections (a Zenoh client fails at once otherwise)."""
@@ -142,7 +170,9 @@ def wait_idle(client: Client, timeout_s: float = 10.0) -> dict[str, Any]:
     raise AssertionError("daemon did not become idle")
 
 
-def collect_until_idle(sub: Any, task_ids: set[str], timeout_s: float = 10.0, extra_idle: int = 10) -> list[dict[str, Any]]:
+def collect_until_idle(
+    sub: Any, task_ids: set[str], timeout_s: float = 10.0, extra_idle: int = 10
+) -> list[dict[str, Any]]:
     """Collect setpoints until all of ``task_ids`` ran and ``extra_idle`` hold samples followed."""
     out: list[dict[str, Any]] = []
     seen: set[str] = set()
@@ -215,5 +245,3 @@ def start_daemon(tmp_path: Path) -> Iterator[Any]:
     for d, c in made:
         c.close()
         d.close()
-
-

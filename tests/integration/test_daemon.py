@@ -7,18 +7,25 @@ import re
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
+from _support import (
+    PERIOD_NS,
+    ROOT,
+    DaemonProcess,
+    check_values,
+    collect_until_idle,
+    current_position,
+    quick_task,
+    trajectory_of,
+    wait_idle,
+)
 
 from tjd.client import Client, ClientError
-
-from _support import (
-    PERIOD_NS, ROOT, DaemonProcess, check_values, collect_until_idle, current_position, quick_task, start_daemon,
-    tmp_module, trajectory_of, wait_idle,
-)
 
 pytestmark = pytest.mark.integration
 
@@ -31,8 +38,11 @@ def daemon(tmp_module: Path) -> Iterator[tuple[DaemonProcess, Client]]:
     # A generous hand-over: the machine running the tests may be busy (2 shared cores).
     # TJD_FAULT_CRASH_TASK_ID: the planner worker fails on that one task id,
     # so the `internal` code can be provoked over Zenoh too.
-    d = DaemonProcess(tmp_module, sets=[f"planner.max_payload_bytes={MAX_PAYLOAD}", "stream.handover_s=0.2"],
-                      env={"TJD_FAULT_CRASH_TASK_ID": "planner-bug"})
+    d = DaemonProcess(
+        tmp_module,
+        sets=[f"planner.max_payload_bytes={MAX_PAYLOAD}", "stream.handover_s=0.2"],
+        env={"TJD_FAULT_CRASH_TASK_ID": "planner-bug"},
+    )
     c: Client | None = None
     try:
         c = d.client()
@@ -49,7 +59,10 @@ def go_to(client: Client, target: list[float], task_id: str) -> dict[str, Any]:
     """Move (queue mode) from wherever the daemon is to ``target`` and wait for the hold."""
     pos = current_position(client, timeout_s=1.0)
     if pos is None:
-        start = [target[0] + 1.0, target[1]]  # nothing known yet: the first task defines the position
+        start = [
+            target[0] + 1.0,
+            target[1],
+        ]  # nothing known yet: the first task defines the position
     else:
         start = wait_idle(client)["position"]
         if np.allclose(start, target):
@@ -70,7 +83,9 @@ def test_plan_query_answers_a_solution(daemon) -> None:
     traj = trajectory_of(sol)
     assert traj.duration == pytest.approx(sol["duration"]) and 0 < sol["duration"] < 5
     peaks = traj.peaks()
-    assert max(peaks["velocity"]) <= VMAX * (1 + 1e-9) and max(peaks["acceleration"]) <= AMAX * (1 + 1e-9)
+    assert max(peaks["velocity"]) <= VMAX * (1 + 1e-9) and max(peaks["acceleration"]) <= AMAX * (
+        1 + 1e-9
+    )
     np.testing.assert_allclose(traj.evaluate(traj.duration)[0], [40, 10], atol=1e-9)
 
 
@@ -162,7 +177,9 @@ def test_queue_of_two_is_continuous_across_the_boundary(daemon) -> None:
     first_b = ids.index("q-b")
     assert first_b == last_a + 1, "b starts on the sample after a's last one"
     assert setpoints[first_b]["stamp_ns"] == sb["start_stamp_ns"]
-    np.testing.assert_allclose(setpoints[last_a]["position"], setpoints[first_b]["position"], atol=1e-9)
+    np.testing.assert_allclose(
+        setpoints[last_a]["position"], setpoints[first_b]["position"], atol=1e-9
+    )
     assert_continuous_and_within_limits(setpoints)
 
 
@@ -181,11 +198,16 @@ def assert_continuous_and_within_limits(setpoints: list[dict[str, Any]]) -> None
 def _missed_hand_over(sol: dict[str, Any]) -> bool:
     """A replace whose re-plan was ready only after its hand-over (a slow machine): the
     contract's answer is busy and the motion continues unchanged, so asking again is fair."""
-    return sol["status"] == "rejected" and sol["error"]["code"] == "busy" and "hand-over" in sol["error"]["message"]
+    return (
+        sol["status"] == "rejected"
+        and sol["error"]["code"] == "busy"
+        and "hand-over" in sol["error"]["message"]
+    )
 
 
-def replace_until_in_time(client: Client, task: dict[str, Any], attempts: int = 4,
-                          still_moving: Any = lambda: True) -> dict[str, Any]:
+def replace_until_in_time(
+    client: Client, task: dict[str, Any], attempts: int = 4, still_moving: Any = lambda: True
+) -> dict[str, Any]:
     """Execute replace ``task`` (ids ``<id>-0``, ``<id>-1``, ...) until its re-plan makes the hand-over."""
     for i in range(attempts):
         sol = client.execute(dict(task, id=f"{task['id']}-{i}"), timeout_s=10)
@@ -200,7 +222,10 @@ def test_replace_mid_motion_switches_without_a_jump(start_daemon) -> None:
     _, client = start_daemon(sets=["stream.handover_s=1.0"])
     go_to(client, [-40.0, -40.0], "home-replace")
     long_task = quick_task("r-long", [[-40, -40], [40, 40], [-40, 40]])
-    long_task["limits"]["velocity"] = [15.0, 15.0]  # ~12 s: room for a replace that misses its hand-over
+    long_task["limits"]["velocity"] = [
+        15.0,
+        15.0,
+    ]  # ~12 s: room for a replace that misses its hand-over
     with client.subscribe_setpoints() as sps, client.subscribe_solutions() as sols:
         sps.settle()
         s1 = client.execute(long_task, timeout_s=10)
@@ -212,13 +237,18 @@ def test_replace_mid_motion_switches_without_a_jump(start_daemon) -> None:
             sp = sps.get(5)
             if sp["task_id"] == "r-long" and sp["t"] > 1.5:
                 break
-        s2 = replace_until_in_time(client, quick_task("r-new", [[0, 0], [10, -30]], mode="replace"),
-                                   still_moving=lambda: time.monotonic() < end_mono - 2.0)
+        s2 = replace_until_in_time(
+            client,
+            quick_task("r-new", [[0, 0], [10, -30]], mode="replace"),
+            still_moving=lambda: time.monotonic() < end_mono - 2.0,
+        )
         assert s2["status"] in ("optimal", "feasible"), s2
         new_id = s2["task_id"]
         setpoints = collect_until_idle(sps, {new_id}, timeout_s=20)
         time.sleep(0.1)
-        assert len([s for s in sols.drain() if s["task_id"] == new_id]) == 1  # one Solution per task
+        assert (
+            len([s for s in sols.drain() if s["task_id"] == new_id]) == 1
+        )  # one Solution per task
     ids = [sp["task_id"] for sp in setpoints]
     switch = ids.index(new_id)
     assert ids[switch - 1] == "r-long", "switched from the moving trajectory, not from a hold"
@@ -253,7 +283,9 @@ def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
         slow["limits"]["velocity"] = [5.0, 5.0]
         s2 = client.execute(slow, timeout_s=10)
         # infeasible; or, on a machine too slow for the 0.2 s hand-over, busy: either way the motion continues
-        assert (s2["status"] == "infeasible" and s2["error"]["code"] == "infeasible") or _missed_hand_over(s2), s2
+        assert (
+            s2["status"] == "infeasible" and s2["error"]["code"] == "infeasible"
+        ) or _missed_hand_over(s2), s2
         assert "continues" in s2["error"]["message"]
         rest = collect_until_idle(sps, {"fast-one"}, extra_idle=1)
     assert {sp["task_id"] for sp in rest} == {"fast-one", None}
@@ -266,10 +298,14 @@ def test_replace_while_idle_starts_from_the_held_position(start_daemon) -> None:
     go_to(client, [12.0, -7.0], "home-idle-replace")
     with client.subscribe_setpoints() as sps:
         sps.settle()
-        sol = replace_until_in_time(client, quick_task("idle-replace", [[80, 80], [0, 0]], mode="replace"))
+        sol = replace_until_in_time(
+            client, quick_task("idle-replace", [[80, 80], [0, 0]], mode="replace")
+        )
         assert sol["status"] in ("optimal", "feasible"), sol
         setpoints = collect_until_idle(sps, {sol["task_id"]})
-    np.testing.assert_allclose(sol["knots"][0], [12.0, -7.0], atol=1e-12)  # (80, 80) meant "from here"
+    np.testing.assert_allclose(
+        sol["knots"][0], [12.0, -7.0], atol=1e-12
+    )  # (80, 80) meant "from here"
     first = next(sp for sp in setpoints if sp["task_id"] == sol["task_id"])
     assert first["stamp_ns"] == sol["start_stamp_ns"]
     np.testing.assert_allclose(first["position"], [12.0, -7.0], atol=1e-9)
@@ -284,19 +320,57 @@ def nan_payload() -> bytes:
 
 REJECTIONS = [
     ("invalid_json", b"{not json", None, ""),
-    ("invalid_task", json.dumps({"id": "no-limits", "joints": ["j1"], "waypoints": [[0], [1]]}).encode(), "no-limits", ""),
-    ("invalid_task", json.dumps(dict(quick_task("unknown", [[0, 0], [1, 1]]), colour="red")).encode(), "unknown", "/colour"),
-    ("invalid_task", json.dumps(quick_task("joints", [[0, 0, 0], [1, 1, 1]])).encode(), "joints", "/waypoints/0"),
+    (
+        "invalid_task",
+        json.dumps({"id": "no-limits", "joints": ["j1"], "waypoints": [[0], [1]]}).encode(),
+        "no-limits",
+        "",
+    ),
+    (
+        "invalid_task",
+        json.dumps(dict(quick_task("unknown", [[0, 0], [1, 1]]), colour="red")).encode(),
+        "unknown",
+        "/colour",
+    ),
+    (
+        "invalid_task",
+        json.dumps(quick_task("joints", [[0, 0, 0], [1, 1, 1]])).encode(),
+        "joints",
+        "/waypoints/0",
+    ),
     ("invalid_value", nan_payload(), "nan", "/limits/velocity/0"),
-    ("invalid_value", json.dumps(quick_task("outside", [[0, 0], [95, 0]])).encode(), "outside", "/waypoints/1/0"),
+    (
+        "invalid_value",
+        json.dumps(quick_task("outside", [[0, 0], [95, 0]])).encode(),
+        "outside",
+        "/waypoints/1/0",
+    ),
     ("too_large", json.dumps(quick_task("huge", [[0, 0]] + [[1, 1]] * 2000)).encode(), None, ""),
-    ("infeasible", json.dumps(quick_task("fast-start", [[0, 0], [1, 1]], start={"velocity": [500, 0]})).encode(), "fast-start", "/start/velocity/0"),
-    ("internal", json.dumps(quick_task("planner-bug", [[0, 0], [1, 1]])).encode(), "planner-bug", ""),
+    (
+        "infeasible",
+        json.dumps(
+            quick_task("fast-start", [[0, 0], [1, 1]], start={"velocity": [500, 0]})
+        ).encode(),
+        "fast-start",
+        "/start/velocity/0",
+    ),
+    (
+        "internal",
+        json.dumps(quick_task("planner-bug", [[0, 0], [1, 1]])).encode(),
+        "planner-bug",
+        "",
+    ),
 ]
 
 
-@pytest.mark.parametrize("code, payload, task_id, path", REJECTIONS, ids=[f"{r[0]}-{i}" for i, r in enumerate(REJECTIONS)])
-def test_plan_query_rejections(daemon, code: str, payload: bytes, task_id: str | None, path: str) -> None:
+@pytest.mark.parametrize(
+    "code, payload, task_id, path",
+    REJECTIONS,
+    ids=[f"{r[0]}-{i}" for i, r in enumerate(REJECTIONS)],
+)
+def test_plan_query_rejections(
+    daemon, code: str, payload: bytes, task_id: str | None, path: str
+) -> None:
     _, client = daemon
     sol = client.plan(payload, timeout_s=10)
     assert sol["status"] == ("infeasible" if code == "infeasible" else "rejected")
@@ -306,15 +380,30 @@ def test_plan_query_rejections(daemon, code: str, payload: bytes, task_id: str |
         assert sol["error"]["path"] == path
     assert sol["knots"] is None and sol["intervals"] is None
     # ... and the daemon serves on, its workers restored if one failed.
-    assert client.plan(quick_task(f"after-{code}", [[0, 0], [1, 1]]), timeout_s=10)["status"] in ("optimal", "feasible")
+    assert client.plan(quick_task(f"after-{code}", [[0, 0], [1, 1]]), timeout_s=10)["status"] in (
+        "optimal",
+        "feasible",
+    )
 
 
 def test_task_rejections_over_zenoh_then_still_serving(daemon) -> None:
     _, client = daemon
     go_to(client, [0.0, 0.0], "home-rej")
     cases = list(REJECTIONS) + [
-        ("start_mismatch", json.dumps(quick_task("mismatch", [[5, 5], [1, 1]])).encode(), "mismatch", "/waypoints/0"),
-        ("start_mismatch", json.dumps(dict(quick_task("other-joints", [[0, 0], [1, 1]]), joints=["a", "b"])).encode(), "other-joints", "/joints"),
+        (
+            "start_mismatch",
+            json.dumps(quick_task("mismatch", [[5, 5], [1, 1]])).encode(),
+            "mismatch",
+            "/waypoints/0",
+        ),
+        (
+            "start_mismatch",
+            json.dumps(
+                dict(quick_task("other-joints", [[0, 0], [1, 1]]), joints=["a", "b"])
+            ).encode(),
+            "other-joints",
+            "/joints",
+        ),
     ]
     with client.subscribe_solutions() as sols:
         for _, payload, _, _ in cases:
@@ -329,7 +418,10 @@ def test_task_rejections_over_zenoh_then_still_serving(daemon) -> None:
     assert len(got) == len(cases), got
     # One Solution per task (immediate rejections may overtake a task being planned).
     by_id = {s["task_id"]: s for s in got if s["task_id"] is not None}
-    assert sorted(s["error"]["code"] for s in got if s["task_id"] is None) == ["invalid_json", "too_large"]
+    assert sorted(s["error"]["code"] for s in got if s["task_id"] is None) == [
+        "invalid_json",
+        "too_large",
+    ]
     for code, _, task_id, path in cases:
         if task_id is None:
             continue
@@ -355,7 +447,9 @@ def garbage(seed: int) -> bytes:
     if kind == 0:
         return bytes(rng.randrange(256) for _ in range(rng.randrange(0, 200)))
     if kind == 1:
-        return json.dumps(rng.choice([None, 1, "task", [], [1, 2], {"id": 5}, {"id": ""}, True, 1e308])).encode()
+        return json.dumps(
+            rng.choice([None, 1, "task", [], [1, 2], {"id": 5}, {"id": ""}, True, 1e308])
+        ).encode()
     if kind == 2:
         return ("[" * 5000 + "]" * 5000).encode()  # nests too deeply
     if kind == 3:
@@ -364,7 +458,9 @@ def garbage(seed: int) -> bytes:
         return json.dumps(t).encode()
     if kind == 4:
         t = quick_task(f"g{seed}", [[0, 0], [1, 1]])
-        t[rng.choice(["budget_ms", "min_interval", "method", "mode", "seed", "start"])] = rng.choice([-5, "fast", [], {"x": 1}, 1e9])
+        t[rng.choice(["budget_ms", "min_interval", "method", "mode", "seed", "start"])] = (
+            rng.choice([-5, "fast", [], {"x": 1}, 1e9])
+        )
         return json.dumps(t).encode()
     return b"\xff\xfe" + rng.randbytes(50)
 
@@ -375,7 +471,12 @@ def test_garbage_never_stops_the_daemon(daemon) -> None:
     for p in payloads:
         sol = client.plan(p, timeout_s=10)
         assert sol["status"] in ("rejected", "infeasible"), (p[:80], sol)
-        assert sol["error"]["code"] in ("invalid_json", "invalid_task", "invalid_value", "too_large"), sol["error"]
+        assert sol["error"]["code"] in (
+            "invalid_json",
+            "invalid_task",
+            "invalid_value",
+            "too_large",
+        ), sol["error"]
     with client.subscribe_solutions() as sols:
         client.session.delete(f"{client.prefix}/task")  # a DELETE is no task: no Solution
         for p in payloads:
@@ -391,7 +492,10 @@ def test_garbage_never_stops_the_daemon(daemon) -> None:
         got += sols.drain()
     assert len(got) == len(payloads)
     assert all(s["status"] in ("rejected", "infeasible") for s in got)
-    assert client.plan(quick_task("alive", [[0, 0], [1, 1]]), timeout_s=10)["status"] in ("optimal", "feasible")
+    assert client.plan(quick_task("alive", [[0, 0], [1, 1]]), timeout_s=10)["status"] in (
+        "optimal",
+        "feasible",
+    )
 
 
 def test_send_cli_plan_only_and_execute(daemon, tmp_path: Path) -> None:
@@ -402,8 +506,20 @@ def test_send_cli_plan_only_and_execute(daemon, tmp_path: Path) -> None:
     import yaml
 
     task_file.write_text(yaml.safe_dump(quick_task("cli-1", [pos, [0, 10]])))
-    base = [sys.executable, "-m", "tjd", "send", str(task_file), "--connect", d.endpoint, "--timeout", "10"]
-    out = subprocess.run(base + ["--plan-only", "--json"], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    base = [
+        sys.executable,
+        "-m",
+        "tjd",
+        "send",
+        str(task_file),
+        "--connect",
+        d.endpoint,
+        "--timeout",
+        "10",
+    ]
+    out = subprocess.run(
+        base + ["--plan-only", "--json"], cwd=ROOT, capture_output=True, text=True, timeout=30
+    )
     assert out.returncode == 0, out.stderr
     sol = json.loads(out.stdout)
     assert sol["task_id"] == "cli-1" and sol["start_stamp_ns"] is None
@@ -411,14 +527,25 @@ def test_send_cli_plan_only_and_execute(daemon, tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     assert "cli-1" in out.stdout and "starts at" in out.stdout
     # laid out like `tjd plan`: peaks against the limits, rounded numbers, a readable start time
-    assert "duration:" in out.stdout and "objective:" in out.stdout and "margin" in out.stdout, out.stdout
+    assert "duration:" in out.stdout and "objective:" in out.stdout and "margin" in out.stdout, (
+        out.stdout
+    )
     assert "j2      velocity" in out.stdout and "100.0000" in out.stdout, out.stdout
-    assert not re.search(r"\d\.\d{7,}|\d{12,}", out.stdout), out.stdout  # no raw floats or ns stamps
-    assert re.search(r"starts at \d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}\+00:00", out.stdout), out.stdout
+    assert not re.search(r"\d\.\d{7,}|\d{12,}", out.stdout), (
+        out.stdout
+    )  # no raw floats or ns stamps
+    assert re.search(r"starts at \d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}\+00:00", out.stdout), (
+        out.stdout
+    )
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"id": "x"}))
-    out = subprocess.run([sys.executable, "-m", "tjd", "send", str(bad), "--plan-only", "--connect", d.endpoint],
-                         cwd=ROOT, capture_output=True, text=True, timeout=30)
+    out = subprocess.run(
+        [sys.executable, "-m", "tjd", "send", str(bad), "--plan-only", "--connect", d.endpoint],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert out.returncode == 2 and "invalid_task" in out.stdout
     wait_idle(client)
 

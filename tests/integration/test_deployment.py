@@ -9,8 +9,14 @@ import time
 from pathlib import Path
 
 import pytest
-
-from _support import Client, DaemonProcess, collect_until_idle, free_port, quick_task, start_daemon, wait_idle  # noqa: F401 (fixture)
+from _support import (
+    Client,
+    DaemonProcess,
+    collect_until_idle,
+    free_port,
+    quick_task,
+    wait_idle,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -19,12 +25,21 @@ def test_burst_beyond_queue_max_gets_busy_and_every_task_a_solution(start_daemon
     queue_max = 4
     # The queue bound is under test, not admission's wait bound: quick_task's
     # 2 s budget would make the third queued task's expected wait exceed it.
-    _, client = start_daemon(sets=[f"stream.queue_max={queue_max}", "planner.max_wait_ms=120000", "recording.enabled=false"])
+    _, client = start_daemon(
+        sets=[
+            f"stream.queue_max={queue_max}",
+            "planner.max_wait_ms=120000",
+            "recording.enabled=false",
+        ]
+    )
     first = client.execute(quick_task("burst-home", [[0, 0], [1, 1]]), timeout_s=10)
     assert first["status"] in ("optimal", "feasible")
     wait_idle(client)
     n = 14
-    tasks = [quick_task(f"burst-{i}", [[1, 1], [6, 6]] if i % 2 == 0 else [[6, 6], [1, 1]]) for i in range(n)]
+    tasks = [
+        quick_task(f"burst-{i}", [[1, 1], [6, 6]] if i % 2 == 0 else [[6, 6], [1, 1]])
+        for i in range(n)
+    ]
     with client.subscribe_solutions() as sols:
         for t in tasks:
             client.put_task(t)
@@ -53,7 +68,10 @@ def test_burst_beyond_queue_max_gets_busy_and_every_task_a_solution(start_daemon
         assert "queue" in got[tid][0]["error"]["message"]
     # Still serving afterwards.
     wait_idle(client, timeout_s=15)
-    assert client.plan(quick_task("after-burst", [[0, 0], [1, 1]]), timeout_s=10)["status"] in ("optimal", "feasible")
+    assert client.plan(quick_task("after-burst", [[0, 0], [1, 1]]), timeout_s=10)["status"] in (
+        "optimal",
+        "feasible",
+    )
 
 
 def test_sigterm_while_moving_exits_0_within_2_s_with_a_valid_recording(start_daemon) -> None:
@@ -99,7 +117,9 @@ def test_replace_not_ready_before_the_hand_over_keeps_the_current_motion(start_d
             sp = sps.get(5)
             if sp["task_id"] == "keep" and sp["t"] > 0.1:
                 break
-        s2 = client.execute(quick_task("too-late", [[0, 0], [-50, 0]], mode="replace"), timeout_s=10)
+        s2 = client.execute(
+            quick_task("too-late", [[0, 0], [-50, 0]], mode="replace"), timeout_s=10
+        )
         assert s2["status"] == "rejected" and s2["error"]["code"] == "busy", s2
         assert "hand-over" in s2["error"]["message"] and "continues" in s2["error"]["message"]
         rest = collect_until_idle(sps, {"keep"}, extra_idle=1)
@@ -126,7 +146,10 @@ def test_sighup_reloads_live_keys_and_rejects_a_bad_config(start_daemon, tmp_pat
     while "rejected" not in daemon.log() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert "planner.budget" in daemon.log() and "keeping the old one" in daemon.log()
-    assert client.plan(quick_task("after-hup", [[0, 0], [1, 1]]), timeout_s=10)["status"] in ("optimal", "feasible")
+    assert client.plan(quick_task("after-hup", [[0, 0], [1, 1]]), timeout_s=10)["status"] in (
+        "optimal",
+        "feasible",
+    )
     with client.subscribe_setpoints() as sps:
         client.execute(quick_task("after-hup", [[0, 0], [1, 1]]), timeout_s=10)
         a, b = sps.get(5), sps.get(5)
@@ -139,8 +162,11 @@ def test_systemd_notify_ready_watchdog_stopping(tmp_path: Path) -> None:
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(sock_path)
     sock.settimeout(0.2)
-    d = DaemonProcess(tmp_path, sets=["recording.enabled=false"],
-                      env={"NOTIFY_SOCKET": sock_path, "WATCHDOG_USEC": "400000"})
+    d = DaemonProcess(
+        tmp_path,
+        sets=["recording.enabled=false"],
+        env={"NOTIFY_SOCKET": sock_path, "WATCHDOG_USEC": "400000"},
+    )
     messages: list[str] = []
 
     def read_until(pred, timeout_s: float) -> None:
@@ -148,7 +174,7 @@ def test_systemd_notify_ready_watchdog_stopping(tmp_path: Path) -> None:
         while time.monotonic() < deadline:
             try:
                 messages.append(sock.recv(4096).decode())
-            except socket.timeout:
+            except TimeoutError:
                 continue
             if pred():
                 return
@@ -170,11 +196,15 @@ def test_systemd_notify_ready_watchdog_stopping(tmp_path: Path) -> None:
 
 
 def test_sigterm_during_a_burst_answers_every_received_task(start_daemon) -> None:
-    daemon, client = start_daemon(sets=["stream.queue_max=64", "stream.initial_position=[1,1]", "recording.enabled=false"])
+    daemon, client = start_daemon(
+        sets=["stream.queue_max=64", "stream.initial_position=[1,1]", "recording.enabled=false"]
+    )
     n = 30
     with client.subscribe_solutions() as sols:
         for i in range(n):
-            client.put_task(quick_task(f"stop-{i}", [[1, 1], [6, 6]] if i % 2 == 0 else [[6, 6], [1, 1]]))
+            client.put_task(
+                quick_task(f"stop-{i}", [[1, 1], [6, 6]] if i % 2 == 0 else [[6, 6], [1, 1]])
+            )
         time.sleep(0.05)
         t0 = time.monotonic()
         daemon.proc.send_signal(signal.SIGTERM)
@@ -184,7 +214,9 @@ def test_sigterm_during_a_burst_answers_every_received_task(start_daemon) -> Non
         got = sols.drain()
     assert rc == 0 and elapsed < 2.0, (rc, elapsed)
     ids = [s["task_id"] for s in got]
-    assert sorted(ids) == sorted(f"stop-{i}" for i in range(n)), "one Solution for every task, even on shutdown"
+    assert sorted(ids) == sorted(f"stop-{i}" for i in range(n)), (
+        "one Solution for every task, even on shutdown"
+    )
     late = [s for s in got if s["error"] and "shutting down" in s["error"]["message"]]
     assert late and all(s["error"]["code"] == "busy" for s in late)  # the shutdown path ran
 
@@ -208,14 +240,22 @@ def test_routed_deployment_two_robots_each_answer_only_their_keys(tmp_path: Path
     clients: list[Client] = []
     try:
         for robot in ("arm", "left"):
-            daemons.append(DaemonProcess(tmp_path, robot=robot, zenoh_sets=zsets, sets=["recording.enabled=false"]))
+            daemons.append(
+                DaemonProcess(
+                    tmp_path, robot=robot, zenoh_sets=zsets, sets=["recording.enabled=false"]
+                )
+            )
         for d in daemons:
             c = Client(endpoint, robot=d.robot, mode="client")
             clients.append(c)
             d.wait_ready(c)
         arm, left = clients
         # Both daemons are on the routed network ...
-        tokens = sorted(str(r.ok.key_expr) for r in arm.session.liveliness().get("tjd/*/alive", timeout=2) if r.ok)
+        tokens = sorted(
+            str(r.ok.key_expr)
+            for r in arm.session.liveliness().get("tjd/*/alive", timeout=2)
+            if r.ok
+        )
         assert tokens == ["tjd/arm/alive", "tjd/left/alive"]
         # ... and each answers only its own plan key: exactly one reply each.
         for robot in ("arm", "left"):
@@ -259,7 +299,10 @@ def test_client_mode_daemon_waits_for_its_router(tmp_path: Path) -> None:
         router = open_router(rport)
         client = Client(endpoint, mode="client")
         d.wait_ready(client, timeout_s=20)
-        assert client.plan(quick_task("late-router", [[0, 0], [1, 1]]), timeout_s=10)["status"] in ("optimal", "feasible")
+        assert client.plan(quick_task("late-router", [[0, 0], [1, 1]]), timeout_s=10)["status"] in (
+            "optimal",
+            "feasible",
+        )
     finally:
         if client is not None:
             client.close()

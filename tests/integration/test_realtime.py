@@ -19,14 +19,15 @@ from typing import Any
 from unittest import mock
 
 import pytest
-
 from _support import ROOT, DaemonProcess
 
 pytestmark = pytest.mark.integration
 
 SETPRIV = shutil.which("setpriv")
 NO_SYS_NICE = [SETPRIV or "setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice", "--"]
-needs_root_setpriv = pytest.mark.skipif(SETPRIV is None or os.geteuid() != 0, reason="needs root and setpriv to drop CAP_SYS_NICE")
+needs_root_setpriv = pytest.mark.skipif(
+    SETPRIV is None or os.geteuid() != 0, reason="needs root and setpriv to drop CAP_SYS_NICE"
+)
 
 
 def _policies(pid: int) -> dict[int, tuple[int, int]]:
@@ -34,7 +35,10 @@ def _policies(pid: int) -> dict[int, tuple[int, int]]:
     out = {}
     for tid in os.listdir(f"/proc/{pid}/task"):
         try:
-            out[int(tid)] = (os.sched_getscheduler(int(tid)), os.sched_getparam(int(tid)).sched_priority)
+            out[int(tid)] = (
+                os.sched_getscheduler(int(tid)),
+                os.sched_getparam(int(tid)).sched_priority,
+            )
         except OSError:
             continue
     return out
@@ -69,12 +73,33 @@ def _status(d: DaemonProcess) -> dict[str, Any]:
 
 @needs_root_setpriv
 def test_on_refuses_to_start_without_real_time(tmp_path: Path) -> None:
-    cmd = [*NO_SYS_NICE, sys.executable, "-m", "tjd", "run", "--set", "stream.realtime=on",
-           "--set", "zenoh.listen=[tcp/127.0.0.1:0]", "--set", f"recording.dir={tmp_path}"]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=str(ROOT),
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    cmd = [
+        *NO_SYS_NICE,
+        sys.executable,
+        "-m",
+        "tjd",
+        "run",
+        "--set",
+        "stream.realtime=on",
+        "--set",
+        "zenoh.listen=[tcp/127.0.0.1:0]",
+        "--set",
+        f"recording.dir={tmp_path}",
+    ]
+    out = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=str(ROOT),
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert out.returncode == 2, out.stdout + out.stderr
-    assert "stream.realtime" in out.stderr and "not permitted" in out.stderr and "LimitRTPRIO" in out.stderr
+    assert (
+        "stream.realtime" in out.stderr
+        and "not permitted" in out.stderr
+        and "LimitRTPRIO" in out.stderr
+    )
 
 
 @needs_root_setpriv
@@ -85,11 +110,15 @@ def test_auto_without_permission_runs_and_says_why(tmp_path: Path) -> None:
         return real_popen([*NO_SYS_NICE, *args], *a, **kw)
 
     with mock.patch.object(subprocess, "Popen", popen):
-        d = DaemonProcess(tmp_path, sets=["recording.enabled=false", "stream.initial_position=[0,0]"])
+        d = DaemonProcess(
+            tmp_path, sets=["recording.enabled=false", "stream.initial_position=[0,0]"]
+        )
     try:
         st = _status(d)
         sched = st["scheduling"]
-        assert sched["mode"] == "auto" and sched["policy"] == "SCHED_OTHER" and sched["priority"] == 0
+        assert (
+            sched["mode"] == "auto" and sched["policy"] == "SCHED_OTHER" and sched["priority"] == 0
+        )
         assert "not permitted" in sched["reason"]
         assert "runs SCHED_OTHER" in d.log() and "not permitted" in d.log()
         assert all(policy == os.SCHED_OTHER for policy, _ in _policies(d.proc.pid).values())
@@ -99,12 +128,23 @@ def test_auto_without_permission_runs_and_says_why(tmp_path: Path) -> None:
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
 @pytest.mark.parametrize("publisher", ["thread", "process"])
-def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(tmp_path: Path, publisher: str) -> None:
-    d = DaemonProcess(tmp_path, sets=["recording.enabled=false", "stream.initial_position=[0,0]", "stream.realtime_priority=37",
-                                      f"stream.publisher={publisher}"])
+def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(
+    tmp_path: Path, publisher: str
+) -> None:
+    d = DaemonProcess(
+        tmp_path,
+        sets=[
+            "recording.enabled=false",
+            "stream.initial_position=[0,0]",
+            "stream.realtime_priority=37",
+            f"stream.publisher={publisher}",
+        ],
+    )
     try:
         st = _status(d)
-        assert st["scheduling"]["policy"] == "SCHED_FIFO" and st["scheduling"]["priority"] == 37, st["scheduling"]
+        assert st["scheduling"]["policy"] == "SCHED_FIFO" and st["scheduling"]["priority"] == 37, (
+            st["scheduling"]
+        )
         fifo = [prio for policy, prio in _policies(d.proc.pid).values() if policy == os.SCHED_FIFO]
         # The setpoint thread (37) and Zenoh's threads that carry setpoints (36, promoted once links exist).
         assert fifo.count(37) == 1 and set(fifo) <= {36, 37}, fifo

@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from _support import quick_task, start_daemon  # noqa: F401 (fixture)
 
 from tjd.recording import read_recording, recording_files
@@ -27,7 +26,9 @@ def wait_for_log(daemon, text: str, timeout_s: float = 10.0) -> None:
     assert text in daemon.log(), daemon.log()
 
 
-def test_reload_rotates_the_recording_and_replay_uses_each_files_config(start_daemon, tmp_path: Path) -> None:
+def test_reload_rotates_the_recording_and_replay_uses_each_files_config(
+    start_daemon, tmp_path: Path
+) -> None:
     cfg = tmp_path / "tjd.yaml"
     cfg.write_text("planner:\n  weights: {time: 1.0, jerk: 0.02}\n")
     daemon, client = start_daemon(args=["--config", str(cfg)])
@@ -43,10 +44,24 @@ def test_reload_rotates_the_recording_and_replay_uses_each_files_config(start_da
 
     files = recording_files(daemon.recdir)
     assert len(files) == 2, files
-    weights = [json.loads(read_recording(f).metadata["config"])["planner"]["weights"]["jerk"] for f in files]
+    weights = [
+        json.loads(read_recording(f).metadata["config"])["planner"]["weights"]["jerk"]
+        for f in files
+    ]
     assert weights == [0.02, 0.3]
-    ids = [[m["task_id"] for t, _, _, m in read_recording(f).messages if t == "/tjd/solution" and m["task_id"]] for f in files]
+    ids = [
+        [
+            m["task_id"]
+            for t, _, _, m in read_recording(f).messages
+            if t == "/tjd/solution" and m["task_id"]
+        ]
+        for f in files
+    ]
     assert ids == [["before"], ["after"]]
-    out = subprocess.run([sys.executable, "-m", "tjd", "replay", "--json", str(daemon.recdir)],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "tjd", "replay", "--json", str(daemon.recdir)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stdout + out.stderr

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from _support import DaemonProcess
 
 pytestmark = pytest.mark.integration
@@ -38,7 +37,7 @@ class Datagrams:
         while time.monotonic() < deadline:
             try:
                 data = self.sock.recv(4096)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             self.items.append((time.monotonic(), data.decode()))
             if until is not None and until():
@@ -57,8 +56,14 @@ def test_notify_protocol_watchdog_period_reload_stall_and_stop(tmp_path: Path) -
     config = tmp_path / "config.yaml"
     config.write_text("planner:\n  weights: {time: 1.0, jerk: 0.05}\n")
     d = DaemonProcess(
-        tmp_path, sets=["recording.enabled=false", "stream.max_late_fraction=1"], args=["--config", str(config)],
-        env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(WATCHDOG_USEC), "TJD_FAULT_STALL_S": str(STALL_S)},
+        tmp_path,
+        sets=["recording.enabled=false", "stream.max_late_fraction=1"],
+        args=["--config", str(config)],
+        env={
+            "NOTIFY_SOCKET": path,
+            "WATCHDOG_USEC": str(WATCHDOG_USEC),
+            "TJD_FAULT_STALL_S": str(STALL_S),
+        },
     )
     try:
         dg.pump(30, until=lambda: bool(dg.times("READY=1")))
@@ -77,7 +82,9 @@ def test_notify_protocol_watchdog_period_reload_stall_and_stop(tmp_path: Path) -
         d.proc.send_signal(signal.SIGHUP)
         dg.pump(10, until=lambda: bool(dg.times("READY=1", since=t_hup)))
         reload_msgs = [m for m in dg.messages(since=t_hup) if "RELOADING=1" in m]
-        assert reload_msgs and any(line.startswith("MONOTONIC_USEC=") for line in reload_msgs[0].split("\n"))
+        assert reload_msgs and any(
+            line.startswith("MONOTONIC_USEC=") for line in reload_msgs[0].split("\n")
+        )
         assert dg.times("RELOADING=1", since=t_hup)[0] <= dg.times("READY=1", since=t_hup)[0]
 
         # A stalled setpoint loop must let the watchdog fire: pings stop.

@@ -52,32 +52,64 @@ def _warm(pool: PlannerPool) -> None:
 
 def test_priorities_guard_and_restart(tmp_path) -> None:
     beats: list[float] = []
-    with PlannerPool(1, None, guard_factor=1.0, guard_s=0.5, ping_s=0.2, job=sleepy_job,
-                     on_beat=lambda: beats.append(time.monotonic())) as pool:
+    with PlannerPool(
+        1,
+        None,
+        guard_factor=1.0,
+        guard_s=0.5,
+        ping_s=0.2,
+        job=sleepy_job,
+        on_beat=lambda: beats.append(time.monotonic()),
+    ) as pool:
         pool.start()
         _warm(pool)
         got = Collector()
         # Occupy the single worker, then queue a query and a replace: the replace goes first.
         started = tmp_path / "first-started"
-        pool.submit({"id": "first", "sleep": 0.3, "started": str(started)}, budget_ms=30_000, callback=got,
-                    priority=PRIORITY_TASK, task_id="first")
+        pool.submit(
+            {"id": "first", "sleep": 0.3, "started": str(started)},
+            budget_ms=30_000,
+            callback=got,
+            priority=PRIORITY_TASK,
+            task_id="first",
+        )
         deadline = time.monotonic() + 30
         while not started.exists() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert started.exists(), "the first job never started"
-        pool.submit({"id": "query", "sleep": 0.0}, budget_ms=30_000, callback=got, priority=PRIORITY_QUERY, task_id="query")
-        pool.submit({"id": "replace", "sleep": 0.0}, budget_ms=30_000, callback=got, priority=PRIORITY_REPLACE, task_id="replace")
+        pool.submit(
+            {"id": "query", "sleep": 0.0},
+            budget_ms=30_000,
+            callback=got,
+            priority=PRIORITY_QUERY,
+            task_id="query",
+        )
+        pool.submit(
+            {"id": "replace", "sleep": 0.0},
+            budget_ms=30_000,
+            callback=got,
+            priority=PRIORITY_REPLACE,
+            task_id="replace",
+        )
         order = [r["task_id"] for r in got.wait(3, 60)]
         assert order == ["first", "replace", "query"]
         pid = got.results[0]["pid"]
 
         # A runaway job: 100 ms budget, guard 1.0 * 0.1 + 0.5 s; it sleeps 30 s.
         t0 = time.monotonic()
-        pool.submit({"id": "runaway", "sleep": 30.0}, budget_ms=100, callback=got, priority=PRIORITY_TASK, task_id="runaway")
+        pool.submit(
+            {"id": "runaway", "sleep": 30.0},
+            budget_ms=100,
+            callback=got,
+            priority=PRIORITY_TASK,
+            task_id="runaway",
+        )
         res = got.wait(4, 20)[3]
         elapsed = time.monotonic() - t0
         assert res["task_id"] == "runaway" and res["status"] == "rejected"
-        assert res["error"]["code"] == "internal" and "overran its budget" in res["error"]["message"]
+        assert (
+            res["error"]["code"] == "internal" and "overran its budget" in res["error"]["message"]
+        )
         assert elapsed >= 0.5  # not before its guard; how long after is the machine's business
         deadline = time.monotonic() + 30  # the answer comes first, the rebuilt pool after
         while pool.restarts < 1 and time.monotonic() < deadline:
@@ -96,7 +128,10 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
     # Closed: a late submit is answered, not lost.
     late = Collector()
     pool.submit({"id": "late", "sleep": 0.0}, budget_ms=10, callback=late, task_id="late")
-    assert late.results[0]["error"]["code"] == "busy" and "shutting down" in late.results[0]["error"]["message"]
+    assert (
+        late.results[0]["error"]["code"] == "busy"
+        and "shutting down" in late.results[0]["error"]["message"]
+    )
     pool.close()  # twice is fine
 
 
@@ -104,7 +139,12 @@ def test_real_planner_in_a_worker() -> None:
     with PlannerPool(1, None) as pool:
         pool.start()
         got = Collector()
-        task = {"id": "w", "joints": ["a"], "waypoints": [[0], [1]], "limits": {"velocity": [10], "acceleration": [100]}}
+        task = {
+            "id": "w",
+            "joints": ["a"],
+            "waypoints": [[0], [1]],
+            "limits": {"velocity": [10], "acceleration": [100]},
+        }
         pool.submit(task, budget_ms=2000, callback=got, task_id="w")
         pool.submit(b"{broken", budget_ms=2000, callback=got)
         res = got.wait(2, 30)
@@ -131,27 +171,43 @@ def test_a_killed_worker_is_replaced_and_only_its_job_fails() -> None:
         assert len(pids) == 2
         # Two long jobs, one per worker; each reports its pid when it answers.
         pool.submit({"id": "victim", "sleep": 3.0}, budget_ms=5000, callback=got, task_id="victim")
-        pool.submit({"id": "survivor", "sleep": 1.0}, budget_ms=5000, callback=got, task_id="survivor")
+        pool.submit(
+            {"id": "survivor", "sleep": 1.0}, budget_ms=5000, callback=got, task_id="survivor"
+        )
         time.sleep(0.3)  # both handed out
-        holders = {w.job.task_id: w.proc.pid for w in pool._slots if w is not None and w.job is not None}
+        holders = {
+            w.job.task_id: w.proc.pid for w in pool._slots if w is not None and w.job is not None
+        }
         victim_pid = holders["victim"]
         os.kill(victim_pid, signal.SIGKILL)
         first = got.wait(1, 10)[0]
         assert first["task_id"] == "victim" and first["status"] == "rejected", first
-        assert first["error"]["code"] == "internal" and "died (killed by signal 9)" in first["error"]["message"]
+        assert (
+            first["error"]["code"] == "internal"
+            and "died (killed by signal 9)" in first["error"]["message"]
+        )
         assert _wait_for(lambda: pool.restarts == 1, 5)
         survivor = got.wait(2, 10)[1]
         assert survivor["task_id"] == "survivor" and survivor["status"] == "optimal", survivor
         # A replacement with a new pid; two workers again; later jobs succeed on both.
-        assert _wait_for(lambda: len(pool.worker_pids) == 2 and victim_pid not in pool.worker_pids, 5)
+        assert _wait_for(
+            lambda: len(pool.worker_pids) == 2 and victim_pid not in pool.worker_pids, 5
+        )
         for i in range(4):
-            pool.submit({"id": f"after-{i}", "sleep": 0.05}, budget_ms=1000, callback=got, task_id=f"after-{i}")
+            pool.submit(
+                {"id": f"after-{i}", "sleep": 0.05},
+                budget_ms=1000,
+                callback=got,
+                task_id=f"after-{i}",
+            )
         after = got.wait(6, 30)[2:]
         assert sorted(r["task_id"] for r in after) == [f"after-{i}" for i in range(4)]
         assert all(r["status"] == "optimal" for r in after)
         time.sleep(0.3)
         # Each job was answered exactly once.
-        assert sorted(r["task_id"] for r in got.results) == sorted(["victim", "survivor"] + [f"after-{i}" for i in range(4)])
+        assert sorted(r["task_id"] for r in got.results) == sorted(
+            ["victim", "survivor"] + [f"after-{i}" for i in range(4)]
+        )
         assert pool.restarts == 1 and pool.overruns == 0
 
 

@@ -27,15 +27,15 @@ from __future__ import annotations
 
 import threading
 from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
 from ..errors import InputError
 from ..trajectory import Trajectory
 
-__all__ = ["Segment", "SampleValue", "Executor", "HandOver", "ScalarEvaluator"]
+__all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment"]
 
 
 class ScalarEvaluator:
@@ -47,7 +47,7 @@ class ScalarEvaluator:
     of N floats: position, velocity, acceleration.
     """
 
-    __slots__ = ("_t", "_p", "_v", "_a", "_j", "_last", "_end")
+    __slots__ = ("_a", "_end", "_j", "_last", "_p", "_t", "_v")
 
     def __init__(self, trajectory: Trajectory) -> None:
         self._t = trajectory.knot_times.tolist()
@@ -68,8 +68,14 @@ class ScalarEvaluator:
         i = bisect_right(times, tc) - 1
         i = 0 if i < 0 else (self._last if i > self._last else i)
         tau = tc - times[i]
-        pos = [p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j0 / 6.0)) for p0, v0, a0, j0 in zip(self._p[i], self._v[i], self._a[i], self._j[i])]
-        vel = [v0 + tau * (a0 + tau * j0 / 2.0) for v0, a0, j0 in zip(self._v[i], self._a[i], self._j[i])]
+        pos = [
+            p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j0 / 6.0))
+            for p0, v0, a0, j0 in zip(self._p[i], self._v[i], self._a[i], self._j[i])
+        ]
+        vel = [
+            v0 + tau * (a0 + tau * j0 / 2.0)
+            for v0, a0, j0 in zip(self._v[i], self._a[i], self._j[i])
+        ]
         acc = [a0 + tau * j0 for a0, j0 in zip(self._a[i], self._j[i])]
         return pos, vel, acc
 
@@ -203,9 +209,17 @@ class Executor:
     def check_start(self, joints: Sequence[str], first_waypoint: np.ndarray) -> InputError | None:
         """``start_mismatch`` error for a queue-mode task that does not start where the robot will be."""
         exp_joints, exp_pos = self.expected_start()
-        return _mismatch(exp_joints, exp_pos, tuple(joints), np.asarray(first_waypoint, dtype=float), self.start_tolerance)
+        return _mismatch(
+            exp_joints,
+            exp_pos,
+            tuple(joints),
+            np.asarray(first_waypoint, dtype=float),
+            self.start_tolerance,
+        )
 
-    def commanded_at(self, k: int) -> tuple[tuple[str, ...] | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    def commanded_at(
+        self, k: int
+    ) -> tuple[tuple[str, ...] | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
         """Joints, position, velocity, acceleration the timeline commands at sample ``k`` (shapes (N,))."""
         with self.lock:
             for seg in self.segments:
@@ -213,7 +227,9 @@ class Executor:
                     t = (self.stamp(k) - seg.start_stamp_ns) / 1e9
                     p, v, a = seg.evaluate(t)
                     return seg.joints, np.array(p), np.array(v), np.array(a)
-            joints, pos = self.expected_start() if self.segments else (self.held_joints, self.held_position)
+            joints, pos = (
+                self.expected_start() if self.segments else (self.held_joints, self.held_position)
+            )
             if pos is None:
                 return joints, None, None, None
             return joints, pos.copy(), np.zeros_like(pos), np.zeros_like(pos)
@@ -227,14 +243,25 @@ class Executor:
 
     # ------------------------------------------------------------- mutation
 
-    def enqueue(self, task_id: str, joints: Sequence[str], trajectory: Trajectory, *, first_waypoint: np.ndarray | None = None) -> Segment:
+    def enqueue(
+        self,
+        task_id: str,
+        joints: Sequence[str],
+        trajectory: Trajectory,
+        *,
+        first_waypoint: np.ndarray | None = None,
+    ) -> Segment:
         """Append a trajectory (queue mode). Raises InputError ``start_mismatch``.
 
         Starts right after the last segment, or at the next sample when idle.
         """
         joints = tuple(joints)
         with self.lock:
-            first = trajectory.positions[0] if first_waypoint is None else np.asarray(first_waypoint, dtype=float)
+            first = (
+                trajectory.positions[0]
+                if first_waypoint is None
+                else np.asarray(first_waypoint, dtype=float)
+            )
             err = self.check_start(joints, first)
             if err is not None:
                 raise err
@@ -247,7 +274,15 @@ class Executor:
             self.version += 1
             return seg
 
-    def replace(self, task_id: str, joints: Sequence[str], trajectory: Trajectory, at_k: int, *, version: int | None = None) -> tuple[Segment, list[str]]:
+    def replace(
+        self,
+        task_id: str,
+        joints: Sequence[str],
+        trajectory: Trajectory,
+        at_k: int,
+        *,
+        version: int | None = None,
+    ) -> tuple[Segment, list[str]]:
         """Switch to ``trajectory`` at sample ``at_k`` (replace mode).
 
         Raises InputError ``busy`` when ``at_k`` is no longer in the future or
@@ -258,11 +293,23 @@ class Executor:
         with self.lock:
             if at_k < self.next_k:
                 late_ms = (self.next_k - at_k) * self.period_ns / 1e6
-                raise InputError("busy", f"re-plan ready {late_ms:.1f} ms after the hand-over sample {at_k}; the current motion continues", "")
+                raise InputError(
+                    "busy",
+                    f"re-plan ready {late_ms:.1f} ms after the hand-over sample {at_k}; the current motion continues",
+                    "",
+                )
             if version is not None and version != self.version:
-                raise InputError("busy", "the timeline changed while re-planning; the current motion continues", "")
+                raise InputError(
+                    "busy",
+                    "the timeline changed while re-planning; the current motion continues",
+                    "",
+                )
             if self.held_joints is not None and joints != self.held_joints:
-                raise InputError("start_mismatch", f"joints {list(joints)} differ from the executing joints {list(self.held_joints)}", "/joints")
+                raise InputError(
+                    "start_mismatch",
+                    f"joints {list(joints)} differ from the executing joints {list(self.held_joints)}",
+                    "/joints",
+                )
             kept: list[Segment] = []
             dropped: list[str] = []
             for seg in self.segments:
@@ -270,7 +317,18 @@ class Executor:
                     kept.append(seg)
                 elif seg.start_k < at_k:
                     # Cut the owner of the hand-over sample just before it.
-                    kept.append(Segment(seg.task_id, seg.joints, seg.trajectory, seg.start_k, at_k - 1, seg.start_stamp_ns, seg.end_position, seg.evaluate))
+                    kept.append(
+                        Segment(
+                            seg.task_id,
+                            seg.joints,
+                            seg.trajectory,
+                            seg.start_k,
+                            at_k - 1,
+                            seg.start_stamp_ns,
+                            seg.end_position,
+                            seg.evaluate,
+                        )
+                    )
                 else:
                     dropped.append(seg.task_id)
             new = self._segment(task_id, joints, trajectory, at_k)
@@ -282,9 +340,19 @@ class Executor:
             self.version += 1
             return new, dropped
 
-    def _segment(self, task_id: str, joints: tuple[str, ...], trajectory: Trajectory, start_k: int) -> Segment:
+    def _segment(
+        self, task_id: str, joints: tuple[str, ...], trajectory: Trajectory, start_k: int
+    ) -> Segment:
         end_position = trajectory.evaluate(trajectory.duration)[0].copy()
-        return Segment(task_id, joints, trajectory, start_k, self._last_k(start_k, trajectory), self.stamp(start_k), end_position)
+        return Segment(
+            task_id,
+            joints,
+            trajectory,
+            start_k,
+            self._last_k(start_k, trajectory),
+            self.stamp(start_k),
+            end_position,
+        )
 
     # --------------------------------------------------------------- stream
 
@@ -315,7 +383,9 @@ class Executor:
             if hold is None or hold[0] is not self.held_position:
                 n = self.held_position.shape[0]
                 hold = self._hold = (self.held_position, self.held_position.tolist(), [0.0] * n)
-            return SampleValue(k, stamp, None, None, self.held_joints, list(hold[1]), list(hold[2]), list(hold[2]))
+            return SampleValue(
+                k, stamp, None, None, self.held_joints, list(hold[1]), list(hold[2]), list(hold[2])
+            )
 
     def _retire(self, seg: Segment) -> None:
         # The hold position is where the segment's last sample was: the exact
@@ -361,11 +431,19 @@ def _mismatch(
     tolerance: float,
 ) -> InputError | None:
     if exp_joints is not None and joints != exp_joints:
-        return InputError("start_mismatch", f"joints {list(joints)} differ from the executing joints {list(exp_joints)}", "/joints")
+        return InputError(
+            "start_mismatch",
+            f"joints {list(joints)} differ from the executing joints {list(exp_joints)}",
+            "/joints",
+        )
     if exp_pos is None:
         return None
     if exp_pos.shape[0] != first.shape[0]:
-        return InputError("start_mismatch", f"first waypoint has {first.shape[0]} joints, the robot has {exp_pos.shape[0]}", "/waypoints/0")
+        return InputError(
+            "start_mismatch",
+            f"first waypoint has {first.shape[0]} joints, the robot has {exp_pos.shape[0]}",
+            "/waypoints/0",
+        )
     err = np.abs(first - exp_pos)
     j = int(np.argmax(err))
     if err[j] > tolerance:

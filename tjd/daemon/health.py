@@ -11,7 +11,7 @@ import collections
 import threading
 from dataclasses import dataclass
 
-__all__ = ["StreamHealth", "LateWindow", "WINDOW_S", "MIN_SAMPLES"]
+__all__ = ["MIN_SAMPLES", "WINDOW_S", "LateWindow", "StreamHealth"]
 
 #: Sliding window over which lateness is judged [s].
 WINDOW_S = 5.0
@@ -47,9 +47,11 @@ class StreamHealth:
         """Why the stream is unhealthy (for the log and Status), None while healthy."""
         if self.healthy:
             return None
-        return (f"setpoint stream late: {self.late} of {self.samples} samples ({100 * self.late_fraction:.1f} %) "
-                f"missed their deadline over the last {self.window_s:.1f} s (limit stream.max_late_fraction "
-                f"{100 * self.max_late_fraction:g} %)")
+        return (
+            f"setpoint stream late: {self.late} of {self.samples} samples ({100 * self.late_fraction:.1f} %) "
+            f"missed their deadline over the last {self.window_s:.1f} s (limit stream.max_late_fraction "
+            f"{100 * self.max_late_fraction:g} %)"
+        )
 
 
 class LateWindow:
@@ -71,5 +73,9 @@ class LateWindow:
             while len(snaps) > 1 and snaps[1][0] <= now_s - self.window_s:
                 snaps.popleft()
             t0, p0, m0 = snaps[0]
-        return StreamHealth(max(0, int(published) - p0), max(0, int(misses) - m0), min(self.window_s, now_s - t0),
-                            self.max_late_fraction)
+        return StreamHealth(
+            max(0, int(published) - p0),
+            max(0, int(misses) - m0),
+            min(self.window_s, now_s - t0),
+            self.max_late_fraction,
+        )

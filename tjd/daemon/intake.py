@@ -17,7 +17,14 @@ from typing import Any
 
 from ..recording_util import HEAD_BYTES
 
-__all__ = ["Refused", "RefusalCode", "read_payload", "HEAD_BYTES", "DIGEST_MAX_BYTES", "JSON_ENCODINGS"]
+__all__ = [
+    "DIGEST_MAX_BYTES",
+    "HEAD_BYTES",
+    "JSON_ENCODINGS",
+    "RefusalCode",
+    "Refused",
+    "read_payload",
+]
 
 #: Largest oversized payload copied to take its digest [bytes]: the copy holds
 #: the GIL (about 1 ms per MiB), so a gigabyte payload is measured, not read.
@@ -82,13 +89,27 @@ def read_payload(zbytes: Any, encoding: Any, max_bytes: int, *, key: str) -> byt
         return b""
     size = len(zbytes)
     if size > max_bytes:
-        sha, head = _summary(zbytes, size) if not isinstance(zbytes, bytes) else (hashlib.sha256(zbytes).hexdigest(), zbytes[:HEAD_BYTES])
-        return Refused(RefusalCode.TOO_LARGE, f"payload of {size} bytes on {key} exceeds planner.max_payload_bytes {max_bytes}",
-                       size, sha, head)
+        sha, head = (
+            _summary(zbytes, size)
+            if not isinstance(zbytes, bytes)
+            else (hashlib.sha256(zbytes).hexdigest(), zbytes[:HEAD_BYTES])
+        )
+        return Refused(
+            RefusalCode.TOO_LARGE,
+            f"payload of {size} bytes on {key} exceeds planner.max_payload_bytes {max_bytes}",
+            size,
+            sha,
+            head,
+        )
     data = zbytes if isinstance(zbytes, bytes) else zbytes.to_bytes()
     name = encoding_name(encoding)
     if name not in JSON_ENCODINGS:
-        return Refused(RefusalCode.INVALID_JSON,
-                       f"payload encoding {name!r} on {key} is not JSON (send application/json)",
-                       size, hashlib.sha256(data).hexdigest(), data[:HEAD_BYTES], encoding=str(encoding))
+        return Refused(
+            RefusalCode.INVALID_JSON,
+            f"payload encoding {name!r} on {key} is not JSON (send application/json)",
+            size,
+            hashlib.sha256(data).hexdigest(),
+            data[:HEAD_BYTES],
+            encoding=str(encoding),
+        )
     return data

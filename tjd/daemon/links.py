@@ -16,7 +16,7 @@ import socket
 import struct
 from typing import NamedTuple
 
-__all__ = ["TcpLink", "tcp_links", "CONGESTED_UNSENT_BYTES"]
+__all__ = ["CONGESTED_UNSENT_BYTES", "TcpLink", "tcp_links"]
 
 #: A link with at least this many bytes unsent or unacknowledged is congested [bytes]:
 #: 256 KiB is ~a quarter second of 1 kHz setpoints of 32 joints, far above what a reading peer leaves.

@@ -39,7 +39,14 @@ from ..errors import TjdError
 from .realtime import RealtimeMode, SchedPolicy, enter_realtime
 from .schedule import LatenessStats, LatenessSummary, SystemClock
 
-__all__ = ["PublisherSpec", "PublisherLink", "SharedFigures", "publisher_main", "publisher_endpoints", "lead_ns_for"]
+__all__ = [
+    "PublisherLink",
+    "PublisherSpec",
+    "SharedFigures",
+    "lead_ns_for",
+    "publisher_endpoints",
+    "publisher_main",
+]
 
 log = logging.getLogger("tjd.daemon.publisher")
 
@@ -107,7 +114,12 @@ class SharedFigures:
         array[_HEARTBEAT_NS] = time.monotonic_ns()
         if with_percentiles:
             for base, summary in ((_RECENT, stats.recent()), (_OVERALL, stats.overall())):
-                array[base:base + 4] = [summary.samples, summary.p50_us, summary.p99_us, summary.max_us]
+                array[base : base + 4] = [
+                    summary.samples,
+                    summary.p50_us,
+                    summary.p99_us,
+                    summary.max_us,
+                ]
 
     def published(self) -> int:
         return int(self.array[_PUBLISHED])
@@ -124,7 +136,7 @@ class SharedFigures:
 
     def summary(self, recent: bool) -> LatenessSummary:
         base = _RECENT if recent else _OVERALL
-        n, p50, p99, mx = self.array[base:base + 4]
+        n, p50, p99, mx = self.array[base : base + 4]
         return LatenessSummary(int(n), p50, p99, mx)
 
 
@@ -141,7 +153,12 @@ class PublisherLink:
         ctx = multiprocessing.get_context("spawn")  # never fork: the daemon has Zenoh threads
         self._conn, child = ctx.Pipe(duplex=True)
         self.figures = SharedFigures(ctx)
-        self._proc = ctx.Process(target=publisher_main, args=(child, self.figures.array, spec), name="tjd-publisher", daemon=True)
+        self._proc = ctx.Process(
+            target=publisher_main,
+            args=(child, self.figures.array, spec),
+            name="tjd-publisher",
+            daemon=True,
+        )
         self._child = child
 
     @property
@@ -153,12 +170,16 @@ class PublisherLink:
         self._child.close()
         if not self._conn.poll(CONNECT_TIMEOUT_S):
             self.stop()
-            raise TjdError(f"the setpoint publisher process did not connect to {list(self.spec.endpoints)} within {CONNECT_TIMEOUT_S:g} s")
+            raise TjdError(
+                f"the setpoint publisher process did not connect to {list(self.spec.endpoints)} within {CONNECT_TIMEOUT_S:g} s"
+            )
         try:
             kind, detail = self._conn.recv()
         except (EOFError, OSError) as exc:
             self.stop()
-            raise TjdError(f"the setpoint publisher process ended before it was ready: {exc!r}") from exc
+            raise TjdError(
+                f"the setpoint publisher process ended before it was ready: {exc!r}"
+            ) from exc
         if kind != "ready":
             self.stop()
             raise TjdError(str(detail))
@@ -201,8 +222,11 @@ def _open_session(spec: PublisherSpec) -> tuple[Any, Any]:
     tune_zenoh_config(conf, spec.period_ns)
     session = zenoh.open(conf)
     pub = session.declare_publisher(
-        spec.key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=zenoh.CongestionControl.DROP,
-        priority=zenoh.Priority.REAL_TIME, express=True,
+        spec.key,
+        encoding=zenoh.Encoding.APPLICATION_JSON,
+        congestion_control=zenoh.CongestionControl.DROP,
+        priority=zenoh.Priority.REAL_TIME,
+        express=True,
     )
     return session, pub
 
@@ -224,7 +248,12 @@ def publisher_main(conn: Any, figures: Any, spec: PublisherSpec) -> None:
     try:
         session, pub = _open_session(spec)
     except Exception as exc:  # zenoh.ZError: unreachable, refused, not authenticated
-        conn.send(("error", f"the setpoint publisher process cannot open its Zenoh session to {list(spec.endpoints)}: {exc}"))
+        conn.send(
+            (
+                "error",
+                f"the setpoint publisher process cannot open its Zenoh session to {list(spec.endpoints)}: {exc}",
+            )
+        )
         return
     if fifo:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(spec.priority))
@@ -270,7 +299,7 @@ def _publish(conn: Any, figures: Any, spec: PublisherSpec, pub: Any, clock: Syst
         if monotonic_ns() < deadline:
             clock.sleep_until(deadline)
         t0 = monotonic_ns()
-        pub.put(head[_K.size:])
+        pub.put(head[_K.size :])
         stats.record(t0 - deadline)
         published += 1
         if t0 >= next_figures:

@@ -26,7 +26,15 @@ from dataclasses import dataclass
 
 from ..errors import ConfigError
 
-__all__ = ["RealtimeMode", "SchedPolicy", "Scheduling", "enter_realtime", "switch_interval_s", "promote_threads", "DEFAULT_RT_PRIORITY"]
+__all__ = [
+    "DEFAULT_RT_PRIORITY",
+    "RealtimeMode",
+    "SchedPolicy",
+    "Scheduling",
+    "enter_realtime",
+    "promote_threads",
+    "switch_interval_s",
+]
 
 #: SCHED_FIFO priority of the streaming thread (1..99): above default kernel
 #: threaded IRQs (50) would starve the NIC; below them is enough against userland.
@@ -80,14 +88,18 @@ class Scheduling:
     def describe(self) -> str:
         where = f", pinned to CPU {self.cpu}" if self.cpu is not None else ""
         prio = f" priority {self.priority}" if self.policy is SchedPolicy.FIFO else ""
-        return f"{self.policy.value}{prio}{where} (stream.realtime {self.mode.value}: {self.reason})"
+        return (
+            f"{self.policy.value}{prio}{where} (stream.realtime {self.mode.value}: {self.reason})"
+        )
 
 
 def parse_mode(value: str) -> RealtimeMode:
     try:
         return RealtimeMode(value)
     except ValueError:
-        raise ConfigError("stream.realtime", f"must be one of auto, on, off, got {value!r}") from None
+        raise ConfigError(
+            "stream.realtime", f"must be one of auto, on, off, got {value!r}"
+        ) from None
 
 
 def switch_interval_s(period_ns: int) -> float:
@@ -112,7 +124,9 @@ def enter_realtime(mode: RealtimeMode, priority: int, period_ns: int) -> Schedul
     cpu = _pin_when_spare()
     interval_us = sys.getswitchinterval() * 1e6
     if mode is RealtimeMode.OFF:
-        return Scheduling(mode, SchedPolicy.OTHER, 0, cpu, interval_us, "real-time scheduling switched off")
+        return Scheduling(
+            mode, SchedPolicy.OTHER, 0, cpu, interval_us, "real-time scheduling switched off"
+        )
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
@@ -123,7 +137,14 @@ def enter_realtime(mode: RealtimeMode, priority: int, period_ns: int) -> Schedul
         )
         if mode is RealtimeMode.ON:
             raise ConfigError("stream.realtime", f"is on, but {reason}") from exc
-        return Scheduling(mode, SchedPolicy.OTHER, 0, cpu, interval_us, reason + "; lateness follows the machine's load")
+        return Scheduling(
+            mode,
+            SchedPolicy.OTHER,
+            0,
+            cpu,
+            interval_us,
+            reason + "; lateness follows the machine's load",
+        )
     return Scheduling(mode, SchedPolicy.FIFO, priority, cpu, interval_us, "permitted by the OS")
 
 

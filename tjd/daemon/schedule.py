@@ -19,7 +19,16 @@ from array import array
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["Clock", "SystemClock", "Tick", "Ticker", "LatenessStats", "LatenessSummary", "DEFAULT_SPIN_NS", "HISTOGRAM_MAX_US"]
+__all__ = [
+    "DEFAULT_SPIN_NS",
+    "HISTOGRAM_MAX_US",
+    "Clock",
+    "LatenessStats",
+    "LatenessSummary",
+    "SystemClock",
+    "Tick",
+    "Ticker",
+]
 
 #: Final stretch before a deadline that is spun rather than slept [ns].
 DEFAULT_SPIN_NS = 50_000
@@ -149,7 +158,12 @@ class LatenessSummary:
     max_us: float
 
     def to_dict(self) -> dict[str, float | int]:
-        return {"samples": self.samples, "p50_us": self.p50_us, "p99_us": self.p99_us, "max_us": self.max_us}
+        return {
+            "samples": self.samples,
+            "p50_us": self.p50_us,
+            "p99_us": self.p99_us,
+            "max_us": self.max_us,
+        }
 
 
 class LatenessStats:
@@ -164,9 +178,13 @@ class LatenessStats:
     cheap: it runs on the streaming thread. Thread-safe reads.
     """
 
-    def __init__(self, period_ns: int, miss_threshold_ns: int | None = None, window: int | None = None) -> None:
+    def __init__(
+        self, period_ns: int, miss_threshold_ns: int | None = None, window: int | None = None
+    ) -> None:
         self.period_ns = int(period_ns)
-        self.miss_threshold_ns = self.period_ns // 2 if miss_threshold_ns is None else int(miss_threshold_ns)
+        self.miss_threshold_ns = (
+            self.period_ns // 2 if miss_threshold_ns is None else int(miss_threshold_ns)
+        )
         self.window = max(1, int(round(1e9 / self.period_ns)) if window is None else int(window))
         self.samples = 0
         self.deadline_misses = 0
@@ -205,7 +223,9 @@ class LatenessStats:
         values = sorted(ring[:n]) if n < self.window else sorted(ring)
         if not values:
             return LatenessSummary(0, 0.0, 0.0, 0.0)
-        return LatenessSummary(n, _rank(values, 0.50) / 1e3, _rank(values, 0.99) / 1e3, values[-1] / 1e3)
+        return LatenessSummary(
+            n, _rank(values, 0.50) / 1e3, _rank(values, 0.99) / 1e3, values[-1] / 1e3
+        )
 
     def overall(self) -> LatenessSummary:
         """Percentiles since start, to the histogram's 1 us (the upper edge of the bucket)."""
@@ -232,7 +252,9 @@ class LatenessStats:
                 "samples": self.samples,
                 "deadline_misses": self.deadline_misses,
                 "max_lateness_us": self.max_lateness_ns / 1000.0,
-                "mean_lateness_us": (self.total_lateness_ns / self.samples / 1000.0) if self.samples else 0.0,
+                "mean_lateness_us": (self.total_lateness_ns / self.samples / 1000.0)
+                if self.samples
+                else 0.0,
             }
 
 

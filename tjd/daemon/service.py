@@ -33,9 +33,10 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -47,9 +48,8 @@ from .executor import Executor, HandOver
 from .health import LateWindow, StreamHealth
 from .intake import Refused
 from .realtime import RealtimeMode
-from .zenoh_in import ZenohIntake
 from .schedule import LatenessStats, SystemClock, Ticker
-from .stream import StreamHooks, Streamer, publisher_plan, tune_zenoh_config
+from .stream import Streamer, StreamHooks, publisher_plan, tune_zenoh_config
 from .support import (
     _env_seconds,
     _make_gate,
@@ -62,6 +62,7 @@ from .support import (
     tjd_version,
 )
 from .workers import PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool, error_solution
+from .zenoh_in import ZenohIntake
 
 __all__ = ["Daemon", "decode_task", "dumps", "tjd_version"]
 
@@ -92,7 +93,13 @@ class Daemon(ZenohIntake):
     """One running tjd daemon. Use :meth:`run` (blocking, handles signals) or
     :meth:`start` / :meth:`stop` (tests, embedding). A context manager."""
 
-    def __init__(self, config: Config, *, config_path: str | Path | None = None, overrides: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        config: Config,
+        *,
+        config_path: str | Path | None = None,
+        overrides: Sequence[str] = (),
+    ) -> None:
         self.config = config
         self.config_path = config_path
         self.overrides = list(overrides)
@@ -158,13 +165,21 @@ class Daemon(ZenohIntake):
         self._open_recorder()
         enc = zenoh.Encoding.APPLICATION_JSON
         p = self.prefix
-        self._entities["solution"] = self.session.declare_publisher(f"{p}/solution", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._entities["solution"] = self.session.declare_publisher(
+            f"{p}/solution", encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         # DROP: a subscriber that does not read loses its own setpoints (and
         # Status, sent again within a second) instead of stalling the stream.
         self._entities["setpoint"] = self.session.declare_publisher(
-            f"{p}/setpoint", encoding=enc, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME, express=True
+            f"{p}/setpoint",
+            encoding=enc,
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
         )
-        self._entities["status"] = self.session.declare_publisher(f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.DROP)
+        self._entities["status"] = self.session.declare_publisher(
+            f"{p}/status", encoding=enc, congestion_control=zenoh.CongestionControl.DROP
+        )
         self._encoding = enc
 
         # The setpoint loop owns the schedule; the executor shares its grid.
@@ -204,8 +219,14 @@ class Daemon(ZenohIntake):
         self.notifier.ready(status=self._status_line())
         log.info(
             "tjd %s serving %s (zenoh %s, listen %s, connect %s) at %.6g Hz, %d planner worker(s), recording %s",
-            tjd_version(), p, cfg.zenoh.mode, list(cfg.zenoh.listen), list(cfg.zenoh.connect),
-            1e9 / self.period_ns, cfg.planner.workers, self._recording_file() or "off",
+            tjd_version(),
+            p,
+            cfg.zenoh.mode,
+            list(cfg.zenoh.listen),
+            list(cfg.zenoh.connect),
+            1e9 / self.period_ns,
+            cfg.planner.workers,
+            self._recording_file() or "off",
         )
         self._status_event.set()
 
@@ -226,9 +247,14 @@ class Daemon(ZenohIntake):
                 raise
             except Exception as exc:  # zenoh.ZError
                 if z.mode != "client" or "connect" not in str(exc).lower():
-                    raise TjdError(f"cannot open the Zenoh session (mode {z.mode}, listen {list(z.listen)}, connect {list(z.connect)}): {open_failure_text(exc)}") from exc
+                    raise TjdError(
+                        f"cannot open the Zenoh session (mode {z.mode}, listen {list(z.listen)}, connect {list(z.connect)}): {open_failure_text(exc)}"
+                    ) from exc
                 if waited % 10 == 0:
-                    log.warning("no Zenoh router reachable at %s yet; retrying every second", list(z.connect))
+                    log.warning(
+                        "no Zenoh router reachable at %s yet; retrying every second",
+                        list(z.connect),
+                    )
                 waited += 1
                 self.notifier.status(f"waiting for a Zenoh router at {', '.join(z.connect)}")
             if self._stop.wait(1.0):
@@ -310,11 +336,15 @@ class Daemon(ZenohIntake):
             self._record_task(decoded, payload, sol, received_ns)
             self._finish(sol, None, received_ns, admitted=admitted)
         for pend in pending:
-            self._finish(error_solution(pend.task.id, "busy", msg), pend, pend.received_ns, admitted=True)
+            self._finish(
+                error_solution(pend.task.id, "busy", msg), pend, pend.received_ns, admitted=True
+            )
         if intake or pending:
-            log.info("answered %d unfinished task(s) with busy on shutdown", len(intake) + len(pending))
+            log.info(
+                "answered %d unfinished task(s) with busy on shutdown", len(intake) + len(pending)
+            )
 
-    def __enter__(self) -> "Daemon":
+    def __enter__(self) -> Daemon:
         self.start()
         return self
 
@@ -366,7 +396,9 @@ class Daemon(ZenohIntake):
             return False
         restart = self.config.restart_changes(new)
         if restart:
-            log.warning("SIGHUP: these changes need a restart and are NOT applied: %s", ", ".join(restart))
+            log.warning(
+                "SIGHUP: these changes need a restart and are NOT applied: %s", ", ".join(restart)
+            )
         old = self.config
         self.config = old.with_live(new)
         self.defaults = self.config.task_defaults()
@@ -379,9 +411,15 @@ class Daemon(ZenohIntake):
                 configure_logging(self.config.log.level)
             except Exception as exc:
                 log.error("SIGHUP: cannot apply log.level: %s", exc)
-        if self.recorder is not None and self.config.recording.setpoint_every != old.recording.setpoint_every:
+        if (
+            self.recorder is not None
+            and self.config.recording.setpoint_every != old.recording.setpoint_every
+        ):
             _quiet(lambda: self.recorder.set_setpoint_every(self.config.recording.setpoint_every))
-        if self.recorder is not None and self.config.to_dict()["planner"] != old.to_dict()["planner"]:
+        if (
+            self.recorder is not None
+            and self.config.to_dict()["planner"] != old.to_dict()["planner"]
+        ):
             # Replay reads each file's config for the task defaults: start a
             # new file whose metadata is the config tasks are now planned with
             # (only then: log.level or setpoint_every do not change a plan).
@@ -407,19 +445,29 @@ class Daemon(ZenohIntake):
                 if admitted:
                     with self._cond:
                         self._inflight -= 1
-                self._finish(error_solution(None, "internal", f"{type(exc).__name__}: {exc}"), None, received_ns)
+                self._finish(
+                    error_solution(None, "internal", f"{type(exc).__name__}: {exc}"),
+                    None,
+                    received_ns,
+                )
 
     def _handle_task(self, payload: bytes | Refused, received_ns: int, admitted: bool) -> None:
         max_bytes = self.config.planner.max_payload_bytes
         if isinstance(payload, Refused):
             self._record_refused(payload, f"{self.prefix}/task", received_ns)
-            self._finish(error_solution(None, payload.code.value, payload.message), None, received_ns)
+            self._finish(
+                error_solution(None, payload.code.value, payload.message), None, received_ns
+            )
             return
         if not admitted:
             # Busy beats every other verdict: the task is not validated (cheap under a flood).
             decoded = _try_decode(payload)
             qm = self.config.stream.queue_max
-            busy = error_solution(_task_id_of(decoded), "busy", f"the queue is full ({qm} tasks waiting, stream.queue_max); try again later")
+            busy = error_solution(
+                _task_id_of(decoded),
+                "busy",
+                f"the queue is full ({qm} tasks waiting, stream.queue_max); try again later",
+            )
             self._record_task(decoded, payload, busy, received_ns)
             self._finish(busy, None, received_ns)
             return
@@ -433,7 +481,12 @@ class Daemon(ZenohIntake):
             self._record_task(decoded, payload, None, received_ns)
             err = self._precheck_queue(task)
             if err is not None:
-                self._finish(error_solution(task.id, err.code, err.message, err.path), None, received_ns, admitted=True)
+                self._finish(
+                    error_solution(task.id, err.code, err.message, err.path),
+                    None,
+                    received_ns,
+                    admitted=True,
+                )
                 return
             pend = _Pending(task, received_ns)
             self._submit(pend, task, PRIORITY_TASK)
@@ -457,13 +510,21 @@ class Daemon(ZenohIntake):
             return now_err
         from .executor import _mismatch
 
-        tail_err = _mismatch(tail.joints, tail.waypoints[-1], task.joints, task.waypoints[0], self.executor.start_tolerance)
+        tail_err = _mismatch(
+            tail.joints,
+            tail.waypoints[-1],
+            task.joints,
+            task.waypoints[0],
+            self.executor.start_tolerance,
+        )
         return tail_err
 
     def _submit(self, pend: _Pending, planned: Task, priority: int) -> None:
         refusal = self._wait_refusal(priority, planned.budget_ms)
         if refusal is not None:
-            self._finish(error_solution(planned.id, "busy", refusal), None, pend.received_ns, admitted=True)
+            self._finish(
+                error_solution(planned.id, "busy", refusal), None, pend.received_ns, admitted=True
+            )
             return
         pend.as_planned = planned
         with self._cond:
@@ -477,7 +538,14 @@ class Daemon(ZenohIntake):
                 self._cond.notify_all()
 
         assert self.pool is not None
-        self.pool.submit(planned.to_dict(), budget_ms=planned.budget_ms, callback=done, priority=priority, received_ns=pend.received_ns, task_id=planned.id)
+        self.pool.submit(
+            planned.to_dict(),
+            budget_ms=planned.budget_ms,
+            callback=done,
+            priority=priority,
+            received_ns=pend.received_ns,
+            task_id=planned.id,
+        )
 
     def _handle_replace(self, task: Task, decoded: Any, payload: bytes, received_ns: int) -> None:
         assert self.executor is not None
@@ -488,7 +556,14 @@ class Daemon(ZenohIntake):
                 self._cond.wait(0.05)
         if self._stop.is_set():
             self._record_task(decoded, payload, None, received_ns)
-            self._finish(error_solution(task.id, "busy", "the daemon is shutting down; the task was not executed"), None, received_ns, admitted=True)
+            self._finish(
+                error_solution(
+                    task.id, "busy", "the daemon is shutting down; the task was not executed"
+                ),
+                None,
+                received_ns,
+                admitted=True,
+            )
             return
         now = time.time_ns()
         ho = self.executor.hand_over(now + int(self.config.stream.handover_s * 1e9))
@@ -499,27 +574,61 @@ class Daemon(ZenohIntake):
             return
         if ho.joints is not None and tuple(task.joints) != tuple(ho.joints):
             self._record_task(decoded, payload, None, received_ns)
-            self._finish(error_solution(task.id, "start_mismatch", f"joints {list(task.joints)} differ from the executing joints {list(ho.joints)}", "/joints"), None, received_ns, admitted=True)
+            self._finish(
+                error_solution(
+                    task.id,
+                    "start_mismatch",
+                    f"joints {list(task.joints)} differ from the executing joints {list(ho.joints)}",
+                    "/joints",
+                ),
+                None,
+                received_ns,
+                admitted=True,
+            )
             return
         if ho.position.shape[0] != task.n_joints:
             self._record_task(decoded, payload, None, received_ns)
-            self._finish(error_solution(task.id, "start_mismatch", f"task has {task.n_joints} joints, the robot has {ho.position.shape[0]}", "/joints"), None, received_ns, admitted=True)
+            self._finish(
+                error_solution(
+                    task.id,
+                    "start_mismatch",
+                    f"task has {task.n_joints} joints, the robot has {ho.position.shape[0]}",
+                    "/joints",
+                ),
+                None,
+                received_ns,
+                admitted=True,
+            )
             return
         # A dedicated publisher takes samples lead_ns early: the commit must beat that.
-        remaining_ms = (ho.stamp_ns - time.time_ns() - self.executor.lead_ns) / 1e6 - REPLACE_MARGIN_MS
+        remaining_ms = (
+            ho.stamp_ns - time.time_ns() - self.executor.lead_ns
+        ) / 1e6 - REPLACE_MARGIN_MS
         budget = min(task.budget_ms, remaining_ms)
         waypoints = task.waypoints.copy()
         waypoints[0] = ho.position
         planned = task.with_changes(
             waypoints=waypoints,
-            start=BoundaryState(np.asarray(ho.velocity, dtype=float).copy(), np.asarray(ho.acceleration, dtype=float).copy()),
+            start=BoundaryState(
+                np.asarray(ho.velocity, dtype=float).copy(),
+                np.asarray(ho.acceleration, dtype=float).copy(),
+            ),
             budget_ms=max(budget, REPLACE_MIN_BUDGET_MS),
         )
         # Replay must re-plan what was planned: record the as-planned task.
         if self.recorder is not None:
             self.recorder.record("/tjd/task", planned.to_dict(), log_time_ns=received_ns)
         if budget < REPLACE_MIN_BUDGET_MS:
-            self._finish(error_solution(task.id, "busy", f"only {remaining_ms:.1f} ms left before the hand-over (stream.handover_s {self.config.stream.handover_s:g} s); the current motion continues"), None, received_ns, admitted=True)
+            self._finish(
+                error_solution(
+                    task.id,
+                    "busy",
+                    f"only {remaining_ms:.1f} ms left before the hand-over (stream.handover_s {self.config.stream.handover_s:g} s); the current motion continues",
+                ),
+                None,
+                received_ns,
+                admitted=True,
+            )
             return
         pend = _Pending(task, received_ns, hand_over=ho)
         self._submit(pend, planned, PRIORITY_REPLACE)
@@ -529,7 +638,10 @@ class Daemon(ZenohIntake):
     def _commit_loop(self) -> None:
         while True:
             with self._cond:
-                while not (self._pending and self._pending[0].done.is_set()) and not self._stop.is_set():
+                while (
+                    not (self._pending and self._pending[0].done.is_set())
+                    and not self._stop.is_set()
+                ):
                     self._cond.wait(0.5)
                 if self._stop.is_set():
                     return
@@ -552,7 +664,9 @@ class Daemon(ZenohIntake):
         if result.get("status") not in ("optimal", "feasible"):
             if pend.hand_over is not None and result.get("error"):
                 err = dict(result["error"])
-                err["message"] = f"{err.get('message', '')} (re-plan from the state at the hand-over; the current motion continues)"
+                err["message"] = (
+                    f"{err.get('message', '')} (re-plan from the state at the hand-over; the current motion continues)"
+                )
                 result = {**result, "error": err}
             return result
         sol = Solution.from_dict(result)
@@ -560,9 +674,13 @@ class Daemon(ZenohIntake):
         task = pend.task
         try:
             if pend.hand_over is None:
-                seg = self.executor.enqueue(task.id, task.joints, traj, first_waypoint=task.waypoints[0])
+                seg = self.executor.enqueue(
+                    task.id, task.joints, traj, first_waypoint=task.waypoints[0]
+                )
             else:
-                seg, dropped = self.executor.replace(task.id, task.joints, traj, pend.hand_over.k, version=pend.hand_over.version)
+                seg, dropped = self.executor.replace(
+                    task.id, task.joints, traj, pend.hand_over.k, version=pend.hand_over.version
+                )
                 if dropped:
                     log.info("task %r replaced queued task(s) %s", task.id, dropped)
         except InputError as exc:
@@ -571,7 +689,14 @@ class Daemon(ZenohIntake):
         out = sol.with_start_stamp(seg.start_stamp_ns).to_dict()
         return out
 
-    def _finish(self, solution: dict[str, Any], pend: _Pending | None, received_ns: int, *, admitted: bool = False) -> None:
+    def _finish(
+        self,
+        solution: dict[str, Any],
+        pend: _Pending | None,
+        received_ns: int,
+        *,
+        admitted: bool = False,
+    ) -> None:
         """Publish (and record) the one Solution of a task; update counters."""
         with self._cond:
             if admitted:
@@ -589,9 +714,22 @@ class Daemon(ZenohIntake):
             self.recorder.record("/tjd/solution", solution, log_time_ns=time.time_ns())
         err = solution.get("error")
         if err:
-            log.info("task %r %s: %s %s %s", solution.get("task_id"), solution.get("status"), err.get("code"), err.get("path"), err.get("message"))
+            log.info(
+                "task %r %s: %s %s %s",
+                solution.get("task_id"),
+                solution.get("status"),
+                err.get("code"),
+                err.get("path"),
+                err.get("message"),
+            )
         else:
-            log.info("task %r %s, duration %.4g s, start %s", solution.get("task_id"), solution.get("status"), solution.get("duration") or 0.0, solution.get("start_stamp_ns"))
+            log.info(
+                "task %r %s, duration %.4g s, start %s",
+                solution.get("task_id"),
+                solution.get("status"),
+                solution.get("duration") or 0.0,
+                solution.get("start_stamp_ns"),
+            )
         self._status_event.set()
 
     # ================================================================ setpoints
@@ -600,17 +738,41 @@ class Daemon(ZenohIntake):
         """Start the setpoint thread (stream.py); ``stream.realtime: on`` without SCHED_FIFO raises ConfigError."""
         assert self.executor is not None
         fault = self._fault_stall if self._fault_stall_s > 0 else None
-        hooks = StreamHooks(beat=lambda: self.gate.beat("setpoint"), state_changed=self._status_event.set, fault=fault)
+        hooks = StreamHooks(
+            beat=lambda: self.gate.beat("setpoint"),
+            state_changed=self._status_event.set,
+            fault=fault,
+        )
         cs = self.config.stream
-        spec, lead_ns, why_not = publisher_plan(self.config, f"{self.prefix}/setpoint", self.period_ns, self._ticker.start_mono_ns)
+        spec, lead_ns, why_not = publisher_plan(
+            self.config, f"{self.prefix}/setpoint", self.period_ns, self._ticker.start_mono_ns
+        )
         self.streamer = Streamer(
-            self._ticker, self.executor, self.stats, self._entities["setpoint"], hooks, self._stop, recorder=self.recorder,
-            mode=RealtimeMode(cs.realtime), priority=cs.realtime_priority, publisher_spec=spec, lead_ns=lead_ns,
+            self._ticker,
+            self.executor,
+            self.stats,
+            self._entities["setpoint"],
+            hooks,
+            self._stop,
+            recorder=self.recorder,
+            mode=RealtimeMode(cs.realtime),
+            priority=cs.realtime_priority,
+            publisher_spec=spec,
+            lead_ns=lead_ns,
         )
         self.streamer.fallback_reason = why_not
         self.streamer.start()
-        where = f"publisher process pid {self.streamer.link.pid}, fed {lead_ns / 1e6:g} ms ahead" if self.streamer.link else "the daemon's own thread"
-        log.info("setpoint stream at %.6g Hz runs %s from %s", 1e9 / self.period_ns, self.streamer.describe(), where)
+        where = (
+            f"publisher process pid {self.streamer.link.pid}, fed {lead_ns / 1e6:g} ms ahead"
+            if self.streamer.link
+            else "the daemon's own thread"
+        )
+        log.info(
+            "setpoint stream at %.6g Hz runs %s from %s",
+            1e9 / self.period_ns,
+            self.streamer.describe(),
+            where,
+        )
 
     def _fault_stall(self) -> None:
         if self._stall_requested.is_set():
@@ -625,7 +787,11 @@ class Daemon(ZenohIntake):
 
     def status(self) -> dict[str, Any]:
         """The current Status message."""
-        snap = self.executor.snapshot() if self.executor is not None else {"state": "idle", "active_task": None, "queued": 0, "tasks_completed": 0}
+        snap = (
+            self.executor.snapshot()
+            if self.executor is not None
+            else {"state": "idle", "active_task": None, "queued": 0, "tasks_completed": 0}
+        )
         lat = self.stats.snapshot()
         health = self._stream_health(lat)
         with self._lock:
@@ -673,9 +839,11 @@ class Daemon(ZenohIntake):
         rec = self.recorder
         try:
             by_topic = rec.loss_by_topic if rec is not None else {}
-            return {"recording_dropped": int(rec.dropped + rec.lost) if rec is not None else 0,
-                    "recording_lost": {t: by_topic.get(t, 0) for t in _RECORDED_TOPICS},
-                    "recording_backlog": int(rec.backlog) if rec is not None else 0}
+            return {
+                "recording_dropped": int(rec.dropped + rec.lost) if rec is not None else 0,
+                "recording_lost": {t: by_topic.get(t, 0) for t in _RECORDED_TOPICS},
+                "recording_backlog": int(rec.backlog) if rec is not None else 0,
+            }
         except Exception:
             return {"recording_dropped": 0, "recording_lost": {}, "recording_backlog": 0}
 
@@ -721,13 +889,23 @@ class Daemon(ZenohIntake):
     def _stream_health(self, lat: Mapping[str, Any] | None = None) -> StreamHealth:
         """Lateness over the last 5 s; logs when the stream turns unhealthy and when it recovers."""
         lat = self.stats.snapshot() if lat is None else lat
-        health = self.late_window.update(time.monotonic(), int(lat["samples"]), int(lat["deadline_misses"]))
+        health = self.late_window.update(
+            time.monotonic(), int(lat["samples"]), int(lat["deadline_misses"])
+        )
         cause = health.cause
         if (cause is None) != (self._late_cause is None):
             if cause is not None:
-                log.error("unhealthy: %s (max lateness %.0f us since start)", cause, lat["max_lateness_us"])
+                log.error(
+                    "unhealthy: %s (max lateness %.0f us since start)",
+                    cause,
+                    lat["max_lateness_us"],
+                )
             else:
-                log.warning("setpoint stream on time again (%.2f %% late over the last %.1f s)", 100 * health.late_fraction, health.window_s)
+                log.warning(
+                    "setpoint stream on time again (%.2f %% late over the last %.1f s)",
+                    100 * health.late_fraction,
+                    health.window_s,
+                )
         self._late_cause = cause
         return health
 
@@ -754,8 +932,8 @@ class Daemon(ZenohIntake):
             if ok:
                 self.notifier.watchdog()
             elif was_healthy:  # once per episode, not every interval
-                log.error("unhealthy (setpoint loop or planner workers stalled, or the stream late: %s): not pinging the watchdog",
-                          self._late_cause or "on time")
+                log.error(
+                    "unhealthy (setpoint loop or planner workers stalled, or the stream late: %s): not pinging the watchdog",
+                    self._late_cause or "on time",
+                )
             was_healthy = ok
-
-

@@ -33,17 +33,25 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
+from ..errors import TjdError
 from .executor import Executor, SampleValue
 from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
 from .publisher import PublisherLink, PublisherSpec, lead_ns_for, publisher_endpoints
-from ..errors import TjdError
 from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime, promote_threads
 from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
 
-__all__ = ["Streamer", "StreamHooks", "tune_zenoh_config", "wait_before_drop_us", "setpoint_message", "WAIT_BEFORE_DROP_KEY"]
+__all__ = [
+    "WAIT_BEFORE_DROP_KEY",
+    "StreamHooks",
+    "Streamer",
+    "setpoint_message",
+    "tune_zenoh_config",
+    "wait_before_drop_us",
+]
 
 log = logging.getLogger("tjd.daemon.stream")
 
@@ -102,15 +110,29 @@ def _config_int(conf: Any, key: str, default: int) -> int:
         return default
 
 
-def publisher_plan(config: Any, key: str, period_ns: int, start_mono_ns: int) -> tuple[PublisherSpec | None, int, str | None]:
+def publisher_plan(
+    config: Any, key: str, period_ns: int, start_mono_ns: int
+) -> tuple[PublisherSpec | None, int, str | None]:
     """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns], and why not."""
     cs = config.stream
     if cs.publisher != "process":
         return None, 0, "stream.publisher is thread"
     endpoints = publisher_endpoints(config.zenoh)
     if not endpoints:
-        return None, 0, "no fixed endpoint to connect the publisher process to (zenoh.listen with port 0?)"
-    spec = PublisherSpec(config.zenoh, tuple(endpoints), key, period_ns, start_mono_ns, RealtimeMode(cs.realtime), cs.realtime_priority)
+        return (
+            None,
+            0,
+            "no fixed endpoint to connect the publisher process to (zenoh.listen with port 0?)",
+        )
+    spec = PublisherSpec(
+        config.zenoh,
+        tuple(endpoints),
+        key,
+        period_ns,
+        start_mono_ns,
+        RealtimeMode(cs.realtime),
+        cs.realtime_priority,
+    )
     return spec, lead_ns_for(period_ns, cs.handover_s), None
 
 
@@ -228,7 +250,9 @@ class Streamer:
             self._link_scheduling = link.start()
         except TjdError as exc:
             self.fallback_reason = str(exc)
-            log.warning("no dedicated setpoint publisher (%s): the daemon's own thread publishes", exc)
+            log.warning(
+                "no dedicated setpoint publisher (%s): the daemon's own thread publishes", exc
+            )
             return
         self.link = link
         self.executor.lead_ns = self.lead_ns
@@ -245,7 +269,13 @@ class Streamer:
             f = self.link.figures
             return f.published(), f.misses(), f.max_lateness_us(), f.summary(True), f.summary(False)
         lat = self.stats.snapshot()
-        return self.published, int(lat["deadline_misses"]), float(lat["max_lateness_us"]), self.stats.recent(), self.stats.overall()
+        return (
+            self.published,
+            int(lat["deadline_misses"]),
+            float(lat["max_lateness_us"]),
+            self.stats.recent(),
+            self.stats.overall(),
+        )
 
     def scheduling_dict(self) -> dict[str, Any] | None:
         if self._link_scheduling is not None:
@@ -254,7 +284,9 @@ class Streamer:
             return None
         out = self.scheduling.to_dict()
         if self.fallback_reason is not None:
-            out["reason"] = f"{out['reason']}; published from the daemon's thread: {self.fallback_reason}"
+            out["reason"] = (
+                f"{out['reason']}; published from the daemon's thread: {self.fallback_reason}"
+            )
         return out
 
     def describe(self) -> str:
@@ -292,8 +324,10 @@ class Streamer:
         try:
             self._loop()
         except (BrokenPipeError, EOFError, ConnectionError):
-            log.error("the setpoint publisher process is gone (pid %s): no more setpoints; the watchdog will notice",
-                      self.link.pid if self.link else None)
+            log.error(
+                "the setpoint publisher process is gone (pid %s): no more setpoints; the watchdog will notice",
+                self.link.pid if self.link else None,
+            )
         except Exception:
             log.exception("setpoint loop failed; the watchdog will notice")
 
@@ -305,7 +339,13 @@ class Streamer:
         return _Prepared(k, msg, _dumps(msg))
 
     def _loop(self) -> None:
-        ticker, stats, pub, hooks, link = self.ticker, self.stats, self.publisher, self.hooks, self.link
+        ticker, stats, pub, hooks, link = (
+            self.ticker,
+            self.stats,
+            self.publisher,
+            self.hooks,
+            self.link,
+        )
         monotonic_ns = ticker.clock.monotonic_ns
         beat_every = max(1, int(1e9 / ticker.period_ns) // 50)  # ~50 beats/s is plenty and cheap
         executor = self.executor
@@ -328,7 +368,9 @@ class Streamer:
                 seq += 1
                 self.published = seq
                 if self.recorder is not None:
-                    self.recorder.record_setpoint(nxt.message, log_time_ns=tick.stamp_ns, encoded=nxt.body)
+                    self.recorder.record_setpoint(
+                        nxt.message, log_time_ns=tick.stamp_ns, encoded=nxt.body
+                    )
             if tick.k % beat_every == 0 and (link is None or link.figures.heartbeat_age_s() < 1.0):
                 hooks.beat()
             nxt = self._prepare(tick.k + 1, seq)
@@ -366,7 +408,11 @@ class Streamer:
                 # Zenoh's threads carry the setpoints to the sockets: just below the stream.
                 names = promote_threads(carriers, max(1, self.priority - 1), promoted)
                 if names:
-                    log.info("Zenoh sender thread(s) %s run SCHED_FIFO priority %d", ", ".join(names), max(1, self.priority - 1))
+                    log.info(
+                        "Zenoh sender thread(s) %s run SCHED_FIFO priority %d",
+                        ", ".join(names),
+                        max(1, self.priority - 1),
+                    )
             published, misses, _, recent, _ = self.numbers()
             try:
                 links = tuple(congested_links(self.congestion_bytes))
@@ -379,13 +425,22 @@ class Streamer:
             new_samples, new_misses = samples - samples_seen, misses - misses_seen
             samples_seen, misses_seen = samples, misses
             now = time.monotonic()
-            if new_samples and new_misses > LATE_FRACTION_LOGGED * new_samples and now - last_late_log >= LATE_LOG_EVERY_S:
+            if (
+                new_samples
+                and new_misses > LATE_FRACTION_LOGGED * new_samples
+                and now - last_late_log >= LATE_LOG_EVERY_S
+            ):
                 last_late_log = now
                 sched = self.describe()
                 log.warning(
                     "setpoint stream late: %d of %d setpoints more than half a period late in the last %.0f s "
                     "(p99 %.0f us, max %.0f us): the machine is overloaded for the stream, which runs %s",
-                    new_misses, new_samples, MONITOR_PERIOD_S, recent.p99_us, recent.max_us, sched,
+                    new_misses,
+                    new_samples,
+                    MONITOR_PERIOD_S,
+                    recent.p99_us,
+                    recent.max_us,
+                    sched,
                 )
 
     def _note_links(self, links: tuple[TcpLink, ...], published: int) -> None:
@@ -399,8 +454,13 @@ class Streamer:
                 log.warning(
                     "setpoint link to %s congested: its subscriber is not reading (%d bytes unsent); Zenoh drops "
                     "setpoints for that link (congestion control DROP), the stream and the other subscribers go on",
-                    link.peer, link.unsent_bytes,
+                    link.peer,
+                    link.unsent_bytes,
                 )
         for peer in sorted(before - now):
-            log.warning("setpoint link to %s no longer congested (%d setpoints published while a link was congested, since start)", peer, self.congested)
+            log.warning(
+                "setpoint link to %s no longer congested (%d setpoints published while a link was congested, since start)",
+                peer,
+                self.congested,
+            )
         self.congested_links = links

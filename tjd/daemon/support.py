@@ -7,13 +7,14 @@ import json
 import logging
 import os
 import time
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from ..errors import InputError
 from ..task import Task, TaskDefaults
 from .worker_main import error_solution
 
-__all__ = ["dumps", "tjd_version", "decode_task"]
+__all__ = ["decode_task", "dumps", "tjd_version"]
 
 log = logging.getLogger("tjd.daemon")
 
@@ -37,7 +38,9 @@ def _task_id_of(obj: Any) -> str | None:
     return None
 
 
-def decode_task(payload: bytes, defaults: TaskDefaults, max_bytes: int) -> tuple[Any, Task | None, dict[str, Any] | None]:
+def decode_task(
+    payload: bytes, defaults: TaskDefaults, max_bytes: int
+) -> tuple[Any, Task | None, dict[str, Any] | None]:
     """Decode and validate a task payload (the same rules as ``tjd.planner.plan_payload``).
 
     Returns ``(decoded_object_or_None, task_or_None, rejected_solution_or_None)``:
@@ -56,7 +59,16 @@ def decode_task(payload: bytes, defaults: TaskDefaults, max_bytes: int) -> tuple
         return obj, None, error_solution(_task_id_of(obj), exc.code, exc.message, exc.path)
     except Exception as exc:  # a validator bug must not stop the daemon
         log.exception("task validation failed")
-        return obj, None, error_solution(_task_id_of(obj), "internal", f"task validation failed: {type(exc).__name__}: {exc}", "")
+        return (
+            obj,
+            None,
+            error_solution(
+                _task_id_of(obj),
+                "internal",
+                f"task validation failed: {type(exc).__name__}: {exc}",
+                "",
+            ),
+        )
     return obj, task, None
 
 
@@ -89,7 +101,11 @@ def _budget_of(decoded: Any, defaults: TaskDefaults) -> float:
     """The budget [ms] a plan query asks for, for the overrun guard (no validation: the worker validates)."""
     if isinstance(decoded, dict):
         b = decoded.get("budget_ms", defaults.budget_ms)
-        if isinstance(b, (int, float)) and not isinstance(b, bool) and 0 < b <= defaults.max_budget_ms:
+        if (
+            isinstance(b, (int, float))
+            and not isinstance(b, bool)
+            and 0 < b <= defaults.max_budget_ms
+        ):
             return float(b)
     return float(defaults.max_budget_ms)
 

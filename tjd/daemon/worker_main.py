@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Mapping
 from multiprocessing.connection import Connection
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from ..task import TaskDefaults
 
-__all__ = ["plan_job", "error_solution", "worker_main", "WORKER_NICE"]
+__all__ = ["WORKER_NICE", "error_solution", "plan_job", "worker_main"]
 
 #: Niceness added to worker processes: when CPU is short the setpoint loop wins.
 WORKER_NICE = 10
@@ -64,7 +65,9 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
             conn.send(("error", f"result not transferable: {type(exc).__name__}: {exc}"))
 
 
-def plan_job(payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | None, received_ns: int | None) -> dict[str, Any]:
+def plan_job(
+    payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | None, received_ns: int | None
+) -> dict[str, Any]:
     """Worker entry point: ``tjd.planner.plan_payload`` -> the wire Solution dict.
 
     ``received_ns`` is the daemon's receive stamp (kept for logs; the planner
@@ -77,7 +80,11 @@ def plan_job(payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | 
         # Fault injection for tests: a planner failure on one task id, so the
         # `internal` path can be provoked over Zenoh. Off unless set.
         try:
-            task_id = json.loads(payload).get("id") if not isinstance(payload, Mapping) else payload.get("id")
+            task_id = (
+                json.loads(payload).get("id")
+                if not isinstance(payload, Mapping)
+                else payload.get("id")
+            )
         except (ValueError, AttributeError, TypeError, RecursionError):
             task_id = None
         if task_id == fault_id:

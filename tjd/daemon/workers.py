@@ -37,14 +37,23 @@ import multiprocessing
 import os
 import threading
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection, wait as wait_ready
-from typing import Any, Callable, Mapping
+from multiprocessing.connection import Connection
+from multiprocessing.connection import wait as wait_ready
+from typing import Any
 
 from ..task import TaskDefaults
 from .worker_main import error_solution, plan_job, worker_main
 
-__all__ = ["PlannerPool", "PRIORITY_REPLACE", "PRIORITY_TASK", "PRIORITY_QUERY", "plan_job", "error_solution"]
+__all__ = [
+    "PRIORITY_QUERY",
+    "PRIORITY_REPLACE",
+    "PRIORITY_TASK",
+    "PlannerPool",
+    "error_solution",
+    "plan_job",
+]
 
 log = logging.getLogger(__name__)
 
@@ -155,7 +164,9 @@ class PlannerPool:
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
         parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=worker_main, args=(child, self._job_fn), name="tjd-planner", daemon=True)
+        proc = self._ctx.Process(
+            target=worker_main, args=(child, self._job_fn), name="tjd-planner", daemon=True
+        )
         proc.start()
         child.close()
         return _Worker(proc, parent, time.monotonic())
@@ -186,9 +197,11 @@ class PlannerPool:
             except OSError:
                 pass
         for job in outstanding:
-            self._deliver(job, error_solution(job.task_id, "busy", "the daemon is shutting down; not planned"))
+            self._deliver(
+                job, error_solution(job.task_id, "busy", "the daemon is shutting down; not planned")
+            )
 
-    def __enter__(self) -> "PlannerPool":
+    def __enter__(self) -> PlannerPool:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -210,7 +223,9 @@ class PlannerPool:
         task_id: str | None = None,
     ) -> None:
         """Queue a planning job; ``callback(solution_dict)`` is called exactly once."""
-        job = _Job(priority, next(self._seq), payload, float(budget_ms), received_ns, task_id, callback)
+        job = _Job(
+            priority, next(self._seq), payload, float(budget_ms), received_ns, task_id, callback
+        )
         with self._cond:
             stopped = self._stop
             if not stopped:
@@ -223,7 +238,9 @@ class PlannerPool:
     def backlog(self) -> int:
         """Jobs waiting or running."""
         with self._cond:
-            return len(self._heap) + sum(1 for w in self._slots if w is not None and w.job is not None)
+            return len(self._heap) + sum(
+                1 for w in self._slots if w is not None and w.job is not None
+            )
 
     @property
     def last_answer_s(self) -> float:
@@ -245,8 +262,11 @@ class PlannerPool:
         """
         now = time.monotonic()
         with self._cond:
-            running = [max(0.0, j.budget_ms - 1000.0 * (now - j.started))
-                       for j in (w.job for w in self._slots if w is not None) if j is not None]
+            running = [
+                max(0.0, j.budget_ms - 1000.0 * (now - j.started))
+                for j in (w.job for w in self._slots if w is not None)
+                if j is not None
+            ]
             ahead = sum(j.budget_ms for j in self._heap if j.priority <= priority)
         idle = self.workers - len(running)
         if idle > 0 and ahead == 0:
@@ -280,7 +300,10 @@ class PlannerPool:
                 objs += [w.conn, w.proc.sentinel]
             try:
                 ready = wait_ready(objs, timeout)
-            except (OSError, ValueError):  # a descriptor closed under us (close()): next loop decides
+            except (
+                OSError,
+                ValueError,
+            ):  # a descriptor closed under us (close()): next loop decides
                 ready = []
             if wake_r in ready:
                 try:
@@ -309,7 +332,9 @@ class PlannerPool:
 
     def _dispatch(self) -> None:
         """Under the lock: hand waiting jobs to idle ready workers; ping when idle too long."""
-        idle = [w for w in self._slots if w is not None and w.ready and w.job is None and not w.pinged]
+        idle = [
+            w for w in self._slots if w is not None and w.ready and w.job is None and not w.pinged
+        ]
         while self._heap and idle:
             w = idle.pop(0)
             job = heapq.heappop(self._heap)
@@ -320,7 +345,12 @@ class PlannerPool:
             except Exception as exc:  # a dead pipe: the sentinel answers the job as a death
                 log.warning("cannot hand task %r to planner worker %s: %s", job.task_id, w.pid, exc)
         busy = any(w is not None and (w.job is not None or w.pinged) for w in self._slots)
-        if idle and not self._heap and not busy and time.monotonic() - self._last_answer > self.ping_s:
+        if (
+            idle
+            and not self._heap
+            and not busy
+            and time.monotonic() - self._last_answer > self.ping_s
+        ):
             w = idle[0]
             try:
                 w.conn.send(("ping",))
@@ -337,7 +367,11 @@ class PlannerPool:
             kind, value = "error", f"unreadable answer from the worker: {type(exc).__name__}: {exc}"
         if kind == "ready":
             w.ready, w.pid = True, value
-            log.info("planner worker %s ready, %.0f ms after it was started", value, 1000 * (time.monotonic() - w.spawned_s))
+            log.info(
+                "planner worker %s ready, %.0f ms after it was started",
+                value,
+                1000 * (time.monotonic() - w.spawned_s),
+            )
             self._beat()
             return
         if kind == "pong":
@@ -355,7 +389,9 @@ class PlannerPool:
         else:
             self._beat()
             log.error("planner worker failed on task %r: %s", job.task_id, value)
-            self._deliver(job, error_solution(job.task_id, "internal", f"planner worker failed: {value}"))
+            self._deliver(
+                job, error_solution(job.task_id, "internal", f"planner worker failed: {value}")
+            )
 
     def _replace(self, w: _Worker, *, backoff: bool) -> None:
         """End ``w`` and spawn a new worker in its slot (after RESPAWN_BACKOFF_S when ``backoff``)."""
@@ -385,12 +421,28 @@ class PlannerPool:
             self._receive(w)
         w.proc.join(timeout=1.0)
         code = w.proc.exitcode
-        how = f"killed by signal {-code}" if isinstance(code, int) and code < 0 else f"exit code {code}"
+        how = (
+            f"killed by signal {-code}"
+            if isinstance(code, int) and code < 0
+            else f"exit code {code}"
+        )
         with self._cond:
             job, w.job = w.job, None
         if job is not None:
-            log.error("planner worker %s died (%s) on task %r; answering internal and starting a new worker", w.pid, how, job.task_id)
-            self._deliver(job, error_solution(job.task_id, "internal", f"the planner worker died ({how}) while planning this task; a new worker was started"))
+            log.error(
+                "planner worker %s died (%s) on task %r; answering internal and starting a new worker",
+                w.pid,
+                how,
+                job.task_id,
+            )
+            self._deliver(
+                job,
+                error_solution(
+                    job.task_id,
+                    "internal",
+                    f"the planner worker died ({how}) while planning this task; a new worker was started",
+                ),
+            )
         else:
             log.error("planner worker %s died (%s) while idle; starting a new worker", w.pid, how)
         self._replace(w, backoff=not w.ready)
@@ -403,11 +455,23 @@ class PlannerPool:
                 continue
             self.overruns += 1
             limit = self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
-            log.error("planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s); restarting worker %s",
-                      job.task_id, job.budget_ms, limit, w.pid)
+            log.error(
+                "planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s); restarting worker %s",
+                job.task_id,
+                job.budget_ms,
+                limit,
+                w.pid,
+            )
             with self._cond:
                 w.job = None
-            self._deliver(job, error_solution(job.task_id, "internal", f"planner overran its budget of {job.budget_ms:g} ms (stopped after {limit:.2f} s)"))
+            self._deliver(
+                job,
+                error_solution(
+                    job.task_id,
+                    "internal",
+                    f"planner overran its budget of {job.budget_ms:g} ms (stopped after {limit:.2f} s)",
+                ),
+            )
             self._replace(w, backoff=False)
 
     def _beat(self) -> None:

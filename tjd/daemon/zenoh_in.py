@@ -45,11 +45,19 @@ class ZenohIntake:
             return  # a DELETE on <prefix>/task carries no task
         now = time.time_ns()
         # Size and encoding before work: an oversized payload is not copied for intake.
-        payload = read_payload(sample.payload, sample.encoding, self.config.planner.max_payload_bytes, key=f"{self.prefix}/task")
+        payload = read_payload(
+            sample.payload,
+            sample.encoding,
+            self.config.planner.max_payload_bytes,
+            key=f"{self.prefix}/task",
+        )
         with self._cond:
             self.tasks_received += 1
             queued = self.executor.queued_count if self.executor is not None else 0
-            admitted = isinstance(payload, bytes) and self._inflight + queued < self.config.stream.queue_max
+            admitted = (
+                isinstance(payload, bytes)
+                and self._inflight + queued < self.config.stream.queue_max
+            )
             if admitted:
                 self._inflight += 1
             self._intake.append((payload, now, admitted))
@@ -58,7 +66,12 @@ class ZenohIntake:
     def _on_query(self, query: Any) -> None:
         # Zenoh callback thread: hand the query to a worker and return at once.
         now = time.time_ns()
-        payload = read_payload(query.payload, query.encoding, self.config.planner.max_payload_bytes, key=f"{self.prefix}/plan")
+        payload = read_payload(
+            query.payload,
+            query.encoding,
+            self.config.planner.max_payload_bytes,
+            key=f"{self.prefix}/plan",
+        )
         if isinstance(payload, Refused):
             with self._lock:
                 self.queries_received += 1
@@ -96,15 +109,30 @@ class ZenohIntake:
             self._reply(query, solution)
 
         assert self.pool is not None
-        self.pool.submit(payload, budget_ms=budget, callback=done, priority=PRIORITY_QUERY, received_ns=now, task_id=_task_id_of(decoded))
+        self.pool.submit(
+            payload,
+            budget_ms=budget,
+            callback=done,
+            priority=PRIORITY_QUERY,
+            received_ns=now,
+            task_id=_task_id_of(decoded),
+        )
 
-    def _record_query(self, decoded: Any, payload: bytes, solution: dict[str, Any], received_ns: int) -> None:
+    def _record_query(
+        self, decoded: Any, payload: bytes, solution: dict[str, Any], received_ns: int
+    ) -> None:
         """Plan queries are recorded like tasks: the task as received (above), then its Solution."""
         if self.recorder is None:
             return
         if not isinstance(decoded, dict):
-            err = solution.get("error") or {"code": "invalid_task", "message": "not a JSON object", "path": ""}
-            self.recorder.record_rejected(payload, err, key=f"{self.prefix}/plan", log_time_ns=received_ns)
+            err = solution.get("error") or {
+                "code": "invalid_task",
+                "message": "not a JSON object",
+                "path": "",
+            }
+            self.recorder.record_rejected(
+                payload, err, key=f"{self.prefix}/plan", log_time_ns=received_ns
+            )
         self.recorder.record("/tjd/solution", solution, log_time_ns=time.time_ns())
 
     def _reply(self, query: Any, solution: dict[str, Any]) -> None:
@@ -123,17 +151,32 @@ class ZenohIntake:
     def _record_refused(self, ref: Refused, key: str, received_ns: int) -> None:
         """A payload refused before decoding: its size, digest and first bytes only."""
         if self.recorder is not None:
-            self.recorder.record_rejected(ref.head, ref.error(), key=key, log_time_ns=received_ns,
-                                          size_bytes=ref.size_bytes, sha256=ref.sha256, encoding=ref.encoding or None)
+            self.recorder.record_rejected(
+                ref.head,
+                ref.error(),
+                key=key,
+                log_time_ns=received_ns,
+                size_bytes=ref.size_bytes,
+                sha256=ref.sha256,
+                encoding=ref.encoding or None,
+            )
 
-    def _record_task(self, decoded: Any, payload: bytes, rejected: dict[str, Any] | None, received_ns: int) -> None:
+    def _record_task(
+        self, decoded: Any, payload: bytes, rejected: dict[str, Any] | None, received_ns: int
+    ) -> None:
         if self.recorder is None:
             return
         if isinstance(decoded, dict):
             self.recorder.record("/tjd/task", decoded, log_time_ns=received_ns)
         else:
-            err = (rejected or {}).get("error") or {"code": "invalid_task", "message": "not a JSON object", "path": ""}
-            self.recorder.record_rejected(payload, err, key=f"{self.prefix}/task", log_time_ns=received_ns)
+            err = (rejected or {}).get("error") or {
+                "code": "invalid_task",
+                "message": "not a JSON object",
+                "path": "",
+            }
+            self.recorder.record_rejected(
+                payload, err, key=f"{self.prefix}/task", log_time_ns=received_ns
+            )
 
     def _wait_refusal(self, priority: int, budget_ms: float) -> str | None:
         """Admission: why a job would wait too long (``busy``), None when it may be queued."""
@@ -142,5 +185,7 @@ class ZenohIntake:
         bound = self.config.planner.max_wait_ms
         if wait_ms + budget_ms <= bound:
             return None
-        return (f"expected queue wait {wait_ms:.0f} ms + budget {budget_ms:g} ms exceeds planner.max_wait_ms "
-                f"{bound:g}; try again later")
+        return (
+            f"expected queue wait {wait_ms:.0f} ms + budget {budget_ms:g} ms exceeds planner.max_wait_ms "
+            f"{bound:g}; try again later"
+        )

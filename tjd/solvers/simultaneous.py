@@ -41,11 +41,11 @@ from __future__ import annotations
 import io
 import threading
 import time
-from contextlib import contextmanager, nullcontext, redirect_stdout
 from collections import OrderedDict, deque
+from collections.abc import Callable
+from contextlib import contextmanager, nullcontext, redirect_stdout
 from dataclasses import dataclass, replace
 from enum import Enum
-from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -55,7 +55,15 @@ from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
 from ..sqp import SqpResult
 
-__all__ = ["Backend", "StructureKey", "quantised", "solve_simultaneous", "structure_key", "warm_up", "SMALL_PROBLEM_VARIABLES"]
+__all__ = [
+    "SMALL_PROBLEM_VARIABLES",
+    "Backend",
+    "StructureKey",
+    "quantised",
+    "solve_simultaneous",
+    "structure_key",
+    "warm_up",
+]
 
 #: Problems with at most this many decision variables use SQP + qpOASES;
 #: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
@@ -122,14 +130,25 @@ class StructureKey:
     @property
     def n_variables(self) -> int:
         n = self.n_joints
-        return self.n_intervals + (self.n_knots - 2) * n + self.n_free_positions * n + (n if self.uses_epigraph else 0)
+        return (
+            self.n_intervals
+            + (self.n_knots - 2) * n
+            + self.n_free_positions * n
+            + (n if self.uses_epigraph else 0)
+        )
 
 
 def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     """The structure of ``problem`` with ``free_knots`` per waypoint gap, the backend chosen by its size."""
     m, n = problem.waypoints.shape
-    key = StructureKey(m, n, problem.j_max is not None, problem.w_jerk > 0.0, Backend.IPOPT, free_knots)
-    return replace(key, backend=Backend.SQP_QPOASES) if key.n_variables <= SMALL_PROBLEM_VARIABLES else key
+    key = StructureKey(
+        m, n, problem.j_max is not None, problem.w_jerk > 0.0, Backend.IPOPT, free_knots
+    )
+    return (
+        replace(key, backend=Backend.SQP_QPOASES)
+        if key.n_variables <= SMALL_PROBLEM_VARIABLES
+        else key
+    )
 
 
 class _IterationWatch(ca.Callback):
@@ -151,9 +170,7 @@ class _IterationWatch(ca.Callback):
         self._last_tick = 0.0
         self.construct(name, {})
 
-    def reset(
-        self, deadline: float | None, clock: Callable[[], float]
-    ) -> None:
+    def reset(self, deadline: float | None, clock: Callable[[], float]) -> None:
         self.deadline, self.clock = deadline, clock
         self.iterations, self.deadline_hit = 0, False
         self.recent.clear()
@@ -174,7 +191,7 @@ class _IterationWatch(ca.Callback):
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self._dims[ca.nlpsol_out(i)], 1)
 
-    def eval(self, arg):  # noqa: ANN001 - CasADi's signature
+    def eval(self, arg):
         self.iterations += 1
         self.recent.append(arg[0])  # CasADi DMs; converted only when used
         now = self.clock()
@@ -214,26 +231,47 @@ def _model(key: StructureKey):
     free = sym.sym("pf", key.n_free_positions, n)  # virtual and free knots, / p_scale
     eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
     q = sym.sym("q", m, n)  # waypoints / p_scale
-    v_max, a_max, j_max, p_scale, j_ref = (sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref"))
+    v_max, a_max, j_max, p_scale, j_ref = (
+        sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref")
+    )
     v_s, a_s, v_e, a_e = (sym.sym(name, n) for name in ("v_s", "a_s", "v_e", "a_e"))
     w = sym.sym("w", 2)
     p = ca.vertcat(ca.vec(q), v_max, a_max, j_max, p_scale, j_ref, v_s, a_s, v_e, a_e, w)
     # Every knot's position, in layout order, as a selection of waypoints and free positions.
-    pick_q = ca.DM(ca.Sparsity.triplet(key.n_knots, m, list(layout.waypoint_knots), list(range(m))), 1.0)
+    pick_q = ca.DM(
+        ca.Sparsity.triplet(key.n_knots, m, list(layout.waypoint_knots), list(range(m))), 1.0
+    )
     free_knots = layout.free_position_knots
-    pick_f = ca.DM(ca.Sparsity.triplet(key.n_knots, len(free_knots), list(free_knots), list(range(len(free_knots)))), 1.0)
+    pick_f = ca.DM(
+        ca.Sparsity.triplet(
+            key.n_knots, len(free_knots), list(free_knots), list(range(len(free_knots)))
+        ),
+        1.0,
+    )
     equalities, velocity_rows, upper_rows = [], [], []
     for j in range(n):
         a = ca.vertcat(a_s[j], acc[:, j] * a_max[j], a_e[j])  # (K,)
         if key.free_knots == 0:  # the paper's layout, written out (as before free knots existed)
-            pos = ca.vertcat(q[0, j], free[0, j], q[1 : m - 1, j], free[1, j], q[m - 1, j]) * p_scale[j]
+            pos = (
+                ca.vertcat(q[0, j], free[0, j], q[1 : m - 1, j], free[1, j], q[m - 1, j])
+                * p_scale[j]
+            )
         else:
             pos = (ca.mtimes(pick_q, q[:, j]) + ca.mtimes(pick_f, free[:, j])) * p_scale[j]
         slope = (pos[1:] - pos[:-1]) / h
-        continuity = h[:-1] * a[:-2] + 2 * (h[:-1] + h[1:]) * a[1:-1] + h[1:] * a[2:] - 6 * (slope[1:] - slope[:-1])
+        continuity = (
+            h[:-1] * a[:-2]
+            + 2 * (h[:-1] + h[1:]) * a[1:-1]
+            + h[1:] * a[2:]
+            - 6 * (slope[1:] - slope[:-1])
+        )
         v = slope - h * (a[:-1] / 3 + a[1:] / 6)  # at the start of each interval
         v_end = slope[-1] + h[-1] * (a[-1] / 3 + a[-2] / 6)
-        equalities += [continuity / v_max[j], (v[0] - v_s[j]) / v_max[j], (v_end - v_e[j]) / v_max[j]]
+        equalities += [
+            continuity / v_max[j],
+            (v[0] - v_s[j]) / v_max[j],
+            (v_end - v_e[j]) / v_max[j],
+        ]
         a0, a1 = a[:-1], a[1:]
         crossing = a0 * a1 < 0
         rise = ca.if_else(crossing, a1 - a0, 1)  # never zero where it is used
@@ -347,11 +385,16 @@ def solve_simultaneous(
         start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
     result = _run(_built(key), problem, start, deadline, clock)
     if key.backend is Backend.SQP_QPOASES and not result.converged and not result.deadline_hit:
-        fallback = _run(_built(replace(key, backend=Backend.IPOPT)), problem, start, deadline, clock)
+        fallback = _run(
+            _built(replace(key, backend=Backend.IPOPT)), problem, start, deadline, clock
+        )
         keep = result if result.best_objective <= fallback.best_objective else fallback
         result = replace(
-            fallback, iterations=result.iterations + fallback.iterations, best_feasible=keep.best_feasible,
-            best_objective=keep.best_objective, best_knot_positions=keep.best_knot_positions,
+            fallback,
+            iterations=result.iterations + fallback.iterations,
+            best_feasible=keep.best_feasible,
+            best_objective=keep.best_objective,
+            best_knot_positions=keep.best_knot_positions,
         )
     return result
 
@@ -369,13 +412,28 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
     v_lim, a_lim = problem.v_max * shrink, problem.a_max * shrink
     j_lim = problem.j_max * shrink if problem.j_max is not None else np.ones(n)
     free = key.layout.free_position_knots
-    x0 = [start.intervals, (start.acceleration[1:-1] / a_lim).T.ravel(), (start.position[free] / p_scale).T.ravel()]
+    x0 = [
+        start.intervals,
+        (start.acceleration[1:-1] / a_lim).T.ravel(),
+        (start.position[free] / p_scale).T.ravel(),
+    ]
     if key.uses_epigraph:
         x0.append(jerk0 / j_ref)
     x0 = np.concatenate(x0)
     params = np.concatenate(
-        [(problem.waypoints / p_scale).T.ravel(), v_lim, a_lim, j_lim, p_scale, j_ref,
-         problem.v_s, problem.a_s, problem.v_e, problem.a_e, [problem.w_time, problem.w_jerk]]
+        [
+            (problem.waypoints / p_scale).T.ravel(),
+            v_lim,
+            a_lim,
+            j_lim,
+            p_scale,
+            j_ref,
+            problem.v_s,
+            problem.a_s,
+            problem.v_e,
+            problem.a_e,
+            [problem.w_time, problem.w_jerk],
+        ]
     )
     n_acc = (key.n_knots - 2) * n
     lbx, ubx = np.full(x0.size, -np.inf), np.full(x0.size, np.inf)
@@ -387,13 +445,20 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
             ubx[-n:] = j_lim / j_ref
     zeros = np.zeros(built.n_equalities)
     return {
-        "x0": np.clip(x0, lbx, ubx), "p": params, "lbx": lbx, "ubx": ubx,
-        "lbg": np.concatenate([zeros, -np.ones(built.n_box_rows), np.full(built.n_upper_rows, -np.inf)]),
+        "x0": np.clip(x0, lbx, ubx),
+        "p": params,
+        "lbx": lbx,
+        "ubx": ubx,
+        "lbg": np.concatenate(
+            [zeros, -np.ones(built.n_box_rows), np.full(built.n_upper_rows, -np.inf)]
+        ),
         "ubg": np.concatenate([zeros, np.ones(built.n_box_rows), np.zeros(built.n_upper_rows)]),
     }
 
 
-def _point(problem: Problem, key: StructureKey, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+def _point(
+    problem: Problem, key: StructureKey, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Intervals and (with free knots) all knot positions from a solver vector ``x``, rounded."""
     n_i, n = key.n_intervals, key.n_joints
     h = quantised(np.maximum(x[:n_i], problem.min_interval))
@@ -404,11 +469,19 @@ def _point(problem: Problem, key: StructureKey, x: np.ndarray) -> tuple[np.ndarr
     layout = key.layout
     positions = np.empty((key.n_knots, n))
     positions[layout.waypoint_knots] = problem.waypoints
-    positions[layout.free_position_knots] = quantised(free * np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0))
+    positions[layout.free_position_knots] = quantised(
+        free * np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0)
+    )
     return h, positions
 
 
-def _run(built: _Built, problem: Problem, start: KnotStates, deadline: float | None, clock: Callable[[], float]) -> SqpResult:
+def _run(
+    built: _Built,
+    problem: Problem,
+    start: KnotStates,
+    deadline: float | None,
+    clock: Callable[[], float],
+) -> SqpResult:
     """One solve with one built solver."""
     key = built.key
     inputs = _inputs(problem, built, start)
@@ -418,8 +491,14 @@ def _run(built: _Built, problem: Problem, start: KnotStates, deadline: float | N
         built.watch.reset(deadline, clock)
         out = built.solver(**inputs)
         stats = built.solver.stats()
-        iterations, deadline_hit, recent = built.watch.iterations, built.watch.deadline_hit, list(built.watch.recent)
-    h, positions = _point(problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel())
+        iterations, deadline_hit, recent = (
+            built.watch.iterations,
+            built.watch.deadline_hit,
+            list(built.watch.recent),
+        )
+    h, positions = _point(
+        problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
+    )
     ev = problem.evaluate(h, positions)
     best = _BestScaled(problem)
     if ev.feasible:
@@ -477,7 +556,13 @@ class _BestScaled:
         self.objective = float("inf")
 
     def offer(self, h: np.ndarray, knot_positions: np.ndarray | None) -> None:
-        scaled = self.problem.scale_to_best(h, knot_positions=knot_positions)  # the best point on the ray through h
+        scaled = self.problem.scale_to_best(
+            h, knot_positions=knot_positions
+        )  # the best point on the ray through h
         ev = self.problem.evaluate(scaled, knot_positions)
         if ev.feasible and ev.objective < self.objective:
-            self.intervals, self.knot_positions, self.objective = scaled, knot_positions, ev.objective
+            self.intervals, self.knot_positions, self.objective = (
+                scaled,
+                knot_positions,
+                ev.objective,
+            )

@@ -26,28 +26,51 @@ import platform
 import shutil
 import sys
 
-__all__ = ["supported", "install_filter", "main"]
+__all__ = ["install_filter", "main", "supported"]
 
 # Per-architecture audit arch and syscall numbers.
 _ARCHES = {
     "x86_64": {
         "audit": 0xC000003E,
-        "socket": 41, "mmap": 9, "mprotect": 10, "pkey_mprotect": 329,
-        "mbind": 237, "set_mempolicy": 238, "sched_setaffinity": 203,
-        "sched_setscheduler": 144, "sched_setparam": 142, "sched_setattr": 314,
-        "setpriority": 141, "setrlimit": 160,
+        "socket": 41,
+        "mmap": 9,
+        "mprotect": 10,
+        "pkey_mprotect": 329,
+        "mbind": 237,
+        "set_mempolicy": 238,
+        "sched_setaffinity": 203,
+        "sched_setscheduler": 144,
+        "sched_setparam": 142,
+        "sched_setattr": 314,
+        "setpriority": 141,
+        "setrlimit": 160,
     },
     "aarch64": {
         "audit": 0xC00000B7,
-        "socket": 198, "mmap": 222, "mprotect": 226, "pkey_mprotect": 288,
-        "mbind": 235, "set_mempolicy": 237, "sched_setaffinity": 122,
-        "sched_setscheduler": 119, "sched_setparam": 118, "sched_setattr": 274,
-        "setpriority": 140, "setrlimit": 164,
+        "socket": 198,
+        "mmap": 222,
+        "mprotect": 226,
+        "pkey_mprotect": 288,
+        "mbind": 235,
+        "set_mempolicy": 237,
+        "sched_setaffinity": 122,
+        "sched_setscheduler": 119,
+        "sched_setparam": 118,
+        "sched_setattr": 274,
+        "setpriority": 140,
+        "setrlimit": 164,
     },
 }
 # @resources minus sched_setscheduler (SystemCallFilter=sched_setscheduler in the unit).
-_RESOURCES = ("mbind", "set_mempolicy", "sched_setaffinity",
-              "sched_setparam", "sched_setattr", "setpriority", "setrlimit")
+_RESOURCES = (
+    "mbind",
+    "set_mempolicy",
+    "sched_setaffinity",
+    "sched_setparam",
+    "sched_setattr",
+    "setpriority",
+    "setrlimit",
+)
 
 AF_UNIX, AF_INET, AF_INET6 = 1, 2, 10
 PROT_WRITE, PROT_EXEC = 0x2, 0x4
@@ -69,7 +92,12 @@ def _arg_low(i: int) -> int:
 
 
 class _SockFilter(ctypes.Structure):
-    _fields_ = [("code", ctypes.c_ushort), ("jt", ctypes.c_ubyte), ("jf", ctypes.c_ubyte), ("k", ctypes.c_uint)]
+    _fields_ = [
+        ("code", ctypes.c_ushort),
+        ("jt", ctypes.c_ubyte),
+        ("jf", ctypes.c_ubyte),
+        ("k", ctypes.c_uint),
+    ]
 
 
 class _SockFprog(ctypes.Structure):
@@ -134,17 +162,34 @@ def _program() -> list[tuple[int, int, int, int]]:
 def install_filter() -> None:
     """Install the filter on the calling process (irreversible; inherited by exec and children)."""
     if not supported():
-        raise OSError(errno.ENOSYS, f"seccomp emulation needs Linux x86_64/aarch64, not {platform.machine()}")
+        raise OSError(
+            errno.ENOSYS, f"seccomp emulation needs Linux x86_64/aarch64, not {platform.machine()}"
+        )
     program = _program()
     filters = (_SockFilter * len(program))(*[_SockFilter(c, jt, jf, k) for c, jt, jf, k in program])
     fprog = _SockFprog(len(program), filters)
     libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_void_p, ctypes.c_ulong, ctypes.c_ulong]
+    libc.prctl.argtypes = [
+        ctypes.c_int,
+        ctypes.c_ulong,
+        ctypes.c_void_p,
+        ctypes.c_ulong,
+        ctypes.c_ulong,
+    ]
     pr_set_no_new_privs, pr_set_seccomp, seccomp_mode_filter = 38, 22, 2
     if libc.prctl(pr_set_no_new_privs, 1, None, 0, 0) != 0:
         err = ctypes.get_errno()
         raise OSError(err, f"prctl(PR_SET_NO_NEW_PRIVS): {os.strerror(err)}")
-    if libc.prctl(pr_set_seccomp, seccomp_mode_filter, ctypes.cast(ctypes.pointer(fprog), ctypes.c_void_p), 0, 0) != 0:
+    if (
+        libc.prctl(
+            pr_set_seccomp,
+            seccomp_mode_filter,
+            ctypes.cast(ctypes.pointer(fprog), ctypes.c_void_p),
+            0,
+            0,
+        )
+        != 0
+    ):
         err = ctypes.get_errno()
         raise OSError(err, f"prctl(PR_SET_SECCOMP): {os.strerror(err)}")
 
