@@ -16,7 +16,10 @@ os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.g
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from tjd.taskfile import read_task_file  # noqa: E402
+from tjd.core.taskfile import read_task_file  # noqa: E402
+
+# The daemon fixtures (tmp_module, start_daemon) for every test module that asks for one.
+pytest_plugins = ["tests.integration._support"]
 
 # The paper's task as shipped (configs/paper-3dof.yaml), with a roomy budget.
 PAPER_TASK = {

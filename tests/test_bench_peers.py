@@ -121,7 +121,7 @@ def test_quick_toppra_and_timing_tables(quick_output: str) -> None:
 
 @needs_peers
 def test_one_case_feasible_and_positive(bench: ModuleType) -> None:
-    from tjd.verify import dense_check, verify_trajectory
+    from tjd.core.verify import dense_check, verify_trajectory
 
     case = bench.paper_case()
     task = bench.tjd_task(case, jerk=100.0, weight_jerk=0.0)

@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 from tjd.config import Config, default_config_path, load_config, parse_override
+from tjd.core.task import TaskDefaults
 from tjd.errors import ConfigError
-from tjd.task import TaskDefaults
 
 
 def write(tmp_path: Path, data: object, name: str = "c.yaml") -> Path:

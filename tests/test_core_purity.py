@@ -1,5 +1,5 @@
-"""The planning core is pure: importing and using it loads no Zenoh, no MCAP,
-no plotting, and configures no logging."""
+"""The planning core (every module under ``tjd.core``) is pure: importing and using it
+loads no Zenoh, no MCAP, no plotting, and configures no logging."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ import subprocess
 import sys
 
 CODE = """
-import logging, sys
-import tjd
-from tjd import ga, problem, spline, sqp, verify
+import importlib, logging, pkgutil, sys
+import tjd, tjd.core
+for info in pkgutil.walk_packages(tjd.core.__path__, "tjd.core."):
+    importlib.import_module(info.name)  # every module of the core, not only what plan() needs
 sol = tjd.plan({"id": "p", "joints": ["a"], "waypoints": [[0], [1]],
                 "limits": {"velocity": [1], "acceleration": [1]}})
 assert sol.ok

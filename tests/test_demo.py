@@ -67,7 +67,7 @@ def test_demo_quick(tmp_path):
 
 
 def test_demo_judges_its_stream() -> None:
-    from tjd.cli_demo import judge_stream
+    from tjd.cli.demo import judge_stream
 
     base = {
         "setpoints_published": 10_000,

@@ -11,11 +11,11 @@ from conftest import PAPER_TASK
 
 import tjd
 from tjd import InputError, Task
-from tjd.free_knots import subdivide
-from tjd.knots import KnotKind, knot_layout
-from tjd.problem import Problem
+from tjd.core.free_knots import subdivide
+from tjd.core.knots import KnotKind, knot_layout
+from tjd.core.problem import Problem
+from tjd.core.verify import dense_check, verify_trajectory
 from tjd.schemas import load_schema
-from tjd.verify import dense_check, verify_trajectory
 
 BUDGET_MS = 10_000.0  # the default cap; no test here comes near it
 

@@ -1,4 +1,4 @@
-"""Tests of method ``ga`` (tjd/ga.py): reproducibility, feasibility, quality, deadline."""
+"""Tests of method ``ga`` (tjd/core/solvers/ga.py): reproducibility, feasibility, quality, deadline."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import pytest
 from conftest import PAPER_TASK
 
 import tjd
+from tjd.core.problem import Problem
+from tjd.core.solvers.ga import GaResult, solve_ga
+from tjd.core.task import Task
+from tjd.core.verify import dense_check, verify_trajectory
 from tjd.errors import InputError
-from tjd.ga import GaResult, solve_ga
-from tjd.problem import Problem
-from tjd.task import Task
-from tjd.verify import dense_check, verify_trajectory
 
 # The paper's task (§5, Tables 1-2) as shipped in configs/paper-3dof.yaml.
 PAPER = {**PAPER_TASK, "id": "paper-3dof", "budget_ms": 10_000}

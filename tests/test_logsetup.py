@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from tjd.daemon.logsetup import configure_logging, is_journal_stream, parse_level
 from tjd.errors import ConfigError
-from tjd.logsetup import configure_logging, is_journal_stream, parse_level
 
 TIMESTAMPED = re.compile(
     r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} (DEBUG|INFO|WARNING|ERROR|CRITICAL) [\w.]+: "
@@ -148,7 +148,7 @@ def test_default_stream_is_stderr_in_a_real_process(tmp_path: Path) -> None:
     """A child whose stderr is the 'journal' file, as systemd would set it up."""
     path = tmp_path / "child-stderr"
     code = (
-        "import logging; from tjd.logsetup import configure_logging; "
+        "import logging; from tjd.daemon.logsetup import configure_logging; "
         "configure_logging('info'); logging.getLogger('tjd.child').warning('hello'); "
         "logging.getLogger('tjd.child').debug('hidden')"
     )

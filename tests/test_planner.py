@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 
 import tjd
 from tjd import Task
-from tjd.planner import _polish
-from tjd.problem import Problem
-from tjd.sqp import solve_sqp
-from tjd.verify import dense_check, verify_trajectory
+from tjd.core.planner import _polish
+from tjd.core.problem import Problem
+from tjd.core.solvers.reduced import solve_sqp
+from tjd.core.verify import dense_check, verify_trajectory
 
 TABLE3_RATIOS = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05, 0.02, 0.0)
 
@@ -252,7 +252,7 @@ def test_scaled_fallback_is_feasible_and_tight(data):
 def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
     # One SLSQP iteration here would outlast the 100 ms budget (its QP cannot
     # be interrupted): the planner answers with the scaled fallback instead.
-    from tjd.planner import sqp_iteration_seconds
+    from tjd.core.planner import sqp_iteration_seconds
 
     rng = np.random.default_rng(0)
     n, m = 32, 200

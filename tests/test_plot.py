@@ -65,9 +65,9 @@ def test_figure_reads_without_the_readme():
 
     from conftest import PAPER_TASK
 
-    from tjd.planner import plan
+    from tjd.core.planner import plan
+    from tjd.core.task import Task
     from tjd.plotting import _draw_column
-    from tjd.task import Task
 
     task = Task.from_dict(copy.deepcopy(PAPER_TASK))
     sol = plan(task)

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tjd import Task
-from tjd.problem import Problem
+from tjd.core.problem import Problem
 
 
 @settings(max_examples=30, derandomize=True, deadline=None)

@@ -551,7 +551,7 @@ def test_flush_fallback_for_mcap_without_writer_flush(tmp_path: Path) -> None:
     """Older mcap (< 1.6) has no Writer.flush(): the private two-step fallback must work too."""
     from mcap.writer import Writer
 
-    from tjd.recording import _writer_flush
+    from tjd.recording.records import _writer_flush
 
     class OldWriter:  # the Writer as mcap < 1.6 shows it: no flush attribute
         def __init__(self, w: Writer) -> None:

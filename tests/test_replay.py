@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from tjd.planner import plan_payload
+from tjd.core.planner import plan_payload
+from tjd.core.task import TaskDefaults
 from tjd.recording import Recorder, read_recording, recording_files
 from tjd.replay import check_limits, defaults_from_config_text, replay_paths
-from tjd.task import TaskDefaults
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -73,7 +73,7 @@ def rewrite(src: Path, dst_dir: Path, edit) -> Path:
 
 def run_cli(*argv: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [PY, "-m", "tjd.cli_replay", *argv], cwd=REPO, capture_output=True, text=True, timeout=120
+        [PY, "-m", "tjd.cli.replay", *argv], cwd=REPO, capture_output=True, text=True, timeout=120
     )
 
 
@@ -226,7 +226,7 @@ def test_defaults_come_from_the_recorded_config(tmp_path: Path) -> None:
 def test_check_limits_names_joint_and_limit() -> None:
     import numpy as np
 
-    from tjd.task import Limits
+    from tjd.core.task import Limits
 
     lim = Limits(
         velocity=np.array([1.0, 2.0]),
@@ -252,7 +252,7 @@ def test_check_limits_names_joint_and_limit() -> None:
 _CRASH_SCRIPT = textwrap.dedent("""
     import sys, time, json
     from tjd.recording import Recorder
-    from tjd.planner import plan_payload
+    from tjd.core.planner import plan_payload
     rec = Recorder(sys.argv[1], flush_seconds=0.2, metadata={"config": ""})
     print(rec.current_file, flush=True)
     i, ready = 0, False
@@ -298,7 +298,7 @@ def test_replay_reads_a_file_cut_by_kill_9(tmp_path: Path) -> None:
 
 
 def test_info_cli(session: Path, capsys) -> None:
-    from tjd import cli_info
+    from tjd.cli import info as cli_info
 
     p = argparse.ArgumentParser()
     cli_info.add_arguments(p)

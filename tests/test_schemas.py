@@ -11,7 +11,7 @@ import pytest
 
 jsonschema = pytest.importorskip("jsonschema")
 
-from tjd import schemas  # noqa: E402
+from tjd import resources, schemas  # noqa: E402
 from tjd.errors import TjdError  # noqa: E402
 
 TITLES = {
@@ -480,19 +480,20 @@ def test_installed_copy_is_preferred_and_missing_files_reported(tmp_path, monkey
     )
 
     def reset() -> None:
-        for fn in (schemas.schema_dir, schemas.schema_text, schemas._parsed, schemas._validator):
+        for fn in (schemas.schema_text, schemas._parsed, schemas._validator):
             fn.cache_clear()
 
+    package = tmp_path / "tjd"  # an installed package: its _schemas/ beside it, no ../schemas/
+    package.mkdir()
+    shutil.move(str(installed), package / "_schemas")
     reset()
     try:
-        monkeypatch.setattr(
-            schemas, "_CANDIDATE_DIRS", (installed, schemas._PACKAGE_DIR.parent / "schemas")
-        )
-        assert schemas.schema_dir() == installed
+        monkeypatch.setattr(resources, "_PACKAGE_DIR", package)
+        assert schemas.schema_dir() == package / "_schemas"
         assert schemas.load_schema("status")["description"] == "installed copy"
         reset()
-        monkeypatch.setattr(schemas, "_CANDIDATE_DIRS", (tmp_path / "nowhere",))
-        with pytest.raises(schemas.SchemaNotFoundError, match="schema files not found"):
+        monkeypatch.setattr(resources, "_PACKAGE_DIR", tmp_path / "nowhere")
+        with pytest.raises(schemas.SchemaNotFoundError, match="schemas/task.schema.json not found"):
             schemas.schema_path("task")
     finally:
         monkeypatch.undo()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tjd.sdnotify import Notifier, WatchdogGate
+from tjd.daemon.sdnotify import Notifier, WatchdogGate
 
 
 class Receiver:
@@ -142,13 +142,13 @@ def test_send_errors_never_raise_and_log_once(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     missing = str(tmp_path / "nobody-listens.sock")
-    caplog.set_level(logging.DEBUG, logger="tjd.sdnotify")
+    caplog.set_level(logging.DEBUG, logger="tjd.daemon.sdnotify")
     with Notifier.from_env({"NOTIFY_SOCKET": missing, "WATCHDOG_USEC": "1000000"}) as n:
         assert n.enabled
         for _ in range(5):
             assert n.ready() is False
             assert n.watchdog() is False
-    records = [r for r in caplog.records if r.name == "tjd.sdnotify"]
+    records = [r for r in caplog.records if r.name == "tjd.daemon.sdnotify"]
     assert len(records) == 1
     assert records[0].levelno == logging.DEBUG
     assert "nobody-listens.sock" in records[0].getMessage()

@@ -1,4 +1,4 @@
-"""The structured solver (tjd.solvers.simultaneous) against the reduced one, and its contracts.
+"""The structured solver (tjd.core.solvers.simultaneous) against the reduced one, and its contracts.
 
 Optimality is shown, not assumed: on seeded random tasks the sparse
 formulation reaches the reduced formulation's optimum (SLSQP from many
@@ -13,10 +13,10 @@ import pytest
 
 import tjd
 from tjd import Task
-from tjd.problem import Problem
-from tjd.solvers.simultaneous import Backend, quantised, solve_simultaneous, structure_key
-from tjd.sqp import reduced_optimum as sqp_reduced_optimum
-from tjd.verify import dense_check, verify_trajectory
+from tjd.core.problem import Problem
+from tjd.core.solvers.reduced import reduced_optimum as sqp_reduced_optimum
+from tjd.core.solvers.simultaneous import Backend, quantised, solve_simultaneous, structure_key
+from tjd.core.verify import dense_check, verify_trajectory
 
 BUDGET_MS = 60_000.0  # no test here may run out of budget, however slow the machine
 

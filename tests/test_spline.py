@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tjd.spline import dense_knot_accelerations, evaluate_knots
-from tjd.trajectory import Trajectory
+from tjd.core.spline import dense_knot_accelerations, evaluate_knots
+from tjd.core.trajectory import Trajectory
 
 PAPER_Q = np.array([[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]], dtype=float)
 

@@ -8,10 +8,10 @@ import random
 import numpy as np
 import pytest
 
+from tjd.core.trajectory import Trajectory
 from tjd.daemon.executor import Executor, ScalarEvaluator
 from tjd.daemon.schedule import LatenessStats, SystemClock, Ticker
 from tjd.errors import InputError
-from tjd.trajectory import Trajectory
 
 PERIOD = 2_000_000  # 500 Hz
 

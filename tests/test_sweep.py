@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from tjd import Task
+from tjd.core.sweep import sweep
+from tjd.core.taskfile import read_task_file
 from tjd.resources import config_path
-from tjd.sweep import sweep
-from tjd.taskfile import read_task_file
 
 PAPER = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
 

@@ -167,7 +167,7 @@ def test_sample_config_matches_the_unit() -> None:
     assert config["recording"]["dir"] == "/var/lib/tjd/recordings"
     # IPAddressAllow=localhost: the sample listens on loopback only.
     assert all("127.0.0.1" in ep or "[::1]" in ep for ep in config["zenoh"]["listen"])
-    from tjd.logsetup import parse_level
+    from tjd.daemon.logsetup import parse_level
 
     parse_level(config["log"]["level"])
     # The unit runs exactly this file.

@@ -10,7 +10,7 @@ import pytest
 from conftest import PAPER_TASK
 
 from tjd import InputError, Task, TaskDefaults
-from tjd.planner import plan_payload
+from tjd.core.planner import plan_payload
 
 
 def task(**changes):
@@ -184,7 +184,7 @@ def test_waypoints_array_shape():
 
 
 def test_joint_names_short_and_plain():
-    from tjd.task import MAX_JOINT_NAME_LENGTH
+    from tjd.core.task import MAX_JOINT_NAME_LENGTH
 
     ok = task()
     ok["joints"] = ["a" * MAX_JOINT_NAME_LENGTH, "arm/shoulder_pan-1.x:y", "j3"]
@@ -200,7 +200,7 @@ def test_joint_names_short_and_plain():
 
 
 def test_joints_times_stream_rate_capped():
-    from tjd.task import MAX_JOINT_SAMPLES_PER_S
+    from tjd.core.task import MAX_JOINT_SAMPLES_PER_S
 
     t = task()  # 3 joints
     assert Task.from_dict(t, TaskDefaults(rate_hz=MAX_JOINT_SAMPLES_PER_S / 3)).n_joints == 3

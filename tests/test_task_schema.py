@@ -1,4 +1,4 @@
-"""tjd.task validation agrees with schemas/task.schema.json.
+"""tjd.core.task validation agrees with schemas/task.schema.json.
 
 Anything the schema rejects, Task.from_dict rejects too; anything the schema
 accepts is either accepted or rejected only by a rule the schema cannot

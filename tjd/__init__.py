@@ -1,9 +1,14 @@
 """tjd: streaming time-jerk optimal trajectory planning for robot arms.
 
-The planning core (:mod:`tjd.task`, :mod:`tjd.spline`, :mod:`tjd.problem`,
-:mod:`tjd.sqp`, :mod:`tjd.ga`, :mod:`tjd.verify`, :mod:`tjd.trajectory`)
-is pure: it imports no Zenoh, no MCAP and configures no logging. The daemon,
-recorder and CLI sit around it.
+Packages, from the inside out:
+
+- :mod:`tjd.core` — the planning core (task, spline, problem, solvers, verification,
+  planner): pure, it imports no Zenoh, no MCAP and configures no logging;
+- :mod:`tjd.recording` — the MCAP writer and reader; :mod:`tjd.replay` — recordings
+  re-planned as regression tests;
+- :mod:`tjd.config` — the daemon's configuration; :mod:`tjd.daemon` — the service:
+  Zenoh intake, planner workers, the setpoint stream, systemd;
+- :mod:`tjd.client` — a Zenoh client of the daemon; :mod:`tjd.cli` — the ``tjd`` command.
 
     >>> import tjd
     >>> sol = tjd.plan({"id": "demo", "joints": ["j1"], "waypoints": [[0], [1]],
@@ -14,6 +19,10 @@ recorder and CLI sit around it.
 
 from __future__ import annotations
 
+from .core.planner import plan, plan_payload
+from .core.solution import Solution
+from .core.task import BoundaryState, Limits, Task, TaskDefaults, Weights
+from .core.trajectory import Trajectory
 from .errors import (
     ConfigError,
     InfeasibleError,
@@ -22,10 +31,6 @@ from .errors import (
     TjdError,
     VerificationError,
 )
-from .planner import plan, plan_payload
-from .solution import Solution
-from .task import BoundaryState, Limits, Task, TaskDefaults, Weights
-from .trajectory import Trajectory
 
 __version__ = "0.2.0"
 

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from .core.knots import KnotKind, knot_layout
+from .core.solution import Solution
+from .core.task import Task
 from .errors import TjdError
-from .knots import KnotKind, knot_layout
-from .solution import Solution
-from .task import Task
 
 __all__ = ["PlotUnavailable", "plot_solution", "plot_sweep", "require_matplotlib", "unit_label"]
 
@@ -191,12 +191,12 @@ def plot_sweep(
     height_px: int = 700,
     dpi: int = 100,
 ) -> Path:
-    """The trade-off curve of a :class:`tjd.sweep.Sweep`: duration against the sum of peak jerks.
+    """The trade-off curve of a :class:`tjd.core.sweep.Sweep`: duration against the sum of peak jerks.
 
     One curve per free-knot count; the paper's Table 3 ratios are filled
     markers, the others open; the suggested knee is ringed. Returns the path.
     """
-    from .sweep import PAPER_RATIOS
+    from .core.sweep import PAPER_RATIOS
 
     plt = require_matplotlib()
     fig, ax = plt.subplots(figsize=(width_px / dpi, height_px / dpi), dpi=dpi)

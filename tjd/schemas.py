@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import TjdError
+from .resources import ShippedFileError, schema_file
 
 if TYPE_CHECKING:  # pragma: no cover
     from jsonschema.protocols import Validator
@@ -33,10 +34,6 @@ __all__ = [
 
 SCHEMA_NAMES: tuple[str, ...] = ("task", "solution", "setpoint", "status", "rejected")
 
-_PACKAGE_DIR = Path(__file__).resolve().parent
-# Installed wheel first, then the source checkout (tjd/../schemas).
-_CANDIDATE_DIRS = (_PACKAGE_DIR / "_schemas", _PACKAGE_DIR.parent / "schemas")
-
 
 class SchemaNotFoundError(TjdError, LookupError):
     """An unknown schema name, or an installation without the schema files."""
@@ -49,23 +46,18 @@ def _check_name(name: str) -> None:
         )
 
 
-@functools.lru_cache(maxsize=1)
 def schema_dir() -> Path:
     """The directory holding ``<name>.schema.json`` for every name in :data:`SCHEMA_NAMES`."""
-    for directory in _CANDIDATE_DIRS:
-        if (directory / "task.schema.json").is_file():
-            return directory
-    tried = ", ".join(str(d) for d in _CANDIDATE_DIRS)
-    raise SchemaNotFoundError(f"tjd schema files not found (looked in {tried})")
+    return schema_path("task").parent
 
 
 def schema_path(name: str) -> Path:
     """Path of the schema file for ``name`` (one of :data:`SCHEMA_NAMES`)."""
     _check_name(name)
-    path = schema_dir() / f"{name}.schema.json"
-    if not path.is_file():
-        raise SchemaNotFoundError(f"schema {name!r}: file {path} is missing")
-    return path
+    try:
+        return schema_file(name)
+    except ShippedFileError as exc:
+        raise SchemaNotFoundError(str(exc)) from exc
 
 
 @functools.cache

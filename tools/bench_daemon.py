@@ -45,7 +45,7 @@ from typing import Any, NamedTuple
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tjd.task import MAX_JOINT_SAMPLES_PER_S  # noqa: E402 - after the path set-up
+from tjd.core.task import MAX_JOINT_SAMPLES_PER_S  # noqa: E402 - after the path set-up
 
 PAPER_TASK = ROOT / "configs" / "paper-3dof.yaml"
 

@@ -6,7 +6,7 @@ paper's task (3 joints, Tables 1-2 limits, jerk limit 400 deg/s^3,
 min_interval 0.05 s) with weights time 1, jerk = K_J/K_T. Printed per row:
 objective (``w_time * duration + w_jerk * sum_j max|jerk_j|``), duration,
 peak jerk per joint, whether the trajectory passes independent verification
-(:func:`tjd.verify.verify_trajectory` and :func:`tjd.verify.dense_check`),
+(:func:`tjd.core.verify.verify_trajectory` and :func:`tjd.core.verify.dense_check`),
 the median solve time, and beside them the paper's reported duration and
 J1..J3 maxima ("Proposed method" columns of Table 3).
 
@@ -34,12 +34,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_planner, when 
 from bench_planner import PAPER, paper_task, table
 
 import tjd
+from tjd.core.problem import Problem
+from tjd.core.solution import Solution
+from tjd.core.task import Task
+from tjd.core.trajectory import Trajectory
+from tjd.core.verify import dense_check, verify_trajectory
 from tjd.errors import VerificationError
-from tjd.problem import Problem
-from tjd.solution import Solution
-from tjd.task import Task
-from tjd.trajectory import Trajectory
-from tjd.verify import dense_check, verify_trajectory
 
 __all__ = ["PAPER_INTERVALS", "TABLE3", "check", "evaluate_paper_intervals", "main"]
 
@@ -154,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"Task: paper §5, waypoints {PAPER['waypoints']} deg; limits velocity {lim['velocity']} deg/s, "
         f"acceleration {lim['acceleration']} deg/s^2, jerk {lim['jerk']} deg/s^3; min_interval "
         f"{PAPER['min_interval']} s; weights time 1, jerk = K_J/K_T. Objective = duration + "
-        "K_J/K_T * (J1 + J2 + J3). Feasible = passes tjd.verify (exact peaks) and dense_check (sampled). "
+        "K_J/K_T * (J1 + J2 + J3). Feasible = passes tjd.core.verify (exact peaks) and dense_check (sampled). "
         f"Solve time: median wall time of tjd.plan over {repeats} run(s) after a warm-up.\n"
     )
     rows = []

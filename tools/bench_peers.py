@@ -44,8 +44,8 @@ Ruckig: building the inputs and ``calculate`` for every segment; TOPP-RA:
 building the path, constraints and algorithm (grid choice included) and
 ``compute_trajectory``. The machine is shared: medians, not means.
 
-Every tjd trajectory is checked by :func:`tjd.verify.verify_trajectory` and
-:func:`tjd.verify.dense_check`; every Ruckig trajectory is sampled (about
+Every tjd trajectory is checked by :func:`tjd.core.verify.verify_trajectory` and
+:func:`tjd.core.verify.dense_check`; every Ruckig trajectory is sampled (about
 1 kHz) and checked against its limits and targets.
 
     python tools/bench_peers.py              # full run (a few minutes)
@@ -76,10 +76,10 @@ except ImportError:  # run from a source checkout without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import tjd
 
+from tjd.core.solution import Solution
+from tjd.core.task import Task, TaskDefaults
+from tjd.core.verify import dense_check, verify_trajectory
 from tjd.errors import TjdError, VerificationError
-from tjd.solution import Solution
-from tjd.task import Task, TaskDefaults
-from tjd.verify import dense_check, verify_trajectory
 
 __all__ = [
     "JERK_SWEEP",

@@ -42,10 +42,10 @@ except ImportError:  # run from a source checkout without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import tjd
 
+from tjd.core.solution import Solution
+from tjd.core.task import Task, TaskDefaults
+from tjd.core.taskfile import read_task_file
 from tjd.resources import config_path
-from tjd.solution import Solution
-from tjd.task import Task, TaskDefaults
-from tjd.taskfile import read_task_file
 
 __all__ = ["Timing", "main", "paper_task", "random_task", "time_plan"]
 
@@ -173,8 +173,8 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bo
 
 def reduced_optimum(task: Task, starts: int = 12, seed: int = 1) -> float:
     """The reduced formulation's optimum (SLSQP from many seeded starts): the reference."""
-    from tjd.problem import Problem
-    from tjd.sqp import reduced_optimum as best_of_starts
+    from tjd.core.problem import Problem
+    from tjd.core.solvers.reduced import reduced_optimum as best_of_starts
 
     return best_of_starts(Problem(task), starts, seed)
 

@@ -269,7 +269,7 @@ def session_7dof_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
 
 def _direct(workdir: Path, items: list[Any]) -> list[Path]:
     """Plan ``items`` (task dicts or raw bytes) and record them as the daemon would."""
-    from tjd.planner import plan_payload
+    from tjd.core.planner import plan_payload
 
     config = json.dumps({"planner": {"budget_ms": BUDGET_MS, "max_budget_ms": 5000}})
     defaults = defaults_from_config_text(config)
@@ -286,14 +286,12 @@ def _direct(workdir: Path, items: list[Any]) -> list[Path]:
                 rec.record("/tjd/task", item, log_time_ns=now)
                 sol = plan_payload(item, defaults)
             rec.record("/tjd/solution", sol.to_dict(), log_time_ns=time.time_ns())
-            print(
-                f"  {item.get('id') if isinstance(item, dict) else item[:20]!s:<34} {sol.status}"
-            )
+            print(f"  {item.get('id') if isinstance(item, dict) else item[:20]!s:<34} {sol.status}")
     return recording_files(recdir)
 
 
 def session_paper_direct(workdir: Path, rng: np.random.Generator) -> list[Path]:
-    from tjd.planner import plan_payload
+    from tjd.core.planner import plan_payload
 
     items: list[Any] = []
     for i, (w, rev) in enumerate([(0.02, False), (0.1, True), (0.5, False), (0.0, True)]):

@@ -61,7 +61,7 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing
 
 __all__ = ["SetpointChecker", "TaskLimits", "main", "random_task"]
 
-#: Relative slack on limits: rounding only (as tjd.verify).
+#: Relative slack on limits: rounding only (as tjd.core.verify).
 LIMIT_RTOL = 1e-9
 EPS = np.finfo(float).eps
 MAX_EXAMPLES = 20  # violation examples kept for the summary
@@ -130,7 +130,9 @@ class SetpointChecker:
     seq_gaps: int = 0
     tasks_seen: set = field(default_factory=set)
     peak_ratio: dict[str, float] = field(
-        default_factory=lambda: dict.fromkeys(("velocity", "acceleration", "fd_velocity", "fd_acceleration", "fd_jerk"), 0.0)
+        default_factory=lambda: dict.fromkeys(
+            ("velocity", "acceleration", "fd_velocity", "fd_acceleration", "fd_jerk"), 0.0
+        )
     )
     _win: list[_Sample] = field(default_factory=list)
 

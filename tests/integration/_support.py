@@ -192,7 +192,7 @@ def collect_until_idle(
 
 
 def trajectory_of(solution: dict[str, Any]):
-    from tjd.solution import Solution
+    from tjd.core.solution import Solution
 
     return Solution.from_dict(solution).trajectory()
 
@@ -217,7 +217,8 @@ def dumps(obj: Any) -> str:
 
 
 # --------------------------------------------------------------------------- fixtures
-# (imported by the test modules: a conftest.py here would shadow tests/conftest.py)
+# (registered for all tests by tests/conftest.py's pytest_plugins: a conftest.py here
+# would clash with tests/conftest.py, both imported as the module `conftest`)
 
 
 @pytest.fixture(scope="module")

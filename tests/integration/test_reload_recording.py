@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _support import quick_task, start_daemon  # noqa: F401 (fixture)
+from _support import quick_task
 
 from tjd.recording import read_recording, recording_files
 

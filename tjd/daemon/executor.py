@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.trajectory import Trajectory
 from ..errors import InputError
-from ..trajectory import Trajectory
 
 __all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment"]
 
@@ -41,7 +41,7 @@ __all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment"]
 class ScalarEvaluator:
     """``Trajectory.evaluate(t)`` for one scalar ``t``, in plain Python floats.
 
-    Bit-identical to :meth:`tjd.trajectory.Trajectory.evaluate` (same
+    Bit-identical to :meth:`tjd.core.trajectory.Trajectory.evaluate` (same
     operations in the same order, IEEE doubles) but ~10x cheaper per call than
     NumPy's small-array overhead, which matters at 1 kHz. Returns three lists
     of N floats: position, velocity, acceleration.

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
-from ..recording_util import HEAD_BYTES
+from ..recording.records import HEAD_BYTES
 
 __all__ = [
     "DIGEST_MAX_BYTES",

@@ -34,7 +34,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from ..config import ZenohConfig
+from ..config.loader import ZenohConfig
 from ..errors import TjdError
 from .realtime import RealtimeMode, SchedPolicy, enter_realtime
 from .schedule import LatenessStats, LatenessSummary, SystemClock

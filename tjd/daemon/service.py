@@ -40,10 +40,10 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config, load_config
+from ..config.loader import Config, load_config
+from ..core.task import BoundaryState, Task
 from ..endpoints import open_failure_text
 from ..errors import ConfigError, InputError, TjdError
-from ..task import BoundaryState, Task
 from .executor import Executor, HandOver
 from .health import LateWindow, StreamHealth
 from .intake import Refused
@@ -195,7 +195,7 @@ class Daemon(ZenohIntake):
         # Before the loops start: a full collection of everything imported so far (NumPy, SciPy, Zenoh)
         # takes ~15 ms: far more than a period. Import what tasks need, then
         # freeze it all out of the collector.
-        from .. import planner, solution  # noqa: F401
+        from ..core import planner, solution  # noqa: F401
 
         gc.collect()
         gc.freeze()
@@ -265,7 +265,7 @@ class Daemon(ZenohIntake):
         if not rc.enabled:
             return
         try:
-            from ..recording import Recorder
+            from ..recording.writer import Recorder
 
             self.recorder = Recorder(
                 rc.dir,
@@ -406,7 +406,7 @@ class Daemon(ZenohIntake):
             self.pool.set_defaults(self.defaults)
         if self.config.log.level != old.log.level:
             try:
-                from ..logsetup import configure_logging
+                from .logsetup import configure_logging
 
                 configure_logging(self.config.log.level)
             except Exception as exc:
@@ -657,7 +657,7 @@ class Daemon(ZenohIntake):
             self._finish(solution, pend, pend.received_ns, admitted=True)
 
     def _commit(self, pend: _Pending) -> dict[str, Any]:
-        from ..solution import Solution
+        from ..core.solution import Solution
 
         assert self.executor is not None and pend.result is not None
         result = pend.result

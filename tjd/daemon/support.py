@@ -10,8 +10,8 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from ..core.task import Task, TaskDefaults
 from ..errors import InputError
-from ..task import Task, TaskDefaults
 from .worker_main import error_solution
 
 __all__ = ["decode_task", "dumps", "tjd_version"]
@@ -41,13 +41,13 @@ def _task_id_of(obj: Any) -> str | None:
 def decode_task(
     payload: bytes, defaults: TaskDefaults, max_bytes: int
 ) -> tuple[Any, Task | None, dict[str, Any] | None]:
-    """Decode and validate a task payload (the same rules as ``tjd.planner.plan_payload``).
+    """Decode and validate a task payload (the same rules as ``tjd.core.planner.plan_payload``).
 
     Returns ``(decoded_object_or_None, task_or_None, rejected_solution_or_None)``:
     exactly one of task / rejected solution is set. ``decoded`` is None when the
     bytes were not JSON at all (those go to ``/tjd/rejected`` in recordings).
     """
-    from ..planner import decode_payload
+    from ..core.planner import decode_payload
 
     try:
         obj = decode_payload(payload, max_bytes)
@@ -141,7 +141,7 @@ class _NullNotifier:
 
 
 class _SimpleGate:
-    """Fallback for tjd.sdnotify.WatchdogGate (same interface, monotonic seconds)."""
+    """Fallback for tjd.daemon.sdnotify.WatchdogGate (same interface, monotonic seconds)."""
 
     def __init__(self) -> None:
         self._last: dict[str, float] = {}
@@ -159,7 +159,7 @@ class _SimpleGate:
 
 def _make_gate() -> Any:
     try:
-        from ..sdnotify import WatchdogGate
+        from .sdnotify import WatchdogGate
 
         return WatchdogGate()
     except Exception:
@@ -168,7 +168,7 @@ def _make_gate() -> Any:
 
 def _make_notifier() -> Any:
     try:
-        from ..sdnotify import Notifier
+        from .sdnotify import Notifier
 
         # Unset the variables so planner workers do not inherit NOTIFY_SOCKET.
         return Notifier.from_env(unset_environment=True)

@@ -12,7 +12,7 @@ from collections.abc import Callable, Mapping
 from multiprocessing.connection import Connection
 from typing import Any
 
-from ..task import TaskDefaults
+from ..core.task import TaskDefaults
 
 __all__ = ["WORKER_NICE", "error_solution", "plan_job", "worker_main"]
 
@@ -31,7 +31,7 @@ def _worker_init() -> None:
         os.nice(WORKER_NICE)
     except OSError:  # pragma: no cover - not permitted: plan at normal priority
         pass
-    from tjd.planner import warm_up
+    from tjd.core.planner import warm_up
 
     warm_up()
 
@@ -68,12 +68,12 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
 def plan_job(
     payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | None, received_ns: int | None
 ) -> dict[str, Any]:
-    """Worker entry point: ``tjd.planner.plan_payload`` -> the wire Solution dict.
+    """Worker entry point: ``tjd.core.planner.plan_payload`` -> the wire Solution dict.
 
     ``received_ns`` is the daemon's receive stamp (kept for logs; the planner
     does not need it).
     """
-    from tjd.planner import plan_payload
+    from tjd.core.planner import plan_payload
 
     fault_id = os.environ.get("TJD_FAULT_CRASH_TASK_ID")
     if fault_id:
@@ -94,6 +94,6 @@ def plan_job(
 
 def error_solution(task_id: str | None, code: str, message: str, path: str = "") -> dict[str, Any]:
     """A rejected (or, for ``infeasible``, infeasible) wire Solution made by the daemon itself."""
-    from ..solution import Solution
+    from ..core.solution import Solution
 
     return Solution.rejected(task_id, {"code": code, "message": message, "path": path}).to_dict()

@@ -43,7 +43,7 @@ from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_ready
 from typing import Any
 
-from ..task import TaskDefaults
+from ..core.task import TaskDefaults
 from .worker_main import error_solution, plan_job, worker_main
 
 __all__ = [

@@ -1,0 +1,376 @@
+"""The planner facade: task in, verified Solution out.
+
+:func:`plan` is the Python API; :func:`plan_payload` is what the daemon
+calls on raw wire bytes and never raises for bad input: every outcome,
+rejections included, is a :class:`~tjd.core.solution.Solution`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from ..errors import InfeasibleError, InputError, TjdError
+from .free_knots import refine_with_free_knots
+from .knots import knot_layout
+from .problem import Problem
+from .solution import Solution
+from .solvers.reduced import SqpResult, solve_sqp
+from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
+from .task import METHODS, Task, TaskDefaults
+from .trajectory import Trajectory
+from .verify import verify_trajectory
+
+__all__ = [
+    "SQP_EXTRA_STARTS",
+    "decode_payload",
+    "plan",
+    "plan_payload",
+    "sqp_iteration_seconds",
+    "warm_up",
+]
+
+#: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
+SQP_EXTRA_STARTS = 2
+
+
+def plan(
+    task: Task | Mapping[str, Any],
+    *,
+    method: str | None = None,
+    budget_ms: float | None = None,
+    defaults: TaskDefaults | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Solution:
+    """Plan ``task`` and return a verified Solution.
+
+    ``task`` is a :class:`Task` or a mapping (validated; raises
+    :class:`InputError`). ``method`` and ``budget_ms`` override the task's.
+    Infeasible tasks give status ``infeasible`` with the reason in ``error``.
+    """
+    t_start = clock()
+    if not isinstance(task, Task):
+        task = Task.from_dict(task, defaults)
+    if method is not None:
+        if method not in METHODS:
+            raise InputError(
+                "invalid_task", f"must be one of {', '.join(METHODS)}, got {method!r}", "/method"
+            )
+        task = task.with_changes(method=method)
+    if budget_ms is not None:
+        if not budget_ms > 0:
+            raise InputError("invalid_value", f"must be > 0, got {budget_ms!r}", "/budget_ms")
+        task = task.with_changes(budget_ms=float(budget_ms))
+    deadline = t_start + task.budget_ms / 1000.0
+
+    def elapsed_ms() -> float:
+        return (clock() - t_start) * 1000.0
+
+    try:
+        problem = Problem(task)
+    except InfeasibleError as exc:
+        return Solution.rejected(task.id, exc, method=task.method, solve_ms=elapsed_ms())
+
+    candidates, finished, iterations = _optimise(task, problem, deadline, clock)
+    best_h, best_f = None, np.inf
+    for h in candidates:
+        ev = problem.evaluate(h)
+        if ev.feasible and ev.objective < best_f:
+            best_h, best_f = h, ev.objective
+    if best_h is None:
+        reason = "no trajectory meets the limits"
+        if not problem.rests_at_ends:
+            reason += " from the given start/end state"
+        elif task.limits.position_min is not None or task.limits.position_max is not None:
+            reason += " (position limits cannot be met by any timing found)"
+        if not finished:
+            reason += " within the time budget"
+        return Solution.rejected(
+            task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms()
+        )
+
+    positions = None
+    if task.free_knots > 0:
+        refined = refine_with_free_knots(
+            problem, best_h, task.free_knots, deadline=deadline, clock=clock
+        )
+        best_h, positions = refined.intervals, refined.knot_positions
+        finished = finished and refined.converged
+        iterations += refined.iterations
+    return _verified_solution(
+        task,
+        problem,
+        best_h,
+        positions,
+        "optimal" if finished else "feasible",
+        iterations,
+        elapsed_ms(),
+    )
+
+
+def _verified_solution(
+    task: Task,
+    problem: Problem,
+    h: np.ndarray,
+    knot_positions: np.ndarray | None,
+    status: str,
+    iterations: int,
+    solve_ms: float,
+) -> Solution:
+    """The Solution for intervals ``h`` (and free knots' positions), checked by independent code."""
+    ks = problem.states(h, knot_positions=knot_positions)
+    traj = Trajectory(ks.knot_times, ks.position, ks.acceleration)
+    peaks = verify_trajectory(traj, task)  # raises VerificationError: a bug, never an output
+    return Solution(
+        task_id=task.id,
+        status=status,
+        error=None,
+        joints=task.joints,
+        intervals=h,
+        knot_times=traj.knot_times,
+        knots=traj.positions,
+        knot_accelerations=traj.accelerations,
+        knot_kinds=tuple(knot_layout(task.n_waypoints, task.free_knots).names()),
+        duration=traj.duration,
+        objective=float(
+            task.weights.time * traj.duration + task.weights.jerk * float(np.sum(peaks["jerk"]))
+        ),
+        peak=peaks,
+        method=task.method,
+        iterations=iterations,
+        solve_ms=solve_ms,
+    )
+
+
+def _optimise(
+    task: Task, problem: Problem, deadline: float, clock: Callable[[], float]
+) -> tuple[list[np.ndarray], bool, int]:
+    """Run ``task.method`` from the scaled initial guess; returns (candidate intervals, converged, iterations)."""
+    guess = problem.initial_guess()
+    candidates: list[np.ndarray] = []
+    if problem.rests_at_ends:
+        fallback = problem.scale_to_feasible(guess)  # always available
+        candidates.append(fallback)
+        start = problem.scale_to_best(guess, tight=fallback)
+    else:
+        # No scaling law with a moving start: begin from the rest-to-rest
+        # scaling (a good shape) and let the optimiser find feasibility.
+        start = guess * max(problem.scale_factor(guess), 1.0)
+
+    if task.method == "sqp" and not problem.has_position_limits:
+        finished, iterations = _run_simultaneous(
+            problem, start, candidates, deadline, clock, task.seed
+        )
+    elif task.method == "sqp":
+        finished, iterations = _run_reduced(problem, start, candidates, deadline, clock, task.seed)
+    else:
+        from .solvers.ga import solve_ga
+
+        ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
+        finished, iterations = not ga.deadline_hit, ga.generations
+        if ga.intervals is not None:
+            candidates.append(ga.intervals)
+    return candidates, finished, iterations
+
+
+def _run_simultaneous(
+    problem: Problem,
+    start: np.ndarray,
+    candidates: list[np.ndarray],
+    deadline: float,
+    clock: Callable[[], float],
+    seed: int | None,
+) -> tuple[bool, int]:
+    """The default: the sparse formulation; returns (converged, iterations).
+
+    Small problems (SQP + qpOASES, about a millisecond a start) also run
+    the seeded extra starts, as the reduced solver does: the problem is not
+    convex. Large ones (IPOPT) run from the scaled initial guess only.
+    """
+    key = structure_key(problem)
+    if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
+        # IPOPT's set-up and first iteration cannot be interrupted; where
+        # they would overrun the budget, the answer is the closed-form
+        # fallback (feasible by construction for rest-to-rest tasks).
+        return False, 0
+    extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
+    return _multi_start(
+        problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous
+    )
+
+
+def _run_reduced(
+    problem: Problem,
+    start: np.ndarray,
+    candidates: list[np.ndarray],
+    deadline: float,
+    clock: Callable[[], float],
+    seed: int | None,
+) -> tuple[bool, int]:
+    """SLSQP on the intervals (tasks with position limits); returns (converged, iterations)."""
+    if problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * (deadline - clock()):
+        # One SLSQP iteration of a problem this large (its QP and the first
+        # Jacobian cannot be interrupted) would overrun the budget: answer
+        # with the closed-form fallback, feasible by construction.
+        return False, 0
+    return _multi_start(
+        problem, start, candidates, deadline, clock, seed, SQP_EXTRA_STARTS, solve_sqp
+    )
+
+
+def _multi_start(
+    problem: Problem,
+    start: np.ndarray,
+    candidates: list[np.ndarray],
+    deadline: float,
+    clock: Callable[[], float],
+    seed: int | None,
+    extra_starts: int,
+    solve: Callable[..., SqpResult],
+) -> tuple[bool, int]:
+    """``solve`` from ``start`` and ``extra_starts`` seeded perturbations of it.
+
+    The problem is not convex: a few extra starts (seeded, so the answer
+    stays deterministic) catch most local optima cheaply. Every start's
+    result goes into ``candidates``. Returns (first start converged and
+    every start ran, iterations).
+    """
+    rng = np.random.default_rng(0 if seed is None else seed)
+    starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(extra_starts)]
+    iterations, first_converged = 0, False
+    for k, h0 in enumerate(starts):
+        if k > 0:
+            if clock() > deadline:
+                return False, iterations
+            if problem.rests_at_ends:
+                h0 = problem.scale_to_best(h0)
+        result = solve(problem, h0, deadline=deadline, clock=clock)
+        iterations += result.iterations
+        # best_feasible is the final point itself when that meets every limit.
+        if result.best_feasible is not None:
+            candidates.append(result.best_feasible)
+        if result.best_feasible is None or not np.array_equal(
+            result.best_feasible, result.intervals
+        ):
+            candidates.append(_polish(problem, result.intervals))
+        if k == 0:
+            first_converged = result.converged
+        if result.deadline_hit:
+            return False, iterations
+    return first_converged, iterations
+
+
+def warm_up() -> None:
+    """Plan the embedded paper task, with and without a jerk weight, once.
+
+    The solvers of the simultaneous formulation are built per problem
+    structure and cached (a build costs tens of ms); a daemon worker calls
+    this before the daemon reports ready so that its first plan of that
+    shape, the demo's and the examples', pays no build.
+    """
+    from ..resources import config_path
+    from .task import Weights
+    from .taskfile import read_task_file
+
+    task = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
+    for jerk_weight in (task.weights.jerk, 0.0):
+        plan(task.with_changes(weights=Weights(task.weights.time, jerk_weight), budget_ms=10_000.0))
+
+
+def sqp_iteration_seconds(problem: Problem) -> float:
+    """A pessimistic estimate in [s] of one SLSQP iteration on ``problem``.
+
+    SLSQP solves a dense QP over all constraint rows (about 4 per interval
+    and joint) and variables (intervals plus jerk epigraphs): ~rows * cols^2
+    work; the Jacobian costs ~M^2 * N. The constants are set from
+    tools/bench_planner.py runs on a 2-core VM with headroom, and depend on
+    nothing but the sizes, so the choice they drive is deterministic.
+    """
+    m, n = problem.n_intervals, problem.n_joints
+    rows = 4 * m * n
+    cols = m + n
+    return 1.5e-9 * rows * cols * cols + 8e-7 * m * m * n
+
+
+def _polish(problem: Problem, h: np.ndarray) -> np.ndarray:
+    """Make a converged point exactly feasible where the scaling law allows.
+
+    SLSQP meets constraints to its tolerance only; stretching time by the
+    (tiny) factor that the scaling law gives removes the excess.
+    """
+    h = np.maximum(h, problem.min_interval)
+    if problem.rests_at_ends and not problem.evaluate(h).feasible:
+        return problem.scale_to_feasible(h, allow_shrink=False)
+    return h
+
+
+def decode_payload(payload: bytes | str | Mapping[str, Any], max_bytes: int | None = None) -> Any:
+    """Bytes or text to a decoded JSON value; raises InputError (``invalid_json``, ``too_large``)."""
+    if isinstance(payload, Mapping):
+        return payload
+    if isinstance(payload, str):
+        payload = payload.encode("utf-8", errors="surrogatepass")
+    if max_bytes is not None and len(payload) > max_bytes:
+        raise InputError(
+            "too_large",
+            f"payload of {len(payload)} bytes exceeds the limit of {max_bytes} bytes",
+            "",
+        )
+    try:
+        text = bytes(payload).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            "invalid_json", f"payload is not UTF-8: {exc.reason} at byte {exc.start}", ""
+        ) from None
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise InputError("invalid_json", "payload nests too deeply to decode", "") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(
+            "invalid_json", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", ""
+        ) from None
+    except ValueError as exc:  # e.g. an integer literal past Python's digit limit
+        raise InputError("invalid_json", f"not decodable: {exc}", "") from None
+
+
+def plan_payload(
+    payload: bytes | str | Mapping[str, Any],
+    defaults: TaskDefaults | None = None,
+) -> Solution:
+    """Decode, validate and plan one wire payload; never raises for bad input.
+
+    Returns a ``rejected`` Solution for unreadable or invalid tasks, an
+    ``infeasible`` one when the limits cannot be met and a ``rejected`` one
+    with code ``internal`` if the planner itself failed (a bug).
+    """
+    defaults = defaults or TaskDefaults()
+    t_start = time.perf_counter()
+    task_id: str | None = None
+    method: str | None = None
+    try:
+        data = decode_payload(payload, defaults.max_payload_bytes)
+        if isinstance(data, Mapping):
+            raw_id = data.get("id")
+            task_id = raw_id if isinstance(raw_id, str) and 0 < len(raw_id) <= 256 else None
+            raw_method = data.get("method", defaults.method)
+            method = raw_method if raw_method in METHODS else None
+        task = Task.from_dict(data, defaults)
+        return plan(task)
+    except InputError as exc:
+        return Solution.rejected(
+            task_id, exc, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3
+        )
+    except (TjdError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+        err = {
+            "code": "internal",
+            "message": f"planner failed: {type(exc).__name__}: {exc}",
+            "path": "",
+        }
+        return Solution(
+            task_id, "rejected", err, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3
+        )

@@ -1,0 +1,383 @@
+"""The time-jerk optimisation problem over the knot intervals (paper §2-4).
+
+:class:`Problem` is what both optimisers see: the objective
+``w_time * sum(h) + w_jerk * sum_n max_i |jerk_{i,n}|`` of the intervals h
+in [s], the limits as smooth-by-pieces inequality constraints with analytic
+Jacobians, the paper's initial guess, and the closed-form scaling that makes
+any h feasible when the motion starts and ends at rest (docs/model.md).
+
+These constraint formulas are the optimiser's own; :mod:`tjd.core.verify` checks
+results with different code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InfeasibleError
+from .spline import KnotStates, evaluate_knots, evaluate_spline
+from .task import Task
+
+__all__ = ["Constraints", "Evaluation", "Problem"]
+
+# The optimiser aims this far inside every limit (relative), so that a
+# converged SQP point passes exact verification despite its own tolerance.
+LIMIT_MARGIN = 1e-9
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """The constraint rows at one h (see :meth:`Problem.constraint_values`).
+
+    ``values`` shape (C,), >= 0 where met; ``d_dh`` shape (C, I) and ``d_ds``
+    shape (C, N) (epigraph columns) when derivatives were asked for;
+    ``limits_met``: every true limit holds (the epigraph rows aside).
+    """
+
+    values: np.ndarray
+    d_dh: np.ndarray | None
+    d_ds: np.ndarray | None
+    states: KnotStates
+    limits_met: bool
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The problem at one h: objective, worst normalised violation, knot states."""
+
+    intervals: np.ndarray
+    objective: float
+    violation: float  # max over constraints of (value/limit - 1); <= 0 is feasible
+    states: KnotStates
+
+    @property
+    def feasible(self) -> bool:
+        return self.violation <= 0.0
+
+
+class Problem:
+    """A task as an optimisation problem in the intervals h, shape (M+1,)."""
+
+    def __init__(self, task: Task) -> None:
+        self.task = task
+        self.waypoints = task.waypoints
+        self.n_joints = task.n_joints
+        self.n_intervals = task.n_waypoints + 1
+        lim = task.limits
+        self.v_max = lim.velocity
+        self.a_max = lim.acceleration
+        self.j_max = lim.jerk
+        self.p_min = lim.position_min
+        self.p_max = lim.position_max
+        self.w_time = task.weights.time
+        self.w_jerk = task.weights.jerk
+        self.min_interval = task.min_interval
+        start, end = task.start_state, task.end_state
+        self.v_s, self.a_s = start.velocity, start.acceleration
+        self.v_e, self.a_e = end.velocity, end.acceleration
+        self.rests_at_ends = task.rests_at_ends
+        self.has_position_limits = self.p_min is not None or self.p_max is not None
+        self._check_boundary_states()
+
+    def _check_boundary_states(self) -> None:
+        names = self.task.joints
+        for side, vel, acc in (("start", self.v_s, self.a_s), ("end", self.v_e, self.a_e)):
+            for j in range(self.n_joints):
+                if abs(vel[j]) > self.v_max[j]:
+                    raise InfeasibleError(
+                        f"joint {names[j]!r}: {side} velocity {float(vel[j])!r} exceeds the velocity limit {float(self.v_max[j])!r}",
+                        f"/{side}/velocity/{j}",
+                    )
+                if abs(acc[j]) > self.a_max[j]:
+                    raise InfeasibleError(
+                        f"joint {names[j]!r}: {side} acceleration {float(acc[j])!r} exceeds the acceleration limit {float(self.a_max[j])!r}",
+                        f"/{side}/acceleration/{j}",
+                    )
+
+    # ------------------------------------------------------------------ #
+    # model evaluation
+
+    def states(
+        self, h: np.ndarray, derivatives: bool = False, knot_positions: np.ndarray | None = None
+    ) -> KnotStates:
+        """The exact spline for intervals ``h``; ``knot_positions`` shape (K, N) fixes free knots (tjd.core.knots)."""
+        if knot_positions is not None:
+            return evaluate_spline(
+                h, knot_positions, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
+            )
+        return evaluate_knots(
+            h, self.waypoints, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
+        )
+
+    def evaluate(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> Evaluation:
+        """Objective and worst violation at h (exact peaks from the knot states)."""
+        h = np.asarray(h, dtype=float)
+        ks = self.states(h, knot_positions=knot_positions)
+        objective = self.w_time * float(h.sum()) + self.w_jerk * float(
+            np.abs(ks.jerk).max(axis=0).sum()
+        )
+        return Evaluation(h, objective, self.violation(ks), ks)
+
+    def violation(self, ks: KnotStates) -> float:
+        """Worst normalised limit excess at the knot states (<= 0: every limit met)."""
+        vpk, apk, jpk = self._peaks(ks)
+        ratios = [np.max(vpk / self.v_max), np.max(apk / self.a_max)]
+        if self.j_max is not None:
+            ratios.append(np.max(jpk / self.j_max))
+        violation = float(max(ratios)) - 1.0
+        if self.p_min is not None or self.p_max is not None:
+            violation = max(violation, self._position_violation(ks))
+        return max(violation, float(np.max(self.min_interval - ks.intervals) / self.min_interval))
+
+    def objective(self, h: np.ndarray) -> float:
+        return self.evaluate(h).objective
+
+    @staticmethod
+    def _velocity_extremum(ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Velocity at the clamped stationary point of each interval.
+
+        Returns ``(value (I, N), tau (I, N), at_end (I, N) bool)``: the
+        acceleration's zero (paper eq. 10) clamped into [0, h_i].
+        """
+        a0, jerk, v0 = ks.acceleration[:-1], ks.jerk, ks.velocity[:-1]
+        h = ks.intervals[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = np.where(jerk != 0.0, -a0 / jerk, 0.0)
+        tau = np.clip(tau, 0.0, h)
+        at_end = tau >= h
+        return v0 + tau * (a0 + 0.5 * jerk * tau), tau, at_end
+
+    def _peaks(self, ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v_ext, _, _ = self._velocity_extremum(ks)
+        vpk = np.maximum(np.abs(ks.velocity).max(axis=0), np.abs(v_ext).max(axis=0))
+        apk = np.abs(ks.acceleration).max(axis=0)
+        jpk = np.abs(ks.jerk).max(axis=0)
+        return vpk, apk, jpk
+
+    def _position_extremes(self, ks: KnotStates, derivatives: bool = False):
+        """Per-interval min and max positions (I, N), with gradients (I, I, N) if asked."""
+        p0, v0, a0, jk = ks.position[:-1], ks.velocity[:-1], ks.acceleration[:-1], ks.jerk
+        h = ks.intervals[:, None]
+        # velocity roots: v0 + a0 tau + jk tau^2 / 2 = 0
+        qa, qb, qc = 0.5 * jk, a0, v0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            disc = qb * qb - 4.0 * qa * qc
+            sq = np.sqrt(np.maximum(disc, 0.0))
+            quad = qa != 0.0
+            r1 = np.where(quad, (-qb + sq) / (2.0 * qa), np.where(qb != 0.0, -qc / qb, np.nan))
+            r2 = np.where(quad, (-qb - sq) / (2.0 * qa), np.nan)
+            real = np.where(quad, disc >= 0.0, True)
+        taus = [np.zeros_like(p0), np.broadcast_to(h, p0.shape).copy()]
+        valid = [np.ones(p0.shape, bool), np.ones(p0.shape, bool)]
+        for r in (r1, r2):
+            ok = real & np.isfinite(r) & (r > 0.0) & (r < h)
+            taus.append(np.where(ok, r, 0.0))
+            valid.append(ok)
+        tau = np.stack(taus)  # (4, I, N)
+        ok = np.stack(valid)
+        val = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
+        hi = np.where(ok, val, -np.inf)
+        lo = np.where(ok, val, np.inf)
+        ihi, ilo = hi.argmax(axis=0), lo.argmin(axis=0)
+        take = lambda arr, idx: np.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
+        pmax, pmin = take(val, ihi), take(val, ilo)
+        if not derivatives:
+            return pmin, pmax, None, None
+        s = ks.sensitivities
+        assert s is not None
+        n_i = ks.intervals.size
+
+        def grad(idx: np.ndarray) -> np.ndarray:
+            t = take(tau, idx)[:, None, :]  # (I, 1, N)
+            # Envelope theorem: the root moves but v = 0 there, so only the
+            # explicit dependence counts. The end candidate tau = h_i moves
+            # with h_i; its derivative is the knot position's at i + 1.
+            g = s.position[:-1] + t * (
+                s.velocity[:-1] + t * (s.acceleration[:-1] / 2.0 + t * s.jerk / 6.0)
+            )
+            at_end = (idx == 1)[:, None, :]
+            return np.where(at_end, s.position[1:], g).reshape(n_i, n_i, -1)
+
+        return pmin, pmax, grad(ilo), grad(ihi)
+
+    def _position_violation(self, ks: KnotStates) -> float:
+        pmin, pmax, _, _ = self._position_extremes(ks)
+        worst = -np.inf
+        span = self._position_span()
+        if self.p_max is not None:
+            worst = max(worst, float(np.max((pmax - self.p_max) / span)))
+        if self.p_min is not None:
+            worst = max(worst, float(np.max((self.p_min - pmin) / span)))
+        return worst
+
+    def _position_span(self) -> np.ndarray:
+        if self.p_min is not None and self.p_max is not None:
+            return self.p_max - self.p_min
+        ref = self.p_max if self.p_max is not None else self.p_min
+        return np.maximum(np.abs(ref), 1.0)
+
+    # ------------------------------------------------------------------ #
+    # starting points and the scaling law
+
+    def initial_guess(self) -> np.ndarray:
+        """The paper's §4.1 guess (docs/errata.md): each interval long enough for every joint.
+
+        The first and last waypoint segments are split at their midpoints by
+        the virtual knots (in thirds when M = 2). Shape (M+1,) in [s].
+        """
+        q = self.waypoints
+        d = np.abs(np.diff(q, axis=0))  # (M-1, N)
+        if q.shape[0] == 2:
+            dd = np.repeat(d / 3.0, 3, axis=0)
+        else:
+            dd = np.concatenate([d[:1] / 2.0, d[:1] / 2.0, d[1:-1], d[-1:] / 2.0, d[-1:] / 2.0])
+        h = np.maximum(1.5 * dd / self.v_max, 2.0 * np.sqrt(dd / self.a_max))
+        if self.j_max is not None:
+            h = np.maximum(h, np.cbrt(6.0 * dd / self.j_max))
+        h = h.max(axis=1)
+        top = h.max()
+        if top <= 0.0:
+            return np.full(self.n_intervals, self.min_interval)
+        return np.maximum(h, 1e-3 * top)
+
+    def scale_factor(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> float:
+        """Smallest c with c * h meeting every limit that scales (rest-to-rest only).
+
+        Velocity scales as 1/c, acceleration as 1/c^2, jerk as 1/c^3; the
+        minimum interval also bounds c from below. Position limits do not
+        scale and are not considered.
+        """
+        ks = self.states(h, knot_positions=knot_positions)
+        vpk, apk, jpk = self._peaks(ks)
+        c = max(float(np.max(vpk / self.v_max)), float(np.sqrt(np.max(apk / self.a_max))))
+        if self.j_max is not None:
+            c = max(c, float(np.cbrt(np.max(jpk / self.j_max))))
+        return max(c, float(self.min_interval / np.min(h)))
+
+    def scale_to_feasible(
+        self, h: np.ndarray, allow_shrink: bool = True, knot_positions: np.ndarray | None = None
+    ) -> np.ndarray:
+        """``c * h`` with c from :meth:`scale_factor` (never below 1 unless ``allow_shrink``)."""
+        if not self.rests_at_ends:
+            raise ValueError("the scaling law holds only when the motion starts and ends at rest")
+        c = self.scale_factor(h, knot_positions)
+        if not allow_shrink:
+            c = max(c, 1.0)
+        # A hair over c absorbs the rounding of the power laws.
+        return h * (c * (1.0 + 4e-15)) if c > 0 else h
+
+    def scale_to_best(
+        self,
+        h: np.ndarray,
+        tight: np.ndarray | None = None,
+        knot_positions: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The best uniform rescaling ``c * h`` that is feasible (rest-to-rest only).
+
+        Along c the objective is ``w_time * c * T0 + w_jerk * J0 / c^3``,
+        smallest at ``c = (3 w_jerk J0 / (w_time T0))^(1/4)``; feasibility
+        needs at least :meth:`scale_factor`. A better SQP start than the
+        tight fallback: fewer iterations, same optimum.
+        ``tight`` is ``scale_to_feasible(h)`` when the caller has it already.
+        """
+        tight = self.scale_to_feasible(h, knot_positions=knot_positions) if tight is None else tight
+        if self.w_jerk <= 0.0:
+            return tight
+        jerk_sum = float(
+            np.abs(self.states(tight, knot_positions=knot_positions).jerk).max(axis=0).sum()
+        )
+        c = (3.0 * self.w_jerk * jerk_sum / (self.w_time * float(tight.sum()))) ** 0.25
+        return tight * max(c, 1.0)
+
+    # ------------------------------------------------------------------ #
+    # constraints for the SQP: g(h, sigma) >= 0 with Jacobian
+
+    def constraint_values(
+        self,
+        h: np.ndarray,
+        jerk_bound: np.ndarray | None = None,
+        *,
+        jerk_ref: np.ndarray | None = None,
+        derivatives: bool = False,
+    ) -> Constraints:
+        """Normalised inequality constraints (>= 0 when met), with their Jacobian if asked.
+
+        ``jerk_bound`` shape (N,) is the epigraph variable s (max |jerk| per
+        joint, in the task's units) or None when the jerk is bounded by its
+        limit directly; ``jerk_ref`` shape (N,) normalises the epigraph rows
+        (required with ``jerk_bound``; non-positive entries count as 1).
+
+        Quantities are stacked first so the whole set costs a few array ops.
+        """
+        if jerk_bound is not None:
+            if jerk_ref is None:
+                raise ValueError("jerk_ref is required with jerk_bound")
+            jerk_ref = np.where(np.asarray(jerk_ref, dtype=float) > 0, jerk_ref, 1.0)
+        ks = self.states(h, derivatives=derivatives)
+        sens = ks.sensitivities
+        n_i, n = self.n_intervals, self.n_joints
+        shrink = 1.0 - LIMIT_MARGIN
+        v_ext, tau, at_end = self._velocity_extremum(ks)
+        vlim, alim = self.v_max * shrink, self.a_max * shrink
+        # Rows: velocity at interior knots, velocity extremum per interval,
+        # acceleration at interior knots, and (without epigraph) jerk.
+        parts = [ks.velocity[1:-1] / vlim, v_ext / vlim, ks.acceleration[1:-1] / alim]
+        direct_jerk = jerk_bound is None and self.j_max is not None
+        if direct_jerk:
+            parts.append(ks.jerk / (self.j_max * shrink))
+        ratio = np.concatenate(parts)  # (R, N)
+        # One row per symmetric limit: 1 - |x|/L >= 0. Its kink at x = 0 is
+        # where the row is slackest (g = 1), so SQP never sees it; and half
+        # the rows halve SLSQP's QP work.
+        sign = np.sign(ratio)
+        values = [1.0 - np.abs(ratio)]
+        grads: list[np.ndarray] = []
+        if derivatives:
+            t = tau[:, None, :]
+            dv_ext = sens.velocity[:-1] + t * (sens.acceleration[:-1] + 0.5 * t * sens.jerk)
+            idx = np.arange(n_i)
+            dv_ext[idx, idx] += np.where(at_end, ks.acceleration[1:], 0.0)
+            gparts = [sens.velocity[1:-1] / vlim, dv_ext / vlim, sens.acceleration[1:-1] / alim]
+            if direct_jerk:
+                gparts.append(sens.jerk / (self.j_max * shrink))
+            grads = [-sign[:, None, :] * np.concatenate(gparts)]  # (R, I, N)
+        if jerk_bound is not None:
+            ref = jerk_ref
+            jr = ks.jerk / ref
+            values.append(jerk_bound / ref - np.abs(jr))
+            if derivatives:
+                grads.append(-np.sign(jr)[:, None, :] * (sens.jerk / ref))
+        if self.p_min is not None or self.p_max is not None:
+            pmin, pmax, gmin, gmax = self._position_extremes(ks, derivatives)
+            span = self._position_span()
+            if self.p_max is not None:
+                values.append((self.p_max - LIMIT_MARGIN * span - pmax) / span)
+                if derivatives:
+                    grads.append(-gmax / span)
+            if self.p_min is not None:
+                values.append((pmin - self.p_min - LIMIT_MARGIN * span) / span)
+                if derivatives:
+                    grads.append(gmin / span)
+        g = np.concatenate(values).reshape(-1)  # row r * N + n: joint n
+        # Limit rows are all but the epigraph pair; >= -LIMIT_MARGIN / 2 there
+        # still means every true limit holds (the rows aim LIMIT_MARGIN inside).
+        limit_rows = (
+            g if jerk_bound is None else np.delete(g, np.s_[ratio.size : ratio.size + ks.jerk.size])
+        )
+        limits_met = bool(limit_rows.min() >= -0.5 * LIMIT_MARGIN) and bool(
+            h.min() >= self.min_interval
+        )
+        if not derivatives:
+            return Constraints(g, None, None, ks, limits_met)
+        dg_dh = np.concatenate(grads).transpose(0, 2, 1).reshape(-1, n_i)
+        dg_ds = None
+        if jerk_bound is not None:
+            # Only the epigraph rows depend on s: +1/ref for their own joint.
+            rows_before = ratio.shape[0]
+            n_jerk_rows = ks.jerk.shape[0]
+            dg_ds = np.zeros((g.size, n))
+            block = np.tile(np.diag(1.0 / jerk_ref), (n_jerk_rows, 1))
+            dg_ds[rows_before * n : (rows_before + n_jerk_rows) * n] = block
+        return Constraints(g, dg_dh, dg_ds, ks, limits_met)

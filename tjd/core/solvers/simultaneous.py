@@ -1,0 +1,568 @@
+"""The simultaneous (sparse) formulation of the time-jerk problem, solved by CasADi.
+
+Decision variables, per task of M waypoints and N joints (K = M + 2 knots,
+I = K - 1 intervals):
+
+- the intervals h, shape (I,), in [s];
+- the interior knot accelerations, shape (K-2, N), normalised by the
+  acceleration limit (so their limit is a plain bound of +-1);
+- the two virtual knots' positions, shape (2, N), normalised by the
+  joint's position scale;
+- with a positive jerk weight, one epigraph variable per joint, shape (N,),
+  standing for max_i |jerk_{i,n}| normalised by a reference jerk.
+
+The C2 continuity at every interior knot and the boundary velocities are
+equality constraints; each touches one or two intervals, so the Jacobian
+and the Hessian of the Lagrangian are banded (plus the N epigraph columns)
+and an iteration costs O(M N) in the evaluations. The velocity limit is the
+exact peak of each interval's quadratic: the velocity at the interval's
+start, or at the acceleration's zero when the acceleration changes sign
+inside the interval (paper eq. 10); together these cover every knot, so no
+separate knot-velocity rows are needed. Jerk enters through the epigraph
+rows ``|a_{k+1} - a_k| <= s h_k`` (the jerk limit is then a bound on s), or,
+without a jerk weight, through ``|a_{k+1} - a_k| <= j_max h_k``.
+
+Two backends share the model: SQP with exact Hessians and the dense
+active-set QP solver qpOASES for small problems (a handful of iterations,
+microseconds each, iterates exactly on the active constraints) and the
+interior-point solver IPOPT with the sparse MUMPS factorisation for large
+ones. ``docs/solver.md`` has the measurements behind the choice.
+
+A built solver depends only on the problem's structure (sizes, which limits
+exist, whether the jerk weight is positive); the task's numbers are
+parameters, so one build serves every task of that shape and is cached.
+
+Position limits are not in this formulation; :mod:`tjd.core.solvers.reduced` (the reduced
+formulation on SLSQP) plans those tasks.
+"""
+
+from __future__ import annotations
+
+import io
+import threading
+import time
+from collections import OrderedDict, deque
+from collections.abc import Callable
+from contextlib import contextmanager, nullcontext, redirect_stdout
+from dataclasses import dataclass, replace
+from enum import Enum
+
+import casadi as ca
+import numpy as np
+
+from ..knots import KnotLayout, knot_layout
+from ..problem import LIMIT_MARGIN, Problem
+from ..spline import KnotStates
+from .reduced import SqpResult
+
+__all__ = [
+    "SMALL_PROBLEM_VARIABLES",
+    "Backend",
+    "StructureKey",
+    "quantised",
+    "solve_simultaneous",
+    "structure_key",
+    "warm_up",
+]
+
+#: Problems with at most this many decision variables use SQP + qpOASES;
+#: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
+SMALL_PROBLEM_VARIABLES = 40
+#: Iterates kept for a run the budget cuts short.
+RECENT_ITERATES = 4
+#: Built solvers kept per process (each a few hundred kB for small shapes).
+CACHE_SIZE = 32
+
+
+class Backend(str, Enum):
+    """Which CasADi solver runs the simultaneous formulation."""
+
+    SQP_QPOASES = "sqpmethod+qpoases"
+    IPOPT = "ipopt"
+
+
+@dataclass(frozen=True)
+class StructureKey:
+    """Everything a built solver depends on; the rest are parameters."""
+
+    n_waypoints: int
+    n_joints: int
+    has_jerk_limit: bool
+    uses_epigraph: bool
+    backend: Backend
+    free_knots: int = 0
+
+    @property
+    def layout(self) -> KnotLayout:
+        return knot_layout(self.n_waypoints, self.free_knots)
+
+    @property
+    def n_knots(self) -> int:
+        return self.n_waypoints + 2 + self.free_knots * (self.n_waypoints - 1)
+
+    @property
+    def n_intervals(self) -> int:
+        return self.n_knots - 1
+
+    @property
+    def n_free_positions(self) -> int:
+        """Knots whose positions are variables: the two virtual ones and the free ones."""
+        return self.n_knots - self.n_waypoints
+
+    @property
+    def n_rows(self) -> int:
+        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows."""
+        k, n = self.n_knots, self.n_joints
+        jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
+        return n * k + n * (k - 1) + jerk_rows
+
+    @property
+    def first_iteration_seconds(self) -> float:
+        """A pessimistic estimate in [s] of IPOPT's set-up and first iteration.
+
+        Measured 10-31 us per variable and row (tools/bench_planner.py sizes,
+        N = 7 to 32, M = 50 to 1000, on a loaded 2-core VM); 45 us leaves
+        headroom. It depends on the sizes only, so the choice it drives is
+        deterministic.
+        """
+        return 45e-6 * (self.n_variables + self.n_rows)
+
+    @property
+    def n_variables(self) -> int:
+        n = self.n_joints
+        return (
+            self.n_intervals
+            + (self.n_knots - 2) * n
+            + self.n_free_positions * n
+            + (n if self.uses_epigraph else 0)
+        )
+
+
+def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
+    """The structure of ``problem`` with ``free_knots`` per waypoint gap, the backend chosen by its size."""
+    m, n = problem.waypoints.shape
+    key = StructureKey(
+        m, n, problem.j_max is not None, problem.w_jerk > 0.0, Backend.IPOPT, free_knots
+    )
+    return (
+        replace(key, backend=Backend.SQP_QPOASES)
+        if key.n_variables <= SMALL_PROBLEM_VARIABLES
+        else key
+    )
+
+
+class _IterationWatch(ca.Callback):
+    """Called by the solver after every iteration: stops it at the deadline.
+
+    Keeps the latest iterates so that a run cut short still yields its
+    last points. Per-solve state (deadline, clock) is set before each call;
+    solves of one built solver are serialised by a lock.
+    """
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int) -> None:
+        ca.Callback.__init__(self)
+        self._dims = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
+        self.deadline: float | None = None
+        self.clock: Callable[[], float] = time.perf_counter
+        self.iterations = 0
+        self.recent: deque[ca.DM] = deque(maxlen=RECENT_ITERATES)
+        self.deadline_hit = False
+        self._last_tick = 0.0
+        self.construct(name, {})
+
+    def reset(self, deadline: float | None, clock: Callable[[], float]) -> None:
+        self.deadline, self.clock = deadline, clock
+        self.iterations, self.deadline_hit = 0, False
+        self.recent.clear()
+        self._last_tick = clock()
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._dims[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg):
+        self.iterations += 1
+        self.recent.append(arg[0])  # CasADi DMs; converted only when used
+        now = self.clock()
+        # Stop when the next iteration, as long as the last one, would end
+        # past the deadline: the answer comes back within the budget.
+        step, self._last_tick = now - self._last_tick, now
+        if self.deadline is not None and now + step > self.deadline:
+            self.deadline_hit = True
+            return [1]
+        return [0]
+
+
+@dataclass
+class _Built:
+    """One built solver and the row counts of its constraint blocks."""
+
+    key: StructureKey
+    solver: ca.Function
+    watch: _IterationWatch
+    n_equalities: int
+    n_box_rows: int
+    n_upper_rows: int
+    lock: threading.Lock
+
+
+def _model(key: StructureKey):
+    """The symbolic NLP of one structure: (x, p, f, g, row counts).
+
+    Scalar expressions (SX) for small problems, where CasADi evaluates
+    them fastest; matrix expressions (MX) for large ones, so that the graph
+    and its build time grow with N only, not with M.
+    """
+    sym = ca.SX if key.backend is Backend.SQP_QPOASES else ca.MX
+    m, n, layout = key.n_waypoints, key.n_joints, key.layout
+    h = sym.sym("h", key.n_intervals)
+    acc = sym.sym("a", key.n_knots - 2, n)  # interior knots 1..K-2, / a_max
+    free = sym.sym("pf", key.n_free_positions, n)  # virtual and free knots, / p_scale
+    eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
+    q = sym.sym("q", m, n)  # waypoints / p_scale
+    v_max, a_max, j_max, p_scale, j_ref = (
+        sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref")
+    )
+    v_s, a_s, v_e, a_e = (sym.sym(name, n) for name in ("v_s", "a_s", "v_e", "a_e"))
+    w = sym.sym("w", 2)
+    p = ca.vertcat(ca.vec(q), v_max, a_max, j_max, p_scale, j_ref, v_s, a_s, v_e, a_e, w)
+    # Every knot's position, in layout order, as a selection of waypoints and free positions.
+    pick_q = ca.DM(
+        ca.Sparsity.triplet(key.n_knots, m, list(layout.waypoint_knots), list(range(m))), 1.0
+    )
+    free_knots = layout.free_position_knots
+    pick_f = ca.DM(
+        ca.Sparsity.triplet(
+            key.n_knots, len(free_knots), list(free_knots), list(range(len(free_knots)))
+        ),
+        1.0,
+    )
+    equalities, velocity_rows, upper_rows = [], [], []
+    for j in range(n):
+        a = ca.vertcat(a_s[j], acc[:, j] * a_max[j], a_e[j])  # (K,)
+        if key.free_knots == 0:  # the paper's layout, written out (as before free knots existed)
+            pos = (
+                ca.vertcat(q[0, j], free[0, j], q[1 : m - 1, j], free[1, j], q[m - 1, j])
+                * p_scale[j]
+            )
+        else:
+            pos = (ca.mtimes(pick_q, q[:, j]) + ca.mtimes(pick_f, free[:, j])) * p_scale[j]
+        slope = (pos[1:] - pos[:-1]) / h
+        continuity = (
+            h[:-1] * a[:-2]
+            + 2 * (h[:-1] + h[1:]) * a[1:-1]
+            + h[1:] * a[2:]
+            - 6 * (slope[1:] - slope[:-1])
+        )
+        v = slope - h * (a[:-1] / 3 + a[1:] / 6)  # at the start of each interval
+        v_end = slope[-1] + h[-1] * (a[-1] / 3 + a[-2] / 6)
+        equalities += [
+            continuity / v_max[j],
+            (v[0] - v_s[j]) / v_max[j],
+            (v_end - v_e[j]) / v_max[j],
+        ]
+        a0, a1 = a[:-1], a[1:]
+        crossing = a0 * a1 < 0
+        rise = ca.if_else(crossing, a1 - a0, 1)  # never zero where it is used
+        velocity_rows.append(ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_max[j])
+        step = a1 - a0
+        bound = eps[j] * j_ref[j] if key.uses_epigraph else j_max[j]
+        if key.uses_epigraph or key.has_jerk_limit:
+            upper_rows += [step - bound * h, -step - bound * h]
+    eq = ca.vertcat(*equalities)
+    box = ca.vertcat(*velocity_rows)
+    upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
+    x = ca.vertcat(h, ca.vec(acc), ca.vec(free), eps)
+    f = w[0] * ca.sum1(h) + (w[1] * ca.dot(j_ref, eps) if key.uses_epigraph else 0)
+    return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
+
+
+def _options(key: StructureKey, watch: _IterationWatch) -> tuple[str, dict]:
+    common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
+    if key.backend is Backend.SQP_QPOASES:
+        return "sqpmethod", {
+            **common,
+            "qpsol": "qpoases",
+            "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "max_iter": 100,
+            "tol_pr": 1e-10,
+            "tol_du": 1e-10,
+        }
+    return "ipopt", {
+        **common,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.tol": 1e-10,
+        "ipopt.max_iter": 1000,
+        "ipopt.mu_strategy": "adaptive",
+        # MUMPS ordering AMF: half the time of the default (automatic) choice
+        # at M = 400, N = 7, the same iterates (docs/solver.md).
+        "ipopt.mumps_pivot_order": 2,
+    }
+
+
+_stdout_lock = threading.Lock()
+
+
+@contextmanager
+def _silent_stdout():
+    """Keep qpOASES's banner (printed on every QP set-up) off stdout.
+
+    qpOASES prints its copyright notice from its constructor (when CasADi
+    sets up a solver's memory), before any print level applies, and CasADi
+    routes that text to Python's ``sys.stdout``; ``tjd plan --json`` and
+    pipelines read that stream.
+    """
+    with _stdout_lock, redirect_stdout(io.StringIO()):
+        yield
+
+
+_cache: OrderedDict[StructureKey, _Built] = OrderedDict()
+_cache_lock = threading.Lock()
+
+
+def _built(key: StructureKey) -> _Built:
+    with _cache_lock:
+        if key in _cache:
+            _cache.move_to_end(key)
+            return _cache[key]
+    x, p, f, g, (n_eq, n_box, n_upper) = _model(key)
+    watch = _IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
+    plugin, options = _options(key, watch)
+    with _silent_stdout():
+        solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
+    built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
+    with _cache_lock:
+        _cache[key] = built
+        while len(_cache) > CACHE_SIZE:
+            _cache.popitem(last=False)
+    return built
+
+
+def warm_up(problem: Problem) -> StructureKey:
+    """Build (and cache) the solver for ``problem``'s structure ahead of time."""
+    key = structure_key(problem)
+    _built(key)
+    return key
+
+
+def solve_simultaneous(
+    problem: Problem,
+    h0: np.ndarray,
+    *,
+    deadline: float | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+    start: KnotStates | None = None,
+    free_knots: int = 0,
+) -> SqpResult:
+    """Optimise from ``h0`` (shape (I,), in [s]) until converged or ``deadline``.
+
+    The start's knot accelerations and virtual knots come from the exact
+    spline through ``h0``; with ``free_knots`` > 0 the start is ``start``,
+    the knot states of a trajectory in that layout (tjd.core.knots), and the
+    result carries the free knots' positions in ``knot_positions``.
+    ``deadline`` is a value of ``clock()``. ``best_feasible`` is the best
+    point found that meets every limit in the exact model. When SQP +
+    qpOASES stops without converging (its QP can fail far from the
+    solution), IPOPT continues from the same start while time remains.
+    """
+    key = structure_key(problem, free_knots)
+    if start is None:
+        start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
+    result = _run(_built(key), problem, start, deadline, clock)
+    if key.backend is Backend.SQP_QPOASES and not result.converged and not result.deadline_hit:
+        fallback = _run(
+            _built(replace(key, backend=Backend.IPOPT)), problem, start, deadline, clock
+        )
+        keep = result if result.best_objective <= fallback.best_objective else fallback
+        result = replace(
+            fallback,
+            iterations=result.iterations + fallback.iterations,
+            best_feasible=keep.best_feasible,
+            best_objective=keep.best_objective,
+            best_knot_positions=keep.best_knot_positions,
+        )
+    return result
+
+
+def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.ndarray]:
+    """The solver's numeric inputs for ``problem`` from the knot states ``start``."""
+    key = built.key
+    n, n_i = key.n_joints, key.n_intervals
+    p_scale = np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0)
+    jerk0 = np.abs(start.jerk).max(axis=0)
+    j_ref = np.where(jerk0 > 0.0, jerk0, 1.0)
+    if problem.j_max is not None:
+        j_ref = np.minimum(j_ref, problem.j_max)
+    shrink = 1.0 - LIMIT_MARGIN
+    v_lim, a_lim = problem.v_max * shrink, problem.a_max * shrink
+    j_lim = problem.j_max * shrink if problem.j_max is not None else np.ones(n)
+    free = key.layout.free_position_knots
+    x0 = [
+        start.intervals,
+        (start.acceleration[1:-1] / a_lim).T.ravel(),
+        (start.position[free] / p_scale).T.ravel(),
+    ]
+    if key.uses_epigraph:
+        x0.append(jerk0 / j_ref)
+    x0 = np.concatenate(x0)
+    params = np.concatenate(
+        [
+            (problem.waypoints / p_scale).T.ravel(),
+            v_lim,
+            a_lim,
+            j_lim,
+            p_scale,
+            j_ref,
+            problem.v_s,
+            problem.a_s,
+            problem.v_e,
+            problem.a_e,
+            [problem.w_time, problem.w_jerk],
+        ]
+    )
+    n_acc = (key.n_knots - 2) * n
+    lbx, ubx = np.full(x0.size, -np.inf), np.full(x0.size, np.inf)
+    lbx[:n_i] = problem.min_interval
+    lbx[n_i : n_i + n_acc], ubx[n_i : n_i + n_acc] = -1.0, 1.0
+    if key.uses_epigraph:
+        lbx[-n:] = 0.0
+        if problem.j_max is not None:
+            ubx[-n:] = j_lim / j_ref
+    zeros = np.zeros(built.n_equalities)
+    return {
+        "x0": np.clip(x0, lbx, ubx),
+        "p": params,
+        "lbx": lbx,
+        "ubx": ubx,
+        "lbg": np.concatenate(
+            [zeros, -np.ones(built.n_box_rows), np.full(built.n_upper_rows, -np.inf)]
+        ),
+        "ubg": np.concatenate([zeros, np.ones(built.n_box_rows), np.zeros(built.n_upper_rows)]),
+    }
+
+
+def _point(
+    problem: Problem, key: StructureKey, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Intervals and (with free knots) all knot positions from a solver vector ``x``, rounded."""
+    n_i, n = key.n_intervals, key.n_joints
+    h = quantised(np.maximum(x[:n_i], problem.min_interval))
+    if key.free_knots == 0:
+        return h, None  # the virtual knots follow from h exactly
+    offset = n_i + (key.n_knots - 2) * n
+    free = x[offset : offset + key.n_free_positions * n].reshape(n, key.n_free_positions).T
+    layout = key.layout
+    positions = np.empty((key.n_knots, n))
+    positions[layout.waypoint_knots] = problem.waypoints
+    positions[layout.free_position_knots] = quantised(
+        free * np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0)
+    )
+    return h, positions
+
+
+def _run(
+    built: _Built,
+    problem: Problem,
+    start: KnotStates,
+    deadline: float | None,
+    clock: Callable[[], float],
+) -> SqpResult:
+    """One solve with one built solver."""
+    key = built.key
+    inputs = _inputs(problem, built, start)
+    # qpOASES reports failed QPs on stdout whatever its print level.
+    quiet = _silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
+    with built.lock, quiet:
+        built.watch.reset(deadline, clock)
+        out = built.solver(**inputs)
+        stats = built.solver.stats()
+        iterations, deadline_hit, recent = (
+            built.watch.iterations,
+            built.watch.deadline_hit,
+            list(built.watch.recent),
+        )
+    h, positions = _point(
+        problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
+    )
+    ev = problem.evaluate(h, positions)
+    best = _BestScaled(problem)
+    if ev.feasible:
+        best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
+    if deadline_hit and key.backend is Backend.IPOPT and problem.rests_at_ends:
+        # IPOPT's iterates meet the inequality constraints only at
+        # convergence; the last few, scaled to feasibility, are answers.
+        for iterate in recent:
+            best.offer(*_point(problem, key, np.array(iterate).ravel()))
+    return SqpResult(
+        intervals=h,
+        converged=bool(stats.get("success", False)) and not deadline_hit,
+        deadline_hit=deadline_hit,
+        iterations=int(stats.get("iter_count", iterations)),
+        evaluations=iterations,
+        best_feasible=best.intervals,
+        best_objective=best.objective,
+        message=f"{key.backend.value}: {stats.get('return_status', '')}",
+        knot_positions=positions,
+        best_knot_positions=best.knot_positions,
+    )
+
+
+#: Intervals are rounded to this many significant bits (a relative step of
+#: about 1.2e-10): see :func:`quantised`.
+INTERVAL_BITS = 33
+
+
+def quantised(h: np.ndarray) -> np.ndarray:
+    """``h`` rounded to :data:`INTERVAL_BITS` significant bits, shape kept.
+
+    qpOASES hot-starts each QP from the working set of the one before, also
+    across solves, so two solves of one task can end a few ulps apart
+    (measured: up to 4e-16 relative). Rounding to a grid 1e6 times coarser
+    makes the answer the same bytes on every run, unless an interval falls
+    within those few ulps of a grid point (about 1 task in 10^5). The
+    rounding moves every limit by ~1e-10 relative, well inside the
+    optimiser's 1e-9 margin.
+    """
+    mantissa, exponent = np.frexp(h)
+    return np.ldexp(np.round(np.ldexp(mantissa, INTERVAL_BITS)), exponent - INTERVAL_BITS)
+
+
+class _BestScaled:
+    """The best point made exactly feasible by the scaling law (rest-to-rest).
+
+    Each iterate's intervals, scaled in closed form, are a feasible answer,
+    so a run cut by the budget returns the best of its last iterates.
+    """
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.intervals: np.ndarray | None = None
+        self.knot_positions: np.ndarray | None = None
+        self.objective = float("inf")
+
+    def offer(self, h: np.ndarray, knot_positions: np.ndarray | None) -> None:
+        scaled = self.problem.scale_to_best(
+            h, knot_positions=knot_positions
+        )  # the best point on the ray through h
+        ev = self.problem.evaluate(scaled, knot_positions)
+        if ev.feasible and ev.objective < self.objective:
+            self.intervals, self.knot_positions, self.objective = (
+                scaled,
+                knot_positions,
+                ev.objective,
+            )
