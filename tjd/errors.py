@@ -7,8 +7,11 @@ task) so that the same object becomes the ``error`` of a rejected Solution.
 
 from __future__ import annotations
 
+from enum import Enum
+
 __all__ = [
     "ConfigError",
+    "ErrorCode",
     "InfeasibleError",
     "InputError",
     "RecordingError",
@@ -16,6 +19,25 @@ __all__ = [
     "TjdError",
     "VerificationError",
 ]
+
+
+class ErrorCode(str, Enum):
+    """The wire ``error.code`` of a ``rejected`` or ``infeasible`` Solution (docs/contracts.md).
+
+    A ``str`` enum: it compares equal to its wire value and serialises as it.
+    """
+
+    INVALID_JSON = "invalid_json"  # not a JSON object (or not UTF-8, or a non-JSON encoding)
+    INVALID_TASK = "invalid_task"  # a missing, unknown or mistyped field
+    INVALID_VALUE = "invalid_value"  # a field of the right type with a value its rule refuses
+    TOO_LARGE = "too_large"  # over a size cap (payload, joints, waypoints, knots, samples)
+    BUSY = "busy"  # the daemon cannot take it now (queue full, shutting down, late)
+    START_MISMATCH = "start_mismatch"  # the first waypoint is not where the robot will be
+    INFEASIBLE = "infeasible"  # the limits cannot be met
+    INTERNAL = "internal"  # a bug or a dead worker: never the task's fault
+
+    def __str__(self) -> str:
+        return self.value
 
 
 class TjdError(Exception):
@@ -31,20 +53,20 @@ class InputError(TjdError, ValueError):
     ``""`` when no single field is to blame.
     """
 
-    def __init__(self, code: str, message: str, path: str = "") -> None:
+    def __init__(self, code: ErrorCode | str, message: str, path: str = "") -> None:
         super().__init__(f"{path or '/'}: {message}" if path else message)
-        self.code = code
+        self.code = ErrorCode(code)
         self.message = message
         self.path = path
 
     def to_dict(self) -> dict[str, str]:
-        return {"code": self.code, "message": self.message, "path": self.path}
+        return {"code": self.code.value, "message": self.message, "path": self.path}
 
 
 class InfeasibleError(TjdError):
     """The limits cannot be met (e.g. a start state outside them)."""
 
-    code = "infeasible"
+    code = ErrorCode.INFEASIBLE
 
     def __init__(self, message: str, path: str = "") -> None:
         super().__init__(message)
@@ -52,7 +74,7 @@ class InfeasibleError(TjdError):
         self.path = path
 
     def to_dict(self) -> dict[str, str]:
-        return {"code": self.code, "message": self.message, "path": self.path}
+        return {"code": self.code.value, "message": self.message, "path": self.path}
 
 
 class VerificationError(TjdError):

@@ -73,7 +73,7 @@ def plan(
     try:
         problem = Problem(task)
     except InfeasibleError as exc:
-        return Solution.rejected(task.id, exc, method=task.method, solve_ms=elapsed_ms())
+        return Solution.from_error(task.id, exc, method=task.method, solve_ms=elapsed_ms())
 
     candidates, finished, iterations = _optimise(task, problem, deadline, clock)
     best_h, best_f = None, np.inf
@@ -89,7 +89,7 @@ def plan(
             reason += " (position limits cannot be met by any timing found)"
         if not finished:
             reason += " within the time budget"
-        return Solution.rejected(
+        return Solution.from_error(
             task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms()
         )
 
@@ -362,7 +362,7 @@ def plan_payload(
         task = Task.from_dict(data, defaults)
         return plan(task)
     except InputError as exc:
-        return Solution.rejected(
+        return Solution.from_error(
             task_id, exc, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3
         )
     except (TjdError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:

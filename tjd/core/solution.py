@@ -4,16 +4,38 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
+from enum import Enum
 from typing import Any
 
 import numpy as np
 
-from ..errors import InfeasibleError, InputError, TjdError
+from ..errors import ErrorCode, InfeasibleError, InputError, TjdError
 from .trajectory import Trajectory
 
-__all__ = ["STATUSES", "Solution"]
+__all__ = ["STATUSES", "Solution", "SolutionStatus"]
 
-STATUSES = ("optimal", "feasible", "infeasible", "rejected")
+
+class SolutionStatus(str, Enum):
+    """A Solution's ``status`` (ruckig's ``Result`` in spirit: one enum, every layer).
+
+    A ``str`` enum: it compares equal to its wire value and serialises as it.
+    """
+
+    OPTIMAL = "optimal"  # the optimiser converged; the trajectory meets every limit
+    FEASIBLE = "feasible"  # the budget ran out first; the best verified trajectory found
+    INFEASIBLE = "infeasible"  # the limits cannot be met
+    REJECTED = "rejected"  # not planned: see ``error.code``
+
+    @property
+    def ok(self) -> bool:
+        """True when there is a trajectory to execute (``optimal``, ``feasible``)."""
+        return self in (SolutionStatus.OPTIMAL, SolutionStatus.FEASIBLE)
+
+    def __str__(self) -> str:
+        return self.value
+
+
+STATUSES = tuple(s.value for s in SolutionStatus)
 
 
 def _round_list(arr: np.ndarray | None) -> list | None:
@@ -35,7 +57,7 @@ class Solution:
     """
 
     task_id: str | None
-    status: str
+    status: SolutionStatus
     error: dict[str, str] | None = None
     joints: tuple[str, ...] | None = None
     intervals: np.ndarray | None = None
@@ -51,10 +73,14 @@ class Solution:
     solve_ms: float | None = None
     start_stamp_ns: int | None = None
 
+    def __post_init__(self) -> None:
+        # one vocabulary: whoever builds a Solution may pass the wire string
+        object.__setattr__(self, "status", SolutionStatus(self.status))
+
     @property
     def ok(self) -> bool:
         """True for ``optimal`` and ``feasible``: there is a trajectory to execute."""
-        return self.status in ("optimal", "feasible")
+        return self.status.ok
 
     def trajectory(self) -> Trajectory:
         """The exact piecewise-cubic motion; raises TjdError when there is none."""
@@ -72,7 +98,7 @@ class Solution:
     def with_start_stamp(self, stamp_ns: int | None) -> Solution:
         return replace(self, start_stamp_ns=stamp_ns)
 
-    def with_error(self, status: str, error: Mapping[str, str]) -> Solution:
+    def with_error(self, status: SolutionStatus | str, error: Mapping[str, str]) -> Solution:
         """The same task answered with ``status`` and ``error``, trajectory dropped."""
         return Solution(
             self.task_id,
@@ -84,7 +110,7 @@ class Solution:
         )
 
     @classmethod
-    def rejected(
+    def from_error(
         cls,
         task_id: str | None,
         error: InputError | InfeasibleError | Mapping[str, str],
@@ -92,15 +118,18 @@ class Solution:
         method: str | None = None,
         solve_ms: float | None = None,
     ) -> Solution:
+        """The answer to a task that was not planned: ``infeasible`` for the code
+        ``infeasible``, else ``rejected``."""
         err = error.to_dict() if isinstance(error, (InputError, InfeasibleError)) else dict(error)
-        status = "infeasible" if err.get("code") == "infeasible" else "rejected"
+        infeasible = err.get("code") == ErrorCode.INFEASIBLE
+        status = SolutionStatus.INFEASIBLE if infeasible else SolutionStatus.REJECTED
         return cls(task_id, status, err, method=method, solve_ms=solve_ms)
 
     def to_dict(self) -> dict[str, Any]:
         """The wire Solution message (JSON-ready)."""
         return {
             "task_id": self.task_id,
-            "status": self.status,
+            "status": self.status.value,
             "error": self.error,
             "joints": None if self.joints is None else list(self.joints),
             "intervals": _round_list(self.intervals),

@@ -96,4 +96,4 @@ def error_solution(task_id: str | None, code: str, message: str, path: str = "")
     """A rejected (or, for ``infeasible``, infeasible) wire Solution made by the daemon itself."""
     from ..core.solution import Solution
 
-    return Solution.rejected(task_id, {"code": code, "message": message, "path": path}).to_dict()
+    return Solution.from_error(task_id, {"code": code, "message": message, "path": path}).to_dict()
