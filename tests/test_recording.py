@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 
 from tjd.errors import RecordingError
 from tjd.recording import (
-    SCHEMA_NAMES,
+    SCHEMA_TITLES,
     TOPICS,
     Recorder,
     read_recording,
@@ -170,7 +170,7 @@ def test_round_trip_every_message_once_in_order_schema_valid(tmp_path: Path) -> 
             assert ch.message_encoding == "json"
             schema = summary.schemas[ch.schema_id]
             assert schema.encoding == "jsonschema"
-            assert schema.name == SCHEMA_NAMES[TOPICS[topic]]
+            assert schema.name == SCHEMA_TITLES[TOPICS[topic]]
             assert json.loads(schema.data) == json.loads(
                 (REPO / "schemas" / f"{TOPICS[topic]}.schema.json").read_text()
             )
@@ -547,35 +547,23 @@ def test_truncated_at_every_cut_never_raises(tmp_path: Path) -> None:
     assert previous > 200
 
 
-def test_flush_fallback_for_mcap_without_writer_flush(tmp_path: Path) -> None:
-    """Older mcap (< 1.6) has no Writer.flush(): the private two-step fallback must work too."""
-    from mcap.writer import Writer
-
-    from tjd.recording.records import _writer_flush
-
-    class OldWriter:  # the Writer as mcap < 1.6 shows it: no flush attribute
-        def __init__(self, w: Writer) -> None:
-            self._w = w
-
-        def __getattr__(self, name: str):
-            if name == "flush":
-                raise AttributeError(name)
-            return getattr(self._w, name)
-
-    path = tmp_path / "old.mcap"
-    with open(path, "wb") as stream:
-        w = Writer(stream)
-        w.start()
-        ch = w.register_channel(topic="/t", message_encoding="json", schema_id=0)
-        for i in range(3):
-            w.add_message(
-                channel_id=ch, log_time=i, data=json.dumps({"i": i}).encode(), publish_time=i
-            )
-        assert not hasattr(OldWriter(w), "flush")
-        _writer_flush(OldWriter(w), stream)
-        got = read_recording(path)  # read while the file is still open: a torn file
-        assert got.recovered and [m["i"] for _, _, _, m in got.messages] == [0, 1, 2]
-        w.finish()
+def test_synced_ns_says_up_to_when_a_crash_loses_nothing(tmp_path: Path) -> None:
+    """Everything recorded before ``synced_ns`` is in the file even if it is never finished."""
+    with Recorder(tmp_path, flush_seconds=0.2) as rec:
+        for i in range(50):
+            rec.record("/tjd/status", {"seq": i}, log_time_ns=time.time_ns())
+        after_ns = time.time_ns()
+        deadline = time.monotonic() + 30
+        while (rec.synced_ns or 0) <= after_ns and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert rec.synced_ns is not None and rec.synced_ns > after_ns
+        # read while the file is still open: what a kill -9 now would leave
+        (path,) = recording_files(tmp_path)
+        torn = read_recording(path)
+        assert torn.recovered
+        assert [m.message["seq"] for m in torn.messages] == list(range(50))
+        rec.record("/tjd/status", {"seq": 50}, log_time_ns=time.time_ns())
+        assert rec.synced_ns < time.time_ns()  # never ahead of what it covers
 
 
 def test_bad_arguments_cost_one_message_not_the_file(tmp_path: Path) -> None:

@@ -76,7 +76,7 @@ def _text(d: dict) -> str:
 def main(args: argparse.Namespace) -> int:
     """Print the summary of each file; exit 0, or 2 when a file could not be read."""
     from ..errors import RecordingError
-    from ..recording.writer import read_recording
+    from ..recording import read_recording
 
     status = 0
     out = []

@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _from_recording(path: Path, task_ids: list[str]) -> list[tuple[Solution, Task]]:
-    from ..recording.writer import read_recording  # only needed for recordings
+    from ..recording import read_recording  # only needed for recordings
     from ..replay.runner import defaults_from_config_text
 
     rec = read_recording(path)

@@ -1,18 +1,31 @@
-"""MCAP recording: the writer (:mod:`~tjd.recording.writer`), the reader
-(:mod:`~tjd.recording.reader`) and what both agree on (:mod:`~tjd.recording.records`)."""
+"""MCAP recording: the writer (:mod:`~tjd.recording.writer`, files in
+:mod:`~tjd.recording.files`), the reader (:mod:`~tjd.recording.reader`) and what
+both agree on (:mod:`~tjd.recording.records`)."""
 
-from .reader import FILE_SUFFIX, METADATA_NAME, Recording, read_recording, read_recordings
-from .records import FILE_PREFIX, recording_files, schema_text
-from .writer import SCHEMA_NAMES, TOPICS, Recorder
+from .reader import Recording, read_recording, read_recordings
+from .records import (
+    FILE_PREFIX,
+    FILE_SUFFIX,
+    METADATA_NAME,
+    SCHEMA_TITLES,
+    TOPICS,
+    RecordedMessage,
+    TimedMessage,
+    recording_files,
+    schema_text,
+)
+from .writer import Recorder
 
 __all__ = [
     "FILE_PREFIX",
     "FILE_SUFFIX",
     "METADATA_NAME",
-    "SCHEMA_NAMES",
+    "SCHEMA_TITLES",
     "TOPICS",
+    "RecordedMessage",
     "Recorder",
     "Recording",
+    "TimedMessage",
     "read_recording",
     "read_recordings",
     "recording_files",

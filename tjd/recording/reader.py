@@ -1,4 +1,4 @@
-"""Reading tjd's MCAP recordings back (split from :mod:`tjd.recording`, which re-exports it).
+"""Reading tjd's MCAP recordings back.
 
 :func:`read_recording` reads a finished file through its index, and a file cut
 short by a crash with the streaming reader (everything up to the last complete
@@ -17,54 +17,42 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import RecordingError
+from .records import FILE_SUFFIX, MAGIC, METADATA_NAME, RecordedMessage, TimedMessage
 
-__all__ = [
-    "FILE_SUFFIX",
-    "MAGIC",
-    "METADATA_NAME",
-    "Recording",
-    "read_recording",
-    "read_recordings",
-]
+__all__ = ["Recording", "read_recording", "read_recordings"]
 
 log = logging.getLogger("tjd.recording")
-
-FILE_SUFFIX = ".mcap"
-METADATA_NAME = "tjd"
-MAGIC = b"\x89MCAP0\r\n"
-_MAGIC = MAGIC
 
 
 @dataclass
 class Recording:
     """The decoded content of one MCAP file.
 
-    ``messages``: (topic, log_time_ns, publish_time_ns, decoded dict) in file
-    order; ``metadata``: the ``tjd`` metadata record (version, host, config…);
+    ``messages``: every decoded message in file order; ``metadata``: the ``tjd``
+    metadata record (version, host, config…);
     ``recovered``: True when the file was cut short and read by the streaming
     reader (up to the last complete chunk); ``reader``: ``"indexed"`` or
     ``"streaming"``; ``stop_reason``: why streaming stopped, if it did early.
     """
 
     path: str
-    messages: list[tuple[str, int, int, dict]] = field(default_factory=list)
+    messages: list[RecordedMessage] = field(default_factory=list)
     metadata: dict[str, str] = field(default_factory=dict)
     recovered: bool = False
     reader: str = "indexed"
     schemas: dict[str, str] = field(default_factory=dict)  # topic -> schema name
-    all_metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     undecodable: int = 0
     stop_reason: str | None = None
     size_bytes: int = 0
 
     def topic_counts(self) -> dict[str, int]:
         """Message count per topic."""
-        counts: dict[str, int] = collections.Counter(m[0] for m in self.messages)
+        counts: dict[str, int] = collections.Counter(m.topic for m in self.messages)
         return dict(counts)
 
-    def by_topic(self, topic: str) -> list[tuple[int, int, dict]]:
-        """(log_time_ns, publish_time_ns, message) of one topic, in file order."""
-        return [(lt, pt, m) for t, lt, pt, m in self.messages if t == topic]
+    def by_topic(self, topic: str) -> list[TimedMessage]:
+        """The messages of one topic, in file order."""
+        return [TimedMessage(*m[1:]) for m in self.messages if m.topic == topic]
 
     def describe(self) -> str:
         """One line: how the file was read and how much came out."""
@@ -89,11 +77,10 @@ def _decode(rec: Recording, topic: str, log_ns: int, pub_ns: int, data: bytes) -
     if not isinstance(value, dict):
         rec.undecodable += 1
         return
-    rec.messages.append((topic, int(log_ns), int(pub_ns), value))
+    rec.messages.append(RecordedMessage(topic, int(log_ns), int(pub_ns), value))
 
 
 def _add_metadata(rec: Recording, name: str, data: Mapping[str, str]) -> None:
-    rec.all_metadata.setdefault(name, {}).update(data)
     if name == METADATA_NAME:
         rec.metadata.update(data)
 
@@ -105,7 +92,7 @@ def _read_indexed(stream: io.BufferedReader, rec: Recording) -> bool:
     # a finished file ends with the magic; a torn one ends in the middle of a
     # record, whose bytes could pass for a footer by chance: do not trust it
     stream.seek(-8, io.SEEK_END)
-    if stream.read(8) != _MAGIC:
+    if stream.read(8) != MAGIC:
         return False
     stream.seek(0)
     reader = SeekingReader(stream, validate_crcs=True)
@@ -118,7 +105,7 @@ def _read_indexed(stream: io.BufferedReader, rec: Recording) -> bool:
     for channel in summary.channels.values():
         schema = summary.schemas.get(channel.schema_id)
         rec.schemas[channel.topic] = schema.name if schema is not None else ""
-    for schema, channel, message in reader.iter_messages(log_time_order=False):
+    for _schema, channel, message in reader.iter_messages(log_time_order=False):
         _decode(rec, channel.topic, message.log_time, message.publish_time, message.data)
     for meta in reader.iter_metadata():
         _add_metadata(rec, meta.name, meta.metadata)
@@ -183,7 +170,7 @@ def read_recording(path: str | Path) -> Recording:
     rec = Recording(path=str(p))
     try:
         rec.size_bytes = p.stat().st_size
-        stream = open(p, "rb")
+        stream = open(p, "rb")  # noqa: SIM115 (closed by the `with` below; opened here to word an OSError)
     except OSError as exc:
         raise RecordingError(f"recording {p}: cannot open: {exc}") from exc
     with stream:
@@ -193,10 +180,10 @@ def read_recording(path: str | Path) -> Recording:
                 f"(the 8-byte magic is missing)"
             )
         head = stream.read(8)
-        if head != _MAGIC:
+        if head != MAGIC:
             raise RecordingError(
                 f"recording {p}: not an MCAP file (starts with {head!r}, "
-                f"expected the MCAP magic {_MAGIC!r})"
+                f"expected the MCAP magic {MAGIC!r})"
             )
         stream.seek(0)
         try:
@@ -216,7 +203,7 @@ def read_recording(path: str | Path) -> Recording:
         rec.reader = "streaming"
         # A footer with the closing magic cut off is still a file cut short.
         stream.seek(-8, io.SEEK_END)
-        rec.recovered = not complete or stream.read(8) != _MAGIC
+        rec.recovered = not complete or stream.read(8) != MAGIC
         if complete and rec.recovered and rec.stop_reason is None:
             rec.stop_reason = "the closing magic after the footer is missing"
         if rec.recovered:

@@ -1,40 +1,106 @@
-"""Helpers of the MCAP recorder (:mod:`tjd.recording`): schema texts, JSON encoding, file names."""
+"""What the writer and the reader of tjd's MCAP files agree on (docs/contracts.md).
+
+File names, the topics and their schemas, the message records both sides
+pass around (typed, never positional tuples), JSON encoding and the
+``/tjd/rejected`` record of a refused payload.
+"""
 
 from __future__ import annotations
 
 import base64
 import hashlib
-import io
 import json
-import logging
 from collections.abc import Mapping
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from .. import schemas
 from ..errors import RecordingError, TjdError
-from .reader import FILE_SUFFIX
 
 __all__ = [
     "FILE_PREFIX",
+    "FILE_SUFFIX",
     "HEAD_BYTES",
+    "MAGIC",
+    "METADATA_NAME",
     "REJECTED_FULL_BYTES",
+    "SCHEMA_TITLES",
+    "TOPICS",
+    "EncodedMessage",
+    "RecordedMessage",
+    "RejectedPayload",
+    "TimedMessage",
+    "encode_message",
     "recording_files",
     "rejected_message",
     "schema_text",
+    "utc_stamp",
 ]
 
-log = logging.getLogger("tjd.recording")
-
 FILE_PREFIX = "tjd-"
+FILE_SUFFIX = ".mcap"
+#: Name of the metadata record holding version, host, config, file index.
+METADATA_NAME = "tjd"
+MAGIC = b"\x89MCAP0\r\n"
 #: A rejected payload up to this size is recorded whole [bytes]; a longer one
 #: as its first HEAD_BYTES, its size and its sha256.
 REJECTED_FULL_BYTES = 4096
 HEAD_BYTES = 256
 
+#: Recorded topics and the schema (``schemas/<name>.schema.json``) of each.
+TOPICS: dict[str, str] = {
+    "/tjd/task": "task",
+    "/tjd/solution": "solution",
+    "/tjd/setpoint": "setpoint",
+    "/tjd/status": "status",
+    "/tjd/rejected": "rejected",
+}
+#: MCAP schema names: the ``title`` of each schema file.
+SCHEMA_TITLES: dict[str, str] = {
+    "task": "tjd.Task",
+    "solution": "tjd.Solution",
+    "setpoint": "tjd.Setpoint",
+    "status": "tjd.Status",
+    "rejected": "tjd.Rejected",
+}
 
-# --------------------------------------------------------------------------- schemas
+
+class RecordedMessage(NamedTuple):
+    """One decoded message of a recording, in file order."""
+
+    topic: str
+    log_time_ns: int  # when tjd received or published it [ns]
+    publish_time_ns: int  # the sender's stamp when known, else log_time_ns [ns]
+    message: dict[str, Any]
+
+
+class TimedMessage(NamedTuple):
+    """One message of a single topic (:meth:`Recording.by_topic`)."""
+
+    log_time_ns: int
+    publish_time_ns: int
+    message: dict[str, Any]
+
+
+class EncodedMessage(NamedTuple):
+    """A message serialised for the MCAP writer."""
+
+    topic: str
+    data: bytes  # compact JSON
+    log_time_ns: int
+    publish_time_ns: int
+
+
+class RejectedPayload(NamedTuple):
+    """A refused payload as handed to the recorder (see :func:`rejected_message`)."""
+
+    payload: bytes  # all of it, or its first bytes when size_bytes is larger
+    error: Mapping[str, str]  # {code, message, path}
+    key: str  # the Zenoh key it arrived on
+    size_bytes: int | None  # its whole size; None: len(payload)
+    sha256: str | None  # digest of all of it; None: computed here when payload is whole
+    encoding: str | None  # the Zenoh encoding, when it was not JSON
 
 
 def schema_text(name: str) -> str:
@@ -46,9 +112,6 @@ def schema_text(name: str) -> str:
         return schemas.schema_text(name)
     except TjdError as exc:
         raise RecordingError(f"schema {name!r}: {exc}") from exc
-
-
-# --------------------------------------------------------------------------- helpers
 
 
 def _json_default(value: Any) -> Any:
@@ -64,7 +127,7 @@ def _json_default(value: Any) -> Any:
     return str(value)
 
 
-def _encode(message: Any) -> bytes:
+def encode_message(message: Any) -> bytes:
     """Compact JSON; NaN/inf are written (non-standard) rather than losing the message."""
     try:
         text = json.dumps(message, separators=(",", ":"), allow_nan=False, default=_json_default)
@@ -73,30 +136,9 @@ def _encode(message: Any) -> bytes:
     return text.encode("utf-8")
 
 
-def _utc_stamp(ns: int) -> str:
+def utc_stamp(ns: int) -> str:
+    """``20261217T014621Z`` for a wall-clock time [ns]: file names and metadata."""
     return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-
-
-def _tjd_version() -> str:
-    from .. import __version__
-
-    return __version__
-
-
-def _writer_flush(writer: Any, stream: io.BufferedWriter) -> None:
-    """Close the chunk in progress and push everything to the OS (not yet fsync'ed).
-
-    mcap >= 1.6 has ``Writer.flush()`` for exactly this; older versions only
-    close a chunk when it reaches ``chunk_size``, so fall back to the same two
-    private steps that ``flush()`` performs.
-    """
-    flush = getattr(writer, "flush", None)
-    if callable(flush):
-        flush()
-        return
-    writer._Writer__finalize_chunk()
-    writer._Writer__flush()
-    stream.flush()
 
 
 def recording_files(directory: str | Path) -> list[Path]:
@@ -113,35 +155,24 @@ def recording_files(directory: str | Path) -> list[Path]:
     return sorted(names, key=lambda p: p.name)
 
 
-def rejected_message(
-    stamp_ns: int,
-    payload: bytes,
-    error: Mapping,
-    key: str,
-    size_bytes: int | None,
-    sha256: str | None,
-    encoding: str | None,
-) -> dict[str, Any]:
-    """The ``/tjd/rejected`` record (schemas/rejected.schema.json) of a refused payload.
-
-    ``payload``: all of it, or its first bytes when ``size_bytes`` is larger
-    (then ``sha256`` is the digest of all of it, or None if nobody read it all).
-    """
-    whole = size_bytes is None or size_bytes == len(payload)
-    size = len(payload) if size_bytes is None else int(size_bytes)
+def rejected_message(stamp_ns: int, rejected: RejectedPayload) -> dict[str, Any]:
+    """The ``/tjd/rejected`` record (schemas/rejected.schema.json) of a refused payload."""
+    payload, sha256 = rejected.payload, rejected.sha256
+    whole = rejected.size_bytes is None or rejected.size_bytes == len(payload)
+    size = len(payload) if rejected.size_bytes is None else int(rejected.size_bytes)
     if whole and sha256 is None:
         sha256 = hashlib.sha256(payload).hexdigest()
     truncated = not whole or size > REJECTED_FULL_BYTES
     kept = payload[:HEAD_BYTES] if truncated else payload
     message: dict[str, Any] = {
         "stamp_ns": stamp_ns,
-        "key": str(key),
+        "key": str(rejected.key),
         "payload_base64": base64.b64encode(kept).decode("ascii"),
-        "error": dict(error),
+        "error": dict(rejected.error),
         "size_bytes": size,
         "sha256": sha256,
         "truncated": truncated,
     }
-    if encoding:
-        message["encoding"] = str(encoding)
+    if rejected.encoding:
+        message["encoding"] = str(rejected.encoding)
     return message

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, RecordingError, TjdError
-from ..recording.writer import Recording, read_recordings
+from ..recording import Recording, read_recordings
 from .partial import judge_unreplayable
 
 __all__ = [
