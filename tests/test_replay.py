@@ -16,7 +16,8 @@ import pytest
 from tjd.core.planner import plan_payload
 from tjd.core.task import TaskDefaults
 from tjd.recording import Recorder, read_recording, recording_files
-from tjd.replay import check_limits, defaults_from_config_text, replay_paths
+from tjd.core.verify import limit_violations
+from tjd.replay import defaults_from_config_text, replay_paths
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -223,7 +224,7 @@ def test_defaults_come_from_the_recorded_config(tmp_path: Path) -> None:
     assert meta["config"] == cfg
 
 
-def test_check_limits_names_joint_and_limit() -> None:
+def test_limit_violations_name_joint_and_limit() -> None:
     import numpy as np
 
     from tjd.core.task import Limits
@@ -242,11 +243,18 @@ def test_check_limits_names_joint_and_limit() -> None:
         "position_min": [-1.2, 0.0],
         "position_max": [0.0, 1.0],
     }
-    probs = check_limits(peak, lim, ["a", "b"])
-    assert len(probs) == 2
-    assert (
-        probs[0].startswith("/limits/velocity/1 (b)") and "/limits/position_min/0 (a)" in probs[1]
-    )
+    probs = limit_violations(peak, lim, ["a", "b"])
+    assert [(v.path, v.joint) for v in probs] == [
+        ("/limits/velocity/1", "b"),
+        ("/limits/position_min/0", "a"),
+    ]
+    assert str(probs[0]) == "/limits/velocity/1 (b): peak 2.5 > limit 2"
+    assert str(probs[1]) == "/limits/position_min/0 (a): reaches -1.2 < limit -1"
+    # positions get a rounding allowance on the scale of the motion, velocities a relative one
+    peak["position_min"][0] = -1.0 - 5e-9
+    assert [v.path for v in limit_violations(peak, lim, ["a", "b"], position_scale=10.0)] == [
+        "/limits/velocity/1"
+    ]
 
 
 _CRASH_SCRIPT = textwrap.dedent("""

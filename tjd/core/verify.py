@@ -9,18 +9,79 @@ planner and raises :class:`~tjd.errors.VerificationError`.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
 import numpy as np
 
 from ..errors import VerificationError
 from .knots import knot_layout
-from .task import Task
+from .task import Limits, Task
 from .trajectory import Trajectory
 
-__all__ = ["LIMIT_RTOL", "dense_check", "verify_trajectory"]
+__all__ = ["LIMIT_RTOL", "LimitViolation", "dense_check", "limit_violations", "verify_trajectory"]
 
 # Relative slack for limits: rounding of the power laws and of the spline
 # solve, far below anything a controller could notice.
 LIMIT_RTOL = 1e-9
+
+
+class LimitViolation(NamedTuple):
+    """One limit a trajectory breaks: which, for which joint, by how much."""
+
+    limit: str  # velocity, acceleration, jerk, position_min or position_max
+    joint_index: int
+    joint: str
+    value: float  # the trajectory's peak (position_min: its lowest position)
+    bound: float  # the limit it breaks
+
+    @property
+    def path(self) -> str:
+        """JSON pointer of the limit in the task (``/limits/velocity/1``)."""
+        return f"/limits/{self.limit}/{self.joint_index}"
+
+    def __str__(self) -> str:
+        rel = "<" if self.limit == "position_min" else ">"
+        what = "reaches" if self.limit.startswith("position") else "peak"
+        return f"{self.path} ({self.joint}): {what} {self.value:.9g} {rel} limit {self.bound:.9g}"
+
+
+def limit_violations(
+    peaks: Mapping[str, Sequence[float]],
+    limits: Limits,
+    joints: Sequence[str],
+    *,
+    position_scale: float = 1.0,
+    rtol: float = LIMIT_RTOL,
+) -> list[LimitViolation]:
+    """Every limit that per-joint ``peaks`` (:meth:`Trajectory.peaks`) break, worst joint first.
+
+    The one limit check of tjd (planner, replay, benchmarks). Velocity,
+    acceleration and jerk may exceed their limit by the relative slack
+    ``rtol``; positions by ``rtol * max(1, position_scale)`` (the task's
+    largest waypoint magnitude), a rounding allowance on the scale of the motion.
+    """
+    out: list[LimitViolation] = []
+    for name in ("velocity", "acceleration", "jerk"):
+        bound = getattr(limits, name)
+        if bound is None:
+            continue
+        peak = np.asarray(peaks[name], dtype=float)
+        over = ~(peak <= bound * (1.0 + rtol))  # NaN breaks the limit too
+        for j in np.argsort(-np.nan_to_num(peak / bound, nan=np.inf))[: int(over.sum())]:
+            out.append(LimitViolation(name, int(j), joints[j], float(peak[j]), float(bound[j])))
+    slack = rtol * max(1.0, position_scale)
+    for name, sign in (("position_max", 1.0), ("position_min", -1.0)):
+        bound = getattr(limits, name)
+        if bound is None:
+            continue
+        excess = sign * (np.asarray(peaks[name], dtype=float) - bound)
+        over = ~(excess <= slack)
+        for j in np.argsort(-np.nan_to_num(excess, nan=np.inf))[: int(over.sum())]:
+            value = float(peaks[name][j])
+            out.append(LimitViolation(name, int(j), joints[j], value, float(bound[j])))
+    return out
 
 
 def _fail(task: Task, what: str) -> None:
@@ -65,7 +126,8 @@ def verify_trajectory(
             i, j = np.unravel_index(int(gap.argmax()), gap.shape)
             _fail(
                 task,
-                f"{name} jumps at knot {i + 1} joint {task.joints[j]!r} by {gap[i, j]:.3g} (relative)",
+                f"{name} jumps at knot {i + 1} joint {task.joints[j]!r} "
+                f"by {gap[i, j]:.3g} (relative)",
             )
 
     start, end = task.start_state, task.end_state
@@ -80,7 +142,8 @@ def verify_trajectory(
             j = int(gap.argmax())
             _fail(
                 task,
-                f"{name} of joint {task.joints[j]!r} is {float(got[j])!r}, expected {float(want[j])!r}",
+                f"{name} of joint {task.joints[j]!r} is {float(got[j])!r}, "
+                f"expected {float(want[j])!r}",
             )
 
     short = traj.intervals < task.min_interval * (1.0 - 1e-12)
@@ -88,40 +151,14 @@ def verify_trajectory(
         i = int(np.argmax(short))
         _fail(
             task,
-            f"interval {i} is {float(traj.intervals[i])!r} s, below min_interval {task.min_interval!r} s",
+            f"interval {i} is {float(traj.intervals[i])!r} s, "
+            f"below min_interval {task.min_interval!r} s",
         )
 
     peaks = traj.peaks()
-    lim = task.limits
-    checks = [("velocity", lim.velocity), ("acceleration", lim.acceleration)]
-    if lim.jerk is not None:
-        checks.append(("jerk", lim.jerk))
-    for name, limit in checks:
-        peak = np.asarray(peaks[name])
-        over = peak > limit * (1.0 + rtol)
-        if np.any(over):
-            j = int(np.argmax(peak / limit))
-            _fail(
-                task,
-                f"joint {task.joints[j]!r}: peak {name} {float(peak[j])!r} exceeds the limit {float(limit[j])!r}",
-            )
-    span = max(1.0, scale)
-    if lim.position_max is not None:
-        top = np.asarray(peaks["position_max"])
-        if np.any(top > lim.position_max + rtol * span):
-            j = int(np.argmax(top - lim.position_max))
-            _fail(
-                task,
-                f"joint {task.joints[j]!r}: position {float(top[j])!r} exceeds position_max {float(lim.position_max[j])!r}",
-            )
-    if lim.position_min is not None:
-        bottom = np.asarray(peaks["position_min"])
-        if np.any(bottom < lim.position_min - rtol * span):
-            j = int(np.argmax(lim.position_min - bottom))
-            _fail(
-                task,
-                f"joint {task.joints[j]!r}: position {float(bottom[j])!r} is below position_min {float(lim.position_min[j])!r}",
-            )
+    broken = limit_violations(peaks, task.limits, task.joints, position_scale=scale, rtol=rtol)
+    if broken:
+        _fail(task, f"joint {broken[0].joint!r} breaks its limit: {broken[0]}")
     return peaks
 
 
@@ -136,10 +173,7 @@ def dense_check(
     exceeds a limit by more than ``rtol``.
     """
     ts = np.concatenate(
-        [
-            np.linspace(a, b, samples_per_interval)
-            for a, b in zip(traj.knot_times[:-1], traj.knot_times[1:])
-        ]
+        [np.linspace(a, b, samples_per_interval) for a, b in itertools.pairwise(traj.knot_times)]
     )
     pos, vel, acc = traj.evaluate(ts)
     lim = task.limits
