@@ -17,6 +17,7 @@ import numpy as np
 
 from .core.knots import KnotKind, knot_layout
 from .core.solution import Solution
+from .core.sweep import PAPER_RATIOS
 from .core.task import Task
 from .errors import TjdError
 
@@ -196,8 +197,6 @@ def plot_sweep(
     One curve per free-knot count; the paper's Table 3 ratios are filled
     markers, the others open; the suggested knee is ringed. Returns the path.
     """
-    from .core.sweep import PAPER_RATIOS
-
     plt = require_matplotlib()
     fig, ax = plt.subplots(figsize=(width_px / dpi, height_px / dpi), dpi=dpi)
     for k in sorted({p.free_knots for p in result.points}):
