@@ -259,3 +259,19 @@ def test_max_wait_below_max_budget_is_refused() -> None:
         exc.value
     )
     assert load_config(None, ["planner.max_wait_ms=2000"]).planner.max_wait_ms == 2000.0
+
+
+def test_every_nested_section_is_built_as_its_own_dataclass() -> None:
+    from tjd.config import loader
+
+    nested = [
+        (name, key)
+        for name, section in loader._SCHEMA.items()
+        if isinstance(section, dict)
+        for key, check in section.items()
+        if isinstance(check, dict)
+    ]
+    assert nested == list(loader._NESTED_SECTIONS)
+    cfg = load_config(None, ["planner.weights.jerk=0.5"])
+    assert isinstance(cfg.planner.weights, loader.WeightsConfig)
+    assert cfg.planner.weights.jerk == 0.5

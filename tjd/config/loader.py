@@ -397,6 +397,10 @@ def _read_yaml(path: Path, what: str) -> dict[str, Any]:
     return data
 
 
+#: The dataclass of each nested section of _SCHEMA.
+_NESTED_SECTIONS: dict[tuple[str, str], type] = {("planner", "weights"): WeightsConfig}
+
+
 def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
     def section(name: str, cls: type) -> Any:
         raw = data.get(name, {})
@@ -404,9 +408,9 @@ def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
         for key, check in _SCHEMA[name].items():
             if key not in raw:
                 continue
-            if isinstance(check, dict):
+            if isinstance(check, dict):  # a nested section: its own dataclass
                 sub = raw[key]
-                kwargs[key] = WeightsConfig(
+                kwargs[key] = _NESTED_SECTIONS[name, key](
                     **{k: c(sub[k], f"{name}.{key}.{k}") for k, c in check.items() if k in sub}
                 )
             else:
