@@ -87,12 +87,14 @@ class Problem:
             for j in range(self.n_joints):
                 if abs(vel[j]) > self.v_max[j]:
                     raise InfeasibleError(
-                        f"joint {names[j]!r}: {side} velocity {float(vel[j])!r} exceeds the velocity limit {float(self.v_max[j])!r}",
+                        f"joint {names[j]!r}: {side} velocity {float(vel[j])!r} "
+                        f"exceeds the velocity limit {float(self.v_max[j])!r}",
                         f"/{side}/velocity/{j}",
                     )
                 if abs(acc[j]) > self.a_max[j]:
                     raise InfeasibleError(
-                        f"joint {names[j]!r}: {side} acceleration {float(acc[j])!r} exceeds the acceleration limit {float(self.a_max[j])!r}",
+                        f"joint {names[j]!r}: {side} acceleration {float(acc[j])!r} "
+                        f"exceeds the acceleration limit {float(self.a_max[j])!r}",
                         f"/{side}/acceleration/{j}",
                     )
 
@@ -102,7 +104,10 @@ class Problem:
     def states(
         self, h: np.ndarray, derivatives: bool = False, knot_positions: np.ndarray | None = None
     ) -> KnotStates:
-        """The exact spline for intervals ``h``; ``knot_positions`` shape (K, N) fixes free knots (tjd.core.knots)."""
+        """The exact spline for intervals ``h``.
+
+        ``knot_positions`` shape (K, N) gives the free knots' positions (:mod:`tjd.core.knots`).
+        """
         if knot_positions is not None:
             return evaluate_spline(
                 h, knot_positions, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
@@ -317,7 +322,7 @@ class Problem:
             jerk_ref = np.where(np.asarray(jerk_ref, dtype=float) > 0, jerk_ref, 1.0)
         ks = self.states(h, derivatives=derivatives)
         sens = ks.sensitivities
-        n_i, n = self.n_intervals, self.n_joints
+        n_i = self.n_intervals
         shrink = 1.0 - LIMIT_MARGIN
         v_ext, tau, at_end = self._velocity_extremum(ks)
         vlim, alim = self.v_max * shrink, self.a_max * shrink
@@ -350,16 +355,7 @@ class Problem:
             if derivatives:
                 grads.append(-np.sign(jr)[:, None, :] * (sens.jerk / ref))
         if self.p_min is not None or self.p_max is not None:
-            pmin, pmax, gmin, gmax = self._position_extremes(ks, derivatives)
-            span = self._position_span()
-            if self.p_max is not None:
-                values.append((self.p_max - LIMIT_MARGIN * span - pmax) / span)
-                if derivatives:
-                    grads.append(-gmax / span)
-            if self.p_min is not None:
-                values.append((pmin - self.p_min - LIMIT_MARGIN * span) / span)
-                if derivatives:
-                    grads.append(gmin / span)
+            self._position_rows(ks, derivatives, values, grads)
         g = np.concatenate(values).reshape(-1)  # row r * N + n: joint n
         # Limit rows are all but the epigraph pair; >= -LIMIT_MARGIN / 2 there
         # still means every true limit holds (the rows aim LIMIT_MARGIN inside).
@@ -374,10 +370,29 @@ class Problem:
         dg_dh = np.concatenate(grads).transpose(0, 2, 1).reshape(-1, n_i)
         dg_ds = None
         if jerk_bound is not None:
-            # Only the epigraph rows depend on s: +1/ref for their own joint.
-            rows_before = ratio.shape[0]
-            n_jerk_rows = ks.jerk.shape[0]
-            dg_ds = np.zeros((g.size, n))
-            block = np.tile(np.diag(1.0 / jerk_ref), (n_jerk_rows, 1))
-            dg_ds[rows_before * n : (rows_before + n_jerk_rows) * n] = block
+            dg_ds = _epigraph_jacobian(g.size, ratio.shape[0], ks.jerk.shape[0], jerk_ref)
         return Constraints(g, dg_dh, dg_ds, ks, limits_met)
+
+    def _position_rows(self, ks: KnotStates, derivatives: bool, values: list, grads: list) -> None:
+        """Append the position-limit rows (and their gradients) to ``values`` (``grads``)."""
+        pmin, pmax, gmin, gmax = self._position_extremes(ks, derivatives)
+        span = self._position_span()
+        if self.p_max is not None:
+            values.append((self.p_max - LIMIT_MARGIN * span - pmax) / span)
+            if derivatives:
+                grads.append(-gmax / span)
+        if self.p_min is not None:
+            values.append((pmin - self.p_min - LIMIT_MARGIN * span) / span)
+            if derivatives:
+                grads.append(gmin / span)
+
+
+def _epigraph_jacobian(
+    n_rows: int, rows_before: int, n_jerk_rows: int, jerk_ref: np.ndarray
+) -> np.ndarray:
+    """d g / d s, shape (n_rows, N): only the epigraph rows depend on s, +1/ref for their joint."""
+    n = jerk_ref.shape[0]
+    dg_ds = np.zeros((n_rows, n))
+    block = np.tile(np.diag(1.0 / jerk_ref), (n_jerk_rows, 1))
+    dg_ds[rows_before * n : (rows_before + n_jerk_rows) * n] = block
+    return dg_ds
