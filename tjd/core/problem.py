@@ -136,9 +136,6 @@ class Problem:
             violation = max(violation, self._position_violation(ks))
         return max(violation, float(np.max(self.min_interval - ks.intervals) / self.min_interval))
 
-    def objective(self, h: np.ndarray) -> float:
-        return self.evaluate(h).objective
-
     @staticmethod
     def _velocity_extremum(ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Velocity at the clamped stationary point of each interval.
