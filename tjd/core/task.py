@@ -8,28 +8,63 @@ JSON pointer, the value and the rule. Everything downstream trusts a Task.
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from enum import Enum
+from typing import Any, TypeVar
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ErrorCode, InputError
+from .parsing import (
+    json_type_name,
+    read_non_negative_integer,
+    read_number,
+    read_object,
+    read_positive,
+    read_vector,
+    short_repr,
+)
 
 __all__ = [
+    "MAX_ID_LENGTH",
     "METHODS",
     "MODES",
     "BoundaryState",
     "Limits",
+    "Method",
+    "Mode",
     "Task",
     "TaskDefaults",
     "Weights",
+    "read_task_id",
 ]
 
-METHODS = ("sqp", "ga")
-MODES = ("queue", "replace")
+
+class Method(str, Enum):
+    """The optimiser a task asks for (a ``str`` enum: compares equal to its wire value)."""
+
+    SQP = "sqp"  # the structured NLP (CasADi), or the reduced formulation with position limits
+    GA = "ga"  # the paper's genetic algorithm
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class Mode(str, Enum):
+    """How an executed task follows the motion in progress."""
+
+    QUEUE = "queue"  # after everything queued, from where that ends
+    REPLACE = "replace"  # from the commanded state at the hand-over, dropping what is queued
+
+    def __str__(self) -> str:
+        return self.value
+
+
+_E = TypeVar("_E", Method, Mode)
+METHODS = tuple(m.value for m in Method)
+MODES = tuple(m.value for m in Mode)
 
 _TASK_KEYS = {
     "id",
@@ -53,20 +88,22 @@ MAX_ID_LENGTH = 256
 #: Joint names: every setpoint repeats them, so they are short and plain.
 MAX_JOINT_NAME_LENGTH = 64
 JOINT_NAME_CHARS = "A-Z a-z 0-9 _ - . / :"
-_JOINT_NAME_RE = re.compile(r"[A-Za-z0-9_.:/-]{1,%d}" % MAX_JOINT_NAME_LENGTH)
+_JOINT_NAME_RE = re.compile(rf"[A-Za-z0-9_.:/-]{{1,{MAX_JOINT_NAME_LENGTH}}}")
 #: What the setpoint stream carries: joints x stream.rate_hz [joint samples/s]
 #: (32 joints at 500 Hz, 16 at 1 kHz). One source of truth for task and config checks.
 MAX_JOINT_SAMPLES_PER_S = 16_000
 
 
 def stream_capacity_error(n_joints: int, rate_hz: float) -> str | None:
-    """Why ``n_joints`` at ``rate_hz`` [Hz] are more than the setpoint stream carries; None if they fit."""
+    """Why ``n_joints`` at ``rate_hz`` [Hz] are more than the setpoint stream carries;
+    None if they fit."""
     product = n_joints * rate_hz
     if product <= MAX_JOINT_SAMPLES_PER_S:
         return None
     return (
         f"{n_joints} joints x stream.rate_hz {rate_hz:g} = {product:g} joint samples/s exceed the "
-        f"{MAX_JOINT_SAMPLES_PER_S} the setpoint stream carries (at most {int(MAX_JOINT_SAMPLES_PER_S // rate_hz)} joints at this rate)"
+        f"{MAX_JOINT_SAMPLES_PER_S} the setpoint stream carries "
+        f"(at most {int(MAX_JOINT_SAMPLES_PER_S // rate_hz)} joints at this rate)"
     )
 
 
@@ -158,13 +195,18 @@ class Task:
     limits: Limits
     weights: Weights = field(default_factory=Weights)
     min_interval: float = 0.01
-    method: str = "sqp"
+    method: Method = Method.SQP
     budget_ms: float = 250.0
-    mode: str = "queue"
+    mode: Mode = Mode.QUEUE
     start: BoundaryState | None = None
     end: BoundaryState | None = None
     seed: int | None = None
     free_knots: int = 0
+
+    def __post_init__(self) -> None:
+        # one vocabulary: whoever builds a Task may pass the wire strings
+        object.__setattr__(self, "method", Method(self.method))
+        object.__setattr__(self, "mode", Mode(self.mode))
 
     @property
     def n_joints(self) -> int:
@@ -200,9 +242,9 @@ class Task:
             "limits": self.limits.to_dict(),
             "weights": {"time": self.weights.time, "jerk": self.weights.jerk},
             "min_interval": self.min_interval,
-            "method": self.method,
+            "method": self.method.value,
             "budget_ms": self.budget_ms,
-            "mode": self.mode,
+            "mode": self.mode.value,
         }
         if self.start is not None:
             out["start"] = self.start.to_dict()
@@ -226,318 +268,210 @@ class Task:
         return _read_task(data, defaults or TaskDefaults())
 
 
-# --------------------------------------------------------------------------- #
-# validation helpers
-
-
-def _type_name(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "boolean"
-    if isinstance(value, (int, float)):
-        return "number"
-    if isinstance(value, str):
-        return "string"
-    if isinstance(value, (list, tuple)):
-        return "array"
-    if isinstance(value, Mapping):
-        return "object"
-    return type(value).__name__
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _pointer_token(key: str) -> str:
-    return key.replace("~", "~0").replace("/", "~1")
-
-
-def _object(value: Any, path: str, allowed: set[str], required: tuple[str, ...] = ()) -> Mapping:
-    if not isinstance(value, Mapping):
-        raise InputError("invalid_task", f"must be an object, got {_type_name(value)}", path)
-    for key in value:
-        if not isinstance(key, str):
-            raise InputError("invalid_task", f"keys must be strings, got {_short(key)}", path)
-        if key not in allowed:
-            raise InputError(
-                "invalid_task",
-                f"unknown field {key!r} (allowed: {', '.join(sorted(allowed))})",
-                f"{path}/{_pointer_token(key)}",
-            )
-    for key in required:
-        if key not in value:
-            raise InputError("invalid_task", f"missing required field {key!r}", path)
-    return value
-
-
-def _number(value: Any, path: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(
-            "invalid_task", f"must be a number, got {_type_name(value)} {_short(value)}", path
-        )
-    try:
-        number = float(value)
-    except OverflowError:  # an integer literal beyond any float
-        raise InputError(
-            "invalid_value", f"must be finite, got an integer of {len(str(value))} digits", path
-        ) from None
-    if not math.isfinite(number):
-        raise InputError("invalid_value", f"must be finite, got {value!r}", path)
-    return number
-
-
-def _non_negative_integer(value: Any, path: str) -> int:
-    """An integer >= 0 as JSON Schema reads "integer": any number with a zero fractional
-    part, so ``0.0`` from a client that writes every number as a float is the integer 0."""
-    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise InputError(
-            "invalid_task", f"must be a non-negative integer, got {_short(value)}", path
-        )
-    return value
-
-
-def _positive(value: Any, path: str) -> float:
-    number = _number(value, path)
-    if number <= 0.0:
-        raise InputError("invalid_value", f"must be > 0, got {number!r}", path)
-    return number
-
-
-def _vector(value: Any, path: str, n: int, positive: bool = False) -> np.ndarray:
-    if not isinstance(value, (list, tuple)):
-        raise InputError(
-            "invalid_task", f"must be an array of {n} numbers, got {_type_name(value)}", path
-        )
-    if len(value) != n:
-        raise InputError(
-            "invalid_task", f"must have {n} entries (one per joint), got {len(value)}", path
-        )
-    check = _positive if positive else _number
-    return np.array([check(x, f"{path}/{i}") for i, x in enumerate(value)], dtype=float)
-
-
-def _read_joints(joints: Any, defaults: TaskDefaults) -> list[str]:
-    """The ``joints`` array: its size against the caps, each name's form, no duplicates."""
-    if not isinstance(joints, (list, tuple)):
-        raise InputError(
-            "invalid_task", f"must be an array of joint names, got {_type_name(joints)}", "/joints"
-        )
-    if len(joints) < 1:
-        raise InputError("invalid_task", "must name at least 1 joint", "/joints")
-    if len(joints) > defaults.max_joints:
-        raise InputError(
-            "too_large",
-            f"{len(joints)} joints exceed the limit of {defaults.max_joints}",
-            "/joints",
-        )
-    if defaults.rate_hz is not None and (
-        why := stream_capacity_error(len(joints), defaults.rate_hz)
-    ):
-        raise InputError("too_large", why, "/joints")
-    seen: dict[str, int] = {}
-    for i, name in enumerate(joints):
-        if not isinstance(name, str) or not name:
-            raise InputError(
-                "invalid_task", f"must be a non-empty string, got {_short(name)}", f"/joints/{i}"
-            )
-        if not _JOINT_NAME_RE.fullmatch(name):
-            raise InputError(
-                "invalid_value",
-                f"joint name {_short(name)} ({len(name)} characters) must be 1 to "
-                f"{MAX_JOINT_NAME_LENGTH} characters of {JOINT_NAME_CHARS}",
-                f"/joints/{i}",
-            )
-        if name in seen:
-            raise InputError(
-                "invalid_value",
-                f"duplicate joint name {name!r} (also at index {seen[name]})",
-                f"/joints/{i}",
-            )
-        seen[name] = i
-    return list(joints)
+_INVALID_TASK, _INVALID_VALUE, _TOO_LARGE = (
+    ErrorCode.INVALID_TASK,
+    ErrorCode.INVALID_VALUE,
+    ErrorCode.TOO_LARGE,
+)
 
 
 def _read_task(data: Any, defaults: TaskDefaults) -> Task:
-    obj = _object(data, "", _TASK_KEYS, ("id", "joints", "waypoints", "limits"))
-
-    task_id = obj["id"]
-    if not isinstance(task_id, str):
-        raise InputError("invalid_task", f"must be a string, got {_type_name(task_id)}", "/id")
-    if not 1 <= len(task_id) <= MAX_ID_LENGTH:
-        raise InputError(
-            "invalid_task", f"must be 1 to {MAX_ID_LENGTH} characters, got {len(task_id)}", "/id"
-        )
-
+    obj = read_object(data, "", _TASK_KEYS, ("id", "joints", "waypoints", "limits"))
+    task_id = read_task_id(obj["id"], "/id")
     joints = _read_joints(obj["joints"], defaults)
-    n = len(joints)
-
-    rows = obj["waypoints"]
-    if not isinstance(rows, (list, tuple)):
-        raise InputError(
-            "invalid_task", f"must be an array of waypoints, got {_type_name(rows)}", "/waypoints"
-        )
-    if len(rows) > defaults.max_waypoints:
-        raise InputError(
-            "too_large",
-            f"{len(rows)} waypoints exceed the limit of {defaults.max_waypoints}",
-            "/waypoints",
-        )
-    if len(rows) < 2:
-        raise InputError(
-            "invalid_task", f"needs at least 2 waypoints, got {len(rows)}", "/waypoints"
-        )
-    waypoints = np.stack([_vector(row, f"/waypoints/{i}", n) for i, row in enumerate(rows)])
-
-    lim = _object(obj["limits"], "/limits", _LIMIT_KEYS, ("velocity", "acceleration"))
-    velocity = _vector(lim["velocity"], "/limits/velocity", n, positive=True)
-    acceleration = _vector(lim["acceleration"], "/limits/acceleration", n, positive=True)
-    jerk = _vector(lim["jerk"], "/limits/jerk", n, positive=True) if "jerk" in lim else None
-    pos_min = (
-        _vector(lim["position_min"], "/limits/position_min", n) if "position_min" in lim else None
-    )
-    pos_max = (
-        _vector(lim["position_max"], "/limits/position_max", n) if "position_max" in lim else None
-    )
-    if pos_min is not None and pos_max is not None:
-        for j in range(n):
-            if not pos_min[j] < pos_max[j]:
-                raise InputError(
-                    "invalid_value",
-                    f"joint {joints[j]!r}: position_max {float(pos_max[j])!r} must be > position_min {float(pos_min[j])!r}",
-                    f"/limits/position_max/{j}",
-                )
-    for i in range(waypoints.shape[0]):
-        for j in range(n):
-            q = float(waypoints[i, j])
-            if pos_min is not None and q < pos_min[j]:
-                raise InputError(
-                    "invalid_value",
-                    f"joint {joints[j]!r}: waypoint {q!r} is below position_min {float(pos_min[j])!r}",
-                    f"/waypoints/{i}/{j}",
-                )
-            if pos_max is not None and q > pos_max[j]:
-                raise InputError(
-                    "invalid_value",
-                    f"joint {joints[j]!r}: waypoint {q!r} is above position_max {float(pos_max[j])!r}",
-                    f"/waypoints/{i}/{j}",
-                )
-    limits = Limits(velocity, acceleration, jerk, pos_min, pos_max)
-
-    weights = Weights(defaults.weight_time, defaults.weight_jerk)
-    if "weights" in obj:
-        w = _object(obj["weights"], "/weights", _WEIGHT_KEYS)
-        w_time = _number(w["time"], "/weights/time") if "time" in w else weights.time
-        w_jerk = _number(w["jerk"], "/weights/jerk") if "jerk" in w else weights.jerk
-        for name, value in (("time", w_time), ("jerk", w_jerk)):
-            if value < 0.0:
-                raise InputError(
-                    "invalid_value", f"must be >= 0, got {value!r}", f"/weights/{name}"
-                )
-        weights = Weights(w_time, w_jerk)
-    if weights.time == 0.0 and weights.jerk == 0.0:
-        raise InputError("invalid_value", "weights time and jerk must not both be 0", "/weights")
-    if weights.time == 0.0:
-        # Without a time weight the optimum is an infinitely slow motion.
-        raise InputError(
-            "invalid_value",
-            "must be > 0 (with no time weight the optimum is infinitely slow)",
-            "/weights/time",
-        )
-
-    min_interval = (
-        _positive(obj["min_interval"], "/min_interval")
-        if "min_interval" in obj
-        else defaults.min_interval
-    )
-
-    method = obj.get("method", defaults.method)
-    if method not in METHODS:
-        raise InputError(
-            "invalid_task", f"must be one of {', '.join(METHODS)}, got {_short(method)}", "/method"
-        )
-
-    budget_ms = (
-        _positive(obj["budget_ms"], "/budget_ms") if "budget_ms" in obj else defaults.budget_ms
-    )
-    if budget_ms > defaults.max_budget_ms:
-        raise InputError(
-            "invalid_value",
-            f"{budget_ms!r} exceeds the maximum budget of {defaults.max_budget_ms!r} ms",
-            "/budget_ms",
-        )
-
-    mode = obj.get("mode", defaults.mode)
-    if mode not in MODES:
-        raise InputError(
-            "invalid_task", f"must be one of {', '.join(MODES)}, got {_short(mode)}", "/mode"
-        )
-
-    states: dict[str, BoundaryState | None] = {"start": None, "end": None}
-    for name in states:
-        if name in obj:
-            st = _object(obj[name], f"/{name}", _STATE_KEYS)
-            vel = (
-                _vector(st["velocity"], f"/{name}/velocity", n) if "velocity" in st else np.zeros(n)
-            )
-            acc = (
-                _vector(st["acceleration"], f"/{name}/acceleration", n)
-                if "acceleration" in st
-                else np.zeros(n)
-            )
-            states[name] = BoundaryState(vel, acc)
-
-    seed = _non_negative_integer(obj["seed"], "/seed") if "seed" in obj else None
-
-    free_knots = _read_free_knots(obj, defaults, waypoints.shape[0], method, limits)
-
+    waypoints = _read_waypoints(obj["waypoints"], len(joints), defaults)
+    limits = _read_limits(obj["limits"], joints, waypoints)
+    method = _read_choice(obj, "method", Method, defaults.method)
     return Task(
         id=task_id,
         joints=tuple(joints),
         waypoints=waypoints,
         limits=limits,
-        weights=weights,
-        min_interval=min_interval,
+        weights=_read_weights(obj, defaults),
+        min_interval=(
+            read_positive(obj["min_interval"], "/min_interval")
+            if "min_interval" in obj
+            else defaults.min_interval
+        ),
         method=method,
-        budget_ms=budget_ms,
-        mode=mode,
-        start=states["start"],
-        end=states["end"],
-        seed=seed,
-        free_knots=free_knots,
+        budget_ms=_read_budget(obj, defaults),
+        mode=_read_choice(obj, "mode", Mode, defaults.mode),
+        start=_read_state(obj, "start", len(joints)),
+        end=_read_state(obj, "end", len(joints)),
+        seed=read_non_negative_integer(obj["seed"], "/seed") if "seed" in obj else None,
+        free_knots=_read_free_knots(obj, defaults, waypoints.shape[0], method, limits),
     )
 
 
-def _read_free_knots(
-    obj: Mapping, defaults: TaskDefaults, n_waypoints: int, method: str, limits: Limits
-) -> int:
-    """``free_knots`` (integer >= 0, default from the config) within the knot cap, for sqp without position limits."""
-    value = obj.get("free_knots", defaults.free_knots)
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)  # JSON Schema's integer: a number with no fractional part
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+def read_task_id(value: Any, path: str) -> str:
+    """A task id: a string of 1 to :data:`MAX_ID_LENGTH` characters."""
+    if not isinstance(value, str):
+        raise InputError(_INVALID_TASK, f"must be a string, got {json_type_name(value)}", path)
+    if not 1 <= len(value) <= MAX_ID_LENGTH:
         raise InputError(
-            "invalid_task", f"must be a non-negative integer, got {_short(value)}", "/free_knots"
+            _INVALID_TASK, f"must be 1 to {MAX_ID_LENGTH} characters, got {len(value)}", path
         )
+    return value
+
+
+def _read_joints(joints: Any, defaults: TaskDefaults) -> list[str]:
+    """The ``joints`` array: its size against the caps, each name's form, no duplicates."""
+    if not isinstance(joints, (list, tuple)):
+        why = f"must be an array of joint names, got {json_type_name(joints)}"
+        raise InputError(_INVALID_TASK, why, "/joints")
+    if len(joints) < 1:
+        raise InputError(_INVALID_TASK, "must name at least 1 joint", "/joints")
+    if len(joints) > defaults.max_joints:
+        why = f"{len(joints)} joints exceed the limit of {defaults.max_joints}"
+        raise InputError(_TOO_LARGE, why, "/joints")
+    if defaults.rate_hz is not None and (
+        why := stream_capacity_error(len(joints), defaults.rate_hz)
+    ):
+        raise InputError(_TOO_LARGE, why, "/joints")
+    seen: dict[str, int] = {}
+    for i, name in enumerate(joints):
+        if not isinstance(name, str) or not name:
+            why = f"must be a non-empty string, got {short_repr(name)}"
+            raise InputError(_INVALID_TASK, why, f"/joints/{i}")
+        if not _JOINT_NAME_RE.fullmatch(name):
+            raise InputError(
+                _INVALID_VALUE,
+                f"joint name {short_repr(name)} ({len(name)} characters) must be 1 to "
+                f"{MAX_JOINT_NAME_LENGTH} characters of {JOINT_NAME_CHARS}",
+                f"/joints/{i}",
+            )
+        if name in seen:
+            why = f"duplicate joint name {name!r} (also at index {seen[name]})"
+            raise InputError(_INVALID_VALUE, why, f"/joints/{i}")
+        seen[name] = i
+    return list(joints)
+
+
+def _read_waypoints(rows: Any, n: int, defaults: TaskDefaults) -> np.ndarray:
+    """``waypoints``: 2 to ``max_waypoints`` arrays of ``n`` numbers, shape (M, N)."""
+    if not isinstance(rows, (list, tuple)):
+        why = f"must be an array of waypoints, got {json_type_name(rows)}"
+        raise InputError(_INVALID_TASK, why, "/waypoints")
+    if len(rows) > defaults.max_waypoints:
+        why = f"{len(rows)} waypoints exceed the limit of {defaults.max_waypoints}"
+        raise InputError(_TOO_LARGE, why, "/waypoints")
+    if len(rows) < 2:
+        raise InputError(
+            _INVALID_TASK, f"needs at least 2 waypoints, got {len(rows)}", "/waypoints"
+        )
+    return np.stack([read_vector(row, f"/waypoints/{i}", n) for i, row in enumerate(rows)])
+
+
+def _read_limits(value: Any, joints: list[str], waypoints: np.ndarray) -> Limits:
+    """``limits``: positive velocity, acceleration (and jerk); position bounds that hold
+    every waypoint."""
+    n = len(joints)
+    lim = read_object(value, "/limits", _LIMIT_KEYS, ("velocity", "acceleration"))
+
+    def vector(name: str, positive: bool) -> np.ndarray | None:
+        return read_vector(lim[name], f"/limits/{name}", n, positive) if name in lim else None
+
+    velocity, acceleration = vector("velocity", True), vector("acceleration", True)
+    jerk = vector("jerk", True)
+    pos_min, pos_max = vector("position_min", False), vector("position_max", False)
+    if pos_min is not None and pos_max is not None:
+        for j in np.flatnonzero(~(pos_min < pos_max))[:1]:
+            raise InputError(
+                _INVALID_VALUE,
+                f"joint {joints[j]!r}: position_max {float(pos_max[j])!r} "
+                f"must be > position_min {float(pos_min[j])!r}",
+                f"/limits/position_max/{j}",
+            )
+    for bound, name, side, outside in (
+        (pos_min, "position_min", "below", np.less),
+        (pos_max, "position_max", "above", np.greater),
+    ):
+        if bound is None:
+            continue
+        for i, j in np.argwhere(outside(waypoints, bound))[:1]:
+            q = float(waypoints[i, j])
+            raise InputError(
+                _INVALID_VALUE,
+                f"joint {joints[j]!r}: waypoint {q!r} is {side} {name} {float(bound[j])!r}",
+                f"/waypoints/{i}/{j}",
+            )
+    assert velocity is not None and acceleration is not None  # required keys
+    return Limits(velocity, acceleration, jerk, pos_min, pos_max)
+
+
+def _read_weights(obj: Mapping, defaults: TaskDefaults) -> Weights:
+    weights = Weights(defaults.weight_time, defaults.weight_jerk)
+    if "weights" in obj:
+        w = read_object(obj["weights"], "/weights", _WEIGHT_KEYS)
+        w_time = read_number(w["time"], "/weights/time") if "time" in w else weights.time
+        w_jerk = read_number(w["jerk"], "/weights/jerk") if "jerk" in w else weights.jerk
+        for name, value in (("time", w_time), ("jerk", w_jerk)):
+            if value < 0.0:
+                raise InputError(_INVALID_VALUE, f"must be >= 0, got {value!r}", f"/weights/{name}")
+        weights = Weights(w_time, w_jerk)
+    if weights.time == 0.0 and weights.jerk == 0.0:
+        raise InputError(_INVALID_VALUE, "weights time and jerk must not both be 0", "/weights")
+    if weights.time == 0.0:
+        # Without a time weight the optimum is an infinitely slow motion.
+        raise InputError(
+            _INVALID_VALUE,
+            "must be > 0 (with no time weight the optimum is infinitely slow)",
+            "/weights/time",
+        )
+    return weights
+
+
+def _read_choice(obj: Mapping, key: str, choices: type[_E], default: str) -> _E:
+    """``method`` or ``mode``: one of the enum's values."""
+    value = obj.get(key, default)
+    try:
+        return choices(value)
+    except ValueError:
+        allowed = ", ".join(c.value for c in choices)
+        why = f"must be one of {allowed}, got {short_repr(value)}"
+        raise InputError(_INVALID_TASK, why, f"/{key}") from None
+
+
+def _read_budget(obj: Mapping, defaults: TaskDefaults) -> float:
+    if "budget_ms" not in obj:
+        return defaults.budget_ms
+    budget_ms = read_positive(obj["budget_ms"], "/budget_ms")
+    if budget_ms > defaults.max_budget_ms:
+        why = f"{budget_ms!r} exceeds the maximum budget of {defaults.max_budget_ms!r} ms"
+        raise InputError(_INVALID_VALUE, why, "/budget_ms")
+    return budget_ms
+
+
+def _read_state(obj: Mapping, name: str, n: int) -> BoundaryState | None:
+    """``start`` / ``end``: velocity and acceleration, zero where not given; None if absent."""
+    if name not in obj:
+        return None
+    st = read_object(obj[name], f"/{name}", _STATE_KEYS)
+    vel, acc = (
+        read_vector(st[key], f"/{name}/{key}", n) if key in st else np.zeros(n)
+        for key in ("velocity", "acceleration")
+    )
+    return BoundaryState(vel, acc)
+
+
+def _read_free_knots(
+    obj: Mapping, defaults: TaskDefaults, n_waypoints: int, method: Method, limits: Limits
+) -> int:
+    """``free_knots`` (integer >= 0, default from the config) within the knot cap,
+    for sqp without position limits."""
+    value = read_non_negative_integer(obj.get("free_knots", defaults.free_knots), "/free_knots")
     knots = n_waypoints + 2 + value * (n_waypoints - 1)
     if knots > defaults.max_knots:
         raise InputError(
-            "too_large",
-            f"{n_waypoints} waypoints with {value} free knots per gap make {knots} knots, over the limit of {defaults.max_knots}",
+            _TOO_LARGE,
+            f"{n_waypoints} waypoints with {value} free knots per gap make {knots} knots, "
+            f"over the limit of {defaults.max_knots}",
             "/free_knots",
         )
-    if value and method != "sqp":
-        raise InputError(
-            "invalid_value",
-            f"free knots are planned by method sqp only, not {method!r}",
-            "/free_knots",
-        )
+    if value and method is not Method.SQP:
+        why = f"free knots are planned by method sqp only, not {method.value!r}"
+        raise InputError(_INVALID_VALUE, why, "/free_knots")
     if value and (limits.position_min is not None or limits.position_max is not None):
-        raise InputError(
-            "invalid_value", "free knots cannot be combined with position limits yet", "/free_knots"
-        )
+        why = "free knots cannot be combined with position limits yet"
+        raise InputError(_INVALID_VALUE, why, "/free_knots")
     return value
