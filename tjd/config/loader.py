@@ -42,19 +42,7 @@ from .values import (
     _type_name,
 )
 
-__all__ = [
-    "LIVE_KEYS",
-    "RESTART_KEYS",
-    "Config",
-    "LogConfig",
-    "PlannerConfig",
-    "RecordingConfig",
-    "StreamConfig",
-    "ZenohConfig",
-    "default_config_path",
-    "load_config",
-    "parse_override",
-]
+# The public names are those tjd/config/__init__.py re-exports.
 
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 LOG_LEVELS = ("debug", "info", "warning", "error", "critical")

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InfeasibleError
-from .spline import KnotStates, evaluate_knots, evaluate_spline
+from .spline import KnotStates, evaluate_spline, waypoints_to_knots
 from .task import Task
 
 __all__ = ["Constraints", "Evaluation", "Problem"]
@@ -63,6 +63,8 @@ class Problem:
     def __init__(self, task: Task) -> None:
         self.task = task
         self.waypoints = task.waypoints
+        #: Knot positions of the paper's model, shape (M+2, N): the virtual rows are solved for.
+        self.knot_positions = waypoints_to_knots(task.waypoints)
         self.n_joints = task.n_joints
         self.n_intervals = task.n_waypoints + 1
         lim = task.limits
@@ -108,12 +110,9 @@ class Problem:
 
         ``knot_positions`` shape (K, N) gives the free knots' positions (:mod:`tjd.core.knots`).
         """
-        if knot_positions is not None:
-            return evaluate_spline(
-                h, knot_positions, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
-            )
-        return evaluate_knots(
-            h, self.waypoints, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
+        knots = self.knot_positions if knot_positions is None else knot_positions
+        return evaluate_spline(
+            h, knots, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
         )
 
     def evaluate(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> Evaluation:

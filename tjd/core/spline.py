@@ -101,29 +101,17 @@ def _boundary(n: int, *states: np.ndarray | None) -> list[np.ndarray]:
 def evaluate_knots(
     intervals: np.ndarray,
     waypoints: np.ndarray,
-    start_velocity: np.ndarray | None = None,
-    start_acceleration: np.ndarray | None = None,
-    end_velocity: np.ndarray | None = None,
-    end_acceleration: np.ndarray | None = None,
-    *,
+    *boundary: np.ndarray | None,
     derivatives: bool = False,
 ) -> KnotStates:
-    """Solve the spline for the given intervals.
+    """The paper's case of :func:`evaluate_spline`: knots at the waypoints and the two virtual ones.
 
     ``intervals`` shape (M+1,) in [s], all > 0; ``waypoints`` shape (M, N);
-    boundary states shape (N,), zero when None. With ``derivatives`` the
-    result carries :class:`KnotSensitivities`.
+    ``boundary``: start velocity, start acceleration, end velocity, end
+    acceleration, each shape (N,), zero when None or left out.
     """
-    q = np.asarray(waypoints, dtype=float)
-    return evaluate_spline(
-        intervals,
-        waypoints_to_knots(q),
-        start_velocity,
-        start_acceleration,
-        end_velocity,
-        end_acceleration,
-        derivatives=derivatives,
-    )
+    knots = waypoints_to_knots(np.asarray(waypoints, dtype=float))
+    return evaluate_spline(intervals, knots, *boundary, derivatives=derivatives)
 
 
 def evaluate_spline(
