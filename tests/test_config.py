@@ -263,6 +263,7 @@ def test_max_wait_below_max_budget_is_refused() -> None:
 
 def test_every_nested_section_is_built_as_its_own_dataclass() -> None:
     from tjd.config import loader
+    from tjd.core.task import Weights
 
     nested = [
         (name, key)
@@ -273,5 +274,5 @@ def test_every_nested_section_is_built_as_its_own_dataclass() -> None:
     ]
     assert nested == list(loader._NESTED_SECTIONS)
     cfg = load_config(None, ["planner.weights.jerk=0.5"])
-    assert isinstance(cfg.planner.weights, loader.WeightsConfig)
+    assert isinstance(cfg.planner.weights, Weights)
     assert cfg.planner.weights.jerk == 0.5

@@ -26,7 +26,7 @@ from typing import Any
 
 import yaml
 
-from ..core.task import TaskDefaults, stream_capacity_error
+from ..core.task import TaskDefaults, Weights, stream_capacity_error
 from ..core.taskfile import yaml_error_text
 from ..errors import ConfigError
 from ..resources import ShippedFileError, config_path
@@ -117,19 +117,13 @@ class ZenohConfig:
 
 
 @dataclass(frozen=True)
-class WeightsConfig:
-    time: float = 1.0
-    jerk: float = 0.02
-
-
-@dataclass(frozen=True)
 class PlannerConfig:
     """Planner defaults; ``budget_ms`` / ``max_budget_ms`` in [ms], ``min_interval`` in [s]."""
 
     method: str = "sqp"
     budget_ms: float = 250.0
     max_budget_ms: float = 2000.0
-    weights: WeightsConfig = field(default_factory=WeightsConfig)
+    weights: Weights = field(default_factory=Weights)
     min_interval: float = 0.01
     max_joints: int = 32
     max_waypoints: int = 1000
@@ -386,7 +380,7 @@ def _read_yaml(path: Path, what: str) -> dict[str, Any]:
 
 
 #: The dataclass of each nested section of _SCHEMA.
-_NESTED_SECTIONS: dict[tuple[str, str], type] = {("planner", "weights"): WeightsConfig}
+_NESTED_SECTIONS: dict[tuple[str, str], type] = {("planner", "weights"): Weights}
 
 
 def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
