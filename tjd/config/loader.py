@@ -152,7 +152,7 @@ class StreamConfig:
     @property
     def period_ns(self) -> int:
         """The sample period in [ns] (rounded; stamps are exact multiples of it)."""
-        return int(round(1e9 / self.rate_hz))
+        return round(1e9 / self.rate_hz)
 
 
 @dataclass(frozen=True)
@@ -413,8 +413,8 @@ def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
     if planner.max_wait_ms < planner.max_budget_ms:
         raise ConfigError(
             "planner.max_wait_ms",
-            f"{planner.max_wait_ms!r} is less than planner.max_budget_ms {planner.max_budget_ms!r}: "
-            "a task with the largest budget would always be busy",
+            f"{planner.max_wait_ms!r} is less than planner.max_budget_ms "
+            f"{planner.max_budget_ms!r}: a task with the largest budget would always be busy",
         )
     stream = section("stream", StreamConfig)
     if (why := stream_capacity_error(planner.max_joints, stream.rate_hz)) is not None:
@@ -424,7 +424,8 @@ def _build(data: Mapping[str, Any], explicit_zenoh: frozenset[str]) -> Config:
     if stream.initial_position is not None and len(stream.initial_position) > planner.max_joints:
         raise ConfigError(
             "stream.initial_position",
-            f"has {len(stream.initial_position)} entries, more than planner.max_joints {planner.max_joints}",
+            f"has {len(stream.initial_position)} entries, "
+            f"more than planner.max_joints {planner.max_joints}",
         )
     return Config(
         robot=robot,
