@@ -24,7 +24,7 @@ class ShippedFileError(TjdError, LookupError):
 
 
 def shipped_file(folder: str, name: str) -> Path:
-    """The path of ``<folder>/<name>`` (folder ``configs`` or ``schemas``): wheel first, then source."""
+    """The path of ``<folder>/<name>`` (``configs`` or ``schemas``): wheel first, then source."""
     candidates = (_PACKAGE_DIR / _WHEEL_FOLDERS[folder] / name, _PACKAGE_DIR.parent / folder / name)
     for candidate in candidates:
         if candidate.is_file():
