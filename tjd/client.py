@@ -37,7 +37,8 @@ class UnreachableError(ClientError):
 
     def __init__(self, endpoints: Sequence[str], detail: str) -> None:
         super().__init__(
-            f"cannot open a Zenoh session to {', '.join(endpoints)}: no peer or router accepted it ({detail})"
+            f"cannot open a Zenoh session to {', '.join(endpoints)}: "
+            f"no peer or router accepted it ({detail})"
         )
         self.endpoints = list(endpoints)
 
@@ -163,7 +164,8 @@ class Client:
                 conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
         except Exception as exc:  # zenoh.ZError: a config file or endpoint Zenoh refuses
             raise ClientError(
-                f"Zenoh refuses the client configuration{f' in {config_file}' if config_file else ''}: "
+                "Zenoh refuses the client configuration"
+                f"{f' in {config_file}' if config_file else ''}: "
                 f"{zenoh_error_text(exc)}"
             ) from exc
         self._zenoh = zenoh
@@ -182,7 +184,8 @@ class Client:
     # ------------------------------------------------------------------ #
 
     def wait_alive(self, timeout_s: float = 5.0) -> bool:
-        """True once the daemon's liveliness token ``<prefix>/alive`` is seen (within ``timeout_s`` [s])."""
+        """True once the daemon's liveliness token ``<prefix>/alive`` is seen
+        (within ``timeout_s`` [s])."""
         deadline = time.monotonic() + timeout_s
         while True:
             remaining = deadline - time.monotonic()
@@ -234,8 +237,9 @@ class Client:
             except ValueError:
                 if reply.ok is None:
                     # Zenoh itself answers errors such as a query timeout.
-                    raise ClientError(f"plan query failed: {data.decode('utf-8', 'replace')}")
-                raise ClientError(f"unreadable reply: {data[:200]!r}")
+                    why = data.decode("utf-8", "replace")
+                    raise ClientError(f"plan query failed: {why}") from None
+                raise ClientError(f"unreadable reply: {data[:200]!r}") from None
             if isinstance(msg, dict) and "status" in msg:
                 return msg
             raise ClientError(f"unexpected reply: {str(msg)[:200]}")
@@ -276,7 +280,8 @@ class Client:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise ClientError(
-                        f"no Solution for task {task_id!r} on {self.prefix}/solution within {timeout_s:g} s"
+                        f"no Solution for task {task_id!r} on {self.prefix}/solution "
+                        f"within {timeout_s:g} s"
                     )
                 try:
                     msg = sub.get(timeout_s=remaining)

@@ -92,7 +92,8 @@ def plot_solution(
 def _draw_column(
     axes: Any, sol: Solution, task: Task, colours: list[str], samples: int, unit: str
 ) -> None:
-    """One solution: curves per joint, knots, limits, labels, legend and title; ``axes`` shape (4,)."""
+    """One solution: curves per joint, knots, limits, labels, legend and title;
+    ``axes`` shape (4,)."""
     from matplotlib.lines import Line2D
 
     traj = sol.trajectory()
@@ -155,7 +156,8 @@ def _draw_limits(
     row: tuple[str, int],
     unit: str,
 ) -> None:
-    """Dashed ±limit per joint where it is near the curve (``values`` shape (T, N)); the rest as text."""
+    """Dashed ±limit per joint where it is near the curve (``values`` shape (T, N));
+    the rest as text."""
     if limit is None:
         return
     peak = float(np.max(np.abs(values))) or 1.0
@@ -169,7 +171,7 @@ def _draw_limits(
         else:
             off_scale.append(value)
     if off_scale:
-        shown = sorted(set(f"{v:g}" for v in off_scale))
+        shown = sorted({f"{v:g}" for v in off_scale})
         ax.text(
             0.99,
             0.97,
@@ -192,7 +194,8 @@ def plot_sweep(
     height_px: int = 700,
     dpi: int = 100,
 ) -> Path:
-    """The trade-off curve of a :class:`tjd.core.sweep.Sweep`: duration against the sum of peak jerks.
+    """The trade-off curve of a :class:`tjd.core.sweep.Sweep`: duration against the
+    sum of peak jerks.
 
     One curve per free-knot count; the paper's Table 3 ratios are filled
     markers, the others open; the suggested knee is ringed. Returns the path.

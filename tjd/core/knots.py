@@ -32,7 +32,8 @@ class KnotKind(str, Enum):
 
 @dataclass(frozen=True)
 class KnotLayout:
-    """The knots of one task: ``kinds`` shape (K,); ``waypoint_knots`` shape (M,), the knot of each waypoint."""
+    """The knots of one task: ``kinds`` shape (K,); ``waypoint_knots`` shape (M,),
+    the knot of each waypoint."""
 
     kinds: tuple[KnotKind, ...]
     waypoint_knots: np.ndarray

@@ -45,7 +45,8 @@ class SweepPoint:
 
 @dataclass(frozen=True)
 class Sweep:
-    """All points, by free knots then ratio; ``knee`` indexes ``points`` (None with fewer than 3 per curve)."""
+    """All points, by free knots then ratio; ``knee`` indexes ``points``
+    (None with fewer than 3 per curve)."""
 
     points: tuple[SweepPoint, ...]
     knee: int | None
@@ -57,7 +58,7 @@ def sweep(
     """Plan ``task`` at every ratio and free-knot count (each plan verified by the planner)."""
     points = []
     for k in free_knots:
-        for ratio in sorted(set(float(r) for r in ratios), reverse=True):
+        for ratio in sorted({float(r) for r in ratios}, reverse=True):
             changed = task.with_changes(weights=Weights(1.0, ratio), free_knots=int(k))
             points.append(SweepPoint(ratio, int(k), plan(changed)))
     return Sweep(
@@ -67,7 +68,8 @@ def sweep(
 
 
 def _knee(curve: list[SweepPoint], points: list[SweepPoint]) -> int | None:
-    """Index in ``points`` of the curve's point farthest from its end-to-end chord (normalised axes)."""
+    """Index in ``points`` of the curve's point farthest from its end-to-end chord
+    (normalised axes)."""
     if len(curve) < 3:
         return None
     xy = np.array([[p.duration, p.jerk_sum] for p in curve])
