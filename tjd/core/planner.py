@@ -7,14 +7,15 @@ rejections included, is a :class:`~tjd.core.solution.Solution`.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..errors import InfeasibleError, InputError, TjdError
+from .decode import decode_payload, decode_task
 from .free_knots import refine_with_free_knots
 from .knots import knot_layout
 from .problem import Problem
@@ -308,69 +309,35 @@ def _polish(problem: Problem, h: np.ndarray) -> np.ndarray:
     return h
 
 
-def decode_payload(payload: bytes | str | Mapping[str, Any], max_bytes: int | None = None) -> Any:
-    """Bytes or text to a decoded JSON value; raises InputError (``invalid_json``, ``too_large``)."""
-    if isinstance(payload, Mapping):
-        return payload
-    if isinstance(payload, str):
-        payload = payload.encode("utf-8", errors="surrogatepass")
-    if max_bytes is not None and len(payload) > max_bytes:
-        raise InputError(
-            "too_large",
-            f"payload of {len(payload)} bytes exceeds the limit of {max_bytes} bytes",
-            "",
-        )
-    try:
-        text = bytes(payload).decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(
-            "invalid_json", f"payload is not UTF-8: {exc.reason} at byte {exc.start}", ""
-        ) from None
-    try:
-        return json.loads(text)
-    except RecursionError:
-        raise InputError("invalid_json", "payload nests too deeply to decode", "") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            "invalid_json", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", ""
-        ) from None
-    except ValueError as exc:  # e.g. an integer literal past Python's digit limit
-        raise InputError("invalid_json", f"not decodable: {exc}", "") from None
-
-
 def plan_payload(
     payload: bytes | str | Mapping[str, Any],
     defaults: TaskDefaults | None = None,
 ) -> Solution:
     """Decode, validate and plan one wire payload; never raises for bad input.
 
-    Returns a ``rejected`` Solution for unreadable or invalid tasks, an
-    ``infeasible`` one when the limits cannot be met and a ``rejected`` one
-    with code ``internal`` if the planner itself failed (a bug).
+    Returns a ``rejected`` Solution for unreadable or invalid tasks
+    (:func:`tjd.core.decode.decode_task`), an ``infeasible`` one when the
+    limits cannot be met and a ``rejected`` one with code ``internal`` if the
+    planner itself failed (a bug).
     """
-    defaults = defaults or TaskDefaults()
     t_start = time.perf_counter()
-    task_id: str | None = None
-    method: str | None = None
+    decoded = decode_task(payload, defaults)
+    method = decoded.method
+
+    def elapsed_ms() -> float:
+        return (time.perf_counter() - t_start) * 1e3
+
+    if decoded.task is None:
+        assert decoded.rejection is not None
+        return replace(decoded.rejection, method=method, solve_ms=elapsed_ms())
     try:
-        data = decode_payload(payload, defaults.max_payload_bytes)
-        if isinstance(data, Mapping):
-            raw_id = data.get("id")
-            task_id = raw_id if isinstance(raw_id, str) and 0 < len(raw_id) <= 256 else None
-            raw_method = data.get("method", defaults.method)
-            method = raw_method if raw_method in METHODS else None
-        task = Task.from_dict(data, defaults)
-        return plan(task)
+        return plan(decoded.task)
     except InputError as exc:
-        return Solution.from_error(
-            task_id, exc, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3
-        )
+        return Solution.from_error(decoded.task_id, exc, method=method, solve_ms=elapsed_ms())
     except (TjdError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
         err = {
             "code": "internal",
             "message": f"planner failed: {type(exc).__name__}: {exc}",
             "path": "",
         }
-        return Solution(
-            task_id, "rejected", err, method=method, solve_ms=(time.perf_counter() - t_start) * 1e3
-        )
+        return Solution(decoded.task_id, "rejected", err, method=method, solve_ms=elapsed_ms())
