@@ -6,7 +6,8 @@ import hashlib
 
 import zenoh
 
-from tjd.daemon.intake import DIGEST_MAX_BYTES, RefusalCode, Refused, read_payload
+from tjd.daemon.intake import DIGEST_MAX_BYTES, Refused, read_payload
+from tjd.errors import ErrorCode
 
 
 class CountingZBytes:
@@ -49,7 +50,7 @@ def test_over_the_cap_refused_on_its_length_with_digest_and_head() -> None:
     got = read_payload(
         zenoh.ZBytes(data), zenoh.Encoding.APPLICATION_JSON, 1000, key="tjd/arm/plan"
     )
-    assert isinstance(got, Refused) and got.code is RefusalCode.TOO_LARGE
+    assert isinstance(got, Refused) and got.code is ErrorCode.TOO_LARGE
     assert got.size_bytes == len(data) and got.sha256 == hashlib.sha256(data).hexdigest()
     assert got.head == data[:256]
     assert got.error() == {
@@ -62,7 +63,7 @@ def test_over_the_cap_refused_on_its_length_with_digest_and_head() -> None:
 def test_a_payload_too_large_to_read_is_not_copied_at_all() -> None:
     z = CountingZBytes(DIGEST_MAX_BYTES + 1)
     got = read_payload(z, None, 1 << 20, key="k")
-    assert isinstance(got, Refused) and got.code is RefusalCode.TOO_LARGE
+    assert isinstance(got, Refused) and got.code is ErrorCode.TOO_LARGE
     assert (
         z.copies == 0
         and got.sha256 is None
@@ -78,7 +79,7 @@ def test_an_encoding_other_than_json_is_invalid_json_naming_it() -> None:
         zenoh.Encoding("application/json5"),
     ):
         got = read_payload(zenoh.ZBytes(b"{}"), enc, 100, key="tjd/arm/task")
-        assert isinstance(got, Refused) and got.code is RefusalCode.INVALID_JSON, enc
+        assert isinstance(got, Refused) and got.code is ErrorCode.INVALID_JSON, enc
         name = str(enc)
         assert (
             f"payload encoding {name!r} on tjd/arm/task is not JSON" in got.message

@@ -17,7 +17,8 @@ from tjd.daemon import links, realtime
 from tjd.daemon.executor import Executor
 from tjd.daemon.realtime import RealtimeMode, SchedPolicy, enter_realtime
 from tjd.daemon.schedule import HISTOGRAM_MAX_US, LatenessStats, Ticker
-from tjd.daemon.stream import Streamer, StreamHooks, tune_zenoh_config, wait_before_drop_us
+from tjd.daemon.stream import Streamer, StreamHooks
+from tjd.daemon.transport import tune_zenoh_config, wait_before_drop_us
 from tjd.errors import ConfigError
 
 PERIOD = 1_000_000

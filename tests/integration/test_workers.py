@@ -8,13 +8,15 @@ from typing import Any
 
 import pytest
 
+from tjd.core.solution import Solution
 from tjd.daemon.workers import PRIORITY_QUERY, PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool
 
 pytestmark = pytest.mark.integration
 
 
-def sleepy_job(payload: Any, defaults: Any, received_ns: Any) -> dict[str, Any]:
-    """Stands in for plan_job: sleeps payload['sleep'] seconds, echoes the id and its pid.
+def sleepy_job(payload: Any, defaults: Any) -> dict[str, Any]:
+    """Stands in for plan_job: sleeps payload['sleep'] seconds, echoes the id, and its pid
+    as the Solution's ``iterations`` (a field the pool passes through as it is).
 
     ``payload['started']``: a file it creates first, so a test knows the job is running.
     """
@@ -23,20 +25,20 @@ def sleepy_job(payload: Any, defaults: Any, received_ns: Any) -> dict[str, Any]:
     if payload.get("started"):
         open(payload["started"], "w").close()
     time.sleep(payload["sleep"])
-    return {"task_id": payload["id"], "status": "optimal", "error": None, "pid": os.getpid()}
+    return {"task_id": payload["id"], "status": "optimal", "error": None, "iterations": os.getpid()}
 
 
 class Collector:
     def __init__(self) -> None:
-        self.results: list[dict[str, Any]] = []
+        self.results: list[Solution] = []
         self.cond = threading.Condition()
 
-    def __call__(self, sol: dict[str, Any]) -> None:
+    def __call__(self, sol: Solution) -> None:
         with self.cond:
             self.results.append(sol)
             self.cond.notify_all()
 
-    def wait(self, n: int, timeout_s: float) -> list[dict[str, Any]]:
+    def wait(self, n: int, timeout_s: float) -> list[Solution]:
         with self.cond:
             self.cond.wait_for(lambda: len(self.results) >= n, timeout_s)
             return list(self.results)
@@ -47,7 +49,7 @@ def _warm(pool: PlannerPool) -> None:
     loaded machine can take longer than a small budget's guard. Timing is not tested here."""
     warm = Collector()
     pool.submit({"id": "warm", "sleep": 0.0}, budget_ms=30_000, callback=warm, task_id="warm")
-    assert warm.wait(1, 60)[0]["status"] == "optimal", warm.results
+    assert warm.wait(1, 60)[0].status == "optimal", warm.results
 
 
 def test_priorities_guard_and_restart(tmp_path) -> None:
@@ -91,9 +93,9 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
             priority=PRIORITY_REPLACE,
             task_id="replace",
         )
-        order = [r["task_id"] for r in got.wait(3, 60)]
+        order = [r.task_id for r in got.wait(3, 60)]
         assert order == ["first", "replace", "query"]
-        pid = got.results[0]["pid"]
+        pid = got.results[0].iterations
 
         # A runaway job: 100 ms budget, guard 1.0 * 0.1 + 0.5 s; it sleeps 30 s.
         t0 = time.monotonic()
@@ -106,9 +108,9 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
         )
         res = got.wait(4, 20)[3]
         elapsed = time.monotonic() - t0
-        assert res["task_id"] == "runaway" and res["status"] == "rejected"
+        assert res.task_id == "runaway" and res.status == "rejected"
         assert (
-            res["error"]["code"] == "internal" and "overran its budget" in res["error"]["message"]
+            res.error["code"] == "internal" and "overran its budget" in res.error["message"]
         )
         assert elapsed >= 0.5  # not before its guard; how long after is the machine's business
         deadline = time.monotonic() + 30  # the answer comes first, the rebuilt pool after
@@ -118,7 +120,7 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
         # The pool works again, in a new process.
         pool.submit({"id": "after", "sleep": 0.0}, budget_ms=30_000, callback=got, task_id="after")
         after = got.wait(5, 60)[4]
-        assert after["task_id"] == "after" and after["status"] == "optimal" and after["pid"] != pid
+        assert after.task_id == "after" and after.status == "optimal" and after.iterations != pid
         # Idle: pings keep the heartbeat going (beats keep coming, however slowly).
         n_beats = len(beats)
         deadline = time.monotonic() + 30
@@ -129,8 +131,8 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
     late = Collector()
     pool.submit({"id": "late", "sleep": 0.0}, budget_ms=10, callback=late, task_id="late")
     assert (
-        late.results[0]["error"]["code"] == "busy"
-        and "shutting down" in late.results[0]["error"]["message"]
+        late.results[0].error["code"] == "busy"
+        and "shutting down" in late.results[0].error["message"]
     )
     pool.close()  # twice is fine
 
@@ -148,9 +150,9 @@ def test_real_planner_in_a_worker() -> None:
         pool.submit(task, budget_ms=2000, callback=got, task_id="w")
         pool.submit(b"{broken", budget_ms=2000, callback=got)
         res = got.wait(2, 30)
-    by_id = {r["task_id"]: r for r in res}
-    assert by_id["w"]["status"] in ("optimal", "feasible") and by_id["w"]["knots"] is not None
-    assert by_id[None]["status"] == "rejected" and by_id[None]["error"]["code"] == "invalid_json"
+    by_id = {r.task_id: r for r in res}
+    assert by_id["w"].status in ("optimal", "feasible") and by_id["w"].knots is not None
+    assert by_id[None].status == "rejected" and by_id[None].error["code"] == "invalid_json"
 
 
 def _wait_for(cond: Any, timeout_s: float) -> bool:
@@ -181,14 +183,14 @@ def test_a_killed_worker_is_replaced_and_only_its_job_fails() -> None:
         victim_pid = holders["victim"]
         os.kill(victim_pid, signal.SIGKILL)
         first = got.wait(1, 10)[0]
-        assert first["task_id"] == "victim" and first["status"] == "rejected", first
+        assert first.task_id == "victim" and first.status == "rejected", first
         assert (
-            first["error"]["code"] == "internal"
-            and "died (killed by signal 9)" in first["error"]["message"]
+            first.error["code"] == "internal"
+            and "died (killed by signal 9)" in first.error["message"]
         )
         assert _wait_for(lambda: pool.restarts == 1, 5)
         survivor = got.wait(2, 10)[1]
-        assert survivor["task_id"] == "survivor" and survivor["status"] == "optimal", survivor
+        assert survivor.task_id == "survivor" and survivor.status == "optimal", survivor
         # A replacement with a new pid; two workers again; later jobs succeed on both.
         assert _wait_for(
             lambda: len(pool.worker_pids) == 2 and victim_pid not in pool.worker_pids, 5
@@ -201,11 +203,11 @@ def test_a_killed_worker_is_replaced_and_only_its_job_fails() -> None:
                 task_id=f"after-{i}",
             )
         after = got.wait(6, 30)[2:]
-        assert sorted(r["task_id"] for r in after) == [f"after-{i}" for i in range(4)]
-        assert all(r["status"] == "optimal" for r in after)
+        assert sorted(r.task_id for r in after) == [f"after-{i}" for i in range(4)]
+        assert all(r.status == "optimal" for r in after)
         time.sleep(0.3)
         # Each job was answered exactly once.
-        assert sorted(r["task_id"] for r in got.results) == sorted(
+        assert sorted(r.task_id for r in got.results) == sorted(
             ["victim", "survivor"] + [f"after-{i}" for i in range(4)]
         )
         assert pool.restarts == 1 and pool.overruns == 0
@@ -223,4 +225,4 @@ def test_an_idle_worker_killed_is_replaced() -> None:
         got = Collector()
         pool.submit({"id": "next", "sleep": 0.0}, budget_ms=1000, callback=got, task_id="next")
         res = got.wait(1, 30)[0]
-        assert res["status"] == "optimal" and res["pid"] != old
+        assert res.status == "optimal" and res.iterations != old

@@ -2,16 +2,26 @@
 
 Modules:
 
-- :mod:`~tjd.daemon.schedule` — the pure absolute-deadline clock (injected clock);
-- :mod:`~tjd.daemon.executor` — the pure execution timeline (queue, replace, hold);
+- :mod:`~tjd.daemon.service` — the :class:`Daemon`: starts the parts in order,
+  serves signals (queued by the handlers, :mod:`~tjd.daemon.signals`),
+  reloads on SIGHUP, stops the parts in order;
+- :mod:`~tjd.daemon.transport` — the Zenoh session, its publishers and intake;
+- :mod:`~tjd.daemon.zenoh_in` — the Zenoh callbacks (tasks enqueued, plan
+  queries handed to the workers); :mod:`~tjd.daemon.intake` — size and
+  encoding checks before a payload is used;
+- :mod:`~tjd.daemon.pipeline` — tasks in arrival order: decoded, planned,
+  committed to the timeline, answered; :mod:`~tjd.daemon.journal` — what is
+  recorded of each;
 - :mod:`~tjd.daemon.workers` — spawned planner processes, priorities, overrun guard,
   healing (a dead worker's job answered ``internal``, a new worker started);
-  :mod:`~tjd.daemon.worker_main` what runs inside them;
-- :mod:`~tjd.daemon.intake` — size and encoding checks before a payload is used;
-- :mod:`~tjd.daemon.health` — setpoint lateness over a 5 s window;
-- :mod:`~tjd.daemon.service` — the :class:`Daemon` that wires them to Zenoh,
-  the recorder and systemd (its Zenoh callbacks in :mod:`~tjd.daemon.zenoh_in`,
-  helpers in :mod:`~tjd.daemon.support`).
+  :mod:`~tjd.daemon.worker_handle` one process as the pool sees it,
+  :mod:`~tjd.daemon.worker_main` what runs inside it;
+- :mod:`~tjd.daemon.schedule` — the pure absolute-deadline clock (injected clock);
+- :mod:`~tjd.daemon.executor` — the pure execution timeline (queue, replace, hold);
+- :mod:`~tjd.daemon.stream` — the setpoint loop; :mod:`~tjd.daemon.publisher`
+  the dedicated publisher process; :mod:`~tjd.daemon.realtime`, :mod:`~tjd.daemon.links`;
+- :mod:`~tjd.daemon.status` — Status, and the stream's health over 5 s
+  (:mod:`~tjd.daemon.health`); :mod:`~tjd.daemon.sdnotify` — systemd.
 
 Behaviour worth knowing (details beyond docs/contracts.md):
 

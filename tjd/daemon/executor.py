@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.trajectory import Trajectory
-from ..errors import InputError
+from ..errors import ErrorCode, InputError
 
-__all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment"]
+__all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment", "start_mismatch"]
 
 
 class ScalarEvaluator:
@@ -209,7 +209,7 @@ class Executor:
     def check_start(self, joints: Sequence[str], first_waypoint: np.ndarray) -> InputError | None:
         """``start_mismatch`` error for a queue-mode task that does not start where the robot will be."""
         exp_joints, exp_pos = self.expected_start()
-        return _mismatch(
+        return start_mismatch(
             exp_joints,
             exp_pos,
             tuple(joints),
@@ -294,19 +294,19 @@ class Executor:
             if at_k < self.next_k:
                 late_ms = (self.next_k - at_k) * self.period_ns / 1e6
                 raise InputError(
-                    "busy",
+                    ErrorCode.BUSY,
                     f"re-plan ready {late_ms:.1f} ms after the hand-over sample {at_k}; the current motion continues",
                     "",
                 )
             if version is not None and version != self.version:
                 raise InputError(
-                    "busy",
+                    ErrorCode.BUSY,
                     "the timeline changed while re-planning; the current motion continues",
                     "",
                 )
             if self.held_joints is not None and joints != self.held_joints:
                 raise InputError(
-                    "start_mismatch",
+                    ErrorCode.START_MISMATCH,
                     f"joints {list(joints)} differ from the executing joints {list(self.held_joints)}",
                     "/joints",
                 )
@@ -423,16 +423,19 @@ class Executor:
             }
 
 
-def _mismatch(
+def start_mismatch(
     exp_joints: tuple[str, ...] | None,
     exp_pos: np.ndarray | None,
     joints: tuple[str, ...],
     first: np.ndarray,
     tolerance: float,
 ) -> InputError | None:
+    """``start_mismatch`` when a task with ``joints`` whose first waypoint is ``first``
+    (shape (N,)) does not start where the robot will be: ``exp_joints`` at
+    ``exp_pos`` (either None: not known yet, anything goes), within ``tolerance``."""
     if exp_joints is not None and joints != exp_joints:
         return InputError(
-            "start_mismatch",
+            ErrorCode.START_MISMATCH,
             f"joints {list(joints)} differ from the executing joints {list(exp_joints)}",
             "/joints",
         )
@@ -440,7 +443,7 @@ def _mismatch(
         return None
     if exp_pos.shape[0] != first.shape[0]:
         return InputError(
-            "start_mismatch",
+            ErrorCode.START_MISMATCH,
             f"first waypoint has {first.shape[0]} joints, the robot has {exp_pos.shape[0]}",
             "/waypoints/0",
         )
@@ -448,7 +451,7 @@ def _mismatch(
     j = int(np.argmax(err))
     if err[j] > tolerance:
         return InputError(
-            "start_mismatch",
+            ErrorCode.START_MISMATCH,
             f"first waypoint {first.tolist()} is not where the robot will be {exp_pos.tolist()} "
             f"(joint {j} off by {err[j]:.6g} > start_tolerance {tolerance:g})",
             "/waypoints/0",

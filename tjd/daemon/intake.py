@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from enum import Enum
 from typing import Any
 
+from ..errors import ErrorCode
 from ..recording.records import HEAD_BYTES
 
 __all__ = [
     "DIGEST_MAX_BYTES",
     "HEAD_BYTES",
     "JSON_ENCODINGS",
-    "RefusalCode",
     "Refused",
     "read_payload",
 ]
@@ -31,13 +30,6 @@ __all__ = [
 DIGEST_MAX_BYTES = 64 << 20
 #: Encodings read as JSON: JSON itself, and Zenoh's default for "not set".
 JSON_ENCODINGS = frozenset({"application/json", "text/json", "zenoh/bytes", ""})
-
-
-class RefusalCode(str, Enum):
-    """Wire error codes of payloads refused before decoding."""
-
-    TOO_LARGE = "too_large"
-    INVALID_JSON = "invalid_json"
 
 
 @dataclass(frozen=True)
@@ -50,7 +42,7 @@ class Refused:
     ``encoding`` the Zenoh encoding when that was the reason.
     """
 
-    code: RefusalCode
+    code: ErrorCode  # TOO_LARGE or INVALID_JSON
     message: str
     size_bytes: int
     sha256: str | None
@@ -95,7 +87,7 @@ def read_payload(zbytes: Any, encoding: Any, max_bytes: int, *, key: str) -> byt
             else (hashlib.sha256(zbytes).hexdigest(), zbytes[:HEAD_BYTES])
         )
         return Refused(
-            RefusalCode.TOO_LARGE,
+            ErrorCode.TOO_LARGE,
             f"payload of {size} bytes on {key} exceeds planner.max_payload_bytes {max_bytes}",
             size,
             sha,
@@ -105,7 +97,7 @@ def read_payload(zbytes: Any, encoding: Any, max_bytes: int, *, key: str) -> byt
     name = encoding_name(encoding)
     if name not in JSON_ENCODINGS:
         return Refused(
-            RefusalCode.INVALID_JSON,
+            ErrorCode.INVALID_JSON,
             f"payload encoding {name!r} on {key} is not JSON (send application/json)",
             size,
             hashlib.sha256(data).hexdigest(),

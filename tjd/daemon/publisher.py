@@ -38,6 +38,7 @@ from ..config.loader import ZenohConfig
 from ..errors import TjdError
 from .realtime import RealtimeMode, SchedPolicy, enter_realtime
 from .schedule import LatenessStats, LatenessSummary, SystemClock
+from .transport import tune_zenoh_config
 
 __all__ = [
     "PublisherLink",
@@ -210,8 +211,6 @@ def _open_session(spec: PublisherSpec) -> tuple[Any, Any]:
     import json
 
     import zenoh
-
-    from .stream import tune_zenoh_config
 
     conf = spec.zenoh.to_zenoh()
     conf.insert_json5("mode", '"client"')

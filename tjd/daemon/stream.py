@@ -16,8 +16,8 @@ is ``busy`` and a queued task starts at the next sample not yet taken
 
 Setpoints are published with congestion control DROP: a subscriber that
 does not read fills its own link's queue, and Zenoh then drops that link's
-samples after at most ``wait_before_drop`` (capped here to a quarter
-period, :func:`tune_zenoh_config`) instead of blocking the loop for seconds.
+samples after at most ``wait_before_drop`` (capped to a quarter
+period, :func:`tjd.daemon.transport.tune_zenoh_config`) instead of blocking the loop for seconds.
 Zenoh does not tell the publisher what it dropped (subscribers see gaps in
 ``seq``); the kernel shows which link is stuck (its socket send queue,
 links.py). A monitor thread, never the streaming thread, checks every
@@ -29,7 +29,6 @@ what that link's subscriber has most likely lost).
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
@@ -43,22 +42,12 @@ from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
 from .publisher import PublisherLink, PublisherSpec, lead_ns_for, publisher_endpoints
 from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime, promote_threads
 from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
+from .support import dumps
 
-__all__ = [
-    "WAIT_BEFORE_DROP_KEY",
-    "StreamHooks",
-    "Streamer",
-    "setpoint_message",
-    "tune_zenoh_config",
-    "wait_before_drop_us",
-]
+__all__ = ["StreamHooks", "Streamer", "publisher_plan", "setpoint_message"]
 
 log = logging.getLogger("tjd.daemon.stream")
 
-WAIT_BEFORE_DROP_KEY = "transport/link/tx/queue/congestion_control/drop/wait_before_drop"
-REAL_TIME_QUEUE_KEY = "transport/link/tx/queue/size/real_time"
-#: Zenoh's largest transmission queue [batches] (its default is 2).
-REAL_TIME_QUEUE_BATCHES = 16
 #: How often the monitor looks at the counters [s].
 MONITOR_PERIOD_S = 1.0
 #: A stream that missed more than this fraction of its samples over a monitor period is logged.
@@ -69,45 +58,6 @@ ZENOH_SENDER_THREADS = ("tx-",)
 ZENOH_ROUTING_THREADS = ("tx-", "rx-")
 #: At most one "stream late" warning per this many seconds [s].
 LATE_LOG_EVERY_S = 10.0
-
-
-def wait_before_drop_us(period_ns: int) -> int:
-    """The longest a DROP put may wait for a full link queue [us]: a quarter period, 10 us at least.
-
-    Long enough that a healthy link whose sender thread is briefly behind
-    loses nothing, short enough that a stuck one costs a put less than the
-    miss threshold (Zenoh then drops that link's samples at once until its
-    queue moves again).
-    """
-    return max(10, int(period_ns // 4_000))
-
-
-def tune_zenoh_config(conf: Any, period_ns: int) -> int:
-    """Tune ``conf`` (a ``zenoh.Config``) for the stream; returns ``wait_before_drop`` in [us].
-
-    Caps Zenoh's ``wait_before_drop`` (default 1000 us) to
-    :func:`wait_before_drop_us`, and gives the real-time
-    priority the largest transmission queue (16 batches, default 2): with
-    ``express`` every setpoint is a batch of its own, so 2 would drop a
-    healthy link's setpoints whenever Zenoh's sending thread is 2 periods
-    behind on a loaded machine. Smaller or larger values from the user's
-    Zenoh config file are kept.
-    """
-    cap = wait_before_drop_us(period_ns)
-    current = _config_int(conf, WAIT_BEFORE_DROP_KEY, cap + 1)
-    if current > cap:
-        conf.insert_json5(WAIT_BEFORE_DROP_KEY, str(cap))
-        current = cap
-    if _config_int(conf, REAL_TIME_QUEUE_KEY, REAL_TIME_QUEUE_BATCHES) < REAL_TIME_QUEUE_BATCHES:
-        conf.insert_json5(REAL_TIME_QUEUE_KEY, str(REAL_TIME_QUEUE_BATCHES))
-    return current
-
-
-def _config_int(conf: Any, key: str, default: int) -> int:
-    try:
-        return int(json.loads(conf.get_json(key)))
-    except Exception:  # not readable: treat as unset
-        return default
 
 
 def publisher_plan(
@@ -148,10 +98,6 @@ def setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
         "velocity": v.velocity,
         "acceleration": v.acceleration,
     }
-
-
-def _dumps(message: Any) -> str:
-    return json.dumps(message, separators=(",", ":"))
 
 
 @dataclass(frozen=True)
@@ -336,7 +282,7 @@ class Streamer:
         if value is None:
             return _Prepared(k, None, None)
         msg = setpoint_message(seq, value)
-        return _Prepared(k, msg, _dumps(msg))
+        return _Prepared(k, msg, dumps(msg))
 
     def _loop(self) -> None:
         ticker, stats, pub, hooks, link = (

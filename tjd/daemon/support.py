@@ -1,22 +1,35 @@
-"""Helpers of the daemon (split from :mod:`tjd.daemon.service`): wire JSON, task decoding,
-payload peeks, and stand-ins for the sd_notify pieces when they cannot load."""
+"""Small helpers the daemon's modules share: wire JSON, the daemon's own Solutions,
+payload peeks, quiet shutdown steps."""
 
 from __future__ import annotations
 
 import json
 import logging
 import os
-import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
-from ..core.task import Task, TaskDefaults
-from ..errors import InputError
-from .worker_main import error_solution
+from .. import __version__
+from ..config.loader import Config
+from ..core.solution import Solution
+from ..core.task import TaskDefaults
+from ..errors import ErrorCode
 
-__all__ = ["decode_task", "dumps", "tjd_version"]
+__all__ = [
+    "SHUTTING_DOWN",
+    "LiveConfig",
+    "dumps",
+    "env_seconds",
+    "error_solution",
+    "peek_json",
+    "quiet",
+    "tjd_version",
+]
 
 log = logging.getLogger("tjd.daemon")
+
+#: The message of every task or job answered ``busy`` because the daemon stops.
+SHUTTING_DOWN = "the daemon is shutting down; the task was not executed"
 
 
 def dumps(message: Any) -> str:
@@ -25,54 +38,29 @@ def dumps(message: Any) -> str:
 
 
 def tjd_version() -> str:
-    from .. import __version__
-
     return __version__
 
 
-def _task_id_of(obj: Any) -> str | None:
-    if isinstance(obj, Mapping):
-        tid = obj.get("id")
-        if isinstance(tid, str) and 1 <= len(tid) <= 256:
-            return tid
-    return None
+def error_solution(task_id: str | None, code: ErrorCode, message: str, path: str = "") -> Solution:
+    """A Solution the daemon answers itself (``busy``, ``internal``, ...): ``rejected``,
+    or ``infeasible`` for the code ``infeasible``."""
+    return Solution.from_error(task_id, {"code": code.value, "message": message, "path": path})
 
 
-def decode_task(
-    payload: bytes, defaults: TaskDefaults, max_bytes: int
-) -> tuple[Any, Task | None, dict[str, Any] | None]:
-    """Decode and validate a task payload (the same rules as ``tjd.core.planner.plan_payload``).
+def peek_json(payload: bytes) -> Any:
+    """The decoded JSON value, or None when the bytes are not JSON.
 
-    Returns ``(decoded_object_or_None, task_or_None, rejected_solution_or_None)``:
-    exactly one of task / rejected solution is set. ``decoded`` is None when the
-    bytes were not JSON at all (those go to ``/tjd/rejected`` in recordings).
+    A peek, not validation: for what is recorded and echoed of a payload that
+    is answered without being planned (busy, shutting down) and for a plan
+    query's budget; the planner worker validates (:func:`tjd.core.decode.decode_task`).
     """
-    from ..core.planner import decode_payload
-
     try:
-        obj = decode_payload(payload, max_bytes)
-    except InputError as exc:
-        return None, None, error_solution(None, exc.code, exc.message, exc.path)
-    try:
-        task = Task.from_dict(obj, defaults)
-    except InputError as exc:
-        return obj, None, error_solution(_task_id_of(obj), exc.code, exc.message, exc.path)
-    except Exception as exc:  # a validator bug must not stop the daemon
-        log.exception("task validation failed")
-        return (
-            obj,
-            None,
-            error_solution(
-                _task_id_of(obj),
-                "internal",
-                f"task validation failed: {type(exc).__name__}: {exc}",
-                "",
-            ),
-        )
-    return obj, task, None
+        return json.loads(payload)
+    except (ValueError, RecursionError):
+        return None
 
 
-def _env_seconds(name: str) -> float:
+def env_seconds(name: str) -> float:
     """A non-negative number of seconds from the environment; 0 when unset or unreadable."""
     try:
         return max(0.0, float(os.environ.get(name, "0") or 0))
@@ -80,97 +68,28 @@ def _env_seconds(name: str) -> float:
         return 0.0
 
 
-def _is_delete(sample: Any) -> bool:
-    try:
-        import zenoh
-
-        return sample.kind == zenoh.SampleKind.DELETE
-    except Exception:
-        return False
-
-
-def _try_decode(payload: bytes) -> Any:
-    """The decoded JSON value, or None when the bytes are not JSON (the worker says why)."""
-    try:
-        return json.loads(payload)
-    except (ValueError, RecursionError):
-        return None
-
-
-def _budget_of(decoded: Any, defaults: TaskDefaults) -> float:
-    """The budget [ms] a plan query asks for, for the overrun guard (no validation: the worker validates)."""
-    if isinstance(decoded, dict):
-        b = decoded.get("budget_ms", defaults.budget_ms)
-        if (
-            isinstance(b, (int, float))
-            and not isinstance(b, bool)
-            and 0 < b <= defaults.max_budget_ms
-        ):
-            return float(b)
-    return float(defaults.max_budget_ms)
-
-
-def _quiet(fn: Callable[[], Any]) -> None:
+def quiet(fn: Callable[[], Any]) -> None:
+    """Run one shutdown step; what it raises is logged at debug level, never propagated."""
     try:
         fn()
     except Exception as exc:
         log.debug("ignored during shutdown: %r", exc)
 
 
-class _NullNotifier:
-    enabled = False
-    watchdog_interval_s = None
+class LiveConfig:
+    """The configuration the daemon works with now, and its task defaults: replaced whole
+    on SIGHUP (:meth:`set`), read by the intake and the pipeline for every task."""
 
-    def ready(self, status: str | None = None) -> bool:
-        return False
+    def __init__(self, config: Config) -> None:
+        self._now = (config, config.task_defaults())
 
-    def status(self, text: str) -> bool:
-        return False
+    def set(self, config: Config) -> None:
+        self._now = (config, config.task_defaults())
 
-    def watchdog(self) -> bool:
-        return False
+    @property
+    def config(self) -> Config:
+        return self._now[0]
 
-    def reloading(self) -> bool:
-        return False
-
-    def stopping(self) -> bool:
-        return False
-
-    def close(self) -> None:
-        pass
-
-
-class _SimpleGate:
-    """Fallback for tjd.daemon.sdnotify.WatchdogGate (same interface, monotonic seconds)."""
-
-    def __init__(self) -> None:
-        self._last: dict[str, float] = {}
-
-    def register(self, name: str, now_s: float | None = None) -> None:
-        self._last[name] = time.monotonic() if now_s is None else now_s
-
-    def beat(self, name: str, now_s: float | None = None) -> None:
-        self._last[name] = time.monotonic() if now_s is None else now_s
-
-    def stale(self, now_s: float | None = None, max_age_s: float = 1.0) -> list[str]:
-        now = time.monotonic() if now_s is None else now_s
-        return sorted(n for n, t in self._last.items() if now - t > max_age_s)
-
-
-def _make_gate() -> Any:
-    try:
-        from .sdnotify import WatchdogGate
-
-        return WatchdogGate()
-    except Exception:
-        return _SimpleGate()
-
-
-def _make_notifier() -> Any:
-    try:
-        from .sdnotify import Notifier
-
-        # Unset the variables so planner workers do not inherit NOTIFY_SOCKET.
-        return Notifier.from_env(unset_environment=True)
-    except Exception:
-        return _NullNotifier()
+    @property
+    def defaults(self) -> TaskDefaults:
+        return self._now[1]

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 from collections.abc import Callable, Mapping
 from multiprocessing.connection import Connection
 from typing import Any
 
+from ..core.planner import plan_payload, warm_up
 from ..core.task import TaskDefaults
 
-__all__ = ["WORKER_NICE", "error_solution", "plan_job", "worker_main"]
+__all__ = ["WORKER_NICE", "plan_job", "worker_main"]
 
 #: Niceness added to worker processes: when CPU is short the setpoint loop wins.
 WORKER_NICE = 10
@@ -24,23 +26,19 @@ def _worker_init() -> None:
     # Import the planning stack and build the paper shape's solvers once per
     # worker so the first job is not slow; ignore SIGINT: the daemon stops
     # its workers itself on shutdown.
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         os.nice(WORKER_NICE)
     except OSError:  # pragma: no cover - not permitted: plan at normal priority
         pass
-    from tjd.core.planner import warm_up
-
     warm_up()
 
 
 def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None:
     """A worker's life: ``("ready", pid)``, then one answer per request until EOF or None.
 
-    Requests: ``("ping",)`` -> ``("pong", pid)``; ``("job", payload, defaults,
-    received_ns)`` -> ``("ok", solution_dict)`` or ``("error", text)``.
+    Requests: ``("ping",)`` -> ``("pong", pid)``; ``("job", payload, defaults)``
+    -> ``("ok", solution_dict)`` (the wire Solution) or ``("error", text)``.
     """
     _worker_init()
     conn.send(("ready", os.getpid()))
@@ -54,9 +52,9 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
         if msg[0] == "ping":
             conn.send(("pong", os.getpid()))
             continue
-        _, payload, defaults, received_ns = msg
+        _, payload, defaults = msg
         try:
-            answer: tuple[str, Any] = ("ok", job_fn(payload, defaults, received_ns))
+            answer: tuple[str, Any] = ("ok", job_fn(payload, defaults))
         except Exception as exc:
             answer = ("error", f"{type(exc).__name__}: {exc}")
         try:
@@ -66,14 +64,9 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
 
 
 def plan_job(
-    payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | None, received_ns: int | None
+    payload: bytes | str | Mapping[str, Any], defaults: TaskDefaults | None
 ) -> dict[str, Any]:
-    """Worker entry point: ``tjd.core.planner.plan_payload`` -> the wire Solution dict.
-
-    ``received_ns`` is the daemon's receive stamp (kept for logs; the planner
-    does not need it).
-    """
-    from tjd.core.planner import plan_payload
+    """Worker entry point: ``tjd.core.planner.plan_payload`` -> the wire Solution dict."""
 
     fault_id = os.environ.get("TJD_FAULT_CRASH_TASK_ID")
     if fault_id:
@@ -91,9 +84,3 @@ def plan_job(
             raise RuntimeError(f"injected planner failure for task {fault_id!r}")
     return plan_payload(payload, defaults).to_dict()
 
-
-def error_solution(task_id: str | None, code: str, message: str, path: str = "") -> dict[str, Any]:
-    """A rejected (or, for ``infeasible``, infeasible) wire Solution made by the daemon itself."""
-    from ..core.solution import Solution
-
-    return Solution.from_error(task_id, {"code": code, "message": message, "path": path}).to_dict()

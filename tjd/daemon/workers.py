@@ -23,8 +23,11 @@ one job in flight at most, so the pool always knows which job a worker holds.
 - a heartbeat (``on_beat``) whenever a worker answers, with idle pings, for
   the systemd watchdog;
 - :meth:`PlannerPool.expected_wait_ms`, the queue wait a new job can expect,
-  for admission.
+  and :meth:`PlannerPool.wait_refusal`, for admission.
 
+Every job is answered with one :class:`~tjd.core.solution.Solution`: a worker
+sends it as its wire dict, turned into a Solution here, once, as it arrives;
+the pool's own answers (``internal``, ``busy``) are Solutions from the start.
 Callbacks run on the pool's dispatcher thread; they must be quick.
 """
 
@@ -39,21 +42,17 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_ready
 from typing import Any
 
+from ..core.solution import Solution
 from ..core.task import TaskDefaults
-from .worker_main import error_solution, plan_job, worker_main
+from ..errors import ErrorCode
+from .support import error_solution
+from .worker_handle import WorkerHandle
+from .worker_main import plan_job
 
-__all__ = [
-    "PRIORITY_QUERY",
-    "PRIORITY_REPLACE",
-    "PRIORITY_TASK",
-    "PlannerPool",
-    "error_solution",
-    "plan_job",
-]
+__all__ = ["PRIORITY_QUERY", "PRIORITY_REPLACE", "PRIORITY_TASK", "PlannerPool"]
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +63,8 @@ PRIORITY_QUERY = 2
 #: A worker that died before it was ready is respawned after this long [s]
 #: (a broken install must not spin); one that died while serving, at once.
 RESPAWN_BACKOFF_S = 1.0
+#: The answer to a job still waiting or running when the pool closes.
+_NOT_PLANNED = "the daemon is shutting down; not planned"
 
 
 # --------------------------------------------------------------------------- #
@@ -75,23 +76,9 @@ class _Job:
     seq: int
     payload: Any = field(compare=False)
     budget_ms: float = field(compare=False)
-    received_ns: int | None = field(compare=False)
     task_id: str | None = field(compare=False)
-    callback: Callable[[dict[str, Any]], None] = field(compare=False)
+    callback: Callable[[Solution], None] = field(compare=False)
     started: float = field(default=0.0, compare=False)
-
-
-@dataclass
-class _Worker:
-    """One worker process and what it is doing (dispatcher thread only)."""
-
-    proc: Any  # multiprocessing.Process (spawn context)
-    conn: Connection
-    spawned_s: float
-    ready: bool = False
-    pid: int | None = None
-    job: _Job | None = None
-    pinged: bool = False
 
 
 class PlannerPool:
@@ -102,7 +89,7 @@ class PlannerPool:
     has run longer than ``guard_factor * budget_ms + guard_s`` (budget in
     [ms], guard in [s]). ``on_beat()`` is called whenever a worker answers.
     ``job`` is the function the workers run (``plan_job``; tests may inject another
-    picklable one with the same signature).
+    picklable one with the same signature, returning a wire Solution dict).
     """
 
     def __init__(
@@ -114,7 +101,7 @@ class PlannerPool:
         guard_s: float = 1.0,
         ping_s: float = 1.0,
         on_beat: Callable[[], None] | None = None,
-        job: Callable[..., dict[str, Any]] = plan_job,
+        job: Callable[[Any, TaskDefaults | None], dict[str, Any]] = plan_job,
     ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
@@ -126,7 +113,7 @@ class PlannerPool:
         self.on_beat = on_beat
         self._job_fn = job
         self._ctx = multiprocessing.get_context("spawn")
-        self._slots: list[_Worker | None] = [None] * workers
+        self._slots: list[WorkerHandle | None] = [None] * workers
         self._respawn_at: list[float] = [0.0] * workers
         self._heap: list[_Job] = []
         self._seq = itertools.count()
@@ -146,7 +133,7 @@ class PlannerPool:
     def start(self, timeout_s: float = 60.0) -> None:
         """Spawn and warm up all workers (blocking), then start the dispatcher."""
         for i in range(self.workers):
-            self._slots[i] = self._spawn()
+            self._slots[i] = WorkerHandle.spawn(self._ctx, self._job_fn)
         deadline = time.monotonic() + timeout_s
         for w in self._slots:
             assert w is not None
@@ -156,20 +143,6 @@ class PlannerPool:
             w.ready, w.pid = kind == "ready", pid
         self._thread = threading.Thread(target=self._run, name="tjd-planner-dispatch", daemon=True)
         self._thread.start()
-
-    def _spawn(self) -> _Worker:
-        # One BLAS thread per worker: OpenBLAS threads busy-wait, and on a small
-        # machine they would compete with the setpoint loop. Spawned children
-        # inherit the environment; users may still override these variables.
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
-        parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(
-            target=worker_main, args=(child, self._job_fn), name="tjd-planner", daemon=True
-        )
-        proc.start()
-        child.close()
-        return _Worker(proc, parent, time.monotonic())
 
     def close(self) -> None:
         """Stop the dispatcher and the workers. Jobs still waiting or running are
@@ -188,7 +161,7 @@ class PlannerPool:
         outstanding += [w.job for w in workers if w.job is not None]
         for w in workers:
             w.job = None
-            _stop_worker(w, graceful=True)
+            w.stop(graceful=True)
         with self._cond:
             fds, self._wake_r, self._wake_w = (self._wake_r, self._wake_w), -1, -1
         for fd in fds:
@@ -197,9 +170,7 @@ class PlannerPool:
             except OSError:
                 pass
         for job in outstanding:
-            self._deliver(
-                job, error_solution(job.task_id, "busy", "the daemon is shutting down; not planned")
-            )
+            self._deliver(job, error_solution(job.task_id, ErrorCode.BUSY, _NOT_PLANNED))
 
     def __enter__(self) -> PlannerPool:
         return self
@@ -217,35 +188,19 @@ class PlannerPool:
         payload: bytes | str | Mapping[str, Any],
         *,
         budget_ms: float,
-        callback: Callable[[dict[str, Any]], None],
+        callback: Callable[[Solution], None],
         priority: int = PRIORITY_QUERY,
-        received_ns: int | None = None,
         task_id: str | None = None,
     ) -> None:
-        """Queue a planning job; ``callback(solution_dict)`` is called exactly once."""
-        job = _Job(
-            priority, next(self._seq), payload, float(budget_ms), received_ns, task_id, callback
-        )
+        """Queue a planning job; ``callback(solution)`` is called exactly once."""
+        job = _Job(priority, next(self._seq), payload, float(budget_ms), task_id, callback)
         with self._cond:
             stopped = self._stop
             if not stopped:
                 heapq.heappush(self._heap, job)
                 self._wake()  # under the lock: close() cannot have closed the pipe
         if stopped:
-            callback(error_solution(task_id, "busy", "the daemon is shutting down; not planned"))
-
-    @property
-    def backlog(self) -> int:
-        """Jobs waiting or running."""
-        with self._cond:
-            return len(self._heap) + sum(
-                1 for w in self._slots if w is not None and w.job is not None
-            )
-
-    @property
-    def last_answer_s(self) -> float:
-        """``time.monotonic()`` of the last answer from a worker, in [s]."""
-        return self._last_answer
+            callback(error_solution(task_id, ErrorCode.BUSY, _NOT_PLANNED))
 
     @property
     def worker_pids(self) -> list[int]:
@@ -272,6 +227,20 @@ class PlannerPool:
         if idle > 0 and ahead == 0:
             return 0.0
         return (sum(running) + ahead) / self.workers
+
+    def wait_refusal(self, priority: int, budget_ms: float, max_wait_ms: float) -> str | None:
+        """Admission: why a job would wait too long (answered ``busy``), None when it may be queued.
+
+        Too long: the expected queue wait plus the job's own budget exceed
+        ``max_wait_ms`` (``planner.max_wait_ms``).
+        """
+        wait_ms = self.expected_wait_ms(priority)
+        if wait_ms + budget_ms <= max_wait_ms:
+            return None
+        return (
+            f"expected queue wait {wait_ms:.0f} ms + budget {budget_ms:g} ms exceeds "
+            f"planner.max_wait_ms {max_wait_ms:g}; try again later"
+        )
 
     # ----------------------------------------------------------- dispatcher
 
@@ -319,7 +288,7 @@ class PlannerPool:
             self._check_overruns()
             self._respawn_due()
 
-    def _next_timeout(self, workers: list[_Worker]) -> float:
+    def _next_timeout(self, workers: list[WorkerHandle]) -> float:
         now = time.monotonic()
         timeout = self.ping_s
         for w in workers:
@@ -341,7 +310,7 @@ class PlannerPool:
             job.started = time.monotonic()
             w.job = job
             try:
-                w.conn.send(("job", job.payload, self.defaults, job.received_ns))
+                w.conn.send(("job", job.payload, self.defaults))
             except Exception as exc:  # a dead pipe: the sentinel answers the job as a death
                 log.warning("cannot hand task %r to planner worker %s: %s", job.task_id, w.pid, exc)
         busy = any(w is not None and (w.job is not None or w.pinged) for w in self._slots)
@@ -358,7 +327,7 @@ class PlannerPool:
             except Exception:
                 pass
 
-    def _receive(self, w: _Worker) -> None:
+    def _receive(self, w: WorkerHandle) -> None:
         try:
             kind, value = w.conn.recv()
         except (EOFError, OSError):
@@ -382,25 +351,32 @@ class PlannerPool:
             job, w.job = w.job, None
         if job is None:
             return
+        self._beat()
         if kind == "ok":
-            self.completed += 1
-            self._beat()
-            self._deliver(job, value)
-        else:
-            self._beat()
-            log.error("planner worker failed on task %r: %s", job.task_id, value)
-            self._deliver(
-                job, error_solution(job.task_id, "internal", f"planner worker failed: {value}")
-            )
+            try:
+                answer = Solution.from_dict(value)  # the one conversion, at the process edge
+            except Exception as exc:
+                kind, value = (
+                    "error",
+                    f"unreadable answer from the worker: {type(exc).__name__}: {exc}",
+                )
+            else:
+                self.completed += 1
+                self._deliver(job, answer)
+                return
+        log.error("planner worker failed on task %r: %s", job.task_id, value)
+        self._deliver(
+            job, error_solution(job.task_id, ErrorCode.INTERNAL, f"planner worker failed: {value}")
+        )
 
-    def _replace(self, w: _Worker, *, backoff: bool) -> None:
+    def _replace(self, w: WorkerHandle, *, backoff: bool) -> None:
         """End ``w`` and spawn a new worker in its slot (after RESPAWN_BACKOFF_S when ``backoff``)."""
         with self._cond:
             i = self._slots.index(w)
             self._slots[i] = None  # first: nobody reads the old one once it is closed
             self._respawn_at[i] = time.monotonic() + (RESPAWN_BACKOFF_S if backoff else 0.0)
             self.restarts += 1
-        _stop_worker(w, graceful=False)
+        w.stop(graceful=False)
         self._respawn_due()
 
     def _respawn_due(self) -> None:
@@ -408,7 +384,7 @@ class PlannerPool:
         for i, w in enumerate(self._slots):
             if w is None and now >= self._respawn_at[i] and not self._stop:
                 try:
-                    new = self._spawn()
+                    new = WorkerHandle.spawn(self._ctx, self._job_fn)
                 except Exception as exc:  # pragma: no cover - cannot spawn at all
                     log.critical("cannot start a planner worker: %s", exc)
                     self._respawn_at[i] = now + RESPAWN_BACKOFF_S
@@ -416,16 +392,11 @@ class PlannerPool:
                 with self._cond:
                     self._slots[i] = new
 
-    def _died(self, w: _Worker) -> None:
+    def _died(self, w: WorkerHandle) -> None:
         if w.conn.poll(0):  # an answer sent just before the end still counts
             self._receive(w)
         w.proc.join(timeout=1.0)
-        code = w.proc.exitcode
-        how = (
-            f"killed by signal {-code}"
-            if isinstance(code, int) and code < 0
-            else f"exit code {code}"
-        )
+        how = w.how_it_ended()
         with self._cond:
             job, w.job = w.job, None
         if job is not None:
@@ -439,7 +410,7 @@ class PlannerPool:
                 job,
                 error_solution(
                     job.task_id,
-                    "internal",
+                    ErrorCode.INTERNAL,
                     f"the planner worker died ({how}) while planning this task; a new worker was started",
                 ),
             )
@@ -468,7 +439,7 @@ class PlannerPool:
                 job,
                 error_solution(
                     job.task_id,
-                    "internal",
+                    ErrorCode.INTERNAL,
                     f"planner overran its budget of {job.budget_ms:g} ms (stopped after {limit:.2f} s)",
                 ),
             )
@@ -482,36 +453,8 @@ class PlannerPool:
             except Exception:  # pragma: no cover - a broken beat must not stop planning
                 log.exception("planner heartbeat callback failed")
 
-    def _deliver(self, job: _Job, solution: dict[str, Any]) -> None:
+    def _deliver(self, job: _Job, solution: Solution) -> None:
         try:
             job.callback(solution)
         except Exception:
             log.exception("solution callback failed for task %r", job.task_id)
-
-
-def _stop_worker(w: _Worker, *, graceful: bool) -> None:
-    """End a worker process: ask it (graceful), then terminate, then kill; close its pipe."""
-    proc = w.proc
-    try:
-        if graceful and proc.is_alive():
-            try:
-                w.conn.send(None)
-            except Exception:
-                pass
-            proc.join(timeout=0.5)
-        if proc.is_alive():
-            proc.terminate()
-            proc.join(timeout=1.0)
-        if proc.is_alive():
-            proc.kill()
-            proc.join(timeout=1.0)
-    except Exception:
-        pass
-    try:
-        w.conn.close()
-    except Exception:
-        pass
-    try:
-        proc.close()
-    except Exception:
-        pass

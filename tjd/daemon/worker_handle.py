@@ -1,0 +1,85 @@
+"""One planner worker process as the daemon sees it: spawned, fed through its pipe, ended.
+
+What runs inside the process is :mod:`tjd.daemon.worker_main`; the pool that
+owns the handles is :mod:`tjd.daemon.workers`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import Any
+
+from .worker_main import worker_main
+
+__all__ = ["WorkerHandle"]
+
+#: Thread-count variables of the BLAS libraries, set to 1 for every worker.
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@dataclass
+class WorkerHandle:
+    """One worker process and what it is doing (the pool's dispatcher thread only).
+
+    ``job`` is the pool's job the worker holds (one at most), None when idle;
+    ``pinged``: a ping is out, not yet answered.
+    """
+
+    proc: Any  # multiprocessing.Process (spawn context)
+    conn: Connection
+    spawned_s: float
+    ready: bool = False
+    pid: int | None = None
+    job: Any = None
+    pinged: bool = False
+
+    @classmethod
+    def spawn(cls, ctx: Any, job_fn: Callable[..., Any]) -> WorkerHandle:
+        """Start a worker process running ``job_fn`` for each job (``ctx``: a spawn context)."""
+        # One BLAS thread per worker: OpenBLAS threads busy-wait, and on a small
+        # machine they would compete with the setpoint loop. Spawned children
+        # inherit the environment; users may still override these variables.
+        for var in _BLAS_THREADS:
+            os.environ.setdefault(var, "1")
+        parent, child = ctx.Pipe(duplex=True)
+        proc = ctx.Process(
+            target=worker_main, args=(child, job_fn), name="tjd-planner", daemon=True
+        )
+        proc.start()
+        child.close()
+        return cls(proc, parent, time.monotonic())
+
+    def how_it_ended(self) -> str:
+        """``killed by signal 9`` or ``exit code 1`` (after the process has ended)."""
+        code = self.proc.exitcode
+        if isinstance(code, int) and code < 0:
+            return f"killed by signal {-code}"
+        return f"exit code {code}"
+
+    def stop(self, *, graceful: bool) -> None:
+        """End the process: ask it (graceful), then terminate, then kill; close its pipe."""
+        proc = self.proc
+        try:
+            if graceful and proc.is_alive():
+                try:
+                    self.conn.send(None)
+                except Exception:
+                    pass
+                proc.join(timeout=0.5)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=1.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=1.0)
+        except Exception:
+            pass
+        for close in (self.conn.close, proc.close):
+            try:
+                close()
+            except Exception:
+                pass
