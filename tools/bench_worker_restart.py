@@ -70,7 +70,7 @@ def main() -> int:
             os.kill(old, signal.SIGKILL)
             t0 = time.monotonic()
             rows["answered internal"].append(_wait(done.is_set) - t0)
-            assert answers[0]["error"]["code"] == "internal", answers
+            assert answers[0].error["code"] == "internal", answers
             rows["new process"].append(
                 _wait(lambda: bool(pool.worker_pids) and pool.worker_pids[0] != old) - t0
             )
