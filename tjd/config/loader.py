@@ -128,28 +128,37 @@ class ZenohConfig:
         return conf
 
 
+#: The defaults a daemon config shares with the planning core: each one is
+#: written once, in :class:`~tjd.core.task.TaskDefaults`.
+_TASK_DEFAULTS = TaskDefaults()
+#: A daemon's default ``planner.max_budget_ms`` [ms]: tighter than the planning
+#: core's :data:`~tjd.core.task.MAX_BUDGET_MS`, because a daemon answers while a
+#: robot waits (and ``planner.max_wait_ms`` must cover it).
+DAEMON_MAX_BUDGET_MS = 2000.0
+
+
 @dataclass(frozen=True)
 class WeightsConfig:
-    time: float = 1.0
-    jerk: float = 0.02
+    time: float = _TASK_DEFAULTS.weight_time
+    jerk: float = _TASK_DEFAULTS.weight_jerk
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     """Planner defaults; ``budget_ms`` / ``max_budget_ms`` in [ms], ``min_interval`` in [s]."""
 
-    method: str = "sqp"
-    budget_ms: float = 250.0
-    max_budget_ms: float = 2000.0
+    method: str = _TASK_DEFAULTS.method
+    budget_ms: float = _TASK_DEFAULTS.budget_ms
+    max_budget_ms: float = DAEMON_MAX_BUDGET_MS
     weights: WeightsConfig = field(default_factory=WeightsConfig)
-    min_interval: float = 0.01
-    max_joints: int = 32
-    max_waypoints: int = 1000
-    max_payload_bytes: int = 1048576
+    min_interval: float = _TASK_DEFAULTS.min_interval
+    max_joints: int = _TASK_DEFAULTS.max_joints
+    max_waypoints: int = _TASK_DEFAULTS.max_waypoints
+    max_payload_bytes: int = _TASK_DEFAULTS.max_payload_bytes
     workers: int = 1
     max_wait_ms: float = 5000.0
-    free_knots: int = 0
-    max_knots: int = 4000
+    free_knots: int = _TASK_DEFAULTS.free_knots
+    max_knots: int = _TASK_DEFAULTS.max_knots
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,8 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = [
+    "MAX_BUDGET_MS",
+    "MAX_ID_LENGTH",
     "METHODS",
     "MODES",
     "BoundaryState",
@@ -70,13 +72,19 @@ def stream_capacity_error(n_joints: int, rate_hz: float) -> str | None:
     )
 
 
+#: Largest budget a task may ask for [ms] when no daemon config sets one (``tjd.plan``,
+#: ``tjd plan``, replay of a recording without its config). A daemon's is
+#: ``planner.max_budget_ms`` (:data:`tjd.config.loader.DAEMON_MAX_BUDGET_MS` by default).
+MAX_BUDGET_MS = 10_000.0
+
+
 @dataclass(frozen=True)
 class TaskDefaults:
     """Defaults and size caps applied while reading a task (from the config)."""
 
     method: str = "sqp"
     budget_ms: float = 250.0
-    max_budget_ms: float = 10_000.0
+    max_budget_ms: float = MAX_BUDGET_MS
     weight_time: float = 1.0
     weight_jerk: float = 0.02
     min_interval: float = 0.01
