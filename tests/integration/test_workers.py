@@ -109,9 +109,7 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
         res = got.wait(4, 20)[3]
         elapsed = time.monotonic() - t0
         assert res.task_id == "runaway" and res.status == "rejected"
-        assert (
-            res.error["code"] == "internal" and "overran its budget" in res.error["message"]
-        )
+        assert res.error["code"] == "internal" and "overran its budget" in res.error["message"]
         assert elapsed >= 0.5  # not before its guard; how long after is the machine's business
         deadline = time.monotonic() + 30  # the answer comes first, the rebuilt pool after
         while pool.restarts < 1 and time.monotonic() < deadline:

@@ -70,13 +70,13 @@ class ScalarEvaluator:
         tau = tc - times[i]
         pos = [
             p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j0 / 6.0))
-            for p0, v0, a0, j0 in zip(self._p[i], self._v[i], self._a[i], self._j[i])
+            for p0, v0, a0, j0 in zip(self._p[i], self._v[i], self._a[i], self._j[i], strict=False)
         ]
         vel = [
             v0 + tau * (a0 + tau * j0 / 2.0)
-            for v0, a0, j0 in zip(self._v[i], self._a[i], self._j[i])
+            for v0, a0, j0 in zip(self._v[i], self._a[i], self._j[i], strict=False)
         ]
-        acc = [a0 + tau * j0 for a0, j0 in zip(self._a[i], self._j[i])]
+        acc = [a0 + tau * j0 for a0, j0 in zip(self._a[i], self._j[i], strict=False)]
         return pos, vel, acc
 
 
@@ -207,7 +207,8 @@ class Executor:
             return self.held_joints, self.held_position
 
     def check_start(self, joints: Sequence[str], first_waypoint: np.ndarray) -> InputError | None:
-        """``start_mismatch`` error for a queue-mode task that does not start where the robot will be."""
+        """``start_mismatch`` error for a queue-mode task that does not start where the robot will
+        be."""
         exp_joints, exp_pos = self.expected_start()
         return start_mismatch(
             exp_joints,
@@ -220,7 +221,8 @@ class Executor:
     def commanded_at(
         self, k: int
     ) -> tuple[tuple[str, ...] | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
-        """Joints, position, velocity, acceleration the timeline commands at sample ``k`` (shapes (N,))."""
+        """Joints, position, velocity, acceleration the timeline commands at sample ``k`` (shapes
+        (N,))."""
         with self.lock:
             for seg in self.segments:
                 if seg.owns(k):
@@ -295,7 +297,8 @@ class Executor:
                 late_ms = (self.next_k - at_k) * self.period_ns / 1e6
                 raise InputError(
                     ErrorCode.BUSY,
-                    f"re-plan ready {late_ms:.1f} ms after the hand-over sample {at_k}; the current motion continues",
+                    f"re-plan ready {late_ms:.1f} ms after the hand-over sample {at_k}; the "
+                    "current motion continues",
                     "",
                 )
             if version is not None and version != self.version:
@@ -307,7 +310,8 @@ class Executor:
             if self.held_joints is not None and joints != self.held_joints:
                 raise InputError(
                     ErrorCode.START_MISMATCH,
-                    f"joints {list(joints)} differ from the executing joints {list(self.held_joints)}",
+                    f"joints {list(joints)} differ from the executing joints "
+                    f"{list(self.held_joints)}",
                     "/joints",
                 )
             kept: list[Segment] = []

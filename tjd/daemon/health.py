@@ -48,14 +48,17 @@ class StreamHealth:
         if self.healthy:
             return None
         return (
-            f"setpoint stream late: {self.late} of {self.samples} samples ({100 * self.late_fraction:.1f} %) "
-            f"missed their deadline over the last {self.window_s:.1f} s (limit stream.max_late_fraction "
+            f"setpoint stream late: {self.late} of {self.samples} samples "
+            f"({100 * self.late_fraction:.1f} %) "
+            f"missed their deadline over the last {self.window_s:.1f} s (limit "
+            "stream.max_late_fraction "
             f"{100 * self.max_late_fraction:g} %)"
         )
 
 
 class LateWindow:
-    """Feed it cumulative (published, misses) counters; it judges the last ``window_s``. Thread-safe."""
+    """Feed it cumulative (published, misses) counters; it judges the last ``window_s``.
+    Thread-safe."""
 
     def __init__(self, max_late_fraction: float, window_s: float = WINDOW_S) -> None:
         self.max_late_fraction = float(max_late_fraction)
@@ -64,7 +67,8 @@ class LateWindow:
         self._lock = threading.Lock()
 
     def update(self, now_s: float, published: int, misses: int) -> StreamHealth:
-        """Add a snapshot taken at monotonic ``now_s`` [s]; the health over the window ending now."""
+        """Add a snapshot taken at monotonic ``now_s`` [s]; the health over the window ending
+        now."""
         with self._lock:
             snaps = self._snaps
             if not snaps or now_s - snaps[-1][0] >= _SNAPSHOT_S:

@@ -35,7 +35,8 @@ class Journal:
         self.plan_key = f"{prefix}/plan"
 
     def task(self, value: Any, payload: bytes, answer: Solution | None, received_ns: int) -> None:
-        """A task from ``<prefix>/task`` as received (``answer``: its Solution when already known)."""
+        """A task from ``<prefix>/task`` as received (``answer``: its Solution when already
+        known)."""
         if self.recorder is None:
             return
         if isinstance(value, dict):

@@ -19,13 +19,15 @@ from typing import NamedTuple
 __all__ = ["CONGESTED_UNSENT_BYTES", "TcpLink", "tcp_links"]
 
 #: A link with at least this many bytes unsent or unacknowledged is congested [bytes]:
-#: 256 KiB is ~a quarter second of 1 kHz setpoints of 32 joints, far above what a reading peer leaves.
+#: 256 KiB is ~a quarter second of 1 kHz setpoints of 32 joints, far above what a reading peer
+#: leaves.
 CONGESTED_UNSENT_BYTES = 256 * 1024
 _ESTABLISHED = "01"
 
 
 class TcpLink(NamedTuple):
-    """One established TCP socket of this process: ``peer`` as ``host:port``, ``unsent_bytes`` its send queue."""
+    """One established TCP socket of this process: ``peer`` as ``host:port``, ``unsent_bytes`` its
+    send queue."""
 
     local: str
     peer: str
@@ -62,7 +64,8 @@ def _address(hex_addr: str) -> str:
 
 
 def tcp_links() -> list[TcpLink]:
-    """The established TCP sockets of this process with their send queues (empty when unreadable)."""
+    """The established TCP sockets of this process with their send queues (empty when
+    unreadable)."""
     inodes = _own_socket_inodes()
     links: list[TcpLink] = []
     if not inodes:

@@ -395,7 +395,8 @@ class TaskPipeline:
 
 
 def _hand_over_mismatch(task: Task, ho: HandOver) -> Solution | None:
-    """``start_mismatch`` for a replace task whose joints are not those executing at the hand-over."""
+    """``start_mismatch`` for a replace task whose joints are not those executing at the hand-
+    over."""
     assert ho.position is not None
     if ho.joints is not None and tuple(task.joints) != tuple(ho.joints):
         message = f"joints {list(task.joints)} differ from the executing joints {list(ho.joints)}"

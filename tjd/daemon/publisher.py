@@ -72,7 +72,8 @@ def lead_ns_for(period_ns: int, handover_s: float) -> int:
 
 
 def publisher_endpoints(z: ZenohConfig) -> list[str]:
-    """Where the publisher's client session connects: the daemon's listen endpoints, or its own router.
+    """Where the publisher's client session connects: the daemon's listen endpoints, or its own
+    router.
 
     Wildcard listen hosts become loopback; an ephemeral port (``:0``) cannot be
     known in advance: empty list (no dedicated publisher).
@@ -172,7 +173,8 @@ class PublisherLink:
         if not self._conn.poll(CONNECT_TIMEOUT_S):
             self.stop()
             raise TjdError(
-                f"the setpoint publisher process did not connect to {list(self.spec.endpoints)} within {CONNECT_TIMEOUT_S:g} s"
+                f"the setpoint publisher process did not connect to {list(self.spec.endpoints)} "
+                f"within {CONNECT_TIMEOUT_S:g} s"
             )
         try:
             kind, detail = self._conn.recv()
@@ -250,7 +252,8 @@ def publisher_main(conn: Any, figures: Any, spec: PublisherSpec) -> None:
         conn.send(
             (
                 "error",
-                f"the setpoint publisher process cannot open its Zenoh session to {list(spec.endpoints)}: {exc}",
+                "the setpoint publisher process cannot open its Zenoh session to "
+                f"{list(spec.endpoints)}: {exc}",
             )
         )
         return

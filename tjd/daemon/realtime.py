@@ -103,7 +103,8 @@ def parse_mode(value: str) -> RealtimeMode:
 
 
 def switch_interval_s(period_ns: int) -> float:
-    """The GIL switch interval for a stream of ``period_ns``: a tenth of a period, at most Python's 5 ms.
+    """The GIL switch interval for a stream of ``period_ns``: a tenth of a period, at most Python's
+    5 ms.
 
     A thread waking for its deadline waits up to this long for the GIL when
     another Python thread holds it; shorter costs the other threads a little
@@ -177,7 +178,8 @@ def _pin_when_spare() -> int | None:
 
 
 def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) -> list[str]:
-    """SCHED_FIFO ``priority`` for this process's threads whose name starts with one of ``prefixes``.
+    """SCHED_FIFO ``priority`` for this process's threads whose name starts with one of
+    ``prefixes``.
 
     For Zenoh's sending threads (``tx-*``): a setpoint put only queues the
     message, the socket write happens there, so a SCHED_OTHER sender makes

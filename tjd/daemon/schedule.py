@@ -185,7 +185,7 @@ class LatenessStats:
         self.miss_threshold_ns = (
             self.period_ns // 2 if miss_threshold_ns is None else int(miss_threshold_ns)
         )
-        self.window = max(1, int(round(1e9 / self.period_ns)) if window is None else int(window))
+        self.window = max(1, round(1e9 / self.period_ns) if window is None else int(window))
         self.samples = 0
         self.deadline_misses = 0
         self.max_lateness_ns = 0

@@ -63,7 +63,8 @@ LATE_LOG_EVERY_S = 10.0
 def publisher_plan(
     config: Any, key: str, period_ns: int, start_mono_ns: int
 ) -> tuple[PublisherSpec | None, int, str | None]:
-    """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns], and why not."""
+    """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns],
+    and why not."""
     cs = config.stream
     if cs.publisher != "process":
         return None, 0, "stream.publisher is thread"
@@ -210,7 +211,8 @@ class Streamer:
             self.link.stop()
 
     def numbers(self) -> tuple[int, int, float, LatenessSummary, LatenessSummary]:
-        """Published, misses, max lateness [us], last second and since start, from whoever publishes."""
+        """Published, misses, max lateness [us], last second and since start, from whoever
+        publishes."""
         if self.link is not None:
             f = self.link.figures
             return f.published(), f.misses(), f.max_lateness_us(), f.summary(True), f.summary(False)
@@ -271,7 +273,8 @@ class Streamer:
             self._loop()
         except (BrokenPipeError, EOFError, ConnectionError):
             log.error(
-                "the setpoint publisher process is gone (pid %s): no more setpoints; the watchdog will notice",
+                "the setpoint publisher process is gone (pid %s): no more setpoints; the watchdog "
+                "will notice",
                 self.link.pid if self.link else None,
             )
         except Exception:
@@ -326,7 +329,8 @@ class Streamer:
                 hooks.state_changed()
 
     def _wait_next(self, ticker: Ticker, link: PublisherLink | None) -> Tick:
-        """The next sample, due now; with a publisher process, ``lead_ns`` early while a motion is on the timeline.
+        """The next sample, due now; with a publisher process, ``lead_ns`` early while a motion is
+        on the timeline.
 
         While idle the lead is nothing but the one sample taken ahead: a task
         that arrives starts at the next sample, as without a publisher.
@@ -343,7 +347,8 @@ class Streamer:
     # ---------------------------------------------------------------- monitor
 
     def _monitor(self) -> None:
-        """Every second: congested links and a late stream, logged (never from the stream thread)."""
+        """Every second: congested links and a late stream, logged (never from the stream
+        thread)."""
         published_seen, samples_seen, misses_seen = 0, 0, 0
         last_late_log = -LATE_LOG_EVERY_S
         promoted: set[int] = set()
@@ -379,8 +384,10 @@ class Streamer:
                 last_late_log = now
                 sched = self.describe()
                 log.warning(
-                    "setpoint stream late: %d of %d setpoints more than half a period late in the last %.0f s "
-                    "(p99 %.0f us, max %.0f us): the machine is overloaded for the stream, which runs %s",
+                    "setpoint stream late: %d of %d setpoints more than half a period late in the "
+                    "last %.0f s "
+                    "(p99 %.0f us, max %.0f us): the machine is overloaded for the stream, which "
+                    "runs %s",
                     new_misses,
                     new_samples,
                     MONITOR_PERIOD_S,
@@ -398,14 +405,17 @@ class Streamer:
         for link in links:
             if link.peer not in before:
                 log.warning(
-                    "setpoint link to %s congested: its subscriber is not reading (%d bytes unsent); Zenoh drops "
-                    "setpoints for that link (congestion control DROP), the stream and the other subscribers go on",
+                    "setpoint link to %s congested: its subscriber is not reading (%d bytes "
+                    "unsent); Zenoh drops "
+                    "setpoints for that link (congestion control DROP), the stream and the other "
+                    "subscribers go on",
                     link.peer,
                     link.unsent_bytes,
                 )
         for peer in sorted(before - now):
             log.warning(
-                "setpoint link to %s no longer congested (%d setpoints published while a link was congested, since start)",
+                "setpoint link to %s no longer congested (%d setpoints published while a link was "
+                "congested, since start)",
                 peer,
                 self.congested,
             )

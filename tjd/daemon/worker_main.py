@@ -83,4 +83,3 @@ def plan_job(
         if task_id == fault_id:
             raise RuntimeError(f"injected planner failure for task {fault_id!r}")
     return plan_payload(payload, defaults).to_dict()
-

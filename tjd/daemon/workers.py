@@ -370,7 +370,8 @@ class PlannerPool:
         )
 
     def _replace(self, w: WorkerHandle, *, backoff: bool) -> None:
-        """End ``w`` and spawn a new worker in its slot (after RESPAWN_BACKOFF_S when ``backoff``)."""
+        """End ``w`` and spawn a new worker in its slot (after RESPAWN_BACKOFF_S when
+        ``backoff``)."""
         with self._cond:
             i = self._slots.index(w)
             self._slots[i] = None  # first: nobody reads the old one once it is closed
@@ -401,7 +402,8 @@ class PlannerPool:
             job, w.job = w.job, None
         if job is not None:
             log.error(
-                "planner worker %s died (%s) on task %r; answering internal and starting a new worker",
+                "planner worker %s died (%s) on task %r; answering internal and starting a new "
+                "worker",
                 w.pid,
                 how,
                 job.task_id,
@@ -411,7 +413,8 @@ class PlannerPool:
                 error_solution(
                     job.task_id,
                     ErrorCode.INTERNAL,
-                    f"the planner worker died ({how}) while planning this task; a new worker was started",
+                    f"the planner worker died ({how}) while planning this task; a new worker was "
+                    "started",
                 ),
             )
         else:
@@ -427,7 +430,8 @@ class PlannerPool:
             self.overruns += 1
             limit = self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
             log.error(
-                "planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s); restarting worker %s",
+                "planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s); "
+                "restarting worker %s",
                 job.task_id,
                 job.budget_ms,
                 limit,
@@ -440,7 +444,8 @@ class PlannerPool:
                 error_solution(
                     job.task_id,
                     ErrorCode.INTERNAL,
-                    f"planner overran its budget of {job.budget_ms:g} ms (stopped after {limit:.2f} s)",
+                    f"planner overran its budget of {job.budget_ms:g} ms (stopped after "
+                    f"{limit:.2f} s)",
                 ),
             )
             self._replace(w, backoff=False)

@@ -59,7 +59,8 @@ class ZenohIntake:
         self.pipeline.receive(payload, now)
 
     def on_query(self, query: Any) -> None:
-        """A ``<prefix>/plan`` query (Zenoh callback thread): hand it to a worker, return at once."""
+        """A ``<prefix>/plan`` query (Zenoh callback thread): hand it to a worker, return at
+        once."""
         now = time.time_ns()
         config = self.live.config
         payload = read_payload(
