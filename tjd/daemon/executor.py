@@ -160,7 +160,6 @@ class Executor:
         self.segments: list[Segment] = []
         self.next_k = 0  # the first sample index not yet produced
         self.completed = 0
-        self.dropped: list[str] = []  # queued tasks dropped by a replace (ids)
         self.version = 0  # bumps on every timeline change made by enqueue/replace
         # How far ahead of its deadline the streamer takes a sample [ns] (a dedicated
         # publisher puts it on time): a replace must be committed that much earlier.
@@ -338,7 +337,6 @@ class Executor:
             new = self._segment(task_id, joints, trajectory, at_k)
             kept.append(new)
             self.segments = kept
-            self.dropped.extend(dropped)
             if self.held_joints is None:
                 self.held_joints = joints
             self.version += 1

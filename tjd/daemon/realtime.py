@@ -93,15 +93,6 @@ class Scheduling:
         )
 
 
-def parse_mode(value: str) -> RealtimeMode:
-    try:
-        return RealtimeMode(value)
-    except ValueError:
-        raise ConfigError(
-            "stream.realtime", f"must be one of auto, on, off, got {value!r}"
-        ) from None
-
-
 def switch_interval_s(period_ns: int) -> float:
     """The GIL switch interval for a stream of ``period_ns``: a tenth of a period, at most Python's
     5 ms.

@@ -36,7 +36,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from ..config.loader import Config
 from ..errors import TjdError
+from ..recording.writer import Recorder
 from .executor import Executor, SampleValue
 from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
 from .publisher import PublisherLink, PublisherSpec, lead_ns_for, publisher_endpoints
@@ -61,7 +63,7 @@ LATE_LOG_EVERY_S = 10.0
 
 
 def publisher_plan(
-    config: Any, key: str, period_ns: int, start_mono_ns: int
+    config: Config, key: str, period_ns: int, start_mono_ns: int
 ) -> tuple[PublisherSpec | None, int, str | None]:
     """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns],
     and why not."""
@@ -144,7 +146,7 @@ class Streamer:
         hooks: StreamHooks,
         stop: threading.Event,
         *,
-        recorder: Any = None,
+        recorder: Recorder | None = None,
         mode: RealtimeMode = RealtimeMode.AUTO,
         priority: int = 40,
         congestion_bytes: int = CONGESTED_UNSENT_BYTES,

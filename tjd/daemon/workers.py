@@ -126,7 +126,6 @@ class PlannerPool:
         self._last_answer = time.monotonic()
         self.restarts = 0
         self.overruns = 0
-        self.completed = 0
 
     # ------------------------------------------------------------ lifecycle
 
@@ -361,7 +360,6 @@ class PlannerPool:
                     f"unreadable answer from the worker: {type(exc).__name__}: {exc}",
                 )
             else:
-                self.completed += 1
                 self._deliver(job, answer)
                 return
         log.error("planner worker failed on task %r: %s", job.task_id, value)
