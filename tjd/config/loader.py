@@ -116,22 +116,31 @@ class ZenohConfig:
         return conf
 
 
+#: The defaults a daemon config shares with the planning core: each one is
+#: written once, in :class:`~tjd.core.task.TaskDefaults`.
+_TASK_DEFAULTS = TaskDefaults()
+#: A daemon's default ``planner.max_budget_ms`` [ms]: tighter than the planning
+#: core's :data:`~tjd.core.task.MAX_BUDGET_MS`, because a daemon answers while a
+#: robot waits (and ``planner.max_wait_ms`` must cover it).
+DAEMON_MAX_BUDGET_MS = 2000.0
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Planner defaults; ``budget_ms`` / ``max_budget_ms`` in [ms], ``min_interval`` in [s]."""
 
-    method: str = "sqp"
-    budget_ms: float = 250.0
-    max_budget_ms: float = 2000.0
+    method: str = _TASK_DEFAULTS.method
+    budget_ms: float = _TASK_DEFAULTS.budget_ms
+    max_budget_ms: float = DAEMON_MAX_BUDGET_MS
     weights: Weights = field(default_factory=Weights)
-    min_interval: float = 0.01
-    max_joints: int = 32
-    max_waypoints: int = 1000
-    max_payload_bytes: int = 1048576
+    min_interval: float = _TASK_DEFAULTS.min_interval
+    max_joints: int = _TASK_DEFAULTS.max_joints
+    max_waypoints: int = _TASK_DEFAULTS.max_waypoints
+    max_payload_bytes: int = _TASK_DEFAULTS.max_payload_bytes
     workers: int = 1
     max_wait_ms: float = 5000.0
-    free_knots: int = 0
-    max_knots: int = 4000
+    free_knots: int = _TASK_DEFAULTS.free_knots
+    max_knots: int = _TASK_DEFAULTS.max_knots
 
 
 @dataclass(frozen=True)
@@ -208,7 +217,7 @@ class Config:
             rate_hz=self.stream.rate_hz,
             free_knots=p.free_knots,
             max_knots=p.max_knots,
-            **_payload_cap(p.max_payload_bytes),
+            max_payload_bytes=p.max_payload_bytes,
         )
 
     def with_live(self, new: Config) -> Config:
@@ -227,12 +236,6 @@ class Config:
             ):
                 out.append(key)
         return out
-
-
-def _payload_cap(max_payload_bytes: int) -> dict[str, int]:
-    # TaskDefaults gained max_payload_bytes; stay compatible with older ones.
-    names = {f.name for f in fields(TaskDefaults)}
-    return {"max_payload_bytes": max_payload_bytes} if "max_payload_bytes" in names else {}
 
 
 def _to_plain(value: Any) -> Any:

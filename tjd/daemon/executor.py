@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.trajectory import Trajectory
-from ..errors import InputError
+from ..errors import ErrorCode, InputError
 
-__all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment"]
+__all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment", "start_mismatch"]
 
 
 class ScalarEvaluator:
@@ -70,13 +70,13 @@ class ScalarEvaluator:
         tau = tc - times[i]
         pos = [
             p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j0 / 6.0))
-            for p0, v0, a0, j0 in zip(self._p[i], self._v[i], self._a[i], self._j[i])
+            for p0, v0, a0, j0 in zip(self._p[i], self._v[i], self._a[i], self._j[i], strict=False)
         ]
         vel = [
             v0 + tau * (a0 + tau * j0 / 2.0)
-            for v0, a0, j0 in zip(self._v[i], self._a[i], self._j[i])
+            for v0, a0, j0 in zip(self._v[i], self._a[i], self._j[i], strict=False)
         ]
-        acc = [a0 + tau * j0 for a0, j0 in zip(self._a[i], self._j[i])]
+        acc = [a0 + tau * j0 for a0, j0 in zip(self._a[i], self._j[i], strict=False)]
         return pos, vel, acc
 
 
@@ -160,7 +160,6 @@ class Executor:
         self.segments: list[Segment] = []
         self.next_k = 0  # the first sample index not yet produced
         self.completed = 0
-        self.dropped: list[str] = []  # queued tasks dropped by a replace (ids)
         self.version = 0  # bumps on every timeline change made by enqueue/replace
         # How far ahead of its deadline the streamer takes a sample [ns] (a dedicated
         # publisher puts it on time): a replace must be committed that much earlier.
@@ -207,9 +206,10 @@ class Executor:
             return self.held_joints, self.held_position
 
     def check_start(self, joints: Sequence[str], first_waypoint: np.ndarray) -> InputError | None:
-        """``start_mismatch`` error for a queue-mode task that does not start where the robot will be."""
+        """``start_mismatch`` error for a queue-mode task that does not start where the robot will
+        be."""
         exp_joints, exp_pos = self.expected_start()
-        return _mismatch(
+        return start_mismatch(
             exp_joints,
             exp_pos,
             tuple(joints),
@@ -220,7 +220,8 @@ class Executor:
     def commanded_at(
         self, k: int
     ) -> tuple[tuple[str, ...] | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
-        """Joints, position, velocity, acceleration the timeline commands at sample ``k`` (shapes (N,))."""
+        """Joints, position, velocity, acceleration the timeline commands at sample ``k`` (shapes
+        (N,))."""
         with self.lock:
             for seg in self.segments:
                 if seg.owns(k):
@@ -294,20 +295,22 @@ class Executor:
             if at_k < self.next_k:
                 late_ms = (self.next_k - at_k) * self.period_ns / 1e6
                 raise InputError(
-                    "busy",
-                    f"re-plan ready {late_ms:.1f} ms after the hand-over sample {at_k}; the current motion continues",
+                    ErrorCode.BUSY,
+                    f"re-plan ready {late_ms:.1f} ms after the hand-over sample {at_k}; the "
+                    "current motion continues",
                     "",
                 )
             if version is not None and version != self.version:
                 raise InputError(
-                    "busy",
+                    ErrorCode.BUSY,
                     "the timeline changed while re-planning; the current motion continues",
                     "",
                 )
             if self.held_joints is not None and joints != self.held_joints:
                 raise InputError(
-                    "start_mismatch",
-                    f"joints {list(joints)} differ from the executing joints {list(self.held_joints)}",
+                    ErrorCode.START_MISMATCH,
+                    f"joints {list(joints)} differ from the executing joints "
+                    f"{list(self.held_joints)}",
                     "/joints",
                 )
             kept: list[Segment] = []
@@ -334,7 +337,6 @@ class Executor:
             new = self._segment(task_id, joints, trajectory, at_k)
             kept.append(new)
             self.segments = kept
-            self.dropped.extend(dropped)
             if self.held_joints is None:
                 self.held_joints = joints
             self.version += 1
@@ -423,16 +425,19 @@ class Executor:
             }
 
 
-def _mismatch(
+def start_mismatch(
     exp_joints: tuple[str, ...] | None,
     exp_pos: np.ndarray | None,
     joints: tuple[str, ...],
     first: np.ndarray,
     tolerance: float,
 ) -> InputError | None:
+    """``start_mismatch`` when a task with ``joints`` whose first waypoint is ``first``
+    (shape (N,)) does not start where the robot will be: ``exp_joints`` at
+    ``exp_pos`` (either None: not known yet, anything goes), within ``tolerance``."""
     if exp_joints is not None and joints != exp_joints:
         return InputError(
-            "start_mismatch",
+            ErrorCode.START_MISMATCH,
             f"joints {list(joints)} differ from the executing joints {list(exp_joints)}",
             "/joints",
         )
@@ -440,7 +445,7 @@ def _mismatch(
         return None
     if exp_pos.shape[0] != first.shape[0]:
         return InputError(
-            "start_mismatch",
+            ErrorCode.START_MISMATCH,
             f"first waypoint has {first.shape[0]} joints, the robot has {exp_pos.shape[0]}",
             "/waypoints/0",
         )
@@ -448,7 +453,7 @@ def _mismatch(
     j = int(np.argmax(err))
     if err[j] > tolerance:
         return InputError(
-            "start_mismatch",
+            ErrorCode.START_MISMATCH,
             f"first waypoint {first.tolist()} is not where the robot will be {exp_pos.tolist()} "
             f"(joint {j} off by {err[j]:.6g} > start_tolerance {tolerance:g})",
             "/waypoints/0",

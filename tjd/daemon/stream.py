@@ -16,8 +16,8 @@ is ``busy`` and a queued task starts at the next sample not yet taken
 
 Setpoints are published with congestion control DROP: a subscriber that
 does not read fills its own link's queue, and Zenoh then drops that link's
-samples after at most ``wait_before_drop`` (capped here to a quarter
-period, :func:`tune_zenoh_config`) instead of blocking the loop for seconds.
+samples after at most ``wait_before_drop`` (capped to a quarter
+period, :func:`tjd.daemon.transport.tune_zenoh_config`) instead of blocking the loop for seconds.
 Zenoh does not tell the publisher what it dropped (subscribers see gaps in
 ``seq``); the kernel shows which link is stuck (its socket send queue,
 links.py). A monitor thread, never the streaming thread, checks every
@@ -29,7 +29,6 @@ what that link's subscriber has most likely lost).
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
@@ -37,28 +36,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from ..config.loader import Config
 from ..errors import TjdError
+from ..recording.writer import Recorder
 from .executor import Executor, SampleValue
 from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
 from .publisher import PublisherLink, PublisherSpec, lead_ns_for, publisher_endpoints
 from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime, promote_threads
 from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
+from .support import dumps
 
-__all__ = [
-    "WAIT_BEFORE_DROP_KEY",
-    "StreamHooks",
-    "Streamer",
-    "setpoint_message",
-    "tune_zenoh_config",
-    "wait_before_drop_us",
-]
+__all__ = ["StreamHooks", "Streamer", "publisher_plan", "setpoint_message"]
 
 log = logging.getLogger("tjd.daemon.stream")
 
-WAIT_BEFORE_DROP_KEY = "transport/link/tx/queue/congestion_control/drop/wait_before_drop"
-REAL_TIME_QUEUE_KEY = "transport/link/tx/queue/size/real_time"
-#: Zenoh's largest transmission queue [batches] (its default is 2).
-REAL_TIME_QUEUE_BATCHES = 16
 #: How often the monitor looks at the counters [s].
 MONITOR_PERIOD_S = 1.0
 #: A stream that missed more than this fraction of its samples over a monitor period is logged.
@@ -71,49 +62,11 @@ ZENOH_ROUTING_THREADS = ("tx-", "rx-")
 LATE_LOG_EVERY_S = 10.0
 
 
-def wait_before_drop_us(period_ns: int) -> int:
-    """The longest a DROP put may wait for a full link queue [us]: a quarter period, 10 us at least.
-
-    Long enough that a healthy link whose sender thread is briefly behind
-    loses nothing, short enough that a stuck one costs a put less than the
-    miss threshold (Zenoh then drops that link's samples at once until its
-    queue moves again).
-    """
-    return max(10, int(period_ns // 4_000))
-
-
-def tune_zenoh_config(conf: Any, period_ns: int) -> int:
-    """Tune ``conf`` (a ``zenoh.Config``) for the stream; returns ``wait_before_drop`` in [us].
-
-    Caps Zenoh's ``wait_before_drop`` (default 1000 us) to
-    :func:`wait_before_drop_us`, and gives the real-time
-    priority the largest transmission queue (16 batches, default 2): with
-    ``express`` every setpoint is a batch of its own, so 2 would drop a
-    healthy link's setpoints whenever Zenoh's sending thread is 2 periods
-    behind on a loaded machine. Smaller or larger values from the user's
-    Zenoh config file are kept.
-    """
-    cap = wait_before_drop_us(period_ns)
-    current = _config_int(conf, WAIT_BEFORE_DROP_KEY, cap + 1)
-    if current > cap:
-        conf.insert_json5(WAIT_BEFORE_DROP_KEY, str(cap))
-        current = cap
-    if _config_int(conf, REAL_TIME_QUEUE_KEY, REAL_TIME_QUEUE_BATCHES) < REAL_TIME_QUEUE_BATCHES:
-        conf.insert_json5(REAL_TIME_QUEUE_KEY, str(REAL_TIME_QUEUE_BATCHES))
-    return current
-
-
-def _config_int(conf: Any, key: str, default: int) -> int:
-    try:
-        return int(json.loads(conf.get_json(key)))
-    except Exception:  # not readable: treat as unset
-        return default
-
-
 def publisher_plan(
-    config: Any, key: str, period_ns: int, start_mono_ns: int
+    config: Config, key: str, period_ns: int, start_mono_ns: int
 ) -> tuple[PublisherSpec | None, int, str | None]:
-    """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns], and why not."""
+    """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns],
+    and why not."""
     cs = config.stream
     if cs.publisher != "process":
         return None, 0, "stream.publisher is thread"
@@ -148,10 +101,6 @@ def setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
         "velocity": v.velocity,
         "acceleration": v.acceleration,
     }
-
-
-def _dumps(message: Any) -> str:
-    return json.dumps(message, separators=(",", ":"))
 
 
 @dataclass(frozen=True)
@@ -197,7 +146,7 @@ class Streamer:
         hooks: StreamHooks,
         stop: threading.Event,
         *,
-        recorder: Any = None,
+        recorder: Recorder | None = None,
         mode: RealtimeMode = RealtimeMode.AUTO,
         priority: int = 40,
         congestion_bytes: int = CONGESTED_UNSENT_BYTES,
@@ -264,7 +213,8 @@ class Streamer:
             self.link.stop()
 
     def numbers(self) -> tuple[int, int, float, LatenessSummary, LatenessSummary]:
-        """Published, misses, max lateness [us], last second and since start, from whoever publishes."""
+        """Published, misses, max lateness [us], last second and since start, from whoever
+        publishes."""
         if self.link is not None:
             f = self.link.figures
             return f.published(), f.misses(), f.max_lateness_us(), f.summary(True), f.summary(False)
@@ -325,7 +275,8 @@ class Streamer:
             self._loop()
         except (BrokenPipeError, EOFError, ConnectionError):
             log.error(
-                "the setpoint publisher process is gone (pid %s): no more setpoints; the watchdog will notice",
+                "the setpoint publisher process is gone (pid %s): no more setpoints; the watchdog "
+                "will notice",
                 self.link.pid if self.link else None,
             )
         except Exception:
@@ -336,7 +287,7 @@ class Streamer:
         if value is None:
             return _Prepared(k, None, None)
         msg = setpoint_message(seq, value)
-        return _Prepared(k, msg, _dumps(msg))
+        return _Prepared(k, msg, dumps(msg))
 
     def _loop(self) -> None:
         ticker, stats, pub, hooks, link = (
@@ -380,7 +331,8 @@ class Streamer:
                 hooks.state_changed()
 
     def _wait_next(self, ticker: Ticker, link: PublisherLink | None) -> Tick:
-        """The next sample, due now; with a publisher process, ``lead_ns`` early while a motion is on the timeline.
+        """The next sample, due now; with a publisher process, ``lead_ns`` early while a motion is
+        on the timeline.
 
         While idle the lead is nothing but the one sample taken ahead: a task
         that arrives starts at the next sample, as without a publisher.
@@ -397,7 +349,8 @@ class Streamer:
     # ---------------------------------------------------------------- monitor
 
     def _monitor(self) -> None:
-        """Every second: congested links and a late stream, logged (never from the stream thread)."""
+        """Every second: congested links and a late stream, logged (never from the stream
+        thread)."""
         published_seen, samples_seen, misses_seen = 0, 0, 0
         last_late_log = -LATE_LOG_EVERY_S
         promoted: set[int] = set()
@@ -433,8 +386,10 @@ class Streamer:
                 last_late_log = now
                 sched = self.describe()
                 log.warning(
-                    "setpoint stream late: %d of %d setpoints more than half a period late in the last %.0f s "
-                    "(p99 %.0f us, max %.0f us): the machine is overloaded for the stream, which runs %s",
+                    "setpoint stream late: %d of %d setpoints more than half a period late in the "
+                    "last %.0f s "
+                    "(p99 %.0f us, max %.0f us): the machine is overloaded for the stream, which "
+                    "runs %s",
                     new_misses,
                     new_samples,
                     MONITOR_PERIOD_S,
@@ -452,14 +407,17 @@ class Streamer:
         for link in links:
             if link.peer not in before:
                 log.warning(
-                    "setpoint link to %s congested: its subscriber is not reading (%d bytes unsent); Zenoh drops "
-                    "setpoints for that link (congestion control DROP), the stream and the other subscribers go on",
+                    "setpoint link to %s congested: its subscriber is not reading (%d bytes "
+                    "unsent); Zenoh drops "
+                    "setpoints for that link (congestion control DROP), the stream and the other "
+                    "subscribers go on",
                     link.peer,
                     link.unsent_bytes,
                 )
         for peer in sorted(before - now):
             log.warning(
-                "setpoint link to %s no longer congested (%d setpoints published while a link was congested, since start)",
+                "setpoint link to %s no longer congested (%d setpoints published while a link was "
+                "congested, since start)",
                 peer,
                 self.congested,
             )
