@@ -3,7 +3,10 @@
 After the kill a new daemon starts on the same recording directory; the dead
 daemon's file must read back as recovered (cut short, streaming reader), be
 replayable by ``python -m tjd replay`` (exit 0), and contain every task that
-was answered more than ``recording.flush_seconds`` before the kill.
+was answered before the recording's last sync that Status reported
+(``recording_synced_ns``: what a crash cannot lose). Within
+``recording.flush_seconds`` on an idle machine; the test waits for the
+daemon's word instead of a sleep, so that a starved core cannot fail it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,22 @@ pytestmark = pytest.mark.integration
 FLUSH_S = 0.25
 TRAFFIC_S = 1.5  # of answered tasks before the kill (several flush periods)
 MIN_TASKS = 24  # ... and at least this many, however slow the machine
+
+
+def _wait_synced_after(client: Any, after_ns: int, timeout_s: float = 60.0) -> int:
+    """The first Status ``recording_synced_ns`` later than ``after_ns`` (wall clock [ns])."""
+    deadline = time.monotonic() + timeout_s
+    seen = None
+    with client.subscribe_status() as statuses:
+        while time.monotonic() < deadline:
+            try:
+                st = statuses.get(max(0.01, deadline - time.monotonic()))
+            except Exception:
+                break
+            seen = st.get("recording_synced_ns")
+            if isinstance(seen, int) and seen > after_ns:
+                return seen
+    raise AssertionError(f"the recording did not sync after {after_ns} ns (last said {seen})")
 
 
 def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
@@ -88,9 +107,10 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
             assert sol["task_id"] == tid, sol
             answered[tid] = time.monotonic()
             n += 1
-        time.sleep(
-            FLUSH_S + 0.05
-        )  # every task so far answered more than flush_seconds before the kill
+        # The daemon records a Solution before it publishes it: once the recording has
+        # synced past now, every answer received so far is on disk.
+        _wait_synced_after(client, time.time_ns())
+        t_synced = time.monotonic()
         if phase == "recording":
             client.plan(quick_task("crash-plan", [[0, 0], [10, 10]]), timeout_s=10)
         # The state right before the kill: the latest setpoint.
@@ -101,7 +121,6 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
     else:
         assert last["task_id"] is None, f"not idle at the kill: {last}"
 
-    t_kill = time.monotonic()
     d.kill_group(signal.SIGKILL)
     assert d.proc.returncode == -signal.SIGKILL
     deadline = time.monotonic() + 5
@@ -134,7 +153,7 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
         recorded_tasks |= {m.get("id") for _, _, m in r.by_topic("/tjd/task")}
         recorded_solutions |= {m.get("task_id") for _, _, m in r.by_topic("/tjd/solution")}
         setpoints += len(r.by_topic("/tjd/setpoint"))
-    early = {tid for tid, t in answered.items() if t < t_kill - FLUSH_S}
+    early = {tid for tid, t in answered.items() if t < t_synced}  # all answered, in fact
     assert len(early) >= 20, (
         f"too few tasks answered before the kill to mean anything: {len(early)}"
     )

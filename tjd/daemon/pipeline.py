@@ -338,7 +338,7 @@ class TaskPipeline:
     # ----------------------------------------------------------------- answer
 
     def finish(self, solution: Solution, *, admitted: bool = False) -> None:
-        """Answer a task: publish (and record) its one Solution; update the counters.
+        """Answer a task: record and publish its one Solution; update the counters.
 
         ``admitted``: the task counted as admitted (it no longer does).
         """
@@ -349,8 +349,10 @@ class TaskPipeline:
                 self.tasks_rejected += 1
             self._cond.notify_all()
         message = solution.to_dict()
-        self.outlets.put_solution(dumps(message))
+        # Recorded before it is published: a client that has its answer once the
+        # recording synced past then knows it is recorded (Status recording_synced_ns).
         self.journal.solution(message)
+        self.outlets.put_solution(dumps(message))
         status = solution.status.value
         if solution.error:
             err = solution.error

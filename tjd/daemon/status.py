@@ -136,6 +136,7 @@ class StatusReporter:
             "recording_dropped": rec.dropped + rec.lost if rec is not None else 0,
             "recording_lost": {t: by_topic.get(t, 0) for t in _RECORDED_TOPICS},
             "recording_backlog": rec.backlog if rec is not None else 0,
+            "recording_synced_ns": rec.synced_ns if rec is not None else None,
         }
 
     def publish(self) -> dict[str, Any]:
