@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
-"""Benchmark a real `tjd run` daemon's setpoint stream over loopback Zenoh, side by side in one run.
+"""Benchmark a real `tjd run` daemon's setpoint stream over loopback Zenoh, side by side in one
+run.
 
 For each scenario, each ``stream.realtime`` mode (auto, off) and each
 ``stream.publisher`` (process: the dedicated publisher process; thread: the
-daemon's own thread) a fresh daemon streams while, at the same time and in processes of their own:
+daemon's own thread) a fresh daemon streams while, at the same time and in processes of their
+own:
 
 - an independent subscriber measures arrival lateness (arrival - stamp_ns:
   wake-up + serialisation + transport) and gaps in ``seq``; in ``auto`` it
@@ -22,7 +24,8 @@ with load p99 <= 500 us, misses <= 0.1 %, zero gaps; 2 kHz the same miss
 rates; recording every setpoint <= 3 % of a core; realtime off: the
 daemon's p99 within 2x the bare loop's.
 
-    .venv/bin/python tools/bench_daemon.py [--seconds 8] [--realtime auto off] [--publisher process thread] [--planning] [--json OUT]
+    .venv/bin/python tools/bench_daemon.py [--seconds 8] [--realtime auto off]
+        [--publisher process thread] [--planning] [--json OUT]
 
 ``--planning`` adds the plan round trip and throughput measurements.
 """
@@ -33,8 +36,6 @@ import argparse
 import json
 import os
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -42,233 +43,101 @@ import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import yaml
 
-from tjd.core.task import MAX_JOINT_SAMPLES_PER_S  # noqa: E402 - after the path set-up
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
+from _common import OK_STATUSES, ROOT, DaemonHarness, cpu_seconds, percentile
+from _stream_probes import Probes, add_probe_arguments, run_probe
+from _stream_report import print_planning, print_streams, verdicts
+
+from tjd.client import Client
+from tjd.core.task import MAX_JOINT_SAMPLES_PER_S
 
 PAPER_TASK = ROOT / "configs" / "paper-3dof.yaml"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def pct(values: list[float], q: float) -> float:
-    if not values:
-        return float("nan")
-    vs = sorted(values)
-    i = min(len(vs) - 1, max(0, int(round(q / 100.0 * (len(vs) - 1)))))
-    return vs[i]
-
-
-def cpu_seconds(pid: int) -> float:
-    """utime + stime of ``pid`` in [s] (threads included, children not)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    ticks = os.sysconf("SC_CLK_TCK")
-    return (int(fields[11]) + int(fields[12])) / ticks
-
-
-# --------------------------------------------------------------------------- #
-# helper processes: the independent subscriber and the bare loop
-
-
-def _realtime_like_daemon(mode: str, priority: int, period_ns: int) -> str:
-    """Give the calling process's main thread the scheduling the daemon's stream gets; returns its policy."""
-    from tjd.daemon.realtime import RealtimeMode, enter_realtime
-
-    return enter_realtime(RealtimeMode(mode), priority, period_ns).policy.value
-
-
-def subscriber_main(
-    endpoint: str, prefix: str, out: str, duration: float, mode: str, rate_hz: float
-) -> int:
-    import zenoh
-
-    # Before zenoh.open: Zenoh's threads inherit the policy (a real-time controller's would).
-    policy = _realtime_like_daemon(mode, 30, int(round(1e9 / rate_hz)))
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
-    seqs: list[int] = []
-    lat: list[int] = []
-    lock = threading.Lock()
-
-    def on_sample(sample: Any) -> None:
-        now = time.time_ns()
-        msg = json.loads(sample.payload.to_bytes())
-        with lock:
-            seqs.append(msg["seq"])
-            lat.append(now - msg["stamp_ns"])
-
-    sub = session.declare_subscriber(f"{prefix}/setpoint", on_sample)
-    print("ready", flush=True)
-    time.sleep(duration)
-    sub.undeclare()
-    session.close()
-    with lock:
-        gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
-        missing = sum(b - a - 1 for a, b in zip(seqs, seqs[1:]) if b > a + 1)
-        Path(out).write_text(
-            json.dumps(
-                {"n": len(seqs), "gaps": gaps, "missing": missing, "lat_ns": lat, "policy": policy}
-            )
-        )
-    return 0
-
-
-def control_main(rate_hz: int, seconds: float, out: str, mode: str) -> int:
-    """The machine's own noise: a bare absolute-deadline loop (no Zenoh, no JSON), the daemon's clock code and scheduling."""
-    from tjd.daemon.schedule import SystemClock, Ticker
-
-    period = int(round(1e9 / rate_hz))
-    policy = _realtime_like_daemon(mode, 40, period)
-    clock = SystemClock(
-        spin_ns=0 if policy == "SCHED_FIFO" else 50_000
-    )  # as the daemon's stream does
-    ticker = Ticker(period, clock)
-    lat = []
-    for _ in range(int(seconds * rate_hz)):
-        tick = ticker.wait_next()
-        lat.append(clock.monotonic_ns() - tick.deadline_mono_ns)
-    Path(out).write_text(json.dumps({"lat_ns": lat, "policy": policy}))
-    return 0
+HOME_TASK = {
+    "id": "bench-home",
+    "joints": ["j1", "j2", "j3"],
+    "waypoints": [[120, -10, 0], [120.5, -10, 0]],
+    "limits": {
+        "velocity": [100, 95, 100],
+        "acceleration": [70, 75, 75],
+        "jerk": [400, 400, 400],
+    },
+    "budget_ms": 200,
+}
 
 
 # --------------------------------------------------------------------------- #
 
 
-class Daemon:
-    def __init__(
-        self,
-        tmp: Path,
-        rate_hz: int,
-        *,
-        recording: bool,
-        workers: int,
-        realtime: str = "auto",
-        publisher: str = "process",
-    ) -> None:
-        self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.log_path = tmp / f"daemon-{self.port}.log"
-        self.log = open(self.log_path, "wb")
-        cmd = [
-            sys.executable,
-            "-m",
-            "tjd",
-            "run",
-            "--set",
-            f"zenoh.listen=[{self.endpoint}]",
-            "--set",
+def start_daemon(
+    tmp: Path,
+    rate_hz: int,
+    *,
+    recording: bool,
+    workers: int,
+    realtime: str = "auto",
+    publisher: str = "process",
+) -> DaemonHarness:
+    """A connected daemon streaming at ``rate_hz``, recording every setpoint when ``recording``."""
+    d = DaemonHarness(
+        tmp,
+        recdir=tmp / "rec",
+        sets=[
             f"stream.rate_hz={rate_hz}",
-            "--set",
             f"planner.max_joints={MAX_JOINT_SAMPLES_PER_S // rate_hz}",
-            "--set",
             f"recording.enabled={'true' if recording else 'false'}",
-            "--set",
-            f"recording.dir={tmp / 'rec'}",
-            "--set",
             "recording.setpoint_every=1",
-            "--set",
             f"planner.workers={workers}",
-            "--set",
             "stream.queue_max=64",
-            "--set",
             "log.level=warning",
-            "--set",
             f"stream.realtime={realtime}",
-            "--set",
             f"stream.publisher={publisher}",
-        ]
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        env.pop("NOTIFY_SOCKET", None)
-        self.proc = subprocess.Popen(
-            cmd, cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT
-        )
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
-                    break
-            except OSError:
-                if time.monotonic() > deadline or self.proc.poll() is not None:
-                    raise RuntimeError(f"daemon did not start: {self.log_path.read_text()[-2000:]}")
-                time.sleep(0.05)
-        from tjd.client import Client
+        ],
+    )
+    try:
+        d.connect(timeout_s=60)
+    except BaseException:
+        d.close()
+        raise
+    return d
 
-        self.client = Client(self.endpoint)
-        if not self.client.wait_alive(30):
-            raise RuntimeError("daemon not alive")
-        while True:
-            try:
-                self.client.plan(b"x", timeout_s=1)
-                break
-            except Exception:
-                time.sleep(0.05)
 
-    def close(self) -> None:
-        self.client.close()
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        self.log.close()
+def daemon_status(client: Client) -> dict[str, Any]:
+    with client.subscribe_status() as st:
+        return st.get(3)
 
-    def status(self) -> dict[str, Any]:
-        with self.client.subscribe_status() as st:
-            return st.get(3)
 
-    def hold(self) -> None:
-        """Give the daemon a position so it streams hold setpoints."""
-        task = {
-            "id": "bench-home",
-            "joints": ["j1", "j2", "j3"],
-            "waypoints": [[120, -10, 0], [120.5, -10, 0]],
-            "limits": {
-                "velocity": [100, 95, 100],
-                "acceleration": [70, 75, 75],
-                "jerk": [400, 400, 400],
-            },
-            "budget_ms": 200,
-        }
-        sol = self.client.execute(task, timeout_s=30)
-        if sol["status"] not in ("optimal", "feasible"):
-            raise RuntimeError(f"cannot start streaming: {sol}")
+def hold(client: Client) -> None:
+    """Give the daemon a position so it streams hold setpoints."""
+    sol = client.execute(HOME_TASK, timeout_s=30)
+    if sol["status"] not in OK_STATUSES:
+        raise RuntimeError(f"cannot start streaming: {sol}")
 
 
 def load_paper_task() -> dict[str, Any]:
-    import yaml
-
     return yaml.safe_load(PAPER_TASK.read_text())
 
 
-def bench_round_trip(d: Daemon, task: dict[str, Any], n: int) -> dict[str, float]:
+def bench_round_trip(client: Client, task: dict[str, Any], n: int) -> dict[str, float]:
     payload = json.dumps(task)
     times = []
     solve = []
     for _ in range(n):
         t0 = time.perf_counter()
-        sol = d.client.plan(payload, timeout_s=30)
+        sol = client.plan(payload, timeout_s=30)
         times.append((time.perf_counter() - t0) * 1e3)
         solve.append(sol.get("solve_ms") or 0.0)
     return {
-        "p50_ms": pct(times, 50),
-        "p99_ms": pct(times, 99),
-        "solve_p50_ms": pct(solve, 50),
+        "p50_ms": percentile(times, 50),
+        "p99_ms": percentile(times, 99),
+        "solve_p50_ms": percentile(solve, 50),
         "status": sol["status"],
     }
 
 
 def bench_throughput(
-    d: Daemon, task: dict[str, Any], seconds: float, in_flight: int
+    client: Client, task: dict[str, Any], seconds: float, in_flight: int
 ) -> dict[str, float]:
     payload = json.dumps(task)
     done = [0]
@@ -279,8 +148,8 @@ def bench_throughput(
     def worker() -> None:
         while time.monotonic() < stop:
             try:
-                sol = d.client.plan(payload, timeout_s=30)
-                ok = sol["status"] in ("optimal", "feasible")
+                sol = client.plan(payload, timeout_s=30)
+                ok = sol["status"] in OK_STATUSES
             except Exception:
                 ok = False
             with lock:
@@ -300,7 +169,7 @@ def bench_throughput(
 
 
 def query_load(
-    d: Daemon, task: dict[str, Any], rate: float, stop: threading.Event, counter: list[int]
+    client: Client, task: dict[str, Any], rate: float, stop: threading.Event, counter: list[int]
 ) -> None:
     payload = json.dumps(task)
     period = 1.0 / rate
@@ -309,7 +178,7 @@ def query_load(
 
     def one() -> None:
         try:
-            d.client.plan(payload, timeout_s=30)
+            client.plan(payload, timeout_s=30)
             counter[0] += 1
         except Exception:
             pass
@@ -325,7 +194,8 @@ def query_load(
 
 
 class Scenario(NamedTuple):
-    """One streaming measurement: rate [Hz], plan queries per second, recording every setpoint or not."""
+    """One streaming measurement: rate [Hz], plan queries per second, recording every setpoint
+    or not."""
 
     name: str
     rate_hz: int
@@ -342,6 +212,79 @@ SCENARIOS = (
 )
 
 
+def _run_row(d: DaemonHarness, probes: Probes, sc: Scenario, seconds: float, task: dict) -> dict:
+    """Wait out one row's measurement (under plan load when the scenario has one); what the
+    subscriber, ctl and the daemon's Status said."""
+    assert d.client is not None
+    before = daemon_status(d.client)
+    stop = threading.Event()
+    counter = [0]
+    loader = (
+        threading.Thread(target=query_load, args=(d.client, task, sc.qps, stop, counter))
+        if sc.qps > 0
+        else None
+    )
+    cpu0, wall0 = cpu_seconds(d.proc.pid), time.monotonic()
+    if loader:
+        loader.start()
+    probes.sub.wait(seconds + 30)
+    cpu1, wall1 = cpu_seconds(d.proc.pid), time.monotonic()
+    probes.ctl.wait(30)
+    ctl = json.loads(probes.ctl_out.read_text())
+    stop.set()
+    if loader:
+        loader.join()
+    return {
+        "before": before,
+        "after": daemon_status(d.client),
+        "sub": json.loads(probes.sub_out.read_text()),
+        "ctl": ctl,
+        "queries_per_s": counter[0] / max(1e-9, wall1 - wall0),
+        "cpu_core_fraction": (cpu1 - cpu0) / (wall1 - wall0),
+    }
+
+
+def _row(sc: Scenario, realtime: str, publisher: str, m: dict[str, Any]) -> dict[str, Any]:
+    """The printed and JSON row of one measurement ``m`` (see :func:`_run_row`)."""
+    before, after, data = m["before"], m["after"], m["sub"]
+    ctl_us = [x / 1e3 for x in m["ctl"]["lat_ns"]]
+    lat_us = [x / 1e3 for x in data["lat_ns"][int(0.2 * sc.rate_hz) :]]  # warming up
+    half_period_us = 0.5e6 / sc.rate_hz
+    published = after["setpoints_published"] - before["setpoints_published"]
+    misses = after["deadline_misses"] - before["deadline_misses"]
+    scheduling = after.get("scheduling") or {}
+    return {
+        "scenario": sc.name,
+        "rate_hz": sc.rate_hz,
+        "recording": sc.recording,
+        "realtime": realtime,
+        "publisher": publisher
+        if "dedicated publisher" in str(scheduling.get("reason"))
+        else "thread",
+        "policy": scheduling.get("policy"),
+        "sub_policy": data["policy"],
+        "ctl_policy": m["ctl"]["policy"],
+        "queries_per_s": m["queries_per_s"],
+        "samples": data["n"],
+        "gaps": data["gaps"],
+        "missing": data["missing"],
+        "sub_p50_us": percentile(lat_us, 50),
+        "sub_p99_us": percentile(lat_us, 99),
+        "sub_max_us": max(lat_us) if lat_us else float("nan"),
+        "sub_late_fraction": sum(1 for x in lat_us if x > half_period_us) / max(1, len(lat_us)),
+        "daemon_misses": misses,
+        "daemon_published": published,
+        "daemon_miss_fraction": misses / max(1, published),
+        "daemon_p99_us": after["lateness_us"]["since_start"]["p99_us"],
+        "daemon_max_lateness_us": after["max_lateness_us"],
+        "cpu_core_fraction": m["cpu_core_fraction"],
+        "recording_dropped": after.get("recording_dropped"),
+        "control_p50_us": percentile(ctl_us, 50),
+        "control_p99_us": percentile(ctl_us, 99),
+        "control_max_us": max(ctl_us),
+    }
+
+
 def bench_stream(
     tmp: Path,
     sc: Scenario,
@@ -352,203 +295,26 @@ def bench_stream(
     workers: int,
     task: dict[str, Any],
 ) -> dict[str, Any]:
-    d = Daemon(
+    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}"
+    with start_daemon(
         tmp,
         sc.rate_hz,
         recording=sc.recording,
         workers=workers,
         realtime=realtime,
         publisher=publisher,
-    )
-    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}"
-    try:
-        d.hold()
+    ) as d:
+        assert d.client is not None
+        hold(d.client)
         time.sleep(0.5)
-        out = tmp / f"sub-{tag}.json"
-        sub = subprocess.Popen(
-            [
-                sys.executable,
-                __file__,
-                "--subscriber",
-                d.endpoint,
-                "tjd/arm",
-                str(out),
-                str(seconds),
-                realtime,
-                str(sc.rate_hz),
-            ],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            text=True,
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        )
-        assert sub.stdout is not None
-        sub.stdout.readline()  # "ready"
-        time.sleep(0.3)
-        ctl_out = tmp / f"ctl-{tag}.json"
-        ctl = subprocess.Popen(
-            [
-                sys.executable,
-                __file__,
-                "--control",
-                str(sc.rate_hz),
-                str(seconds - 0.5),
-                str(ctl_out),
-                realtime,
-            ],
-            cwd=ROOT,
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        )
-        before = d.status()
-        stop = threading.Event()
-        counter = [0]
-        loader = (
-            threading.Thread(target=query_load, args=(d, task, sc.qps, stop, counter))
-            if sc.qps > 0
-            else None
-        )
-        cpu0, wall0 = cpu_seconds(d.proc.pid), time.monotonic()
-        if loader:
-            loader.start()
-        sub.wait(seconds + 30)
-        cpu1, wall1 = cpu_seconds(d.proc.pid), time.monotonic()
-        ctl.wait(30)
-        ctl_data = json.loads(ctl_out.read_text())
-        ctl_us = [x / 1e3 for x in ctl_data["lat_ns"]]
-        stop.set()
-        if loader:
-            loader.join()
-        after = d.status()
-        data = json.loads(out.read_text())
-        lat_us = [
-            x / 1e3 for x in data["lat_ns"][int(0.2 * sc.rate_hz) :]
-        ]  # the subscription warming up
-        half_period_us = 0.5e6 / sc.rate_hz
-        published = after["setpoints_published"] - before["setpoints_published"]
-        return {
-            "scenario": sc.name,
-            "rate_hz": sc.rate_hz,
-            "recording": sc.recording,
-            "realtime": realtime,
-            "publisher": publisher
-            if "dedicated publisher" in str((after.get("scheduling") or {}).get("reason"))
-            else "thread",
-            "policy": (after.get("scheduling") or {}).get("policy"),
-            "sub_policy": data["policy"],
-            "ctl_policy": ctl_data["policy"],
-            "queries_per_s": counter[0] / max(1e-9, wall1 - wall0),
-            "samples": data["n"],
-            "gaps": data["gaps"],
-            "missing": data["missing"],
-            "sub_p50_us": pct(lat_us, 50),
-            "sub_p99_us": pct(lat_us, 99),
-            "sub_max_us": max(lat_us) if lat_us else float("nan"),
-            "sub_late_fraction": sum(1 for x in lat_us if x > half_period_us) / max(1, len(lat_us)),
-            "daemon_misses": after["deadline_misses"] - before["deadline_misses"],
-            "daemon_published": published,
-            "daemon_miss_fraction": (after["deadline_misses"] - before["deadline_misses"])
-            / max(1, published),
-            "daemon_p99_us": after["lateness_us"]["since_start"]["p99_us"],
-            "daemon_max_lateness_us": after["max_lateness_us"],
-            "cpu_core_fraction": (cpu1 - cpu0) / (wall1 - wall0),
-            "recording_dropped": after.get("recording_dropped"),
-            "control_p50_us": pct(ctl_us, 50),
-            "control_p99_us": pct(ctl_us, 99),
-            "control_max_us": max(ctl_us),
-        }
-    finally:
-        d.close()
+        probes = Probes(tmp, tag, d.endpoint, sc.rate_hz, seconds, realtime)
+        return _row(sc, realtime, publisher, _run_row(d, probes, sc, seconds, task))
 
 
-def verdicts(rows: list[dict[str, Any]], rec_cost: dict[str, float]) -> list[str]:
-    """The issue's targets, each judged on this run's rows."""
-    out = []
-
-    def find(name: str, rt: str, pub: str) -> dict[str, Any] | None:
-        return next(
-            (
-                r
-                for r in rows
-                if r["scenario"] == name and r["realtime"] == rt and r["publisher"] == pub
-            ),
-            None,
-        )
-
-    def say(label: str, ok: bool, detail: str) -> None:
-        out.append(f"  {'MET    ' if ok else 'NOT MET'} {label}: {detail}")
-
-    for name, p99_max, miss_max, need_no_gaps in (
-        ("1 kHz, no load", 300, 1e-4, False),
-        ("1 kHz, 20 plans/s, recording", 500, 1e-3, True),
-        ("2 kHz, no load", None, 1e-4, False),
-        ("2 kHz, 20 plans/s, recording", None, 1e-3, True),
-    ):
-        for pub in ("process", "thread"):
-            r = find(name, "auto", pub)
-            if r is None:
-                continue
-            ok = (
-                r["daemon_miss_fraction"] <= miss_max
-                and (p99_max is None or r["sub_p99_us"] <= p99_max)
-                and (not need_no_gaps or r["gaps"] == 0)
-            )
-            p99 = f"p99 {r['sub_p99_us']:.0f} us (<= {p99_max}), " if p99_max is not None else ""
-            say(
-                f"{name} [{r['policy']}, {pub}]",
-                ok,
-                f"{p99}misses {100 * r['daemon_miss_fraction']:.3f} % (<= {100 * miss_max:g} %), gaps {r['gaps']}",
-            )
-    for key, cost in rec_cost.items():
-        say(
-            f"recording every setpoint at 1 kHz [{key}]",
-            cost <= 0.03,
-            f"{100 * cost:.1f} % of a core (<= 3 %)",
-        )
-    for r in rows:
-        if r["realtime"] == "off":
-            ratio = r["daemon_p99_us"] / max(1.0, r["control_p99_us"])
-            say(
-                f"off, {r['publisher']}, {r['scenario']}: daemon p99 within 2x the bare loop's",
-                ratio <= 2.0,
-                f"daemon {r['daemon_p99_us']:.0f} us vs ctl {r['control_p99_us']:.0f} us ({ratio:.1f}x)",
-            )
-    return out
+# --------------------------------------------------------------------------- #
 
 
-def print_planning(results: dict[str, Any]) -> None:
-    rt, tp = results["round_trip"], results["throughput"]
-    print(
-        f"plan round trip (paper task, {rt['status']}): p50 {rt['p50_ms']:.2f} ms, p99 {rt['p99_ms']:.2f} ms "
-        f"(planner solve_ms p50 {rt['solve_p50_ms']:.2f})"
-    )
-    print(
-        f"sustained plan queries: {tp['plans_per_s']:.1f} /s with {tp['in_flight']} in flight ({tp['errors']} errors)"
-    )
-
-
-def print_streams(rows: list[dict[str, Any]]) -> None:
-    head = (
-        f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'policy':>6} {'q/s':>5} {'samples':>7} {'gaps':>4} {'p50':>6} {'p99':>7} {'max':>8} "
-        f"{'misses':>14} {'dmn p99':>7} {'cpu %':>5} | {'ctl p50':>7} {'ctl p99':>7} {'ctl max':>8}"
-    )
-    print(
-        "setpoint lateness [us] at an independent subscriber (arrival - stamp); misses: daemon-counted, > half a period late"
-    )
-    print(head)
-    for s in rows:
-        misses = f"{s['daemon_misses']} ({100 * s['daemon_miss_fraction']:.3f}%)"
-        print(
-            f"  {s['scenario']:<29} {s['realtime']:>4} {s['publisher']:>7} {(s['policy'] or '?')[6:]:>6} {s['queries_per_s']:>5.1f} {s['samples']:>7} {s['gaps']:>4} "
-            f"{s['sub_p50_us']:>6.0f} {s['sub_p99_us']:>7.0f} {s['sub_max_us']:>8.0f} {misses:>14} {s['daemon_p99_us']:>7.0f} "
-            f"{100 * s['cpu_core_fraction']:>5.1f} | {s['control_p50_us']:>7.0f} {s['control_p99_us']:>7.0f} {s['control_max_us']:>8.0f}"
-        )
-    print(
-        "  ctl: a bare deadline loop in its own process at the same time, same scheduling (no Zenoh, no JSON);"
-    )
-    print("  dmn p99: the daemon's own wake-up lateness (Status lateness_us.since_start).")
-
-
-def main() -> int:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     ap.add_argument(
@@ -576,22 +342,41 @@ def main() -> int:
         "--in-flight", type=int, default=8, help="concurrent plan queries for the throughput run"
     )
     ap.add_argument("--json", metavar="OUT", help="also write the results as JSON")
-    ap.add_argument(
-        "--subscriber",
-        nargs=6,
-        metavar=("ENDPOINT", "PREFIX", "OUT", "SECONDS", "REALTIME", "RATE"),
-        help=argparse.SUPPRESS,
-    )
-    ap.add_argument(
-        "--control", nargs=4, metavar=("RATE", "SECONDS", "OUT", "REALTIME"), help=argparse.SUPPRESS
-    )
-    args = ap.parse_args()
-    if args.control:
-        r, sec, o, mode = args.control
-        return control_main(int(r), float(sec), o, mode)
-    if args.subscriber:
-        e, p, o, sec, mode, rate = args.subscriber
-        return subscriber_main(e, p, o, float(sec), mode, float(rate))
+    add_probe_arguments(ap)  # hidden: how the probes used to be started
+    return ap.parse_args(argv)
+
+
+def bench_planning(tmp: Path, task: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+    """Plan round trip and sustained throughput on a 500 Hz daemon that does not record."""
+    with start_daemon(tmp, 500, recording=False, workers=args.workers) as d:
+        assert d.client is not None
+        d.client.plan(task, timeout_s=30)  # warm-up
+        return {
+            "round_trip": bench_round_trip(d.client, task, 20 if args.quick else 100),
+            "throughput": bench_throughput(
+                d.client, task, 2.0 if args.quick else 5.0, args.in_flight
+            ),
+        }
+
+
+def recording_cost(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, float]:
+    """CPU [fraction of a core] of recording every setpoint at 1 kHz, per realtime and publisher."""
+    rec_cost = {}
+    for rt in args.realtime:
+        for pub in args.publisher:
+            same = [r for r in rows if r["realtime"] == rt and r["publisher"] == pub]
+            off = next((r for r in same if r["scenario"] == "1 kHz, no load"), None)
+            on = next((r for r in same if r["scenario"] == "1 kHz, no load, recording"), None)
+            if off and on:
+                rec_cost[f"{rt}, {pub}"] = on["cpu_core_fraction"] - off["cpu_core_fraction"]
+    return rec_cost
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    rc = run_probe(args)
+    if rc is not None:
+        return rc
     # SIGTERM runs the finally blocks too: no daemon of a stopped benchmark is left streaming.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     seconds = 2.0 if args.quick else args.seconds
@@ -605,15 +390,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="tjd-bench-") as tmpdir:
         tmp = Path(tmpdir)
         if args.planning:
-            d = Daemon(tmp, 500, recording=False, workers=args.workers)
-            try:
-                d.client.plan(task, timeout_s=30)  # warm-up
-                results["round_trip"] = bench_round_trip(d, task, 20 if args.quick else 100)
-                results["throughput"] = bench_throughput(
-                    d, task, 2.0 if args.quick else 5.0, args.in_flight
-                )
-            finally:
-                d.close()
+            results.update(bench_planning(tmp, task, args))
         rows = [
             bench_stream(
                 tmp, sc, seconds, realtime=rt, publisher=pub, workers=args.workers, task=task
@@ -623,19 +400,11 @@ def main() -> int:
             for sc in scenarios
         ]
     results["streams"] = rows
-    rec_cost = {}
-    for rt in args.realtime:
-        for pub in args.publisher:
-            same = [r for r in rows if r["realtime"] == rt and r["publisher"] == pub]
-            off = next((r for r in same if r["scenario"] == "1 kHz, no load"), None)
-            on = next((r for r in same if r["scenario"] == "1 kHz, no load, recording"), None)
-            if off and on:
-                rec_cost[f"{rt}, {pub}"] = on["cpu_core_fraction"] - off["cpu_core_fraction"]
-    results["recording_cost_core_fraction"] = rec_cost
+    rec_cost = results["recording_cost_core_fraction"] = recording_cost(rows, args)
     results["load_avg_end"] = os.getloadavg()
     print(
-        f"machine: {results['cpus']} CPUs, load average {results['load_avg_start'][0]:.2f} -> {results['load_avg_end'][0]:.2f}; "
-        f"planner workers {args.workers}; {seconds:g} s per row"
+        f"machine: {results['cpus']} CPUs, load average {results['load_avg_start'][0]:.2f} -> "
+        f"{results['load_avg_end'][0]:.2f}; planner workers {args.workers}; {seconds:g} s per row"
     )
     if args.planning:
         print_planning(results)
