@@ -157,13 +157,16 @@ def group_pids(pgid: int) -> list[int]:
 # --------------------------------------------------------------------------- the daemon
 
 
-def wait_ready(client: Client, timeout_s: float = 30.0) -> None:
-    """Until the daemon's liveliness token is seen and its plan queryable answers.
+def wait_ready(client: Client, timeout_s: float = 30.0, *, plan_probe: bool = True) -> None:
+    """Until the daemon's liveliness token is seen and (``plan_probe``) its plan queryable
+    answers a probe (``b"x"``, answered with an error).
 
     The token is declared before the queryable: a plan query right after it can go unanswered.
     """
     if not client.wait_alive(timeout_s):
         raise RuntimeError("daemon liveliness token not seen")
+    if not plan_probe:
+        return
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         try:
@@ -232,12 +235,13 @@ class DaemonHarness:
                 time.sleep(0.05)
         raise RuntimeError(f"daemon not listening on {self.port}: {self.log_tail()}")
 
-    def connect(self, timeout_s: float = 30.0) -> Client:
-        """A :class:`Client` of the ready daemon (``self.client``, closed by :meth:`close`)."""
+    def connect(self, timeout_s: float = 30.0, *, plan_probe: bool = True) -> Client:
+        """A :class:`Client` of the ready daemon (``self.client``, closed by :meth:`close`);
+        ``plan_probe``: see :func:`wait_ready`."""
         self.wait_listening(timeout_s)
         self.client = Client(self.endpoint)
         try:
-            wait_ready(self.client, timeout_s)
+            wait_ready(self.client, timeout_s, plan_probe=plan_probe)
         except RuntimeError as exc:
             raise RuntimeError(f"{exc}: {self.log_tail()}") from exc
         return self.client

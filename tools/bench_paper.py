@@ -22,16 +22,15 @@ break a limit (docs/errata.md: at 0.02 joint 2 peaks at 96.6 deg/s^2 > 75).
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_planner, when run as a script
-from bench_planner import PAPER, paper_task, table
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
+from _common import median_ms, table
+from bench_planner import PAPER, paper_task
 
 import tjd
 from tjd.core.problem import Problem
@@ -84,7 +83,7 @@ def limit_breaches(peaks: dict[str, list[float]], task: Task) -> list[str]:
     ):
         if limit is None:
             continue
-        for j, (peak, cap) in enumerate(zip(peaks[name], limit)):
+        for j, (peak, cap) in enumerate(zip(peaks[name], limit, strict=True)):
             if peak > cap * (1.0 + 1e-9):
                 out.append(f"{task.joints[j]} {name} {peak:.1f} > {cap:g}")
     return out
@@ -109,19 +108,47 @@ def evaluate_paper_intervals(ratio: float, h: Sequence[float]) -> dict[str, obje
 
 
 def solve(ratio: float, method: str, repeats: int) -> tuple[Solution, float]:
-    """Plan the paper task at ``ratio`` with ``method``; return the Solution and the median wall time in [ms]."""
+    """Plan the paper task at ``ratio`` with ``method``; return the Solution and the median wall
+    time in [ms]."""
     task = paper_task(ratio)
-    tjd.plan(task, method=method)  # warm-up
-    times, sol = [], None
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        sol = tjd.plan(task, method=method)
-        times.append((time.perf_counter() - t0) * 1e3)
-    assert sol is not None
-    return sol, statistics.median(times)
+    ms, sol = median_ms(lambda: tjd.plan(task, method=method), repeats)
+    return sol, ms
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+TABLE3_HEADERS = [
+    "K_J/K_T",
+    "method",
+    "objective",
+    "duration s",
+    "J1 max",
+    "J2 max",
+    "J3 max",
+    "feasible",
+    "solve ms",
+    "paper duration s",
+    "paper J1",
+    "paper J2",
+    "paper J3",
+]
+INTERVALS_HEADERS = [
+    "K_J/K_T",
+    "paper h s",
+    "duration s",
+    "objective",
+    "J1 max",
+    "J2 max",
+    "J3 max",
+    "j2 accel peak",
+    "j2 vel peak",
+    "verdict in our model",
+    "paper duration s",
+    "paper J1",
+    "paper J2",
+    "paper J3",
+]
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--markdown", action="store_true", help="print markdown (headings, pipe tables)"
@@ -137,26 +164,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=None,
         help="timed runs per method and ratio (default 5; 1 with --quick)",
     )
-    args = parser.parse_args(argv)
-    md = args.markdown
-    repeats = args.repeats or (1 if args.quick else 5)
-    ratios = QUICK_RATIOS if args.quick else tuple(TABLE3)
-    h2 = (lambda s: f"### {s}\n") if md else (lambda s: f"{s}\n{'=' * len(s)}\n")
+    return parser.parse_args(argv)
 
-    lim = PAPER["limits"]
-    print(
-        h2(
-            "tjd against the paper (Table 3, proposed method)"
-            + (" (--quick)" if args.quick else "")
-        )
-    )
-    print(
-        f"Task: paper §5, waypoints {PAPER['waypoints']} deg; limits velocity {lim['velocity']} deg/s, "
-        f"acceleration {lim['acceleration']} deg/s^2, jerk {lim['jerk']} deg/s^3; min_interval "
-        f"{PAPER['min_interval']} s; weights time 1, jerk = K_J/K_T. Objective = duration + "
-        "K_J/K_T * (J1 + J2 + J3). Feasible = passes tjd.core.verify (exact peaks) and dense_check (sampled). "
-        f"Solve time: median wall time of tjd.plan over {repeats} run(s) after a warm-up.\n"
-    )
+
+def heading(text: str, markdown: bool) -> str:
+    return f"### {text}\n" if markdown else f"{text}\n{'=' * len(text)}\n"
+
+
+def table3_rows(ratios: Sequence[float], repeats: int) -> tuple[list[list[str]], bool, bool]:
+    """Table 3's rows for ``ratios``, whether every trajectory verified, whether sqp's objective
+    is never worse than ga's."""
     rows = []
     all_ok, sqp_not_worse = True, True
     for ratio in ratios:
@@ -181,33 +198,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         sqp_obj, ga_obj = results["sqp"][0].objective, results["ga"][0].objective
         sqp_not_worse &= sqp_obj <= ga_obj * (1.0 + 1e-9)
-    print(
-        table(
-            [
-                "K_J/K_T",
-                "method",
-                "objective",
-                "duration s",
-                "J1 max",
-                "J2 max",
-                "J3 max",
-                "feasible",
-                "solve ms",
-                "paper duration s",
-                "paper J1",
-                "paper J2",
-                "paper J3",
-            ],
-            rows,
-            markdown=md,
-        )
-    )
-    print(
-        f"\nsqp objective <= ga objective on every row: {'yes' if sqp_not_worse else 'NO'}; "
-        f"every trajectory verified feasible: {'yes' if all_ok else 'NO'}\n"
-    )
+    return rows, all_ok, sqp_not_worse
 
-    print(h2("The paper's own intervals evaluated in our model"))
+
+def intervals_rows() -> list[list[str]]:
+    """The paper's own intervals evaluated in our model, one row per ratio it gives them for."""
     rows = []
     for ratio, h in PAPER_INTERVALS.items():
         ev = evaluate_paper_intervals(ratio, h)
@@ -232,31 +227,37 @@ def main(argv: Sequence[str] | None = None) -> int:
                 *(f"{x:.2f}" for x in TABLE3[ratio][1:]),
             ]
         )
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    md = args.markdown
+    repeats = args.repeats or (1 if args.quick else 5)
+    ratios = QUICK_RATIOS if args.quick else tuple(TABLE3)
+    lim = PAPER["limits"]
+    title = "tjd against the paper (Table 3, proposed method)"
+    print(heading(title + (" (--quick)" if args.quick else ""), md))
     print(
-        table(
-            [
-                "K_J/K_T",
-                "paper h s",
-                "duration s",
-                "objective",
-                "J1 max",
-                "J2 max",
-                "J3 max",
-                "j2 accel peak",
-                "j2 vel peak",
-                "verdict in our model",
-                "paper duration s",
-                "paper J1",
-                "paper J2",
-                "paper J3",
-            ],
-            rows,
-            markdown=md,
-        )
+        f"Task: paper §5, waypoints {PAPER['waypoints']} deg; limits velocity {lim['velocity']} "
+        f"deg/s, acceleration {lim['acceleration']} deg/s^2, jerk {lim['jerk']} deg/s^3; "
+        f"min_interval {PAPER['min_interval']} s; weights time 1, jerk = K_J/K_T. Objective = "
+        "duration + K_J/K_T * (J1 + J2 + J3). Feasible = passes tjd.core.verify (exact peaks) "
+        "and dense_check (sampled). Solve time: median wall time of tjd.plan over "
+        f"{repeats} run(s) after a warm-up.\n"
     )
+    rows, all_ok, sqp_not_worse = table3_rows(ratios, repeats)
+    print(table(TABLE3_HEADERS, rows, markdown=md))
     print(
-        "\nThe paper's J1 and J3 at its own h are reproduced; its J2 is not (docs/errata.md), and at 0.02 its "
-        "timing breaks joint 2's acceleration limit, so Table 3's totals are not targets."
+        f"\nsqp objective <= ga objective on every row: {'yes' if sqp_not_worse else 'NO'}; "
+        f"every trajectory verified feasible: {'yes' if all_ok else 'NO'}\n"
+    )
+    print(heading("The paper's own intervals evaluated in our model", md))
+    print(table(INTERVALS_HEADERS, intervals_rows(), markdown=md))
+    print(
+        "\nThe paper's J1 and J3 at its own h are reproduced; its J2 is not (docs/errata.md), "
+        "and at 0.02 its timing breaks joint 2's acceleration limit, so Table 3's totals are "
+        "not targets."
     )
     return 0
 

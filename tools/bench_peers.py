@@ -64,6 +64,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
+import _peers
 from _common import median_ms
 from _peer_tables import (
     Bench,
@@ -74,52 +75,9 @@ from _peer_tables import (
     toppra_paper,
     toppra_random,
 )
-from _peers import (
-    BUDGET_MS,
-    MIN_INTERVAL,
-    RANDOM_JOINTS,
-    Case,
-    PeerUnavailable,
-    RuckigResult,
-    ToppraResult,
-    analyse_toppra,
-    check_ruckig,
-    check_tjd,
-    dense_jerk_fd,
-    paper_case,
-    path_parameter,
-    peers_available,
-    plan_tjd,
-    random_case,
-    ruckig_rest_to_rest,
-    tjd_task,
-    toppra_const_accel,
-    toppra_time_optimal,
-)
+from _peers import *  # noqa: F403 - the cases and peers, re-exported: this benchmark's API
 
-__all__ = [
-    "JERK_SWEEP",
-    "QUICK_JERKS",
-    "Case",
-    "PeerUnavailable",
-    "RuckigResult",
-    "ToppraResult",
-    "analyse_toppra",
-    "check_ruckig",
-    "check_tjd",
-    "dense_jerk_fd",
-    "main",
-    "median_ms",
-    "paper_case",
-    "path_parameter",
-    "peers_available",
-    "plan_tjd",
-    "random_case",
-    "ruckig_rest_to_rest",
-    "tjd_task",
-    "toppra_const_accel",
-    "toppra_time_optimal",
-]
+__all__ = ["JERK_SWEEP", "QUICK_JERKS", "TOPPRA_JERK", "main", "median_ms", *_peers.__all__]
 
 JERK_SWEEP: tuple[float, ...] = (20.0, 50.0, 100.0, 200.0, 400.0, 1000.0)
 QUICK_JERKS: tuple[float, ...] = (50.0, 400.0)
@@ -191,8 +149,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--joints",
         type=int,
-        default=RANDOM_JOINTS,
-        help=f"joints of the random tasks (default {RANDOM_JOINTS})",
+        default=_peers.RANDOM_JOINTS,
+        help=f"joints of the random tasks (default {_peers.RANDOM_JOINTS})",
     )
     return parser.parse_args(argv)
 
@@ -207,8 +165,9 @@ def _header(run: Run, repeats: int, ruckig_repeats: int) -> None:
     print(
         f"\npython {platform.python_version()}, {versions}, {platform.machine()}, "
         f"{os.cpu_count()} cpus; tjd sqp with {args.free_knots} free knots per gap, "
-        f"min_interval {MIN_INTERVAL} s, budget {BUDGET_MS:g} ms; paper-task solve times: "
-        f"median of {repeats} (tjd, TOPP-RA) after a warm-up; Ruckig: median of "
+        f"min_interval {_peers.MIN_INTERVAL} s, budget {_peers.BUDGET_MS:g} ms; "
+        f"paper-task solve times: median of {repeats} (tjd, TOPP-RA) after a warm-up; "
+        "Ruckig: median of "
         f"{ruckig_repeats} after a warm-up, every case; random tasks: seed {args.seed}, "
         f"{len(run.randoms)} tasks, {args.joints} joints, M = 4..8, "
         f"{args.random_repeats} timed run(s) each."
@@ -219,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its tables; exit 0, 1 when a tjd or Ruckig trajectory failed
     its check, 2 when a peer is missing."""
     args = parse_args(argv)
-    ok, why = peers_available()
+    ok, why = _peers.peers_available()
     if not ok:
         print(f"bench_peers: {why}", file=sys.stderr)
         return 2
@@ -236,8 +195,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.toppra_gridpoints,
         args.free_knots,
     )
-    randoms = [random_case(args.seed, i, args.joints) for i in range(n_tasks)]
-    run = Run(args, bench, jerks, paper_case(), randoms)
+    randoms = [_peers.random_case(args.seed, i, args.joints) for i in range(n_tasks)]
+    run = Run(args, bench, jerks, _peers.paper_case(), randoms)
     _header(run, repeats, ruckig_repeats)
     ruckig_paper(run)
     if randoms:

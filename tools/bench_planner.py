@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from _common import table  # also puts this checkout first on sys.path
 
 try:
     import tjd
@@ -154,21 +155,6 @@ def growth_exponent(sizes: Sequence[float], times_ms: Sequence[float]) -> float:
 
 def verdict(ok: bool | None) -> str:
     return "not measured" if ok is None else ("met" if ok else "NOT met")
-
-
-def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bool = True) -> str:
-    """An aligned table: a markdown pipe table, or plain columns when ``markdown`` is False."""
-    cells = [[str(c) for c in headers]] + [[str(c) for c in row] for row in rows]
-    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
-    if not markdown:
-        fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()  # noqa: E731
-        return "\n".join(
-            [fmt(cells[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in cells[1:]]
-        )
-    fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
-    lines = [fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
-    lines += [fmt(r) for r in cells[1:]]
-    return "\n".join(lines)
 
 
 def reduced_optimum(task: Task, starts: int = 12, seed: int = 1) -> float:

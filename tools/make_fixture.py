@@ -25,11 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,11 +34,12 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
+from _common import OK_STATUSES, ROOT, DaemonHarness
 
-from tjd.recording import Recorder, read_recording, recording_files  # noqa: E402
-from tjd.replay import defaults_from_config_text, replay_paths  # noqa: E402
+from tjd.core.planner import plan_payload
+from tjd.recording import Recorder, read_recording, recording_files
+from tjd.replay import defaults_from_config_text, replay_paths
 
 PAPER_WAYPOINTS = [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]]
 PAPER_LIMITS = {
@@ -58,12 +55,6 @@ BIG_BUDGET_MS = 400  # ... except the M=50 one, cut by its budget on purpose (st
 MAX_FIXTURE_BYTES = 1 << 20
 REPLAY_BUDGET_SCALE = 3.0  # as tests/test_replay.py replays the fixtures
 REPLAY_FEASIBLE_RTOL = 0.05
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def paper_task(tid: str, jerk_weight: float, reverse: bool = False) -> dict[str, Any]:
@@ -117,82 +108,22 @@ def invalid_tasks() -> list[Any]:
 # --------------------------------------------------------------------------- daemon sessions
 
 
-class DaemonSession:
-    """A real ``tjd run`` subprocess on a free loopback port, recording into ``workdir``."""
+#: The daemon's config in a fixture session (the harness adds zenoh.listen and recording.dir).
+DAEMON_CONFIG = {
+    "zenoh": {"mode": "peer", "multicast_scouting": False},
+    "planner": {"budget_ms": BUDGET_MS, "max_budget_ms": 5000},
+    "stream": {"rate_hz": 100, "queue_max": 32, "handover_s": 0.5},
+    # every 20th setpoint: a few per second keep the fixture small
+    "recording": {"flush_seconds": 0.2, "setpoint_every": 20},
+}
 
-    def __init__(self, workdir: Path) -> None:
-        self.workdir = workdir
-        self.recdir = workdir / "recordings"
-        self.port = free_port()
-        cfg = {
-            "zenoh": {
-                "mode": "peer",
-                "listen": [f"tcp/127.0.0.1:{self.port}"],
-                "multicast_scouting": False,
-            },
-            "planner": {"budget_ms": BUDGET_MS, "max_budget_ms": 5000},
-            "stream": {"rate_hz": 100, "queue_max": 32, "handover_s": 0.5},
-            # every 20th setpoint: a few per second keep the fixture small
-            "recording": {"dir": str(self.recdir), "flush_seconds": 0.2, "setpoint_every": 20},
-        }
-        self.config_path = workdir / "config.json"  # JSON is YAML
-        self.config_path.write_text(json.dumps(cfg))
-        self.log = open(workdir / "daemon.log", "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tjd", "run", "--config", str(self.config_path)],
-            cwd=REPO,
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        from tjd.client import Client
 
-        self.client = None
-        try:
-            deadline = time.monotonic() + 30
-            while self.client is None:
-                if self.proc.poll() is not None:
-                    raise RuntimeError(
-                        f"daemon exited with {self.proc.returncode}; see {workdir / 'daemon.log'}"
-                    )
-                try:
-                    c = Client(f"tcp/127.0.0.1:{self.port}")
-                    if c.wait_alive(2.0):
-                        self.client = c
-                    else:
-                        c.close()
-                except Exception:
-                    time.sleep(0.2)
-                if time.monotonic() > deadline:
-                    raise RuntimeError("daemon not alive within 30 s")
-        except BaseException:
-            self._kill()
-            raise
-
-    def _kill(self) -> None:
-        """SIGKILL the daemon's process group (it and its planner workers)."""
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        self.proc.wait(10)
-        self.log.close()
-
-    def stop(self) -> list[Path]:
-        if self.client is not None:
-            self.client.close()
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                pass
-        self._kill()  # whatever is left of the group
-        if self.proc.returncode != 0:
-            raise RuntimeError(
-                f"daemon exit code {self.proc.returncode}; see {self.workdir / 'daemon.log'}"
-            )
-        return recording_files(self.recdir)
+def _stop(d: DaemonHarness) -> list[Path]:
+    """Stop the daemon (SIGTERM); its recording files. Raises RuntimeError unless it exited 0."""
+    rc = d.close()
+    if rc != 0:
+        raise RuntimeError(f"daemon exit code {rc}; see {d.log_path}")
+    return recording_files(d.recdir)
 
 
 def _expect(sol: dict[str, Any], status: str | tuple[str, ...], what: str) -> None:
@@ -207,9 +138,8 @@ def _expect(sol: dict[str, Any], status: str | tuple[str, ...], what: str) -> No
 
 
 def session_paper_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
-    d = DaemonSession(workdir)
-    try:
-        c = d.client
+    with DaemonHarness(workdir, config=DAEMON_CONFIG) as d:
+        c = d.connect(plan_probe=False)  # a probe would be recorded
         position = None
         for i, (w, rev) in enumerate([(0.02, False), (0.1, True), (0.5, False), (0.0, True)]):
             sol = c.execute(paper_task(f"paper-w{w:g}-{i}", w, reverse=rev), timeout_s=30)
@@ -218,7 +148,7 @@ def session_paper_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
         for i, m in enumerate((3, 5, 6)):
             task = random_task(rng, f"random-3dof-{i}", 3, m, position)
             sol = c.execute(task, timeout_s=30)
-            _expect(sol, ("optimal", "feasible"), f"random N=3 M={m}")
+            _expect(sol, OK_STATUSES, f"random N=3 M={m}")
             position = task["waypoints"][-1]
         for item in invalid_tasks():
             if isinstance(item, bytes):
@@ -231,37 +161,32 @@ def session_paper_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
         _expect(c.execute(far, timeout_s=30), "rejected", "start mismatch")
         # a long motion, then a replace while it runs: re-planned from the moving state
         long_task = random_task(rng, "long-before-replace", 3, 6, position)
-        _expect(c.execute(long_task, timeout_s=30), ("optimal", "feasible"), "long motion")
+        _expect(c.execute(long_task, timeout_s=30), OK_STATUSES, "long motion")
         time.sleep(0.8)
         repl = random_task(rng, "replace-while-moving", 3, 3, position)
         repl["mode"] = "replace"
-        _expect(c.execute(repl, timeout_s=30), ("optimal", "feasible"), "replace while moving")
+        _expect(c.execute(repl, timeout_s=30), OK_STATUSES, "replace while moving")
         # plan queries: bigger random tasks (recorded when the daemon records queries)
-        for i, (n, m) in enumerate(((7, 12), (5, 20), (7, 50))):
+        for n, m in ((7, 12), (5, 20), (7, 50)):
             budget = BIG_BUDGET_MS if m >= 50 else BUDGET_MS
             sol = c.plan(random_task(rng, f"query-{n}x{m}", n, m, None, budget), timeout_s=30)
-            _expect(sol, ("optimal", "feasible"), f"plan query N={n} M={m}")
+            _expect(sol, OK_STATUSES, f"plan query N={n} M={m}")
         time.sleep(0.5)  # a few status messages and setpoints of the replaced motion
-    finally:
-        files = d.stop()
-    return files
+        return _stop(d)
 
 
 def session_7dof_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
-    d = DaemonSession(workdir)
-    try:
-        c = d.client
+    with DaemonHarness(workdir, config=DAEMON_CONFIG) as d:
+        c = d.connect(plan_probe=False)  # a probe would be recorded
         position = None
         for i, m in enumerate((4, 10, 50)):
             budget = BIG_BUDGET_MS if m >= 50 else BUDGET_MS
             task = random_task(rng, f"random-7dof-{i}-m{m}", 7, m, position, budget)
             sol = c.execute(task, timeout_s=60)
-            _expect(sol, ("optimal", "feasible"), f"random N=7 M={m}")
+            _expect(sol, OK_STATUSES, f"random N=7 M={m}")
             position = task["waypoints"][-1]
         time.sleep(0.3)
-    finally:
-        files = d.stop()
-    return files
+        return _stop(d)
 
 
 # --------------------------------------------------------------------------- direct sessions
@@ -269,8 +194,6 @@ def session_7dof_daemon(workdir: Path, rng: np.random.Generator) -> list[Path]:
 
 def _direct(workdir: Path, items: list[Any]) -> list[Path]:
     """Plan ``items`` (task dicts or raw bytes) and record them as the daemon would."""
-    from tjd.core.planner import plan_payload
-
     config = json.dumps({"planner": {"budget_ms": BUDGET_MS, "max_budget_ms": 5000}})
     defaults = defaults_from_config_text(config)
     recdir = workdir / "recordings"
@@ -291,8 +214,6 @@ def _direct(workdir: Path, items: list[Any]) -> list[Path]:
 
 
 def session_paper_direct(workdir: Path, rng: np.random.Generator) -> list[Path]:
-    from tjd.core.planner import plan_payload
-
     items: list[Any] = []
     for i, (w, rev) in enumerate([(0.02, False), (0.1, True), (0.5, False), (0.0, True)]):
         items.append(paper_task(f"paper-w{w:g}-{i}", w, reverse=rev))
@@ -343,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         "--direct", action="store_true", help="no daemon: call the planner and Recorder directly"
     )
     ap.add_argument(
-        "--out", default=str(REPO / "tests" / "data"), help="output directory (tests/data)"
+        "--out", default=str(ROOT / "tests" / "data"), help="output directory (tests/data)"
     )
     ap.add_argument("--seed", type=int, default=20261212)
     args = ap.parse_args(argv)
@@ -373,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             rec = read_recording(t)
             size = t.stat().st_size
             print(
-                f"  -> {t.relative_to(REPO) if t.is_relative_to(REPO) else t}: {size} bytes, "
+                f"  -> {t.relative_to(ROOT) if t.is_relative_to(ROOT) else t}: {size} bytes, "
                 f"{len(rec.messages)} messages {rec.topic_counts()}"
             )
             if size > MAX_FIXTURE_BYTES or rec.recovered:
