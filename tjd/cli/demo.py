@@ -19,8 +19,16 @@ import sys
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
+
+from ..config.loader import load_config
+from ..core.solution import Solution, SolutionStatus
+from ..core.task import Task
+from ..core.taskfile import read_task_file
+from ..errors import ConfigError
+from ..resources import config_path
 
 __all__ = [
     "HELP",
@@ -32,13 +40,17 @@ __all__ = [
     "main",
 ]
 
-HELP = "run the daemon on the embedded default: plan, execute, stream, record and replay the paper's task"
+HELP = (
+    "run the daemon on the embedded default: "
+    "plan, execute, stream, record and replay the paper's task"
+)
 
 DEFAULT_ENDPOINT_PORT = 7447
 
 
 QUICK_SPEEDUP = 4.0
-#: More than this fraction of setpoints over half a period late and the demo says the stream was late.
+#: More than this fraction of setpoints over half a period late and the demo says the stream
+#: was late.
 LATE_FRACTION_MAX = 0.001
 
 
@@ -64,7 +76,8 @@ class StreamVerdict:
 
 
 def judge_stream(status: Mapping[str, Any], rate_hz: float) -> StreamVerdict:
-    """Judge the stream by the daemon's own count of late setpoints (Status ``deadline_misses``)."""
+    """Judge the stream by the daemon's own count of late setpoints (Status
+    ``deadline_misses``)."""
     late = int(status.get("deadline_misses") or 0)
     published = int(status.get("setpoints_published") or 0)
     since = (status.get("lateness_us") or {}).get("since_start") or {}
@@ -91,18 +104,21 @@ def judge_stream(status: Mapping[str, Any], rate_hz: float) -> StreamVerdict:
             p99,
             worst,
             policy,
-            f"{late} of {published} setpoints more than half a period ({half_ms:g} ms) late: on time",
+            f"{late} of {published} setpoints more than half a period ({half_ms:g} ms) late: "
+            "on time",
         )
     if policy == "SCHED_FIFO":
         why = (
-            "the stream ran SCHED_FIFO, so the machine is overloaded (other processes, stolen virtual CPUs, or "
-            "the daemon's own threads holding Python's interpreter lock): a controller at this rate would miss these cycles here"
+            "the stream ran SCHED_FIFO, so the machine is overloaded (other processes, stolen "
+            "virtual CPUs, or the daemon's own threads holding Python's interpreter lock): a "
+            "controller at this rate would miss these cycles here"
         )
     else:
         why = (
-            f"the stream ran {policy or 'without real-time scheduling'} ({sched.get('reason', 'reason unknown')}): "
-            "real-time scheduling is unavailable, so other load on the machine delays it; allow SCHED_FIFO "
-            "(root, CAP_SYS_NICE or LimitRTPRIO=) or unload the machine"
+            f"the stream ran {policy or 'without real-time scheduling'} "
+            f"({sched.get('reason', 'reason unknown')}): real-time scheduling is unavailable, so "
+            "other load on the machine delays it; allow SCHED_FIFO (root, CAP_SYS_NICE or "
+            "LimitRTPRIO=) or unload the machine"
         )
     return StreamVerdict(
         False,
@@ -111,8 +127,9 @@ def judge_stream(status: Mapping[str, Any], rate_hz: float) -> StreamVerdict:
         p99,
         worst,
         policy,
-        f"LATE: {late} of {published} setpoints ({100 * fraction:.2f} %, more than {100 * LATE_FRACTION_MAX:g} %) "
-        f"were published more than half a period ({half_ms:g} ms) late, p99 {p99} us, max {worst} us; {why}",
+        f"LATE: {late} of {published} setpoints ({100 * fraction:.2f} %, more than "
+        f"{100 * LATE_FRACTION_MAX:g} %) were published more than half a period ({half_ms:g} ms) "
+        f"late, p99 {p99} us, max {worst} us; {why}",
     )
 
 
@@ -123,8 +140,6 @@ def demo_tasks(quick: bool) -> list[tuple[float, dict[str, Any]]]:
     scaling law, limits times c, c^2, c^3 and the jerk weight divided by c^4
     give exactly the paper's optimal trajectories on a time axis shrunk by c.
     """
-    from ..core.taskfile import read_task_file
-    from ..resources import config_path
 
     base = read_task_file(config_path("paper-3dof.yaml"))
     base.pop("budget_ms", None)
@@ -206,7 +221,8 @@ def _stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> int | None:
 
 
 def _daemon_sets(endpoint: str, rec_dir: Path, args: argparse.Namespace) -> list[str]:
-    """The demo daemon's config overrides; a budget no solve runs out of (results must not depend on speed)."""
+    """The demo daemon's config overrides; a budget no solve runs out of (results must not
+    depend on speed)."""
     return [
         f"zenoh.listen=[{endpoint}]",
         f"recording.dir={rec_dir}",
@@ -218,15 +234,14 @@ def _daemon_sets(endpoint: str, rec_dir: Path, args: argparse.Namespace) -> list
 
 def _check_args(args: argparse.Namespace) -> str | None:
     """What is wrong with the arguments, before any process starts (None: nothing)."""
-    from ..config.loader import load_config
-    from ..errors import ConfigError
 
     try:
         load_config(None, _daemon_sets("tcp/127.0.0.1:7447", Path(args.dir).resolve(), args))
     except ConfigError as exc:
         return f"--rate-hz: {exc}"
     if args.plot and not Path(args.plot).resolve().parent.is_dir():
-        return f"--plot {args.plot!r}: directory {str(Path(args.plot).resolve().parent)!r} does not exist"
+        parent = str(Path(args.plot).resolve().parent)
+        return f"--plot {args.plot!r}: directory {parent!r} does not exist"
     try:
         Path(args.dir).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -237,10 +252,6 @@ def _check_args(args: argparse.Namespace) -> str | None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from ..client import Client
-    from ..core.solution import Solution
-    from ..core.task import Task
-
     started = time.monotonic()
     if problem := _check_args(args):
         print(f"tjd demo: {problem}", file=sys.stderr)
@@ -249,126 +260,156 @@ def main(args: argparse.Namespace) -> int:
     rec_dir = Path(args.dir).resolve()
     before = set(rec_dir.glob("*.mcap"))
     # The daemon's log goes with the demo's output (one file, overwritten by the next run).
-    log = open(rec_dir / "tjd-demo-daemon.log", "wb")
-    cmd = [
-        sys.executable,
-        "-m",
-        "tjd",
-        "run",
-        *(x for kv in _daemon_sets(endpoint, rec_dir, args) for x in ("--set", kv)),
-    ]
-    print(f"tjd demo: starting the daemon on {endpoint} (log: {log.name})")
-    env = dict(os.environ)
-    env.pop("NOTIFY_SOCKET", None)
-    proc = subprocess.Popen(
-        cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env
-    )
-    ratios, tasks = zip(*demo_tasks(args.quick))
-    summary: dict[str, Any] = {"endpoint": endpoint, "daemon_pid": proc.pid, "tasks": []}
-    rc = 1
-    try:
-        if not _wait_listening(endpoint, proc, 20.0):
-            print(
-                f"tjd demo: the daemon did not start listening on {endpoint}; see {log.name}",
-                file=sys.stderr,
-            )
-            return 1
-        with Client(endpoint) as client:
-            if not client.wait_alive(15.0):
-                print("tjd demo: the daemon did not come up; see its log", file=sys.stderr)
+    with open(rec_dir / "tjd-demo-daemon.log", "wb") as log:
+        print(f"tjd demo: starting the daemon on {endpoint} (log: {log.name})")
+        env = dict(os.environ)
+        env.pop("NOTIFY_SOCKET", None)
+        sets = (x for kv in _daemon_sets(endpoint, rec_dir, args) for x in ("--set", kv))
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tjd", "run", *sets],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+        )
+        try:
+            if not _wait_listening(endpoint, proc, 20.0):
+                print(
+                    f"tjd demo: the daemon did not start listening on {endpoint}; see {log.name}",
+                    file=sys.stderr,
+                )
                 return 1
-            status_sub = client.subscribe_status()
-            setpoints = client.subscribe_setpoints()
-            planned = [client.plan(t, timeout_s=15.0) for t in tasks]
-            executed = []
-            for t in tasks:
-                executed.append(client.execute(t, timeout_s=15.0))
-            for sol in executed:
-                if sol["status"] not in ("optimal", "feasible"):
-                    print(
-                        f"tjd demo: task {sol['task_id']} was {sol['status']}: {sol['error']}",
-                        file=sys.stderr,
-                    )
-                    return 1
-            total = sum(s["duration"] for s in executed)
-            end_ns = executed[-1]["start_stamp_ns"] + int(executed[-1]["duration"] * 1e9)
-            # Wait for the motion to finish plus a few held samples.
-            while time.time_ns() < end_ns + 200_000_000:
-                if time.monotonic() - started > args.timeout:
-                    print("tjd demo: timed out waiting for the motion", file=sys.stderr)
-                    return 1
-                time.sleep(0.05)
-            time.sleep(0.2)
-            received = setpoints.drain()
-            statuses = status_sub.drain()
-            setpoints.close()
-            status_sub.close()
-        seqs = [s["seq"] for s in received]
-        gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
-        moving = [s for s in received if s["task_id"] is not None]
-        last_status = statuses[-1] if statuses else {}
-        exit_code = _stop(proc)
-        stop_s = time.monotonic()
-        for plan_msg, exec_msg, task, ratio in zip(planned, executed, tasks, ratios):
-            t = Task.from_dict(task)
-            summary["tasks"].append(
-                {
-                    "task_id": exec_msg["task_id"],
-                    "ratio": ratio,
-                    "status": exec_msg["status"],
-                    "duration_s": exec_msg["duration"],
-                    "objective": exec_msg["objective"],
-                    "solve_ms": plan_msg["solve_ms"],
-                    "peak": exec_msg["peak"],
-                    "limits": t.limits.to_dict(),
-                }
-            )
-        new_files = sorted(set(rec_dir.glob("*.mcap")) - before)
-        summary.update(
-            motion_s=total,
-            stream=judge_stream(last_status, args.rate_hz).to_dict(),
-            setpoints_received=len(received),
-            setpoints_moving=len(moving),
-            seq_gaps=gaps,
-            deadline_misses=last_status.get("deadline_misses"),
-            max_lateness_us=last_status.get("max_lateness_us"),
-            daemon_exit=exit_code,
-            recordings=[str(p) for p in new_files],
-        )
-        replay = (
-            subprocess.run(
-                [sys.executable, "-m", "tjd", "replay", "--json", *map(str, new_files)],
-                capture_output=True,
-                text=True,
-                timeout=120,
-            )
-            if new_files
-            else None
-        )
-        summary["replay_exit"] = None if replay is None else replay.returncode
-        if replay is not None and replay.returncode != 0:
-            print(replay.stdout + replay.stderr, file=sys.stderr)
-        figure = None
-        if args.plot:
-            try:
-                from ..plotting import PlotUnavailable, plot_solution
+            session = _run_session(endpoint, args, started)
+            if isinstance(session, int):
+                return session
+            exit_code = _stop(proc)
+            stop_s = time.monotonic()
+            summary = _summary(session, endpoint, proc.pid, args.rate_hz, exit_code)
+            _finish(summary, session, sorted(set(rec_dir.glob("*.mcap")) - before), args.plot)
+            _print_summary(summary)
+            ok = exit_code == 0 and summary["seq_gaps"] == 0 and summary["replay_exit"] == 0
+            rc = 0 if ok else 1
+            print(f"tjd demo: {_verdict_word(rc, summary)} in {stop_s - started:.1f} s")
+            return rc
+        finally:
+            _stop(proc)
 
-                pairs = [
-                    (Solution.from_dict(s), Task.from_dict(t)) for s, t in zip(executed, tasks)
-                ]
-                figure = str(
-                    plot_solution(pairs, args.plot, unit="deg")
-                )  # the paper's task is in degrees
-            except PlotUnavailable as exc:
-                figure = f"(skipped: {exc})"
-        summary["figure"] = figure
-        _print_summary(summary)
-        rc = 0 if exit_code == 0 and gaps == 0 and summary["replay_exit"] == 0 else 1
-        print(f"tjd demo: {_verdict_word(rc, summary)} in {stop_s - started:.1f} s")
-        return rc
-    finally:
-        _stop(proc)
-        log.close()
+
+@dataclass
+class _Session:
+    """What the demo's client saw: the plans, the executions, the setpoints and Statuses."""
+
+    ratios: tuple[float, ...]
+    tasks: tuple[dict[str, Any], ...]
+    planned: list[dict[str, Any]]
+    executed: list[dict[str, Any]]
+    received: list[dict[str, Any]]
+    statuses: list[dict[str, Any]]
+
+
+def _run_session(endpoint: str, args: argparse.Namespace, started: float) -> _Session | int:
+    """Plan and execute the demo's tasks, then wait for the motion to end; the session, or the
+    exit code when it failed (said on stderr)."""
+    from ..client import Client
+
+    ratios, tasks = zip(*demo_tasks(args.quick), strict=True)
+    with Client(endpoint) as client:
+        if not client.wait_alive(15.0):
+            print("tjd demo: the daemon did not come up; see its log", file=sys.stderr)
+            return 1
+        status_sub = client.subscribe_status()
+        setpoints = client.subscribe_setpoints()
+        planned = [client.plan(t, timeout_s=15.0) for t in tasks]
+        executed = [client.execute(t, timeout_s=15.0) for t in tasks]
+        for sol in executed:
+            if sol["status"] not in (SolutionStatus.OPTIMAL, SolutionStatus.FEASIBLE):
+                print(
+                    f"tjd demo: task {sol['task_id']} was {sol['status']}: {sol['error']}",
+                    file=sys.stderr,
+                )
+                return 1
+        end_ns = executed[-1]["start_stamp_ns"] + int(executed[-1]["duration"] * 1e9)
+        # Wait for the motion to finish plus a few held samples.
+        while time.time_ns() < end_ns + 200_000_000:
+            if time.monotonic() - started > args.timeout:
+                print("tjd demo: timed out waiting for the motion", file=sys.stderr)
+                return 1
+            time.sleep(0.05)
+        time.sleep(0.2)
+        received = setpoints.drain()
+        statuses = status_sub.drain()
+        setpoints.close()
+        status_sub.close()
+    return _Session(ratios, tasks, planned, executed, received, statuses)
+
+
+def _summary(
+    s: _Session, endpoint: str, pid: int, rate_hz: float, exit_code: int | None
+) -> dict[str, Any]:
+    """The demo's summary of a session, before its replay and figure."""
+
+    rows = []
+    for plan_msg, exec_msg, task, ratio in zip(
+        s.planned, s.executed, s.tasks, s.ratios, strict=True
+    ):
+        rows.append(
+            {
+                "task_id": exec_msg["task_id"],
+                "ratio": ratio,
+                "status": exec_msg["status"],
+                "duration_s": exec_msg["duration"],
+                "objective": exec_msg["objective"],
+                "solve_ms": plan_msg["solve_ms"],
+                "peak": exec_msg["peak"],
+                "limits": Task.from_dict(task).limits.to_dict(),
+            }
+        )
+    last_status = s.statuses[-1] if s.statuses else {}
+    return {
+        "endpoint": endpoint,
+        "daemon_pid": pid,
+        "tasks": rows,
+        "motion_s": sum(e["duration"] for e in s.executed),
+        "stream": judge_stream(last_status, rate_hz).to_dict(),
+        "setpoints_received": len(s.received),
+        "setpoints_moving": sum(1 for sp in s.received if sp["task_id"] is not None),
+        "seq_gaps": sum(1 for a, b in pairwise(sp["seq"] for sp in s.received) if b != a + 1),
+        "deadline_misses": last_status.get("deadline_misses"),
+        "max_lateness_us": last_status.get("max_lateness_us"),
+        "daemon_exit": exit_code,
+    }
+
+
+def _finish(summary: dict[str, Any], s: _Session, new_files: list[Path], plot: str) -> None:
+    """Replay the session's recordings and draw its figure: ``summary``'s last entries."""
+
+    summary["recordings"] = [str(p) for p in new_files]
+    replay = (
+        subprocess.run(
+            [sys.executable, "-m", "tjd", "replay", "--json", *map(str, new_files)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        if new_files
+        else None
+    )
+    summary["replay_exit"] = None if replay is None else replay.returncode
+    if replay is not None and replay.returncode != 0:
+        print(replay.stdout + replay.stderr, file=sys.stderr)
+    figure = None
+    if plot:
+        try:
+            from ..plotting import PlotUnavailable, plot_solution
+
+            pairs = [
+                (Solution.from_dict(e), Task.from_dict(t))
+                for e, t in zip(s.executed, s.tasks, strict=True)
+            ]
+            figure = str(plot_solution(pairs, plot, unit="deg"))  # the paper's task is in degrees
+        except PlotUnavailable as exc:
+            figure = f"(skipped: {exc})"
+    summary["figure"] = figure
 
 
 def _verdict_word(rc: int, summary: Mapping[str, Any]) -> str:
@@ -381,7 +422,8 @@ def _verdict_word(rc: int, summary: Mapping[str, Any]) -> str:
 def _print_summary(s: dict[str, Any]) -> None:
     print()
     print(
-        f"{'task':<24} {'K_J/K_T':>8} {'status':>8} {'T [s]':>8} {'objective':>10} {'solve ms':>9}   peak/limit (v, a, j) per joint"
+        f"{'task':<24} {'K_J/K_T':>8} {'status':>8} {'T [s]':>8} {'objective':>10} "
+        f"{'solve ms':>9}   peak/limit (v, a, j) per joint"
     )
     for t in s["tasks"]:
         lim, peak = t["limits"], t["peak"]
@@ -395,13 +437,13 @@ def _print_summary(s: dict[str, Any]) -> None:
                 parts.append(peak["jerk"][j] / lim["jerk"][j])
             ratios.append("/".join(f"{100 * r:.0f}%" for r in parts))
         print(
-            f"{t['task_id']:<24} {t['ratio']:>8g} {t['status']:>8} {t['duration_s']:>8.3f} {t['objective']:>10.4f} "
-            f"{t['solve_ms']:>9.2f}   {'  '.join(ratios)}"
+            f"{t['task_id']:<24} {t['ratio']:>8g} {t['status']:>8} {t['duration_s']:>8.3f} "
+            f"{t['objective']:>10.4f} {t['solve_ms']:>9.2f}   {'  '.join(ratios)}"
         )
     print()
     print(
-        f"setpoints received: {s['setpoints_received']} ({s['setpoints_moving']} while moving, {s['motion_s']:.3f} s of motion), "
-        f"seq gaps: {s['seq_gaps']}"
+        f"setpoints received: {s['setpoints_received']} ({s['setpoints_moving']} while moving, "
+        f"{s['motion_s']:.3f} s of motion), seq gaps: {s['seq_gaps']}"
     )
     print(f"deadline misses: {s['deadline_misses']}, max lateness: {s['max_lateness_us']} us")
     print(f"stream: {s['stream']['message']}")

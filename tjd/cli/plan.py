@@ -11,6 +11,7 @@ from ..core.solution import Solution
 from ..core.task import METHODS, Task
 from ..core.taskfile import apply_overrides, read_task_file
 from ..errors import InputError, TaskFileError, VerificationError
+from ._shared import add_set_option, fail, input_error_text, task_error_text
 
 __all__ = ["HELP", "add_arguments", "format_solution", "input_error_text", "main"]
 
@@ -24,20 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--method", choices=METHODS, help="optimiser (default: the task's, else sqp)"
     )
     parser.add_argument("--budget-ms", type=float, metavar="MS", help="time budget in ms")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a task field, e.g. --set weights.jerk=0.3 (repeatable)",
-    )
-
-
-def input_error_text(exc: InputError) -> str:
-    """``invalid task (code) at /path: message``; a file-level problem names no field."""
-    where = f" at {exc.path}" if exc.path else ""
-    return f"invalid task ({exc.code}){where}: {exc.message}"
+    add_set_option(parser, "override a task field, e.g. --set weights.jerk=0.3 (repeatable)")
 
 
 def format_solution(sol: Solution, task: Task, *, weights_known: bool = True) -> str:
@@ -74,7 +62,8 @@ def format_solution(sol: Solution, task: Task, *, weights_known: bool = True) ->
             else:
                 margin = 100.0 * (1.0 - peak / limit[j])
                 lines.append(
-                    f"  {name:<{width}}  {quantity:<12} {peak:12.4f} {limit[j]:12.4f} {margin:7.2f}%"
+                    f"  {name:<{width}}  {quantity:<12} {peak:12.4f} {limit[j]:12.4f} "
+                    f"{margin:7.2f}%"
                 )
         if lim.position_min is not None or lim.position_max is not None:
             lo, hi = sol.peak["position_min"][j], sol.peak["position_max"][j]
@@ -93,12 +82,8 @@ def main(args: argparse.Namespace) -> int:
         data = apply_overrides(read_task_file(args.task), args.overrides)
         task = Task.from_dict(data)
         sol = plan(task, method=args.method, budget_ms=args.budget_ms)
-    except InputError as exc:
-        print(f"tjd plan: {input_error_text(exc)}", file=sys.stderr)
-        return 2
-    except TaskFileError as exc:
-        print(f"tjd plan: {exc}", file=sys.stderr)
-        return 2
+    except (InputError, TaskFileError) as exc:
+        return fail("plan", task_error_text(exc))
     except VerificationError as exc:
         print(
             f"tjd plan: internal error, the planner produced an unverified trajectory: {exc}",

@@ -11,11 +11,14 @@ from ..core.solution import Solution
 from ..core.task import Task
 from ..core.taskfile import apply_overrides, read_task_file
 from ..errors import InputError, TjdError
-from .plan import input_error_text
+from ._shared import add_set_option, fail, input_error_text
 
 __all__ = ["HELP", "add_arguments", "main"]
 
-HELP = "draw positions, velocities, accelerations and jerks (PNG) from a task file or an MCAP recording"
+HELP = (
+    "draw positions, velocities, accelerations and jerks (PNG) "
+    "from a task file or an MCAP recording"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,14 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="task(s) to draw from a recording (repeatable; default: the last one)",
     )
     parser.add_argument("--out", default="tjd-plot.png", help="output PNG (default: %(default)s)")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a task field (task files only)",
-    )
+    add_set_option(parser, "override a task field (task files only)")
     parser.add_argument(
         "--free-knots",
         type=int,
@@ -74,7 +70,8 @@ def _from_recording(path: Path, task_ids: list[str]) -> list[tuple[Solution, Tas
     for task_id in wanted:
         if task_id not in solutions or task_id not in tasks:
             raise TjdError(
-                f"{path}: no recorded task and solution with id {task_id!r} (have: {', '.join(sorted(solutions)) or 'none'})"
+                f"{path}: no recorded task and solution with id {task_id!r} "
+                f"(have: {', '.join(sorted(solutions)) or 'none'})"
             )
         out.append(
             (Solution.from_dict(solutions[task_id]), Task.from_dict(tasks[task_id], defaults))
@@ -100,7 +97,8 @@ def main(args: argparse.Namespace) -> int:
         return 2
     if args.width < 100 or args.height < 100:
         print(
-            f"tjd plot: --width and --height must be at least 100 px, got {args.width} x {args.height}",
+            "tjd plot: --width and --height must be at least 100 px, "
+            f"got {args.width} x {args.height}",
             file=sys.stderr,
         )
         return 2
@@ -125,8 +123,7 @@ def main(args: argparse.Namespace) -> int:
             pairs, args.out, width_px=args.width, height_px=args.height, unit=args.unit
         )
     except InputError as exc:
-        print(f"tjd plot: {input_error_text(exc)}", file=sys.stderr)
-        return 2
+        return fail("plot", input_error_text(exc))
     except TjdError as exc:
         print(f"tjd plot: {exc}", file=sys.stderr)
         return 2

@@ -8,7 +8,10 @@ import sys
 
 __all__ = ["HELP", "add_arguments", "main"]
 
-HELP = "re-plan recorded tasks and compare with the recorded solutions (0 ok, 1 regressed, 2 unreadable)"
+HELP = (
+    "re-plan recorded tasks and compare with the recorded solutions "
+    "(0 ok, 1 regressed, 2 unreadable)"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run the replay; exit 0 when nothing regressed, 1 when something did, 2 when no input was readable."""
+    """Run the replay; exit 0 when nothing regressed, 1 when something did, 2 when no input was
+    readable."""
     from ..replay.runner import replay_paths
 
     try:

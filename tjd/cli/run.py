@@ -7,6 +7,7 @@ import logging
 import sys
 
 from ..errors import ConfigError, TjdError
+from ._shared import add_set_option
 
 __all__ = ["HELP", "add_arguments", "main"]
 
@@ -17,13 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config", metavar="FILE", help="YAML config merged over the shipped default.yaml"
     )
-    parser.add_argument(
-        "--set",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        dest="overrides",
-        help="override one config key (YAML value), e.g. --set stream.rate_hz=1000; repeatable",
+    add_set_option(
+        parser, "override one config key (YAML value), e.g. --set stream.rate_hz=1000; repeatable"
     )
     parser.add_argument(
         "--log-level",

@@ -15,7 +15,7 @@ from ..core.task import Task, TaskDefaults
 from ..core.taskfile import read_task_file
 from ..endpoints import DEFAULT_ENDPOINT, endpoint_problem
 from ..errors import InputError, TaskFileError, TjdError
-from .plan import input_error_text
+from ._shared import fail, task_error_text
 
 __all__ = ["HELP", "add_arguments", "format_solution", "load_task_file", "main"]
 
@@ -116,10 +116,12 @@ def _plain(sol: dict[str, Any]) -> str:
         lines.append(f"  {err.get('code')}{where}: {err.get('message')}")
     if sol.get("duration") is not None:
         lines.append(
-            f"  duration: {sol['duration']:.4f} s   objective: {sol.get('objective', float('nan')):.4f}"
+            f"  duration: {sol['duration']:.4f} s   "
+            f"objective: {sol.get('objective', float('nan')):.4f}"
         )
         lines.append(
-            f"  method: {sol.get('method')}   iterations: {sol.get('iterations')}   solve: {sol.get('solve_ms', float('nan')):.2f} ms"
+            f"  method: {sol.get('method')}   iterations: {sol.get('iterations')}   "
+            f"solve: {sol.get('solve_ms', float('nan')):.2f} ms"
         )
         if sol.get("intervals") is not None:
             lines.append("  intervals [s]: " + ", ".join(f"{h:.4f}" for h in sol["intervals"]))
@@ -139,12 +141,8 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         task = load_task_file(args.task_file)
-    except InputError as exc:
-        print(f"tjd send: {input_error_text(exc)}", file=sys.stderr)
-        return 2
-    except TaskFileError as exc:
-        print(f"tjd send: {exc}", file=sys.stderr)
-        return 2
+    except (InputError, TaskFileError) as exc:
+        return fail("send", task_error_text(exc))
     connect = args.connect or [DEFAULT_ENDPOINT]
     if problem := _connect_problem(connect):
         print(f"tjd send: {problem}", file=sys.stderr)
@@ -167,8 +165,9 @@ def main(args: argparse.Namespace) -> int:
     except UnreachableError as exc:
         auth = ", or check the credentials in --zenoh-config" if args.zenoh_config else ""
         print(
-            f"tjd send: no daemon or Zenoh router accepted a connection at {', '.join(exc.endpoints)}: start one with "
-            f"`tjd run` (it listens on {DEFAULT_ENDPOINT} by default), or pass --connect ENDPOINT{auth}",
+            "tjd send: no daemon or Zenoh router accepted a connection at "
+            f"{', '.join(exc.endpoints)}: start one with `tjd run` (it listens on "
+            f"{DEFAULT_ENDPOINT} by default), or pass --connect ENDPOINT{auth}",
             file=sys.stderr,
         )
         return 1

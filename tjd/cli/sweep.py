@@ -9,7 +9,7 @@ from ..core.sweep import DEFAULT_RATIOS, PAPER_RATIOS, Sweep, sweep
 from ..core.task import Task
 from ..core.taskfile import apply_overrides, read_task_file
 from ..errors import InputError, TaskFileError
-from .plan import input_error_text
+from ._shared import add_set_option, fail, task_error_text
 
 __all__ = ["HELP", "add_arguments", "format_sweep", "main"]
 
@@ -26,7 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=list(DEFAULT_RATIOS),
         metavar="R",
-        help="weight ratios w_jerk / w_time (default: the paper's Table 3 ratios and a few between)",
+        help="weight ratios w_jerk / w_time "
+        "(default: the paper's Table 3 ratios and a few between)",
     )
     parser.add_argument(
         "--free-knots",
@@ -40,20 +41,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--unit", default="u", help="the task's position unit for the axes (default: %(default)s)"
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a task field",
-    )
+    add_set_option(parser, "override a task field")
 
 
 def format_sweep(result: Sweep, unit: str = "u") -> str:
     """One row per point; the paper's ratios and the suggested knee marked."""
     lines = [
-        f"{'free knots':>10} {'w_jerk/w_time':>13} {'status':<9} {'duration [s]':>12} {f'sum peak jerk [{unit}/s^3]':>26} {'objective':>10}  note"
+        f"{'free knots':>10} {'w_jerk/w_time':>13} {'status':<9} {'duration [s]':>12} "
+        f"{f'sum peak jerk [{unit}/s^3]':>26} {'objective':>10}  note"
     ]
     for i, p in enumerate(result.points):
         sol = p.solution
@@ -62,16 +57,19 @@ def format_sweep(result: Sweep, unit: str = "u") -> str:
         )
         if not sol.ok:
             lines.append(
-                f"{p.free_knots:>10} {p.ratio:>13g} {sol.status:<9} {'-':>12} {'-':>26} {'-':>10}  {(sol.error or {}).get('message', '')}"
+                f"{p.free_knots:>10} {p.ratio:>13g} {sol.status:<9} {'-':>12} {'-':>26} "
+                f"{'-':>10}  {(sol.error or {}).get('message', '')}"
             )
             continue
         lines.append(
-            f"{p.free_knots:>10} {p.ratio:>13g} {sol.status:<9} {p.duration:>12.4f} {p.jerk_sum:>26.3f} {sol.objective:>10.4f}  {note.strip()}"
+            f"{p.free_knots:>10} {p.ratio:>13g} {sol.status:<9} {p.duration:>12.4f} "
+            f"{p.jerk_sum:>26.3f} {sol.objective:>10.4f}  {note.strip()}"
         )
     if result.knee is not None:
         knee = result.points[result.knee]
         lines.append(
-            f"suggested knee: w_jerk/w_time = {knee.ratio:g} ({knee.duration:.3f} s, jerk sum {knee.jerk_sum:.2f}):"
+            f"suggested knee: w_jerk/w_time = {knee.ratio:g} "
+            f"({knee.duration:.3f} s, jerk sum {knee.jerk_sum:.2f}):"
             " past it, more time buys little less jerk"
         )
     return "\n".join(lines)
@@ -85,12 +83,8 @@ def main(args: argparse.Namespace) -> int:
         task = Task.from_dict(apply_overrides(read_task_file(args.task), args.overrides))
         for k in args.free_knots:  # validate each curve's task once, up front
             Task.from_dict({**task.to_dict(), "free_knots": k})
-    except InputError as exc:
-        print(f"tjd sweep: {input_error_text(exc)}", file=sys.stderr)
-        return 2
-    except TaskFileError as exc:
-        print(f"tjd sweep: {exc}", file=sys.stderr)
-        return 2
+    except (InputError, TaskFileError) as exc:
+        return fail("sweep", task_error_text(exc))
     if args.out:
         from ..plotting import require_matplotlib
 
