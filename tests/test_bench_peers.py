@@ -138,7 +138,7 @@ def test_one_case_feasible_and_positive(bench: ModuleType) -> None:
     assert rk.duration == pytest.approx(sum(rk.segments))
     # No segment can beat moving its slowest joint at full speed all the way.
     steps = np.abs(np.diff(case.waypoints, axis=0)) / case.velocity
-    assert all(d >= lb for d, lb in zip(rk.segments, steps.max(axis=1)))
+    assert all(d >= lb for d, lb in zip(rk.segments, steps.max(axis=1), strict=True))
     assert bench.check_ruckig(case, 100.0, rk) == "yes"
 
     tp = bench.toppra_time_optimal(case)
@@ -163,7 +163,8 @@ def test_missing_peer_exits_2() -> None:
     # sys.modules[name] = None makes `import ruckig` fail as if it were not installed.
     code = (
         "import runpy, sys; sys.modules['ruckig'] = None; "
-        f"sys.argv = [{str(SCRIPT)!r}, '--quick']; runpy.run_path({str(SCRIPT)!r}, run_name='__main__')"
+        f"sys.argv = [{str(SCRIPT)!r}, '--quick']; "
+        f"runpy.run_path({str(SCRIPT)!r}, run_name='__main__')"
     )
     proc = run([sys.executable, "-c", code], timeout=60.0)
     assert proc.returncode == 2, proc.stdout + proc.stderr

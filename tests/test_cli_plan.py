@@ -20,7 +20,8 @@ def tjd(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
 
 
 def test_table_shows_peaks_against_limits():
-    # a budget the solve cannot run out of (the file's 1000 ms): the numbers must not depend on speed
+    # a budget the solve cannot run out of (the file's 1000 ms): the numbers must not depend on
+    # speed
     out = tjd("plan", str(PAPER), "--budget-ms", "2000")
     assert out.returncode == 0, out.stderr
     assert "optimal" in out.stdout and "duration: 7.2503 s" in out.stdout

@@ -174,7 +174,7 @@ def test_bad_overrides_name_the_key(override: str, key: str) -> None:
 
 
 def test_override_without_equals_and_unreadable_files(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="dotted.key=value"):
+    with pytest.raises(ConfigError, match=r"dotted\.key=value"):
         load_config(None, ["stream.rate_hz"])
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "missing.yaml")
@@ -225,7 +225,8 @@ def test_zenoh_config_file_is_the_base_and_only_explicit_keys_override(tmp_path:
     pytest.importorskip("zenoh")
     zfile = tmp_path / "z.json5"
     zfile.write_text(
-        '{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7333"] }, scouting: { multicast: { enabled: false } } }'
+        '{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7333"] }, '
+        "scouting: { multicast: { enabled: false } } }"
     )
     cfg = load_config(None, [f"zenoh.config_file={zfile}"])
     conf = cfg.zenoh.to_zenoh()

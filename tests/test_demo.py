@@ -42,7 +42,8 @@ def test_demo_quick(tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(out.stdout.split("summary json: ", 1)[1].splitlines()[0])
     assert summary["seq_gaps"] == 0 and summary["daemon_exit"] == 0 and summary["replay_exit"] == 0
-    # The demo judges its own stream and says so instead of a bare OK (no timing asserted: the machine decides).
+    # The demo judges its own stream and says so instead of a bare OK (no timing asserted: the
+    # machine decides).
     verdict = "tjd demo: OK" if summary["stream"]["ok"] else "tjd demo: LATE STREAM"
     assert verdict in out.stdout and summary["stream"]["message"] in out.stdout
     assert summary["stream"]["published"] > 0
@@ -56,7 +57,8 @@ def test_demo_quick(tmp_path):
         for _, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.topic == "/tjd/solution":
-                # optimal, or feasible where a loaded machine cut a solve at its 5 s budget (both verified)
+                # optimal, or feasible where a loaded machine cut a solve at its 5 s budget (both
+                # verified)
                 assert json.loads(message.data)["status"] in ("optimal", "feasible")
     # the daemon's log is kept with the demo's output, not left in /tmp
     assert "tjd.daemon" in (tmp_path / "rec" / "tjd-demo-daemon.log").read_text()

@@ -1,4 +1,5 @@
-"""Tests of method ``ga`` (tjd/core/solvers/ga.py): reproducibility, feasibility, quality, deadline."""
+"""Tests of method ``ga`` (tjd/core/solvers/ga.py): reproducibility, feasibility, quality,
+deadline."""
 
 from __future__ import annotations
 

@@ -55,7 +55,8 @@ def test_over_the_cap_refused_on_its_length_with_digest_and_head() -> None:
     assert got.error() == {
         "code": "too_large",
         "path": "",
-        "message": f"payload of {len(data)} bytes on tjd/arm/plan exceeds planner.max_payload_bytes 1000",
+        "message": f"payload of {len(data)} bytes on tjd/arm/plan "
+        "exceeds planner.max_payload_bytes 1000",
     }
 
 

@@ -1,4 +1,5 @@
-"""Recorder and reader: real MCAP files written by tjd.recording, read back with the mcap library."""
+"""Recorder and reader: real MCAP files written by tjd.recording, read back with the mcap
+library."""
 
 from __future__ import annotations
 
@@ -314,7 +315,7 @@ def test_rotation_by_duration(tmp_path: Path) -> None:
         for i in range(50):
             rec.record("/tjd/status", {"i": i}, log_time_ns=now[0])
             # the writer sees the new time only after writing this message
-            assert wait_for(lambda: rec.written == i + 1)
+            assert wait_for(lambda i=i: rec.written == i + 1)
             now[0] += 1_000_000_000  # 1 s per message
     files = recording_files(tmp_path)
     assert len(files) == 5
@@ -516,7 +517,7 @@ def test_reader_errors_name_the_file(tmp_path: Path) -> None:
     empty.write_bytes(b"")
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"this is not an mcap file at all" * 10)
-    with pytest.raises(RecordingError, match="empty.mcap"):
+    with pytest.raises(RecordingError, match=r"empty\.mcap"):
         read_recording(empty)
     with pytest.raises(RecordingError, match="not an MCAP file"):
         read_recording(junk)

@@ -28,7 +28,10 @@ PAPER = {
     "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
     "min_interval": 0.05,
 }
-CONFIG = "planner:\n  method: sqp\n  budget_ms: 2000\n  max_budget_ms: 5000\n  weights: {time: 1.0, jerk: 0.02}\n"
+CONFIG = (
+    "planner:\n  method: sqp\n  budget_ms: 2000\n  max_budget_ms: 5000\n"
+    "  weights: {time: 1.0, jerk: 0.02}\n"
+)
 
 
 def paper_task(tid: str, jerk_weight: float, **extra) -> dict:

@@ -81,7 +81,7 @@ class Daemon:
         }
         path = tmp / "config.json"
         path.write_text(json.dumps(cfg))
-        self.log = open(tmp / "daemon.log", "w+")
+        self.log = open(tmp / "daemon.log", "w+")  # noqa: SIM115 - the daemon writes it until close()
         # own process group: a kill takes the planner workers with the daemon,
         # as systemd's control group would
         self.proc = subprocess.Popen(

@@ -1,4 +1,5 @@
-"""Replay of /tjd/rejected records kept in part (size, sha256, first bytes) or refused for their encoding."""
+"""Replay of /tjd/rejected records kept in part (size, sha256, first bytes) or refused for their
+encoding."""
 
 from __future__ import annotations
 

@@ -493,7 +493,9 @@ def test_installed_copy_is_preferred_and_missing_files_reported(tmp_path, monkey
         assert schemas.load_schema("status")["description"] == "installed copy"
         reset()
         monkeypatch.setattr(resources, "_PACKAGE_DIR", tmp_path / "nowhere")
-        with pytest.raises(schemas.SchemaNotFoundError, match="schemas/task.schema.json not found"):
+        with pytest.raises(
+            schemas.SchemaNotFoundError, match=r"schemas/task\.schema\.json not found"
+        ):
             schemas.schema_path("task")
     finally:
         monkeypatch.undo()

@@ -40,9 +40,11 @@ def test_realtime_auto_falls_back_and_says_why() -> None:
 
 
 def test_realtime_on_refuses_to_run_without_it() -> None:
-    with mock.patch.object(os, "sched_setscheduler", _denied):
-        with pytest.raises(ConfigError) as err:
-            enter_realtime(RealtimeMode.ON, 40, PERIOD)
+    with (
+        mock.patch.object(os, "sched_setscheduler", _denied),
+        pytest.raises(ConfigError) as err,
+    ):
+        enter_realtime(RealtimeMode.ON, 40, PERIOD)
     assert err.value.key == "stream.realtime" and "not permitted" in str(err.value)
 
 
@@ -256,7 +258,7 @@ def test_recorder_keeps_the_published_bytes(tmp_path) -> None:
     ]
     bodies = [json.dumps(m, separators=(",", ":")) for m in msgs]
     with Recorder(tmp_path, setpoint_every=2) as rec:
-        for m, body in zip(msgs, bodies):
+        for m, body in zip(msgs, bodies, strict=True):
             rec.record_setpoint(m, log_time_ns=m["stamp_ns"], encoded=body)
     [path] = recording_files(tmp_path)
     with open(path, "rb") as f:

@@ -102,9 +102,10 @@ def test_stall_is_caught_up_without_skipping_and_counted() -> None:
         ticks.append(tick)
     ks = [t.k for t in ticks]
     assert ks == list(range(200)), "no sample skipped or duplicated"
-    assert len(set(t.stamp_ns for t in ticks)) == 200
+    assert len({t.stamp_ns for t in ticks}) == 200
     assert stats.max_lateness_ns == stall_ns
-    # Misses: sample 100 (5.5 T), 101 (4.5 T), 102 (3.5), 103 (2.5), 104 (1.5), 105 (0.5 T: not > 0.5 T).
+    # Misses: sample 100 (5.5 T), 101 (4.5 T), 102 (3.5), 103 (2.5), 104 (1.5),
+    # 105 (0.5 T: not > 0.5 T).
     assert stats.deadline_misses == 5
     assert stats.samples == 200
     # Samples 101..105 were already due after the stall: they went out at once,
@@ -233,7 +234,7 @@ def test_queue_continues_where_the_last_one_ends_and_checks_the_start() -> None:
     ex.enqueue("e", J, line([2, 0 + 5e-7], [0, 0], 0.05))  # within the tolerance
     ids = [ex.sample(k).task_id for k in range(200)]
     assert ids.index("b") == ids.index("a") + a.last_k - a.start_k + 1
-    assert [i for i in dict.fromkeys(ids)] == ["a", "b", "e", None]
+    assert list(dict.fromkeys(ids)) == ["a", "b", "e", None]
     assert ex.completed == 3
 
 

@@ -1,4 +1,5 @@
-"""tools/systemd/tjd.service: valid for systemd, hardened (exposure <= 2.0), and the stack runs in its sandbox."""
+"""tools/systemd/tjd.service: valid for systemd, hardened (exposure <= 2.0), and the stack runs in
+its sandbox."""
 
 from __future__ import annotations
 
@@ -129,7 +130,8 @@ def test_unit_directives() -> None:
     assert values(svc, "SystemCallFilter")[0] == "@system-service"
     # Of @resources only what SCHED_FIFO for the setpoint thread needs comes back.
     assert values(svc, "SystemCallFilter")[1:] == ["~@privileged @resources", "sched_setscheduler"]
-    # The shipped default priority is one LimitRTPRIO= permits (a higher one falls back to SCHED_OTHER).
+    # The shipped default priority is one LimitRTPRIO= permits (a higher one falls back to
+    # SCHED_OTHER).
     config_module = pytest.importorskip("tjd.config")
     assert config_module.load_config(SAMPLE_CONFIG).stream.realtime_priority <= int(
         one["LimitRTPRIO"]
@@ -303,7 +305,8 @@ PROBE = textwrap.dedent(
             raise SystemExit("W+X mmap allowed")
         except OSError as e:
             assert e.errno == errno.EPERM, e
-        # SCHED_FIFO for the setpoint thread may be asked for (the kernel decides); pinning is refused.
+        # SCHED_FIFO for the setpoint thread may be asked for (the kernel decides); pinning is
+        # refused.
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         try:
             os.sched_setaffinity(0, os.sched_getaffinity(0))
@@ -344,7 +347,9 @@ PROBE = textwrap.dedent(
             return c
         got = []
         with zenoh.open(config("peer", "listen/endpoints", f"tcp/127.0.0.1:{port}")) as peer:
-            sub = peer.declare_subscriber("tjd/probe/x", lambda smp: got.append(smp.payload.to_bytes()))
+            sub = peer.declare_subscriber(
+                "tjd/probe/x", lambda smp: got.append(smp.payload.to_bytes())
+            )
             with zenoh.open(config("client", "connect/endpoints", f"tcp/127.0.0.1:{port}")) as cli:
                 deadline = time.monotonic() + 10
                 while not got and time.monotonic() < deadline:

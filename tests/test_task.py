@@ -157,7 +157,8 @@ def test_messages_name_value_and_rule():
         ),
         (b'{"id": "x"}', "invalid_task"),
         (
-            b'{"id": "x", "joints": ["a"], "waypoints": [[0], [NaN]], "limits": {"velocity": [1], "acceleration": [1]}}',
+            b'{"id": "x", "joints": ["a"], "waypoints": [[0], [NaN]], '
+            b'"limits": {"velocity": [1], "acceleration": [1]}}',
             "invalid_value",
         ),
     ],

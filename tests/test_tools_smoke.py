@@ -50,7 +50,8 @@ def test_bench_planner_quick():
         verdict = row(out, target)[3]
         assert verdict in ("met", "NOT met", "not measured")
     assert row(out, "N=7, M=50 to optimal")[3] == "not measured"  # --quick skips M = 50
-    # every Table 3 ratio with and without the jerk limit, each optimal at the reduced formulation's optimum
+    # every Table 3 ratio with and without the jerk limit, each optimal at the reduced
+    # formulation's optimum
     assert row(out, "Table 3 x jerk limit: optimal, objective within 1e-7")[3] == "met"
 
 

@@ -1,1 +1,2 @@
-"""Fault and input tests (issue 6): a package, so that this conftest.py does not shadow tests/conftest.py."""
+"""Fault and input tests (issue 6): a package, so that this conftest.py does not shadow
+tests/conftest.py."""

@@ -7,6 +7,7 @@ and teardown can make sure nothing is left behind.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -154,10 +155,10 @@ def assert_contiguous(setpoints: Sequence[dict[str, Any]], period_ns: int = PERI
     """seq counts up by one and stamps advance by exactly one period."""
     assert setpoints, "no setpoints received"
     seqs = [sp["seq"] for sp in setpoints]
-    gaps = [(a, b) for a, b in zip(seqs, seqs[1:]) if b != a + 1]
+    gaps = [(a, b) for a, b in itertools.pairwise(seqs) if b != a + 1]
     assert not gaps, f"seq gaps (first 5 of {len(gaps)}): {gaps[:5]}"
     stamps = [sp["stamp_ns"] for sp in setpoints]
-    bad = [(i, b - a) for i, (a, b) in enumerate(zip(stamps, stamps[1:])) if b - a != period_ns]
+    bad = [(i, b - a) for i, (a, b) in enumerate(itertools.pairwise(stamps)) if b - a != period_ns]
     assert not bad, f"stamps not periodic (first 5 of {len(bad)}): {bad[:5]}"
 
 

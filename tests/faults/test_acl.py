@@ -51,7 +51,7 @@ def test_only_the_daemon_publishes_setpoints_and_solutions(daemon_factory, acl: 
     zsets = [f"zenoh.listen=[{endpoint}]"]
     if acl:
         zsets.append(f"zenoh.config_file={ROOT / 'configs' / 'zenoh-acl.json5'}")
-    d, client = daemon_factory(port=port, zenoh_sets=zsets, sets=["stream.initial_position=[0,0]"])
+    _d, client = daemon_factory(port=port, zenoh_sets=zsets, sets=["stream.initial_position=[0,0]"])
     evil = [_session(endpoint, "client"), _session(endpoint, "peer")]
     sps = client.subscribe_setpoints()
     sols = client.subscribe_solutions()

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import signal
@@ -42,7 +43,7 @@ def _ga(tid: str) -> dict[str, Any]:
 
 
 def test_queries_beyond_the_wait_bound_are_busy_at_once(daemon_factory) -> None:
-    d, client = daemon_factory(
+    _d, client = daemon_factory(
         sets=["planner.workers=1", f"planner.max_wait_ms={MAX_WAIT_MS}", "stream.queue_max=64"]
     )
     answers: dict[str, list[dict[str, Any]]] = {}
@@ -169,7 +170,7 @@ def test_a_late_stream_stops_the_watchdog_pings(daemon_factory, tmp_path) -> Non
         sock.close()
     after = [t for t in pings if t > t_stall]
     assert after, "pings never resumed"
-    gap = max(b - a for a, b in zip([t_stall] + after, after))
+    gap = max(b - a for a, b in itertools.pairwise([t_stall, *after]))
     assert gap > 2.0, f"pings went on through the late stream (largest gap {gap:.2f} s)"
     assert "unhealthy: setpoint stream late" in d.log()
     print(f"\nwatchdog pings paused {gap:.1f} s after a 0.9 s stall")

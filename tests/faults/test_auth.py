@@ -12,6 +12,7 @@ puts never arrive).
 from __future__ import annotations
 
 import json
+import queue
 import subprocess
 import sys
 import time
@@ -91,7 +92,7 @@ def test_usrpwd_auth_admits_only_clients_with_credentials(daemon_factory, tmp_pa
             with pytest.raises(ClientError):
                 intruder.plan(quick_task("auth-intruder", [[0, 0], [10, 10]]), timeout_s=1.0)
             intruder.put_task(quick_task("auth-intruder-task", [[0, 0], [10, 10]]))
-            with intruder.subscribe_setpoints() as sps, pytest.raises(Exception):
+            with intruder.subscribe_setpoints() as sps, pytest.raises(queue.Empty):
                 sps.get(0.5)
         with Client(endpoint, config_file=str(bad_conf), mode="peer") as intruder:
             with pytest.raises(ClientError):

@@ -430,7 +430,8 @@ def _with_explicit_cases(test: Any) -> Any:
 
 
 def _readable_object(payload: bytes) -> Any:
-    """The decoded payload if it is a JSON object the daemon could read, else None (a /tjd/rejected record)."""
+    """The decoded payload if it is a JSON object the daemon could read, else None (a /tjd/rejected
+    record)."""
     if len(payload) > MAX_PAYLOAD:
         return None
     try:
@@ -533,7 +534,7 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
     for c in sent:
         obj = _readable_object(c.payload)
         if obj is None:
-            expected_rejected.append(_digest(c.payload) + (c.task_code,))
+            expected_rejected.append((*_digest(c.payload), c.task_code))
         else:
             expected_tasks.append(_canonical(obj))
     put_rejected = rejected_records.pop(f"{client.prefix}/task", [])
@@ -556,7 +557,7 @@ def test_fuzzed_payloads_all_answered_counted_and_recorded(daemon_factory) -> No
             r for r in rejected_records.get(f"{client.prefix}/plan", []) if r[:2] != _digest(b"x")
         )
         want_q = sorted(
-            _digest(c.payload) + (c.plan_code,) for c in sent if _readable_object(c.payload) is None
+            (*_digest(c.payload), c.plan_code) for c in sent if _readable_object(c.payload) is None
         )
         assert got_q == want_q, (
             f"plan-query rejected records: extra {[r for r in got_q if r not in want_q]}, "

@@ -133,7 +133,8 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
     assert st["queries_received"] - q0 >= CYCLES + plan_replies, (st, q0, stats)
     assert d.proc.poll() is None
     print(
-        f"churn: {stats}, steady: {len(solutions)} tasks, {plan_replies} plan replies, {len(setpoints)} setpoints"
+        f"churn: {stats}, steady: {len(solutions)} tasks, {plan_replies} plan replies, "
+        f"{len(setpoints)} setpoints"
     )
     # And the daemon still answers after all of it.
     assert _plan_admitted(steady, quick_task("after-churn", [[0, 0], [10, 10]]))["status"] in OK

@@ -31,7 +31,8 @@ MIN_TASKS = 24  # ... and at least this many, however slow the machine
 
 
 def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
-    """Task number ``n``: a rejected one (start_mismatch / invalid_value), or, while moving, a queued round trip."""
+    """Task number ``n``: a rejected one (start_mismatch / invalid_value), or, while moving, a
+    queued round trip."""
     kind = n % 3
     if kind == 0:
         return f"crash-mismatch-{n}", quick_task(f"crash-mismatch-{n}", [[30.0, 30.0], [0.0, 0.0]])
@@ -49,7 +50,8 @@ def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
 def test_kill9_then_restart_recovers_and_loses_no_answered_task(
     daemon_factory, tmp_path: Path, phase: str
 ) -> None:
-    """``rotating``: as ``moving``, with files rotated every 0.4 s (the kill finds several files)."""
+    """``rotating``: as ``moving``, with files rotated every 0.4 s (the kill finds several
+    files)."""
     recdir = tmp_path / "recordings"
     sets = [
         f"recording.dir={recdir}",
@@ -112,7 +114,7 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
     assert dead_files, "the killed daemon left no recording"
 
     # A new daemon on the same directory starts, serves, and leaves the old file alone.
-    d2, client2 = daemon_factory(sets=sets)
+    _d2, client2 = daemon_factory(sets=sets)
     sol = client2.plan(quick_task("after-restart", [[0, 0], [10, 10]]), timeout_s=10)
     assert sol["status"] in ("optimal", "feasible")
     assert set(recording_files(recdir)) > set(dead_files), (

@@ -76,7 +76,7 @@ def test_non_json_encodings_are_invalid_json_naming_them(daemon_factory) -> None
 def test_reloads_that_change_nothing_keep_the_file(daemon_factory, tmp_path: Path) -> None:
     cfg = tmp_path / "tjd.yaml"
     cfg.write_text("planner:\n  budget_ms: 100\n")
-    d, client = daemon_factory(args=["--config", str(cfg)])
+    d, _client = daemon_factory(args=["--config", str(cfg)])
 
     def hup(times: int) -> None:
         # One at a time: each waits for the previous reload's last line (signals sent

@@ -125,7 +125,8 @@ def test_burst_of_2000_tasks(daemon_factory) -> None:
         f"burst {BURST} puts in {t_burst:.2f} s, all Solutions after {t_solutions:.2f} s: "
         f"{dict(verdicts)}; peak Status queued {peak_queued}; "
         f"{len(setpoints)} setpoints, no gap; VmRSS {rss_before} -> {rss_after} kB; "
-        f"deadline_misses {st0['deadline_misses']} -> {st['deadline_misses']}, max lateness {st['max_lateness_us']:.0f} us"
+        f"deadline_misses {st0['deadline_misses']} -> {st['deadline_misses']}, "
+        f"max lateness {st['max_lateness_us']:.0f} us"
     )
 
 
@@ -145,10 +146,11 @@ def _soak_checker(period_ns: int, **kwargs: object) -> object:
 
 
 def test_burst_of_replace_tasks_mid_move_stays_continuous(daemon_factory) -> None:
-    """50 replace tasks put back to back while moving: one Solution each, no jump, no limit broken."""
+    """50 replace tasks put back to back while moving: one Solution each, no jump, no limit
+    broken."""
     # A 0.5 s hand-over: a re-plan's budget is the time left until it, and on a loaded
     # machine the default 0.05 s left every replace 'busy' (none accepted, nothing to check).
-    d, client = daemon_factory(
+    _d, client = daemon_factory(
         sets=["stream.initial_position=[0,0]", "stream.queue_max=100", "stream.handover_s=0.5"]
     )
     checker: Any = _soak_checker(PERIOD_NS, check_endpoints=False)

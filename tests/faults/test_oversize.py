@@ -1,4 +1,5 @@
-"""Size before work: payloads far over ``planner.max_payload_bytes`` on ``<prefix>/task`` and ``/plan``.
+"""Size before work: payloads far over ``planner.max_payload_bytes`` on ``<prefix>/task`` and
+``/plan``.
 
 Each is answered ``too_large`` once; the recording keeps its size, sha256 and
 first 256 bytes only, so with a size cap far smaller than the payloads no file
@@ -45,7 +46,8 @@ def test_big_payloads_cost_neither_memory_nor_the_record(daemon_factory) -> None
     legit = client.execute(round_trip_task("legit", [3.0, -3.0]), timeout_s=10)
     assert legit["status"] in ("optimal", "feasible"), legit
     wait_idle(client)
-    # The baseline after one big payload of each kind: Zenoh's first reassembly buffers are not a leak.
+    # The baseline after one big payload of each kind: Zenoh's first reassembly buffers are not
+    # a leak.
     for i, key in ((100, "task"), (101, "plan")):
         (client.execute if key == "task" else client.plan)(_payload(i), timeout_s=30)
     time.sleep(0.5)
@@ -75,7 +77,8 @@ def test_big_payloads_cost_neither_memory_nor_the_record(daemon_factory) -> None
     print(
         f"\nRSS {rss_before} -> {rss_after} kB after {N_BIG} x {BIG >> 20} MiB; "
         f"max_lateness_us {st0['max_lateness_us']:.0f} -> {st1['max_lateness_us']:.0f}, "
-        f"deadline_misses {st0['deadline_misses']} -> {st1['deadline_misses']}; {len(stream)} setpoints"
+        f"deadline_misses {st0['deadline_misses']} -> {st1['deadline_misses']}; "
+        f"{len(stream)} setpoints"
     )
     assert rss_after - rss_before < RSS_BOUND_KB, (rss_before, rss_after)
     assert_contiguous(stream)

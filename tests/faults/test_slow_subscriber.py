@@ -14,6 +14,7 @@ meet: before the fix Zenoh blocked the loop for 5 s (``wait_before_close``).
 
 from __future__ import annotations
 
+import itertools
 import json
 import socket
 import subprocess
@@ -34,7 +35,8 @@ pytestmark = pytest.mark.integration
 
 RATE_HZ = 1000
 N_JOINTS = 16
-WATCHDOG_USEC = 5_000_000  # the shipped unit's WatchdogSec=5s: pings every 2.5 s, a restart after 5 s without one
+# the shipped unit's WatchdogSec=5s: pings every 2.5 s, a restart after 5 s without one
+WATCHDOG_USEC = 5_000_000
 COLLECT_S = 8.0
 #: No setpoint may arrive later than this after its stamp [s]: a BLOCK stall lasts 5 s.
 MAX_ARRIVAL_LATENESS_S = 1.0
@@ -54,7 +56,8 @@ time.sleep(600)
 
 
 class Datagrams:
-    """sd_notify datagrams received on a socket bound by the test, with arrival times (monotonic [s])."""
+    """sd_notify datagrams received on a socket bound by the test, with arrival times (monotonic
+    [s])."""
 
     def __init__(self, path: str) -> None:
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
@@ -162,22 +165,23 @@ def test_never_reading_subscriber_does_not_stall_the_stream(daemon_factory, tmp_
     # The stream went on, complete and on time, for the independent subscriber.
     assert len(items) >= 0.9 * COLLECT_S * RATE_HZ, len(items)
     seqs = [s for _, s, _ in items]
-    gaps = [(a, b) for a, b in zip(seqs, seqs[1:]) if b != a + 1]
+    gaps = [(a, b) for a, b in itertools.pairwise(seqs) if b != a + 1]
     assert not gaps, f"seq gaps at the independent subscriber: {gaps[:5]}"
     stamps = [st_ns for _, _, st_ns in items]
-    assert all(b - a == period_ns for a, b in zip(stamps, stamps[1:]))
+    assert all(b - a == period_ns for a, b in itertools.pairwise(stamps))
     worst_s = max(arr - stamp for arr, _, stamp in items) / 1e9
     assert worst_s < MAX_ARRIVAL_LATENESS_S, f"a setpoint arrived {worst_s:.3f} s after its stamp"
 
     # The watchdog was pinged throughout: never the 2 s without one that gets the unit restarted.
     edges = [t0, *pings, t0 + COLLECT_S]
-    worst_ping_gap = max(b - a for a, b in zip(edges, edges[1:]))
+    worst_ping_gap = max(b - a for a, b in itertools.pairwise(edges))
     assert worst_ping_gap < WATCHDOG_USEC / 1e6, (
         f"{worst_ping_gap:.2f} s without WATCHDOG=1 ({len(pings)} pings)"
     )
 
     print(
-        f"slow subscriber: {len(items)} setpoints, no gap, worst arrival {1e3 * worst_s:.1f} ms after stamp, "
+        f"slow subscriber: {len(items)} setpoints, no gap, "
+        f"worst arrival {1e3 * worst_s:.1f} ms after stamp, "
         f"{len(pings)} pings, longest without one {worst_ping_gap:.2f} s"
     )
 

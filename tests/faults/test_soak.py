@@ -71,7 +71,8 @@ def _task(task_id: str, start: float, end: float) -> dict[str, Any]:
 
 
 def _smooth_stream() -> list[dict[str, Any]]:
-    """Two minimum-jerk moves back to back (0 -> 30 -> 0), then a hold: a valid stream (rest to rest)."""
+    """Two minimum-jerk moves back to back (0 -> 30 -> 0), then a hold: a valid stream (rest to
+    rest)."""
     dt = PERIOD_NS / 1e9
     n = round(DUR / dt)
     out: list[dict[str, Any]] = []

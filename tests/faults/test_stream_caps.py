@@ -55,15 +55,16 @@ def test_joints_times_rate_checked_on_start_and_on_sighup(daemon_factory, tmp_pa
         sol["error"]["code"] == "too_large"
         and "17 joints exceed the limit of 16" in sol["error"]["message"]
     )
-    # 32 joints at the daemon's 1 kHz: more than the stream carries; the reload is refused, naming why.
+    # 32 joints at the daemon's 1 kHz: more than the stream carries; the reload is refused,
+    # naming why.
     cfg.write_text("planner:\n  max_joints: 32\n")
     d.proc.send_signal(signal.SIGHUP)
     deadline = time.monotonic() + 10
     while "new config rejected" not in d.log() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert (
-        "SIGHUP: new config rejected, keeping the old one: config planner.max_joints: 32 joints x stream.rate_hz 1000"
-        in d.log()
+        "SIGHUP: new config rejected, keeping the old one: "
+        "config planner.max_joints: 32 joints x stream.rate_hz 1000" in d.log()
     )
     sol = client.plan(wide_task("wide-20", 20), timeout_s=30)
     assert (

@@ -137,7 +137,8 @@ def test_workers_killed_repeatedly_under_load(daemon_factory) -> None:
         for m in re.findall(r"planner worker \d+ ready, (\d+) ms after it was started", d.log())
     ]
     print(
-        f"\nworker replaced (new process) after {[round(x * 1000) for x in replaced_after_s]} ms; ready {ready_ms} ms after its start"
+        f"\nworker replaced (new process) after {[round(x * 1000) for x in replaced_after_s]} ms; "
+        f"ready {ready_ms} ms after its start"
     )
 
     assert len(answers) >= 2 * KILLS + 2, f"too little load: {len(answers)} plans"

@@ -92,13 +92,14 @@ class DaemonProcess:
         env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
         env.pop("NOTIFY_SOCKET", None)
         env.update(extra_env)
-        self._log = open(self.log_path, "wb")
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - the daemon writes it until close()
         self.proc = subprocess.Popen(
             self.cmd, cwd=str(ROOT), env=env, stdout=self._log, stderr=subprocess.STDOUT
         )
 
     def wait_listening(self, timeout_s: float = 30.0) -> None:
-        """Until the daemon's TCP endpoint accepts connections (a Zenoh client fails at once otherwise)."""
+        """Until the daemon's TCP endpoint accepts connections (a Zenoh client fails at once
+        otherwise)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

@@ -208,7 +208,8 @@ def _missed_hand_over(sol: dict[str, Any]) -> bool:
 def replace_until_in_time(
     client: Client, task: dict[str, Any], attempts: int = 4, still_moving: Any = lambda: True
 ) -> dict[str, Any]:
-    """Execute replace ``task`` (ids ``<id>-0``, ``<id>-1``, ...) until its re-plan makes the hand-over."""
+    """Execute replace ``task`` (ids ``<id>-0``, ``<id>-1``, ...) until its re-plan makes the
+    hand-over."""
     for i in range(attempts):
         sol = client.execute(dict(task, id=f"{task['id']}-{i}"), timeout_s=10)
         if not _missed_hand_over(sol) or not still_moving():
@@ -282,7 +283,8 @@ def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
         slow = quick_task("slow-replace", [[0, 0], [0, 10]], mode="replace")
         slow["limits"]["velocity"] = [5.0, 5.0]
         s2 = client.execute(slow, timeout_s=10)
-        # infeasible; or, on a machine too slow for the 0.2 s hand-over, busy: either way the motion continues
+        # infeasible; or, on a machine too slow for the 0.2 s hand-over, busy: either way the
+        # motion continues
         assert (
             s2["status"] == "infeasible" and s2["error"]["code"] == "infeasible"
         ) or _missed_hand_over(s2), s2
@@ -293,7 +295,8 @@ def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
 
 
 def test_replace_while_idle_starts_from_the_held_position(start_daemon) -> None:
-    # Its own daemon with a 1 s hand-over (the re-plan's budget): 0.2 s was missed 4 times in a row on a loaded core.
+    # Its own daemon with a 1 s hand-over (the re-plan's budget): 0.2 s was missed 4 times in a
+    # row on a loaded core.
     _, client = start_daemon(sets=["stream.handover_s=1.0"])
     go_to(client, [12.0, -7.0], "home-idle-replace")
     with client.subscribe_setpoints() as sps:
@@ -389,7 +392,8 @@ def test_plan_query_rejections(
 def test_task_rejections_over_zenoh_then_still_serving(daemon) -> None:
     _, client = daemon
     go_to(client, [0.0, 0.0], "home-rej")
-    cases = list(REJECTIONS) + [
+    cases = [
+        *REJECTIONS,
         (
             "start_mismatch",
             json.dumps(quick_task("mismatch", [[5, 5], [1, 1]])).encode(),
@@ -518,7 +522,7 @@ def test_send_cli_plan_only_and_execute(daemon, tmp_path: Path) -> None:
         "10",
     ]
     out = subprocess.run(
-        base + ["--plan-only", "--json"], cwd=ROOT, capture_output=True, text=True, timeout=30
+        [*base, "--plan-only", "--json"], cwd=ROOT, capture_output=True, text=True, timeout=30
     )
     assert out.returncode == 0, out.stderr
     sol = json.loads(out.stdout)
@@ -551,7 +555,7 @@ def test_send_cli_plan_only_and_execute(daemon, tmp_path: Path) -> None:
 
 
 def test_no_daemon_is_a_client_error(daemon) -> None:
-    _, client = daemon
+    _, _client = daemon
     other = Client(daemon[0].endpoint, robot="nobody")
     try:
         with pytest.raises(ClientError):

@@ -45,7 +45,8 @@ def _policies(pid: int) -> dict[int, tuple[int, int]]:
 
 
 def _children(pid: int) -> list[int]:
-    """Planner worker processes of ``pid`` (multiprocessing spawn children; not its resource tracker)."""
+    """Planner worker processes of ``pid`` (multiprocessing spawn children; not its resource
+    tracker)."""
     kids = []
     for entry in os.listdir("/proc"):
         if entry.isdigit():
@@ -146,14 +147,16 @@ def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(
             st["scheduling"]
         )
         fifo = [prio for policy, prio in _policies(d.proc.pid).values() if policy == os.SCHED_FIFO]
-        # The setpoint thread (37) and Zenoh's threads that carry setpoints (36, promoted once links exist).
+        # The setpoint thread (37) and Zenoh's threads that carry setpoints (36, promoted once
+        # links exist).
         assert fifo.count(37) == 1 and set(fifo) <= {36, 37}, fifo
         log = d.log()
         assert "setpoint stream at 500 Hz runs SCHED_FIFO priority 37" in log
         match = re.search(r"publisher process pid (\d+)", log)
         publisher_pid = int(match.group(1)) if match else None
         if publisher == "process":
-            # The dedicated publisher process puts the setpoints: SCHED_FIFO 37, its Zenoh threads just below.
+            # The dedicated publisher process puts the setpoints: SCHED_FIFO 37, its Zenoh threads
+            # just below.
             assert publisher_pid is not None, log
             assert sorted(_policies(publisher_pid).values())[-1] == (os.SCHED_FIFO, 37)
         else:
