@@ -53,7 +53,7 @@ JOINTS3 = ["j1", "j2", "j3"]
 BUDGET_MS = 1500  # generous: the fixture's tasks converge (status optimal) ...
 BIG_BUDGET_MS = 400  # ... except the M=50 one, cut by its budget on purpose (status feasible)
 MAX_FIXTURE_BYTES = 1 << 20
-REPLAY_BUDGET_SCALE = 3.0  # as tests/test_replay.py replays the fixtures
+REPLAY_BUDGET_SCALE = 3.0  # as tests/replay/test_replay.py replays the fixtures
 REPLAY_FEASIBLE_RTOL = 0.05
 
 

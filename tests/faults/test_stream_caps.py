@@ -6,7 +6,7 @@
 - joints x stream.rate_hz: a config whose ``planner.max_joints`` the stream
   cannot carry at its rate is refused (on SIGHUP: the old one is kept),
   naming both keys and the product. (The per-task check of the same rule is
-  in tests/test_task.py.)
+  in tests/core/test_task.py.)
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from conftest import row
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_tool(*args: str, timeout: float = 120.0) -> str:

@@ -18,7 +18,7 @@ from tjd.core.task import TaskDefaults
 from tjd.recording import Recorder, read_recording, recording_files
 from tjd.replay import check_limits, defaults_from_config_text, replay_paths
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 DATA = REPO / "tests" / "data"
 

@@ -152,7 +152,7 @@ def test_default_stream_is_stderr_in_a_real_process(tmp_path: Path) -> None:
         "configure_logging('info'); logging.getLogger('tjd.child').warning('hello'); "
         "logging.getLogger('tjd.child').debug('hidden')"
     )
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     env = dict(os.environ, PYTHONPATH=str(repo))
     with open(path, "w") as err:
         env["JOURNAL_STREAM"] = _journal_env(path)

@@ -29,7 +29,7 @@ from tjd.recording import (
     recording_files,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 
 

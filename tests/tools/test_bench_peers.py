@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import row
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tools" / "bench_peers.py"
 
 

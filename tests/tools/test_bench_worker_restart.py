@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from conftest import row
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.integration
 

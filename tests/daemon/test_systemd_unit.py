@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 UNIT = REPO / "tools" / "systemd" / "tjd.service"
 SAMPLE_CONFIG = REPO / "configs" / "etc-tjd-config.yaml"
 EMULATOR = REPO / "tools" / "systemd" / "seccomp_emulate.py"

@@ -10,8 +10,8 @@ from unittest import mock
 
 import numpy as np
 import pytest
+from _fake_clock import FakeClock
 
-from tests.test_streamer import FakeClock
 from tjd.config import load_config
 from tjd.daemon import links, realtime
 from tjd.daemon.executor import Executor

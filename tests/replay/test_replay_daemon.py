@@ -24,7 +24,7 @@ from tjd.replay import replay_paths
 
 pytestmark = pytest.mark.integration
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 DATA = REPO / "tests" / "data"
 
