@@ -15,11 +15,11 @@ import pytest
 
 from tjd.core.planner import plan_payload
 from tjd.core.task import TaskDefaults
-from tjd.recording import Recorder, read_recording, recording_files
 from tjd.core.verify import limit_violations
+from tjd.recording import Recorder, read_recording, recording_files
 from tjd.replay import defaults_from_config_text, replay_paths
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 DATA = REPO / "tests" / "data"
 
@@ -29,7 +29,10 @@ PAPER = {
     "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
     "min_interval": 0.05,
 }
-CONFIG = "planner:\n  method: sqp\n  budget_ms: 2000\n  max_budget_ms: 5000\n  weights: {time: 1.0, jerk: 0.02}\n"
+CONFIG = (
+    "planner:\n  method: sqp\n  budget_ms: 2000\n  max_budget_ms: 5000\n"
+    "  weights: {time: 1.0, jerk: 0.02}\n"
+)
 
 
 def paper_task(tid: str, jerk_weight: float, **extra) -> dict:
