@@ -95,7 +95,7 @@ def test_solution_round_trips_through_the_wire_form():
     sol = tjd.plan(paper(0.3))
     again = tjd.Solution.from_dict(sol.to_dict())
     t = np.linspace(0, sol.duration, 57)
-    for x, y in zip(sol.trajectory().evaluate(t), again.trajectory().evaluate(t)):
+    for x, y in zip(sol.trajectory().evaluate(t), again.trajectory().evaluate(t), strict=True):
         np.testing.assert_array_equal(x, y)
 
 
@@ -111,7 +111,7 @@ def test_replan_from_a_moving_state():
     sol = tjd.plan(moving)
     assert sol.ok
     traj = sol.trajectory()
-    p, v, a = traj.evaluate(0.0)
+    _, v, a = traj.evaluate(0.0)
     np.testing.assert_allclose(v, [-20, 30, -10], atol=1e-9)
     np.testing.assert_allclose(a, [5, -10, 3], atol=1e-9)
     dense_check(traj, Task.from_dict(moving))
@@ -271,3 +271,31 @@ def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
     # The same task with room in its budget is optimised as usual.
     small = Task.from_dict(dict(data, waypoints=data["waypoints"][:4], budget_ms=5000))
     assert tjd.plan(small).status == "optimal"
+
+
+def test_large_task_plans_from_the_local_start_deterministically():
+    # N = 5, M = 20: the IPOPT path. Its answer is never worse than the
+    # locally rescaled start (a candidate itself) and the same bytes twice.
+    from tjd.solvers.simultaneous import Backend, structure_key
+    from tjd.solvers.start import local_start
+
+    rng = np.random.default_rng(4)
+    q = np.cumsum(rng.uniform(-40, 40, (20, 5)), axis=0)
+    data = {
+        "id": "ipopt-path",
+        "joints": [f"j{i}" for i in range(5)],
+        "waypoints": q.tolist(),
+        "limits": {"velocity": [100.0] * 5, "acceleration": [150.0] * 5, "jerk": [600.0] * 5},
+        "weights": {"time": 1.0, "jerk": 0.02},
+        "min_interval": 0.01,
+        "budget_ms": 10_000,
+    }
+    task = Task.from_dict(data)
+    problem = Problem(task)
+    assert structure_key(problem).backend is Backend.IPOPT
+    guess = problem.initial_guess()
+    _, _, local_f = local_start(problem, problem.scale_to_best(guess))
+    a, b = tjd.plan(task), tjd.plan(task)
+    assert a.status == "optimal" and a.objective <= local_f
+    assert a.to_dict() | {"solve_ms": 0} == b.to_dict() | {"solve_ms": 0}
+    verify_trajectory(a.trajectory(), task)

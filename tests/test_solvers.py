@@ -130,3 +130,52 @@ def test_a_deadline_in_the_past_still_gives_a_feasible_verified_answer():
     sol = tjd.plan(task, budget_ms=0.001)
     assert sol.status == "feasible"
     verify_trajectory(sol.trajectory(), task)
+
+
+# --------------------------------------------------------------------------- #
+# the local-scaling start of the IPOPT path (tjd.solvers.start)
+
+
+@pytest.mark.parametrize(
+    "n_joints, n_waypoints, seed, jerk_weight, jerk_limit",
+    [(7, 30, 0, 0.02, 600.0), (3, 40, 1, 0.0, 600.0), (5, 25, 2, 0.1, None), (1, 12, 3, 0.0, None)],
+)
+def test_local_start_is_feasible_and_never_worse(
+    n_joints, n_waypoints, seed, jerk_weight, jerk_limit
+):
+    from tjd.solvers.start import START_BACKOFF, local_start
+
+    problem = Problem(random_task(n_joints, n_waypoints, seed, jerk_weight, jerk_limit))
+    guess = problem.initial_guess()
+    h0 = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
+    start, best, best_f = local_start(problem, h0)
+    ev = problem.evaluate(best)
+    assert ev.feasible and ev.objective == best_f
+    assert best_f <= problem.evaluate(h0).objective
+    np.testing.assert_array_equal(start, best * START_BACKOFF)
+    again = local_start(problem, h0)  # pure numpy: the same bytes
+    np.testing.assert_array_equal(again[0], start)
+
+
+def test_local_start_improves_a_long_path():
+    # N = 7, M = 60: the paper's guess, scaled uniformly, is far from the
+    # optimum; rescaling each interval by its own limit gets much closer.
+    from tjd.solvers.start import local_start
+
+    problem = Problem(random_task(7, 60, 0))
+    guess = problem.initial_guess()
+    h0 = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
+    _, _, best_f = local_start(problem, h0)
+    assert best_f < 0.97 * problem.evaluate(h0).objective
+
+
+def test_ipopt_path_from_the_local_start_reaches_the_reduced_optimum():
+    # The planner's large-problem path (IPOPT from the local start) against
+    # SLSQP from many starts: the same optimum.
+    task = random_task(4, 12, 5)
+    assert structure_key(Problem(task)).backend is Backend.IPOPT
+    sol = tjd.plan(task)
+    assert sol.status == "optimal"
+    reference = reduced_optimum(task)
+    assert sol.objective <= reference * (1 + 1e-7)
+    verify_trajectory(sol.trajectory(), task)

@@ -20,6 +20,7 @@ from .knots import knot_layout
 from .problem import Problem
 from .solution import Solution
 from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
+from .solvers.start import local_start
 from .sqp import SqpResult, solve_sqp
 from .task import METHODS, Task, TaskDefaults
 from .trajectory import Trajectory
@@ -149,7 +150,10 @@ def _verified_solution(
 def _optimise(
     task: Task, problem: Problem, deadline: float, clock: Callable[[], float]
 ) -> tuple[list[np.ndarray], bool, int]:
-    """Run ``task.method`` from the scaled initial guess; returns (candidate intervals, converged, iterations)."""
+    """Run ``task.method`` from the scaled initial guess.
+
+    Returns (candidate intervals, converged, iterations).
+    """
     guess = problem.initial_guess()
     candidates: list[np.ndarray] = []
     if problem.rests_at_ends:
@@ -189,7 +193,9 @@ def _run_simultaneous(
 
     Small problems (SQP + qpOASES, about a millisecond a start) also run
     the seeded extra starts, as the reduced solver does: the problem is not
-    convex. Large ones (IPOPT) run from the scaled initial guess only.
+    convex. Large ones (IPOPT) run one start: for rest-to-rest tasks the
+    locally rescaled guess (tjd.solvers.start), whose best point is also a
+    candidate (a better answer when the budget cuts IPOPT short).
     """
     key = structure_key(problem)
     if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
@@ -198,6 +204,9 @@ def _run_simultaneous(
         # fallback (feasible by construction for rest-to-rest tasks).
         return False, 0
     extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
+    if key.backend is Backend.IPOPT and problem.rests_at_ends:
+        start, best, _ = local_start(problem, start)
+        candidates.append(best)
     return _multi_start(
         problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous
     )
@@ -309,7 +318,10 @@ def _polish(problem: Problem, h: np.ndarray) -> np.ndarray:
 
 
 def decode_payload(payload: bytes | str | Mapping[str, Any], max_bytes: int | None = None) -> Any:
-    """Bytes or text to a decoded JSON value; raises InputError (``invalid_json``, ``too_large``)."""
+    """Bytes or text to a decoded JSON value.
+
+    Raises InputError (``invalid_json``, ``too_large``).
+    """
     if isinstance(payload, Mapping):
         return payload
     if isinstance(payload, str):

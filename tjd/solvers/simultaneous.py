@@ -38,12 +38,11 @@ formulation on SLSQP) plans those tasks.
 
 from __future__ import annotations
 
-import io
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from collections.abc import Callable
-from contextlib import contextmanager, nullcontext, redirect_stdout
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from enum import Enum
 
@@ -54,6 +53,8 @@ from ..knots import KnotLayout, knot_layout
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
 from ..sqp import SqpResult
+from .start import BestScaled
+from .watch import IterationWatch, silent_stdout
 
 __all__ = [
     "SMALL_PROBLEM_VARIABLES",
@@ -68,8 +69,6 @@ __all__ = [
 #: Problems with at most this many decision variables use SQP + qpOASES;
 #: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
 SMALL_PROBLEM_VARIABLES = 40
-#: Iterates kept for a run the budget cuts short.
-RECENT_ITERATES = 4
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
 
@@ -139,7 +138,10 @@ class StructureKey:
 
 
 def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
-    """The structure of ``problem`` with ``free_knots`` per waypoint gap, the backend chosen by its size."""
+    """The structure of ``problem`` with ``free_knots`` per waypoint gap.
+
+    The backend is chosen by its size.
+    """
     m, n = problem.waypoints.shape
     key = StructureKey(
         m, n, problem.j_max is not None, problem.w_jerk > 0.0, Backend.IPOPT, free_knots
@@ -151,66 +153,13 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     )
 
 
-class _IterationWatch(ca.Callback):
-    """Called by the solver after every iteration: stops it at the deadline.
-
-    Keeps the latest iterates so that a run cut short still yields its
-    last points. Per-solve state (deadline, clock) is set before each call;
-    solves of one built solver are serialised by a lock.
-    """
-
-    def __init__(self, name: str, nx: int, ng: int, np_: int) -> None:
-        ca.Callback.__init__(self)
-        self._dims = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
-        self.deadline: float | None = None
-        self.clock: Callable[[], float] = time.perf_counter
-        self.iterations = 0
-        self.recent: deque[ca.DM] = deque(maxlen=RECENT_ITERATES)
-        self.deadline_hit = False
-        self._last_tick = 0.0
-        self.construct(name, {})
-
-    def reset(self, deadline: float | None, clock: Callable[[], float]) -> None:
-        self.deadline, self.clock = deadline, clock
-        self.iterations, self.deadline_hit = 0, False
-        self.recent.clear()
-        self._last_tick = clock()
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "ret"
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        return ca.Sparsity.dense(self._dims[ca.nlpsol_out(i)], 1)
-
-    def eval(self, arg):
-        self.iterations += 1
-        self.recent.append(arg[0])  # CasADi DMs; converted only when used
-        now = self.clock()
-        # Stop when the next iteration, as long as the last one, would end
-        # past the deadline: the answer comes back within the budget.
-        step, self._last_tick = now - self._last_tick, now
-        if self.deadline is not None and now + step > self.deadline:
-            self.deadline_hit = True
-            return [1]
-        return [0]
-
-
 @dataclass
 class _Built:
     """One built solver and the row counts of its constraint blocks."""
 
     key: StructureKey
     solver: ca.Function
-    watch: _IterationWatch
+    watch: IterationWatch
     n_equalities: int
     n_box_rows: int
     n_upper_rows: int
@@ -288,13 +237,19 @@ def _model(key: StructureKey):
     return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
 
 
-def _options(key: StructureKey, watch: _IterationWatch) -> tuple[str, dict]:
+def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
     common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
     if key.backend is Backend.SQP_QPOASES:
         return "sqpmethod", {
             **common,
             "qpsol": "qpoases",
-            "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+            # enableEqualities: qpOASES keeps the equality rows in its working
+            # set for good; Table 3 medians 9.3 -> 8.5 ms, the same optima.
+            "qpsol_options": {
+                "printLevel": "none",
+                "error_on_fail": False,
+                "enableEqualities": True,
+            },
             "print_header": False,
             "print_iteration": False,
             "print_status": False,
@@ -315,22 +270,6 @@ def _options(key: StructureKey, watch: _IterationWatch) -> tuple[str, dict]:
     }
 
 
-_stdout_lock = threading.Lock()
-
-
-@contextmanager
-def _silent_stdout():
-    """Keep qpOASES's banner (printed on every QP set-up) off stdout.
-
-    qpOASES prints its copyright notice from its constructor (when CasADi
-    sets up a solver's memory), before any print level applies, and CasADi
-    routes that text to Python's ``sys.stdout``; ``tjd plan --json`` and
-    pipelines read that stream.
-    """
-    with _stdout_lock, redirect_stdout(io.StringIO()):
-        yield
-
-
 _cache: OrderedDict[StructureKey, _Built] = OrderedDict()
 _cache_lock = threading.Lock()
 
@@ -341,9 +280,9 @@ def _built(key: StructureKey) -> _Built:
             _cache.move_to_end(key)
             return _cache[key]
     x, p, f, g, (n_eq, n_box, n_upper) = _model(key)
-    watch = _IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
+    watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
     plugin, options = _options(key, watch)
-    with _silent_stdout():
+    with silent_stdout():
         solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
     built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
     with _cache_lock:
@@ -486,7 +425,7 @@ def _run(
     key = built.key
     inputs = _inputs(problem, built, start)
     # qpOASES reports failed QPs on stdout whatever its print level.
-    quiet = _silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
+    quiet = silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
     with built.lock, quiet:
         built.watch.reset(deadline, clock)
         out = built.solver(**inputs)
@@ -500,7 +439,7 @@ def _run(
         problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
     )
     ev = problem.evaluate(h, positions)
-    best = _BestScaled(problem)
+    best = BestScaled(problem)
     if ev.feasible:
         best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
     if deadline_hit and key.backend is Backend.IPOPT and problem.rests_at_ends:
@@ -540,29 +479,3 @@ def quantised(h: np.ndarray) -> np.ndarray:
     """
     mantissa, exponent = np.frexp(h)
     return np.ldexp(np.round(np.ldexp(mantissa, INTERVAL_BITS)), exponent - INTERVAL_BITS)
-
-
-class _BestScaled:
-    """The best point made exactly feasible by the scaling law (rest-to-rest).
-
-    Each iterate's intervals, scaled in closed form, are a feasible answer,
-    so a run cut by the budget returns the best of its last iterates.
-    """
-
-    def __init__(self, problem: Problem) -> None:
-        self.problem = problem
-        self.intervals: np.ndarray | None = None
-        self.knot_positions: np.ndarray | None = None
-        self.objective = float("inf")
-
-    def offer(self, h: np.ndarray, knot_positions: np.ndarray | None) -> None:
-        scaled = self.problem.scale_to_best(
-            h, knot_positions=knot_positions
-        )  # the best point on the ray through h
-        ev = self.problem.evaluate(scaled, knot_positions)
-        if ev.feasible and ev.objective < self.objective:
-            self.intervals, self.knot_positions, self.objective = (
-                scaled,
-                knot_positions,
-                ev.objective,
-            )
