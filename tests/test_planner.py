@@ -299,3 +299,31 @@ def test_large_task_plans_from_the_local_start_deterministically():
     assert a.status == "optimal" and a.objective <= local_f
     assert a.to_dict() | {"solve_ms": 0} == b.to_dict() | {"solve_ms": 0}
     verify_trajectory(a.trajectory(), task)
+
+
+def test_a_budget_too_short_for_ipopt_still_gets_the_local_start():
+    # A clock that never advances: the local rescaling runs all its steps,
+    # then IPOPT's estimated first iteration (N = 7, M = 60: ~0.1 s) does not
+    # fit the 20 ms budget. The answer is the rescaled point, verified, and
+    # better than the uniformly scaled fallback.
+    from tjd.solvers.simultaneous import structure_key
+
+    rng = np.random.default_rng(7)
+    q = np.cumsum(rng.uniform(-40, 40, (60, 7)), axis=0)
+    data = {
+        "id": "short-budget",
+        "joints": [f"j{i}" for i in range(7)],
+        "waypoints": q.tolist(),
+        "limits": {"velocity": [100.0] * 7, "acceleration": [150.0] * 7, "jerk": [600.0] * 7},
+        "weights": {"time": 1.0, "jerk": 0.02},
+        "min_interval": 0.01,
+        "budget_ms": 20,
+    }
+    task = Task.from_dict(data)
+    problem = Problem(task)
+    assert structure_key(problem).first_iteration_seconds > 0.02
+    sol = tjd.plan(task, clock=lambda: 0.0)
+    assert sol.status == "feasible" and sol.iterations == 0
+    verify_trajectory(sol.trajectory(), task)
+    fallback = problem.evaluate(problem.scale_to_feasible(problem.initial_guess())).objective
+    assert sol.objective < 0.98 * fallback

@@ -198,15 +198,16 @@ def _run_simultaneous(
     candidate (a better answer when the budget cuts IPOPT short).
     """
     key = structure_key(problem)
+    if key.backend is Backend.IPOPT and problem.rests_at_ends:
+        # Cheap and interruptible: also the answer when IPOPT cannot run.
+        start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
+        candidates.append(best)
     if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
         # IPOPT's set-up and first iteration cannot be interrupted; where
-        # they would overrun the budget, the answer is the closed-form
-        # fallback (feasible by construction for rest-to-rest tasks).
+        # they would overrun the budget, the answer is the best closed-form
+        # point (feasible by construction for rest-to-rest tasks).
         return False, 0
     extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
-    if key.backend is Backend.IPOPT and problem.rests_at_ends:
-        start, best, _ = local_start(problem, start)
-        candidates.append(best)
     return _multi_start(
         problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous
     )

@@ -14,8 +14,8 @@ A "solve time" is the wall-clock time of :func:`tjd.plan` on an already
 validated :class:`tjd.Task` (time.perf_counter), i.e. setting up the
 problem, optimising and verifying the result. Each case is warmed up once
 before timing (a scaling case whose warm-up alone exceeds ``--case-cap-s``
-reports that run as its single measurement). The exit code is 0 unless ``--strict`` is given and a target
-is not met.
+reports that run as its single measurement). The exit code is 0 unless
+``--strict`` is given and a target is not met.
 
     python tools/bench_planner.py            # full run (a few minutes: large M is slow)
     python tools/bench_planner.py --quick    # smoke run, a few seconds
@@ -161,11 +161,11 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], markdown: bo
     cells = [[str(c) for c in headers]] + [[str(c) for c in row] for row in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     if not markdown:
-        fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip()  # noqa: E731
+        fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()  # noqa: E731
         return "\n".join(
             [fmt(cells[0]), "  ".join("-" * w for w in widths)] + [fmt(r) for r in cells[1:]]
         )
-    fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) + " |"  # noqa: E731
     lines = [fmt(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
     lines += [fmt(r) for r in cells[1:]]
     return "\n".join(lines)
@@ -180,7 +180,10 @@ def reduced_optimum(task: Task, starts: int = 12, seed: int = 1) -> float:
 
 
 def table3_rows(repeats: int) -> tuple[list[list[object]], bool, float]:
-    """Every Table 3 ratio with and without the jerk limit: status, objective vs the reference, median ms."""
+    """Every Table 3 ratio with and without the jerk limit.
+
+    Rows: status, objective against the reference, median ms.
+    """
     rows, all_ok, medians = [], True, []
     for jerk_limit in (True, False):
         for ratio in TABLE3_RATIOS:
@@ -211,7 +214,7 @@ def table3_rows(repeats: int) -> tuple[list[list[object]], bool, float]:
 
 
 def ruckig_paper_ms(repeats: int) -> float | None:
-    """Median time of Ruckig for the paper task's three rest-to-rest segments, or None without ruckig."""
+    """Median ms of Ruckig for the paper task's three rest-to-rest segments (None: no ruckig)."""
     try:
         import bench_peers
     except ImportError:
@@ -223,6 +226,37 @@ def ruckig_paper_ms(repeats: int) -> float | None:
     except bench_peers.PeerUnavailable:
         return None
     return ms
+
+
+def start_rows(m_values: Sequence[int], seeds: int, repeats: int) -> list[list[object]]:
+    """IPOPT from the paper's scaled guess against the local-scaling start, side by side.
+
+    Per M: IPOPT iterations summed over ``seeds`` tasks and the median wall
+    time of the solve (``repeats`` runs each), both starts in the same run.
+    """
+    from tjd.problem import Problem
+    from tjd.solvers.simultaneous import solve_simultaneous
+    from tjd.solvers.start import local_start
+
+    rows = []
+    for m in m_values:
+        its, times = {"paper": 0, "local": 0}, {"paper": [], "local": []}
+        for seed in range(seeds):
+            problem = Problem(random_task(7, m, seed, 300_000.0))
+            guess = problem.initial_guess()
+            paper = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
+            starts = {"paper": paper, "local": local_start(problem, paper)[0]}
+            for name, h0 in starts.items():
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    result = solve_simultaneous(problem, h0)
+                    times[name].append((time.perf_counter() - t0) * 1e3)
+                its[name] += result.iterations
+        rows.append(
+            [f"N=7 M={m}, {seeds} seeds"]
+            + [f"{its[k]} / {statistics.median(times[k]):.0f} ms" for k in ("paper", "local")]
+        )
+    return rows
 
 
 def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
@@ -297,10 +331,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("# tjd planner benchmark" + (" (--quick)" if quick else ""))
     print(
         f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}, "
-        f"{os.cpu_count()} cpus, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}"
+        f"{os.cpu_count()} cpus, "
+        f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}"
     )
     print(
-        "solve time = wall time of tjd.plan on a validated Task (problem setup, optimisation, verification)\n"
+        "solve time = wall time of tjd.plan on a validated Task "
+        "(problem setup, optimisation, verification)\n"
     )
 
     # ---------------------------------------------------------------- paper
@@ -311,7 +347,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sqp_obj, ga_obj = float(sqp.solution.objective), float(ga.solution.objective)
     sqp_not_worse = sqp_obj <= ga_obj * (1.0 + 1e-9)
     print(
-        "## Paper task (3 joints, 4 waypoints, weights time 1 / jerk 0.02, jerk limit 400, min_interval 0.05)\n"
+        "## Paper task (3 joints, 4 waypoints, weights time 1 / jerk 0.02, jerk limit 400, "
+        "min_interval 0.05)\n"
     )
     print(
         table(
@@ -358,7 +395,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     print("## Paper task, every Table 3 ratio, with and without the jerk limit\n")
     print(
-        "reference: the reduced formulation (SLSQP) from 12 seeded starts, the optimum before the structured solver\n"
+        "reference: the reduced formulation (SLSQP) from 12 seeded starts, "
+        "the optimum before the structured solver\n"
     )
     t3_rows, t3_ok, t3_median = table3_rows(max(3, sqp_repeats // 5))
     print(
@@ -380,7 +418,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # -------------------------------------------------------------- scaling
     print(
-        f"## Scaling of sqp: N = 7 joints, M waypoints (seed {args.seed}, budget {args.budget_ms:g} ms)\n"
+        f"## Scaling of sqp: N = 7 joints, M waypoints "
+        f"(seed {args.seed}, budget {args.budget_ms:g} ms)\n"
     )
     m_rows, fit_m, fit_t = [], [], []
     by_m: dict[int, Timing] = {}
@@ -422,7 +461,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     exponent = growth_exponent(fit_m, fit_t)
     print("\nstatus feasible: sqp's first start did not report convergence, or the budget cut it")
     print(
-        f"\nfitted growth exponent in M (log t = a + b log M, optimal cases M = {fit_m}): b = {exponent:.2f}\n"
+        f"\nfitted growth exponent in M (log t = a + b log M, optimal cases M = {fit_m}): "
+        f"b = {exponent:.2f}\n"
     )
 
     print(f"## Scaling of sqp in N at M = {SCAN_M}\n")
@@ -445,6 +485,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     print(table(["case", "repeats", "median ms", "status", "iterations"], n_rows))
 
+    if not quick:
+        print("\n## IPOPT start, side by side (iterations summed / median solve ms)\n")
+        rows = start_rows([m for m in (50, 200) if args.max_m is None or m <= args.max_m], 3, 3)
+        print(table(["case", "paper guess, scaled", "local scaling (default)"], rows))
+
     # -------------------------------------------------------------- targets
     certificate = None
     if not quick and 50 in by_m:
@@ -453,7 +498,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         found = float(by_m[50].solution.objective)
         certificate = (found, reference, (found - reference) / reference)
         print(
-            f"\ncertificate N=7 M=50: structured {found:.7f}, reduced (SLSQP, 3 starts) {reference:.7f}, "
+            f"\ncertificate N=7 M=50: structured {found:.7f}, "
+            f"reduced (SLSQP, 3 starts) {reference:.7f}, "
             f"relative difference {certificate[2]:+.1e}"
         )
     anytime, anytime_ok = anytime_row(100.0, args.seed) if not quick else (None, None)

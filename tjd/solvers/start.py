@@ -21,6 +21,9 @@ against 294 from the paper's (docs/solver.md). Only the best scaled point
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 import numpy as np
 
 from ..problem import Problem
@@ -51,16 +54,25 @@ def interval_ratios(problem: Problem, h: np.ndarray) -> np.ndarray:
 
 
 def local_start(
-    problem: Problem, h: np.ndarray, steps: int = LOCAL_STEPS
+    problem: Problem,
+    h: np.ndarray,
+    steps: int = LOCAL_STEPS,
+    *,
+    deadline: float | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """From feasible intervals ``h`` (I,) in [s]: (IPOPT start, best feasible point, objective).
 
     Rest-to-rest tasks only (the scaling law keeps every point feasible).
+    Stops early at ``deadline`` (a value of ``clock()``); each step costs
+    two spline solves, O(M N).
     """
     best = np.asarray(h, dtype=float)
     best_f = problem.evaluate(best).objective
     current = best
     for _ in range(steps):
+        if deadline is not None and clock() > deadline:
+            break
         ratio = interval_ratios(problem, current)
         if not np.all(np.isfinite(ratio)) or np.max(ratio) <= 0.0:
             break
