@@ -179,6 +179,11 @@ def _model(key: StructureKey):
     acc = sym.sym("a", key.n_knots - 2, n)  # interior knots 1..K-2, / a_max
     free = sym.sym("pf", key.n_free_positions, n)  # virtual and free knots, / p_scale
     eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
+    # IPOPT: each interval's jerk as a fraction u of its bound (one equality
+    # row and a variable bounded by +-1, instead of two inequality rows with
+    # a slack each: a KKT system a quarter smaller; docs/solver.md).
+    jerk_fraction = _uses_jerk_fraction(key)
+    u = sym.sym("u", key.n_intervals, n) if jerk_fraction else sym(0, 1)
     q = sym.sym("q", m, n)  # waypoints / p_scale
     v_max, a_max, j_max, p_scale, j_ref = (
         sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref")
@@ -227,14 +232,21 @@ def _model(key: StructureKey):
         velocity_rows.append(ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_max[j])
         step = a1 - a0
         bound = eps[j] * j_ref[j] if key.uses_epigraph else j_max[j]
-        if key.uses_epigraph or key.has_jerk_limit:
+        if jerk_fraction:
+            equalities.append((step - u[:, j] * bound * h) / a_max[j])
+        elif key.uses_epigraph or key.has_jerk_limit:
             upper_rows += [step - bound * h, -step - bound * h]
     eq = ca.vertcat(*equalities)
     box = ca.vertcat(*velocity_rows)
     upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
-    x = ca.vertcat(h, ca.vec(acc), ca.vec(free), eps)
+    x = ca.vertcat(h, ca.vec(acc), ca.vec(free), eps, ca.vec(u))
     f = w[0] * ca.sum1(h) + (w[1] * ca.dot(j_ref, eps) if key.uses_epigraph else 0)
     return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
+
+
+def _uses_jerk_fraction(key: StructureKey) -> bool:
+    """Whether the model carries the jerk-fraction variables u (IPOPT with a jerk bound)."""
+    return key.backend is Backend.IPOPT and (key.uses_epigraph or key.has_jerk_limit)
 
 
 def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
@@ -356,9 +368,21 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
         (start.acceleration[1:-1] / a_lim).T.ravel(),
         (start.position[free] / p_scale).T.ravel(),
     ]
+    lower = [np.full(n_i, problem.min_interval), -np.ones(x0[1].size), np.full(x0[2].size, -np.inf)]
+    upper = [np.full(n_i, np.inf), np.ones(x0[1].size), np.full(x0[2].size, np.inf)]
     if key.uses_epigraph:
         x0.append(jerk0 / j_ref)
+        lower.append(np.zeros(n))
+        upper.append(j_lim / j_ref if problem.j_max is not None else np.full(n, np.inf))
+    if _uses_jerk_fraction(key):
+        bound = jerk0 if key.uses_epigraph else j_lim  # eps * j_ref at the start, or j_max
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fraction = np.where(bound > 0.0, start.jerk / bound, 0.0)
+        x0.append(fraction.T.ravel())
+        lower.append(np.full(fraction.size, -1.0))
+        upper.append(np.ones(fraction.size))
     x0 = np.concatenate(x0)
+    lbx, ubx = np.concatenate(lower), np.concatenate(upper)
     params = np.concatenate(
         [
             (problem.waypoints / p_scale).T.ravel(),
@@ -374,14 +398,6 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
             [problem.w_time, problem.w_jerk],
         ]
     )
-    n_acc = (key.n_knots - 2) * n
-    lbx, ubx = np.full(x0.size, -np.inf), np.full(x0.size, np.inf)
-    lbx[:n_i] = problem.min_interval
-    lbx[n_i : n_i + n_acc], ubx[n_i : n_i + n_acc] = -1.0, 1.0
-    if key.uses_epigraph:
-        lbx[-n:] = 0.0
-        if problem.j_max is not None:
-            ubx[-n:] = j_lim / j_ref
     zeros = np.zeros(built.n_equalities)
     return {
         "x0": np.clip(x0, lbx, ubx),
