@@ -11,12 +11,17 @@ spline, and takes the best point of each step after the exact uniform
 rescaling (:meth:`tjd.problem.Problem.scale_to_best`), so the result is
 feasible by construction and never worse than where it began.
 
-An interior-point method dislikes a start that sits on many constraints
-at once (IPOPT first pushes it back into the interior, and wanders), so
-the start is backed off by :data:`START_BACKOFF`: N = 7, M = 100 and 200,
-six seeded tasks each, IPOPT took 248 iterations in all from this start
-against 294 from the paper's (docs/solver.md). Only the best scaled point
-(without the back-off) is an answer: :func:`local_start` returns both.
+Its main use is the anytime answer: when the budget cuts IPOPT short (or
+leaves no room for it), this point is the candidate (N = 7, M = 200: about
+4 % above the optimum, against 15 % for the uniformly scaled guess). An
+interior-point method dislikes a start that sits on many constraints at
+once (IPOPT first pushes it back into the interior, and wanders), so the
+IPOPT start is the best point backed off by :data:`START_BACKOFF`. With the
+jerk rows as inequalities it cut IPOPT's iterations (N = 7, M = 100 and
+200, six seeded tasks each: 248 against 294); with the jerk-fraction
+variables the iteration counts from both starts are within 5 %
+(docs/solver.md). Only the best scaled point (without the back-off) is an
+answer: :func:`local_start` returns both.
 """
 
 from __future__ import annotations
