@@ -9,7 +9,9 @@ I = K - 1 intervals):
 - the two virtual knots' positions, shape (2, N), normalised by the
   joint's position scale;
 - with a positive jerk weight, one epigraph variable per joint, shape (N,),
-  standing for max_i |jerk_{i,n}| normalised by a reference jerk.
+  standing for max_i |jerk_{i,n}| normalised by a reference jerk;
+- on the IPOPT backend with a jerk bound, each interval's jerk as a
+  fraction of that bound, shape (I, N), in [-1, 1].
 
 The C2 continuity at every interior knot and the boundary velocities are
 equality constraints; each touches one or two intervals, so the Jacobian
@@ -20,7 +22,10 @@ start, or at the acceleration's zero when the acceleration changes sign
 inside the interval (paper eq. 10); together these cover every knot, so no
 separate knot-velocity rows are needed. Jerk enters through the epigraph
 rows ``|a_{k+1} - a_k| <= s h_k`` (the jerk limit is then a bound on s), or,
-without a jerk weight, through ``|a_{k+1} - a_k| <= j_max h_k``.
+without a jerk weight, through ``|a_{k+1} - a_k| <= j_max h_k``; IPOPT gets
+each pair as one equality ``a_{k+1} - a_k = u_k b h_k`` with ``|u_k| <= 1``
+(an interior point adds a slack per inequality row: the KKT system is a
+quarter smaller).
 
 Two backends share the model: SQP with exact Hessians and the dense
 active-set QP solver qpOASES for small problems (a handful of iterations,
@@ -53,6 +58,7 @@ from ..knots import KnotLayout, knot_layout
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
 from ..sqp import SqpResult
+from .rounding import quantised
 from .start import BestScaled
 from .watch import IterationWatch, silent_stdout
 
@@ -110,7 +116,12 @@ class StructureKey:
 
     @property
     def n_rows(self) -> int:
-        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows."""
+        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows.
+
+        Counts the reduced form's two jerk rows per interval and joint; the
+        IPOPT model has one row and one more variable there instead, so
+        ``n_variables + n_rows`` is the same for both.
+        """
         k, n = self.n_knots, self.n_joints
         jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
         return n * k + n * (k - 1) + jerk_rows
@@ -475,23 +486,3 @@ def _run(
         knot_positions=positions,
         best_knot_positions=best.knot_positions,
     )
-
-
-#: Intervals are rounded to this many significant bits (a relative step of
-#: about 1.2e-10): see :func:`quantised`.
-INTERVAL_BITS = 33
-
-
-def quantised(h: np.ndarray) -> np.ndarray:
-    """``h`` rounded to :data:`INTERVAL_BITS` significant bits, shape kept.
-
-    qpOASES hot-starts each QP from the working set of the one before, also
-    across solves, so two solves of one task can end a few ulps apart
-    (measured: up to 4e-16 relative). Rounding to a grid 1e6 times coarser
-    makes the answer the same bytes on every run, unless an interval falls
-    within those few ulps of a grid point (about 1 task in 10^5). The
-    rounding moves every limit by ~1e-10 relative, well inside the
-    optimiser's 1e-9 margin.
-    """
-    mantissa, exponent = np.frexp(h)
-    return np.ldexp(np.round(np.ldexp(mantissa, INTERVAL_BITS)), exponent - INTERVAL_BITS)
