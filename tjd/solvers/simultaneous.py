@@ -287,6 +287,10 @@ def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
         "ipopt.tol": 1e-10,
         "ipopt.max_iter": 1000,
         "ipopt.mu_strategy": "adaptive",
+        # Globalisation of the adaptive barrier by the KKT error: the same
+        # optima, fewer iterations (N = 7, M = 30/100/200 six seeds each:
+        # 300 against 318; M = 1000 two seeds: 47 against 67; docs/solver.md).
+        "ipopt.adaptive_mu_globalization": "kkt-error",
         # MUMPS ordering AMF: half the time of the default (automatic) choice
         # at M = 400, N = 7, the same iterates (docs/solver.md).
         "ipopt.mumps_pivot_order": 2,
