@@ -95,7 +95,7 @@ def test_solution_round_trips_through_the_wire_form():
     sol = tjd.plan(paper(0.3))
     again = tjd.Solution.from_dict(sol.to_dict())
     t = np.linspace(0, sol.duration, 57)
-    for x, y in zip(sol.trajectory().evaluate(t), again.trajectory().evaluate(t)):
+    for x, y in zip(sol.trajectory().evaluate(t), again.trajectory().evaluate(t), strict=True):
         np.testing.assert_array_equal(x, y)
 
 
@@ -111,7 +111,7 @@ def test_replan_from_a_moving_state():
     sol = tjd.plan(moving)
     assert sol.ok
     traj = sol.trajectory()
-    p, v, a = traj.evaluate(0.0)
+    _, v, a = traj.evaluate(0.0)
     np.testing.assert_allclose(v, [-20, 30, -10], atol=1e-9)
     np.testing.assert_allclose(a, [5, -10, 3], atol=1e-9)
     dense_check(traj, Task.from_dict(moving))
@@ -271,3 +271,59 @@ def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
     # The same task with room in its budget is optimised as usual.
     small = Task.from_dict(dict(data, waypoints=data["waypoints"][:4], budget_ms=5000))
     assert tjd.plan(small).status == "optimal"
+
+
+def test_large_task_plans_from_the_local_start_deterministically():
+    # N = 5, M = 20: the IPOPT path. Its answer is never worse than the
+    # locally rescaled start (a candidate itself) and the same bytes twice.
+    from tjd.core.solvers.simultaneous import Backend, structure_key
+    from tjd.core.solvers.start import local_start
+
+    rng = np.random.default_rng(4)
+    q = np.cumsum(rng.uniform(-40, 40, (20, 5)), axis=0)
+    data = {
+        "id": "ipopt-path",
+        "joints": [f"j{i}" for i in range(5)],
+        "waypoints": q.tolist(),
+        "limits": {"velocity": [100.0] * 5, "acceleration": [150.0] * 5, "jerk": [600.0] * 5},
+        "weights": {"time": 1.0, "jerk": 0.02},
+        "min_interval": 0.01,
+        "budget_ms": 10_000,
+    }
+    task = Task.from_dict(data)
+    problem = Problem(task)
+    assert structure_key(problem).backend is Backend.IPOPT
+    guess = problem.initial_guess()
+    _, _, local_f = local_start(problem, problem.scale_to_best(guess))
+    a, b = tjd.plan(task), tjd.plan(task)
+    assert a.status == "optimal" and a.objective <= local_f
+    assert a.to_dict() | {"solve_ms": 0} == b.to_dict() | {"solve_ms": 0}
+    verify_trajectory(a.trajectory(), task)
+
+
+def test_a_budget_too_short_for_ipopt_still_gets_the_local_start():
+    # A clock that never advances: the local rescaling runs all its steps,
+    # then IPOPT's estimated first iteration (N = 7, M = 60: ~0.1 s) does not
+    # fit the 20 ms budget. The answer is the rescaled point, verified, and
+    # better than the uniformly scaled fallback.
+    from tjd.core.solvers.simultaneous import structure_key
+
+    rng = np.random.default_rng(7)
+    q = np.cumsum(rng.uniform(-40, 40, (60, 7)), axis=0)
+    data = {
+        "id": "short-budget",
+        "joints": [f"j{i}" for i in range(7)],
+        "waypoints": q.tolist(),
+        "limits": {"velocity": [100.0] * 7, "acceleration": [150.0] * 7, "jerk": [600.0] * 7},
+        "weights": {"time": 1.0, "jerk": 0.02},
+        "min_interval": 0.01,
+        "budget_ms": 20,
+    }
+    task = Task.from_dict(data)
+    problem = Problem(task)
+    assert structure_key(problem).first_iteration_seconds > 0.02
+    sol = tjd.plan(task, clock=lambda: 0.0)
+    assert sol.status == "feasible" and sol.iterations == 0
+    verify_trajectory(sol.trajectory(), task)
+    fallback = problem.evaluate(problem.scale_to_feasible(problem.initial_guess())).objective
+    assert sol.objective < 0.98 * fallback

@@ -22,6 +22,7 @@ from .problem import Problem
 from .solution import Solution
 from .solvers.reduced import SqpResult, solve_sqp
 from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
+from .solvers.start import local_start
 from .task import METHODS, Task, TaskDefaults
 from .trajectory import Trajectory
 from .verify import verify_trajectory
@@ -150,7 +151,10 @@ def _verified_solution(
 def _optimise(
     task: Task, problem: Problem, deadline: float, clock: Callable[[], float]
 ) -> tuple[list[np.ndarray], bool, int]:
-    """Run ``task.method`` from the scaled initial guess; returns (candidate intervals, converged, iterations)."""
+    """Run ``task.method`` from the scaled initial guess.
+
+    Returns (candidate intervals, converged, iterations).
+    """
     guess = problem.initial_guess()
     candidates: list[np.ndarray] = []
     if problem.rests_at_ends:
@@ -190,13 +194,19 @@ def _run_simultaneous(
 
     Small problems (SQP + qpOASES, about a millisecond a start) also run
     the seeded extra starts, as the reduced solver does: the problem is not
-    convex. Large ones (IPOPT) run from the scaled initial guess only.
+    convex. Large ones (IPOPT) run one start: for rest-to-rest tasks the
+    locally rescaled guess (tjd.core.solvers.start), whose best point is also a
+    candidate (a better answer when the budget cuts IPOPT short).
     """
     key = structure_key(problem)
+    if key.backend is Backend.IPOPT and problem.rests_at_ends:
+        # Cheap and interruptible: also the answer when IPOPT cannot run.
+        start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
+        candidates.append(best)
     if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
         # IPOPT's set-up and first iteration cannot be interrupted; where
-        # they would overrun the budget, the answer is the closed-form
-        # fallback (feasible by construction for rest-to-rest tasks).
+        # they would overrun the budget, the answer is the best closed-form
+        # point (feasible by construction for rest-to-rest tasks).
         return False, 0
     extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
     return _multi_start(

@@ -9,7 +9,9 @@ I = K - 1 intervals):
 - the two virtual knots' positions, shape (2, N), normalised by the
   joint's position scale;
 - with a positive jerk weight, one epigraph variable per joint, shape (N,),
-  standing for max_i |jerk_{i,n}| normalised by a reference jerk.
+  standing for max_i |jerk_{i,n}| normalised by a reference jerk;
+- on the IPOPT backend with a jerk bound, each interval's jerk as a
+  fraction of that bound, shape (I, N), in [-1, 1].
 
 The C2 continuity at every interior knot and the boundary velocities are
 equality constraints; each touches one or two intervals, so the Jacobian
@@ -20,7 +22,10 @@ start, or at the acceleration's zero when the acceleration changes sign
 inside the interval (paper eq. 10); together these cover every knot, so no
 separate knot-velocity rows are needed. Jerk enters through the epigraph
 rows ``|a_{k+1} - a_k| <= s h_k`` (the jerk limit is then a bound on s), or,
-without a jerk weight, through ``|a_{k+1} - a_k| <= j_max h_k``.
+without a jerk weight, through ``|a_{k+1} - a_k| <= j_max h_k``; IPOPT gets
+each pair as one equality ``a_{k+1} - a_k = u_k b h_k`` with ``|u_k| <= 1``
+(an interior point adds a slack per inequality row: the KKT system is a
+quarter smaller).
 
 Two backends share the model: SQP with exact Hessians and the dense
 active-set QP solver qpOASES for small problems (a handful of iterations,
@@ -38,12 +43,11 @@ formulation on SLSQP) plans those tasks.
 
 from __future__ import annotations
 
-import io
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from collections.abc import Callable
-from contextlib import contextmanager, nullcontext, redirect_stdout
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from enum import Enum
 
@@ -54,6 +58,9 @@ from ..knots import KnotLayout, knot_layout
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
 from .reduced import SqpResult
+from .rounding import quantised
+from .start import BestScaled
+from .watch import IterationWatch, silent_stdout
 
 __all__ = [
     "SMALL_PROBLEM_VARIABLES",
@@ -68,8 +75,6 @@ __all__ = [
 #: Problems with at most this many decision variables use SQP + qpOASES;
 #: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
 SMALL_PROBLEM_VARIABLES = 40
-#: Iterates kept for a run the budget cuts short.
-RECENT_ITERATES = 4
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
 
@@ -111,7 +116,12 @@ class StructureKey:
 
     @property
     def n_rows(self) -> int:
-        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows."""
+        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows.
+
+        Counts the reduced form's two jerk rows per interval and joint; the
+        IPOPT model has one row and one more variable there instead, so
+        ``n_variables + n_rows`` is the same for both.
+        """
         k, n = self.n_knots, self.n_joints
         jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
         return n * k + n * (k - 1) + jerk_rows
@@ -139,7 +149,10 @@ class StructureKey:
 
 
 def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
-    """The structure of ``problem`` with ``free_knots`` per waypoint gap, the backend chosen by its size."""
+    """The structure of ``problem`` with ``free_knots`` per waypoint gap.
+
+    The backend is chosen by its size.
+    """
     m, n = problem.waypoints.shape
     key = StructureKey(
         m, n, problem.j_max is not None, problem.w_jerk > 0.0, Backend.IPOPT, free_knots
@@ -151,66 +164,13 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     )
 
 
-class _IterationWatch(ca.Callback):
-    """Called by the solver after every iteration: stops it at the deadline.
-
-    Keeps the latest iterates so that a run cut short still yields its
-    last points. Per-solve state (deadline, clock) is set before each call;
-    solves of one built solver are serialised by a lock.
-    """
-
-    def __init__(self, name: str, nx: int, ng: int, np_: int) -> None:
-        ca.Callback.__init__(self)
-        self._dims = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
-        self.deadline: float | None = None
-        self.clock: Callable[[], float] = time.perf_counter
-        self.iterations = 0
-        self.recent: deque[ca.DM] = deque(maxlen=RECENT_ITERATES)
-        self.deadline_hit = False
-        self._last_tick = 0.0
-        self.construct(name, {})
-
-    def reset(self, deadline: float | None, clock: Callable[[], float]) -> None:
-        self.deadline, self.clock = deadline, clock
-        self.iterations, self.deadline_hit = 0, False
-        self.recent.clear()
-        self._last_tick = clock()
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "ret"
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        return ca.Sparsity.dense(self._dims[ca.nlpsol_out(i)], 1)
-
-    def eval(self, arg):
-        self.iterations += 1
-        self.recent.append(arg[0])  # CasADi DMs; converted only when used
-        now = self.clock()
-        # Stop when the next iteration, as long as the last one, would end
-        # past the deadline: the answer comes back within the budget.
-        step, self._last_tick = now - self._last_tick, now
-        if self.deadline is not None and now + step > self.deadline:
-            self.deadline_hit = True
-            return [1]
-        return [0]
-
-
 @dataclass
 class _Built:
     """One built solver and the row counts of its constraint blocks."""
 
     key: StructureKey
     solver: ca.Function
-    watch: _IterationWatch
+    watch: IterationWatch
     n_equalities: int
     n_box_rows: int
     n_upper_rows: int
@@ -230,6 +190,11 @@ def _model(key: StructureKey):
     acc = sym.sym("a", key.n_knots - 2, n)  # interior knots 1..K-2, / a_max
     free = sym.sym("pf", key.n_free_positions, n)  # virtual and free knots, / p_scale
     eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
+    # IPOPT: each interval's jerk as a fraction u of its bound (one equality
+    # row and a variable bounded by +-1, instead of two inequality rows with
+    # a slack each: a KKT system a quarter smaller; docs/solver.md).
+    jerk_fraction = _uses_jerk_fraction(key)
+    u = sym.sym("u", key.n_intervals, n) if jerk_fraction else sym(0, 1)
     q = sym.sym("q", m, n)  # waypoints / p_scale
     v_max, a_max, j_max, p_scale, j_ref = (
         sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref")
@@ -278,23 +243,36 @@ def _model(key: StructureKey):
         velocity_rows.append(ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_max[j])
         step = a1 - a0
         bound = eps[j] * j_ref[j] if key.uses_epigraph else j_max[j]
-        if key.uses_epigraph or key.has_jerk_limit:
+        if jerk_fraction:
+            equalities.append((step - u[:, j] * bound * h) / a_max[j])
+        elif key.uses_epigraph or key.has_jerk_limit:
             upper_rows += [step - bound * h, -step - bound * h]
     eq = ca.vertcat(*equalities)
     box = ca.vertcat(*velocity_rows)
     upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
-    x = ca.vertcat(h, ca.vec(acc), ca.vec(free), eps)
+    x = ca.vertcat(h, ca.vec(acc), ca.vec(free), eps, ca.vec(u))
     f = w[0] * ca.sum1(h) + (w[1] * ca.dot(j_ref, eps) if key.uses_epigraph else 0)
     return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
 
 
-def _options(key: StructureKey, watch: _IterationWatch) -> tuple[str, dict]:
+def _uses_jerk_fraction(key: StructureKey) -> bool:
+    """Whether the model carries the jerk-fraction variables u (IPOPT with a jerk bound)."""
+    return key.backend is Backend.IPOPT and (key.uses_epigraph or key.has_jerk_limit)
+
+
+def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
     common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
     if key.backend is Backend.SQP_QPOASES:
         return "sqpmethod", {
             **common,
             "qpsol": "qpoases",
-            "qpsol_options": {"printLevel": "none", "error_on_fail": False},
+            # enableEqualities: qpOASES keeps the equality rows in its working
+            # set for good; Table 3 medians 9.3 -> 8.5 ms, the same optima.
+            "qpsol_options": {
+                "printLevel": "none",
+                "error_on_fail": False,
+                "enableEqualities": True,
+            },
             "print_header": False,
             "print_iteration": False,
             "print_status": False,
@@ -309,26 +287,14 @@ def _options(key: StructureKey, watch: _IterationWatch) -> tuple[str, dict]:
         "ipopt.tol": 1e-10,
         "ipopt.max_iter": 1000,
         "ipopt.mu_strategy": "adaptive",
+        # Globalisation of the adaptive barrier by the KKT error: the same
+        # optima, fewer iterations (N = 7, M = 30/100/200 six seeds each:
+        # 300 against 318; M = 1000 two seeds: 47 against 67; docs/solver.md).
+        "ipopt.adaptive_mu_globalization": "kkt-error",
         # MUMPS ordering AMF: half the time of the default (automatic) choice
         # at M = 400, N = 7, the same iterates (docs/solver.md).
         "ipopt.mumps_pivot_order": 2,
     }
-
-
-_stdout_lock = threading.Lock()
-
-
-@contextmanager
-def _silent_stdout():
-    """Keep qpOASES's banner (printed on every QP set-up) off stdout.
-
-    qpOASES prints its copyright notice from its constructor (when CasADi
-    sets up a solver's memory), before any print level applies, and CasADi
-    routes that text to Python's ``sys.stdout``; ``tjd plan --json`` and
-    pipelines read that stream.
-    """
-    with _stdout_lock, redirect_stdout(io.StringIO()):
-        yield
 
 
 _cache: OrderedDict[StructureKey, _Built] = OrderedDict()
@@ -341,9 +307,9 @@ def _built(key: StructureKey) -> _Built:
             _cache.move_to_end(key)
             return _cache[key]
     x, p, f, g, (n_eq, n_box, n_upper) = _model(key)
-    watch = _IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
+    watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
     plugin, options = _options(key, watch)
-    with _silent_stdout():
+    with silent_stdout():
         solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
     built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
     with _cache_lock:
@@ -417,9 +383,21 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
         (start.acceleration[1:-1] / a_lim).T.ravel(),
         (start.position[free] / p_scale).T.ravel(),
     ]
+    lower = [np.full(n_i, problem.min_interval), -np.ones(x0[1].size), np.full(x0[2].size, -np.inf)]
+    upper = [np.full(n_i, np.inf), np.ones(x0[1].size), np.full(x0[2].size, np.inf)]
     if key.uses_epigraph:
         x0.append(jerk0 / j_ref)
+        lower.append(np.zeros(n))
+        upper.append(j_lim / j_ref if problem.j_max is not None else np.full(n, np.inf))
+    if _uses_jerk_fraction(key):
+        bound = jerk0 if key.uses_epigraph else j_lim  # eps * j_ref at the start, or j_max
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fraction = np.where(bound > 0.0, start.jerk / bound, 0.0)
+        x0.append(fraction.T.ravel())
+        lower.append(np.full(fraction.size, -1.0))
+        upper.append(np.ones(fraction.size))
     x0 = np.concatenate(x0)
+    lbx, ubx = np.concatenate(lower), np.concatenate(upper)
     params = np.concatenate(
         [
             (problem.waypoints / p_scale).T.ravel(),
@@ -435,14 +413,6 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
             [problem.w_time, problem.w_jerk],
         ]
     )
-    n_acc = (key.n_knots - 2) * n
-    lbx, ubx = np.full(x0.size, -np.inf), np.full(x0.size, np.inf)
-    lbx[:n_i] = problem.min_interval
-    lbx[n_i : n_i + n_acc], ubx[n_i : n_i + n_acc] = -1.0, 1.0
-    if key.uses_epigraph:
-        lbx[-n:] = 0.0
-        if problem.j_max is not None:
-            ubx[-n:] = j_lim / j_ref
     zeros = np.zeros(built.n_equalities)
     return {
         "x0": np.clip(x0, lbx, ubx),
@@ -486,7 +456,7 @@ def _run(
     key = built.key
     inputs = _inputs(problem, built, start)
     # qpOASES reports failed QPs on stdout whatever its print level.
-    quiet = _silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
+    quiet = silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
     with built.lock, quiet:
         built.watch.reset(deadline, clock)
         out = built.solver(**inputs)
@@ -500,7 +470,7 @@ def _run(
         problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
     )
     ev = problem.evaluate(h, positions)
-    best = _BestScaled(problem)
+    best = BestScaled(problem)
     if ev.feasible:
         best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
     if deadline_hit and key.backend is Backend.IPOPT and problem.rests_at_ends:
@@ -520,49 +490,3 @@ def _run(
         knot_positions=positions,
         best_knot_positions=best.knot_positions,
     )
-
-
-#: Intervals are rounded to this many significant bits (a relative step of
-#: about 1.2e-10): see :func:`quantised`.
-INTERVAL_BITS = 33
-
-
-def quantised(h: np.ndarray) -> np.ndarray:
-    """``h`` rounded to :data:`INTERVAL_BITS` significant bits, shape kept.
-
-    qpOASES hot-starts each QP from the working set of the one before, also
-    across solves, so two solves of one task can end a few ulps apart
-    (measured: up to 4e-16 relative). Rounding to a grid 1e6 times coarser
-    makes the answer the same bytes on every run, unless an interval falls
-    within those few ulps of a grid point (about 1 task in 10^5). The
-    rounding moves every limit by ~1e-10 relative, well inside the
-    optimiser's 1e-9 margin.
-    """
-    mantissa, exponent = np.frexp(h)
-    return np.ldexp(np.round(np.ldexp(mantissa, INTERVAL_BITS)), exponent - INTERVAL_BITS)
-
-
-class _BestScaled:
-    """The best point made exactly feasible by the scaling law (rest-to-rest).
-
-    Each iterate's intervals, scaled in closed form, are a feasible answer,
-    so a run cut by the budget returns the best of its last iterates.
-    """
-
-    def __init__(self, problem: Problem) -> None:
-        self.problem = problem
-        self.intervals: np.ndarray | None = None
-        self.knot_positions: np.ndarray | None = None
-        self.objective = float("inf")
-
-    def offer(self, h: np.ndarray, knot_positions: np.ndarray | None) -> None:
-        scaled = self.problem.scale_to_best(
-            h, knot_positions=knot_positions
-        )  # the best point on the ray through h
-        ev = self.problem.evaluate(scaled, knot_positions)
-        if ev.feasible and ev.objective < self.objective:
-            self.intervals, self.knot_positions, self.objective = (
-                scaled,
-                knot_positions,
-                ev.objective,
-            )
