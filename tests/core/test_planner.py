@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 
 import tjd
 from tjd import Task
-from tjd.core.planner import _polish
 from tjd.core.problem import Problem
 from tjd.core.solvers.reduced import solve_sqp
 from tjd.core.verify import dense_check, verify_trajectory
@@ -37,7 +36,7 @@ def best_of_random_starts(task: Task, count: int, seed: int) -> float:
         result = solve_sqp(
             problem, problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size))
         )
-        for h in (result.best_feasible, _polish(problem, result.intervals)):
+        for h in (result.best_feasible, problem.polished(result.intervals)):
             if h is not None:
                 ev = problem.evaluate(h)
                 if ev.feasible:

@@ -37,7 +37,8 @@ class FreeKnotPlan:
 
 
 def subdivide(problem: Problem, base: KnotStates, free_knots: int) -> KnotStates:
-    """The paper-layout spline ``base`` (K0 = M + 2 knots) in the layout with ``free_knots`` per gap.
+    """The paper-layout spline ``base`` (K0 = M + 2 knots) in the layout with
+    ``free_knots`` per gap.
 
     Interval 0 (first waypoint to the first virtual knot) and the last one
     stay whole; every other interval of ``base`` is split into
@@ -69,7 +70,8 @@ def refine_with_free_knots(
     deadline: float | None = None,
     clock: Callable[[], float] = time.perf_counter,
 ) -> FreeKnotPlan:
-    """Optimise knot times and free knot positions from the paper-layout optimum ``base_intervals``."""
+    """Optimise knot times and free knot positions from the paper-layout optimum
+    ``base_intervals``."""
     start = subdivide(problem, problem.states(base_intervals), free_knots)
     start_ev = problem.evaluate(start.intervals, start.position)
     best = (start.intervals, start.position, start_ev.objective if start_ev.feasible else np.inf)
@@ -78,7 +80,8 @@ def refine_with_free_knots(
     )
     found = [(result.best_feasible, result.best_knot_positions)]
     if result.best_feasible is None and problem.rests_at_ends and result.knot_positions is not None:
-        # IPOPT meets its constraints to its tolerance only: stretch time by the tiny factor that removes the excess.
+        # IPOPT meets its constraints to its tolerance only: stretch time by the tiny
+        # factor that removes the excess.
         found.append(
             (
                 problem.scale_to_feasible(result.intervals, False, result.knot_positions),

@@ -15,21 +15,23 @@ from typing import Any
 import numpy as np
 
 from ..errors import InfeasibleError, InputError, TjdError
-from .decode import decode_payload, decode_task
+from ..resources import config_path
+from .decode import decode_task
 from .free_knots import refine_with_free_knots
 from .knots import knot_layout
 from .problem import Problem
 from .solution import Solution
+from .solvers.ga import solve_ga
 from .solvers.reduced import SqpResult, solve_sqp
 from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
 from .solvers.start import local_start
-from .task import METHODS, Task, TaskDefaults
+from .task import METHODS, Task, TaskDefaults, Weights
+from .taskfile import read_task_file
 from .trajectory import Trajectory
 from .verify import verify_trajectory
 
 __all__ = [
     "SQP_EXTRA_STARTS",
-    "decode_payload",
     "plan",
     "plan_payload",
     "sqp_iteration_seconds",
@@ -173,8 +175,6 @@ def _optimise(
     elif task.method == "sqp":
         finished, iterations = _run_reduced(problem, start, candidates, deadline, clock, task.seed)
     else:
-        from .solvers.ga import solve_ga
-
         ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
         finished, iterations = not ga.deadline_hit, ga.generations
         if ga.intervals is not None:
@@ -267,7 +267,7 @@ def _multi_start(
         if result.best_feasible is None or not np.array_equal(
             result.best_feasible, result.intervals
         ):
-            candidates.append(_polish(problem, result.intervals))
+            candidates.append(problem.polished(result.intervals))
         if k == 0:
             first_converged = result.converged
         if result.deadline_hit:
@@ -283,10 +283,6 @@ def warm_up() -> None:
     this before the daemon reports ready so that its first plan of that
     shape, the demo's and the examples', pays no build.
     """
-    from ..resources import config_path
-    from .task import Weights
-    from .taskfile import read_task_file
-
     task = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
     for jerk_weight in (task.weights.jerk, 0.0):
         plan(task.with_changes(weights=Weights(task.weights.time, jerk_weight), budget_ms=10_000.0))
@@ -305,18 +301,6 @@ def sqp_iteration_seconds(problem: Problem) -> float:
     rows = 4 * m * n
     cols = m + n
     return 1.5e-9 * rows * cols * cols + 8e-7 * m * m * n
-
-
-def _polish(problem: Problem, h: np.ndarray) -> np.ndarray:
-    """Make a converged point exactly feasible where the scaling law allows.
-
-    SLSQP meets constraints to its tolerance only; stretching time by the
-    (tiny) factor that the scaling law gives removes the excess.
-    """
-    h = np.maximum(h, problem.min_interval)
-    if problem.rests_at_ends and not problem.evaluate(h).feasible:
-        return problem.scale_to_feasible(h, allow_shrink=False)
-    return h
 
 
 def plan_payload(

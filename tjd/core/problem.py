@@ -67,36 +67,34 @@ class Problem:
         self.knot_positions = waypoints_to_knots(task.waypoints)
         self.n_joints = task.n_joints
         self.n_intervals = task.n_waypoints + 1
-        lim = task.limits
-        self.v_max = lim.velocity
-        self.a_max = lim.acceleration
-        self.j_max = lim.jerk
-        self.p_min = lim.position_min
-        self.p_max = lim.position_max
-        self.w_time = task.weights.time
-        self.w_jerk = task.weights.jerk
+        # The task's own records: one name per quantity at every layer (limits.velocity, ...).
+        self.limits = task.limits
+        self.weights = task.weights
         self.min_interval = task.min_interval
-        start, end = task.start_state, task.end_state
-        self.v_s, self.a_s = start.velocity, start.acceleration
-        self.v_e, self.a_e = end.velocity, end.acceleration
+        self.start, self.end = task.start_state, task.end_state
         self.rests_at_ends = task.rests_at_ends
-        self.has_position_limits = self.p_min is not None or self.p_max is not None
+        self.has_position_limits = (
+            self.limits.position_min is not None or self.limits.position_max is not None
+        )
         self._check_boundary_states()
 
     def _check_boundary_states(self) -> None:
         names = self.task.joints
-        for side, vel, acc in (("start", self.v_s, self.a_s), ("end", self.v_e, self.a_e)):
+        for side, vel, acc in (
+            ("start", self.start.velocity, self.start.acceleration),
+            ("end", self.end.velocity, self.end.acceleration),
+        ):
             for j in range(self.n_joints):
-                if abs(vel[j]) > self.v_max[j]:
+                if abs(vel[j]) > self.limits.velocity[j]:
                     raise InfeasibleError(
                         f"joint {names[j]!r}: {side} velocity {float(vel[j])!r} "
-                        f"exceeds the velocity limit {float(self.v_max[j])!r}",
+                        f"exceeds the velocity limit {float(self.limits.velocity[j])!r}",
                         f"/{side}/velocity/{j}",
                     )
-                if abs(acc[j]) > self.a_max[j]:
+                if abs(acc[j]) > self.limits.acceleration[j]:
                     raise InfeasibleError(
                         f"joint {names[j]!r}: {side} acceleration {float(acc[j])!r} "
-                        f"exceeds the acceleration limit {float(self.a_max[j])!r}",
+                        f"exceeds the acceleration limit {float(self.limits.acceleration[j])!r}",
                         f"/{side}/acceleration/{j}",
                     )
 
@@ -112,14 +110,20 @@ class Problem:
         """
         knots = self.knot_positions if knot_positions is None else knot_positions
         return evaluate_spline(
-            h, knots, self.v_s, self.a_s, self.v_e, self.a_e, derivatives=derivatives
+            h,
+            knots,
+            self.start.velocity,
+            self.start.acceleration,
+            self.end.velocity,
+            self.end.acceleration,
+            derivatives=derivatives,
         )
 
     def evaluate(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> Evaluation:
         """Objective and worst violation at h (exact peaks from the knot states)."""
         h = np.asarray(h, dtype=float)
         ks = self.states(h, knot_positions=knot_positions)
-        objective = self.w_time * float(h.sum()) + self.w_jerk * float(
+        objective = self.weights.time * float(h.sum()) + self.weights.jerk * float(
             np.abs(ks.jerk).max(axis=0).sum()
         )
         return Evaluation(h, objective, self.violation(ks), ks)
@@ -127,11 +131,11 @@ class Problem:
     def violation(self, ks: KnotStates) -> float:
         """Worst normalised limit excess at the knot states (<= 0: every limit met)."""
         vpk, apk, jpk = self._peaks(ks)
-        ratios = [np.max(vpk / self.v_max), np.max(apk / self.a_max)]
-        if self.j_max is not None:
-            ratios.append(np.max(jpk / self.j_max))
+        ratios = [np.max(vpk / self.limits.velocity), np.max(apk / self.limits.acceleration)]
+        if self.limits.jerk is not None:
+            ratios.append(np.max(jpk / self.limits.jerk))
         violation = float(max(ratios)) - 1.0
-        if self.p_min is not None or self.p_max is not None:
+        if self.limits.position_min is not None or self.limits.position_max is not None:
             violation = max(violation, self._position_violation(ks))
         return max(violation, float(np.max(self.min_interval - ks.intervals) / self.min_interval))
 
@@ -207,16 +211,20 @@ class Problem:
         pmin, pmax, _, _ = self._position_extremes(ks)
         worst = -np.inf
         span = self._position_span()
-        if self.p_max is not None:
-            worst = max(worst, float(np.max((pmax - self.p_max) / span)))
-        if self.p_min is not None:
-            worst = max(worst, float(np.max((self.p_min - pmin) / span)))
+        if self.limits.position_max is not None:
+            worst = max(worst, float(np.max((pmax - self.limits.position_max) / span)))
+        if self.limits.position_min is not None:
+            worst = max(worst, float(np.max((self.limits.position_min - pmin) / span)))
         return worst
 
     def _position_span(self) -> np.ndarray:
-        if self.p_min is not None and self.p_max is not None:
-            return self.p_max - self.p_min
-        ref = self.p_max if self.p_max is not None else self.p_min
+        if self.limits.position_min is not None and self.limits.position_max is not None:
+            return self.limits.position_max - self.limits.position_min
+        ref = (
+            self.limits.position_max
+            if self.limits.position_max is not None
+            else self.limits.position_min
+        )
         return np.maximum(np.abs(ref), 1.0)
 
     # ------------------------------------------------------------------ #
@@ -234,9 +242,11 @@ class Problem:
             dd = np.repeat(d / 3.0, 3, axis=0)
         else:
             dd = np.concatenate([d[:1] / 2.0, d[:1] / 2.0, d[1:-1], d[-1:] / 2.0, d[-1:] / 2.0])
-        h = np.maximum(1.5 * dd / self.v_max, 2.0 * np.sqrt(dd / self.a_max))
-        if self.j_max is not None:
-            h = np.maximum(h, np.cbrt(6.0 * dd / self.j_max))
+        h = np.maximum(
+            1.5 * dd / self.limits.velocity, 2.0 * np.sqrt(dd / self.limits.acceleration)
+        )
+        if self.limits.jerk is not None:
+            h = np.maximum(h, np.cbrt(6.0 * dd / self.limits.jerk))
         h = h.max(axis=1)
         top = h.max()
         if top <= 0.0:
@@ -252,10 +262,24 @@ class Problem:
         """
         ks = self.states(h, knot_positions=knot_positions)
         vpk, apk, jpk = self._peaks(ks)
-        c = max(float(np.max(vpk / self.v_max)), float(np.sqrt(np.max(apk / self.a_max))))
-        if self.j_max is not None:
-            c = max(c, float(np.cbrt(np.max(jpk / self.j_max))))
+        c = max(
+            float(np.max(vpk / self.limits.velocity)),
+            float(np.sqrt(np.max(apk / self.limits.acceleration))),
+        )
+        if self.limits.jerk is not None:
+            c = max(c, float(np.cbrt(np.max(jpk / self.limits.jerk))))
         return max(c, float(self.min_interval / np.min(h)))
+
+    def polished(self, h: np.ndarray) -> np.ndarray:
+        """A converged point made exactly feasible where the scaling law allows.
+
+        SLSQP and IPOPT meet constraints to their tolerance only; stretching time
+        by the (tiny) factor that the scaling law gives removes the excess.
+        """
+        h = np.maximum(h, self.min_interval)
+        if self.rests_at_ends and not self.evaluate(h).feasible:
+            return self.scale_to_feasible(h, allow_shrink=False)
+        return h
 
     def scale_to_feasible(
         self, h: np.ndarray, allow_shrink: bool = True, knot_positions: np.ndarray | None = None
@@ -284,12 +308,12 @@ class Problem:
         ``tight`` is ``scale_to_feasible(h)`` when the caller has it already.
         """
         tight = self.scale_to_feasible(h, knot_positions=knot_positions) if tight is None else tight
-        if self.w_jerk <= 0.0:
+        if self.weights.jerk <= 0.0:
             return tight
         jerk_sum = float(
             np.abs(self.states(tight, knot_positions=knot_positions).jerk).max(axis=0).sum()
         )
-        c = (3.0 * self.w_jerk * jerk_sum / (self.w_time * float(tight.sum()))) ** 0.25
+        c = (3.0 * self.weights.jerk * jerk_sum / (self.weights.time * float(tight.sum()))) ** 0.25
         return tight * max(c, 1.0)
 
     # ------------------------------------------------------------------ #
@@ -321,13 +345,13 @@ class Problem:
         n_i = self.n_intervals
         shrink = 1.0 - LIMIT_MARGIN
         v_ext, tau, at_end = self._velocity_extremum(ks)
-        vlim, alim = self.v_max * shrink, self.a_max * shrink
+        vlim, alim = self.limits.velocity * shrink, self.limits.acceleration * shrink
         # Rows: velocity at interior knots, velocity extremum per interval,
         # acceleration at interior knots, and (without epigraph) jerk.
         parts = [ks.velocity[1:-1] / vlim, v_ext / vlim, ks.acceleration[1:-1] / alim]
-        direct_jerk = jerk_bound is None and self.j_max is not None
+        direct_jerk = jerk_bound is None and self.limits.jerk is not None
         if direct_jerk:
-            parts.append(ks.jerk / (self.j_max * shrink))
+            parts.append(ks.jerk / (self.limits.jerk * shrink))
         ratio = np.concatenate(parts)  # (R, N)
         # One row per symmetric limit: 1 - |x|/L >= 0. Its kink at x = 0 is
         # where the row is slackest (g = 1), so SQP never sees it; and half
@@ -342,7 +366,7 @@ class Problem:
             dv_ext[idx, idx] += np.where(at_end, ks.acceleration[1:], 0.0)
             gparts = [sens.velocity[1:-1] / vlim, dv_ext / vlim, sens.acceleration[1:-1] / alim]
             if direct_jerk:
-                gparts.append(sens.jerk / (self.j_max * shrink))
+                gparts.append(sens.jerk / (self.limits.jerk * shrink))
             grads = [-sign[:, None, :] * np.concatenate(gparts)]  # (R, I, N)
         if jerk_bound is not None:
             ref = jerk_ref
@@ -350,7 +374,7 @@ class Problem:
             values.append(jerk_bound / ref - np.abs(jr))
             if derivatives:
                 grads.append(-np.sign(jr)[:, None, :] * (sens.jerk / ref))
-        if self.p_min is not None or self.p_max is not None:
+        if self.limits.position_min is not None or self.limits.position_max is not None:
             self._position_rows(ks, derivatives, values, grads)
         g = np.concatenate(values).reshape(-1)  # row r * N + n: joint n
         # Limit rows are all but the epigraph pair; >= -LIMIT_MARGIN / 2 there
@@ -373,12 +397,12 @@ class Problem:
         """Append the position-limit rows (and their gradients) to ``values`` (``grads``)."""
         pmin, pmax, gmin, gmax = self._position_extremes(ks, derivatives)
         span = self._position_span()
-        if self.p_max is not None:
-            values.append((self.p_max - LIMIT_MARGIN * span - pmax) / span)
+        if self.limits.position_max is not None:
+            values.append((self.limits.position_max - LIMIT_MARGIN * span - pmax) / span)
             if derivatives:
                 grads.append(-gmax / span)
-        if self.p_min is not None:
-            values.append((pmin - self.p_min - LIMIT_MARGIN * span) / span)
+        if self.limits.position_min is not None:
+            values.append((pmin - self.limits.position_min - LIMIT_MARGIN * span) / span)
             if derivatives:
                 grads.append(gmin / span)
 

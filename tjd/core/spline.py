@@ -12,7 +12,8 @@ Per joint the trajectory is the C2 piecewise cubic whose knot accelerations
         = 6 [(p_{k+1} - p_k) / h_k - (p_k - p_{k-1}) / h_{k-1}],   k = 1..K-2
 
 with the virtual positions eliminated through the boundary conditions
-(paper eqs. 4-5, see docs/errata.md)
+(paper eqs. 4-5, see docs/errata.md), with v_s, a_s the start and v_e, a_e
+the end velocity and acceleration:
 
     p_1     = p_0     + h_0 v_s     + h_0^2 a_s / 3     + h_0^2 a_1 / 6
     p_{K-2} = p_{K-1} - h_{K-2} v_e + h_{K-2}^2 a_e / 3 + h_{K-2}^2 a_{K-2} / 6.
@@ -139,7 +140,7 @@ def evaluate_spline(
         raise ValueError(
             f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}"
         )
-    v_s, a_s, v_e, a_e = _boundary(
+    start_velocity, start_acceleration, end_velocity, end_acceleration = _boundary(
         n, start_velocity, start_acceleration, end_velocity, end_acceleration
     )
 
@@ -149,8 +150,8 @@ def evaluate_spline(
 
     p = np.array(knot_positions, dtype=float)
     # Virtual knots as c + d * a (the a-independent part goes into the RHS).
-    c_first = p[0] + h0 * v_s + h0 * h0 * a_s / 3.0
-    c_last = p[last] - hl * v_e + hl * hl * a_e / 3.0
+    c_first = p[0] + h0 * start_velocity + h0 * h0 * start_acceleration / 3.0
+    c_last = p[last] - hl * end_velocity + hl * hl * end_acceleration / 3.0
     d_first = h0 * h0 / 6.0
     d_last = hl * hl / 6.0
     p[1] = c_first
@@ -159,8 +160,8 @@ def evaluate_spline(
     # Rows r = 0..L-1 stand for the continuity equation at knot k = r + 1.
     slope = np.diff(p, axis=0) / h[:, None]  # (K-1, N)
     rhs = 6.0 * (slope[1:] - slope[:-1])  # (L, N)
-    rhs[0] -= h0 * a_s
-    rhs[-1] -= hl * a_e
+    rhs[0] -= h0 * start_acceleration
+    rhs[-1] -= hl * end_acceleration
 
     lower = h[1:-1].copy()  # A[r+1, r] = h_{r+1}
     diag = 2.0 * (h[:-1] + h[1:])  # A[r, r] = 2 (h_r + h_{r+1})
@@ -178,9 +179,9 @@ def evaluate_spline(
     moments = _solve_tridiagonal(banded, rhs)
 
     a = np.empty((k_count, n))
-    a[0] = a_s
+    a[0] = start_acceleration
     a[1:last] = moments
-    a[last] = a_e
+    a[last] = end_acceleration
     p[1] = c_first + d_first * a[1]
     p[vlast] = c_last + d_last * a[vlast]
 
@@ -192,7 +193,9 @@ def evaluate_spline(
 
     sens = None
     if derivatives:
-        sens = _sensitivities(h, p, a, v, jerk, v_s, v_e, d_first, d_last, banded)
+        sens = _sensitivities(
+            h, p, a, v, jerk, start_velocity, end_velocity, d_first, d_last, banded
+        )
     return KnotStates(h, p, v, a, jerk, sens)
 
 
@@ -214,8 +217,8 @@ def _sensitivities(
     a: np.ndarray,
     v: np.ndarray,
     jerk: np.ndarray,
-    v_s: np.ndarray,
-    v_e: np.ndarray,
+    start_velocity: np.ndarray,
+    end_velocity: np.ndarray,
     d_first: float,
     d_last: float,
     banded: np.ndarray,
@@ -233,8 +236,8 @@ def _sensitivities(
     dg = np.zeros((rows, n_int, n))
     dg[r, k - 1] += a[k - 1] + 2.0 * a[k] - 6.0 * (p[k] - p[k - 1]) / (h[k - 1] ** 2)[:, None]
     dg[r, k] += 2.0 * a[k] + a[k + 1] + 6.0 * (p[k + 1] - p[k]) / (h[k] ** 2)[:, None]
-    dp1_dh0 = v_s + 2.0 * h[0] * a[0] / 3.0 + h[0] * a[1] / 3.0
-    dpl_dhl = -v_e + 2.0 * h[vlast] * a[last] / 3.0 + h[vlast] * a[vlast] / 3.0
+    dp1_dh0 = start_velocity + 2.0 * h[0] * a[0] / 3.0 + h[0] * a[1] / 3.0
+    dpl_dhl = -end_velocity + 2.0 * h[vlast] * a[last] / 3.0 + h[vlast] * a[vlast] / 3.0
     dg[0, 0] += 6.0 * (1.0 / h[0] + 1.0 / h[1]) * dp1_dh0
     dg[1, 0] += -6.0 / h[1] * dp1_dh0
     dg[rows - 1, vlast] += 6.0 * (1.0 / h[vlast] + 1.0 / h[vlast - 1]) * dpl_dhl
@@ -284,7 +287,7 @@ def dense_knot_accelerations(
     q = np.asarray(waypoints, dtype=float)
     m, n = q.shape
     k_count = m + 2
-    v_s, a_s, v_e, a_e = _boundary(
+    start_velocity, start_acceleration, end_velocity, end_acceleration = _boundary(
         n, start_velocity, start_acceleration, end_velocity, end_acceleration
     )
     p_known = waypoints_to_knots(q)
@@ -311,15 +314,15 @@ def dense_knot_accelerations(
         # Start velocity: v_0 = (p_1 - p_0)/h_0 - h_0 a_0/3 - h_0 a_1/6.
         mat[row, ip(1)], mat[row, ip(0)] = 1.0 / h[0], -1.0 / h[0]
         mat[row, ia(0)], mat[row, ia(1)] = -h[0] / 3.0, -h[0] / 6.0
-        rhs[row] = v_s[j]
+        rhs[row] = start_velocity[j]
         row += 1
-        # End velocity: v_e = (p_L - p_{L-1})/h + h a_L/3 + h a_{L-1}/6.
+        # End velocity: end_velocity = (p_L - p_{L-1})/h + h a_L/3 + h a_{L-1}/6.
         hl = h[vlast]
         mat[row, ip(last)], mat[row, ip(vlast)] = 1.0 / hl, -1.0 / hl
         mat[row, ia(last)], mat[row, ia(vlast)] = hl / 3.0, hl / 6.0
-        rhs[row] = v_e[j]
+        rhs[row] = end_velocity[j]
         row += 1
-        for col, value in ((ia(0), a_s[j]), (ia(last), a_e[j])):
+        for col, value in ((ia(0), start_acceleration[j]), (ia(last), end_acceleration[j])):
             mat[row, col] = 1.0
             rhs[row] = value
             row += 1

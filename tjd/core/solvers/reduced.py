@@ -2,8 +2,9 @@
 
 Decision variables: the M+1 intervals h in [s] (as h / h0) and, when the
 jerk weight is positive, one epigraph variable per joint standing for
-max_i |jerk_{i,n}| (normalised by its value at the start). The objective is linear in them; the
-constraints come with analytic Jacobians from :class:`~tjd.core.problem.Problem`.
+max_i |jerk_{i,n}| (normalised by its value at the start). The objective is
+linear in them; the constraints come with analytic Jacobians from
+:class:`~tjd.core.problem.Problem`.
 
 Anytime: every point the solver evaluates that meets all limits is a
 candidate, and a deadline stops the solver between evaluations; the best
@@ -51,6 +52,85 @@ class SqpResult:
     best_knot_positions: np.ndarray | None = None
 
 
+class _ScaledModel:
+    """The reduced problem in unit-sized variables x = (h / h0, s / ref), with one cached
+    evaluation per point, the best feasible point seen and the deadline check."""
+
+    def __init__(
+        self, problem: Problem, h0: np.ndarray, deadline: float | None, clock: Callable[[], float]
+    ) -> None:
+        self.problem, self.deadline, self.clock = problem, deadline, clock
+        self.n_i = problem.n_intervals
+        self.use_epigraph = problem.weights.jerk > 0.0
+        jerk0 = np.abs(problem.states(h0).jerk).max(axis=0)
+        ref = np.where(jerk0 > 0.0, jerk0, 1.0)
+        if problem.limits.jerk is not None:
+            ref = np.minimum(ref, problem.limits.jerk)
+        self.ref = ref
+        w = problem.weights
+        f_scale = w.time * float(h0.sum()) + w.jerk * float(jerk0.sum())
+        f_scale = f_scale if f_scale > 0 else 1.0
+        # Unit-sized variables (h / h0): SLSQP's BFGS starts from the identity,
+        # and this halves the iterations on typical tasks.
+        self.h_unit = h0.copy()
+        c_obj = np.full(self.n_i, w.time) * self.h_unit
+        if self.use_epigraph:
+            c_obj = np.concatenate([c_obj, w.jerk * ref])
+        self.c_obj = c_obj / f_scale
+        x0 = np.concatenate([h0 / self.h_unit, jerk0 / ref]) if self.use_epigraph else h0 / h0
+        self.lower = np.full(x0.size, 0.0)
+        self.lower[: self.n_i] = problem.min_interval / self.h_unit
+        self.upper = np.full(x0.size, np.inf)
+        if self.use_epigraph and problem.limits.jerk is not None:
+            self.upper[self.n_i :] = problem.limits.jerk * (1.0 - 1e-9) / ref
+        self.x0 = np.clip(x0, self.lower, self.upper)
+        self.x: np.ndarray | None = None
+        self.g = self.jac = np.empty(0)
+        self.best_h: np.ndarray | None = None
+        self.best_f = np.inf
+        self.evaluations = 0
+
+    def intervals(self, x: np.ndarray) -> np.ndarray:
+        return x[: self.n_i] * self.h_unit
+
+    def compute(self, x: np.ndarray) -> None:
+        if self.x is not None and np.array_equal(self.x, x):
+            return
+        if self.deadline is not None and self.clock() > self.deadline:
+            raise _DeadlineReached
+        problem, ref = self.problem, self.ref
+        h = self.intervals(x)
+        if np.any(h <= 0.0) or not np.all(np.isfinite(x)):
+            # SLSQP may probe outside the bounds in a line search; answer
+            # with a clearly infeasible point rather than a singular solve.
+            h = np.maximum(h, problem.min_interval)
+        s = x[self.n_i :] * ref if self.use_epigraph else None
+        c = problem.constraint_values(h, s, jerk_ref=ref, derivatives=True)
+        dg_dx = c.d_dh * self.h_unit[None, :]
+        self.jac = dg_dx if c.d_ds is None else np.hstack([dg_dx, c.d_ds * ref[None, :]])
+        self.x, self.g = x.copy(), c.values
+        self.evaluations += 1
+        if c.limits_met:
+            w = problem.weights
+            f_true = w.time * float(h.sum()) + w.jerk * float(
+                np.abs(c.states.jerk).max(axis=0).sum()
+            )
+            if f_true < self.best_f:
+                self.best_h, self.best_f = h.copy(), f_true
+
+    def fun(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        self.compute(x)
+        return float(self.c_obj @ x), self.c_obj
+
+    def cons(self, x: np.ndarray) -> np.ndarray:
+        self.compute(x)
+        return self.g
+
+    def cons_jac(self, x: np.ndarray) -> np.ndarray:
+        self.compute(x)
+        return self.jac
+
+
 def solve_sqp(
     problem: Problem,
     h0: np.ndarray,
@@ -64,109 +144,39 @@ def solve_sqp(
 
     ``deadline`` is a value of ``clock()`` (seconds).
     """
-    n_i, n = problem.n_intervals, problem.n_joints
-    use_epigraph = problem.w_jerk > 0.0
-    h0 = np.asarray(h0, dtype=float)
-    ks0 = problem.states(h0)
-    jerk0 = np.abs(ks0.jerk).max(axis=0)
-    ref = np.where(jerk0 > 0.0, jerk0, 1.0)
-    if problem.j_max is not None:
-        ref = np.minimum(ref, problem.j_max)
-    f_scale = problem.w_time * float(h0.sum()) + problem.w_jerk * float(jerk0.sum())
-    f_scale = f_scale if f_scale > 0 else 1.0
-
-    # Unit-sized variables (h / h0): SLSQP's BFGS starts from the identity,
-    # and this halves the iterations on typical tasks.
-    h_unit = h0.copy()
-    c_obj = np.full(n_i, problem.w_time) * h_unit
-    if use_epigraph:
-        c_obj = np.concatenate([c_obj, problem.w_jerk * ref])
-    c_obj = c_obj / f_scale
-    x0 = np.concatenate([h0 / h_unit, jerk0 / ref]) if use_epigraph else h0 / h_unit
-
-    lower = np.full(x0.size, 0.0)
-    lower[:n_i] = problem.min_interval / h_unit
-    upper = np.full(x0.size, np.inf)
-    if use_epigraph:
-        lower[n_i:] = 0.0
-        if problem.j_max is not None:
-            upper[n_i:] = problem.j_max * (1.0 - 1e-9) / ref
-    bounds = list(zip(lower, upper))
-    x0 = np.clip(x0, lower, upper)
-
-    cache: dict[str, object] = {"x": None}
-    best: dict[str, object] = {"h": None, "f": np.inf}
-    counters = {"evaluations": 0, "iterations": 0}
-
-    def compute(x: np.ndarray) -> None:
-        if cache["x"] is not None and np.array_equal(cache["x"], x):
-            return
-        if deadline is not None and clock() > deadline:
-            raise _DeadlineReached
-        h = x[:n_i] * h_unit
-        if np.any(h <= 0.0) or not np.all(np.isfinite(x)):
-            # SLSQP may probe outside the bounds in a line search; answer
-            # with a clearly infeasible point rather than a singular solve.
-            h = np.maximum(h, problem.min_interval)
-        s = x[n_i:] * ref if use_epigraph else None
-        c = problem.constraint_values(h, s, jerk_ref=ref, derivatives=True)
-        ks = c.states
-        dg_dx = c.d_dh * h_unit[None, :]
-        jac = dg_dx if c.d_ds is None else np.hstack([dg_dx, c.d_ds * ref[None, :]])
-        cache.update(x=x.copy(), g=c.values, jac=jac)
-        counters["evaluations"] += 1
-        if c.limits_met:
-            f_true = problem.w_time * float(h.sum()) + problem.w_jerk * float(
-                np.abs(ks.jerk).max(axis=0).sum()
-            )
-            if f_true < best["f"]:
-                best.update(h=h.copy(), f=f_true)
-
-    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
-        compute(x)
-        return float(c_obj @ x), c_obj
-
-    def cons(x: np.ndarray) -> np.ndarray:
-        compute(x)
-        return cache["g"]  # type: ignore[return-value]
-
-    def cons_jac(x: np.ndarray) -> np.ndarray:
-        compute(x)
-        return cache["jac"]  # type: ignore[return-value]
-
-    deadline_hit = False
-    converged = False
-    message = ""
-    x_final = x0
+    model = _ScaledModel(problem, np.asarray(h0, dtype=float), deadline, clock)
+    deadline_hit = converged = False
+    message, iterations = "", 0
+    x_final = model.x0
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = minimize(
-                fun,
-                x0,
+                model.fun,
+                model.x0,
                 jac=True,
                 method="SLSQP",
-                bounds=bounds,
-                constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                bounds=list(zip(model.lower, model.upper, strict=True)),
+                constraints=[{"type": "ineq", "fun": model.cons, "jac": model.cons_jac}],
                 options={"maxiter": max_iterations, "ftol": tolerance},
             )
         x_final = res.x
         converged = bool(res.success)
         message = str(res.message)
-        counters["iterations"] = int(getattr(res, "nit", 0))
-        compute(x_final)  # the final point is a candidate too
+        iterations = int(getattr(res, "nit", 0))
+        model.compute(x_final)  # the final point is a candidate too
     except _DeadlineReached:
         deadline_hit = True
         message = "time budget reached"
-        x_final = cache["x"] if cache["x"] is not None else x0  # type: ignore[assignment]
+        x_final = model.x if model.x is not None else model.x0
     return SqpResult(
-        intervals=np.maximum(np.asarray(x_final)[:n_i] * h_unit, problem.min_interval),
+        intervals=np.maximum(model.intervals(np.asarray(x_final)), problem.min_interval),
         converged=converged,
         deadline_hit=deadline_hit,
-        iterations=counters["iterations"],
-        evaluations=counters["evaluations"],
-        best_feasible=best["h"],  # type: ignore[arg-type]
-        best_objective=float(best["f"]),  # type: ignore[arg-type]
+        iterations=iterations,
+        evaluations=model.evaluations,
+        best_feasible=model.best_h,
+        best_objective=float(model.best_f),
         message=message,
     )
 
@@ -178,7 +188,6 @@ def reduced_optimum(problem: Problem, starts: int = 8, seed: int = 3) -> float:
     rescalings of it per interval (0.3x to 3x); rest-to-rest tasks only.
     Tests and tools/bench_planner.py compare the structured solver with it.
     """
-    from ..planner import _polish  # the planner's own tolerance polish, not a copy of it
 
     rng = np.random.default_rng(seed)
     base = problem.scale_to_feasible(problem.initial_guess())
@@ -186,7 +195,7 @@ def reduced_optimum(problem: Problem, starts: int = 8, seed: int = 3) -> float:
     for k in range(starts):
         h0 = base if k == 0 else problem.scale_to_feasible(base * rng.uniform(0.3, 3.0, base.size))
         result = solve_sqp(problem, h0)
-        for h in (result.best_feasible, _polish(problem, result.intervals)):
+        for h in (result.best_feasible, problem.polished(result.intervals)):
             if h is not None and (ev := problem.evaluate(h)).feasible:
                 best = min(best, ev.objective)
     return float(best)

@@ -22,7 +22,7 @@ start, or at the acceleration's zero when the acceleration changes sign
 inside the interval (paper eq. 10); together these cover every knot, so no
 separate knot-velocity rows are needed. Jerk enters through the epigraph
 rows ``|a_{k+1} - a_k| <= s h_k`` (the jerk limit is then a bound on s), or,
-without a jerk weight, through ``|a_{k+1} - a_k| <= j_max h_k``; IPOPT gets
+without a jerk weight, through ``|a_{k+1} - a_k| <= jerk_limit h_k``; IPOPT gets
 each pair as one equality ``a_{k+1} - a_k = u_k b h_k`` with ``|u_k| <= 1``
 (an interior point adds a slack per inequality row: the KKT system is a
 quarter smaller).
@@ -155,7 +155,7 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     """
     m, n = problem.waypoints.shape
     key = StructureKey(
-        m, n, problem.j_max is not None, problem.w_jerk > 0.0, Backend.IPOPT, free_knots
+        m, n, problem.limits.jerk is not None, problem.weights.jerk > 0.0, Backend.IPOPT, free_knots
     )
     return (
         replace(key, backend=Backend.SQP_QPOASES)
@@ -187,7 +187,7 @@ def _model(key: StructureKey):
     sym = ca.SX if key.backend is Backend.SQP_QPOASES else ca.MX
     m, n, layout = key.n_waypoints, key.n_joints, key.layout
     h = sym.sym("h", key.n_intervals)
-    acc = sym.sym("a", key.n_knots - 2, n)  # interior knots 1..K-2, / a_max
+    acc = sym.sym("a", key.n_knots - 2, n)  # interior knots 1..K-2, / acceleration_limit
     free = sym.sym("pf", key.n_free_positions, n)  # virtual and free knots, / p_scale
     eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
     # IPOPT: each interval's jerk as a fraction u of its bound (one equality
@@ -196,12 +196,28 @@ def _model(key: StructureKey):
     jerk_fraction = _uses_jerk_fraction(key)
     u = sym.sym("u", key.n_intervals, n) if jerk_fraction else sym(0, 1)
     q = sym.sym("q", m, n)  # waypoints / p_scale
-    v_max, a_max, j_max, p_scale, j_ref = (
-        sym.sym(name, n) for name in ("v_max", "a_max", "j_max", "p_scale", "j_ref")
+    velocity_limit, acceleration_limit, jerk_limit, p_scale, j_ref = (
+        sym.sym(name, n)
+        for name in ("velocity_limit", "acceleration_limit", "jerk_limit", "p_scale", "j_ref")
     )
-    v_s, a_s, v_e, a_e = (sym.sym(name, n) for name in ("v_s", "a_s", "v_e", "a_e"))
+    start_velocity, start_acceleration, end_velocity, end_acceleration = (
+        sym.sym(name, n)
+        for name in ("start_velocity", "start_acceleration", "end_velocity", "end_acceleration")
+    )
     w = sym.sym("w", 2)
-    p = ca.vertcat(ca.vec(q), v_max, a_max, j_max, p_scale, j_ref, v_s, a_s, v_e, a_e, w)
+    p = ca.vertcat(
+        ca.vec(q),
+        velocity_limit,
+        acceleration_limit,
+        jerk_limit,
+        p_scale,
+        j_ref,
+        start_velocity,
+        start_acceleration,
+        end_velocity,
+        end_acceleration,
+        w,
+    )
     # Every knot's position, in layout order, as a selection of waypoints and free positions.
     pick_q = ca.DM(
         ca.Sparsity.triplet(key.n_knots, m, list(layout.waypoint_knots), list(range(m))), 1.0
@@ -215,7 +231,9 @@ def _model(key: StructureKey):
     )
     equalities, velocity_rows, upper_rows = [], [], []
     for j in range(n):
-        a = ca.vertcat(a_s[j], acc[:, j] * a_max[j], a_e[j])  # (K,)
+        a = ca.vertcat(
+            start_acceleration[j], acc[:, j] * acceleration_limit[j], end_acceleration[j]
+        )  # (K,)
         if key.free_knots == 0:  # the paper's layout, written out (as before free knots existed)
             pos = (
                 ca.vertcat(q[0, j], free[0, j], q[1 : m - 1, j], free[1, j], q[m - 1, j])
@@ -233,18 +251,20 @@ def _model(key: StructureKey):
         v = slope - h * (a[:-1] / 3 + a[1:] / 6)  # at the start of each interval
         v_end = slope[-1] + h[-1] * (a[-1] / 3 + a[-2] / 6)
         equalities += [
-            continuity / v_max[j],
-            (v[0] - v_s[j]) / v_max[j],
-            (v_end - v_e[j]) / v_max[j],
+            continuity / velocity_limit[j],
+            (v[0] - start_velocity[j]) / velocity_limit[j],
+            (v_end - end_velocity[j]) / velocity_limit[j],
         ]
         a0, a1 = a[:-1], a[1:]
         crossing = a0 * a1 < 0
         rise = ca.if_else(crossing, a1 - a0, 1)  # never zero where it is used
-        velocity_rows.append(ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_max[j])
+        velocity_rows.append(
+            ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / velocity_limit[j]
+        )
         step = a1 - a0
-        bound = eps[j] * j_ref[j] if key.uses_epigraph else j_max[j]
+        bound = eps[j] * j_ref[j] if key.uses_epigraph else jerk_limit[j]
         if jerk_fraction:
-            equalities.append((step - u[:, j] * bound * h) / a_max[j])
+            equalities.append((step - u[:, j] * bound * h) / acceleration_limit[j])
         elif key.uses_epigraph or key.has_jerk_limit:
             upper_rows += [step - bound * h, -step - bound * h]
     eq = ca.vertcat(*equalities)
@@ -372,11 +392,11 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
     p_scale = np.maximum(np.abs(problem.waypoints).max(axis=0), 1.0)
     jerk0 = np.abs(start.jerk).max(axis=0)
     j_ref = np.where(jerk0 > 0.0, jerk0, 1.0)
-    if problem.j_max is not None:
-        j_ref = np.minimum(j_ref, problem.j_max)
+    if problem.limits.jerk is not None:
+        j_ref = np.minimum(j_ref, problem.limits.jerk)
     shrink = 1.0 - LIMIT_MARGIN
-    v_lim, a_lim = problem.v_max * shrink, problem.a_max * shrink
-    j_lim = problem.j_max * shrink if problem.j_max is not None else np.ones(n)
+    v_lim, a_lim = problem.limits.velocity * shrink, problem.limits.acceleration * shrink
+    j_lim = problem.limits.jerk * shrink if problem.limits.jerk is not None else np.ones(n)
     free = key.layout.free_position_knots
     x0 = [
         start.intervals,
@@ -388,9 +408,9 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
     if key.uses_epigraph:
         x0.append(jerk0 / j_ref)
         lower.append(np.zeros(n))
-        upper.append(j_lim / j_ref if problem.j_max is not None else np.full(n, np.inf))
+        upper.append(j_lim / j_ref if problem.limits.jerk is not None else np.full(n, np.inf))
     if _uses_jerk_fraction(key):
-        bound = jerk0 if key.uses_epigraph else j_lim  # eps * j_ref at the start, or j_max
+        bound = jerk0 if key.uses_epigraph else j_lim  # eps * j_ref at the start, or jerk_limit
         with np.errstate(divide="ignore", invalid="ignore"):
             fraction = np.where(bound > 0.0, start.jerk / bound, 0.0)
         x0.append(fraction.T.ravel())
@@ -406,11 +426,11 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
             j_lim,
             p_scale,
             j_ref,
-            problem.v_s,
-            problem.a_s,
-            problem.v_e,
-            problem.a_e,
-            [problem.w_time, problem.w_jerk],
+            problem.start.velocity,
+            problem.start.acceleration,
+            problem.end.velocity,
+            problem.end.acceleration,
+            [problem.weights.time, problem.weights.jerk],
         ]
     )
     zeros = np.zeros(built.n_equalities)

@@ -5,8 +5,8 @@ move over its segment would need, and the scaling law then stretches all
 intervals by one factor. On long paths that leaves most intervals far from
 their own limits (N = 7, M = 200: 15 % above the optimum). :func:`local_start`
 instead rescales each interval by its own limit ratio (the largest of
-peak velocity / v_max, sqrt(peak acceleration / a_max) and
-cbrt(|jerk| / j_max) over the joints on that interval), re-solves the
+peak velocity / velocity_limit, sqrt(peak acceleration / acceleration_limit) and
+cbrt(|jerk| / jerk_limit) over the joints on that interval), re-solves the
 spline, and takes the best point of each step after the exact uniform
 rescaling (:meth:`tjd.core.problem.Problem.scale_to_best`), so the result is
 feasible by construction and never worse than where it began.
@@ -52,9 +52,12 @@ def interval_ratios(problem: Problem, h: np.ndarray) -> np.ndarray:
         tau = np.where(jerk != 0.0, -a0 / jerk, 0.0)
     tau = np.clip(tau, 0.0, h[:, None])
     v_peak = np.maximum(np.maximum(v[:-1], v[1:]), np.abs(v0 + tau * (a0 + 0.5 * jerk * tau)))
-    ratio = np.maximum(v_peak / problem.v_max, np.sqrt(np.maximum(a[:-1], a[1:]) / problem.a_max))
-    if problem.j_max is not None:
-        ratio = np.maximum(ratio, np.cbrt(np.abs(jerk) / problem.j_max))
+    ratio = np.maximum(
+        v_peak / problem.limits.velocity,
+        np.sqrt(np.maximum(a[:-1], a[1:]) / problem.limits.acceleration),
+    )
+    if problem.limits.jerk is not None:
+        ratio = np.maximum(ratio, np.cbrt(np.abs(jerk) / problem.limits.jerk))
     return ratio.max(axis=1)
 
 
