@@ -1,4 +1,5 @@
-"""Free knots between waypoints: layout, contract, never worse than the paper's model, near time-optimal."""
+"""Free knots between waypoints: layout, contract, never worse than the paper's model,
+near time-optimal."""
 
 from __future__ import annotations
 
@@ -50,6 +51,7 @@ def test_subdivided_paper_optimum_is_the_same_motion():
     for x, y in zip(
         base.trajectory().evaluate(t),
         tjd.Trajectory(split.knot_times, split.position, split.acceleration).evaluate(t),
+        strict=True,
     ):
         np.testing.assert_allclose(x, y, atol=1e-9)
 

@@ -60,11 +60,11 @@ def test_knots_hit_c2_and_end_states(case):
     t = traj.knot_times
     left = traj.evaluate(t[1:-1] - 1e-9)
     right = traj.evaluate(t[1:-1] + 1e-9)
-    for lv, rv in zip(left, right):
+    for lv, rv in zip(left, right, strict=True):
         np.testing.assert_allclose(lv, rv, atol=1e-5 * scale)
     zeros = np.zeros(q.shape[1])
     v_s, a_s, v_e, a_e = (zeros if b is None else b for b in bc)
-    p0, v0, a0 = traj.evaluate(0.0)
+    _, v0, a0 = traj.evaluate(0.0)
     np.testing.assert_allclose(v0, v_s, atol=1e-9 * scale)
     np.testing.assert_allclose(a0, a_s, atol=1e-9 * scale)
     end_pos, end_vel, end_acc = traj.evaluate(traj.duration)

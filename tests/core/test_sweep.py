@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -24,7 +25,8 @@ def test_sweep_is_a_monotone_trade_off_and_free_knots_never_lose():
         assert [p.ratio for p in curve] == [0.5, 0.1, 0.02, 0.0]
         # more jerk weight: longer and smoother
         assert all(
-            a.duration > b.duration and a.jerk_sum < b.jerk_sum for a, b in zip(curve, curve[1:])
+            a.duration > b.duration and a.jerk_sum < b.jerk_sum
+            for a, b in itertools.pairwise(curve)
         )
     by = {(p.free_knots, p.ratio): p.solution.objective for p in result.points}
     assert all(by[(2, r)] <= by[(0, r)] * (1 + 1e-12) for r in (0.5, 0.1, 0.02, 0.0))
