@@ -49,17 +49,17 @@ from collections import OrderedDict
 from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass, replace
-from enum import Enum
 
 import casadi as ca
 import numpy as np
 
-from ..knots import KnotLayout, knot_layout
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
+from .model import build_model, uses_jerk_fraction
 from .reduced import SqpResult
 from .rounding import quantised
 from .start import BestScaled
+from .structure import SMALL_PROBLEM_VARIABLES, Backend, StructureKey, structure_key
 from .watch import IterationWatch, silent_stdout
 
 __all__ = [
@@ -72,96 +72,8 @@ __all__ = [
     "warm_up",
 ]
 
-#: Problems with at most this many decision variables use SQP + qpOASES;
-#: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
-SMALL_PROBLEM_VARIABLES = 40
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
-
-
-class Backend(str, Enum):
-    """Which CasADi solver runs the simultaneous formulation."""
-
-    SQP_QPOASES = "sqpmethod+qpoases"
-    IPOPT = "ipopt"
-
-
-@dataclass(frozen=True)
-class StructureKey:
-    """Everything a built solver depends on; the rest are parameters."""
-
-    n_waypoints: int
-    n_joints: int
-    has_jerk_limit: bool
-    uses_epigraph: bool
-    backend: Backend
-    free_knots: int = 0
-
-    @property
-    def layout(self) -> KnotLayout:
-        return knot_layout(self.n_waypoints, self.free_knots)
-
-    @property
-    def n_knots(self) -> int:
-        return self.n_waypoints + 2 + self.free_knots * (self.n_waypoints - 1)
-
-    @property
-    def n_intervals(self) -> int:
-        return self.n_knots - 1
-
-    @property
-    def n_free_positions(self) -> int:
-        """Knots whose positions are variables: the two virtual ones and the free ones."""
-        return self.n_knots - self.n_waypoints
-
-    @property
-    def n_rows(self) -> int:
-        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows.
-
-        Counts the reduced form's two jerk rows per interval and joint; the
-        IPOPT model has one row and one more variable there instead, so
-        ``n_variables + n_rows`` is the same for both.
-        """
-        k, n = self.n_knots, self.n_joints
-        jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
-        return n * k + n * (k - 1) + jerk_rows
-
-    @property
-    def first_iteration_seconds(self) -> float:
-        """A pessimistic estimate in [s] of IPOPT's set-up and first iteration.
-
-        Measured 10-31 us per variable and row (tools/bench_planner.py sizes,
-        N = 7 to 32, M = 50 to 1000, on a loaded 2-core VM); 45 us leaves
-        headroom. It depends on the sizes only, so the choice it drives is
-        deterministic.
-        """
-        return 45e-6 * (self.n_variables + self.n_rows)
-
-    @property
-    def n_variables(self) -> int:
-        n = self.n_joints
-        return (
-            self.n_intervals
-            + (self.n_knots - 2) * n
-            + self.n_free_positions * n
-            + (n if self.uses_epigraph else 0)
-        )
-
-
-def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
-    """The structure of ``problem`` with ``free_knots`` per waypoint gap.
-
-    The backend is chosen by its size.
-    """
-    m, n = problem.waypoints.shape
-    key = StructureKey(
-        m, n, problem.limits.jerk is not None, problem.weights.jerk > 0.0, Backend.IPOPT, free_knots
-    )
-    return (
-        replace(key, backend=Backend.SQP_QPOASES)
-        if key.n_variables <= SMALL_PROBLEM_VARIABLES
-        else key
-    )
 
 
 @dataclass
@@ -175,109 +87,6 @@ class _Built:
     n_box_rows: int
     n_upper_rows: int
     lock: threading.Lock
-
-
-def _model(key: StructureKey):
-    """The symbolic NLP of one structure: (x, p, f, g, row counts).
-
-    Scalar expressions (SX) for small problems, where CasADi evaluates
-    them fastest; matrix expressions (MX) for large ones, so that the graph
-    and its build time grow with N only, not with M.
-    """
-    sym = ca.SX if key.backend is Backend.SQP_QPOASES else ca.MX
-    m, n, layout = key.n_waypoints, key.n_joints, key.layout
-    h = sym.sym("h", key.n_intervals)
-    acc = sym.sym("a", key.n_knots - 2, n)  # interior knots 1..K-2, / acceleration_limit
-    free = sym.sym("pf", key.n_free_positions, n)  # virtual and free knots, / p_scale
-    eps = sym.sym("s", n) if key.uses_epigraph else sym(0, 1)
-    # IPOPT: each interval's jerk as a fraction u of its bound (one equality
-    # row and a variable bounded by +-1, instead of two inequality rows with
-    # a slack each: a KKT system a quarter smaller; docs/solver.md).
-    jerk_fraction = _uses_jerk_fraction(key)
-    u = sym.sym("u", key.n_intervals, n) if jerk_fraction else sym(0, 1)
-    q = sym.sym("q", m, n)  # waypoints / p_scale
-    velocity_limit, acceleration_limit, jerk_limit, p_scale, j_ref = (
-        sym.sym(name, n)
-        for name in ("velocity_limit", "acceleration_limit", "jerk_limit", "p_scale", "j_ref")
-    )
-    start_velocity, start_acceleration, end_velocity, end_acceleration = (
-        sym.sym(name, n)
-        for name in ("start_velocity", "start_acceleration", "end_velocity", "end_acceleration")
-    )
-    w = sym.sym("w", 2)
-    p = ca.vertcat(
-        ca.vec(q),
-        velocity_limit,
-        acceleration_limit,
-        jerk_limit,
-        p_scale,
-        j_ref,
-        start_velocity,
-        start_acceleration,
-        end_velocity,
-        end_acceleration,
-        w,
-    )
-    # Every knot's position, in layout order, as a selection of waypoints and free positions.
-    pick_q = ca.DM(
-        ca.Sparsity.triplet(key.n_knots, m, list(layout.waypoint_knots), list(range(m))), 1.0
-    )
-    free_knots = layout.free_position_knots
-    pick_f = ca.DM(
-        ca.Sparsity.triplet(
-            key.n_knots, len(free_knots), list(free_knots), list(range(len(free_knots)))
-        ),
-        1.0,
-    )
-    equalities, velocity_rows, upper_rows = [], [], []
-    for j in range(n):
-        a = ca.vertcat(
-            start_acceleration[j], acc[:, j] * acceleration_limit[j], end_acceleration[j]
-        )  # (K,)
-        if key.free_knots == 0:  # the paper's layout, written out (as before free knots existed)
-            pos = (
-                ca.vertcat(q[0, j], free[0, j], q[1 : m - 1, j], free[1, j], q[m - 1, j])
-                * p_scale[j]
-            )
-        else:
-            pos = (ca.mtimes(pick_q, q[:, j]) + ca.mtimes(pick_f, free[:, j])) * p_scale[j]
-        slope = (pos[1:] - pos[:-1]) / h
-        continuity = (
-            h[:-1] * a[:-2]
-            + 2 * (h[:-1] + h[1:]) * a[1:-1]
-            + h[1:] * a[2:]
-            - 6 * (slope[1:] - slope[:-1])
-        )
-        v = slope - h * (a[:-1] / 3 + a[1:] / 6)  # at the start of each interval
-        v_end = slope[-1] + h[-1] * (a[-1] / 3 + a[-2] / 6)
-        equalities += [
-            continuity / velocity_limit[j],
-            (v[0] - start_velocity[j]) / velocity_limit[j],
-            (v_end - end_velocity[j]) / velocity_limit[j],
-        ]
-        a0, a1 = a[:-1], a[1:]
-        crossing = a0 * a1 < 0
-        rise = ca.if_else(crossing, a1 - a0, 1)  # never zero where it is used
-        velocity_rows.append(
-            ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / velocity_limit[j]
-        )
-        step = a1 - a0
-        bound = eps[j] * j_ref[j] if key.uses_epigraph else jerk_limit[j]
-        if jerk_fraction:
-            equalities.append((step - u[:, j] * bound * h) / acceleration_limit[j])
-        elif key.uses_epigraph or key.has_jerk_limit:
-            upper_rows += [step - bound * h, -step - bound * h]
-    eq = ca.vertcat(*equalities)
-    box = ca.vertcat(*velocity_rows)
-    upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
-    x = ca.vertcat(h, ca.vec(acc), ca.vec(free), eps, ca.vec(u))
-    f = w[0] * ca.sum1(h) + (w[1] * ca.dot(j_ref, eps) if key.uses_epigraph else 0)
-    return x, p, f, ca.vertcat(eq, box, upper), (eq.shape[0], box.shape[0], upper.shape[0])
-
-
-def _uses_jerk_fraction(key: StructureKey) -> bool:
-    """Whether the model carries the jerk-fraction variables u (IPOPT with a jerk bound)."""
-    return key.backend is Backend.IPOPT and (key.uses_epigraph or key.has_jerk_limit)
 
 
 def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
@@ -326,7 +135,7 @@ def _built(key: StructureKey) -> _Built:
         if key in _cache:
             _cache.move_to_end(key)
             return _cache[key]
-    x, p, f, g, (n_eq, n_box, n_upper) = _model(key)
+    x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
     watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
     plugin, options = _options(key, watch)
     with silent_stdout():
@@ -409,7 +218,7 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
         x0.append(jerk0 / j_ref)
         lower.append(np.zeros(n))
         upper.append(j_lim / j_ref if problem.limits.jerk is not None else np.full(n, np.inf))
-    if _uses_jerk_fraction(key):
+    if uses_jerk_fraction(key):
         bound = jerk0 if key.uses_epigraph else j_lim  # eps * j_ref at the start, or jerk_limit
         with np.errstate(divide="ignore", invalid="ignore"):
             fraction = np.where(bound > 0.0, start.jerk / bound, 0.0)

@@ -1,0 +1,140 @@
+"""The symbolic NLP of the simultaneous formulation (see :mod:`.simultaneous` for the
+variables and rows), built once per :class:`~.structure.StructureKey`."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import casadi as ca
+
+from .structure import Backend, StructureKey
+
+__all__ = ["build_model", "uses_jerk_fraction"]
+
+
+class _Parameters(NamedTuple):
+    """The task's numbers as symbols, in the order of the parameter vector."""
+
+    q: Any  # waypoints / p_scale, (M, N)
+    velocity_limit: Any  # (N,) each
+    acceleration_limit: Any
+    jerk_limit: Any
+    p_scale: Any
+    j_ref: Any
+    start_velocity: Any
+    start_acceleration: Any
+    end_velocity: Any
+    end_acceleration: Any
+    w: Any  # the weights (time, jerk)
+
+    @classmethod
+    def symbols(cls, sym: Any, m: int, n: int) -> _Parameters:
+        vectors = [sym.sym(name, n) for name in cls._fields[1:-1]]
+        return cls(sym.sym("q", m, n), *vectors, sym.sym("w", 2))
+
+    def vector(self) -> Any:
+        return ca.vertcat(ca.vec(self.q), *self[1:])
+
+
+class _Variables(NamedTuple):
+    h: Any  # intervals, (I,)
+    acc: Any  # interior knot accelerations 1..K-2 / acceleration_limit, (K-2, N)
+    free: Any  # virtual and free knot positions / p_scale, (K-M, N)
+    eps: Any  # jerk epigraph per joint, (N,) or empty
+    u: Any  # jerk fraction per interval and joint (IPOPT), (I, N) or empty
+
+
+def build_model(key: StructureKey) -> tuple[Any, Any, Any, Any, tuple[int, int, int]]:
+    """The symbolic NLP of one structure: (x, p, f, g, row counts).
+
+    Scalar expressions (SX) for small problems, where CasADi evaluates
+    them fastest; matrix expressions (MX) for large ones, so that the graph
+    and its build time grow with N only, not with M.
+    """
+    sym = ca.SX if key.backend is Backend.SQP_QPOASES else ca.MX
+    m, n = key.n_waypoints, key.n_joints
+    # IPOPT: each interval's jerk as a fraction u of its bound (one equality
+    # row and a variable bounded by +-1, instead of two inequality rows with
+    # a slack each: a KKT system a quarter smaller; docs/solver.md).
+    var = _Variables(
+        sym.sym("h", key.n_intervals),
+        sym.sym("a", key.n_knots - 2, n),
+        sym.sym("pf", key.n_free_positions, n),
+        sym.sym("s", n) if key.uses_epigraph else sym(0, 1),
+        sym.sym("u", key.n_intervals, n) if uses_jerk_fraction(key) else sym(0, 1),
+    )
+    par = _Parameters.symbols(sym, m, n)
+    picks = _knot_picks(key)
+    equalities, velocity_rows, upper_rows = [], [], []
+    for j in range(n):
+        eqs, velocity, uppers = _joint_rows(key, j, var, par, picks)
+        equalities += eqs
+        velocity_rows.append(velocity)
+        upper_rows += uppers
+    eq = ca.vertcat(*equalities)
+    box = ca.vertcat(*velocity_rows)
+    upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
+    x = ca.vertcat(var.h, ca.vec(var.acc), ca.vec(var.free), var.eps, ca.vec(var.u))
+    f = par.w[0] * ca.sum1(var.h) + (
+        par.w[1] * ca.dot(par.j_ref, var.eps) if key.uses_epigraph else 0
+    )
+    g = ca.vertcat(eq, box, upper)
+    return x, par.vector(), f, g, (eq.shape[0], box.shape[0], upper.shape[0])
+
+
+def _knot_picks(key: StructureKey) -> tuple[Any, Any]:
+    """Every knot's position, in layout order, as a selection of waypoints and free positions."""
+    layout, m = key.layout, key.n_waypoints
+    pick_q = ca.DM(
+        ca.Sparsity.triplet(key.n_knots, m, list(layout.waypoint_knots), list(range(m))), 1.0
+    )
+    free_knots = layout.free_position_knots
+    pick_f = ca.DM(
+        ca.Sparsity.triplet(
+            key.n_knots, len(free_knots), list(free_knots), list(range(len(free_knots)))
+        ),
+        1.0,
+    )
+    return pick_q, pick_f
+
+
+def _joint_rows(
+    key: StructureKey, j: int, var: _Variables, par: _Parameters, picks: tuple[Any, Any]
+) -> tuple[list[Any], Any, list[Any]]:
+    """Joint ``j``'s rows: (equalities, velocity peaks, upper-bounded jerk rows)."""
+    m, h, q, free = key.n_waypoints, var.h, par.q, var.free
+    v_lim, a_lim = par.velocity_limit[j], par.acceleration_limit[j]
+    a = ca.vertcat(par.start_acceleration[j], var.acc[:, j] * a_lim, par.end_acceleration[j])
+    if key.free_knots == 0:  # the paper's layout, written out (as before free knots existed)
+        pos = ca.vertcat(q[0, j], free[0, j], q[1 : m - 1, j], free[1, j], q[m - 1, j])
+    else:
+        pos = ca.mtimes(picks[0], q[:, j]) + ca.mtimes(picks[1], free[:, j])
+    pos = pos * par.p_scale[j]
+    slope = (pos[1:] - pos[:-1]) / h
+    continuity = (h[:-1] * a[:-2] + 2 * (h[:-1] + h[1:]) * a[1:-1] + h[1:] * a[2:]) - 6 * (
+        slope[1:] - slope[:-1]
+    )
+    v = slope - h * (a[:-1] / 3 + a[1:] / 6)  # at the start of each interval
+    v_end = slope[-1] + h[-1] * (a[-1] / 3 + a[-2] / 6)
+    equalities = [
+        continuity / v_lim,
+        (v[0] - par.start_velocity[j]) / v_lim,
+        (v_end - par.end_velocity[j]) / v_lim,
+    ]
+    a0, a1 = a[:-1], a[1:]
+    crossing = a0 * a1 < 0
+    rise = ca.if_else(crossing, a1 - a0, 1)  # never zero where it is used
+    velocity = ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_lim
+    step = a1 - a0
+    bound = var.eps[j] * par.j_ref[j] if key.uses_epigraph else par.jerk_limit[j]
+    upper: list[Any] = []
+    if uses_jerk_fraction(key):
+        equalities.append((step - var.u[:, j] * bound * h) / a_lim)
+    elif key.uses_epigraph or key.has_jerk_limit:
+        upper = [step - bound * h, -step - bound * h]
+    return equalities, velocity, upper
+
+
+def uses_jerk_fraction(key: StructureKey) -> bool:
+    """Whether the model carries the jerk-fraction variables u (IPOPT with a jerk bound)."""
+    return key.backend is Backend.IPOPT and (key.uses_epigraph or key.has_jerk_limit)

@@ -1,0 +1,102 @@
+"""What a built solver of the simultaneous formulation depends on: the problem's
+structure (sizes, which limits exist, whether the jerk weight is positive) and the
+backend chosen by its size. The task's numbers are parameters."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from enum import Enum
+
+from ..knots import KnotLayout, knot_layout
+from ..problem import Problem
+
+__all__ = ["SMALL_PROBLEM_VARIABLES", "Backend", "StructureKey", "structure_key"]
+
+#: Problems with at most this many decision variables use SQP + qpOASES;
+#: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
+SMALL_PROBLEM_VARIABLES = 40
+
+
+class Backend(str, Enum):
+    """Which CasADi solver runs the simultaneous formulation."""
+
+    SQP_QPOASES = "sqpmethod+qpoases"
+    IPOPT = "ipopt"
+
+
+@dataclass(frozen=True)
+class StructureKey:
+    """Everything a built solver depends on; the rest are parameters."""
+
+    n_waypoints: int
+    n_joints: int
+    has_jerk_limit: bool
+    uses_epigraph: bool
+    backend: Backend
+    free_knots: int = 0
+
+    @property
+    def layout(self) -> KnotLayout:
+        return knot_layout(self.n_waypoints, self.free_knots)
+
+    @property
+    def n_knots(self) -> int:
+        return self.n_waypoints + 2 + self.free_knots * (self.n_waypoints - 1)
+
+    @property
+    def n_intervals(self) -> int:
+        return self.n_knots - 1
+
+    @property
+    def n_free_positions(self) -> int:
+        """Knots whose positions are variables: the two virtual ones and the free ones."""
+        return self.n_knots - self.n_waypoints
+
+    @property
+    def n_rows(self) -> int:
+        """Constraint rows: continuity and boundary velocities, velocity peaks, jerk rows.
+
+        Counts the reduced form's two jerk rows per interval and joint; the
+        IPOPT model has one row and one more variable there instead, so
+        ``n_variables + n_rows`` is the same for both.
+        """
+        k, n = self.n_knots, self.n_joints
+        jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
+        return n * k + n * (k - 1) + jerk_rows
+
+    @property
+    def first_iteration_seconds(self) -> float:
+        """A pessimistic estimate in [s] of IPOPT's set-up and first iteration.
+
+        Measured 10-31 us per variable and row (tools/bench_planner.py sizes,
+        N = 7 to 32, M = 50 to 1000, on a loaded 2-core VM); 45 us leaves
+        headroom. It depends on the sizes only, so the choice it drives is
+        deterministic.
+        """
+        return 45e-6 * (self.n_variables + self.n_rows)
+
+    @property
+    def n_variables(self) -> int:
+        n = self.n_joints
+        return (
+            self.n_intervals
+            + (self.n_knots - 2) * n
+            + self.n_free_positions * n
+            + (n if self.uses_epigraph else 0)
+        )
+
+
+def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
+    """The structure of ``problem`` with ``free_knots`` per waypoint gap.
+
+    The backend is chosen by its size.
+    """
+    m, n = problem.waypoints.shape
+    key = StructureKey(
+        m, n, problem.limits.jerk is not None, problem.weights.jerk > 0.0, Backend.IPOPT, free_knots
+    )
+    return (
+        replace(key, backend=Backend.SQP_QPOASES)
+        if key.n_variables <= SMALL_PROBLEM_VARIABLES
+        else key
+    )
