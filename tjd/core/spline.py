@@ -135,7 +135,6 @@ def evaluate_spline(
     """
     h = np.asarray(intervals, dtype=float)
     k_count, n = np.shape(knot_positions)
-    m = k_count - 2  # rows of the continuity system
     if h.shape != (k_count - 1,):
         raise ValueError(
             f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}"
@@ -163,19 +162,7 @@ def evaluate_spline(
     rhs[0] -= h0 * start_acceleration
     rhs[-1] -= hl * end_acceleration
 
-    lower = h[1:-1].copy()  # A[r+1, r] = h_{r+1}
-    diag = 2.0 * (h[:-1] + h[1:])  # A[r, r] = 2 (h_r + h_{r+1})
-    upper = h[1:-1].copy()  # A[r, r+1] = h_{r+1}
-    # Coefficients of p_1 in rows k=1, 2 and of p_{K-2} in rows k=K-2, K-3.
-    diag[0] += 6.0 * (1.0 / h[0] + 1.0 / h[1]) * d_first
-    lower[0] += -6.0 / h[1] * d_first
-    diag[-1] += 6.0 * (1.0 / h[vlast] + 1.0 / h[vlast - 1]) * d_last
-    upper[-1] += -6.0 / h[vlast - 1] * d_last
-
-    banded = np.zeros((3, m))
-    banded[0, 1:] = upper
-    banded[1, :] = diag
-    banded[2, :-1] = lower
+    banded = _continuity_matrix(h, d_first, d_last)
     moments = _solve_tridiagonal(banded, rhs)
 
     a = np.empty((k_count, n))
@@ -197,6 +184,27 @@ def evaluate_spline(
             h, p, a, v, jerk, start_velocity, end_velocity, d_first, d_last, banded
         )
     return KnotStates(h, p, v, a, jerk, sens)
+
+
+def _continuity_matrix(h: np.ndarray, d_first: float, d_last: float) -> np.ndarray:
+    """The continuity system in a_1..a_{K-2}, LAPACK's banded layout, shape (3, K-2).
+
+    ``d_first``, ``d_last``: how the virtual knots' positions depend on a_1 and a_{K-2}.
+    """
+    vlast = h.shape[0] - 1
+    lower = h[1:-1].copy()  # A[r+1, r] = h_{r+1}
+    diag = 2.0 * (h[:-1] + h[1:])  # A[r, r] = 2 (h_r + h_{r+1})
+    upper = h[1:-1].copy()  # A[r, r+1] = h_{r+1}
+    # Coefficients of p_1 in rows k=1, 2 and of p_{K-2} in rows k=K-2, K-3.
+    diag[0] += 6.0 * (1.0 / h[0] + 1.0 / h[1]) * d_first
+    lower[0] += -6.0 / h[1] * d_first
+    diag[-1] += 6.0 * (1.0 / h[vlast] + 1.0 / h[vlast - 1]) * d_last
+    upper[-1] += -6.0 / h[vlast - 1] * d_last
+    banded = np.zeros((3, diag.shape[0]))
+    banded[0, 1:] = upper
+    banded[1, :] = diag
+    banded[2, :-1] = lower
+    return banded
 
 
 def _solve_tridiagonal(banded: np.ndarray, rhs: np.ndarray) -> np.ndarray:
