@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
 from _common import median_ms, table
-from bench_planner import PAPER, paper_task
+from _planner_cases import PAPER, paper_task
 
 import tjd
 from tjd.core.problem import Problem

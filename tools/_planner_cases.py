@@ -1,0 +1,234 @@
+"""The planner benchmark's cases and measurements (tools/bench_planner.py prints them):
+the paper task, seeded random tasks, timing, the reference optimum, Table 3, Ruckig,
+the IPOPT start comparison and the anytime answer."""
+
+from __future__ import annotations
+
+import math
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from _common import ROOT  # noqa: F401 (puts this checkout first on sys.path)
+
+import tjd
+from tjd.core.solution import Solution
+from tjd.core.task import Task, TaskDefaults
+from tjd.core.taskfile import read_task_file
+from tjd.resources import config_path
+
+# The paper's task (§5, Tables 1-2) as shipped in configs/paper-3dof.yaml.
+PAPER = {**read_task_file(config_path("paper-3dof.yaml")), "budget_ms": 10_000}
+
+TARGET_PAPER_MS = 2.0
+TARGET_M_MS = {50: 50.0, 200: 200.0, 1000: 2000.0}  # N = 7, to optimal
+TARGET_SPEEDUP = 100.0  # ga / sqp on the paper task
+TARGET_RUCKIG_RATIO = 150.0  # sqp / Ruckig's three rest-to-rest segments
+TARGET_EXPONENT = 1.2
+TARGET_HEADROOM = 20.0  # default budget / paper task median
+TABLE3_RATIOS = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05, 0.02, 0.0)
+FULL_M = (4, 8, 16, 32, 50, 100, 200, 1000)
+QUICK_M = (4, 8)
+FULL_N = tuple(range(1, 8))
+QUICK_N = (1, 2)
+SCAN_M = 16
+
+
+def paper_task(ratio: float = 0.02, budget_ms: float = 10_000.0) -> Task:
+    """The paper task with weights time 1, jerk ``ratio``."""
+    return Task.from_dict(dict(PAPER, weights={"time": 1.0, "jerk": ratio}, budget_ms=budget_ms))
+
+
+def random_task(n_joints: int, n_waypoints: int, seed: int, budget_ms: float) -> Task:
+    """A seeded random rest-to-rest task, shape (M, N) waypoints in [deg].
+
+    Steps between waypoints are uniform in +-40 deg per joint; limits
+    100 deg/s, 150 deg/s^2, 600 deg/s^3 for every joint. Rest-to-rest tasks
+    without position limits are always feasible (scaling law).
+    """
+    rng = np.random.default_rng([seed, n_joints, n_waypoints])
+    start = rng.uniform(-30.0, 30.0, size=(1, n_joints))
+    steps = rng.uniform(-40.0, 40.0, size=(n_waypoints - 1, n_joints))
+    waypoints = np.vstack([start, start + np.cumsum(steps, axis=0)])
+    return Task.from_dict(
+        {
+            "id": f"random-n{n_joints}-m{n_waypoints}-s{seed}",
+            "joints": [f"j{i + 1}" for i in range(n_joints)],
+            "waypoints": waypoints.round(4).tolist(),
+            "limits": {
+                "velocity": [100.0] * n_joints,
+                "acceleration": [150.0] * n_joints,
+                "jerk": [600.0] * n_joints,
+            },
+            "weights": {"time": 1.0, "jerk": 0.02},
+            "min_interval": 0.01,
+            "budget_ms": budget_ms,
+        },
+        TaskDefaults(max_budget_ms=max(budget_ms, 10_000.0), max_waypoints=max(1000, n_waypoints)),
+    )
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Median wall time in [ms] over ``repeats`` runs and the last Solution."""
+
+    median_ms: float
+    repeats: int
+    times_ms: tuple[float, ...]
+    solution: Solution
+
+
+def time_plan(
+    task: Task,
+    method: str,
+    repeats: int,
+    *,
+    cap_s: float = math.inf,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Timing:
+    """Time ``tjd.plan(task, method=method)``: one warm-up run, then up to ``repeats`` timed runs.
+
+    Stops early (after at least one timed run) once the timed runs total
+    more than ``cap_s`` seconds. A warm-up that itself takes longer than
+    ``cap_s`` is taken as the only measurement (``repeats`` 1): at seconds
+    per solve, warm-up effects are far below the noise, and the large cases
+    stay affordable.
+    """
+    t0 = clock()
+    sol = tjd.plan(task, method=method)
+    warm = clock() - t0
+    if warm > cap_s:
+        return Timing(warm * 1e3, 1, (warm * 1e3,), sol)
+    times: list[float] = []
+    total = 0.0
+    for _ in range(max(1, repeats)):
+        t0 = clock()
+        sol = tjd.plan(task, method=method)
+        dt = clock() - t0
+        times.append(dt * 1e3)
+        total += dt
+        if total > cap_s:
+            break
+    return Timing(statistics.median(times), len(times), tuple(times), sol)
+
+
+def growth_exponent(sizes: Sequence[float], times_ms: Sequence[float]) -> float:
+    """Least-squares slope of log(time) against log(size)."""
+    if len(sizes) < 2:
+        return float("nan")
+    slope, _ = np.polyfit(np.log(np.asarray(sizes, float)), np.log(np.asarray(times_ms, float)), 1)
+    return float(slope)
+
+
+def verdict(ok: bool | None) -> str:
+    return "not measured" if ok is None else ("met" if ok else "NOT met")
+
+
+def reduced_optimum(task: Task, starts: int = 12, seed: int = 1) -> float:
+    """The reduced formulation's optimum (SLSQP from many seeded starts): the reference."""
+    from tjd.core.problem import Problem
+    from tjd.core.solvers.reduced import reduced_optimum as best_of_starts
+
+    return best_of_starts(Problem(task), starts, seed)
+
+
+def table3_rows(repeats: int) -> tuple[list[list[object]], bool, float]:
+    """Every Table 3 ratio with and without the jerk limit.
+
+    Rows: status, objective against the reference, median ms.
+    """
+    rows, all_ok, medians = [], True, []
+    for jerk_limit in (True, False):
+        for ratio in TABLE3_RATIOS:
+            task = paper_task(ratio)
+            if not jerk_limit:
+                task = task.with_changes(
+                    limits=tjd.Limits(task.limits.velocity, task.limits.acceleration)
+                )
+            t = time_plan(task, "sqp", repeats)
+            ref = reduced_optimum(task)
+            rel = (t.solution.objective - ref) / ref
+            ok = t.solution.status == "optimal" and rel <= 1e-7
+            all_ok &= ok
+            medians.append(t.median_ms)
+            rows.append(
+                [
+                    ratio,
+                    "400" if jerk_limit else "none",
+                    t.solution.status,
+                    f"{t.solution.objective:.7f}",
+                    f"{ref:.7f}",
+                    f"{rel:+.1e}",
+                    f"{t.median_ms:.2f}",
+                    "yes" if ok else "NO",
+                ]
+            )
+    return rows, all_ok, statistics.median(medians)
+
+
+def ruckig_paper_ms(repeats: int) -> float | None:
+    """Median ms of Ruckig for the paper task's three rest-to-rest segments (None: no ruckig)."""
+    try:
+        import bench_peers
+    except ImportError:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import bench_peers
+    try:
+        case = bench_peers.paper_case()
+        ms, _ = bench_peers.median_ms(lambda: bench_peers.ruckig_rest_to_rest(case, 400.0), repeats)
+    except bench_peers.PeerUnavailable:
+        return None
+    return ms
+
+
+def start_rows(m_values: Sequence[int], seeds: int, repeats: int) -> list[list[object]]:
+    """IPOPT from the paper's scaled guess against the local-scaling start, side by side.
+
+    Per M: IPOPT iterations summed over ``seeds`` tasks and the median wall
+    time of the solve (``repeats`` runs each), both starts in the same run.
+    """
+    from tjd.core.problem import Problem
+    from tjd.core.solvers.simultaneous import solve_simultaneous
+    from tjd.core.solvers.start import local_start
+
+    rows = []
+    for m in m_values:
+        its, times = {"paper": 0, "local": 0}, {"paper": [], "local": []}
+        for seed in range(seeds):
+            problem = Problem(random_task(7, m, seed, 300_000.0))
+            guess = problem.initial_guess()
+            paper = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
+            starts = {"paper": paper, "local": local_start(problem, paper)[0]}
+            for name, h0 in starts.items():
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    result = solve_simultaneous(problem, h0)
+                    times[name].append((time.perf_counter() - t0) * 1e3)
+                its[name] += result.iterations
+        rows.append(
+            [f"N=7 M={m}, {seeds} seeds"]
+            + [f"{its[k]} / {statistics.median(times[k]):.0f} ms" for k in ("paper", "local")]
+        )
+    return rows
+
+
+def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
+    """N = 7, M = 200 under ``budget_ms``: wall time and objective against the optimum."""
+    task = random_task(7, 200, seed, budget_ms)
+    tjd.plan(task.with_changes(budget_ms=300_000.0))  # builds the solver: the cut run pays no build
+    optimum = tjd.plan(task.with_changes(budget_ms=300_000.0)).objective
+    t0 = time.perf_counter()
+    sol = tjd.plan(task)
+    wall_ms = (time.perf_counter() - t0) * 1e3
+    gap = (sol.objective - optimum) / optimum
+    ok = wall_ms <= budget_ms + 10.0 and gap <= 0.005
+    return [
+        f"N=7 M=200 budget {budget_ms:g} ms",
+        f"{wall_ms:.1f}",
+        sol.status,
+        f"{gap * 100:.2f} %",
+    ], ok
