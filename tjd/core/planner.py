@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -168,12 +168,11 @@ def _optimise(
         # scaling (a good shape) and let the optimiser find feasibility.
         start = guess * max(problem.scale_factor(guess), 1.0)
 
+    search = _Search(problem, candidates, deadline, clock, task.seed)
     if task.method == "sqp" and not problem.has_position_limits:
-        finished, iterations = _run_simultaneous(
-            problem, start, candidates, deadline, clock, task.seed
-        )
+        finished, iterations = _run_simultaneous(search, start)
     elif task.method == "sqp":
-        finished, iterations = _run_reduced(problem, start, candidates, deadline, clock, task.seed)
+        finished, iterations = _run_reduced(search, start)
     else:
         ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
         finished, iterations = not ga.deadline_hit, ga.generations
@@ -182,14 +181,17 @@ def _optimise(
     return candidates, finished, iterations
 
 
-def _run_simultaneous(
-    problem: Problem,
-    start: np.ndarray,
-    candidates: list[np.ndarray],
-    deadline: float,
-    clock: Callable[[], float],
-    seed: int | None,
-) -> tuple[bool, int]:
+class _Search(NamedTuple):
+    """One plan's search: every optimiser run adds its points to ``candidates``."""
+
+    problem: Problem
+    candidates: list[np.ndarray]
+    deadline: float  # a value of clock() [s]
+    clock: Callable[[], float]
+    seed: int | None
+
+
+def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
     """The default: the sparse formulation; returns (converged, iterations).
 
     Small problems (SQP + qpOASES, about a millisecond a start) also run
@@ -198,50 +200,35 @@ def _run_simultaneous(
     locally rescaled guess (tjd.core.solvers.start), whose best point is also a
     candidate (a better answer when the budget cuts IPOPT short).
     """
+    problem, deadline, clock = search.problem, search.deadline, search.clock
     key = structure_key(problem)
     if key.backend is Backend.IPOPT and problem.rests_at_ends:
         # Cheap and interruptible: also the answer when IPOPT cannot run.
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
-        candidates.append(best)
+        search.candidates.append(best)
     if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
         # IPOPT's set-up and first iteration cannot be interrupted; where
         # they would overrun the budget, the answer is the best closed-form
         # point (feasible by construction for rest-to-rest tasks).
         return False, 0
     extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
-    return _multi_start(
-        problem, start, candidates, deadline, clock, seed, extra, solve_simultaneous
-    )
+    return _multi_start(search, start, extra, solve_simultaneous)
 
 
-def _run_reduced(
-    problem: Problem,
-    start: np.ndarray,
-    candidates: list[np.ndarray],
-    deadline: float,
-    clock: Callable[[], float],
-    seed: int | None,
-) -> tuple[bool, int]:
+def _run_reduced(search: _Search, start: np.ndarray) -> tuple[bool, int]:
     """SLSQP on the intervals (tasks with position limits); returns (converged, iterations)."""
-    if problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * (deadline - clock()):
+    problem = search.problem
+    left_s = search.deadline - search.clock()
+    if problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * left_s:
         # One SLSQP iteration of a problem this large (its QP and the first
         # Jacobian cannot be interrupted) would overrun the budget: answer
         # with the closed-form fallback, feasible by construction.
         return False, 0
-    return _multi_start(
-        problem, start, candidates, deadline, clock, seed, SQP_EXTRA_STARTS, solve_sqp
-    )
+    return _multi_start(search, start, SQP_EXTRA_STARTS, solve_sqp)
 
 
 def _multi_start(
-    problem: Problem,
-    start: np.ndarray,
-    candidates: list[np.ndarray],
-    deadline: float,
-    clock: Callable[[], float],
-    seed: int | None,
-    extra_starts: int,
-    solve: Callable[..., SqpResult],
+    search: _Search, start: np.ndarray, extra_starts: int, solve: Callable[..., SqpResult]
 ) -> tuple[bool, int]:
     """``solve`` from ``start`` and ``extra_starts`` seeded perturbations of it.
 
@@ -250,6 +237,7 @@ def _multi_start(
     result goes into ``candidates``. Returns (first start converged and
     every start ran, iterations).
     """
+    problem, candidates, deadline, clock, seed = search
     rng = np.random.default_rng(0 if seed is None else seed)
     starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(extra_starts)]
     iterations, first_converged = 0, False
