@@ -98,17 +98,8 @@ def compare_task(
     if task_id is None:
         raw = task_msg.get("id")
         task_id = raw if isinstance(raw, str) else None
-    res = CaseResult(
-        kind=CaseKind.TASK,
-        task_id=task_id,
-        file=file,
-        log_time_ns=log_ns,
-        outcome=Outcome.CHANGED,
-        regression=False,
-        recorded_status=recorded.get("status"),
-        recorded_code=_code(recorded),
-        recorded_objective=recorded.get("objective"),
-    )
+    res = CaseResult.opened(CaseKind.TASK, task_id, file, log_ns, recorded.get("status"))
+    res.recorded_code, res.recorded_objective = _code(recorded), recorded.get("objective")
     if res.recorded_code in STATE_CODES:
         res.outcome = Outcome.SKIPPED
         res.reasons.append(f"recorded answer {res.recorded_code!r} depends on the daemon's state")
@@ -248,16 +239,8 @@ def _judge_same_objective_converged(
 def compare_rejected(record: Mapping, defaults: TaskDefaults, file: str, log_ns: int) -> CaseResult:
     """Feed a recorded ``/tjd/rejected`` payload to the planner byte for byte: rejected alike?"""
     err = record.get("error") if isinstance(record.get("error"), Mapping) else {}
-    res = CaseResult(
-        kind=CaseKind.REJECTED,
-        task_id=None,
-        file=file,
-        log_time_ns=log_ns,
-        outcome=Outcome.CHANGED,
-        regression=False,
-        recorded_status=SolutionStatus.REJECTED.value,
-        recorded_code=err.get("code"),
-    )
+    res = CaseResult.opened(CaseKind.REJECTED, None, file, log_ns, SolutionStatus.REJECTED.value)
+    res.recorded_code = err.get("code")
     try:
         payload = base64.b64decode(str(record.get("payload_base64", "")), validate=True)
     except (binascii.Error, ValueError) as exc:

@@ -59,6 +59,13 @@ class CaseResult:
     objective_rel_diff: float | None = None  # (replay - recorded) / |recorded|; < 0 is better
     intervals_max_rel_diff: float | None = None
 
+    @classmethod
+    def opened(
+        cls, kind: CaseKind, task_id: str | None, file: str, log_ns: int, status: str | None
+    ) -> CaseResult:
+        """A case not judged yet: ``changed`` until the comparison says otherwise."""
+        return cls(kind, task_id, file, log_ns, Outcome.CHANGED, False, recorded_status=status)
+
 
 @dataclass
 class FileResult:
