@@ -9,12 +9,20 @@ from typing import Any
 
 import yaml
 
-from ..errors import InputError, TaskFileError
+from ..errors import ErrorCode, InputError, TaskFileError
 
 __all__ = ["apply_overrides", "read_task_file", "yaml_error_text"]
 
 # What a task is, for messages about files that hold something else.
 _TASK_SHAPE = "a task is a mapping with id, joints, waypoints and limits (docs/contracts.md)"
+
+
+def _invalid_json(message: str) -> InputError:
+    return InputError(ErrorCode.INVALID_JSON, message, "")
+
+
+def _invalid_task(message: str) -> InputError:
+    return InputError(ErrorCode.INVALID_TASK, message, "")
 
 
 def yaml_error_text(exc: yaml.YAMLError) -> str:
@@ -41,32 +49,23 @@ def read_task_file(path: str | Path) -> dict[str, Any]:
     except OSError as exc:
         raise TaskFileError(f"cannot read task file {name!r}: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
-        raise InputError(
-            "invalid_json", f"task file {name!r} is not UTF-8 (byte {exc.start})", ""
-        ) from None
+        raise _invalid_json(f"task file {name!r} is not UTF-8 (byte {exc.start})") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         if name.lower().endswith(".json"):
-            raise InputError(
-                "invalid_json",
-                f"cannot parse task file {name!r}: line {exc.lineno}, "
-                f"column {exc.colno}: {exc.msg}",
-                "",
-            ) from None
+            where = f"line {exc.lineno}, column {exc.colno}"
+            raise _invalid_json(f"cannot parse task file {name!r}: {where}: {exc.msg}") from None
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as yexc:
-            raise InputError(
-                "invalid_json", f"cannot parse task file {name!r}: {yaml_error_text(yexc)}", ""
-            ) from None
+            why = yaml_error_text(yexc)
+            raise _invalid_json(f"cannot parse task file {name!r}: {why}") from None
     if data is None:
-        raise InputError("invalid_task", f"task file {name!r} is empty; {_TASK_SHAPE}", "")
+        raise _invalid_task(f"task file {name!r} is empty; {_TASK_SHAPE}")
     if not isinstance(data, dict):
         kind = "a list" if isinstance(data, list) else f"a {type(data).__name__}"
-        raise InputError(
-            "invalid_task", f"task file {name!r} holds {kind}, not a mapping; {_TASK_SHAPE}", ""
-        )
+        raise _invalid_task(f"task file {name!r} holds {kind}, not a mapping; {_TASK_SHAPE}")
     return data
 
 
@@ -80,17 +79,13 @@ def apply_overrides(task: Any, overrides: list[str]) -> Any:
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep or not key:
-            raise InputError(
-                "invalid_task",
-                f"override {item!r} must look like key=value (e.g. weights.jerk=0.3)",
-                "",
+            raise _invalid_task(
+                f"override {item!r} must look like key=value (e.g. weights.jerk=0.3)"
             )
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError as exc:
-            raise InputError(
-                "invalid_task", f"override {item!r}: value is not valid YAML: {exc}", ""
-            ) from None
+            raise _invalid_task(f"override {item!r}: value is not valid YAML: {exc}") from None
         node: Any = task
         parts = key.split(".")
         for depth, part in enumerate(parts):
@@ -98,11 +93,8 @@ def apply_overrides(task: Any, overrides: list[str]) -> Any:
             where = "/" + "/".join(parts[: depth + 1])
             if isinstance(node, list):
                 if not part.isdigit() or int(part) >= len(node):
-                    raise InputError(
-                        "invalid_task",
-                        f"override {item!r}: {part!r} is not an index of the array",
-                        where,
-                    )
+                    why = f"override {item!r}: {part!r} is not an index of the array"
+                    raise InputError(ErrorCode.INVALID_TASK, why, where)
                 if last:
                     node[int(part)] = value
                 else:
@@ -113,9 +105,7 @@ def apply_overrides(task: Any, overrides: list[str]) -> Any:
                 else:
                     node = node.setdefault(part, {})
             else:
-                raise InputError(
-                    "invalid_task",
-                    f"override {item!r}: {'/'.join(parts[:depth])!r} is not an object or array",
-                    where,
-                )
+                parent = "/".join(parts[:depth])
+                why = f"override {item!r}: {parent!r} is not an object or array"
+                raise InputError(ErrorCode.INVALID_TASK, why, where)
     return task
