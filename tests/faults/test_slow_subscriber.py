@@ -101,20 +101,22 @@ class ArrivalSubscriber:
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
         conf.insert_json5("scouting/multicast/enabled", "false")
         self.session = zenoh.open(conf)
-        self.items: list[tuple[int, int, int]] = []
+        self._raw: list[tuple[int, bytes]] = []
         self._lock = threading.Lock()
         self.sub = self.session.declare_subscriber(key, self._on)
 
     def _on(self, sample: Any) -> None:
-        now = time.time_ns()
-        msg = json.loads(sample.payload.to_bytes())
+        # As little work as possible in Zenoh's thread (decoded in take()): on a
+        # starved core a slow callback backs this subscriber's own link up, and
+        # DROP would then cost it samples that the stuck subscriber did not.
+        raw = (time.time_ns(), sample.payload.to_bytes())
         with self._lock:
-            self.items.append((now, msg["seq"], msg["stamp_ns"]))
+            self._raw.append(raw)
 
     def take(self) -> list[tuple[int, int, int]]:
         with self._lock:
-            out, self.items = self.items, []
-        return out
+            raw, self._raw = self._raw, []
+        return [(now, (m := json.loads(data))["seq"], m["stamp_ns"]) for now, data in raw]
 
     def close(self) -> None:
         self.sub.undeclare()
