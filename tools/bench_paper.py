@@ -37,7 +37,7 @@ from tjd.core.problem import Problem
 from tjd.core.solution import Solution
 from tjd.core.task import Task
 from tjd.core.trajectory import Trajectory
-from tjd.core.verify import dense_check, verify_trajectory
+from tjd.core.verify import LimitViolation, dense_check, limit_violations, verify_trajectory
 from tjd.errors import VerificationError
 
 __all__ = ["PAPER_INTERVALS", "TABLE3", "check", "evaluate_paper_intervals", "main"]
@@ -74,19 +74,16 @@ def check(traj: Trajectory, task: Task) -> str:
 
 def limit_breaches(peaks: dict[str, list[float]], task: Task) -> list[str]:
     """Human-readable list of limits the peaks exceed (``joint quantity peak > limit``)."""
-    lim = task.limits
-    out = []
-    for name, limit in (
-        ("velocity", lim.velocity),
-        ("acceleration", lim.acceleration),
-        ("jerk", lim.jerk),
-    ):
-        if limit is None:
-            continue
-        for j, (peak, cap) in enumerate(zip(peaks[name], limit, strict=True)):
-            if peak > cap * (1.0 + 1e-9):
-                out.append(f"{task.joints[j]} {name} {peak:.1f} > {cap:g}")
-    return out
+    return [
+        f"{v.joint} {v.limit} {v.value:.1f} > {v.bound:g}"
+        for v in sorted(limit_violations(peaks, task.limits, task.joints), key=_table_order)
+    ]
+
+
+def _table_order(v: LimitViolation) -> tuple[int, int]:
+    # by quantity (velocity, acceleration, jerk), then joint: the order the tables print
+    order = ("velocity", "acceleration", "jerk", "position_min", "position_max")
+    return (order.index(v.limit), v.joint_index)
 
 
 def evaluate_paper_intervals(ratio: float, h: Sequence[float]) -> dict[str, object]:
