@@ -76,7 +76,8 @@ def _plan_admitted(client: Client, task: dict[str, Any], timeout_s: float = 30.0
     the contract's answer then; what must hold is that the steady client gets through."""
     deadline = time.monotonic() + timeout_s
     while True:
-        reply = client.plan(task, timeout_s=10)
+        # on a starved core the query can wait behind the churners' 2 s plans too
+        reply = client.plan(task, timeout_s=max(1.0, deadline - time.monotonic()))
         busy = reply["status"] == "rejected" and (reply["error"] or {}).get("code") == "busy"
         if not busy or time.monotonic() > deadline:
             return reply

@@ -24,6 +24,9 @@ def sleepy_job(payload: Any, defaults: Any) -> dict[str, Any]:
 
     if payload.get("started"):
         open(payload["started"], "w").close()
+    spin_until = time.monotonic() + payload.get("spin", 0.0)
+    while time.monotonic() < spin_until:  # a runaway: burns CPU
+        pass
     time.sleep(payload["sleep"])
     return {"task_id": payload["id"], "status": "optimal", "error": None, "iterations": os.getpid()}
 
@@ -97,10 +100,10 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
         assert order == ["first", "replace", "query"]
         pid = got.results[0].iterations
 
-        # A runaway job: 100 ms budget, guard 1.0 * 0.1 + 0.5 s; it sleeps 30 s.
+        # A runaway job: 100 ms budget, guard 1.0 * 0.1 + 0.5 s of CPU; it spins for 30 s.
         t0 = time.monotonic()
         pool.submit(
-            {"id": "runaway", "sleep": 30.0},
+            {"id": "runaway", "sleep": 0.0, "spin": 30.0},
             budget_ms=100,
             callback=got,
             priority=PRIORITY_TASK,
@@ -224,3 +227,22 @@ def test_an_idle_worker_killed_is_replaced() -> None:
         pool.submit({"id": "next", "sleep": 0.0}, budget_ms=1000, callback=got, task_id="next")
         res = got.wait(1, 30)[0]
         assert res.status == "optimal" and res.iterations != old
+
+
+def test_the_guard_counts_cpu_time_not_the_machine_s_slowness() -> None:
+    """A job past its allowance in wall time but not in CPU time (what a starved worker looks
+    like) is answered, not shot; one that uses no CPU for HANG_FACTOR times it is a hang."""
+    with PlannerPool(1, None, guard_factor=1.0, guard_s=0.4, job=sleepy_job) as pool:  # 0.5 s CPU
+        pool.start()
+        _warm(pool)
+        got = Collector()
+        pool.submit(
+            {"id": "waits", "sleep": 1.0}, budget_ms=100, callback=got, task_id="waits"
+        )  # 1 s of wall time, no CPU: twice the allowance, a fifth of HANG_FACTOR times it
+        waits = got.wait(1, 60)[0]
+        assert waits.task_id == "waits" and waits.status == "optimal", waits
+        assert pool.overruns == 0
+        pool.submit({"id": "hangs", "sleep": 60.0}, budget_ms=100, callback=got, task_id="hangs")
+        hangs = got.wait(2, 60)[1]
+        assert hangs.task_id == "hangs" and hangs.error["code"] == "internal", hangs
+        assert "overran its budget" in hangs.error["message"] and pool.overruns == 1

@@ -17,6 +17,7 @@ from .worker_main import worker_main
 
 __all__ = ["WorkerHandle"]
 
+_CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 #: Thread-count variables of the BLAS libraries, set to 1 for every worker.
 _BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -52,6 +53,18 @@ class WorkerHandle:
         proc.start()
         child.close()
         return cls(proc, parent, time.monotonic())
+
+    def cpu_seconds(self) -> float | None:
+        """CPU time [s] the process has used (user + system), None where it cannot be read."""
+        if self.pid is None:
+            return None
+        try:
+            with open(f"/proc/{self.pid}/stat", "rb") as f:
+                # the command name (field 2) may hold spaces: count fields after its ')'
+                fields = f.read().rsplit(b")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS
+        except (OSError, IndexError, ValueError):
+            return None
 
     def how_it_ended(self) -> str:
         """``killed by signal 9`` or ``exit code 1`` (after the process has ended)."""

@@ -16,10 +16,14 @@ one job in flight at most, so the pool always knows which job a worker holds.
   library) is seen at once through its process sentinel; the job it held is
   answered ``internal`` (once) and a new worker is spawned in its place
   (:attr:`PlannerPool.restarts` counts every replacement);
-- a budget-overrun guard: a job still running ``guard_factor * budget +
-  guard_s`` after it was handed to a worker gets an ``internal`` rejected
-  Solution, and that worker is killed and replaced, so that a runaway solve
-  cannot wedge the daemon; the other workers keep their jobs;
+- a budget-overrun guard: a job whose worker has used more than
+  ``guard_factor * budget + guard_s`` of CPU time on it (or, where the CPU
+  time cannot be read or the worker hangs without using any, that long times
+  :data:`HANG_FACTOR` of wall time) gets an ``internal`` rejected Solution,
+  and that worker is killed and replaced, so that a runaway solve cannot
+  wedge the daemon; the other workers keep their jobs. CPU time, not wall
+  time: on a starved machine a planner keeps its wall-clock budget by
+  answering early, and must not be shot for the machine's slowness;
 - a heartbeat (``on_beat``) whenever a worker answers, with idle pings, for
   the systemd watchdog;
 - :meth:`PlannerPool.expected_wait_ms`, the queue wait a new job can expect,
@@ -63,6 +67,10 @@ PRIORITY_QUERY = 2
 #: A worker that died before it was ready is respawned after this long [s]
 #: (a broken install must not spin); one that died while serving, at once.
 RESPAWN_BACKOFF_S = 1.0
+#: A job that used no CPU for this many times its CPU allowance (wall time) is hung.
+HANG_FACTOR = 10.0
+#: How often a running job's CPU time is read [s].
+GUARD_POLL_S = 0.25
 #: The answer to a job still waiting or running when the pool closes.
 _NOT_PLANNED = "the daemon is shutting down; not planned"
 
@@ -79,6 +87,7 @@ class _Job:
     task_id: str | None = field(compare=False)
     callback: Callable[[Solution], None] = field(compare=False)
     started: float = field(default=0.0, compare=False)
+    started_cpu_s: float | None = field(default=None, compare=False)  # the worker's, at hand-over
 
 
 class PlannerPool:
@@ -251,8 +260,21 @@ class PlannerPool:
         except (BlockingIOError, OSError):
             pass  # already awake (pipe full) or closed
 
+    def _guard_s(self, job: _Job) -> float:
+        """How much CPU time [s] a job may use before it counts as a runaway."""
+        return self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
+
     def _guard(self, job: _Job) -> float:
-        return job.started + self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
+        """The monotonic time at which a job that used no CPU counts as hung."""
+        return job.started + HANG_FACTOR * self._guard_s(job)
+
+    def _overran(self, w: WorkerHandle, job: _Job, now: float) -> bool:
+        if now > self._guard(job):
+            return True
+        cpu = w.cpu_seconds()
+        if cpu is None or job.started_cpu_s is None:
+            return now - job.started > self._guard_s(job)  # no CPU clock here: wall time
+        return cpu - job.started_cpu_s > self._guard_s(job)
 
     def _run(self) -> None:
         while True:
@@ -291,8 +313,8 @@ class PlannerPool:
         now = time.monotonic()
         timeout = self.ping_s
         for w in workers:
-            if w.job is not None:
-                timeout = min(timeout, self._guard(w.job) - now)
+            if w.job is not None:  # CPU time is polled: at least every GUARD_POLL_S
+                timeout = min(timeout, GUARD_POLL_S, self._guard(w.job) - now)
         for i, w in enumerate(self._slots):
             if w is None:
                 timeout = min(timeout, self._respawn_at[i] - now)
@@ -307,6 +329,7 @@ class PlannerPool:
             w = idle.pop(0)
             job = heapq.heappop(self._heap)
             job.started = time.monotonic()
+            job.started_cpu_s = w.cpu_seconds()
             w.job = job
             try:
                 w.conn.send(("job", job.payload, self.defaults))
@@ -423,12 +446,13 @@ class PlannerPool:
         now = time.monotonic()
         for w in [w for w in self._slots if w is not None]:
             job = w.job
-            if job is None or now <= self._guard(job):
+            if job is None or not self._overran(w, job, now):
                 continue
             self.overruns += 1
-            limit = self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
+            limit = self._guard_s(job)
             log.error(
-                "planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s); "
+                "planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s of "
+                "CPU, or of wall time where that is not known or it hung); "
                 "restarting worker %s",
                 job.task_id,
                 job.budget_ms,
