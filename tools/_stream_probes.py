@@ -1,16 +1,23 @@
 """The processes that measure a streaming daemon from outside (tools/bench_daemon.py).
 
-- the independent subscriber: arrival lateness (arrival - ``stamp_ns``) and gaps in ``seq``;
+- two independent subscribers, one SCHED_FIFO (priority 30, as a real-time controller would
+  run; SCHED_OTHER when the OS refuses, and it says so) and one SCHED_OTHER: arrival lateness
+  (arrival - ``stamp_ns``) and gaps in ``seq``; each reports the policy it really ran with;
 - "ctl", a bare absolute-deadline loop (no Zenoh, no JSON) with the daemon's clock code and
-  scheduling: the machine's own noise.
+  scheduling: the machine's own noise;
+- "floor" (:func:`floor_main`), instead of a daemon: a bare Zenoh publisher that puts a
+  setpoint-sized JSON at each deadline, scheduled as the daemon's publisher process (SCHED_FIFO
+  and its spin, or SCHED_OTHER): what Zenoh and Python cost on this machine without tjd.
 
-Each runs in a process of its own (``python tools/_stream_probes.py --subscriber ...`` or
-``--control ...``, started by :class:`Probes`) and writes its samples as JSON.
+Each runs in a process of its own (``python tools/_stream_probes.py --subscriber ...``,
+``--control ...`` or ``--floor ...``, started by :class:`Probes` and :class:`Floor`) and writes
+its samples as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -26,10 +33,14 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
 from _common import ROOT
 
-from tjd.daemon.realtime import RealtimeMode, enter_realtime
+from tjd.daemon.publisher import spin_ns_for
+from tjd.daemon.realtime import RealtimeMode, SchedPolicy, enter_realtime
 from tjd.daemon.schedule import SystemClock, Ticker
 
-__all__ = ["Probes", "control_main", "main", "subscriber_main"]
+__all__ = ["Floor", "Probes", "control_main", "floor_main", "main", "subscriber_main"]
+
+#: SCHED_FIFO priority of the real-time subscriber (below the daemon's 40 and its Zenoh's 39).
+SUBSCRIBER_PRIORITY = 30
 
 
 def _realtime_like_daemon(mode: str, priority: int, period_ns: int) -> str:
@@ -41,8 +52,9 @@ def _realtime_like_daemon(mode: str, priority: int, period_ns: int) -> str:
 def subscriber_main(
     endpoint: str, prefix: str, out: str, duration: float, mode: str, rate_hz: float
 ) -> int:
+    """``mode`` auto: SCHED_FIFO when allowed (a real-time controller); off: SCHED_OTHER."""
     # Before zenoh.open: Zenoh's threads inherit the policy (a real-time controller's would).
-    policy = _realtime_like_daemon(mode, 30, round(1e9 / rate_hz))
+    policy = _realtime_like_daemon(mode, SUBSCRIBER_PRIORITY, round(1e9 / rate_hz))
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -89,30 +101,94 @@ def control_main(rate_hz: int, seconds: float, out: str, mode: str) -> int:
     return 0
 
 
+def floor_main(endpoint: str, prefix: str, rate_hz: int, seconds: float, mode: str) -> int:
+    """A bare Zenoh peer listening on ``endpoint`` that puts a 3-joint setpoint at each deadline,
+    scheduled as the daemon's publisher process (no tjd): Zenoh's and Python's own cost."""
+    period = round(1e9 / rate_hz)
+    policy = _realtime_like_daemon(mode, 40, period)
+    conf = zenoh.Config()
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    pub = session.declare_publisher(
+        f"{prefix}/setpoint",
+        congestion_control=zenoh.CongestionControl.DROP,
+        priority=zenoh.Priority.REAL_TIME,
+        express=True,
+    )
+    gc.freeze()
+    gc.disable()
+    clock = SystemClock(spin_ns=spin_ns_for(period, policy == SchedPolicy.FIFO.value))
+    ticker = Ticker(period, clock)
+    print("ready", flush=True)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        tick = ticker.wait_next()
+        msg = {"seq": tick.k, "stamp_ns": tick.stamp_ns, "task_id": None, "t": None}
+        msg.update(joints=["j1", "j2", "j3"], position=[120.5, -10.0, 0.0])
+        msg.update(velocity=[0.0] * 3, acceleration=[0.0] * 3)
+        pub.put(json.dumps(msg))
+    session.close()
+    return 0
+
+
+class Floor:
+    """A :func:`floor_main` process standing in for the daemon (a context manager)."""
+
+    def __init__(self, endpoint: str, rate_hz: int, seconds: float, realtime: str) -> None:
+        self.endpoint = endpoint
+        args = [endpoint, "tjd/arm", str(rate_hz), str(seconds), realtime]
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--floor", *args],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        )
+        assert self.proc.stdout is not None
+        self.proc.stdout.readline()  # "ready"
+
+    def __enter__(self) -> Floor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.proc.kill()
+        self.proc.wait()
+
+
 class Probes:
-    """The subscriber and ctl processes of one row, writing their JSON to ``tmp``."""
+    """The two subscribers (``auto``: SCHED_FIFO when allowed; ``off``) and ctl of one row,
+    writing their JSON to ``tmp``: ``sub_out[policy]``, ``ctl_out``."""
 
     def __init__(
         self, tmp: Path, tag: str, endpoint: str, rate_hz: int, seconds: float, realtime: str
     ) -> None:
         env = dict(os.environ, PYTHONPATH=str(ROOT))
-        self.sub_out = tmp / f"sub-{tag}.json"
-        sub_args = [endpoint, "tjd/arm", str(self.sub_out), str(seconds), realtime]
-        self.sub = subprocess.Popen(
-            [sys.executable, __file__, "--subscriber", *sub_args, str(rate_hz)],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            text=True,
-            env=env,
-        )
-        assert self.sub.stdout is not None
-        self.sub.stdout.readline()  # "ready"
+        self.sub_out: dict[str, Path] = {}
+        self.subs: list[subprocess.Popen] = []
+        for sub_mode in ("auto", "off"):
+            out = self.sub_out[sub_mode] = tmp / f"sub-{sub_mode}-{tag}.json"
+            sub_args = [endpoint, "tjd/arm", str(out), str(seconds), sub_mode]
+            sub = subprocess.Popen(
+                [sys.executable, __file__, "--subscriber", *sub_args, str(rate_hz)],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                text=True,
+                env=env,
+            )
+            assert sub.stdout is not None
+            sub.stdout.readline()  # "ready"
+            self.subs.append(sub)
         time.sleep(0.3)
         self.ctl_out = tmp / f"ctl-{tag}.json"
         ctl_args = [str(rate_hz), str(seconds - 0.5), str(self.ctl_out), realtime]
         self.ctl = subprocess.Popen(
             [sys.executable, __file__, "--control", *ctl_args], cwd=ROOT, env=env
         )
+
+    def wait_subscribers(self, timeout_s: float) -> None:
+        for sub in self.subs:
+            sub.wait(timeout_s)
 
 
 def add_probe_arguments(ap: argparse.ArgumentParser) -> None:
@@ -126,6 +202,12 @@ def add_probe_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--control", nargs=4, metavar=("RATE", "SECONDS", "OUT", "REALTIME"), help=argparse.SUPPRESS
     )
+    ap.add_argument(
+        "--floor",
+        nargs=5,
+        metavar=("ENDPOINT", "PREFIX", "RATE", "SECONDS", "REALTIME"),
+        help=argparse.SUPPRESS,
+    )
 
 
 def run_probe(args: argparse.Namespace) -> int | None:
@@ -133,6 +215,9 @@ def run_probe(args: argparse.Namespace) -> int | None:
     if args.control:
         r, sec, o, mode = args.control
         return control_main(int(r), float(sec), o, mode)
+    if args.floor:
+        e, p, r, sec, mode = args.floor
+        return floor_main(e, p, int(r), float(sec), mode)
     if args.subscriber:
         e, p, o, sec, mode, rate = args.subscriber
         return subscriber_main(e, p, o, float(sec), mode, float(rate))
@@ -144,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     add_probe_arguments(ap)
     rc = run_probe(ap.parse_args(argv))
     if rc is None:
-        ap.error("one of --subscriber, --control is needed")
+        ap.error("one of --subscriber, --control, --floor is needed")
     return rc
 
 

@@ -2,9 +2,30 @@
 
 from __future__ import annotations
 
+import math
+import statistics
 from typing import Any
 
-__all__ = ["STREAM_TARGETS", "print_planning", "print_streams", "verdicts"]
+__all__ = ["STREAM_TARGETS", "median_rows", "print_planning", "print_streams", "verdicts"]
+
+
+def _key(r: dict[str, Any]) -> tuple[str, str, str]:
+    return (r["scenario"], r["realtime"], r["publisher"])
+
+
+def median_rows(runs: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """One row per (scenario, realtime, publisher): each number the median over the runs (NaN
+    ignored), everything else from the first run; ``runs`` the number of runs it is over."""
+    out = []
+    for first in runs[0]:
+        same = [r for run in runs for r in run if _key(r) == _key(first)]
+        row = dict(first, runs=len(same))
+        for name, value in first.items():
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                values = [r[name] for r in same if not math.isnan(float(r[name]))]
+                row[name] = statistics.median(values) if values else float("nan")
+        out.append(row)
+    return out
 
 
 #: (scenario, subscriber p99 bound [us] or None, daemon miss fraction bound, zero gaps needed)
@@ -32,7 +53,7 @@ def _stream_verdicts(rows: list[dict[str, Any]]) -> list[str]:
                 ),
                 None,
             )
-            if r is None:
+            if r is None or math.isnan(r["daemon_miss_fraction"]):
                 continue
             ok = (
                 r["daemon_miss_fraction"] <= miss_max
@@ -59,7 +80,7 @@ def verdicts(rows: list[dict[str, Any]], rec_cost: dict[str, float]) -> list[str
             )
         )
     for r in rows:
-        if r["realtime"] == "off":
+        if r["realtime"] == "off" and not math.isnan(r["daemon_p99_us"]):
             ratio = r["daemon_p99_us"] / max(1.0, r["control_p99_us"])
             out.append(
                 _say(
@@ -84,29 +105,45 @@ def print_planning(results: dict[str, Any]) -> None:
     )
 
 
+def _us(x: float) -> str:
+    return "-" if math.isnan(x) else f"{x:.0f}"
+
+
 def print_streams(rows: list[dict[str, Any]]) -> None:
-    head = (
-        f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'policy':>6} {'q/s':>5} {'samples':>7} "
-        f"{'gaps':>4} {'p50':>6} {'p99':>7} {'max':>8} {'misses':>14} {'dmn p99':>7} "
-        f"{'cpu %':>5} | {'ctl p50':>7} {'ctl p99':>7} {'ctl max':>8}"
+    print(
+        "setpoint lateness [us] at independent subscribers (arrival - stamp), one SCHED_FIFO "
+        "(fifo sub) and one SCHED_OTHER (other sub) at the same time; misses: daemon-counted, "
+        "> half a period late"
     )
     print(
-        "setpoint lateness [us] at an independent subscriber (arrival - stamp); "
-        "misses: daemon-counted, > half a period late"
+        f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'policy':>6} {'load':>4} {'q/s':>5} "
+        f"{'gaps':>4} | {'fifo sub p50/p99/max':>20} | {'other sub p50/p99/max':>21} | "
+        f"{'misses':>14} {'dmn p99':>7} {'cpu %':>5} | {'ctl p50/p99/max':>16} {'ctl miss':>8}"
     )
-    print(head)
     for s in rows:
-        misses = f"{s['daemon_misses']} ({100 * s['daemon_miss_fraction']:.3f}%)"
+        misses = (
+            "-"
+            if math.isnan(s["daemon_miss_fraction"])
+            else f"{s['daemon_misses']:.0f} ({100 * s['daemon_miss_fraction']:.3f}%)"
+        )
+        fifo = f"{_us(s['sub_p50_us'])}/{_us(s['sub_p99_us'])}/{_us(s['sub_max_us'])}"
+        other = f"{_us(s['other_p50_us'])}/{_us(s['other_p99_us'])}/{_us(s['other_max_us'])}"
+        ctl = f"{_us(s['control_p50_us'])}/{_us(s['control_p99_us'])}/{_us(s['control_max_us'])}"
+        cpu = "-" if math.isnan(s["cpu_core_fraction"]) else f"{100 * s['cpu_core_fraction']:.1f}"
         print(
             f"  {s['scenario']:<29} {s['realtime']:>4} {s['publisher']:>7} "
-            f"{(s['policy'] or '?')[6:]:>6} {s['queries_per_s']:>5.1f} {s['samples']:>7} "
-            f"{s['gaps']:>4} {s['sub_p50_us']:>6.0f} {s['sub_p99_us']:>7.0f} "
-            f"{s['sub_max_us']:>8.0f} {misses:>14} {s['daemon_p99_us']:>7.0f} "
-            f"{100 * s['cpu_core_fraction']:>5.1f} | {s['control_p50_us']:>7.0f} "
-            f"{s['control_p99_us']:>7.0f} {s['control_max_us']:>8.0f}"
+            f"{(s['policy'] or '?')[6:]:>6} {s.get('load_avg', float('nan')):>4.1f} "
+            f"{s['queries_per_s']:>5.1f} {s['gaps']:>4.0f} | {fifo:>20} | {other:>21} | "
+            f"{misses:>14} {_us(s['daemon_p99_us']):>7} {cpu:>5} | {ctl:>16} "
+            f"{100 * s['control_miss_fraction']:>7.3f}%"
         )
+    pol = {r["sub_policy"] for r in rows} | {r["other_policy"] for r in rows}
+    print(f"  subscriber policies seen: {', '.join(sorted(pol))}")
     print(
         "  ctl: a bare deadline loop in its own process at the same time, same scheduling "
-        "(no Zenoh, no JSON);"
+        "(no Zenoh, no JSON); bare: a bare Zenoh publisher process instead of the daemon;"
     )
-    print("  dmn p99: the daemon's own wake-up lateness (Status lateness_us.since_start).")
+    print(
+        "  dmn p99: the daemon's own put lateness (Status lateness_us.since_start); cpu: the "
+        "daemon's process group (publisher process and planner workers included)."
+    )

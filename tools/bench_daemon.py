@@ -46,9 +46,19 @@ from typing import Any, NamedTuple
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
-from _common import OK_STATUSES, ROOT, DaemonHarness, cpu_seconds, percentile
-from _stream_probes import Probes, add_probe_arguments, run_probe
-from _stream_report import print_planning, print_streams, verdicts
+from _common import (
+    OK_STATUSES,
+    ROOT,
+    DaemonHarness,
+    cpu_seconds,
+    free_port,
+    group_pids,
+    loopback_endpoint,
+    percentile,
+)
+from _plan_load import bench_round_trip, bench_throughput, query_load
+from _stream_probes import Floor, Probes, add_probe_arguments, run_probe
+from _stream_report import median_rows, print_planning, print_streams, verdicts
 
 from tjd.client import Client
 from tjd.core.task import MAX_JOINT_SAMPLES_PER_S
@@ -119,90 +129,21 @@ def load_paper_task() -> dict[str, Any]:
     return yaml.safe_load(PAPER_TASK.read_text())
 
 
-def bench_round_trip(client: Client, task: dict[str, Any], n: int) -> dict[str, float]:
-    payload = json.dumps(task)
-    times = []
-    solve = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        sol = client.plan(payload, timeout_s=30)
-        times.append((time.perf_counter() - t0) * 1e3)
-        solve.append(sol.get("solve_ms") or 0.0)
-    return {
-        "p50_ms": percentile(times, 50),
-        "p99_ms": percentile(times, 99),
-        "solve_p50_ms": percentile(solve, 50),
-        "status": sol["status"],
-    }
-
-
-def bench_throughput(
-    client: Client, task: dict[str, Any], seconds: float, in_flight: int
-) -> dict[str, float]:
-    payload = json.dumps(task)
-    done = [0]
-    errors = [0]
-    stop = time.monotonic() + seconds
-    lock = threading.Lock()
-
-    def worker() -> None:
-        while time.monotonic() < stop:
-            try:
-                sol = client.plan(payload, timeout_s=30)
-                ok = sol["status"] in OK_STATUSES
-            except Exception:
-                ok = False
-            with lock:
-                if ok:
-                    done[0] += 1
-                else:
-                    errors[0] += 1
-
-    t0 = time.monotonic()
-    threads = [threading.Thread(target=worker) for _ in range(in_flight)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    wall = time.monotonic() - t0
-    return {"plans_per_s": done[0] / wall, "errors": errors[0], "in_flight": in_flight}
-
-
-def query_load(
-    client: Client, task: dict[str, Any], rate: float, stop: threading.Event, counter: list[int]
-) -> None:
-    payload = json.dumps(task)
-    period = 1.0 / rate
-    nxt = time.monotonic()
-    pending: list[threading.Thread] = []
-
-    def one() -> None:
-        try:
-            client.plan(payload, timeout_s=30)
-            counter[0] += 1
-        except Exception:
-            pass
-
-    while not stop.is_set():
-        th = threading.Thread(target=one, daemon=True)
-        th.start()
-        pending.append(th)
-        nxt += period
-        stop.wait(max(0.0, nxt - time.monotonic()))
-    for th in pending:
-        th.join(timeout=30)
-
-
 class Scenario(NamedTuple):
     """One streaming measurement: rate [Hz], plan queries per second, recording every setpoint
-    or not."""
+    or not; ``floor``: a bare Zenoh publisher instead of the daemon."""
 
     name: str
     rate_hz: int
     qps: float
     recording: bool
+    floor: bool = False
 
 
+FLOORS = (
+    Scenario("1 kHz, bare Zenoh publisher", 1000, 0, False, True),
+    Scenario("2 kHz, bare Zenoh publisher", 2000, 0, False, True),
+)
 SCENARIOS = (
     Scenario("1 kHz, no load", 1000, 0, False),
     Scenario("1 kHz, no load, recording", 1000, 0, True),
@@ -214,7 +155,7 @@ SCENARIOS = (
 
 def _run_row(d: DaemonHarness, probes: Probes, sc: Scenario, seconds: float, task: dict) -> dict:
     """Wait out one row's measurement (under plan load when the scenario has one); what the
-    subscriber, ctl and the daemon's Status said."""
+    subscribers, ctl and the daemon's Status said."""
     assert d.client is not None
     before = daemon_status(d.client)
     stop = threading.Event()
@@ -224,65 +165,102 @@ def _run_row(d: DaemonHarness, probes: Probes, sc: Scenario, seconds: float, tas
         if sc.qps > 0
         else None
     )
-    cpu0, wall0 = cpu_seconds(d.proc.pid), time.monotonic()
+    pids = group_pids(d.proc.pid)  # the daemon, its publisher process and planner workers
+    cpu0, wall0 = sum(cpu_seconds(p) for p in pids), time.monotonic()
     if loader:
         loader.start()
-    probes.sub.wait(seconds + 30)
-    cpu1, wall1 = cpu_seconds(d.proc.pid), time.monotonic()
+    probes.wait_subscribers(seconds + 30)
+    cpu1, wall1 = sum(cpu_seconds(p) for p in pids), time.monotonic()
     probes.ctl.wait(30)
-    ctl = json.loads(probes.ctl_out.read_text())
     stop.set()
     if loader:
         loader.join()
     return {
         "before": before,
         "after": daemon_status(d.client),
-        "sub": json.loads(probes.sub_out.read_text()),
-        "ctl": ctl,
         "queries_per_s": counter[0] / max(1e-9, wall1 - wall0),
         "cpu_core_fraction": (cpu1 - cpu0) / (wall1 - wall0),
+        **_probe_results(probes),
+    }
+
+
+def _probe_results(probes: Probes) -> dict[str, Any]:
+    return {
+        "subs": {mode: json.loads(out.read_text()) for mode, out in probes.sub_out.items()},
+        "ctl": json.loads(probes.ctl_out.read_text()),
+    }
+
+
+def _sub_fields(sc: Scenario, data: dict[str, Any], tag: str) -> dict[str, Any]:
+    lat_us = [x / 1e3 for x in data["lat_ns"][int(0.2 * sc.rate_hz) :]]  # warming up
+    half_period_us = 0.5e6 / sc.rate_hz
+    return {
+        f"{tag}_policy": data["policy"],
+        f"{tag}_samples": data["n"],
+        f"{tag}_gaps": data["gaps"],
+        f"{tag}_p50_us": percentile(lat_us, 50),
+        f"{tag}_p99_us": percentile(lat_us, 99),
+        f"{tag}_max_us": max(lat_us) if lat_us else float("nan"),
+        f"{tag}_late_fraction": sum(1 for x in lat_us if x > half_period_us) / max(1, len(lat_us)),
     }
 
 
 def _row(sc: Scenario, realtime: str, publisher: str, m: dict[str, Any]) -> dict[str, Any]:
-    """The printed and JSON row of one measurement ``m`` (see :func:`_run_row`)."""
-    before, after, data = m["before"], m["after"], m["sub"]
+    """The printed and JSON row of one measurement ``m`` (see :func:`_run_row`); ``sub_*`` is
+    the SCHED_FIFO subscriber, ``other_*`` the SCHED_OTHER one."""
     ctl_us = [x / 1e3 for x in m["ctl"]["lat_ns"]]
-    lat_us = [x / 1e3 for x in data["lat_ns"][int(0.2 * sc.rate_hz) :]]  # warming up
-    half_period_us = 0.5e6 / sc.rate_hz
-    published = after["setpoints_published"] - before["setpoints_published"]
-    misses = after["deadline_misses"] - before["deadline_misses"]
-    scheduling = after.get("scheduling") or {}
-    return {
+    row: dict[str, Any] = {
         "scenario": sc.name,
         "rate_hz": sc.rate_hz,
         "recording": sc.recording,
         "realtime": realtime,
-        "publisher": publisher
-        if "dedicated publisher" in str(scheduling.get("reason"))
-        else "thread",
-        "policy": scheduling.get("policy"),
-        "sub_policy": data["policy"],
+        "publisher": publisher,
+        "policy": m["ctl"]["policy"],
         "ctl_policy": m["ctl"]["policy"],
-        "queries_per_s": m["queries_per_s"],
-        "samples": data["n"],
-        "gaps": data["gaps"],
-        "missing": data["missing"],
-        "sub_p50_us": percentile(lat_us, 50),
-        "sub_p99_us": percentile(lat_us, 99),
-        "sub_max_us": max(lat_us) if lat_us else float("nan"),
-        "sub_late_fraction": sum(1 for x in lat_us if x > half_period_us) / max(1, len(lat_us)),
-        "daemon_misses": misses,
-        "daemon_published": published,
-        "daemon_miss_fraction": misses / max(1, published),
-        "daemon_p99_us": after["lateness_us"]["since_start"]["p99_us"],
-        "daemon_max_lateness_us": after["max_lateness_us"],
-        "cpu_core_fraction": m["cpu_core_fraction"],
-        "recording_dropped": after.get("recording_dropped"),
+        "queries_per_s": m.get("queries_per_s", 0.0),
+        **_sub_fields(sc, m["subs"]["auto"], "sub"),
+        **_sub_fields(sc, m["subs"]["off"], "other"),
+        "gaps": m["subs"]["auto"]["gaps"],
+        "missing": m["subs"]["auto"]["missing"],
         "control_p50_us": percentile(ctl_us, 50),
         "control_p99_us": percentile(ctl_us, 99),
         "control_max_us": max(ctl_us),
+        "control_miss_fraction": sum(1 for x in ctl_us if x > 0.5e6 / sc.rate_hz)
+        / max(1, len(ctl_us)),
     }
+    if "after" not in m:  # the bare Zenoh floor: no daemon
+        nan = float("nan")
+        row.update(daemon_misses=0, daemon_published=0, daemon_miss_fraction=nan)
+        row.update(daemon_p99_us=nan, daemon_max_lateness_us=nan, cpu_core_fraction=nan)
+        return row
+    before, after = m["before"], m["after"]
+    published = after["setpoints_published"] - before["setpoints_published"]
+    misses = after["deadline_misses"] - before["deadline_misses"]
+    scheduling = after.get("scheduling") or {}
+    row.update(
+        published_by=scheduling.get("publisher", "?"),
+        policy=scheduling.get("policy"),
+        daemon_misses=misses,
+        daemon_published=published,
+        daemon_miss_fraction=misses / max(1, published),
+        daemon_p99_us=after["lateness_us"]["since_start"]["p99_us"],
+        daemon_max_lateness_us=after["max_lateness_us"],
+        cpu_core_fraction=m["cpu_core_fraction"],
+        recording_dropped=after.get("recording_dropped"),
+    )
+    return row
+
+
+def bench_floor(tmp: Path, sc: Scenario, seconds: float, *, realtime: str) -> dict[str, Any]:
+    """A bare Zenoh publisher instead of the daemon, measured by the same probes."""
+    tag = f"floor-{sc.rate_hz}-{realtime}"
+    endpoint = loopback_endpoint(free_port())
+    with Floor(endpoint, sc.rate_hz, seconds + 5, realtime):
+        time.sleep(0.5)
+        probes = Probes(tmp, tag, endpoint, sc.rate_hz, seconds, realtime)
+        probes.wait_subscribers(seconds + 30)
+        probes.ctl.wait(30)
+        return _row(sc, realtime, "bare", _probe_results(probes))
 
 
 def bench_stream(
@@ -335,6 +313,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=["process", "thread"],
         help="stream.publisher values to measure",
     )
+    ap.add_argument("--runs", type=int, default=3, help="interleaved runs; medians are printed")
+    ap.add_argument(
+        "--scenarios",
+        nargs="+",
+        choices=list(SCENARIO_KEYS),
+        help="rows to measure (default: all)",
+    )
     ap.add_argument(
         "--planning", action="store_true", help="also measure plan round trip and throughput"
     )
@@ -372,6 +357,42 @@ def recording_cost(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict
     return rec_cost
 
 
+#: ``--scenarios`` keys.
+SCENARIO_KEYS = {
+    "floor": ("bare Zenoh publisher",),
+    "1k": ("1 kHz, no load",),
+    "1k-rec": ("1 kHz, no load, recording",),
+    "1k-load": ("1 kHz, 20 plans/s, recording",),
+    "2k": ("2 kHz, no load",),
+    "2k-load": ("2 kHz, 20 plans/s, recording",),
+}
+
+
+def _picked(sc: Scenario, args: argparse.Namespace) -> bool:
+    if args.quick and sc.rate_hz != 1000:
+        return False
+    keys = args.scenarios or list(SCENARIO_KEYS)
+    if sc.floor:
+        return "floor" in keys
+    return any(sc.name in SCENARIO_KEYS[k] for k in keys if k != "floor")
+
+
+def _measure(
+    tmp: Path,
+    sc: Scenario,
+    seconds: float,
+    rt: str,
+    pub: str,
+    args: argparse.Namespace,
+    task: dict[str, Any],
+) -> dict[str, Any]:
+    if sc.floor:
+        return bench_floor(tmp, sc, seconds, realtime=rt)
+    return bench_stream(
+        tmp, sc, seconds, realtime=rt, publisher=pub, workers=args.workers, task=task
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     rc = run_probe(args)
@@ -386,25 +407,32 @@ def main(argv: list[str] | None = None) -> int:
         "workers": args.workers,
         "load_avg_start": os.getloadavg(),
     }
-    scenarios = SCENARIOS[:3] if args.quick else SCENARIOS
+    scenarios = [sc for sc in (*FLOORS, *SCENARIOS) if _picked(sc, args)]
+    runs: list[list[dict[str, Any]]] = []
     with tempfile.TemporaryDirectory(prefix="tjd-bench-") as tmpdir:
         tmp = Path(tmpdir)
         if args.planning:
             results.update(bench_planning(tmp, task, args))
-        rows = [
-            bench_stream(
-                tmp, sc, seconds, realtime=rt, publisher=pub, workers=args.workers, task=task
-            )
-            for rt in args.realtime
-            for pub in args.publisher
-            for sc in scenarios
-        ]
+        for _ in range(args.runs):  # interleaved: each run measures every row once
+            load = os.getloadavg()[0]
+            rows = [
+                _measure(tmp, sc, seconds, rt, pub, args, task)
+                for rt in args.realtime
+                for sc in scenarios
+                for pub in (("bare",) if sc.floor else args.publisher)
+            ]
+            for r in rows:
+                r["load_avg"] = load
+            runs.append(rows)
+    results["runs"] = runs
+    rows = median_rows(runs)
     results["streams"] = rows
     rec_cost = results["recording_cost_core_fraction"] = recording_cost(rows, args)
     results["load_avg_end"] = os.getloadavg()
     print(
         f"machine: {results['cpus']} CPUs, load average {results['load_avg_start'][0]:.2f} -> "
-        f"{results['load_avg_end'][0]:.2f}; planner workers {args.workers}; {seconds:g} s per row"
+        f"{results['load_avg_end'][0]:.2f}; planner workers {args.workers}; {seconds:g} s per row; "
+        f"medians of {args.runs} run(s)"
     )
     if args.planning:
         print_planning(results)

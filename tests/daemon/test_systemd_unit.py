@@ -109,6 +109,7 @@ def test_unit_directives() -> None:
         "RestrictRealtime": "no",
         "LimitRTPRIO": "40",
         "LimitRTTIME": "200ms",
+        "LimitMEMLOCK": "512M",
         "SystemCallArchitectures": "native",
         "ProtectKernelTunables": "yes",
         "ProtectKernelModules": "yes",

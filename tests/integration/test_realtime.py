@@ -36,7 +36,7 @@ def _policies(pid: int) -> dict[int, tuple[int, int]]:
     for tid in os.listdir(f"/proc/{pid}/task"):
         try:
             out[int(tid)] = (
-                os.sched_getscheduler(int(tid)),
+                os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK,
                 os.sched_getparam(int(tid)).sched_priority,
             )
         except OSError:
@@ -147,9 +147,13 @@ def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(
             st["scheduling"]
         )
         fifo = [prio for policy, prio in _policies(d.proc.pid).values() if policy == os.SCHED_FIFO]
-        # The setpoint thread (37) and Zenoh's threads that carry setpoints (36, promoted once
-        # links exist).
-        assert fifo.count(37) == 1 and set(fifo) <= {36, 37}, fifo
+        # The setpoint thread (37; feeding a publisher process, 35: below Zenoh's threads that
+        # route its samples on) and Zenoh's threads that carry setpoints (36, promoted once links
+        # exist).
+        # The daemon's other threads: SCHED_FIFO 1 (HELPER_PRIORITY) once the monitor saw them.
+        own = 37 if publisher == "thread" else 35
+        assert fifo.count(own) == 1 and set(fifo) <= {1, 36, own}, fifo
+        assert st["scheduling"]["helper_priority"] == 1
         log = d.log()
         assert "setpoint stream at 500 Hz runs SCHED_FIFO priority 37" in log
         match = re.search(r"publisher process pid (\d+)", log)

@@ -25,6 +25,7 @@ once and counted late.
 from __future__ import annotations
 
 import collections
+import gc
 import logging
 import multiprocessing
 import os
@@ -36,8 +37,8 @@ from typing import Any
 
 from ..config.loader import ZenohConfig
 from ..errors import TjdError
-from .realtime import RealtimeMode, SchedPolicy, enter_realtime
-from .schedule import LatenessStats, LatenessSummary, SystemClock
+from .realtime import RealtimeMode, SchedPolicy, enter_realtime, lock_memory
+from .schedule import DEFAULT_SPIN_NS, LatenessStats, LatenessSummary, SystemClock
 from .transport import tune_zenoh_config
 
 __all__ = [
@@ -47,6 +48,7 @@ __all__ = [
     "lead_ns_for",
     "publisher_endpoints",
     "publisher_main",
+    "spin_ns_for",
 ]
 
 log = logging.getLogger("tjd.daemon.publisher")
@@ -60,6 +62,24 @@ _SLOTS = 12
 _FIGURES_EVERY_NS = 500_000_000
 #: How long the publisher waits for its Zenoh session [s].
 CONNECT_TIMEOUT_S = 15.0
+
+
+#: Longest final stretch before a deadline the SCHED_FIFO publisher busy-waits [ns]: on this
+#: project's VM a SCHED_FIFO timer wake-up is 65 us late at p50 and 160 us at p99, a spin makes
+#: the put exact (tools/bench_daemon.py).
+MAX_FIFO_SPIN_NS = 150_000
+
+
+def spin_ns_for(period_ns: int, fifo: bool) -> int:
+    """How long before each deadline the publisher stops sleeping and spins [ns].
+
+    SCHED_FIFO: 15 % of a period, at most :data:`MAX_FIFO_SPIN_NS` (what the spin
+    costs in CPU is bounded by that fraction); SCHED_OTHER: the daemon thread's
+    default (it yields while spinning, to the rest of the machine).
+    """
+    if not fifo:
+        return min(DEFAULT_SPIN_NS, period_ns // 4)
+    return int(min(MAX_FIFO_SPIN_NS, period_ns * 0.15))
 
 
 def lead_ns_for(period_ns: int, handover_s: float) -> int:
@@ -259,10 +279,8 @@ def publisher_main(conn: Any, figures: Any, spec: PublisherSpec) -> None:
         return
     if fifo:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(spec.priority))
-    detail = sched.to_dict()
-    detail["reason"] = f"{detail['reason']}; dedicated publisher process"
-    conn.send(("ready", detail))
-    clock = SystemClock(spin_ns=0 if sched.policy is SchedPolicy.FIFO else 50_000)
+    conn.send(("ready", _harden(sched.to_dict(), spin_ns_for(spec.period_ns, fifo))))
+    clock = SystemClock(spin_ns=spin_ns_for(spec.period_ns, fifo))
     try:
         _publish(conn, figures, spec, pub, clock)
     finally:
@@ -271,6 +289,28 @@ def publisher_main(conn: Any, figures: Any, spec: PublisherSpec) -> None:
             session.close()
         except Exception:
             pass
+
+
+def _harden(detail: dict[str, Any], spin_ns: int) -> dict[str, Any]:
+    """Lock the process's memory, freeze and stop the garbage collector; the scheduling dict for
+    Status, saying so.
+
+    The loop allocates only acyclic objects (bytes, ints) that reference
+    counting frees: without the collector nothing accumulates, and no
+    collection pass can stop a put.
+    """
+    memory = lock_memory()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    locked = "memory locked" if memory is None else f"memory not locked: {memory}"
+    detail = dict(detail)
+    detail["reason"] = (
+        f"{detail['reason']}; dedicated publisher process, {locked}, garbage collector off, "
+        f"spins the last {spin_ns / 1e3:g} us before each deadline"
+    )
+    detail.update(publisher="process", memory_locked=memory is None, spin_us=spin_ns / 1e3)
+    return detail
 
 
 def _publish(conn: Any, figures: Any, spec: PublisherSpec, pub: Any, clock: SystemClock) -> None:

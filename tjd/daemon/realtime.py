@@ -20,6 +20,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import enum
+import errno
 import os
 import sys
 from dataclasses import dataclass
@@ -28,10 +29,12 @@ from ..errors import ConfigError
 
 __all__ = [
     "DEFAULT_RT_PRIORITY",
+    "HELPER_PRIORITY",
     "RealtimeMode",
     "SchedPolicy",
     "Scheduling",
     "enter_realtime",
+    "lock_memory",
     "promote_threads",
     "switch_interval_s",
 ]
@@ -39,6 +42,17 @@ __all__ = [
 #: SCHED_FIFO priority of the streaming thread (1..99): above default kernel
 #: threaded IRQs (50) would starve the NIC; below them is enough against userland.
 DEFAULT_RT_PRIORITY = 40
+#: SCHED_FIFO priority of the daemon's other threads while its stream runs SCHED_FIFO: below
+#: everything real-time, above every ordinary process. A thread holding Python's interpreter lock
+#: (status, recorder, intake, commit) then cannot be preempted by the machine's other work while
+#: the setpoint thread waits for the lock (priority inversion: measured with
+#: tools/bench_daemon.py under plan load at 2 kHz, the daemon's own p99 fell from 15-270 ms to
+#: 0.3-0.4 ms). Planner workers are processes of their own and stay SCHED_OTHER, niced.
+HELPER_PRIORITY = 1
+#: mlockall(2) flags: MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT (Linux >= 4.4), and without the
+#: last where the kernel does not know it (EINVAL).
+_MCL_ONFAULT_FLAGS = 1 | 2 | 4
+_MCL_FLAGS = 1 | 2
 #: prctl(PR_SET_TIMERSLACK): a SCHED_OTHER thread's sleeps overshoot by its
 #: timer slack (50 us by default); 1 ns makes them as exact as the kernel can.
 _PR_SET_TIMERSLACK = 29
@@ -140,6 +154,30 @@ def enter_realtime(mode: RealtimeMode, priority: int, period_ns: int) -> Schedul
     return Scheduling(mode, SchedPolicy.FIFO, priority, cpu, interval_us, "permitted by the OS")
 
 
+def lock_memory() -> str | None:
+    """Lock this process's memory (mlockall): None when locked, else why not.
+
+    Pages the process has, and every page it touches later, stay in RAM: no
+    major fault (a reclaimed page read back from disk) at a deadline.
+    ``MCL_ONFAULT`` locks pages as they are touched instead of populating
+    every mapping at once (all thread stacks and libraries in full would
+    cost this process ~160 MB more). It needs ``RLIMIT_MEMLOCK`` above the
+    process's size (systemd: ``LimitMEMLOCK=``) or ``CAP_IPC_LOCK`` (root);
+    without them the process runs unlocked and says so.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.mlockall(_MCL_ONFAULT_FLAGS) == 0:
+            return None
+        err = ctypes.get_errno()
+        if err == errno.EINVAL and libc.mlockall(_MCL_FLAGS) == 0:
+            return None
+        err = ctypes.get_errno()
+    except (OSError, AttributeError) as exc:
+        return f"mlockall unavailable ({exc})"
+    return f"mlockall refused ({os.strerror(err)}: it needs LimitMEMLOCK= or CAP_IPC_LOCK)"
+
+
 def _set_timer_slack_ns(ns: int) -> None:
     """Best effort: no libc or no prctl just leaves the default slack."""
     try:
@@ -168,7 +206,7 @@ def _pin_when_spare() -> int | None:
     return allowed[-1]
 
 
-def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) -> list[str]:
+def promote_threads(prefixes: tuple[str, ...] | None, priority: int, done: set[int]) -> list[str]:
     """SCHED_FIFO ``priority`` for this process's threads whose name starts with one of
     ``prefixes``.
 
@@ -178,6 +216,9 @@ def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) ->
     the first link), hence called periodically; ``done`` holds the thread
     ids already looked at. Returns the names promoted now; failures are
     silent (the caller only calls this when the stream itself got SCHED_FIFO).
+
+    ``prefixes`` None: every thread still SCHED_OTHER (see
+    :data:`HELPER_PRIORITY`).
     """
     promoted: list[str] = []
     try:
@@ -193,10 +234,15 @@ def promote_threads(prefixes: tuple[str, ...], priority: int, done: set[int]) ->
                 name = f.read().strip()
         except OSError:
             continue
-        if not name.startswith(prefixes):
+        if prefixes is not None and not name.startswith(prefixes):
             continue
         try:
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            if prefixes is None and os.sched_getscheduler(int(tid)) != os.SCHED_OTHER:
+                continue
+            # Reset on fork: a process this thread spawns (a planner worker) starts SCHED_OTHER.
+            os.sched_setscheduler(
+                int(tid), os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
+            )
         except OSError:
             continue
         promoted.append(name)

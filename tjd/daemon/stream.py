@@ -42,7 +42,14 @@ from ..recording.writer import Recorder
 from .executor import Executor, SampleValue
 from .links import CONGESTED_UNSENT_BYTES, TcpLink, congested_links
 from .publisher import PublisherLink, PublisherSpec, lead_ns_for, publisher_endpoints
-from .realtime import RealtimeMode, SchedPolicy, Scheduling, enter_realtime, promote_threads
+from .realtime import (
+    HELPER_PRIORITY,
+    RealtimeMode,
+    SchedPolicy,
+    Scheduling,
+    enter_realtime,
+    promote_threads,
+)
 from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
 from .support import dumps
 
@@ -169,6 +176,8 @@ class Streamer:
         self.link: PublisherLink | None = None
         self._link_scheduling: dict[str, Any] | None = None
         self.fallback_reason: str | None = None  # why there is no dedicated publisher
+        self._promoted: set[int] = set()  # thread ids looked at for the carriers' priority
+        self._helpers: set[int] = set()  # ... and for HELPER_PRIORITY
 
     # -------------------------------------------------------------- lifecycle
 
@@ -228,11 +237,13 @@ class Streamer:
         )
 
     def scheduling_dict(self) -> dict[str, Any] | None:
-        if self._link_scheduling is not None:
-            return self._link_scheduling
         if self.scheduling is None:
             return None
+        fifo = self.scheduling.policy is SchedPolicy.FIFO
+        if self._link_scheduling is not None:
+            return dict(self._link_scheduling, helper_priority=HELPER_PRIORITY if fifo else 0)
         out = self.scheduling.to_dict()
+        out.update(publisher="thread", helper_priority=HELPER_PRIORITY if fifo else 0)
         if self.fallback_reason is not None:
             out["reason"] = (
                 f"{out['reason']}; published from the daemon's thread: {self.fallback_reason}"
@@ -261,7 +272,10 @@ class Streamer:
 
     def _run(self) -> None:
         try:
-            self.scheduling = enter_realtime(self.mode, self.priority, self.ticker.period_ns)
+            # Feeding a publisher process (lead_ns of slack) runs below Zenoh's threads that
+            # route its samples on (priority - 1): it must never keep them from a deadline.
+            prio = self.priority if self.link is None else max(1, self.priority - 2)
+            self.scheduling = enter_realtime(self.mode, prio, self.ticker.period_ns)
         except BaseException as exc:
             self._start_error = exc
             self._scheduled.set()
@@ -331,16 +345,20 @@ class Streamer:
                 hooks.state_changed()
 
     def _wait_next(self, ticker: Ticker, link: PublisherLink | None) -> Tick:
-        """The next sample, due now; with a publisher process, ``lead_ns`` early while a motion is
-        on the timeline.
+        """The next sample, due now; with a publisher process, ``lead_ns`` early.
 
-        While idle the lead is nothing but the one sample taken ahead: a task
-        that arrives starts at the next sample, as without a publisher.
+        Idle or moving alike: the publisher then has ``lead_ns`` of samples in
+        hand, so nothing in this process (the interpreter lock, the recorder,
+        a planner's callbacks) can make a setpoint late unless it stalls this
+        thread that long. A task that arrives starts at the first sample not
+        yet taken, as without a publisher; that sample is up to ``lead_ns``
+        further away (the replace budget already accounts for it).
         """
-        if link is None or not self.executor.segments:
+        if link is None:
             return ticker.wait_next()
         k = ticker.next_k
-        target = ticker.deadline(k) - self.lead_ns
+        # Half a period off the deadlines: the feeding never runs while the publisher puts.
+        target = ticker.deadline(k) - self.lead_ns - ticker.period_ns // 2
         if ticker.clock.monotonic_ns() < target:
             ticker.clock.sleep_until(target)
         ticker.next_k = k + 1
@@ -353,19 +371,10 @@ class Streamer:
         thread)."""
         published_seen, samples_seen, misses_seen = 0, 0, 0
         last_late_log = -LATE_LOG_EVERY_S
-        promoted: set[int] = set()
         fifo = self.scheduling is not None and self.scheduling.policy is SchedPolicy.FIFO
-        carriers = ZENOH_ROUTING_THREADS if self.link is not None else ZENOH_SENDER_THREADS
         while not self._stop.wait(MONITOR_PERIOD_S):
             if fifo:
-                # Zenoh's threads carry the setpoints to the sockets: just below the stream.
-                names = promote_threads(carriers, max(1, self.priority - 1), promoted)
-                if names:
-                    log.info(
-                        "Zenoh sender thread(s) %s run SCHED_FIFO priority %d",
-                        ", ".join(names),
-                        max(1, self.priority - 1),
-                    )
+                self._promote()
             published, misses, _, recent, _ = self.numbers()
             try:
                 links = tuple(congested_links(self.congestion_bytes))
@@ -397,6 +406,22 @@ class Streamer:
                     recent.max_us,
                     sched,
                 )
+
+    def _promote(self) -> None:
+        """Zenoh's threads that carry setpoints just below the stream; then every other thread
+        of the daemon still SCHED_OTHER at HELPER_PRIORITY (realtime.py says why). Threads
+        start lazily: called every monitor period, each thread looked at once."""
+        carriers = ZENOH_ROUTING_THREADS if self.link is not None else ZENOH_SENDER_THREADS
+        names = promote_threads(carriers, max(1, self.priority - 1), self._promoted)
+        if names:
+            log.info(
+                "Zenoh sender thread(s) %s run SCHED_FIFO priority %d",
+                ", ".join(names),
+                max(1, self.priority - 1),
+            )
+        others = promote_threads(None, HELPER_PRIORITY, self._helpers)
+        if others:
+            log.debug("%d more thread(s) run SCHED_FIFO priority %d", len(others), HELPER_PRIORITY)
 
     def _note_links(self, links: tuple[TcpLink, ...], published: int) -> None:
         """Log links that became congested or recovered; count setpoints published meanwhile."""

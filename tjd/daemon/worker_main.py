@@ -27,6 +27,10 @@ def _worker_init() -> None:
     # worker so the first job is not slow; ignore SIGINT: the daemon stops
     # its workers itself on shutdown.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:  # whatever thread spawned it: planning never competes with the stream as real-time
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):  # pragma: no cover - no scheduling control here
+        pass
     try:
         os.nice(WORKER_NICE)
     except OSError:  # pragma: no cover - not permitted: plan at normal priority

@@ -1,0 +1,89 @@
+"""tools/bench_daemon.py's plan load: the 20 plans/s of the load rows, the round trip and
+throughput of ``--planning``."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from typing import Any
+
+from _common import OK_STATUSES, percentile
+
+from tjd.client import Client
+
+__all__ = ["bench_round_trip", "bench_throughput", "query_load"]
+
+
+def bench_round_trip(client: Client, task: dict[str, Any], n: int) -> dict[str, float]:
+    payload = json.dumps(task)
+    times = []
+    solve = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        sol = client.plan(payload, timeout_s=30)
+        times.append((time.perf_counter() - t0) * 1e3)
+        solve.append(sol.get("solve_ms") or 0.0)
+    return {
+        "p50_ms": percentile(times, 50),
+        "p99_ms": percentile(times, 99),
+        "solve_p50_ms": percentile(solve, 50),
+        "status": sol["status"],
+    }
+
+
+def bench_throughput(
+    client: Client, task: dict[str, Any], seconds: float, in_flight: int
+) -> dict[str, float]:
+    payload = json.dumps(task)
+    done = [0]
+    errors = [0]
+    stop = time.monotonic() + seconds
+    lock = threading.Lock()
+
+    def worker() -> None:
+        while time.monotonic() < stop:
+            try:
+                sol = client.plan(payload, timeout_s=30)
+                ok = sol["status"] in OK_STATUSES
+            except Exception:
+                ok = False
+            with lock:
+                if ok:
+                    done[0] += 1
+                else:
+                    errors[0] += 1
+
+    t0 = time.monotonic()
+    threads = [threading.Thread(target=worker) for _ in range(in_flight)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.monotonic() - t0
+    return {"plans_per_s": done[0] / wall, "errors": errors[0], "in_flight": in_flight}
+
+
+def query_load(
+    client: Client, task: dict[str, Any], rate: float, stop: threading.Event, counter: list[int]
+) -> None:
+    payload = json.dumps(task)
+    period = 1.0 / rate
+    nxt = time.monotonic()
+    pending: list[threading.Thread] = []
+
+    def one() -> None:
+        try:
+            client.plan(payload, timeout_s=30)
+            counter[0] += 1
+        except Exception:
+            pass
+
+    while not stop.is_set():
+        th = threading.Thread(target=one, daemon=True)
+        th.start()
+        pending.append(th)
+        nxt += period
+        stop.wait(max(0.0, nxt - time.monotonic()))
+    for th in pending:
+        th.join(timeout=30)
