@@ -53,14 +53,19 @@ stream:
   # auto: the setpoint thread runs SCHED_FIFO when the OS allows it (root,
   # CAP_SYS_NICE or LimitRTPRIO=), else SCHED_OTHER, and says so in the log and
   # Status; on: SCHED_FIFO or the daemon does not start; off: SCHED_OTHER.
+  # With SCHED_FIFO the daemon's other threads run SCHED_FIFO 1 (a thread
+  # holding the interpreter lock is not preempted by ordinary processes);
+  # planner workers stay SCHED_OTHER, niced.
   realtime: auto
   realtime_priority: 40  # SCHED_FIFO priority of the setpoint thread, 1..99
   # thread: the daemon's own setpoint thread puts the setpoints (the default:
-  # measured better on a 2-core machine, tools/bench_daemon.py). process: a
-  # dedicated spawned process with its own Zenoh session (a client of this
-  # daemon's) puts them, fed encoded setpoints ahead of their deadlines, so no
-  # other thread of the daemon can hold them up, at the cost of one more hop;
-  # the daemon falls back to its thread (and says why) when it cannot connect.
+  # measured better at the subscriber on a 2-core machine, tools/bench_daemon.py).
+  # process: a dedicated spawned process with its own Zenoh session (a client
+  # of this daemon's) puts them, fed encoded setpoints a quarter of handover_s
+  # (at most 20 ms) ahead of their deadlines, so no other thread of the daemon
+  # can hold them up (SCHED_FIFO, memory locked, no garbage collector), at the
+  # cost of one more hop; the daemon falls back to its thread (and says why)
+  # when it cannot connect.
   publisher: thread
 
 recording:
