@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.integration._support import free_port
+
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = str(ROOT / "configs" / "paper-3dof.yaml")
 
@@ -27,12 +29,6 @@ def tjd(*args: str, cwd: Path, timeout: float = 60) -> subprocess.CompletedProce
         cwd=cwd,
         stdin=subprocess.DEVNULL,
     )
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

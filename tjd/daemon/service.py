@@ -41,6 +41,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .. import __version__
 from ..config.loader import Config, load_config
 from ..errors import ConfigError
 from ..recording.writer import Recorder
@@ -54,7 +55,7 @@ from .sdnotify import Notifier, WatchdogGate
 from .signals import SignalQueue, dispatch
 from .status import StatusReporter, StreamHealthWatch
 from .stream import Streamer, StreamHooks, publisher_plan
-from .support import LiveConfig, dumps, env_seconds, quiet, tjd_version
+from .support import LiveConfig, dumps, env_seconds, quiet
 from .transport import Outlets, declare_intake, declare_token, open_session
 from .workers import PlannerPool
 from .zenoh_in import ZenohIntake
@@ -205,7 +206,7 @@ class Daemon:
         log.info(
             "tjd %s serving %s (zenoh %s, listen %s, connect %s) at %.6g Hz, "
             "%d planner worker(s), recording %s",
-            tjd_version(),
+            __version__,
             self.prefix,
             cfg.zenoh.mode,
             list(cfg.zenoh.listen),

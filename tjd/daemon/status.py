@@ -10,6 +10,7 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
+from .. import __version__
 from ..recording.writer import TOPICS, Recorder
 from .executor import Executor
 from .health import LateWindow, StreamHealth
@@ -18,7 +19,7 @@ from .pipeline import TaskPipeline
 from .schedule import LatenessStats
 from .sdnotify import Notifier
 from .stream import Streamer
-from .support import dumps, tjd_version
+from .support import dumps
 from .transport import Outlets
 from .workers import PlannerPool
 from .zenoh_in import ZenohIntake
@@ -111,7 +112,7 @@ class StatusReporter:
             "max_lateness_us": lat["max_lateness_us"],
             **stream,
             **self._recording(),
-            "version": tjd_version(),
+            "version": __version__,
             "queries_received": self.intake.queries_received,
             "planner_restarts": self.pool.restarts,
             **self._recording_loss(),

@@ -9,7 +9,6 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-from .. import __version__
 from ..config.loader import Config
 from ..core.solution import Solution
 from ..core.task import TaskDefaults
@@ -23,7 +22,6 @@ __all__ = [
     "error_solution",
     "peek_json",
     "quiet",
-    "tjd_version",
 ]
 
 log = logging.getLogger("tjd.daemon")
@@ -35,10 +33,6 @@ SHUTTING_DOWN = "the daemon is shutting down; the task was not executed"
 def dumps(message: Any) -> str:
     """Compact JSON for the wire."""
     return json.dumps(message, separators=(",", ":"))
-
-
-def tjd_version() -> str:
-    return __version__
 
 
 def error_solution(task_id: str | None, code: ErrorCode, message: str, path: str = "") -> Solution:
