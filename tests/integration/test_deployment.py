@@ -202,9 +202,10 @@ def test_sigterm_during_a_burst_answers_every_received_task(start_daemon) -> Non
     n = 30
     with client.subscribe_solutions() as sols:
         for i in range(n):
-            client.put_task(
-                quick_task(f"stop-{i}", [[1, 1], [6, 6]] if i % 2 == 0 else [[6, 6], [1, 1]])
-            )
+            # method ga: 50 generations a task, so that 30 of them cannot all be planned
+            # before the SIGTERM however fast the machine (sqp plans these in ~10 ms each)
+            waypoints = [[1, 1], [6, 6]] if i % 2 == 0 else [[6, 6], [1, 1]]
+            client.put_task(quick_task(f"stop-{i}", waypoints, method="ga"))
         time.sleep(0.05)
         t0 = time.monotonic()
         daemon.proc.send_signal(signal.SIGTERM)
