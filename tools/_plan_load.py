@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections import Counter
 from typing import Any
 
 from _common import OK_STATUSES, percentile
@@ -36,8 +37,7 @@ def bench_throughput(
     client: Client, task: dict[str, Any], seconds: float, in_flight: int
 ) -> dict[str, float]:
     payload = json.dumps(task)
-    done = [0]
-    errors = [0]
+    outcomes: Counter[str] = Counter()
     stop = time.monotonic() + seconds
     lock = threading.Lock()
 
@@ -45,14 +45,13 @@ def bench_throughput(
         while time.monotonic() < stop:
             try:
                 sol = client.plan(payload, timeout_s=30)
-                ok = sol["status"] in OK_STATUSES
-            except Exception:
-                ok = False
+                outcome = sol["status"]
+                if outcome not in OK_STATUSES:
+                    outcome += f" ({(sol.get('error') or {}).get('message', '?')})"
+            except Exception as exc:  # a timeout or a broken session: counted, not fatal
+                outcome = type(exc).__name__
             with lock:
-                if ok:
-                    done[0] += 1
-                else:
-                    errors[0] += 1
+                outcomes[outcome] += 1
 
     t0 = time.monotonic()
     threads = [threading.Thread(target=worker) for _ in range(in_flight)]
@@ -61,7 +60,13 @@ def bench_throughput(
     for t in threads:
         t.join()
     wall = time.monotonic() - t0
-    return {"plans_per_s": done[0] / wall, "errors": errors[0], "in_flight": in_flight}
+    done = sum(outcomes[s] for s in OK_STATUSES)
+    return {
+        "plans_per_s": done / wall,
+        "errors": sum(outcomes.values()) - done,
+        "outcomes": dict(outcomes),
+        "in_flight": in_flight,
+    }
 
 
 def query_load(

@@ -101,7 +101,7 @@ def print_planning(results: dict[str, Any]) -> None:
     )
     print(
         f"sustained plan queries: {tp['plans_per_s']:.1f} /s with {tp['in_flight']} in flight "
-        f"({tp['errors']} errors)"
+        f"({tp['errors']} not answered with a plan: {tp['outcomes']})"
     )
 
 

@@ -332,7 +332,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def bench_planning(tmp: Path, task: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
-    """Plan round trip and sustained throughput on a 500 Hz daemon that does not record."""
+    """Plan round trip and sustained throughput on a 500 Hz daemon that does not record.
+
+    The task goes without its ``budget_ms`` (the paper file asks for 1000 ms), so the
+    daemon's default applies, as for a client that sets none: admission counts every
+    queued job at its whole budget, and 8 in flight at 1000 ms would be refused `busy`.
+    """
+    task = {k: v for k, v in task.items() if k != "budget_ms"}
     with start_daemon(tmp, 500, recording=False, workers=args.workers) as d:
         assert d.client is not None
         d.client.plan(task, timeout_s=30)  # warm-up
