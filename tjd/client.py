@@ -43,6 +43,14 @@ class UnreachableError(ClientError):
         self.endpoints = list(endpoints)
 
 
+def _decoded(raw: bytes) -> Any:
+    """``raw`` as JSON, or None when it is not JSON."""
+    try:
+        return json.loads(raw)
+    except ValueError:
+        return None
+
+
 def _dumps(message: Any) -> str:
     return json.dumps(message, separators=(",", ":"))
 
@@ -52,37 +60,46 @@ class Subscription:
 
     Iterate with :meth:`iter` (stops after ``timeout_s`` [s] without a message)
     or :meth:`get`. A context manager; :meth:`close` is safe twice.
+
+    Zenoh's callback only copies the payload into the queue: decoding
+    happens in the caller's thread, so a busy caller never holds up Zenoh's
+    receive thread (whose backlog would make the publisher drop samples).
+    Messages that are not JSON are skipped.
     """
 
     def __init__(self, session: Any, key: str, maxsize: int = 0) -> None:
         self.key = key
-        self._queue: queue.Queue[dict[str, Any]] = queue.Queue(maxsize)
+        self._queue: queue.Queue[bytes] = queue.Queue(maxsize)
         self.dropped = 0
         self._sub = session.declare_subscriber(key, self._on_sample)
         self._closed = False
 
     def _on_sample(self, sample: Any) -> None:
         try:
-            msg = json.loads(sample.payload.to_bytes())
-        except ValueError:
-            return
-        try:
-            self._queue.put_nowait(msg)
+            self._queue.put_nowait(sample.payload.to_bytes())
         except queue.Full:
             self.dropped += 1
 
     def get(self, timeout_s: float | None = None) -> dict[str, Any]:
         """Next message; raises ``queue.Empty`` after ``timeout_s`` [s]."""
-        return self._queue.get(timeout=timeout_s)
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            msg = _decoded(self._queue.get(timeout=left))
+            if msg is not None:
+                return msg
 
     def drain(self) -> list[dict[str, Any]]:
         """Everything received so far, without waiting."""
         out = []
         while True:
             try:
-                out.append(self._queue.get_nowait())
+                raw = self._queue.get_nowait()
             except queue.Empty:
                 return out
+            msg = _decoded(raw)
+            if msg is not None:
+                out.append(msg)
 
     def settle(self, timeout_s: float = 5.0, quiet_s: float = 0.1) -> bool:
         """Wait until messages flow, then discard what arrived meanwhile.
@@ -93,7 +110,7 @@ class Subscription:
         arrived within ``timeout_s`` [s] (e.g. ``stream.idle: silent``).
         """
         try:
-            self._queue.get(timeout=timeout_s)
+            self.get(timeout_s)
         except queue.Empty:
             return False
         time.sleep(quiet_s)
@@ -104,7 +121,7 @@ class Subscription:
         """Yield messages until none arrives for ``timeout_s`` [s]."""
         while True:
             try:
-                yield self._queue.get(timeout=timeout_s)
+                yield self.get(timeout_s)
             except queue.Empty:
                 return
 
