@@ -34,6 +34,15 @@ def paper_task() -> dict:
     return copy.deepcopy(PAPER_TASK)
 
 
+def paper(task_id: str, jerk_weight: float | None = None, **extra: object) -> dict:
+    """A fresh copy of the paper's task as ``task_id``, with time weight 1 and jerk weight
+    ``jerk_weight`` (as shipped when None), and ``extra`` fields replacing its own."""
+    task = {**copy.deepcopy(PAPER_TASK), "id": task_id}
+    if jerk_weight is not None:
+        task["weights"] = {"time": 1.0, "jerk": jerk_weight}
+    return {**task, **copy.deepcopy(extra)}
+
+
 def row(out: str, label: str) -> list[str]:
     """Benchmark output: the cells of the pipe-table row whose first cell is ``label``."""
     for line in out.splitlines():

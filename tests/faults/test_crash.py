@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 
-from tests.integration._support import ROOT, quick_task, wait_idle
+from tests.integration._support import ROOT, quick_task, wait_idle, wait_recording_synced_after
 from tjd.recording import read_recording, recording_files
 
 from .conftest import round_trip_task
@@ -31,22 +31,6 @@ pytestmark = pytest.mark.integration
 FLUSH_S = 0.25
 TRAFFIC_S = 1.5  # of answered tasks before the kill (several flush periods)
 MIN_TASKS = 24  # ... and at least this many, however slow the machine
-
-
-def _wait_synced_after(client: Any, after_ns: int, timeout_s: float = 60.0) -> int:
-    """The first Status ``recording_synced_ns`` later than ``after_ns`` (wall clock [ns])."""
-    deadline = time.monotonic() + timeout_s
-    seen = None
-    with client.subscribe_status() as statuses:
-        while time.monotonic() < deadline:
-            try:
-                st = statuses.get(max(0.01, deadline - time.monotonic()))
-            except Exception:
-                break
-            seen = st.get("recording_synced_ns")
-            if isinstance(seen, int) and seen > after_ns:
-                return seen
-    raise AssertionError(f"the recording did not sync after {after_ns} ns (last said {seen})")
 
 
 def _traffic(client: Any, n: int, moving: bool) -> tuple[str, dict[str, Any]]:
@@ -111,7 +95,7 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
             n += 1
         # The daemon records a Solution before it publishes it: once the recording has
         # synced past now, every answer received so far is on disk.
-        _wait_synced_after(client, time.time_ns())
+        wait_recording_synced_after(client, time.time_ns())
         t_synced = time.monotonic()
         if phase == "recording":
             client.plan(quick_task("crash-plan", [[0, 0], [10, 10]]), timeout_s=10)

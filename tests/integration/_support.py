@@ -9,7 +9,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +56,9 @@ def quick_task(task_id: str, waypoints: Sequence[Sequence[float]], **extra: Any)
 class DaemonProcess:
     """`python -m tjd run` on a free loopback port; SIGTERM + kill on close."""
 
+    #: Start the daemon as the leader of a new session (its own process group).
+    own_session = False
+
     def __init__(
         self,
         tmp: Path,
@@ -94,7 +97,12 @@ class DaemonProcess:
         env.update(extra_env)
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - the daemon writes it until close()
         self.proc = subprocess.Popen(
-            self.cmd, cwd=str(ROOT), env=env, stdout=self._log, stderr=subprocess.STDOUT
+            self.cmd,
+            cwd=str(ROOT),
+            env=env,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=self.own_session,
         )
 
     def wait_listening(self, timeout_s: float = 30.0) -> None:
@@ -149,6 +157,71 @@ class DaemonProcess:
 
     def close(self) -> None:
         self.terminate()
+
+
+class GroupDaemon(DaemonProcess):
+    """A :class:`DaemonProcess` started as the leader of a new session (own process group).
+
+    The planner workers are spawned children of the daemon: only a signal to
+    the whole group reaches them when the daemon is killed with SIGKILL.
+    """
+
+    own_session = True
+
+    def __init__(self, tmp: Path, **kwargs: Any) -> None:
+        super().__init__(tmp, **kwargs)
+        self.pgid = self.proc.pid  # session leader: pgid == pid
+
+    def kill_group(self, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to the daemon and all its workers; reap the daemon."""
+        try:
+            os.killpg(self.pgid, sig)
+        except ProcessLookupError:
+            pass
+        if sig == signal.SIGKILL:
+            self.proc.wait(10)
+
+    def group_alive(self) -> bool:
+        """True while any process of the daemon's group exists (zombies excluded)."""
+        for pid in os.listdir("/proc"):
+            if not pid.isdigit():
+                continue
+            try:
+                with open(f"/proc/{pid}/stat", "rb") as f:
+                    fields = f.read().rsplit(b")", 1)[1].split()
+            except OSError:
+                continue
+            # fields[0] is the state, fields[2] the process group
+            if int(fields[2]) == self.pgid and fields[0] != b"Z":
+                return True
+        return False
+
+    def close(self) -> None:
+        self.terminate()
+        # Whatever survived a clean stop (a wedged worker): kill it. Only while the group
+        # has members: Linux does not reuse a pid as long as a group of that id exists.
+        if self.group_alive():
+            self.kill_group(signal.SIGKILL)
+        deadline = time.monotonic() + 5.0
+        while self.group_alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+
+
+def wait_recording_synced_after(client: Client, after_ns: int, timeout_s: float = 60.0) -> int:
+    """The first Status ``recording_synced_ns`` later than ``after_ns`` (wall clock [ns]):
+    everything recorded before it is on disk, whatever a crash does next."""
+    deadline = time.monotonic() + timeout_s
+    seen = None
+    with client.subscribe_status() as statuses:
+        while time.monotonic() < deadline:
+            try:
+                st = statuses.get(max(0.01, deadline - time.monotonic()))
+            except Exception:
+                break
+            seen = st.get("recording_synced_ns")
+            if isinstance(seen, int) and seen > after_ns:
+                return seen
+    raise AssertionError(f"the recording did not sync after {after_ns} ns (last said {seen})")
 
 
 def current_position(client: Client, timeout_s: float = 3.0) -> list[float] | None:
@@ -246,4 +319,31 @@ def start_daemon(tmp_path: Path) -> Iterator[Any]:
     yield start
     for d, c in made:
         c.close()
+        d.close()
+
+
+@pytest.fixture
+def daemon_factory(tmp_path: Path) -> Iterator[Callable[..., tuple[GroupDaemon, Client]]]:
+    """Factory: ``daemon_factory(**DaemonProcess kwargs) -> (GroupDaemon, Client)``.
+
+    Pass ``ready=False`` to get the daemon before any client connects (the
+    client is then None). Everything is closed and killed afterwards.
+    """
+    daemons: list[GroupDaemon] = []
+    clients: list[Client] = []
+
+    def start(*, ready: bool = True, **kwargs: Any) -> tuple[GroupDaemon, Client | None]:
+        d = GroupDaemon(tmp_path, **kwargs)
+        daemons.append(d)
+        if not ready:
+            return d, None
+        c = d.client()
+        clients.append(c)
+        d.wait_ready(c)
+        return d, c
+
+    yield start  # type: ignore[misc]
+    for c in clients:
+        c.close()
+    for d in daemons:
         d.close()

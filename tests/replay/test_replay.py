@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import paper
 
 from tjd.core.planner import plan_payload
 from tjd.core.task import TaskDefaults
@@ -23,25 +24,10 @@ REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 DATA = REPO / "tests" / "data"
 
-PAPER = {
-    "joints": ["j1", "j2", "j3"],
-    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
-    "min_interval": 0.05,
-}
 CONFIG = (
     "planner:\n  method: sqp\n  budget_ms: 2000\n  max_budget_ms: 5000\n"
     "  weights: {time: 1.0, jerk: 0.02}\n"
 )
-
-
-def paper_task(tid: str, jerk_weight: float, **extra) -> dict:
-    return {
-        "id": tid,
-        **json.loads(json.dumps(PAPER)),
-        "weights": {"time": 1.0, "jerk": jerk_weight},
-        **extra,
-    }
 
 
 def record_session(
@@ -85,17 +71,15 @@ def run_cli(*argv: str) -> subprocess.CompletedProcess:
 def session(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("session")
     tasks = [
-        paper_task("paper-w0.02", 0.02),
-        paper_task("paper-w0.5", 0.5),
+        paper("paper-w0.02", 0.02),
+        paper("paper-w0.5", 0.5),
         {
             "id": "two-joint",
             "joints": ["a", "b"],
             "waypoints": [[0, 0], [1, -1], [2, 0.5]],
             "limits": {"velocity": [2, 2], "acceleration": [4, 4]},
         },
-        paper_task(
-            "bad-limit", 0.02, limits={"velocity": [100, -1, 100], "acceleration": [70, 75, 75]}
-        ),
+        paper("bad-limit", 0.02, limits={"velocity": [100, -1, 100], "acceleration": [70, 75, 75]}),
     ]
     return record_session(d, tasks, bad_payloads=[b'{"id": "x", oops', b"\xff\xfe"])
 
@@ -174,7 +158,7 @@ def test_rejected_task_now_accepted_is_a_regression(session: Path, tmp_path: Pat
             msg = dict(
                 msg,
                 payload_base64=base64.b64encode(
-                    json.dumps(paper_task("was-garbage", 0.1)).encode()
+                    json.dumps(paper("was-garbage", 0.1)).encode()
                 ).decode(),
             )
         return msg
@@ -212,7 +196,7 @@ def test_directory_of_rotated_files_and_one_bad_file(session: Path, tmp_path: Pa
 
 def test_defaults_come_from_the_recorded_config(tmp_path: Path) -> None:
     # a task without weights gets them from the recorded planner section
-    task = {k: v for k, v in paper_task("cfg", 0.0).items() if k != "weights"}
+    task = {k: v for k, v in paper("cfg", 0.0).items() if k != "weights"}
     # a budget the solve cannot run out of: 'identical' must not depend on machine speed
     cfg = "planner:\n  budget_ms: 2000\n  weights: {time: 1.0, jerk: 0.3}\n"
     path = record_session(tmp_path / "cfg", [task], config=cfg)
@@ -346,8 +330,8 @@ def test_committed_fixtures_replay_clean() -> None:
 
 def test_feasible_rtol_only_loosens_budget_cut_answers(tmp_path: Path) -> None:
     # a budget too small for any iteration: the closed-form fallback, "feasible", reproducible
-    cut = dict(paper_task("cut", 0.02), budget_ms=0.001)
-    path = record_session(tmp_path / "s", [cut, paper_task("converged", 0.02)])
+    cut = dict(paper("cut", 0.02), budget_ms=0.001)
+    path = record_session(tmp_path / "s", [cut, paper("converged", 0.02)])
     assert [
         m["status"] for t, _, _, m in read_recording(path).messages if t == "/tjd/solution"
     ] == ["feasible", "optimal"]

@@ -8,9 +8,7 @@ leaves one the streaming reader recovers.
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,7 +16,9 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+from conftest import paper
 
+from tests.integration._support import wait_recording_synced_after
 from tjd.recording import TOPICS, read_recording, recording_files
 from tjd.replay import replay_paths
 
@@ -27,20 +27,6 @@ pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
 DATA = REPO / "tests" / "data"
-
-PAPER = {
-    "joints": ["j1", "j2", "j3"],
-    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-    "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75], "jerk": [400, 400, 400]},
-    "min_interval": 0.05,
-    "budget_ms": 2000,
-}
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _validators() -> dict[str, jsonschema.Draft202012Validator]:
@@ -69,98 +55,35 @@ def assert_schema_valid(messages) -> None:
         assert not errors, f"{topic}: {errors[0].message} at {list(errors[0].path)}"
 
 
-class Daemon:
-    def __init__(self, tmp: Path) -> None:
-        self.port = _free_port()
-        self.recdir = tmp / "rec"
-        cfg = {
-            "zenoh": {"listen": [f"tcp/127.0.0.1:{self.port}"], "multicast_scouting": False},
-            "planner": {"budget_ms": 2000, "max_budget_ms": 5000, "workers": 1},
-            "stream": {"rate_hz": 100},
-            "recording": {"dir": str(self.recdir), "flush_seconds": 0.2, "setpoint_every": 5},
-        }
-        path = tmp / "config.json"
-        path.write_text(json.dumps(cfg))
-        self.log = open(tmp / "daemon.log", "w+")  # noqa: SIM115 - the daemon writes it until close()
-        # own process group: a kill takes the planner workers with the daemon,
-        # as systemd's control group would
-        self.proc = subprocess.Popen(
-            [PY, "-m", "tjd", "run", "--config", str(path)],
-            cwd=REPO,
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        from tjd.client import Client, ClientError
-
-        self.client = None
-        deadline = time.monotonic() + 30
-        while self.client is None:  # the daemon listens only once its workers are up
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.close()
-                pytest.fail(f"daemon not serving: {self.output()}")
-            try:
-                client = Client(f"tcp/127.0.0.1:{self.port}")
-            except ClientError:
-                time.sleep(0.2)
-                continue
-            if client.wait_alive(5):
-                self.client = client
-            else:
-                client.close()
-
-    def output(self) -> str:
-        self.log.flush()
-        self.log.seek(0)
-        return self.log.read()[-3000:]
-
-    def kill_9(self) -> None:
-        """SIGKILL the daemon and its worker processes (its process group)."""
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        self.proc.wait(10)
-
-    def close(self) -> None:
-        if self.client is not None:
-            self.client.close()
-            self.client = None
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-        try:  # leftovers of the group (workers), if any
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        if not self.log.closed:
-            self.log.close()
+#: The daemon's settings: roomy budgets, recording flushed often and every fifth setpoint.
+SETS = [
+    "planner.budget_ms=2000",
+    "planner.max_budget_ms=5000",
+    "planner.workers=1",
+    "stream.rate_hz=100",
+    "recording.flush_seconds=0.2",
+    "recording.setpoint_every=5",
+]
 
 
 def _session(c) -> None:
-    sol = c.execute({"id": "paper", **PAPER, "weights": {"time": 1.0, "jerk": 0.02}}, timeout_s=30)
+    sol = c.execute(paper("paper", 0.02), timeout_s=30)
     assert sol["status"] == "optimal", sol
-    back = dict(PAPER, waypoints=PAPER["waypoints"][::-1])
-    assert (
-        c.execute({"id": "back", **back, "weights": {"time": 1.0, "jerk": 0.2}}, timeout_s=30)[
-            "status"
-        ]
-        == "optimal"
-    )
-    bad = dict(PAPER, limits=dict(PAPER["limits"], acceleration=[70, 0, 75]))
-    assert c.execute({"id": "bad", **bad}, timeout_s=30)["error"]["code"] == "invalid_value"
+    back = paper("back", 0.2)
+    back["waypoints"] = back["waypoints"][::-1]
+    assert c.execute(back, timeout_s=30)["status"] == "optimal"
+    bad = paper("bad")
+    bad["limits"]["acceleration"] = [70, 0, 75]
+    assert c.execute(bad, timeout_s=30)["error"]["code"] == "invalid_value"
     c.put_task(b'{"id": "torn", "joints": ["j1"')
 
 
-def test_daemon_session_sigterm_then_replay_clean(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
-    try:
-        _session(d.client)
-        time.sleep(0.5)  # the unreadable payload's answer, some setpoints and status
-        d.proc.send_signal(signal.SIGTERM)
-        assert d.proc.wait(10) == 0, d.output()
-    finally:
-        d.close()
+def test_daemon_session_sigterm_then_replay_clean(daemon_factory) -> None:
+    d, client = daemon_factory(sets=SETS)
+    _session(client)
+    # The unreadable payload's answer, then some setpoints and a Status after it.
+    wait_recording_synced_after(client, time.time_ns())
+    assert d.terminate(10) == 0, d.log()
     (path,) = recording_files(d.recdir)
     rec = read_recording(path)
     assert not rec.recovered, "SIGTERM must leave a finished file"
@@ -178,19 +101,18 @@ def test_daemon_session_sigterm_then_replay_clean(tmp_path: Path) -> None:
     )
     assert r.returncode == 0, r.stdout + r.stderr
     report = replay_paths([path])
-    assert report.counts["identical"] == 2 and report.counts["rejected-ok"] == 2, (
+    # Rejected: "bad", "torn" and the harness's readiness probe (a plan query of b"x").
+    assert report.counts["identical"] == 2 and report.counts["rejected-ok"] == 3, (
         report.format_table()
     )
 
 
-def test_daemon_kill_9_recording_is_recovered_and_replays(tmp_path: Path) -> None:
-    d = Daemon(tmp_path)
-    try:
-        _session(d.client)
-        time.sleep(0.6)  # > flush_seconds: all of it is on disk
-        d.kill_9()
-    finally:
-        d.close()
+def test_daemon_kill_9_recording_is_recovered_and_replays(daemon_factory) -> None:
+    d, client = daemon_factory(sets=SETS)
+    _session(client)
+    # Everything answered so far is on disk once the recording has synced past now.
+    wait_recording_synced_after(client, time.time_ns())
+    d.kill_group(signal.SIGKILL)
     (path,) = recording_files(d.recdir)
     rec = read_recording(path)
     assert rec.recovered and rec.reader == "streaming"
