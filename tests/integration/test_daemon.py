@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _support import (
+
+from tests.integration._support import (
     PERIOD_NS,
     ROOT,
     DaemonProcess,
@@ -24,7 +25,6 @@ from _support import (
     trajectory_of,
     wait_idle,
 )
-
 from tjd.client import Client, ClientError
 
 pytestmark = pytest.mark.integration

@@ -9,7 +9,8 @@ import time
 from pathlib import Path
 
 import pytest
-from _support import (
+
+from tests.integration._support import (
     Client,
     DaemonProcess,
     collect_until_idle,

@@ -15,7 +15,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _support import PERIOD_NS, check_values, collect_until_idle, quick_task, wait_idle
+
+from tests.integration._support import (
+    PERIOD_NS,
+    check_values,
+    collect_until_idle,
+    quick_task,
+    wait_idle,
+)
 
 pytestmark = pytest.mark.integration
 

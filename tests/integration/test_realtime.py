@@ -19,7 +19,8 @@ from typing import Any
 from unittest import mock
 
 import pytest
-from _support import ROOT, DaemonProcess
+
+from tests.integration._support import ROOT, DaemonProcess
 
 pytestmark = pytest.mark.integration
 

@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-from _support import quick_task
 
+from tests.integration._support import quick_task
 from tjd.recording import read_recording, recording_files
 
 pytestmark = pytest.mark.integration

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _support import DaemonProcess
+
+from tests.integration._support import DaemonProcess
 
 pytestmark = pytest.mark.integration
 
