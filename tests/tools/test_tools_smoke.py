@@ -81,3 +81,16 @@ def test_bench_paper_plain_text():
     out = run_tool("tools/bench_paper.py", "--quick")
     assert "| " not in out  # plain columns without --markdown
     assert "INFEASIBLE: j2 acceleration 96.6 > 75" in out
+
+
+def test_bench_free_knots_quick():
+    out = run_tool("tools/bench_free_knots.py", "--quick")
+    for case in ("Table 3 K_J/K_T = 0.02", "min time, jerk 400", "random N=7 M=8"):
+        cells = row(out, case)
+        assert cells[6] == "no", f"{case}: free knots made the objective worse"
+        assert float(cells[2]) <= float(cells[1]) * (1 + 1e-9)
+        assert float(cells[7]) > 0.0
+    assert row(out, "never worse than free_knots 0")[3] == "met"
+    # minimum time with 2 free knots per gap: issue 10's durations, every limit verified
+    assert row(out, "minimum time at jerk 400")[3] == "met"
+    assert row(out, "minimum time at jerk 1000")[3] == "met"
