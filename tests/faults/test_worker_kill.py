@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from tests.integration._support import quick_task
+from tests.integration._support import live_processes, quick_task
 
 from .conftest import fresh_status
 
@@ -32,18 +32,15 @@ WORKERS = 2
 def worker_pids(daemon_pid: int) -> list[int]:
     """Pids of the daemon's planner workers (its spawned children, not the resource tracker)."""
     out = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
+    for pid, fields in live_processes():
+        if int(fields[1]) != daemon_pid or fields[0] == b"Z":
             continue
         try:
-            with open(f"/proc/{pid}/stat", "rb") as f:
-                fields = f.read().rsplit(b")", 1)[1].split()
             with open(f"/proc/{pid}/cmdline", "rb") as f:
-                cmd = f.read()
+                if b"spawn_main" in f.read():
+                    out.append(pid)
         except OSError:
             continue
-        if int(fields[1]) == daemon_pid and fields[0] != b"Z" and b"spawn_main" in cmd:
-            out.append(int(pid))
     return sorted(out)
 
 

@@ -159,6 +159,19 @@ class DaemonProcess:
         self.terminate()
 
 
+def live_processes() -> Iterator[tuple[int, list[bytes]]]:
+    """Every process as (pid, the fields of ``/proc/<pid>/stat`` after its name): fields[0]
+    is the state, fields[1] the parent pid, fields[2] the process group."""
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/stat", "rb") as f:
+                yield int(pid), f.read().rsplit(b")", 1)[1].split()
+        except OSError:
+            continue  # gone meanwhile
+
+
 class GroupDaemon(DaemonProcess):
     """A :class:`DaemonProcess` started as the leader of a new session (own process group).
 
@@ -183,18 +196,9 @@ class GroupDaemon(DaemonProcess):
 
     def group_alive(self) -> bool:
         """True while any process of the daemon's group exists (zombies excluded)."""
-        for pid in os.listdir("/proc"):
-            if not pid.isdigit():
-                continue
-            try:
-                with open(f"/proc/{pid}/stat", "rb") as f:
-                    fields = f.read().rsplit(b")", 1)[1].split()
-            except OSError:
-                continue
-            # fields[0] is the state, fields[2] the process group
-            if int(fields[2]) == self.pgid and fields[0] != b"Z":
-                return True
-        return False
+        return any(
+            int(fields[2]) == self.pgid and fields[0] != b"Z" for _, fields in live_processes()
+        )
 
     def close(self) -> None:
         self.terminate()
