@@ -19,18 +19,20 @@ from ..resources import config_path
 from .decode import decode_task
 from .free_knots import refine_with_free_knots
 from .knots import knot_layout
-from .problem import Problem
+from .problem import Evaluation, Problem
 from .solution import Solution
 from .solvers.ga import solve_ga
 from .solvers.reduced import SqpResult, solve_sqp
 from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
 from .solvers.start import local_start
+from .spline import KnotStates
 from .task import METHODS, Task, TaskDefaults, Weights
 from .taskfile import read_task_file
 from .trajectory import Trajectory
 from .verify import verify_trajectory
 
 __all__ = [
+    "SETTLED_ITERATIONS",
     "SQP_EXTRA_STARTS",
     "plan",
     "plan_payload",
@@ -40,6 +42,9 @@ __all__ = [
 
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
 SQP_EXTRA_STARTS = 2
+#: A first SQP + qpOASES start converged within this many iterations, without the
+#: IPOPT fallback, needs no extra starts on tasks of two or more joints (docs/solver.md).
+SETTLED_ITERATIONS = 20
 
 
 def plan(
@@ -80,12 +85,14 @@ def plan(
         return Solution.from_error(task.id, exc, method=task.method, solve_ms=elapsed_ms())
 
     candidates, finished, iterations = _optimise(task, problem, deadline, clock)
-    best_h, best_f = None, np.inf
-    for h in candidates:
-        ev = problem.evaluate(h)
-        if ev.feasible and ev.objective < best_f:
-            best_h, best_f = h, ev.objective
-    if best_h is None:
+    best: Evaluation | None = None
+    for h, ev in candidates:
+        # A candidate that the solver evaluated already (the same model and
+        # code) is not solved again.
+        ev = problem.evaluate(h) if ev is None else ev
+        if ev.feasible and (best is None or ev.objective < best.objective):
+            best = ev
+    if best is None:
         reason = "no trajectory meets the limits"
         if not problem.rests_at_ends:
             reason += " from the given start/end state"
@@ -97,12 +104,12 @@ def plan(
             task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms()
         )
 
-    positions = None
+    best_h, positions, states = best.intervals, None, best.states
     if task.free_knots > 0:
         refined = refine_with_free_knots(
             problem, best_h, task.free_knots, deadline=deadline, clock=clock
         )
-        best_h, positions = refined.intervals, refined.knot_positions
+        best_h, positions, states = refined.intervals, refined.knot_positions, None
         finished = finished and refined.converged
         iterations += refined.iterations
     return _verified_solution(
@@ -113,6 +120,7 @@ def plan(
         "optimal" if finished else "feasible",
         iterations,
         elapsed_ms(),
+        states,
     )
 
 
@@ -124,9 +132,14 @@ def _verified_solution(
     status: str,
     iterations: int,
     solve_ms: float,
+    states: KnotStates | None = None,
 ) -> Solution:
-    """The Solution for intervals ``h`` (and free knots' positions), checked by independent code."""
-    ks = problem.states(h, knot_positions=knot_positions)
+    """The Solution for intervals ``h`` (and free knots' positions), checked by independent code.
+
+    ``states``: the spline through ``h`` when the caller has it (the same
+    :meth:`Problem.states`); the checks themselves never reuse the optimiser's.
+    """
+    ks = problem.states(h, knot_positions=knot_positions) if states is None else states
     traj = Trajectory(ks.knot_times, ks.position, ks.acceleration)
     peaks = verify_trajectory(traj, task)  # raises VerificationError: a bug, never an output
     return Solution(
@@ -150,19 +163,24 @@ def _verified_solution(
     )
 
 
+#: A candidate answer: intervals and, when the solver has it, their evaluation.
+Candidate = tuple[np.ndarray, Evaluation | None]
+
+
 def _optimise(
     task: Task, problem: Problem, deadline: float, clock: Callable[[], float]
-) -> tuple[list[np.ndarray], bool, int]:
+) -> tuple[list[Candidate], bool, int]:
     """Run ``task.method`` from the scaled initial guess.
 
-    Returns (candidate intervals, converged, iterations).
+    Returns (candidates, converged, iterations).
     """
     guess = problem.initial_guess()
-    candidates: list[np.ndarray] = []
+    candidates: list[Candidate] = []
     if problem.rests_at_ends:
         fallback = problem.scale_to_feasible(guess)  # always available
-        candidates.append(fallback)
-        start = problem.scale_to_best(guess, tight=fallback)
+        evaluated = problem.evaluate(fallback)
+        candidates.append((fallback, evaluated))
+        start = problem.scale_to_best(guess, tight=fallback, tight_states=evaluated.states)
     else:
         # No scaling law with a moving start: begin from the rest-to-rest
         # scaling (a good shape) and let the optimiser find feasibility.
@@ -177,7 +195,7 @@ def _optimise(
         ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
         finished, iterations = not ga.deadline_hit, ga.generations
         if ga.intervals is not None:
-            candidates.append(ga.intervals)
+            candidates.append((ga.intervals, None))
     return candidates, finished, iterations
 
 
@@ -185,7 +203,7 @@ class _Search(NamedTuple):
     """One plan's search: every optimiser run adds its points to ``candidates``."""
 
     problem: Problem
-    candidates: list[np.ndarray]
+    candidates: list[Candidate]
     deadline: float  # a value of clock() [s]
     clock: Callable[[], float]
     seed: int | None
@@ -195,24 +213,50 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
     """The default: the sparse formulation; returns (converged, iterations).
 
     Small problems (SQP + qpOASES, about a millisecond a start) also run
-    the seeded extra starts, as the reduced solver does: the problem is not
-    convex. Large ones (IPOPT) run one start: for rest-to-rest tasks the
-    locally rescaled guess (tjd.core.solvers.start), whose best point is also a
-    candidate (a better answer when the budget cuts IPOPT short).
+    the seeded extra starts, as the reduced solver does (the problem is not
+    convex), unless the first start settled (:func:`_settled`). Large ones
+    (IPOPT) run one start: for rest-to-rest tasks the locally rescaled guess
+    (tjd.core.solvers.start), whose best point is also a candidate (a better
+    answer when the budget cuts IPOPT short).
     """
     problem, deadline, clock = search.problem, search.deadline, search.clock
     key = structure_key(problem)
     if key.backend is Backend.IPOPT and problem.rests_at_ends:
         # Cheap and interruptible: also the answer when IPOPT cannot run.
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
-        search.candidates.append(best)
+        search.candidates.append((best, None))
     if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
         # IPOPT's set-up and first iteration cannot be interrupted; where
         # they would overrun the budget, the answer is the best closed-form
         # point (feasible by construction for rest-to-rest tasks).
         return False, 0
-    extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
-    return _multi_start(search, start, extra, solve_simultaneous)
+    if key.backend is not Backend.SQP_QPOASES:
+        return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
+    return _multi_start(
+        search,
+        start,
+        SQP_EXTRA_STARTS,
+        solve_simultaneous,
+        known_evaluations=True,
+        settled=_settled if problem.n_joints > 1 else None,
+    )
+
+
+def _settled(result: SqpResult) -> bool:
+    """Whether the first start's answer needs no extra starts (two or more joints).
+
+    It does not when SQP + qpOASES converged on its own (no IPOPT fallback)
+    within :data:`SETTLED_ITERATIONS` iterations. Measured on a seeded
+    study of 1,8xx small tasks (docs/solver.md, tools/study_starts.py): with
+    two or more joints, the extra starts found a better optimum only after
+    a first start that needed the fallback or many iterations; with one
+    joint they often did after a quick one, so one joint always runs them.
+    """
+    return (
+        result.converged
+        and result.message.startswith(Backend.SQP_QPOASES.value)
+        and result.iterations <= SETTLED_ITERATIONS
+    )
 
 
 def _run_reduced(search: _Search, start: np.ndarray) -> tuple[bool, int]:
@@ -228,14 +272,23 @@ def _run_reduced(search: _Search, start: np.ndarray) -> tuple[bool, int]:
 
 
 def _multi_start(
-    search: _Search, start: np.ndarray, extra_starts: int, solve: Callable[..., SqpResult]
+    search: _Search,
+    start: np.ndarray,
+    extra_starts: int,
+    solve: Callable[..., SqpResult],
+    *,
+    known_evaluations: bool = False,
+    settled: Callable[[SqpResult], bool] | None = None,
 ) -> tuple[bool, int]:
     """``solve`` from ``start`` and ``extra_starts`` seeded perturbations of it.
 
     The problem is not convex: a few extra starts (seeded, so the answer
-    stays deterministic) catch most local optima cheaply. Every start's
-    result goes into ``candidates``. Returns (first start converged and
-    every start ran, iterations).
+    stays deterministic) catch most local optima cheaply; they are skipped
+    when ``settled`` says so of the first start's result. Every start's
+    result goes into ``candidates``, with its evaluation when
+    ``known_evaluations`` (``solve`` returns it: :meth:`Problem.evaluate` of
+    its best point). Returns (first start converged and every
+    start ran, iterations).
     """
     problem, candidates, deadline, clock, seed = search
     rng = np.random.default_rng(0 if seed is None else seed)
@@ -251,15 +304,18 @@ def _multi_start(
         iterations += result.iterations
         # best_feasible is the final point itself when that meets every limit.
         if result.best_feasible is not None:
-            candidates.append(result.best_feasible)
+            known = result.best_evaluation if known_evaluations else None
+            candidates.append((result.best_feasible, known))
         if result.best_feasible is None or not np.array_equal(
             result.best_feasible, result.intervals
         ):
-            candidates.append(problem.polished(result.intervals))
-        if k == 0:
-            first_converged = result.converged
+            candidates.append((problem.polished(result.intervals), None))
         if result.deadline_hit:
             return False, iterations
+        if k == 0:
+            first_converged = result.converged
+            if settled is not None and settled(result):
+                break
     return first_converged, iterations
 
 

@@ -237,7 +237,7 @@ class Problem:
         the virtual knots (in thirds when M = 2). Shape (M+1,) in [s].
         """
         q = self.waypoints
-        d = np.abs(np.diff(q, axis=0))  # (M-1, N)
+        d = np.abs(q[1:] - q[:-1])  # (M-1, N)
         if q.shape[0] == 2:
             dd = np.repeat(d / 3.0, 3, axis=0)
         else:
@@ -298,6 +298,7 @@ class Problem:
         h: np.ndarray,
         tight: np.ndarray | None = None,
         knot_positions: np.ndarray | None = None,
+        tight_states: KnotStates | None = None,
     ) -> np.ndarray:
         """The best uniform rescaling ``c * h`` that is feasible (rest-to-rest only).
 
@@ -305,14 +306,15 @@ class Problem:
         smallest at ``c = (3 w_jerk J0 / (w_time T0))^(1/4)``; feasibility
         needs at least :meth:`scale_factor`. A better SQP start than the
         tight fallback: fewer iterations, same optimum.
-        ``tight`` is ``scale_to_feasible(h)`` when the caller has it already.
+        ``tight`` is ``scale_to_feasible(h)`` when the caller has it already,
+        ``tight_states`` its :meth:`states`.
         """
         tight = self.scale_to_feasible(h, knot_positions=knot_positions) if tight is None else tight
         if self.weights.jerk <= 0.0:
             return tight
-        jerk_sum = float(
-            np.abs(self.states(tight, knot_positions=knot_positions).jerk).max(axis=0).sum()
-        )
+        if tight_states is None:
+            tight_states = self.states(tight, knot_positions=knot_positions)
+        jerk_sum = float(np.abs(tight_states.jerk).max(axis=0).sum())
         c = (3.0 * self.weights.jerk * jerk_sum / (self.weights.time * float(tight.sum()))) ** 0.25
         return tight * max(c, 1.0)
 

@@ -157,7 +157,7 @@ def evaluate_spline(
     p[vlast] = c_last
 
     # Rows r = 0..L-1 stand for the continuity equation at knot k = r + 1.
-    slope = np.diff(p, axis=0) / h[:, None]  # (K-1, N)
+    slope = (p[1:] - p[:-1]) / h[:, None]  # (K-1, N)
     rhs = 6.0 * (slope[1:] - slope[:-1])  # (L, N)
     rhs[0] -= h0 * start_acceleration
     rhs[-1] -= hl * end_acceleration
@@ -172,11 +172,11 @@ def evaluate_spline(
     p[1] = c_first + d_first * a[1]
     p[vlast] = c_last + d_last * a[vlast]
 
-    slope = np.diff(p, axis=0) / h[:, None]
+    slope = (p[1:] - p[:-1]) / h[:, None]
     v = np.empty((k_count, n))
     v[:last] = slope - h[:, None] * (a[:-1] / 3.0 + a[1:] / 6.0)
     v[last] = slope[-1] + hl * (a[last] / 3.0 + a[vlast] / 6.0)
-    jerk = np.diff(a, axis=0) / h[:, None]
+    jerk = (a[1:] - a[:-1]) / h[:, None]
 
     sens = None
     if derivatives:

@@ -38,10 +38,10 @@ class Trajectory:
             raise ValueError(
                 f"positions {p.shape} and accelerations {a.shape} must both be ({t.size}, N)"
             )
-        h = np.diff(t)
+        h = t[1:] - t[:-1]
         if not np.all(h > 0):
             raise ValueError("knot_times must be strictly increasing")
-        slope = np.diff(p, axis=0) / h[:, None]
+        slope = (p[1:] - p[:-1]) / h[:, None]
         v = np.empty_like(p)
         v[:-1] = slope - h[:, None] * (a[:-1] / 3.0 + a[1:] / 6.0)
         v[-1] = slope[-1] + h[-1] * (a[-1] / 3.0 + a[-2] / 6.0)
@@ -49,7 +49,7 @@ class Trajectory:
         self.positions = p
         self.velocities = v
         self.accelerations = a
-        self.jerks = np.diff(a, axis=0) / h[:, None]
+        self.jerks = (a[1:] - a[:-1]) / h[:, None]
         self._h = h
 
     @property
@@ -144,13 +144,15 @@ class Trajectory:
         ``position_min``, ``position_max``; each a list of N floats.
         """
         coeffs = self.polynomial_coefficients()  # (I, 4, N)
-        h = self._h
-        pos_lo, pos_hi = _poly_range(coeffs, h)
         vel_coeffs = np.stack(
             [coeffs[:, 1], 2.0 * coeffs[:, 2], 3.0 * coeffs[:, 3], np.zeros_like(coeffs[:, 0])],
             axis=1,
         )
-        vel_lo, vel_hi = _poly_range(vel_coeffs, h)
+        # Position and velocity pieces side by side (I, 4, 2N): one pass, the same
+        # element-wise arithmetic as two.
+        n = self.n_joints
+        lo, hi = _poly_range(np.concatenate([coeffs, vel_coeffs], axis=2), self._h)
+        pos_lo, pos_hi, vel_lo, vel_hi = lo[:, :n], hi[:, :n], lo[:, n:], hi[:, n:]
         return {
             "velocity": np.maximum(np.abs(vel_lo), np.abs(vel_hi)).max(axis=0).tolist(),
             "acceleration": np.abs(self.accelerations).max(axis=0).tolist(),

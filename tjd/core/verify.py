@@ -69,6 +69,8 @@ def limit_violations(
             continue
         peak = np.asarray(peaks[name], dtype=float)
         over = ~(peak <= bound * (1.0 + rtol))  # NaN breaks the limit too
+        if not over.any():
+            continue
         for j in np.argsort(-np.nan_to_num(peak / bound, nan=np.inf))[: int(over.sum())]:
             out.append(LimitViolation(name, int(j), joints[j], float(peak[j]), float(bound[j])))
     slack = rtol * max(1.0, position_scale)
@@ -78,6 +80,8 @@ def limit_violations(
             continue
         excess = sign * (np.asarray(peaks[name], dtype=float) - bound)
         over = ~(excess <= slack)
+        if not over.any():
+            continue
         for j in np.argsort(-np.nan_to_num(excess, nan=np.inf))[: int(over.sum())]:
             value = float(peaks[name][j])
             out.append(LimitViolation(name, int(j), joints[j], value, float(bound[j])))

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from ..problem import Problem
+from ..problem import Evaluation, Problem
 
 __all__ = ["SqpResult", "solve_sqp"]
 
@@ -50,6 +50,8 @@ class SqpResult:
         None  # (K, N) with free knots (tjd.core.knots); None: fixed by h
     )
     best_knot_positions: np.ndarray | None = None
+    #: Problem.evaluate(best_feasible) when the solver has it (no free knots).
+    best_evaluation: Evaluation | None = None
 
 
 class _ScaledModel:

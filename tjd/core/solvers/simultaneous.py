@@ -190,6 +190,7 @@ def solve_simultaneous(
             best_feasible=keep.best_feasible,
             best_objective=keep.best_objective,
             best_knot_positions=keep.best_knot_positions,
+            best_evaluation=keep.best_evaluation,
         )
     return result
 
@@ -307,6 +308,7 @@ def _run(
         # convergence; the last few, scaled to feasibility, are answers.
         for iterate in recent:
             best.offer(*_point(problem, key, np.array(iterate).ravel()))
+    kept = ev.feasible and positions is None and best.intervals is h
     return SqpResult(
         intervals=h,
         converged=bool(stats.get("success", False)) and not deadline_hit,
@@ -318,4 +320,5 @@ def _run(
         message=f"{key.backend.value}: {stats.get('return_status', '')}",
         knot_positions=positions,
         best_knot_positions=best.knot_positions,
+        best_evaluation=ev if kept else None,
     )

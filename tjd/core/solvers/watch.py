@@ -10,6 +10,7 @@ from collections.abc import Callable
 from contextlib import contextmanager, redirect_stdout
 
 import casadi as ca
+import numpy as np
 
 __all__ = ["RECENT_ITERATES", "IterationWatch", "silent_stdout"]
 
@@ -31,7 +32,7 @@ class IterationWatch(ca.Callback):
         self.deadline: float | None = None
         self.clock: Callable[[], float] = time.perf_counter
         self.iterations = 0
-        self.recent: deque[ca.DM] = deque(maxlen=RECENT_ITERATES)
+        self.recent: deque[np.ndarray] = deque(maxlen=RECENT_ITERATES)
         self.deadline_hit = False
         self._last_tick = 0.0
         self.construct(name, {})
@@ -57,17 +58,24 @@ class IterationWatch(ca.Callback):
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self._dims[ca.nlpsol_out(i)], 1)
 
-    def eval(self, arg):
+    def has_eval_buffer(self) -> bool:
+        # Raw buffers instead of one DM per input and call: about a tenth of
+        # the cost per iteration (docs/solver.md).
+        return True
+
+    def eval_buffer(self, arg, res) -> int:
         self.iterations += 1
-        self.recent.append(arg[0])  # CasADi DMs; converted only when used
+        # The iterate x, copied: CasADi reuses the buffer.
+        self.recent.append(np.frombuffer(arg[0], dtype=np.float64).copy())
         now = self.clock()
         # Stop when the next iteration, as long as the last one, would end
         # past the deadline: the answer comes back within the budget.
         step, self._last_tick = now - self._last_tick, now
-        if self.deadline is not None and now + step > self.deadline:
+        stop = self.deadline is not None and now + step > self.deadline
+        if stop:
             self.deadline_hit = True
-            return [1]
-        return [0]
+        np.frombuffer(res[0], dtype=np.float64)[0] = 1.0 if stop else 0.0
+        return 0
 
 
 _stdout_lock = threading.Lock()
