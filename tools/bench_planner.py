@@ -19,6 +19,7 @@ reports that run as its single measurement). The exit code is 0 unless
 
     python tools/bench_planner.py            # full run (a few minutes: large M is slow)
     python tools/bench_planner.py --quick    # smoke run, a few seconds
+    python tools/bench_planner.py --only paper   # the paper task's section and targets
 """
 
 from __future__ import annotations
@@ -96,6 +97,12 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the random scaling tasks (default 0)"
+    )
+    parser.add_argument(
+        "--only",
+        choices=("paper",),
+        default=None,
+        help="run one section: paper = the paper task, Table 3 and the ratios (~10 s)",
     )
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target is not met")
     return parser.parse_args(argv)
@@ -293,6 +300,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(problem setup, optimisation, verification)\n"
     )
     paper = _paper_section(sqp_repeats, ga_repeats)
+    if args.only == "paper":
+        failed = _targets(paper, {}, math.nan, None, None, None)
+        return 1 if (args.strict and failed) else 0
     by_m, exponent = _scaling_in_m(args, m_values, scale_repeats)
     _scaling_in_n(args, QUICK_N if quick else FULL_N, scale_repeats)
     if not quick:

@@ -8,8 +8,10 @@ and without jerk weight and limit), the first start of the planner and
 ``--extra`` seeded extra starts are solved one by one, as
 :func:`tjd.core.planner._multi_start` does. Printed: how often the planner's
 two extra starts improve on the first start, by joint count, and whether the
-rule :func:`tjd.core.planner._settled` (skip the extra starts after a first
-start that settled) ever returns a worse objective than the three starts.
+planner's rule (skip the extra starts after a first start that settled,
+:func:`tjd.core.planner._settled`, on tasks where
+:func:`tjd.core.planner.may_settle`) ever returns a worse objective than the
+three starts.
 The result is docs/solver.md's evidence for that rule.
 
     python tools/study_starts.py                  # seeds 0..9 (a few minutes)
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import sys
 from collections.abc import Iterator, Sequence
 
@@ -28,7 +31,7 @@ from _common import table  # also puts this checkout first on sys.path
 from _planner_cases import TABLE3_RATIOS, paper_task
 
 import tjd
-from tjd.core.planner import SQP_EXTRA_STARTS, _settled
+from tjd.core.planner import SQP_EXTRA_STARTS, _settled, may_settle
 from tjd.core.problem import Problem
 from tjd.core.solvers.reduced import SqpResult
 from tjd.core.solvers.simultaneous import Backend, solve_simultaneous, structure_key
@@ -167,6 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--min-joints", type=int, default=1)
     parser.add_argument("--extra", type=int, default=10, help="extra starts per case (10)")
     parser.add_argument("--family", choices=("study", "property"), default="study")
+    parser.add_argument("--json", default=None, help="also write every case to this file")
     args = parser.parse_args(argv)
     n_three = 1 + SQP_EXTRA_STARTS
     cases = collections.Counter()
@@ -174,15 +178,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     more = collections.Counter()  # starts beyond the planner's beat its best
     skipped = collections.Counter()  # the rule skips the extra starts
     broken: list[list[object]] = []  # the rule skips them and they would have helped
+    dump: list[dict] = []
     for task in study_tasks(range(*args.seeds), args.min_joints, args.family):
         first, objectives = run_case(task, max(args.extra, SQP_EXTRA_STARTS))
         n = task.n_joints
+        dump.append(
+            {
+                "id": task.id,
+                "n": n,
+                "m": task.n_waypoints,
+                "jerk_weight": task.weights.jerk,
+                "jerk_limit": task.limits.jerk is not None,
+                "rest": task.rests_at_ends,
+                "iterations": first.iterations,
+                "message": first.message,
+                "settled": _settled(first),
+                "may_settle": may_settle(Problem(task)),
+                "objectives": objectives,
+            }
+        )
         cases[n] += 1
         best3 = min(objectives[:n_three])
         gain = (objectives[0] - best3) / best3
         helped[n] += gain > RTOL
         more[n] += (best3 - min(objectives)) / min(objectives) > RTOL
-        if n > 1 and _settled(first):
+        if may_settle(Problem(task)) and _settled(first):
             skipped[n] += 1
             if gain > RTOL:
                 broken.append([task.id, first.iterations, f"{gain:+.2e}"])
@@ -197,6 +217,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"\ncases where the rule skips extra starts that would have helped: {len(broken)}")
     if broken:
         print(table(["task", "first-start iterations", "gain"], broken))
+    if args.json:
+        with open(args.json, "w") as out:
+            json.dump(dump, out)
     return 1 if broken else 0
 
 

@@ -326,3 +326,77 @@ def test_a_budget_too_short_for_ipopt_still_gets_the_local_start():
     verify_trajectory(sol.trajectory(), task)
     fallback = problem.evaluate(problem.scale_to_feasible(problem.initial_guess())).objective
     assert sol.objective < 0.98 * fallback
+
+
+# the small path's starts: one when the first settled (docs/solver.md, tools/study_starts.py)
+
+
+def _count_starts(monkeypatch) -> list[int]:
+    """Patch the planner's simultaneous solver to count its calls (one per start)."""
+    from tjd.core import planner
+
+    calls: list[int] = []
+    solve = planner.solve_simultaneous
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(planner, "solve_simultaneous", counted)
+    return calls
+
+
+def _study_task(n: int, m: int, seed: int) -> dict:
+    """A seeded small task like tools/study_starts.py's (random limits, jerk weight cycling)."""
+    rng = np.random.default_rng([3, seed, n, m])
+    q = np.cumsum(rng.uniform(-40, 40, (m, n)), axis=0)
+    return {
+        "id": f"starts-{n}-{m}-{seed}",
+        "joints": [f"j{i}" for i in range(n)],
+        "waypoints": q.tolist(),
+        "limits": {
+            "velocity": rng.uniform(50, 200, n).tolist(),
+            "acceleration": rng.uniform(50, 300, n).tolist(),
+            "jerk": rng.uniform(200, 2000, n).tolist(),
+        },
+        "weights": {"time": 1.0, "jerk": [0.0, 0.02, 0.2][seed % 3]},
+        "min_interval": 0.01,
+        "budget_ms": 10_000,
+    }
+
+
+@pytest.mark.parametrize("ratio", (0.5, 0.02))
+def test_the_paper_task_settles_in_one_start(monkeypatch, ratio):
+    calls = _count_starts(monkeypatch)
+    sol = tjd.plan(paper(ratio))
+    assert sol.status == "optimal" and len(calls) == 1
+
+
+@pytest.mark.parametrize(
+    "data", [_study_task(1, 5, 1), paper(0.0)], ids=["one joint", "no jerk weight"]
+)
+def test_tasks_that_may_not_settle_run_every_start(monkeypatch, data):
+    from tjd.core.planner import SQP_EXTRA_STARTS
+
+    calls = _count_starts(monkeypatch)
+    assert tjd.plan(data).status == "optimal"
+    assert len(calls) == 1 + SQP_EXTRA_STARTS
+
+
+SKIP_CASES = [(2, 4, 1), (2, 7, 2), (3, 3, 4), (3, 6, 5), (5, 3, 7)]
+
+
+@pytest.mark.parametrize(("n", "m", "seed"), SKIP_CASES)
+def test_skipping_the_extra_starts_loses_nothing(monkeypatch, n, m, seed):
+    # The same task with the extra starts forced: never better than the plan
+    # that skipped them after a settled first start.
+    from tjd.core import planner
+
+    data = _study_task(n, m, seed)
+    calls = _count_starts(monkeypatch)
+    one = tjd.plan(data)
+    assert len(calls) == 1  # the first start settled
+    monkeypatch.setattr(planner, "_settled", lambda result: False)
+    three = tjd.plan(data)
+    assert one.status == three.status == "optimal"
+    assert one.objective <= three.objective * (1 + 1e-9)

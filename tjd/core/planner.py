@@ -34,6 +34,7 @@ from .verify import verify_trajectory
 __all__ = [
     "SETTLED_ITERATIONS",
     "SQP_EXTRA_STARTS",
+    "may_settle",
     "plan",
     "plan_payload",
     "sqp_iteration_seconds",
@@ -43,7 +44,7 @@ __all__ = [
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
 SQP_EXTRA_STARTS = 2
 #: A first SQP + qpOASES start converged within this many iterations, without the
-#: IPOPT fallback, needs no extra starts on tasks of two or more joints (docs/solver.md).
+#: IPOPT fallback, needs no extra starts where :func:`may_settle` (docs/solver.md).
 SETTLED_ITERATIONS = 20
 
 
@@ -238,19 +239,30 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         SQP_EXTRA_STARTS,
         solve_simultaneous,
         known_evaluations=True,
-        settled=_settled if problem.n_joints > 1 else None,
+        settled=_settled if may_settle(problem) else None,
     )
 
 
+def may_settle(problem: Problem) -> bool:
+    """Whether one settled start may stand for three (:func:`_settled`).
+
+    Not with one joint, and not without a jerk weight (pure minimum time):
+    in the study (docs/solver.md) every task where the extra starts beat a
+    settled first start was of one of these kinds.
+    """
+    return problem.n_joints > 1 and problem.weights.jerk > 0.0
+
+
 def _settled(result: SqpResult) -> bool:
-    """Whether the first start's answer needs no extra starts (two or more joints).
+    """Whether the first start's answer needs no extra starts (when :func:`may_settle`).
 
     It does not when SQP + qpOASES converged on its own (no IPOPT fallback)
-    within :data:`SETTLED_ITERATIONS` iterations. Measured on a seeded
-    study of 1,8xx small tasks (docs/solver.md, tools/study_starts.py): with
-    two or more joints, the extra starts found a better optimum only after
-    a first start that needed the fallback or many iterations; with one
-    joint they often did after a quick one, so one joint always runs them.
+    within :data:`SETTLED_ITERATIONS` iterations. Measured on 3,358 seeded
+    small tasks of two to seven joints (docs/solver.md,
+    tools/study_starts.py): the extra starts beat the first start in 29, all
+    but one after a first start that did not settle (the IPOPT fallback, or
+    26 SQP iterations); the one, a settled start 0.9 % above, had no jerk
+    weight. With one joint they beat settled starts often.
     """
     return (
         result.converged
