@@ -99,21 +99,23 @@ def _property_task(n: int, m: int, seed: int) -> Task:
     return Task.from_dict(spec, TaskDefaults(max_budget_ms=60_000))
 
 
-def study_tasks(seeds: range, min_joints: int = 1, family: str = "study") -> Iterator[Task]:
+def study_tasks(
+    seeds: range, min_joints: int = 1, family: str = "study", max_joints: int = 7
+) -> Iterator[Task]:
     """The study's tasks that the small backend plans (Table 3 first).
 
     ``family`` "study": Table 3 and :func:`_random_task`; "property":
     :func:`_property_task`, the property tests' distribution.
     """
     if family == "property":
-        for n in range(min_joints, 8):
+        for n in range(min_joints, max_joints + 1):
             for m in range(2, 19 if n == 1 else 9):
                 for seed in seeds:
                     task = _property_task(n, m, seed)
                     if structure_key(Problem(task)).backend is Backend.SQP_QPOASES:
                         yield task
         return
-    if min_joints <= 3:
+    if min_joints <= 3 <= max_joints:
         for jerk_limit in (True, False):
             for ratio in TABLE3_RATIOS:
                 task = paper_task(ratio).with_changes(id=f"table3-{ratio}-{jerk_limit}")
@@ -122,7 +124,7 @@ def study_tasks(seeds: range, min_joints: int = 1, family: str = "study") -> Ite
                         limits=tjd.Limits(task.limits.velocity, task.limits.acceleration)
                     )
                 yield task
-    for n in range(min_joints, 8):
+    for n in range(min_joints, max_joints + 1):
         for m in range(2, 19 if n == 1 else 9):
             for seed in seeds:
                 for jerk_limit in (True, False):
@@ -168,6 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs=2, default=(0, 10), metavar=("FROM", "TO"))
     parser.add_argument("--min-joints", type=int, default=1)
+    parser.add_argument("--max-joints", type=int, default=7)
     parser.add_argument("--extra", type=int, default=10, help="extra starts per case (10)")
     parser.add_argument("--family", choices=("study", "property"), default="study")
     parser.add_argument("--json", default=None, help="also write every case to this file")
@@ -179,7 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     skipped = collections.Counter()  # the rule skips the extra starts
     broken: list[list[object]] = []  # the rule skips them and they would have helped
     dump: list[dict] = []
-    for task in study_tasks(range(*args.seeds), args.min_joints, args.family):
+    for task in study_tasks(range(*args.seeds), args.min_joints, args.family, args.max_joints):
         first, objectives = run_case(task, max(args.extra, SQP_EXTRA_STARTS))
         n = task.n_joints
         dump.append(

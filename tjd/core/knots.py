@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from functools import lru_cache
 
 import numpy as np
 
@@ -58,8 +59,12 @@ class KnotLayout:
         return [kind.value for kind in self.kinds]
 
 
+@lru_cache(maxsize=256)
 def knot_layout(n_waypoints: int, free_knots: int = 0) -> KnotLayout:
-    """The layout for ``n_waypoints`` >= 2 waypoints and ``free_knots`` >= 0 per waypoint gap."""
+    """The layout for ``n_waypoints`` >= 2 waypoints and ``free_knots`` >= 0 per waypoint gap.
+
+    Cached (a plan asks for it several times); ``waypoint_knots`` is read-only.
+    """
     if n_waypoints < 2 or free_knots < 0:
         raise ValueError(
             f"need n_waypoints >= 2 and free_knots >= 0, got {n_waypoints} and {free_knots}"
@@ -76,4 +81,6 @@ def knot_layout(n_waypoints: int, free_knots: int = 0) -> KnotLayout:
         kinds.extend([KnotKind.FREE] * free_knots)
         if i == n_waypoints - 2:
             kinds.append(KnotKind.VIRTUAL)
-    return KnotLayout(tuple(kinds), np.array(waypoint_knots, dtype=int))
+    index = np.array(waypoint_knots, dtype=int)
+    index.flags.writeable = False
+    return KnotLayout(tuple(kinds), index)

@@ -24,7 +24,15 @@ class Trajectory:
     ``positions`` and ``accelerations`` shape (K, N) in the task's units.
     """
 
-    __slots__ = ("_h", "accelerations", "jerks", "knot_times", "positions", "velocities")
+    __slots__ = (
+        "_coefficients",
+        "_h",
+        "accelerations",
+        "jerks",
+        "knot_times",
+        "positions",
+        "velocities",
+    )
 
     def __init__(
         self, knot_times: np.ndarray, positions: np.ndarray, accelerations: np.ndarray
@@ -51,6 +59,7 @@ class Trajectory:
         self.accelerations = a
         self.jerks = (a[1:] - a[:-1]) / h[:, None]
         self._h = h
+        self._coefficients: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
@@ -126,16 +135,23 @@ class Trajectory:
         return times, pos, vel, acc
 
     def polynomial_coefficients(self) -> np.ndarray:
-        """Shape (K-1, 4, N): position on interval i is sum_d c[i, d] * tau^d, tau in [0, h_i]."""
-        return np.stack(
-            [
-                self.positions[:-1],
-                self.velocities[:-1],
-                self.accelerations[:-1] / 2.0,
-                self.jerks / 6.0,
-            ],
-            axis=1,
-        )
+        """Shape (K-1, 4, N): position on interval i is sum_d c[i, d] * tau^d, tau in [0, h_i].
+
+        Computed once per trajectory (read-only).
+        """
+        if self._coefficients is None:
+            coefficients = np.stack(
+                [
+                    self.positions[:-1],
+                    self.velocities[:-1],
+                    self.accelerations[:-1] / 2.0,
+                    self.jerks / 6.0,
+                ],
+                axis=1,
+            )
+            coefficients.flags.writeable = False
+            self._coefficients = coefficients
+        return self._coefficients
 
     def peaks(self) -> dict[str, list[float]]:
         """Exact per-joint extremes over the whole motion.

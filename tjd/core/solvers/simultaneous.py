@@ -88,6 +88,15 @@ class _Built:
     n_upper_rows: int
     lock: threading.Lock
 
+    def __post_init__(self) -> None:
+        # The rows' bounds depend on the structure only (read-only, shared by every solve).
+        zeros = np.zeros(self.n_equalities)
+        self.lbg = np.concatenate(
+            [zeros, -np.ones(self.n_box_rows), np.full(self.n_upper_rows, -np.inf)]
+        )
+        self.ubg = np.concatenate([zeros, np.ones(self.n_box_rows), np.zeros(self.n_upper_rows)])
+        self.lbg.flags.writeable = self.ubg.flags.writeable = False
+
 
 def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
     common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
@@ -243,16 +252,13 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
             [problem.weights.time, problem.weights.jerk],
         ]
     )
-    zeros = np.zeros(built.n_equalities)
     return {
         "x0": np.clip(x0, lbx, ubx),
         "p": params,
         "lbx": lbx,
         "ubx": ubx,
-        "lbg": np.concatenate(
-            [zeros, -np.ones(built.n_box_rows), np.full(built.n_upper_rows, -np.inf)]
-        ),
-        "ubg": np.concatenate([zeros, np.ones(built.n_box_rows), np.zeros(built.n_upper_rows)]),
+        "lbg": built.lbg,
+        "ubg": built.ubg,
     }
 
 
