@@ -55,6 +55,16 @@ def test_bench_planner_quick():
     assert row(out, "Table 3 x jerk limit: optimal, objective within 1e-7")[3] == "met"
 
 
+def test_study_starts_smoke():
+    # N = 7 joints, seed 0: the four tasks the small backend plans (M = 2, and M = 3
+    # without a jerk weight; each with and without the jerk limit).
+    args = ("--seeds", "0", "1", "--min-joints", "7", "--extra", "2")
+    out = run_tool("tools/study_starts.py", *args)
+    cells = row(out, "7")
+    assert int(cells[1]) == 4
+    assert "would have helped: 0" in out
+
+
 def test_bench_paper_quick_markdown():
     out = run_tool("tools/bench_paper.py", "--quick", "--markdown")
     assert out.startswith("### ")
