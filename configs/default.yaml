@@ -17,6 +17,14 @@ zenoh:
   # multicast_scouting on top of it ONLY for the keys that your tjd config
   # file or a --set gives explicitly; the defaults above do not override it.
   config_file: null
+  # How Zenoh's own threads are arranged (its ZENOH_RUNTIME, read once per
+  # process, before the first session): shared | zenoh. `shared` runs Zenoh's
+  # receive and accept tasks on its app runtime, the one whose reactor owns the
+  # sockets: each received message wakes one thread instead of two or three (on
+  # this project's VM ~0.1 ms at p50 per routed setpoint with
+  # stream.publisher: process). `zenoh`: Zenoh's own defaults. A ZENOH_RUNTIME
+  # set in the environment wins over both (the log says so).
+  runtime: shared
 
 planner:
   method: sqp            # sqp | ga

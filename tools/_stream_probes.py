@@ -2,12 +2,18 @@
 
 - two independent subscribers, one SCHED_FIFO (priority 30, as a real-time controller would
   run; SCHED_OTHER when the OS refuses, and it says so) and one SCHED_OTHER: arrival lateness
-  (arrival - ``stamp_ns``) and gaps in ``seq``; each reports the policy it really ran with;
+  (arrival - ``stamp_ns``) and gaps in ``seq``; each reports the policy it really ran with.
+  ``tuned`` (as a low-latency controller subscribes): the callback runs in the Zenoh thread that
+  received the sample (``Callback(indirect=False)``; zenoh-python's default hands each sample
+  to a Python thread of its own, one more thread wake-up) and Zenoh's receive tasks run where
+  its reactor is (``ZENOH_RUNTIME``, :data:`tjd.daemon.transport.SHARED_RUNTIME`); untuned:
+  Zenoh's and zenoh-python's defaults;
 - "ctl", a bare absolute-deadline loop (no Zenoh, no JSON) with the daemon's clock code and
   scheduling: the machine's own noise;
 - "floor" (:func:`floor_main`), instead of a daemon: a bare Zenoh publisher that puts a
   setpoint-sized JSON at each deadline, scheduled as the daemon's publisher process (SCHED_FIFO
-  and its spin, or SCHED_OTHER): what Zenoh and Python cost on this machine without tjd.
+  and its spin, or SCHED_OTHER), with ``zenoh.runtime: shared`` when tuned: what Zenoh and
+  Python cost on this machine without tjd.
 
 Each runs in a process of its own (``python tools/_stream_probes.py --subscriber ...``,
 ``--control ...`` or ``--floor ...``, started by :class:`Probes` and :class:`Floor`) and writes
@@ -36,8 +42,17 @@ from _common import ROOT
 from tjd.daemon.publisher import spin_ns_for
 from tjd.daemon.realtime import RealtimeMode, SchedPolicy, enter_realtime
 from tjd.daemon.schedule import SystemClock, Ticker
+from tjd.daemon.transport import SHARED_RUNTIME, ZENOH_RUNTIME_ENV
 
-__all__ = ["Floor", "Probes", "control_main", "floor_main", "main", "subscriber_main"]
+__all__ = [
+    "Floor",
+    "Probes",
+    "control_main",
+    "floor_main",
+    "main",
+    "probe_env",
+    "subscriber_main",
+]
 
 #: SCHED_FIFO priority of the real-time subscriber (below the daemon's 40 and its Zenoh's 39).
 SUBSCRIBER_PRIORITY = 30
@@ -49,10 +64,20 @@ def _realtime_like_daemon(mode: str, priority: int, period_ns: int) -> str:
     return enter_realtime(RealtimeMode(mode), priority, period_ns).policy.value
 
 
+def probe_env(tuned: bool) -> dict[str, str]:
+    """The environment of a probe process: ``ZENOH_RUNTIME`` shared when ``tuned``, else unset."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop(ZENOH_RUNTIME_ENV, None)
+    if tuned:
+        env[ZENOH_RUNTIME_ENV] = SHARED_RUNTIME
+    return env
+
+
 def subscriber_main(
-    endpoint: str, prefix: str, out: str, duration: float, mode: str, rate_hz: float
+    endpoint: str, prefix: str, out: str, duration: float, mode: str, rate_hz: float, tuned: bool
 ) -> int:
-    """``mode`` auto: SCHED_FIFO when allowed (a real-time controller); off: SCHED_OTHER."""
+    """``mode`` auto: SCHED_FIFO when allowed (a real-time controller); off: SCHED_OTHER.
+    ``tuned``: the callback runs in Zenoh's receiving thread (see the module doc)."""
     # Before zenoh.open: Zenoh's threads inherit the policy (a real-time controller's would).
     policy = _realtime_like_daemon(mode, SUBSCRIBER_PRIORITY, round(1e9 / rate_hz))
     conf = zenoh.Config()
@@ -71,7 +96,8 @@ def subscriber_main(
             seqs.append(msg["seq"])
             lat.append(now - msg["stamp_ns"])
 
-    sub = session.declare_subscriber(f"{prefix}/setpoint", on_sample)
+    handler = zenoh.handlers.Callback(on_sample, indirect=False) if tuned else on_sample
+    sub = session.declare_subscriber(f"{prefix}/setpoint", handler)
     print("ready", flush=True)
     time.sleep(duration)
     sub.undeclare()
@@ -135,7 +161,9 @@ def floor_main(endpoint: str, prefix: str, rate_hz: int, seconds: float, mode: s
 class Floor:
     """A :func:`floor_main` process standing in for the daemon (a context manager)."""
 
-    def __init__(self, endpoint: str, rate_hz: int, seconds: float, realtime: str) -> None:
+    def __init__(
+        self, endpoint: str, rate_hz: int, seconds: float, realtime: str, tuned: bool
+    ) -> None:
         self.endpoint = endpoint
         args = [endpoint, "tjd/arm", str(rate_hz), str(seconds), realtime]
         self.proc = subprocess.Popen(
@@ -143,7 +171,7 @@ class Floor:
             cwd=ROOT,
             stdout=subprocess.PIPE,
             text=True,
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            env=probe_env(tuned),
         )
         assert self.proc.stdout is not None
         self.proc.stdout.readline()  # "ready"
@@ -157,20 +185,27 @@ class Floor:
 
 
 class Probes:
-    """The two subscribers (``auto``: SCHED_FIFO when allowed; ``off``) and ctl of one row,
-    writing their JSON to ``tmp``: ``sub_out[policy]``, ``ctl_out``."""
+    """The two subscribers (``auto``: SCHED_FIFO when allowed; ``off``; both ``tuned`` or not)
+    and ctl of one row, writing their JSON to ``tmp``: ``sub_out[policy]``, ``ctl_out``."""
 
     def __init__(
-        self, tmp: Path, tag: str, endpoint: str, rate_hz: int, seconds: float, realtime: str
+        self,
+        tmp: Path,
+        tag: str,
+        endpoint: str,
+        rate_hz: int,
+        seconds: float,
+        realtime: str,
+        tuned: bool = True,
     ) -> None:
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        env = probe_env(tuned)
         self.sub_out: dict[str, Path] = {}
         self.subs: list[subprocess.Popen] = []
         for sub_mode in ("auto", "off"):
             out = self.sub_out[sub_mode] = tmp / f"sub-{sub_mode}-{tag}.json"
-            sub_args = [endpoint, "tjd/arm", str(out), str(seconds), sub_mode]
+            sub_args = [endpoint, "tjd/arm", str(out), str(seconds), sub_mode, str(rate_hz)]
             sub = subprocess.Popen(
-                [sys.executable, __file__, "--subscriber", *sub_args, str(rate_hz)],
+                [sys.executable, __file__, "--subscriber", *sub_args, str(int(tuned))],
                 cwd=ROOT,
                 stdout=subprocess.PIPE,
                 text=True,
@@ -195,8 +230,8 @@ def add_probe_arguments(ap: argparse.ArgumentParser) -> None:
     """The hidden ``--subscriber`` and ``--control`` options that start a probe."""
     ap.add_argument(
         "--subscriber",
-        nargs=6,
-        metavar=("ENDPOINT", "PREFIX", "OUT", "SECONDS", "REALTIME", "RATE"),
+        nargs=7,
+        metavar=("ENDPOINT", "PREFIX", "OUT", "SECONDS", "REALTIME", "RATE", "TUNED"),
         help=argparse.SUPPRESS,
     )
     ap.add_argument(
@@ -219,8 +254,8 @@ def run_probe(args: argparse.Namespace) -> int | None:
         e, p, r, sec, mode = args.floor
         return floor_main(e, p, int(r), float(sec), mode)
     if args.subscriber:
-        e, p, o, sec, mode, rate = args.subscriber
-        return subscriber_main(e, p, o, float(sec), mode, float(rate))
+        e, p, o, sec, mode, rate, tuned = args.subscriber
+        return subscriber_main(e, p, o, float(sec), mode, float(rate), tuned == "1")
     return None
 
 

@@ -9,12 +9,12 @@ from typing import Any
 __all__ = ["STREAM_TARGETS", "median_rows", "print_planning", "print_streams", "verdicts"]
 
 
-def _key(r: dict[str, Any]) -> tuple[str, str, str]:
-    return (r["scenario"], r["realtime"], r["publisher"])
+def _key(r: dict[str, Any]) -> tuple[str, str, str, str]:
+    return (r["scenario"], r["realtime"], r["publisher"], r.get("zenoh", "shared"))
 
 
 def median_rows(runs: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """One row per (scenario, realtime, publisher): each number the median over the runs (NaN
+    """One row per (scenario, realtime, publisher, zenoh): each number the median over the runs (NaN
     ignored), everything else from the first run; ``runs`` the number of runs it is over."""
     out = []
     for first in runs[0]:
@@ -49,7 +49,10 @@ def _stream_verdicts(rows: list[dict[str, Any]]) -> list[str]:
                 (
                     r
                     for r in rows
-                    if r["scenario"] == name and r["realtime"] == "auto" and r["publisher"] == pub
+                    if r["scenario"] == name
+                    and r["realtime"] == "auto"
+                    and r["publisher"] == pub
+                    and r.get("zenoh", "shared") == "shared"
                 ),
                 None,
             )
@@ -116,8 +119,8 @@ def print_streams(rows: list[dict[str, Any]]) -> None:
         "> half a period late"
     )
     print(
-        f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'policy':>6} {'load':>4} {'q/s':>5} "
-        f"{'gaps':>4} | {'fifo sub p50/p99/max':>20} | {'other sub p50/p99/max':>21} | "
+        f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'zenoh':>8} {'policy':>6} {'load':>4} "
+        f"{'q/s':>5} {'gaps':>4} | {'fifo sub p50/p99/max':>20} | {'other sub p50/p99/max':>21} | "
         f"{'misses':>14} {'dmn p99':>7} {'cpu %':>5} | {'ctl p50/p99/max':>16} {'ctl miss':>8}"
     )
     for s in rows:
@@ -131,7 +134,7 @@ def print_streams(rows: list[dict[str, Any]]) -> None:
         ctl = f"{_us(s['control_p50_us'])}/{_us(s['control_p99_us'])}/{_us(s['control_max_us'])}"
         cpu = "-" if math.isnan(s["cpu_core_fraction"]) else f"{100 * s['cpu_core_fraction']:.1f}"
         print(
-            f"  {s['scenario']:<29} {s['realtime']:>4} {s['publisher']:>7} "
+            f"  {s['scenario']:<29} {s['realtime']:>4} {s['publisher']:>7} {s.get('zenoh', ''):>8} "
             f"{(s['policy'] or '?')[6:]:>6} {s.get('load_avg', float('nan')):>4.1f} "
             f"{s['queries_per_s']:>5.1f} {s['gaps']:>4.0f} | {fifo:>20} | {other:>21} | "
             f"{misses:>14} {_us(s['daemon_p99_us']):>7} {cpu:>5} | {ctl:>16} "

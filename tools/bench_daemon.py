@@ -62,6 +62,7 @@ from _stream_report import median_rows, print_planning, print_streams, verdicts
 
 from tjd.client import Client
 from tjd.core.task import MAX_JOINT_SAMPLES_PER_S
+from tjd.daemon.transport import ZENOH_RUNTIME_ENV
 
 PAPER_TASK = ROOT / "configs" / "paper-3dof.yaml"
 HOME_TASK = {
@@ -88,6 +89,7 @@ def start_daemon(
     workers: int,
     realtime: str = "auto",
     publisher: str = "process",
+    zenoh_runtime: str = "shared",
 ) -> DaemonHarness:
     """A connected daemon streaming at ``rate_hz``, recording every setpoint when ``recording``."""
     d = DaemonHarness(
@@ -103,6 +105,7 @@ def start_daemon(
             "log.level=warning",
             f"stream.realtime={realtime}",
             f"stream.publisher={publisher}",
+            f"zenoh.runtime={zenoh_runtime}",
         ],
     )
     try:
@@ -131,18 +134,23 @@ def load_paper_task() -> dict[str, Any]:
 
 class Scenario(NamedTuple):
     """One streaming measurement: rate [Hz], plan queries per second, recording every setpoint
-    or not; ``floor``: a bare Zenoh publisher instead of the daemon."""
+    or not; ``floor``: a bare Zenoh publisher instead of the daemon, ``tuned`` (floor only): with
+    the tuned subscribers and ``zenoh.runtime: shared``, else Zenoh's and zenoh-python's
+    defaults on both sides (the daemon's rows always have the tuned subscribers)."""
 
     name: str
     rate_hz: int
     qps: float
     recording: bool
     floor: bool = False
+    tuned: bool = True
 
 
 FLOORS = (
-    Scenario("1 kHz, bare Zenoh publisher", 1000, 0, False, True),
-    Scenario("2 kHz, bare Zenoh publisher", 2000, 0, False, True),
+    Scenario("1 kHz, bare Zenoh publisher", 1000, 0, False, True, False),
+    Scenario("1 kHz, bare Zenoh publisher", 1000, 0, False, True, True),
+    Scenario("2 kHz, bare Zenoh publisher", 2000, 0, False, True, False),
+    Scenario("2 kHz, bare Zenoh publisher", 2000, 0, False, True, True),
 )
 SCENARIOS = (
     Scenario("1 kHz, no load", 1000, 0, False),
@@ -205,12 +213,16 @@ def _sub_fields(sc: Scenario, data: dict[str, Any], tag: str) -> dict[str, Any]:
     }
 
 
-def _row(sc: Scenario, realtime: str, publisher: str, m: dict[str, Any]) -> dict[str, Any]:
+def _row(
+    sc: Scenario, realtime: str, publisher: str, zenoh_runtime: str, m: dict[str, Any]
+) -> dict[str, Any]:
     """The printed and JSON row of one measurement ``m`` (see :func:`_run_row`); ``sub_*`` is
-    the SCHED_FIFO subscriber, ``other_*`` the SCHED_OTHER one."""
+    the SCHED_FIFO subscriber, ``other_*`` the SCHED_OTHER one; ``zenoh``: the publisher's
+    ``zenoh.runtime``, and "defaults" for the untuned floor."""
     ctl_us = [x / 1e3 for x in m["ctl"]["lat_ns"]]
     row: dict[str, Any] = {
         "scenario": sc.name,
+        "zenoh": zenoh_runtime,
         "rate_hz": sc.rate_hz,
         "recording": sc.recording,
         "realtime": realtime,
@@ -253,14 +265,15 @@ def _row(sc: Scenario, realtime: str, publisher: str, m: dict[str, Any]) -> dict
 
 def bench_floor(tmp: Path, sc: Scenario, seconds: float, *, realtime: str) -> dict[str, Any]:
     """A bare Zenoh publisher instead of the daemon, measured by the same probes."""
-    tag = f"floor-{sc.rate_hz}-{realtime}"
+    tag = f"floor-{sc.rate_hz}-{realtime}-{int(sc.tuned)}"
     endpoint = loopback_endpoint(free_port())
-    with Floor(endpoint, sc.rate_hz, seconds + 5, realtime):
+    with Floor(endpoint, sc.rate_hz, seconds + 5, realtime, sc.tuned):
         time.sleep(0.5)
-        probes = Probes(tmp, tag, endpoint, sc.rate_hz, seconds, realtime)
+        probes = Probes(tmp, tag, endpoint, sc.rate_hz, seconds, realtime, sc.tuned)
         probes.wait_subscribers(seconds + 30)
         probes.ctl.wait(30)
-        return _row(sc, realtime, "bare", _probe_results(probes))
+        zenoh = "shared" if sc.tuned else "defaults"
+        return _row(sc, realtime, "bare", zenoh, _probe_results(probes))
 
 
 def bench_stream(
@@ -270,10 +283,11 @@ def bench_stream(
     *,
     realtime: str,
     publisher: str,
+    zenoh_runtime: str,
     workers: int,
     task: dict[str, Any],
 ) -> dict[str, Any]:
-    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}"
+    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}-{zenoh_runtime}"
     with start_daemon(
         tmp,
         sc.rate_hz,
@@ -281,12 +295,13 @@ def bench_stream(
         workers=workers,
         realtime=realtime,
         publisher=publisher,
+        zenoh_runtime=zenoh_runtime,
     ) as d:
         assert d.client is not None
         hold(d.client)
         time.sleep(0.5)
         probes = Probes(tmp, tag, d.endpoint, sc.rate_hz, seconds, realtime)
-        return _row(sc, realtime, publisher, _run_row(d, probes, sc, seconds, task))
+        return _row(sc, realtime, publisher, zenoh_runtime, _run_row(d, probes, sc, seconds, task))
 
 
 # --------------------------------------------------------------------------- #
@@ -312,6 +327,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=["process", "thread"],
         choices=["process", "thread"],
         help="stream.publisher values to measure",
+    )
+    ap.add_argument(
+        "--zenoh-runtime",
+        nargs="+",
+        default=["shared"],
+        choices=["shared", "zenoh"],
+        help="zenoh.runtime values to measure the daemon with (default: shared)",
     )
     ap.add_argument("--runs", type=int, default=3, help="interleaved runs; medians are printed")
     ap.add_argument(
@@ -383,13 +405,21 @@ def _measure(
     seconds: float,
     rt: str,
     pub: str,
+    zrt: str,
     args: argparse.Namespace,
     task: dict[str, Any],
 ) -> dict[str, Any]:
     if sc.floor:
         return bench_floor(tmp, sc, seconds, realtime=rt)
     return bench_stream(
-        tmp, sc, seconds, realtime=rt, publisher=pub, workers=args.workers, task=task
+        tmp,
+        sc,
+        seconds,
+        realtime=rt,
+        publisher=pub,
+        zenoh_runtime=zrt,
+        workers=args.workers,
+        task=task,
     )
 
 
@@ -398,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     rc = run_probe(args)
     if rc is not None:
         return rc
+    # zenoh.runtime (and the probes' tuning) decide, not a ZENOH_RUNTIME of the caller's.
+    os.environ.pop(ZENOH_RUNTIME_ENV, None)
     # SIGTERM runs the finally blocks too: no daemon of a stopped benchmark is left streaming.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     seconds = 2.0 if args.quick else args.seconds
@@ -416,10 +448,11 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.runs):  # interleaved: each run measures every row once
             load = os.getloadavg()[0]
             rows = [
-                _measure(tmp, sc, seconds, rt, pub, args, task)
+                _measure(tmp, sc, seconds, rt, pub, zrt, args, task)
                 for rt in args.realtime
                 for sc in scenarios
                 for pub in (("bare",) if sc.floor else args.publisher)
+                for zrt in (("-",) if sc.floor else args.zenoh_runtime)
             ]
             for r in rows:
                 r["load_avg"] = load

@@ -173,6 +173,15 @@ def test_bad_overrides_name_the_key(override: str, key: str) -> None:
     assert info.value.key == key
 
 
+def test_zenoh_runtime_is_shared_by_default_and_checked() -> None:
+    assert load_config(None).zenoh.runtime == "shared"
+    assert load_config(None, ["zenoh.runtime=zenoh"]).zenoh.runtime == "zenoh"
+    with pytest.raises(ConfigError) as info:
+        load_config(None, ["zenoh.runtime=fast"])
+    assert info.value.key == "zenoh.runtime"
+    assert "must be one of shared, zenoh, got 'fast'" in str(info.value)
+
+
 def test_override_without_equals_and_unreadable_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"dotted\.key=value"):
         load_config(None, ["stream.rate_hz"])

@@ -172,3 +172,43 @@ def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(
             assert os.getpriority(os.PRIO_PROCESS, pid) >= 10
     finally:
         d.close()
+
+
+def _thread_names(pid: int) -> set[str]:
+    names = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as f:
+                names.add(f.read().strip())
+        except OSError:
+            continue
+    return names
+
+
+@pytest.mark.parametrize(
+    "runtime, env, logged",
+    [
+        ("shared", None, "Zenoh threads: zenoh.runtime shared (ZENOH_RUNTIME=(rx: (handover: app)"),
+        ("zenoh", None, "Zenoh threads: zenoh.runtime zenoh (Zenoh's default thread pools)"),
+        ("shared", "(rx: (worker_threads: 1))", "from the environment (zenoh.runtime ignored)"),
+    ],
+)
+def test_zenoh_runtime_reaches_zenoh(
+    tmp_path: Path, runtime: str, env: str | None, logged: str
+) -> None:
+    """``zenoh.runtime: shared`` really reaches Zenoh: its receive tasks run on the app runtime
+    (no ``rx-*`` thread once a client is connected); ``zenoh`` keeps Zenoh's own rx pool; a
+    ZENOH_RUNTIME in the environment wins, and the log says which."""
+    d = DaemonProcess(
+        tmp_path,
+        sets=["recording.enabled=false", f"zenoh.runtime={runtime}"],
+        env={"ZENOH_RUNTIME": env} if env is not None else None,
+    )
+    try:
+        _status(d)  # a client connected, received Status: Zenoh's rx runs somewhere
+        names = _thread_names(d.proc.pid)
+        has_rx = any(n.startswith(("rx-", "acc-")) for n in names)
+        assert has_rx == (runtime == "zenoh" or env is not None), names
+        assert logged in d.log()
+    finally:
+        d.close()

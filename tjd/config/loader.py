@@ -88,6 +88,7 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
     config_file: str | None = None
+    runtime: str = "shared"
     explicit: frozenset[str] = field(default=frozenset(), compare=False)
 
     def to_zenoh(self) -> Any:
@@ -267,6 +268,7 @@ _SCHEMA: dict[str, Any] = {
         "connect": _endpoints,
         "multicast_scouting": _bool,
         "config_file": _opt_str,
+        "runtime": _str(("shared", "zenoh")),
     },
     "planner": {
         "method": _str(("sqp", "ga")),

@@ -39,7 +39,7 @@ from ..config.loader import ZenohConfig
 from ..errors import TjdError
 from .realtime import RealtimeMode, SchedPolicy, enter_realtime, lock_memory
 from .schedule import DEFAULT_SPIN_NS, LatenessStats, LatenessSummary, SystemClock
-from .transport import tune_zenoh_config
+from .transport import apply_zenoh_runtime, tune_zenoh_config
 
 __all__ = [
     "PublisherLink",
@@ -234,6 +234,7 @@ def _open_session(spec: PublisherSpec) -> tuple[Any, Any]:
 
     import zenoh
 
+    apply_zenoh_runtime(spec.zenoh)
     conf = spec.zenoh.to_zenoh()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("listen/endpoints", "[]")

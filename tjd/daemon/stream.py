@@ -62,9 +62,10 @@ MONITOR_PERIOD_S = 1.0
 #: A stream that missed more than this fraction of its samples over a monitor period is logged.
 LATE_FRACTION_LOGGED = 0.01
 #: Name prefixes of Zenoh's threads that write setpoints to the sockets (and, with
-#: a dedicated publisher, route its samples on to the subscribers).
+#: a dedicated publisher, route its samples on to the subscribers: rx, or with
+#: ``zenoh.runtime: shared`` app, which then runs the receive tasks).
 ZENOH_SENDER_THREADS = ("tx-",)
-ZENOH_ROUTING_THREADS = ("tx-", "rx-")
+ZENOH_ROUTING_THREADS = ("tx-", "rx-", "app-")
 #: At most one "stream late" warning per this many seconds [s].
 LATE_LOG_EVERY_S = 10.0
 

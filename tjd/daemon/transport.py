@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -32,8 +33,10 @@ from .support import quiet
 __all__ = [
     "JSON",
     "REAL_TIME_QUEUE_BATCHES",
+    "SHARED_RUNTIME",
     "WAIT_BEFORE_DROP_KEY",
     "Outlets",
+    "apply_zenoh_runtime",
     "declare_intake",
     "is_delete",
     "open_session",
@@ -47,6 +50,13 @@ WAIT_BEFORE_DROP_KEY = "transport/link/tx/queue/congestion_control/drop/wait_bef
 REAL_TIME_QUEUE_KEY = "transport/link/tx/queue/size/real_time"
 #: Zenoh's largest transmission queue [batches] (its default is 2).
 REAL_TIME_QUEUE_BATCHES = 16
+#: The environment variable Zenoh reads its runtime (thread pools) from, once per process.
+ZENOH_RUNTIME_ENV = "ZENOH_RUNTIME"
+#: ``zenoh.runtime: shared``: Zenoh's receive (rx) and accept (acc) tasks on its app runtime, whose
+#: reactor owns the sockets. With Zenoh's defaults a received message wakes the reactor thread
+#: (app), which wakes an rx worker, which wakes the other rx worker: on a VM each wake-up of
+#: another thread costs tens of microseconds (tools/bench_daemon.py, the bare rows).
+SHARED_RUNTIME = "(rx: (handover: app), acc: (handover: app))"
 #: The encoding of everything the daemon sends.
 JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -83,6 +93,22 @@ def tune_zenoh_config(conf: Any, period_ns: int) -> int:
     return current
 
 
+def apply_zenoh_runtime(z: ZenohConfig) -> str:
+    """Export ``zenoh.runtime`` as ``ZENOH_RUNTIME`` for this process (and the processes it spawns)
+    before its first Zenoh session; returns what Zenoh's threads run with, for the log.
+
+    A ``ZENOH_RUNTIME`` already in the environment wins (the operator's own tuning).
+    """
+    current = os.environ.get(ZENOH_RUNTIME_ENV)
+    if current is not None and current != SHARED_RUNTIME:
+        return f"{ZENOH_RUNTIME_ENV}={current} from the environment (zenoh.runtime ignored)"
+    if z.runtime == "shared":
+        os.environ[ZENOH_RUNTIME_ENV] = SHARED_RUNTIME
+        return f"zenoh.runtime shared ({ZENOH_RUNTIME_ENV}={SHARED_RUNTIME})"
+    os.environ.pop(ZENOH_RUNTIME_ENV, None)
+    return "zenoh.runtime zenoh (Zenoh's default thread pools)"
+
+
 def _config_int(conf: Any, key: str, default: int) -> int:
     try:
         return int(json.loads(conf.get_json(key)))
@@ -102,6 +128,7 @@ def open_session(
     or ``stop_requested(1.0)`` (which waits up to that long [s]) says stop:
     then None. Every other failure (port in use, bad endpoint) raises TjdError.
     """
+    log.info("Zenoh threads: %s", apply_zenoh_runtime(z))
     waited = 0
     while True:
         try:
