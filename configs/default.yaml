@@ -75,6 +75,15 @@ stream:
   # cost of one more hop; the daemon falls back to its thread (and says why)
   # when it cannot connect.
   publisher: thread
+  # null: leave CPU idle states alone. A number [us]: while the daemon runs it
+  # holds /dev/cpu_dma_latency at that value (the kernel's PM QoS request,
+  # system-wide; needs root, else logged and ignored): CPUs wake from idle
+  # within it. 0 makes idle CPUs poll instead of halting: every hop of a
+  # setpoint (publisher -> Zenoh's sender -> subscriber) wakes a thread on a
+  # CPU that may be idle, and on a VM a halted CPU wakes through the
+  # hypervisor (measured here: the bare Zenoh floor's p50 ~250 -> ~80 us).
+  # Costs idle cores' power (they spin).
+  cpu_latency_us: null
 
 recording:
   enabled: true

@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded
 from _common import ROOT
 
 from tjd.daemon.publisher import spin_ns_for
-from tjd.daemon.realtime import RealtimeMode, SchedPolicy, enter_realtime
+from tjd.daemon.realtime import RealtimeMode, SchedPolicy, enter_realtime, hold_cpu_latency
 from tjd.daemon.schedule import SystemClock, Ticker
 from tjd.daemon.transport import SHARED_RUNTIME, ZENOH_RUNTIME_ENV
 
@@ -127,9 +127,15 @@ def control_main(rate_hz: int, seconds: float, out: str, mode: str) -> int:
     return 0
 
 
-def floor_main(endpoint: str, prefix: str, rate_hz: int, seconds: float, mode: str) -> int:
+def floor_main(
+    endpoint: str, prefix: str, rate_hz: int, seconds: float, mode: str, cpu_latency: str
+) -> int:
     """A bare Zenoh peer listening on ``endpoint`` that puts a 3-joint setpoint at each deadline,
-    scheduled as the daemon's publisher process (no tjd): Zenoh's and Python's own cost."""
+    scheduled as the daemon's publisher process (no tjd): Zenoh's and Python's own cost.
+    ``cpu_latency``: "none", or [us] to hold as the daemon's ``stream.cpu_latency_us`` does."""
+    if cpu_latency != "none":
+        _fd, what = hold_cpu_latency(int(cpu_latency))  # an fd: held until the process exits
+        print(what, file=sys.stderr)
     period = round(1e9 / rate_hz)
     policy = _realtime_like_daemon(mode, 40, period)
     conf = zenoh.Config()
@@ -162,10 +168,17 @@ class Floor:
     """A :func:`floor_main` process standing in for the daemon (a context manager)."""
 
     def __init__(
-        self, endpoint: str, rate_hz: int, seconds: float, realtime: str, tuned: bool
+        self,
+        endpoint: str,
+        rate_hz: int,
+        seconds: float,
+        realtime: str,
+        tuned: bool,
+        cpu_latency_us: int | None = None,
     ) -> None:
         self.endpoint = endpoint
-        args = [endpoint, "tjd/arm", str(rate_hz), str(seconds), realtime]
+        cpu = "none" if cpu_latency_us is None else str(cpu_latency_us)
+        args = [endpoint, "tjd/arm", str(rate_hz), str(seconds), realtime, cpu]
         self.proc = subprocess.Popen(
             [sys.executable, __file__, "--floor", *args],
             cwd=ROOT,
@@ -239,8 +252,8 @@ def add_probe_arguments(ap: argparse.ArgumentParser) -> None:
     )
     ap.add_argument(
         "--floor",
-        nargs=5,
-        metavar=("ENDPOINT", "PREFIX", "RATE", "SECONDS", "REALTIME"),
+        nargs=6,
+        metavar=("ENDPOINT", "PREFIX", "RATE", "SECONDS", "REALTIME", "CPU_LATENCY"),
         help=argparse.SUPPRESS,
     )
 
@@ -251,8 +264,8 @@ def run_probe(args: argparse.Namespace) -> int | None:
         r, sec, o, mode = args.control
         return control_main(int(r), float(sec), o, mode)
     if args.floor:
-        e, p, r, sec, mode = args.floor
-        return floor_main(e, p, int(r), float(sec), mode)
+        e, p, r, sec, mode, cpu = args.floor
+        return floor_main(e, p, int(r), float(sec), mode, cpu)
     if args.subscriber:
         e, p, o, sec, mode, rate, tuned = args.subscriber
         return subscriber_main(e, p, o, float(sec), mode, float(rate), tuned == "1")

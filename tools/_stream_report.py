@@ -9,13 +9,20 @@ from typing import Any
 __all__ = ["STREAM_TARGETS", "median_rows", "print_planning", "print_streams", "verdicts"]
 
 
-def _key(r: dict[str, Any]) -> tuple[str, str, str, str]:
-    return (r["scenario"], r["realtime"], r["publisher"], r.get("zenoh", "shared"))
+def _key(r: dict[str, Any]) -> tuple[str, ...]:
+    return (
+        r["scenario"],
+        r["realtime"],
+        r["publisher"],
+        r.get("zenoh", "shared"),
+        r.get("cpu_latency", "-"),
+    )
 
 
 def median_rows(runs: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """One row per (scenario, realtime, publisher, zenoh): each number the median over the runs (NaN
-    ignored), everything else from the first run; ``runs`` the number of runs it is over."""
+    """One row per (scenario, realtime, publisher, zenoh, cpu_latency): each number the median
+    over the runs (NaN ignored), everything else from the first run; ``runs`` the number of
+    runs it is over."""
     out = []
     for first in runs[0]:
         same = [r for run in runs for r in run if _key(r) == _key(first)]
@@ -44,19 +51,13 @@ def _say(label: str, ok: bool, detail: str) -> str:
 def _stream_verdicts(rows: list[dict[str, Any]]) -> list[str]:
     out = []
     for name, p99_max, miss_max, need_no_gaps in STREAM_TARGETS:
-        for pub in ("process", "thread"):
-            r = next(
-                (
-                    r
-                    for r in rows
-                    if r["scenario"] == name
-                    and r["realtime"] == "auto"
-                    and r["publisher"] == pub
-                    and r.get("zenoh", "shared") == "shared"
-                ),
-                None,
-            )
-            if r is None or math.isnan(r["daemon_miss_fraction"]):
+        for r in rows:
+            if (
+                r["scenario"] != name
+                or r["realtime"] != "auto"
+                or r.get("zenoh", "shared") != "shared"
+                or math.isnan(r["daemon_miss_fraction"])
+            ):
                 continue
             ok = (
                 r["daemon_miss_fraction"] <= miss_max
@@ -65,9 +66,10 @@ def _stream_verdicts(rows: list[dict[str, Any]]) -> list[str]:
             )
             p99 = f"p99 {r['sub_p99_us']:.0f} us (<= {p99_max}), " if p99_max is not None else ""
             misses = f"misses {100 * r['daemon_miss_fraction']:.3f} % (<= {100 * miss_max:g} %)"
-            out.append(
-                _say(f"{name} [{r['policy']}, {pub}]", ok, f"{p99}{misses}, gaps {r['gaps']}")
-            )
+            cpu = r.get("cpu_latency", "-")
+            held = "" if cpu == "-" else f", cpu_latency_us {cpu}"
+            label = f"{name} [{r['policy']}, {r['publisher']}{held}]"
+            out.append(_say(label, ok, f"{p99}{misses}, gaps {r['gaps']}"))
     return out
 
 
@@ -119,8 +121,9 @@ def print_streams(rows: list[dict[str, Any]]) -> None:
         "> half a period late"
     )
     print(
-        f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'zenoh':>8} {'policy':>6} {'load':>4} "
-        f"{'q/s':>5} {'gaps':>4} | {'fifo sub p50/p99/max':>20} | {'other sub p50/p99/max':>21} | "
+        f"  {'scenario':<29} {'rt':>4} {'pub':>7} {'zenoh':>8} {'cpu':>3} {'policy':>6} "
+        f"{'load':>4} {'q/s':>5} {'gaps':>4} | {'fifo sub p50/p99/max':>20} | "
+        f"{'other sub p50/p99/max':>21} | "
         f"{'misses':>14} {'dmn p99':>7} {'cpu %':>5} | {'ctl p50/p99/max':>16} {'ctl miss':>8}"
     )
     for s in rows:
@@ -135,6 +138,7 @@ def print_streams(rows: list[dict[str, Any]]) -> None:
         cpu = "-" if math.isnan(s["cpu_core_fraction"]) else f"{100 * s['cpu_core_fraction']:.1f}"
         print(
             f"  {s['scenario']:<29} {s['realtime']:>4} {s['publisher']:>7} {s.get('zenoh', ''):>8} "
+            f"{s.get('cpu_latency', '-'):>3} "
             f"{(s['policy'] or '?')[6:]:>6} {s.get('load_avg', float('nan')):>4.1f} "
             f"{s['queries_per_s']:>5.1f} {s['gaps']:>4.0f} | {fifo:>20} | {other:>21} | "
             f"{misses:>14} {_us(s['daemon_p99_us']):>7} {cpu:>5} | {ctl:>16} "

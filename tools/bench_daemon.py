@@ -90,6 +90,7 @@ def start_daemon(
     realtime: str = "auto",
     publisher: str = "process",
     zenoh_runtime: str = "shared",
+    cpu_latency_us: int | None = None,
 ) -> DaemonHarness:
     """A connected daemon streaming at ``rate_hz``, recording every setpoint when ``recording``."""
     d = DaemonHarness(
@@ -106,6 +107,7 @@ def start_daemon(
             f"stream.realtime={realtime}",
             f"stream.publisher={publisher}",
             f"zenoh.runtime={zenoh_runtime}",
+            f"stream.cpu_latency_us={'null' if cpu_latency_us is None else cpu_latency_us}",
         ],
     )
     try:
@@ -136,7 +138,8 @@ class Scenario(NamedTuple):
     """One streaming measurement: rate [Hz], plan queries per second, recording every setpoint
     or not; ``floor``: a bare Zenoh publisher instead of the daemon, ``tuned`` (floor only): with
     the tuned subscribers and ``zenoh.runtime: shared``, else Zenoh's and zenoh-python's
-    defaults on both sides (the daemon's rows always have the tuned subscribers)."""
+    defaults on both sides (the daemon's rows always have the tuned subscribers);
+    ``cpu_latency_us`` (floor only): held by the floor as ``stream.cpu_latency_us`` would."""
 
     name: str
     rate_hz: int
@@ -144,13 +147,13 @@ class Scenario(NamedTuple):
     recording: bool
     floor: bool = False
     tuned: bool = True
+    cpu_latency_us: int | None = None
 
 
-FLOORS = (
-    Scenario("1 kHz, bare Zenoh publisher", 1000, 0, False, True, False),
-    Scenario("1 kHz, bare Zenoh publisher", 1000, 0, False, True, True),
-    Scenario("2 kHz, bare Zenoh publisher", 2000, 0, False, True, False),
-    Scenario("2 kHz, bare Zenoh publisher", 2000, 0, False, True, True),
+FLOORS = tuple(
+    Scenario(f"{hz // 1000} kHz, bare Zenoh publisher", hz, 0, False, True, tuned, cpu)
+    for hz in (1000, 2000)
+    for tuned, cpu in ((False, None), (True, None), (True, 0))
 )
 SCENARIOS = (
     Scenario("1 kHz, no load", 1000, 0, False),
@@ -214,15 +217,16 @@ def _sub_fields(sc: Scenario, data: dict[str, Any], tag: str) -> dict[str, Any]:
 
 
 def _row(
-    sc: Scenario, realtime: str, publisher: str, zenoh_runtime: str, m: dict[str, Any]
+    sc: Scenario, realtime: str, publisher: str, tuning: tuple[str, int | None], m: dict[str, Any]
 ) -> dict[str, Any]:
     """The printed and JSON row of one measurement ``m`` (see :func:`_run_row`); ``sub_*`` is
-    the SCHED_FIFO subscriber, ``other_*`` the SCHED_OTHER one; ``zenoh``: the publisher's
-    ``zenoh.runtime``, and "defaults" for the untuned floor."""
+    the SCHED_FIFO subscriber, ``other_*`` the SCHED_OTHER one; ``tuning``: the publisher's
+    ``zenoh.runtime`` ("defaults" for the untuned floor) and ``stream.cpu_latency_us``."""
     ctl_us = [x / 1e3 for x in m["ctl"]["lat_ns"]]
     row: dict[str, Any] = {
         "scenario": sc.name,
-        "zenoh": zenoh_runtime,
+        "zenoh": tuning[0],
+        "cpu_latency": "-" if tuning[1] is None else str(tuning[1]),
         "rate_hz": sc.rate_hz,
         "recording": sc.recording,
         "realtime": realtime,
@@ -265,15 +269,15 @@ def _row(
 
 def bench_floor(tmp: Path, sc: Scenario, seconds: float, *, realtime: str) -> dict[str, Any]:
     """A bare Zenoh publisher instead of the daemon, measured by the same probes."""
-    tag = f"floor-{sc.rate_hz}-{realtime}-{int(sc.tuned)}"
+    tag = f"floor-{sc.rate_hz}-{realtime}-{int(sc.tuned)}-{sc.cpu_latency_us}"
     endpoint = loopback_endpoint(free_port())
-    with Floor(endpoint, sc.rate_hz, seconds + 5, realtime, sc.tuned):
+    with Floor(endpoint, sc.rate_hz, seconds + 5, realtime, sc.tuned, sc.cpu_latency_us):
         time.sleep(0.5)
         probes = Probes(tmp, tag, endpoint, sc.rate_hz, seconds, realtime, sc.tuned)
         probes.wait_subscribers(seconds + 30)
         probes.ctl.wait(30)
-        zenoh = "shared" if sc.tuned else "defaults"
-        return _row(sc, realtime, "bare", zenoh, _probe_results(probes))
+        tuning = ("shared" if sc.tuned else "defaults", sc.cpu_latency_us)
+        return _row(sc, realtime, "bare", tuning, _probe_results(probes))
 
 
 def bench_stream(
@@ -284,10 +288,12 @@ def bench_stream(
     realtime: str,
     publisher: str,
     zenoh_runtime: str,
+    cpu_latency_us: int | None,
     workers: int,
     task: dict[str, Any],
 ) -> dict[str, Any]:
-    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}-{zenoh_runtime}"
+    tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}"
+    tag += f"-{zenoh_runtime}-{cpu_latency_us}"
     with start_daemon(
         tmp,
         sc.rate_hz,
@@ -296,12 +302,14 @@ def bench_stream(
         realtime=realtime,
         publisher=publisher,
         zenoh_runtime=zenoh_runtime,
+        cpu_latency_us=cpu_latency_us,
     ) as d:
         assert d.client is not None
         hold(d.client)
         time.sleep(0.5)
         probes = Probes(tmp, tag, d.endpoint, sc.rate_hz, seconds, realtime)
-        return _row(sc, realtime, publisher, zenoh_runtime, _run_row(d, probes, sc, seconds, task))
+        tuning = (zenoh_runtime, cpu_latency_us)
+        return _row(sc, realtime, publisher, tuning, _run_row(d, probes, sc, seconds, task))
 
 
 # --------------------------------------------------------------------------- #
@@ -334,6 +342,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=["shared"],
         choices=["shared", "zenoh"],
         help="zenoh.runtime values to measure the daemon with (default: shared)",
+    )
+    ap.add_argument(
+        "--cpu-latency",
+        nargs="+",
+        default=["none"],
+        help="stream.cpu_latency_us values to measure the daemon with ('none': null; default)",
     )
     ap.add_argument("--runs", type=int, default=3, help="interleaved runs; medians are printed")
     ap.add_argument(
@@ -406,6 +420,7 @@ def _measure(
     rt: str,
     pub: str,
     zrt: str,
+    cpu: str,
     args: argparse.Namespace,
     task: dict[str, Any],
 ) -> dict[str, Any]:
@@ -418,6 +433,7 @@ def _measure(
         realtime=rt,
         publisher=pub,
         zenoh_runtime=zrt,
+        cpu_latency_us=None if cpu == "none" else int(cpu),
         workers=args.workers,
         task=task,
     )
@@ -448,11 +464,12 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.runs):  # interleaved: each run measures every row once
             load = os.getloadavg()[0]
             rows = [
-                _measure(tmp, sc, seconds, rt, pub, zrt, args, task)
+                _measure(tmp, sc, seconds, rt, pub, zrt, cpu, args, task)
                 for rt in args.realtime
                 for sc in scenarios
                 for pub in (("bare",) if sc.floor else args.publisher)
                 for zrt in (("-",) if sc.floor else args.zenoh_runtime)
+                for cpu in (("-",) if sc.floor else args.cpu_latency)
             ]
             for r in rows:
                 r["load_avg"] = load

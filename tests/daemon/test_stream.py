@@ -14,6 +14,7 @@ from _fake_clock import FakeClock
 
 from tjd.config import load_config
 from tjd.daemon import links, realtime
+from tjd.daemon import stream as stream_mod
 from tjd.daemon.executor import Executor
 from tjd.daemon.realtime import RealtimeMode, SchedPolicy, enter_realtime
 from tjd.daemon.schedule import HISTOGRAM_MAX_US, LatenessStats, Ticker
@@ -194,6 +195,49 @@ def test_tune_zenoh_config_caps_wait_and_grows_the_real_time_queue() -> None:
     conf.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "20")
     assert tune_zenoh_config(conf, PERIOD) == 20
     assert wait_before_drop_us(500_000) == 125 and wait_before_drop_us(10_000) == 10
+
+
+def test_config_cpu_latency_values() -> None:
+    assert load_config(None).stream.cpu_latency_us is None
+    assert load_config(None, ["stream.cpu_latency_us=0"]).stream.cpu_latency_us == 0
+    for bad, rule in (("-1", "must be >= 0, got -1"), ("fast", "must be an integer")):
+        with pytest.raises(ConfigError) as info:
+            load_config(None, [f"stream.cpu_latency_us={bad}"])
+        assert info.value.key == "stream.cpu_latency_us" and rule in str(info.value)
+
+
+def test_hold_cpu_latency_writes_the_request_and_says_why_not(tmp_path) -> None:
+    import struct
+
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    fd, what = realtime.hold_cpu_latency(0, str(device))
+    try:
+        assert fd is not None and "held at <= 0 us" in what
+        assert struct.unpack("i", device.read_bytes()) == (0,)  # the kernel's binary format
+    finally:
+        os.close(fd)
+    fd, what = realtime.hold_cpu_latency(0, str(tmp_path / "missing"))
+    assert fd is None and "cannot open" in what and "needs root" in what
+
+
+def test_streamer_holds_the_cpu_latency_while_it_runs_and_reports_it(monkeypatch, tmp_path) -> None:
+    fd = os.open(tmp_path / "request", os.O_WRONLY | os.O_CREAT)
+    asked: list[int] = []
+    monkeypatch.setattr(stream_mod, "hold_cpu_latency", lambda us: (asked.append(us) or fd, "ok"))
+    ticker = Ticker(PERIOD, FakeClock())
+    executor = Executor(PERIOD, ticker.start_real_ns, initial_position=[0.0])
+    hooks = StreamHooks(beat=lambda: None, state_changed=lambda: None)
+    streamer = Streamer(
+        ticker, executor, LatenessStats(PERIOD), None, hooks, threading.Event(), cpu_latency_us=0
+    )
+    streamer._hold_cpu_latency()  # what start() does first
+    streamer.scheduling = enter_realtime(RealtimeMode.OFF, 1, PERIOD)
+    assert asked == [0] and streamer.status_fields()["scheduling"]["cpu_latency_us"] == 0
+    streamer.join(1.0)  # released with the stream
+    with pytest.raises(OSError):
+        os.fstat(fd)
+    assert streamer.status_fields()["scheduling"]["cpu_latency_us"] is None
 
 
 # --------------------------------------------------------------- link table

@@ -212,3 +212,19 @@ def test_zenoh_runtime_reaches_zenoh(
         assert logged in d.log()
     finally:
         d.close()
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="/dev/cpu_dma_latency needs root")
+def test_cpu_latency_is_held_while_the_daemon_runs(tmp_path: Path) -> None:
+    d = DaemonProcess(tmp_path, sets=["recording.enabled=false", "stream.cpu_latency_us=0"])
+    try:
+        st = _status(d)
+        assert st["scheduling"]["cpu_latency_us"] == 0, st["scheduling"]
+        assert "CPU wake-up latency held at <= 0 us (/dev/cpu_dma_latency)" in d.log()
+    finally:
+        d.close()
+    d = DaemonProcess(tmp_path, sets=["recording.enabled=false"])
+    try:
+        assert _status(d)["scheduling"]["cpu_latency_us"] is None  # not asked for: left alone
+    finally:
+        d.close()

@@ -35,6 +35,7 @@ from .values import (
     _endpoints,
     _float,
     _int,
+    _opt_int,
     _opt_str,
     _position,
     _realtime,
@@ -158,6 +159,7 @@ class StreamConfig:
     realtime: str = "auto"
     realtime_priority: int = 40
     publisher: str = "thread"
+    cpu_latency_us: int | None = None
 
     @property
     def period_ns(self) -> int:
@@ -295,6 +297,7 @@ _SCHEMA: dict[str, Any] = {
         "realtime": _realtime,
         "realtime_priority": _int(1, 99),
         "publisher": _str(("process", "thread")),
+        "cpu_latency_us": _opt_int(0, 1_000_000),
     },
     "recording": {
         "enabled": _bool,

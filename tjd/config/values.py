@@ -77,6 +77,13 @@ def _int(lo: int | None = None, hi: int | None = None) -> Callable[[Any, str], i
     return check
 
 
+def _opt_int(lo: int | None = None, hi: int | None = None) -> Callable[[Any, str], int | None]:
+    def check(value: Any, key: str) -> int | None:
+        return None if value is None else _int(lo, hi)(value, key)
+
+    return check
+
+
 def _as_float(value: Any, key: str) -> float:
     # YAML 1.1 reads "1e-6" as a string; accept numeric-looking strings.
     if isinstance(value, str) and _FLOAT_RE.match(value.strip()):

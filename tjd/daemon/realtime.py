@@ -22,6 +22,7 @@ import ctypes.util
 import enum
 import errno
 import os
+import struct
 import sys
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ __all__ = [
     "SchedPolicy",
     "Scheduling",
     "enter_realtime",
+    "hold_cpu_latency",
     "lock_memory",
     "promote_threads",
     "switch_interval_s",
@@ -49,6 +51,9 @@ DEFAULT_RT_PRIORITY = 40
 #: tools/bench_daemon.py under plan load at 2 kHz, the daemon's own p99 fell from 15-270 ms to
 #: 0.3-0.4 ms). Planner workers are processes of their own and stay SCHED_OTHER, niced.
 HELPER_PRIORITY = 1
+#: The kernel's PM QoS CPU latency request: the lowest value any open file holds is in force
+#: system-wide until that file is closed.
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 #: mlockall(2) flags: MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT (Linux >= 4.4), and without the
 #: last where the kernel does not know it (EINVAL).
 _MCL_ONFAULT_FLAGS = 1 | 2 | 4
@@ -176,6 +181,31 @@ def lock_memory() -> str | None:
     except (OSError, AttributeError) as exc:
         return f"mlockall unavailable ({exc})"
     return f"mlockall refused ({os.strerror(err)}: it needs LimitMEMLOCK= or CAP_IPC_LOCK)"
+
+
+def hold_cpu_latency(us: int, device: str = CPU_LATENCY_DEVICE) -> tuple[int | None, str]:
+    """Ask the kernel that no CPU take longer than ``us`` [us] to wake from idle
+    (``stream.cpu_latency_us``) for as long as the returned file descriptor stays open; returns
+    it (None when refused) and what happened, for the log.
+
+    Waking a thread on an idle CPU is what a setpoint's way to a subscriber
+    is made of (the publisher wakes Zenoh's sender, which wakes the
+    subscriber's receiver). An idle CPU halts; on a VM (haltpoll without
+    polling, as here) waking a halted one costs a trip through the
+    hypervisor, ~0.1 ms at p50 per hop. With 0 idle CPUs poll instead of
+    halting: system-wide, at the price of keeping idle cores busy (power).
+    Needs root (the device is 0600).
+    """
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return None, f"cannot open {device} ({exc.strerror}; it needs root): CPU idle as is"
+    try:
+        os.write(fd, struct.pack("i", us))
+    except OSError as exc:
+        os.close(fd)
+        return None, f"cannot write {device} ({exc.strerror}): CPU idle as is"
+    return fd, f"CPU wake-up latency held at <= {us} us ({device})"
 
 
 def _set_timer_slack_ns(ns: int) -> None:

@@ -261,6 +261,7 @@ class Daemon:
             priority=cs.realtime_priority,
             publisher_spec=spec,
             lead_ns=lead_ns,
+            cpu_latency_us=cs.cpu_latency_us,
         )
         streamer.fallback_reason = why_not
         streamer.start()

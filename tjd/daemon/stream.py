@@ -30,6 +30,7 @@ what that link's subscriber has most likely lost).
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -48,6 +49,7 @@ from .realtime import (
     SchedPolicy,
     Scheduling,
     enter_realtime,
+    hold_cpu_latency,
     promote_threads,
 )
 from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
@@ -160,6 +162,7 @@ class Streamer:
         congestion_bytes: int = CONGESTED_UNSENT_BYTES,
         publisher_spec: PublisherSpec | None = None,
         lead_ns: int = 0,
+        cpu_latency_us: int | None = None,
     ) -> None:
         self.ticker, self.executor, self.stats = ticker, executor, stats
         self.publisher, self.hooks, self.recorder = publisher, hooks, recorder
@@ -179,6 +182,8 @@ class Streamer:
         self.fallback_reason: str | None = None  # why there is no dedicated publisher
         self._promoted: set[int] = set()  # thread ids looked at for the carriers' priority
         self._helpers: set[int] = set()  # ... and for HELPER_PRIORITY
+        self.cpu_latency_us = cpu_latency_us  # stream.cpu_latency_us: asked for
+        self._cpu_latency_fd: int | None = None  # ... and held while this is open
 
     # -------------------------------------------------------------- lifecycle
 
@@ -187,6 +192,7 @@ class Streamer:
 
         Raises the ConfigError of ``stream.realtime: on`` when SCHED_FIFO is not permitted.
         """
+        self._hold_cpu_latency()
         if self.publisher_spec is not None:
             self._start_link(self.publisher_spec)
         th = threading.Thread(target=self._run, name="tjd-setpoint", daemon=True)
@@ -202,6 +208,12 @@ class Streamer:
         mon.start()
         self._threads.append(mon)
         return self.scheduling
+
+    def _hold_cpu_latency(self) -> None:
+        """``stream.cpu_latency_us``: held until :meth:`join` (realtime.hold_cpu_latency)."""
+        if self.cpu_latency_us is not None and self._cpu_latency_fd is None:
+            self._cpu_latency_fd, what = hold_cpu_latency(self.cpu_latency_us)
+            (log.info if self._cpu_latency_fd is not None else log.warning)("%s", what)
 
     def _start_link(self, spec: PublisherSpec) -> None:
         link = PublisherLink(spec)
@@ -221,6 +233,9 @@ class Streamer:
             th.join(timeout_s)
         if self.link is not None:
             self.link.stop()
+        if self._cpu_latency_fd is not None:
+            os.close(self._cpu_latency_fd)
+            self._cpu_latency_fd = None
 
     def numbers(self) -> tuple[int, int, float, LatenessSummary, LatenessSummary]:
         """Published, misses, max lateness [us], last second and since start, from whoever
@@ -241,10 +256,12 @@ class Streamer:
         if self.scheduling is None:
             return None
         fifo = self.scheduling.policy is SchedPolicy.FIFO
+        held = self.cpu_latency_us if self._cpu_latency_fd is not None else None
+        common = {"helper_priority": HELPER_PRIORITY if fifo else 0, "cpu_latency_us": held}
         if self._link_scheduling is not None:
-            return dict(self._link_scheduling, helper_priority=HELPER_PRIORITY if fifo else 0)
+            return dict(self._link_scheduling, **common)
         out = self.scheduling.to_dict()
-        out.update(publisher="thread", helper_priority=HELPER_PRIORITY if fifo else 0)
+        out.update(publisher="thread", **common)
         if self.fallback_reason is not None:
             out["reason"] = (
                 f"{out['reason']}; published from the daemon's thread: {self.fallback_reason}"
