@@ -20,10 +20,12 @@ zenoh:
   # How Zenoh's own threads are arranged (its ZENOH_RUNTIME, read once per
   # process, before the first session): shared | zenoh. `shared` runs Zenoh's
   # receive and accept tasks on its app runtime, the one whose reactor owns the
-  # sockets: each received message wakes one thread instead of two or three (on
-  # this project's VM ~0.1 ms at p50 per routed setpoint with
-  # stream.publisher: process). `zenoh`: Zenoh's own defaults. A ZENOH_RUNTIME
-  # set in the environment wins over both (the log says so).
+  # sockets: each received message wakes one thread instead of two or three
+  # (tools/bench_daemon.py --zenoh-runtime shared zenoh: with
+  # stream.publisher: process, whose setpoints the daemon receives and routes,
+  # the subscriber's p50 60-90 us and p99 100-250 us lower; no change beyond
+  # noise with thread). `zenoh`: Zenoh's own defaults. A ZENOH_RUNTIME set in
+  # the environment wins over both (the log says so).
   runtime: shared
 
 planner:
@@ -81,7 +83,8 @@ stream:
   # within it. 0 makes idle CPUs poll instead of halting: every hop of a
   # setpoint (publisher -> Zenoh's sender -> subscriber) wakes a thread on a
   # CPU that may be idle, and on a VM a halted CPU wakes through the
-  # hypervisor (measured here: the bare Zenoh floor's p50 ~250 -> ~80 us).
+  # hypervisor (tools/bench_daemon.py, bare floor at 1 kHz: FIFO subscriber
+  # p50/p99 221/486 -> 104/290 us).
   # Costs idle cores' power (they spin).
   cpu_latency_us: null
 
