@@ -25,8 +25,10 @@ zenoh:
   # stream.publisher: process, whose setpoints the daemon receives and routes,
   # the subscriber's p50 60-90 us and p99 100-250 us lower; no change beyond
   # noise with thread). `zenoh`: Zenoh's own defaults. A ZENOH_RUNTIME set in
-  # the environment wins over both (the log says so).
-  runtime: shared
+  # the environment wins over both (the log says so). Default zenoh: with
+  # shared, tests/faults/test_slow_subscriber.py saw seq gaps at the healthy
+  # subscriber in 4 of 16 runs (0 of 15 with zenoh), not yet understood.
+  runtime: zenoh
 
 planner:
   method: sqp            # sqp | ga

@@ -14,7 +14,7 @@ def _key(r: dict[str, Any]) -> tuple[str, ...]:
         r["scenario"],
         r["realtime"],
         r["publisher"],
-        r.get("zenoh", "shared"),
+        r.get("zenoh", "zenoh"),
         r.get("cpu_latency", "-"),
     )
 
@@ -55,7 +55,6 @@ def _stream_verdicts(rows: list[dict[str, Any]]) -> list[str]:
             if (
                 r["scenario"] != name
                 or r["realtime"] != "auto"
-                or r.get("zenoh", "shared") != "shared"
                 or math.isnan(r["daemon_miss_fraction"])
             ):
                 continue
@@ -68,6 +67,7 @@ def _stream_verdicts(rows: list[dict[str, Any]]) -> list[str]:
             misses = f"misses {100 * r['daemon_miss_fraction']:.3f} % (<= {100 * miss_max:g} %)"
             cpu = r.get("cpu_latency", "-")
             held = "" if cpu == "-" else f", cpu_latency_us {cpu}"
+            held += ", zenoh.runtime shared" if r.get("zenoh") == "shared" else ""
             label = f"{name} [{r['policy']}, {r['publisher']}{held}]"
             out.append(_say(label, ok, f"{p99}{misses}, gaps {r['gaps']}"))
     return out

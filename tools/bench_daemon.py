@@ -89,7 +89,7 @@ def start_daemon(
     workers: int,
     realtime: str = "auto",
     publisher: str = "process",
-    zenoh_runtime: str = "shared",
+    zenoh_runtime: str = "zenoh",
     cpu_latency_us: int | None = None,
 ) -> DaemonHarness:
     """A connected daemon streaming at ``rate_hz``, recording every setpoint when ``recording``."""
@@ -339,9 +339,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--zenoh-runtime",
         nargs="+",
-        default=["shared"],
+        default=["zenoh"],
         choices=["shared", "zenoh"],
-        help="zenoh.runtime values to measure the daemon with (default: shared)",
+        help="zenoh.runtime values to measure the daemon with (default: zenoh, the daemon's)",
     )
     ap.add_argument(
         "--cpu-latency",

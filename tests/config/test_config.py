@@ -173,9 +173,9 @@ def test_bad_overrides_name_the_key(override: str, key: str) -> None:
     assert info.value.key == key
 
 
-def test_zenoh_runtime_is_shared_by_default_and_checked() -> None:
-    assert load_config(None).zenoh.runtime == "shared"
-    assert load_config(None, ["zenoh.runtime=zenoh"]).zenoh.runtime == "zenoh"
+def test_zenoh_runtime_is_zenohs_by_default_and_checked() -> None:
+    assert load_config(None).zenoh.runtime == "zenoh"
+    assert load_config(None, ["zenoh.runtime=shared"]).zenoh.runtime == "shared"
     with pytest.raises(ConfigError) as info:
         load_config(None, ["zenoh.runtime=fast"])
     assert info.value.key == "zenoh.runtime"

@@ -89,7 +89,7 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
     config_file: str | None = None
-    runtime: str = "shared"
+    runtime: str = "zenoh"
     explicit: frozenset[str] = field(default=frozenset(), compare=False)
 
     def to_zenoh(self) -> Any:
