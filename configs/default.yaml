@@ -17,6 +17,18 @@ zenoh:
   # multicast_scouting on top of it ONLY for the keys that your tjd config
   # file or a --set gives explicitly; the defaults above do not override it.
   config_file: null
+  # How Zenoh's own threads are arranged (its ZENOH_RUNTIME, read once per
+  # process, before the first session): shared | zenoh. `shared` runs Zenoh's
+  # receive and accept tasks on its app runtime, the one whose reactor owns the
+  # sockets: each received message wakes one thread instead of two or three
+  # (tools/bench_daemon.py --zenoh-runtime shared zenoh: with
+  # stream.publisher: process, whose setpoints the daemon receives and routes,
+  # the subscriber's p50 60-90 us and p99 100-250 us lower; no change beyond
+  # noise with thread). `zenoh`: Zenoh's own defaults. A ZENOH_RUNTIME set in
+  # the environment wins over both (the log says so). Default zenoh: with
+  # shared, tests/faults/test_slow_subscriber.py saw seq gaps at the healthy
+  # subscriber in 4 of 16 runs (0 of 15 with zenoh), not yet understood.
+  runtime: zenoh
 
 planner:
   method: sqp            # sqp | ga
@@ -67,6 +79,16 @@ stream:
   # cost of one more hop; the daemon falls back to its thread (and says why)
   # when it cannot connect.
   publisher: thread
+  # null: leave CPU idle states alone. A number [us]: while the daemon runs it
+  # holds /dev/cpu_dma_latency at that value (the kernel's PM QoS request,
+  # system-wide; needs root, else logged and ignored): CPUs wake from idle
+  # within it. 0 makes idle CPUs poll instead of halting: every hop of a
+  # setpoint (publisher -> Zenoh's sender -> subscriber) wakes a thread on a
+  # CPU that may be idle, and on a VM a halted CPU wakes through the
+  # hypervisor (tools/bench_daemon.py, bare floor at 1 kHz: FIFO subscriber
+  # p50/p99 221/486 -> 104/290 us).
+  # Costs idle cores' power (they spin).
+  cpu_latency_us: null
 
 recording:
   enabled: true

@@ -62,6 +62,7 @@ from _stream_report import median_rows, print_planning, print_streams, verdicts
 
 from tjd.client import Client
 from tjd.core.task import MAX_JOINT_SAMPLES_PER_S
+from tjd.daemon.transport import ZENOH_RUNTIME_ENV
 
 PAPER_TASK = ROOT / "configs" / "paper-3dof.yaml"
 HOME_TASK = {
@@ -88,6 +89,8 @@ def start_daemon(
     workers: int,
     realtime: str = "auto",
     publisher: str = "process",
+    zenoh_runtime: str = "zenoh",
+    cpu_latency_us: int | None = None,
 ) -> DaemonHarness:
     """A connected daemon streaming at ``rate_hz``, recording every setpoint when ``recording``."""
     d = DaemonHarness(
@@ -103,6 +106,8 @@ def start_daemon(
             "log.level=warning",
             f"stream.realtime={realtime}",
             f"stream.publisher={publisher}",
+            f"zenoh.runtime={zenoh_runtime}",
+            f"stream.cpu_latency_us={'null' if cpu_latency_us is None else cpu_latency_us}",
         ],
     )
     try:
@@ -131,18 +136,24 @@ def load_paper_task() -> dict[str, Any]:
 
 class Scenario(NamedTuple):
     """One streaming measurement: rate [Hz], plan queries per second, recording every setpoint
-    or not; ``floor``: a bare Zenoh publisher instead of the daemon."""
+    or not; ``floor``: a bare Zenoh publisher instead of the daemon, ``tuned`` (floor only): with
+    the tuned subscribers and ``zenoh.runtime: shared``, else Zenoh's and zenoh-python's
+    defaults on both sides (the daemon's rows always have the tuned subscribers);
+    ``cpu_latency_us`` (floor only): held by the floor as ``stream.cpu_latency_us`` would."""
 
     name: str
     rate_hz: int
     qps: float
     recording: bool
     floor: bool = False
+    tuned: bool = True
+    cpu_latency_us: int | None = None
 
 
-FLOORS = (
-    Scenario("1 kHz, bare Zenoh publisher", 1000, 0, False, True),
-    Scenario("2 kHz, bare Zenoh publisher", 2000, 0, False, True),
+FLOORS = tuple(
+    Scenario(f"{hz // 1000} kHz, bare Zenoh publisher", hz, 0, False, True, tuned, cpu)
+    for hz in (1000, 2000)
+    for tuned, cpu in ((False, None), (True, None), (True, 0))
 )
 SCENARIOS = (
     Scenario("1 kHz, no load", 1000, 0, False),
@@ -205,12 +216,17 @@ def _sub_fields(sc: Scenario, data: dict[str, Any], tag: str) -> dict[str, Any]:
     }
 
 
-def _row(sc: Scenario, realtime: str, publisher: str, m: dict[str, Any]) -> dict[str, Any]:
+def _row(
+    sc: Scenario, realtime: str, publisher: str, tuning: tuple[str, int | None], m: dict[str, Any]
+) -> dict[str, Any]:
     """The printed and JSON row of one measurement ``m`` (see :func:`_run_row`); ``sub_*`` is
-    the SCHED_FIFO subscriber, ``other_*`` the SCHED_OTHER one."""
+    the SCHED_FIFO subscriber, ``other_*`` the SCHED_OTHER one; ``tuning``: the publisher's
+    ``zenoh.runtime`` ("defaults" for the untuned floor) and ``stream.cpu_latency_us``."""
     ctl_us = [x / 1e3 for x in m["ctl"]["lat_ns"]]
     row: dict[str, Any] = {
         "scenario": sc.name,
+        "zenoh": tuning[0],
+        "cpu_latency": "-" if tuning[1] is None else str(tuning[1]),
         "rate_hz": sc.rate_hz,
         "recording": sc.recording,
         "realtime": realtime,
@@ -253,14 +269,15 @@ def _row(sc: Scenario, realtime: str, publisher: str, m: dict[str, Any]) -> dict
 
 def bench_floor(tmp: Path, sc: Scenario, seconds: float, *, realtime: str) -> dict[str, Any]:
     """A bare Zenoh publisher instead of the daemon, measured by the same probes."""
-    tag = f"floor-{sc.rate_hz}-{realtime}"
+    tag = f"floor-{sc.rate_hz}-{realtime}-{int(sc.tuned)}-{sc.cpu_latency_us}"
     endpoint = loopback_endpoint(free_port())
-    with Floor(endpoint, sc.rate_hz, seconds + 5, realtime):
+    with Floor(endpoint, sc.rate_hz, seconds + 5, realtime, sc.tuned, sc.cpu_latency_us):
         time.sleep(0.5)
-        probes = Probes(tmp, tag, endpoint, sc.rate_hz, seconds, realtime)
+        probes = Probes(tmp, tag, endpoint, sc.rate_hz, seconds, realtime, sc.tuned)
         probes.wait_subscribers(seconds + 30)
         probes.ctl.wait(30)
-        return _row(sc, realtime, "bare", _probe_results(probes))
+        tuning = ("shared" if sc.tuned else "defaults", sc.cpu_latency_us)
+        return _row(sc, realtime, "bare", tuning, _probe_results(probes))
 
 
 def bench_stream(
@@ -270,10 +287,13 @@ def bench_stream(
     *,
     realtime: str,
     publisher: str,
+    zenoh_runtime: str,
+    cpu_latency_us: int | None,
     workers: int,
     task: dict[str, Any],
 ) -> dict[str, Any]:
     tag = f"{sc.rate_hz}-{int(sc.recording)}-{int(sc.qps)}-{realtime}-{publisher}"
+    tag += f"-{zenoh_runtime}-{cpu_latency_us}"
     with start_daemon(
         tmp,
         sc.rate_hz,
@@ -281,12 +301,15 @@ def bench_stream(
         workers=workers,
         realtime=realtime,
         publisher=publisher,
+        zenoh_runtime=zenoh_runtime,
+        cpu_latency_us=cpu_latency_us,
     ) as d:
         assert d.client is not None
         hold(d.client)
         time.sleep(0.5)
         probes = Probes(tmp, tag, d.endpoint, sc.rate_hz, seconds, realtime)
-        return _row(sc, realtime, publisher, _run_row(d, probes, sc, seconds, task))
+        tuning = (zenoh_runtime, cpu_latency_us)
+        return _row(sc, realtime, publisher, tuning, _run_row(d, probes, sc, seconds, task))
 
 
 # --------------------------------------------------------------------------- #
@@ -312,6 +335,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=["process", "thread"],
         choices=["process", "thread"],
         help="stream.publisher values to measure",
+    )
+    ap.add_argument(
+        "--zenoh-runtime",
+        nargs="+",
+        default=["zenoh"],
+        choices=["shared", "zenoh"],
+        help="zenoh.runtime values to measure the daemon with (default: zenoh, the daemon's)",
+    )
+    ap.add_argument(
+        "--cpu-latency",
+        nargs="+",
+        default=["none"],
+        help="stream.cpu_latency_us values to measure the daemon with ('none': null; default)",
     )
     ap.add_argument("--runs", type=int, default=3, help="interleaved runs; medians are printed")
     ap.add_argument(
@@ -389,13 +425,23 @@ def _measure(
     seconds: float,
     rt: str,
     pub: str,
+    zrt: str,
+    cpu: str,
     args: argparse.Namespace,
     task: dict[str, Any],
 ) -> dict[str, Any]:
     if sc.floor:
         return bench_floor(tmp, sc, seconds, realtime=rt)
     return bench_stream(
-        tmp, sc, seconds, realtime=rt, publisher=pub, workers=args.workers, task=task
+        tmp,
+        sc,
+        seconds,
+        realtime=rt,
+        publisher=pub,
+        zenoh_runtime=zrt,
+        cpu_latency_us=None if cpu == "none" else int(cpu),
+        workers=args.workers,
+        task=task,
     )
 
 
@@ -404,6 +450,8 @@ def main(argv: list[str] | None = None) -> int:
     rc = run_probe(args)
     if rc is not None:
         return rc
+    # zenoh.runtime (and the probes' tuning) decide, not a ZENOH_RUNTIME of the caller's.
+    os.environ.pop(ZENOH_RUNTIME_ENV, None)
     # SIGTERM runs the finally blocks too: no daemon of a stopped benchmark is left streaming.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     seconds = 2.0 if args.quick else args.seconds
@@ -422,10 +470,12 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.runs):  # interleaved: each run measures every row once
             load = os.getloadavg()[0]
             rows = [
-                _measure(tmp, sc, seconds, rt, pub, args, task)
+                _measure(tmp, sc, seconds, rt, pub, zrt, cpu, args, task)
                 for rt in args.realtime
                 for sc in scenarios
                 for pub in (("bare",) if sc.floor else args.publisher)
+                for zrt in (("-",) if sc.floor else args.zenoh_runtime)
+                for cpu in (("-",) if sc.floor else args.cpu_latency)
             ]
             for r in rows:
                 r["load_avg"] = load

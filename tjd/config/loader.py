@@ -35,6 +35,7 @@ from .values import (
     _endpoints,
     _float,
     _int,
+    _opt_int,
     _opt_str,
     _position,
     _realtime,
@@ -88,6 +89,7 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
     config_file: str | None = None
+    runtime: str = "zenoh"
     explicit: frozenset[str] = field(default=frozenset(), compare=False)
 
     def to_zenoh(self) -> Any:
@@ -157,6 +159,7 @@ class StreamConfig:
     realtime: str = "auto"
     realtime_priority: int = 40
     publisher: str = "thread"
+    cpu_latency_us: int | None = None
 
     @property
     def period_ns(self) -> int:
@@ -267,6 +270,7 @@ _SCHEMA: dict[str, Any] = {
         "connect": _endpoints,
         "multicast_scouting": _bool,
         "config_file": _opt_str,
+        "runtime": _str(("shared", "zenoh")),
     },
     "planner": {
         "method": _str(("sqp", "ga")),
@@ -293,6 +297,7 @@ _SCHEMA: dict[str, Any] = {
         "realtime": _realtime,
         "realtime_priority": _int(1, 99),
         "publisher": _str(("process", "thread")),
+        "cpu_latency_us": _opt_int(0, 1_000_000),
     },
     "recording": {
         "enabled": _bool,
