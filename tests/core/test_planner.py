@@ -273,7 +273,7 @@ def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
 
 
 def test_large_task_plans_from_the_local_start_deterministically():
-    # N = 5, M = 20: the IPOPT path. Its answer is never worse than the
+    # N = 5, M = 20: the interior-point path. Its answer is never worse than the
     # locally rescaled start (a candidate itself) and the same bytes twice.
     from tjd.core.solvers.simultaneous import Backend, structure_key
     from tjd.core.solvers.start import local_start
@@ -281,7 +281,7 @@ def test_large_task_plans_from_the_local_start_deterministically():
     rng = np.random.default_rng(4)
     q = np.cumsum(rng.uniform(-40, 40, (20, 5)), axis=0)
     data = {
-        "id": "ipopt-path",
+        "id": "interior-path",
         "joints": [f"j{i}" for i in range(5)],
         "waypoints": q.tolist(),
         "limits": {"velocity": [100.0] * 5, "acceleration": [150.0] * 5, "jerk": [600.0] * 5},
@@ -291,7 +291,7 @@ def test_large_task_plans_from_the_local_start_deterministically():
     }
     task = Task.from_dict(data)
     problem = Problem(task)
-    assert structure_key(problem).backend is Backend.IPOPT
+    assert structure_key(problem).backend is Backend.INTERIOR
     guess = problem.initial_guess()
     _, _, local_f = local_start(problem, problem.scale_to_best(guess))
     a, b = tjd.plan(task), tjd.plan(task)
@@ -300,11 +300,12 @@ def test_large_task_plans_from_the_local_start_deterministically():
     verify_trajectory(a.trajectory(), task)
 
 
-def test_a_budget_too_short_for_ipopt_still_gets_the_local_start():
+def test_a_budget_too_short_for_the_first_iteration_still_gets_the_local_start():
     # A clock that never advances: the local rescaling runs all its steps,
-    # then IPOPT's estimated first iteration (N = 7, M = 60: ~0.1 s) does not
-    # fit the 20 ms budget. The answer is the rescaled point, verified, and
-    # better than the uniformly scaled fallback.
+    # then the interior point's estimated set-up and first iteration
+    # (N = 7, M = 60: ~9 ms) does not fit the 2 ms budget. The answer is
+    # the rescaled point, verified, and better than the uniformly scaled
+    # fallback.
     from tjd.core.solvers.simultaneous import structure_key
 
     rng = np.random.default_rng(7)
@@ -316,11 +317,11 @@ def test_a_budget_too_short_for_ipopt_still_gets_the_local_start():
         "limits": {"velocity": [100.0] * 7, "acceleration": [150.0] * 7, "jerk": [600.0] * 7},
         "weights": {"time": 1.0, "jerk": 0.02},
         "min_interval": 0.01,
-        "budget_ms": 20,
+        "budget_ms": 2,
     }
     task = Task.from_dict(data)
     problem = Problem(task)
-    assert structure_key(problem).first_iteration_seconds > 0.02
+    assert structure_key(problem).first_iteration_seconds > 0.002
     sol = tjd.plan(task, clock=lambda: 0.0)
     assert sol.status == "feasible" and sol.iterations == 0
     verify_trajectory(sol.trajectory(), task)

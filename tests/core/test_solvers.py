@@ -2,7 +2,7 @@
 
 Optimality is shown, not assumed: on seeded random tasks the sparse
 formulation reaches the reduced formulation's optimum (SLSQP from many
-starts); at M = 30 (IPOPT backend) the two agree as well, which is the
+starts); at M = 30 (the interior-point backend) the two agree as well, which is the
 certificate that the large-problem path solves the same problem.
 """
 
@@ -80,9 +80,9 @@ def test_reaches_the_reduced_optimum(n_joints, n_waypoints, seed, jerk_weight, j
 
 
 def test_large_problem_backend_agrees_with_the_reduced_optimum():
-    # M = 30, N = 3: the IPOPT backend; the certificate for large problems.
+    # M = 30, N = 3: the interior-point backend; the certificate for large problems.
     task = random_task(3, 30, 11)
-    assert structure_key(Problem(task)).backend is Backend.IPOPT
+    assert structure_key(Problem(task)).backend is Backend.INTERIOR
     sol = tjd.plan(task)
     assert sol.status == "optimal"
     verify_trajectory(sol.trajectory(), task)
@@ -133,7 +133,7 @@ def test_a_deadline_in_the_past_still_gives_a_feasible_verified_answer():
 
 
 # --------------------------------------------------------------------------- #
-# the local-scaling start of the IPOPT path (tjd.core.solvers.start)
+# the local-scaling start of the interior-point path (tjd.core.solvers.start)
 
 
 @pytest.mark.parametrize(
@@ -169,11 +169,11 @@ def test_local_start_improves_a_long_path():
     assert best_f < 0.97 * problem.evaluate(h0).objective
 
 
-def test_ipopt_path_from_the_local_start_reaches_the_reduced_optimum():
-    # The planner's large-problem path (IPOPT from the local start) against
+def test_interior_path_from_the_local_start_reaches_the_reduced_optimum():
+    # The planner's large-problem path (the interior point from the local start) against
     # SLSQP from many starts: the same optimum.
     task = random_task(4, 12, 5)
-    assert structure_key(Problem(task)).backend is Backend.IPOPT
+    assert structure_key(Problem(task)).backend is Backend.INTERIOR
     sol = tjd.plan(task)
     assert sol.status == "optimal"
     reference = reduced_optimum(task)

@@ -196,20 +196,21 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
 
     Small problems (SQP + qpOASES, about a millisecond a start) also run
     the seeded extra starts, as the reduced solver does: the problem is not
-    convex. Large ones (IPOPT) run one start: for rest-to-rest tasks the
+    convex. Large ones (our interior point) run one start: for rest-to-rest tasks the
     locally rescaled guess (tjd.core.solvers.start), whose best point is also a
-    candidate (a better answer when the budget cuts IPOPT short).
+    candidate (a better answer when the budget cuts it short).
     """
     problem, deadline, clock = search.problem, search.deadline, search.clock
     key = structure_key(problem)
-    if key.backend is Backend.IPOPT and problem.rests_at_ends:
-        # Cheap and interruptible: also the answer when IPOPT cannot run.
+    large = key.backend is not Backend.SQP_QPOASES
+    if large and problem.rests_at_ends:
+        # Cheap and interruptible: also the answer when the solver cannot run.
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
         search.candidates.append(best)
-    if key.backend is Backend.IPOPT and key.first_iteration_seconds > deadline - clock():
-        # IPOPT's set-up and first iteration cannot be interrupted; where
-        # they would overrun the budget, the answer is the best closed-form
-        # point (feasible by construction for rest-to-rest tasks).
+    if large and key.first_iteration_seconds > deadline - clock():
+        # The set-up and first iteration cannot be interrupted; where they
+        # would overrun the budget, the answer is the best closed-form point
+        # (feasible by construction for rest-to-rest tasks).
         return False, 0
     extra = SQP_EXTRA_STARTS if key.backend is Backend.SQP_QPOASES else 0
     return _multi_start(search, start, extra, solve_simultaneous)

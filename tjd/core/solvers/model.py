@@ -44,8 +44,15 @@ class _Variables(NamedTuple):
     u: Any  # jerk fraction per interval and joint (IPOPT), (I, N) or empty
 
 
-def build_model(key: StructureKey) -> tuple[Any, Any, Any, Any, tuple[int, int, int]]:
+def build_model(
+    key: StructureKey, continuous_peaks: bool = False
+) -> tuple[Any, Any, Any, Any, tuple[int, int, int]]:
     """The symbolic NLP of one structure: (x, p, f, g, row counts).
+
+    ``continuous_peaks``: the velocity rows as continuous functions of the
+    variables (:func:`_continuous_velocity_rows`, for the interior point's
+    merit line search), instead of one row per interval that jumps where an
+    acceleration zero leaves the interval through its end.
 
     Scalar expressions (SX) for small problems, where CasADi evaluates
     them fastest; matrix expressions (MX) for large ones, so that the graph
@@ -67,7 +74,7 @@ def build_model(key: StructureKey) -> tuple[Any, Any, Any, Any, tuple[int, int, 
     picks = _knot_picks(key)
     equalities, velocity_rows, upper_rows = [], [], []
     for j in range(n):
-        eqs, velocity, uppers = _joint_rows(key, j, var, par, picks)
+        eqs, velocity, uppers = _joint_rows(key, j, var, par, picks, continuous_peaks)
         equalities += eqs
         velocity_rows.append(velocity)
         upper_rows += uppers
@@ -99,7 +106,12 @@ def _knot_picks(key: StructureKey) -> tuple[Any, Any]:
 
 
 def _joint_rows(
-    key: StructureKey, j: int, var: _Variables, par: _Parameters, picks: tuple[Any, Any]
+    key: StructureKey,
+    j: int,
+    var: _Variables,
+    par: _Parameters,
+    picks: tuple[Any, Any],
+    continuous_peaks: bool = False,
 ) -> tuple[list[Any], Any, list[Any]]:
     """Joint ``j``'s rows: (equalities, velocity peaks, upper-bounded jerk rows)."""
     m, h, q, free = key.n_waypoints, var.h, par.q, var.free
@@ -124,7 +136,10 @@ def _joint_rows(
     a0, a1 = a[:-1], a[1:]
     crossing = a0 * a1 < 0
     rise = ca.if_else(crossing, a1 - a0, 1)  # never zero where it is used
-    velocity = ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_lim
+    if continuous_peaks:
+        velocity = _continuous_velocity_rows(v, h, a0, a1, crossing, rise) / v_lim
+    else:
+        velocity = ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), v) / v_lim
     step = a1 - a0
     bound = var.eps[j] * par.j_ref[j] if key.uses_epigraph else par.jerk_limit[j]
     upper: list[Any] = []
@@ -135,6 +150,22 @@ def _joint_rows(
     return equalities, velocity, upper
 
 
+def _continuous_velocity_rows(v: Any, h: Any, a0: Any, a1: Any, crossing: Any, rise: Any) -> Any:
+    """Every interior knot's velocity, and per interval a value between its extremes.
+
+    Where the acceleration changes sign inside the interval, that value is
+    the velocity's extremum; elsewhere the mean of its end velocities
+    weighted by the other end's acceleration, (a1 v0 + a0 v1) / (a0 + a1),
+    which meets the extremum's value where the zero leaves the interval
+    (v0 at a0 = 0, v1 at a1 = 0), so every row is continuous; the knot rows
+    bound it. The feasible set is the same as the one-row form's.
+    """
+    v1 = v + h * (a0 + a1) / 2
+    total = a0 + a1
+    same_sign = ca.if_else(total != 0, (a1 * v + a0 * v1) / ca.if_else(total != 0, total, 1), v)
+    return ca.vertcat(v[1:], ca.if_else(crossing, v - a0 * a0 * h / (2 * rise), same_sign))
+
+
 def uses_jerk_fraction(key: StructureKey) -> bool:
-    """Whether the model carries the jerk-fraction variables u (IPOPT with a jerk bound)."""
-    return key.backend is Backend.IPOPT and (key.uses_epigraph or key.has_jerk_limit)
+    """Whether the model carries the jerk-fraction variables u (interior points, a jerk bound)."""
+    return key.backend is not Backend.SQP_QPOASES and (key.uses_epigraph or key.has_jerk_limit)

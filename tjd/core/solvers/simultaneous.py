@@ -55,6 +55,8 @@ import numpy as np
 
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
+from .interior import solve_interior
+from .kkt import KktModel, build_kkt
 from .model import build_model, uses_jerk_fraction
 from .reduced import SqpResult
 from .rounding import quantised
@@ -71,6 +73,11 @@ __all__ = [
     "structure_key",
     "warm_up",
 ]
+
+#: The epigraph variables start this far above the start's peak jerks, so that
+#: no jerk fraction starts on its bound (an interior point pushes such a start
+#: inside and so violates the rows: N = 7, M = 200, 22 iterations instead of ...).
+EPIGRAPH_START = 1.02
 
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
@@ -126,21 +133,24 @@ def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
     }
 
 
-_cache: OrderedDict[StructureKey, _Built] = OrderedDict()
+_cache: OrderedDict[StructureKey, _Built | KktModel] = OrderedDict()
 _cache_lock = threading.Lock()
 
 
-def _built(key: StructureKey) -> _Built:
+def _built(key: StructureKey) -> _Built | KktModel:
     with _cache_lock:
         if key in _cache:
             _cache.move_to_end(key)
             return _cache[key]
-    x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
-    watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
-    plugin, options = _options(key, watch)
-    with silent_stdout():
-        solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
-    built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
+    if key.backend is Backend.INTERIOR:
+        built: _Built | KktModel = build_kkt(key)
+    else:
+        x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
+        watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
+        plugin, options = _options(key, watch)
+        with silent_stdout():
+            solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
+        built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
     with _cache_lock:
         _cache[key] = built
         while len(_cache) > CACHE_SIZE:
@@ -172,14 +182,19 @@ def solve_simultaneous(
     result carries the free knots' positions in ``knot_positions``.
     ``deadline`` is a value of ``clock()``. ``best_feasible`` is the best
     point found that meets every limit in the exact model. When SQP +
-    qpOASES stops without converging (its QP can fail far from the
-    solution), IPOPT continues from the same start while time remains.
+    qpOASES (its QP can fail far from the solution) or our interior point
+    stops without converging, IPOPT continues from the same start while time
+    remains.
     """
     key = structure_key(problem, free_knots)
     if start is None:
         start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
-    result = _run(_built(key), problem, start, deadline, clock)
-    if key.backend is Backend.SQP_QPOASES and not result.converged and not result.deadline_hit:
+    built = _built(key)
+    if isinstance(built, KktModel):
+        result = _run_interior(built, problem, start, deadline, clock)
+    else:
+        result = _run(built, problem, start, deadline, clock)
+    if key.backend is not Backend.IPOPT and not result.converged and not result.deadline_hit:
         fallback = _run(
             _built(replace(key, backend=Backend.IPOPT)), problem, start, deadline, clock
         )
@@ -194,7 +209,7 @@ def solve_simultaneous(
     return result
 
 
-def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.ndarray]:
+def _inputs(problem: Problem, built: _Built | KktModel, start: KnotStates) -> dict[str, np.ndarray]:
     """The solver's numeric inputs for ``problem`` from the knot states ``start``."""
     key = built.key
     n, n_i = key.n_joints, key.n_intervals
@@ -215,11 +230,12 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
     lower = [np.full(n_i, problem.min_interval), -np.ones(x0[1].size), np.full(x0[2].size, -np.inf)]
     upper = [np.full(n_i, np.inf), np.ones(x0[1].size), np.full(x0[2].size, np.inf)]
     if key.uses_epigraph:
-        x0.append(jerk0 / j_ref)
+        x0.append(jerk0 * EPIGRAPH_START / j_ref)
         lower.append(np.zeros(n))
         upper.append(j_lim / j_ref if problem.limits.jerk is not None else np.full(n, np.inf))
     if uses_jerk_fraction(key):
-        bound = jerk0 if key.uses_epigraph else j_lim  # eps * j_ref at the start, or jerk_limit
+        # eps * j_ref at the start, or jerk_limit
+        bound = jerk0 * EPIGRAPH_START if key.uses_epigraph else j_lim
         with np.errstate(divide="ignore", invalid="ignore"):
             fraction = np.where(bound > 0.0, start.jerk / bound, 0.0)
         x0.append(fraction.T.ravel())
@@ -295,27 +311,73 @@ def _run(
             built.watch.deadline_hit,
             list(built.watch.recent),
         )
-    h, positions = _point(
-        problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
+    x = np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
+    return _result(
+        problem,
+        key,
+        x,
+        [np.array(iterate).ravel() for iterate in recent] if deadline_hit else [],
+        converged=bool(stats.get("success", False)) and not deadline_hit,
+        deadline_hit=deadline_hit,
+        iterations=(int(stats.get("iter_count", iterations)), iterations),
+        message=f"{key.backend.value}: {stats.get('return_status', '')}",
     )
+
+
+def _run_interior(
+    model: KktModel,
+    problem: Problem,
+    start: KnotStates,
+    deadline: float | None,
+    clock: Callable[[], float],
+) -> SqpResult:
+    """One solve with our interior point (tjd.core.solvers.interior)."""
+    inputs = _inputs(problem, model, start)
+    with model.lock:
+        out = solve_interior(model, inputs, deadline=deadline, clock=clock)
+    return _result(
+        problem,
+        model.key,
+        out.x,
+        out.recent if out.deadline_hit else [],
+        converged=out.converged,
+        deadline_hit=out.deadline_hit,
+        iterations=(out.iterations, out.iterations),
+        message=f"{model.key.backend.value}: {out.message}",
+    )
+
+
+def _result(
+    problem: Problem,
+    key: StructureKey,
+    x: np.ndarray,
+    recent: list[np.ndarray],
+    *,
+    converged: bool,
+    deadline_hit: bool,
+    iterations: tuple[int, int],
+    message: str,
+) -> SqpResult:
+    """The result of a solve ending at ``x`` (its recent iterates when the budget cut it)."""
+    h, positions = _point(problem, key, x)
     ev = problem.evaluate(h, positions)
     best = BestScaled(problem)
     if ev.feasible:
         best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
-    if deadline_hit and key.backend is Backend.IPOPT and problem.rests_at_ends:
-        # IPOPT's iterates meet the inequality constraints only at
+    if deadline_hit and key.backend is not Backend.SQP_QPOASES and problem.rests_at_ends:
+        # Interior-point iterates meet the inequality constraints only at
         # convergence; the last few, scaled to feasibility, are answers.
         for iterate in recent:
-            best.offer(*_point(problem, key, np.array(iterate).ravel()))
+            best.offer(*_point(problem, key, iterate))
     return SqpResult(
         intervals=h,
-        converged=bool(stats.get("success", False)) and not deadline_hit,
+        converged=converged,
         deadline_hit=deadline_hit,
-        iterations=int(stats.get("iter_count", iterations)),
-        evaluations=iterations,
+        iterations=iterations[0],
+        evaluations=iterations[1],
         best_feasible=best.intervals,
         best_objective=best.objective,
-        message=f"{key.backend.value}: {stats.get('return_status', '')}",
+        message=message,
         knot_positions=positions,
         best_knot_positions=best.knot_positions,
     )

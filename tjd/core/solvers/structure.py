@@ -13,7 +13,7 @@ from ..problem import Problem
 __all__ = ["SMALL_PROBLEM_VARIABLES", "Backend", "StructureKey", "structure_key"]
 
 #: Problems with at most this many decision variables use SQP + qpOASES;
-#: larger ones IPOPT (tools/bench_planner.py measures both sides of it).
+#: larger ones our interior point (tools/bench_planner.py measures both sides of it).
 SMALL_PROBLEM_VARIABLES = 40
 
 
@@ -22,6 +22,7 @@ class Backend(str, Enum):
 
     SQP_QPOASES = "sqpmethod+qpoases"
     IPOPT = "ipopt"
+    INTERIOR = "interior"  # our interior point (tjd.core.solvers.interior)
 
 
 @dataclass(frozen=True)
@@ -66,14 +67,17 @@ class StructureKey:
 
     @property
     def first_iteration_seconds(self) -> float:
-        """A pessimistic estimate in [s] of IPOPT's set-up and first iteration.
+        """A pessimistic estimate in [s] of the solver's set-up and first iteration.
 
-        Measured 10-31 us per variable and row (tools/bench_planner.py sizes,
-        N = 7 to 32, M = 50 to 1000, on a loaded 2-core VM); 45 us leaves
+        IPOPT: measured 10-31 us per variable and row (tools/bench_planner.py
+        sizes, N = 7 to 32, M = 50 to 1000, on a loaded 2-core VM); 45 us
+        leaves headroom. Our interior point (the multiplier estimate and one
+        Newton step, two sparse LDL solves): about 1.5 us; 4 us leaves
         headroom. It depends on the sizes only, so the choice it drives is
         deterministic.
         """
-        return 45e-6 * (self.n_variables + self.n_rows)
+        per_unit = 4e-6 if self.backend is Backend.INTERIOR else 45e-6
+        return per_unit * (self.n_variables + self.n_rows)
 
     @property
     def n_variables(self) -> int:
@@ -93,7 +97,12 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     """
     m, n = problem.waypoints.shape
     key = StructureKey(
-        m, n, problem.limits.jerk is not None, problem.weights.jerk > 0.0, Backend.IPOPT, free_knots
+        m,
+        n,
+        problem.limits.jerk is not None,
+        problem.weights.jerk > 0.0,
+        Backend.INTERIOR,
+        free_knots,
     )
     return (
         replace(key, backend=Backend.SQP_QPOASES)
