@@ -216,6 +216,50 @@ def start_rows(m_values: Sequence[int], seeds: int, repeats: int) -> list[list[o
     return rows
 
 
+def backend_rows(m_values: Sequence[int], seeds: int, repeats: int) -> list[list[object]]:
+    """The default large-problem backend (our interior point) against IPOPT, side by side.
+
+    Per M: both from the planner's start (the local rescaling) on the same
+    ``seeds`` tasks; iterations summed, the median wall time of a solve
+    (``repeats`` runs each, the two backends alternating) and the largest
+    relative objective difference (interior minus IPOPT).
+    """
+    from tjd.core.problem import Problem
+    from tjd.core.solvers.simultaneous import Backend, solve_simultaneous
+    from tjd.core.solvers.start import local_start
+
+    rows, names = [], (Backend.INTERIOR, Backend.IPOPT)
+    for m in m_values:
+        its = dict.fromkeys(names, 0)
+        times: dict[Backend, list[float]] = {b: [] for b in names}
+        worst = -math.inf
+        for seed in range(seeds):
+            problem = Problem(random_task(7, m, seed, 300_000.0))
+            guess = problem.initial_guess()
+            paper = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
+            h0 = local_start(problem, paper)[0]
+            objective, iterations = {}, {}
+            for b in names:
+                solve_simultaneous(problem, h0, backend=b)  # builds: the timed runs pay no build
+            for _ in range(repeats):
+                for b in names:
+                    t0 = time.perf_counter()
+                    result = solve_simultaneous(problem, h0, backend=b)
+                    times[b].append((time.perf_counter() - t0) * 1e3)
+                    objective[b] = problem.evaluate(problem.polished(result.intervals)).objective
+                    iterations[b] = result.iterations
+            for b in names:
+                its[b] += iterations[b]
+            worst = max(worst, (objective[names[0]] - objective[names[1]]) / objective[names[1]])
+        rows.append(
+            [f"N=7 M={m}, {seeds} seeds"]
+            + [f"{its[b]} / {statistics.median(times[b]):.0f} ms" for b in names]
+            + [f"{statistics.median(times[names[1]]) / statistics.median(times[names[0]]):.1f}x"]
+            + [f"{worst:+.1e}"]
+        )
+    return rows
+
+
 def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
     """N = 7, M = 200 under ``budget_ms``: wall time and objective against the optimum."""
     task = random_task(7, 200, seed, budget_ms)

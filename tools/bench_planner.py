@@ -47,6 +47,7 @@ from _planner_cases import (
     TARGET_SPEEDUP,
     Timing,
     anytime_row,
+    backend_rows,
     growth_exponent,
     paper_task,
     random_task,
@@ -296,9 +297,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     by_m, exponent = _scaling_in_m(args, m_values, scale_repeats)
     _scaling_in_n(args, QUICK_N if quick else FULL_N, scale_repeats)
     if not quick:
-        print("\n## IPOPT start, side by side (iterations summed / median solve ms)\n")
+        print("\n## Interior-point start, side by side (iterations summed / median solve ms)\n")
         rows = start_rows([m for m in (50, 200) if args.max_m is None or m <= args.max_m], 3, 3)
         print(table(["case", "paper guess, scaled", "local scaling (default)"], rows))
+        print(
+            "\n## Large-problem backends, side by side from the same start "
+            "(iterations summed / median solve ms)\n"
+        )
+        m_backends = [m for m in (50, 200, 1000) if args.max_m is None or m <= args.max_m]
+        rows = backend_rows([m for m in m_backends if m <= 200], 3, 3)
+        rows += backend_rows([m for m in m_backends if m > 200], 2, 1)
+        headers = ["case", "interior (default)", "IPOPT", "IPOPT / interior", "objective diff"]
+        print(table(headers, rows))
     certificate = _certificate(args, by_m) if not quick and 50 in by_m else None
     anytime, anytime_ok = anytime_row(100.0, args.seed) if not quick else (None, None)
     if anytime is not None:

@@ -173,6 +173,7 @@ def solve_simultaneous(
     clock: Callable[[], float] = time.perf_counter,
     start: KnotStates | None = None,
     free_knots: int = 0,
+    backend: Backend | None = None,
 ) -> SqpResult:
     """Optimise from ``h0`` (shape (I,), in [s]) until converged or ``deadline``.
 
@@ -184,9 +185,11 @@ def solve_simultaneous(
     point found that meets every limit in the exact model. When SQP +
     qpOASES (its QP can fail far from the solution) or our interior point
     stops without converging, IPOPT continues from the same start while time
-    remains.
+    remains. ``backend`` overrides the choice by size.
     """
     key = structure_key(problem, free_knots)
+    if backend is not None:  # forced (tools/bench_planner.py compares the backends)
+        key = replace(key, backend=backend)
     if start is None:
         start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
     built = _built(key)
