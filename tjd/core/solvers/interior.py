@@ -100,10 +100,11 @@ def solve_interior(
     for iteration in range(opt.max_iterations):
         if iteration > 0:
             lin = _linearise(prob, state)
-        while _error(prob, state, lin, mu) <= opt.kappa_eps * mu and mu > opt.tol / 10:
+        error = _errors(prob, state, lin)
+        while error(mu) <= opt.kappa_eps * mu and mu > opt.tol / 10:
             mu = max(opt.tol / 10, min(opt.kappa_mu * mu, mu**opt.theta_mu))
             flt.entries.clear()  # a new barrier problem
-        if _error(prob, state, lin, 0.0) <= opt.tol:
+        if error(0.0) <= opt.tol:
             return result(True, False, iteration, "converged")
         # Stop when the next iteration, as long as the last, would end past the deadline.
         if deadline is not None and clock() + step_s > deadline:
@@ -125,22 +126,21 @@ def solve_interior(
 
 def _initial_state(prob: Nlp, x0: np.ndarray, opt: InteriorOptions) -> State:
     """x0 pushed inside its bounds, slacks from g, z centred at mu_init, y least squares."""
-    model, n_x = prob.model, prob.n_x
-    x = prob.bounds.pushed(np.concatenate([x0, np.zeros(prob.ineq.size)]), opt.bound_push)[:n_x]
+    model, n_x, b = prob.model, prob.n_x, prob.bounds
+    x = b.pushed(np.concatenate([x0, np.zeros(prob.n_ineq)]), opt.bound_push)[:n_x]
     _, g = model.evaluate(x, prob.p)
-    w = prob.bounds.pushed(np.concatenate([x, g[prob.ineq]]), opt.bound_push)
-    gl, gu = prob.bounds.gaps(w)
-    zl = np.where(prob.bounds.has_l, opt.mu_init / gl, 0.0)
-    zu = np.where(prob.bounds.has_u, opt.mu_init / gu, 0.0)
+    w = b.pushed(np.concatenate([x, g[prob.ineq]]), opt.bound_push)
+    gl, gu = b.gaps(w)
+    zl, zu = opt.mu_init / gl, opt.mu_init / gu
     # Least-squares multipliers: [[I, J^T], [J, -D]] [w; y] = [-a; 0; -b], with D
     # 1 on inequality rows (their slacks' dual rows) and the regularisation on equalities.
     d = np.full(prob.n_g, DUAL_REGULARISATION)
     d[prob.ineq] = 1.0
-    y = np.zeros(prob.n_g)
-    k, _, _, dual_x, _ = model.linearise(x, prob.p, y, np.ones(n_x), d)
+    k, _, _, dual_x, _ = model.linearise(x, prob.p, np.zeros(prob.n_g), np.ones(n_x), d)
+    z_net = b.net(zl, zu)
     rhs = np.zeros(n_x + prob.n_g)
-    rhs[:n_x] = -(dual_x - zl[:n_x] + zu[:n_x])
-    rhs[n_x + prob.ineq] = -(zu[n_x:] - zl[n_x:])
+    rhs[:n_x] = z_net[:n_x] - dual_x
+    rhs[prob.ineq_k] = z_net[n_x:]
     y = model.solve(k, rhs)[n_x:]
     if not np.all(np.isfinite(y)) or np.max(np.abs(y), initial=0.0) > 1e3:
         y = np.zeros(prob.n_g)
@@ -149,11 +149,11 @@ def _initial_state(prob: Nlp, x0: np.ndarray, opt: InteriorOptions) -> State:
 
 def _linearise(prob: Nlp, state: State) -> Linearisation:
     """Derivatives and the KKT matrix (without regularisation) at ``state``."""
-    w = np.concatenate([state.x, state.s])
-    gl, gu = prob.bounds.gaps(w)
-    sigma = np.where(prob.bounds.has_l, state.zl / gl, 0.0) + np.where(
-        prob.bounds.has_u, state.zu / gu, 0.0
-    )
+    b = prob.bounds
+    gl, gu = b.gaps(np.concatenate([state.x, state.s]))
+    sigma = np.zeros(b.size)
+    sigma[b.il] = state.zl / gl
+    sigma[b.iu] += state.zu / gu
     sigma_s = sigma[prob.n_x :]
     d = np.full(prob.n_g, DUAL_REGULARISATION)
     d[prob.ineq] = 1.0 / sigma_s
@@ -161,32 +161,34 @@ def _linearise(prob: Nlp, state: State) -> Linearisation:
     return Linearisation(k, f, grad_f, dual_x, prob.residual(g, state.s), gl, gu, sigma_s)
 
 
-def _error(prob: Nlp, state: State, lin: Linearisation, mu: float) -> float:
-    """The scaled KKT error of the barrier problem with parameter ``mu`` (IPOPT's E_mu)."""
-    b = prob.bounds
-    dual = np.concatenate([lin.dual_x, -state.y[prob.ineq]]) - state.zl + state.zu
-    comp_l = np.where(b.has_l, lin.gl * state.zl - mu, 0.0)
-    comp_u = np.where(b.has_u, lin.gu * state.zu - mu, 0.0)
-    n_z = max(int(b.has_l.sum() + b.has_u.sum()), 1)
-    z_sum = np.sum(np.abs(state.zl)) + np.sum(np.abs(state.zu))
-    s_d = max(100.0, (np.sum(np.abs(state.y)) + z_sum) / (prob.n_g + n_z)) / 100.0
+def _errors(prob: Nlp, state: State, lin: Linearisation) -> Callable[[float], float]:
+    """The scaled KKT error of the barrier problem, as a function of mu (IPOPT's E_mu)."""
+    dual = np.concatenate([lin.dual_x, -state.y[prob.ineq]]) - prob.bounds.net(state.zl, state.zu)
+    comp_l, comp_u = lin.gl * state.zl, lin.gu * state.zu
+    n_z = max(comp_l.size + comp_u.size, 1)
+    z_sum = float(np.sum(state.zl) + np.sum(state.zu))
+    s_d = max(100.0, (float(np.sum(np.abs(state.y))) + z_sum) / (prob.n_g + n_z)) / 100.0
     s_c = max(100.0, z_sum / n_z) / 100.0
-    return max(
-        np.max(np.abs(dual)) / s_d,
-        np.max(np.abs(lin.c), initial=0.0),
-        max(np.max(np.abs(comp_l)), np.max(np.abs(comp_u))) / s_c,
-    )
+    primal_dual = max(float(np.max(np.abs(dual))) / s_d, float(np.max(np.abs(lin.c), initial=0.0)))
+    c_lo = min(np.min(comp_l, initial=np.inf), np.min(comp_u, initial=np.inf))
+    c_hi = max(np.max(comp_l, initial=-np.inf), np.max(comp_u, initial=-np.inf))
+
+    def error(mu: float) -> float:
+        complementarity = max(abs(c_hi - mu), abs(c_lo - mu)) if n_z > 0 else 0.0
+        return max(primal_dual, complementarity / s_c)
+
+    return error
 
 
 def _newton_step(
     prob: Nlp, state: State, lin: Linearisation, mu: float, reg_last: float
 ) -> tuple[Direction, float] | None:
     """The Newton direction, with the inertia corrected; (direction, regularisation used)."""
-    n_x, b = prob.n_x, prob.bounds
-    inv_l = np.where(b.has_l, mu / lin.gl, 0.0)
-    inv_u = np.where(b.has_u, mu / lin.gu, 0.0)
-    r_x = lin.dual_x - inv_l[:n_x] + inv_u[:n_x]
-    r_s = -state.y[prob.ineq] - inv_l[n_x:] + inv_u[n_x:]
+    n_x = prob.n_x
+    r_w = np.concatenate([lin.dual_x, -state.y[prob.ineq]]) - prob.bounds.net(
+        mu / lin.gl, mu / lin.gu
+    )
+    r_x, r_s = r_w[:n_x], r_w[n_x:]
     reg = 0.0
     for _ in range(40):
         sigma_s = lin.sigma_s + reg
@@ -196,10 +198,10 @@ def _newton_step(
             shift = np.zeros(n_x + prob.n_g)
             shift[:n_x] = reg
             # the rows' diagonal is -d, d = 1 / sigma_s on inequality rows
-            shift[n_x + prob.ineq] = 1.0 / lin.sigma_s - 1.0 / sigma_s
+            shift[prob.ineq_k] = 1.0 / lin.sigma_s - 1.0 / sigma_s
             k = prob.model.shifted(lin.k, shift)
         rhs = np.concatenate([-r_x, -lin.c])
-        rhs[n_x + prob.ineq] -= r_s / sigma_s
+        rhs[prob.ineq_k] -= r_s / sigma_s
         direction = _solved(prob, state, lin, k, rhs, r_x, r_s, sigma_s, mu)
         # The step must have positive curvature in the regularised barrier
         # Hessian (cheap), or else K the right inertia (n_g negative
@@ -235,8 +237,8 @@ def _solved(
     dx, dy = sol[:n_x], sol[n_x:]
     ds = (dy[prob.ineq] - r_s) / sigma_s
     dw = np.concatenate([dx, ds])
-    dzl = np.where(b.has_l, mu / lin.gl - state.zl - state.zl / lin.gl * dw, 0.0)
-    dzu = np.where(b.has_u, mu / lin.gu - state.zu + state.zu / lin.gu * dw, 0.0)
+    dzl = mu / lin.gl - state.zl - state.zl / lin.gl * dw[b.il]
+    dzu = mu / lin.gu - state.zu + state.zu / lin.gu * dw[b.iu]
     j_dx = rhs[n_x:] + DUAL_REGULARISATION * dy  # J dx, from the rows' equations
     j_dx[prob.ineq] = -lin.c[prob.ineq] + ds
     curvature = -dx @ r_x - j_dx @ dy + ds @ dy[prob.ineq] - ds @ r_s

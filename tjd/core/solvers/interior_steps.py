@@ -27,27 +27,39 @@ MAX_BACKTRACKS = 40
 
 
 class Bounds:
-    """Finite lower and upper bounds of a vector (masks; gaps are 1 where unbounded)."""
+    """The finite lower and upper bounds of w = (x, s), as index sets.
+
+    Bound multipliers and gaps are kept for the bounded entries only
+    (compressed): the iteration's numpy work is over those, not masks of
+    the whole vector.
+    """
 
     def __init__(self, lower: np.ndarray, upper: np.ndarray) -> None:
-        self.lower, self.upper = lower, upper
-        self.has_l, self.has_u = np.isfinite(lower), np.isfinite(upper)
-        self.lower_0 = np.where(self.has_l, lower, 0.0)
-        self.upper_0 = np.where(self.has_u, upper, 0.0)
+        self.size = lower.size
+        self.il, self.iu = np.flatnonzero(np.isfinite(lower)), np.flatnonzero(np.isfinite(upper))
+        self.lower, self.upper = lower[self.il], upper[self.iu]
 
-    def gaps(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (
-            np.where(self.has_l, v - self.lower_0, 1.0),
-            np.where(self.has_u, self.upper_0 - v, 1.0),
-        )
+    def gaps(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances to the lower and upper bounds (compressed)."""
+        return w[self.il] - self.lower, self.upper - w[self.iu]
 
-    def pushed(self, v: np.ndarray, push: float) -> np.ndarray:
-        """``v`` moved strictly inside the bounds (IPOPT's bound_push and bound_frac)."""
-        width = np.where(self.has_l & self.has_u, self.upper_0 - self.lower_0, np.inf)
-        p_l = np.minimum(push * np.maximum(1.0, np.abs(self.lower_0)), push * width)
-        p_u = np.minimum(push * np.maximum(1.0, np.abs(self.upper_0)), push * width)
-        v = np.where(self.has_l, np.maximum(v, self.lower_0 + p_l), v)
-        return np.where(self.has_u, np.minimum(v, self.upper_0 - p_u), v)
+    def net(self, lower_part: np.ndarray, upper_part: np.ndarray) -> np.ndarray:
+        """The full-length vector ``lower_part`` at il minus ``upper_part`` at iu."""
+        out = np.zeros(self.size)
+        out[self.il] = lower_part
+        out[self.iu] -= upper_part
+        return out
+
+    def pushed(self, w: np.ndarray, push: float) -> np.ndarray:
+        """``w`` moved strictly inside the bounds (IPOPT's bound_push and bound_frac)."""
+        lower, upper = np.full(self.size, -np.inf), np.full(self.size, np.inf)
+        lower[self.il], upper[self.iu] = self.lower, self.upper
+        width = upper - lower  # inf where either side is unbounded
+        finite_l = np.where(np.isfinite(lower), np.abs(lower), 0.0)
+        finite_u = np.where(np.isfinite(upper), np.abs(upper), 0.0)
+        p_l = np.minimum(push * np.maximum(1.0, finite_l), push * width)
+        p_u = np.minimum(push * np.maximum(1.0, finite_u), push * width)
+        return np.minimum(np.maximum(w, lower + p_l), upper - p_u)
 
 
 @dataclass
@@ -57,8 +69,8 @@ class State:
     x: np.ndarray
     s: np.ndarray
     y: np.ndarray
-    zl: np.ndarray  # of w's lower bounds (0 where unbounded)
-    zu: np.ndarray
+    zl: np.ndarray  # of w's lower bounds, compressed (Bounds.il)
+    zu: np.ndarray  # of its upper bounds (Bounds.iu)
 
 
 class Nlp:
@@ -68,9 +80,13 @@ class Nlp:
         self.model, self.p = model, inputs["p"]
         lbg, ubg = inputs["lbg"], inputs["ubg"]
         self.eq = lbg == ubg
-        self.ineq = np.flatnonzero(~self.eq)
-        self.rhs_eq = np.where(self.eq, lbg, 0.0)
         self.n_x, self.n_g = model.n_x, model.n_g
+        # The model's rows: equalities first, then the inequalities (slices, not index arrays)
+        n_eq = int(np.count_nonzero(self.eq))
+        assert np.all(self.eq[:n_eq]), "equality rows must come first"
+        self.n_ineq = self.n_g - n_eq
+        self.ineq, self.ineq_k = slice(n_eq, self.n_g), slice(self.n_x + n_eq, self.n_x + self.n_g)
+        self.rhs_eq = np.where(self.eq, lbg, 0.0)
         self.bounds = Bounds(
             np.concatenate([inputs["lbx"], lbg[self.ineq]]),
             np.concatenate([inputs["ubx"], ubg[self.ineq]]),
@@ -85,10 +101,9 @@ class Nlp:
     def barrier(self, f: float, w: np.ndarray, mu: float) -> float:
         """The barrier objective at ``w`` (inf outside the bounds)."""
         gl, gu = self.bounds.gaps(w)
-        b = self.bounds
-        if np.any(gl[b.has_l] <= 0.0) or np.any(gu[b.has_u] <= 0.0):
+        if np.min(gl, initial=1.0) <= 0.0 or np.min(gu, initial=1.0) <= 0.0:
             return np.inf
-        return f - mu * float(np.sum(np.log(gl[b.has_l])) + np.sum(np.log(gu[b.has_u])))
+        return f - mu * float(np.sum(np.log(gl)) + np.sum(np.log(gu)))
 
 
 @dataclass
@@ -120,12 +135,12 @@ class Direction:
     k: np.ndarray  # the regularised KKT matrix's non-zeros
 
 
-def max_step(v: np.ndarray, dv: np.ndarray, has: np.ndarray, tau: float) -> float:
-    """The largest alpha in (0, 1] with v + alpha dv >= (1 - tau) v where ``has`` (v > 0)."""
-    shrinking = has & (dv < 0.0)
+def max_step(v: np.ndarray, dv: np.ndarray, tau: float) -> float:
+    """The largest alpha in (0, 1] with v + alpha dv >= (1 - tau) v (v > 0)."""
+    shrinking = dv < 0.0
     if not np.any(shrinking):
         return 1.0
-    return float(min(1.0, np.min(-tau * v[shrinking] / dv[shrinking])))
+    return float(min(1.0, -tau * np.max(v[shrinking] / dv[shrinking])))
 
 
 def _second_order(
@@ -134,7 +149,7 @@ def _second_order(
     """The second-order correction: the step for the rows' residual alpha c + c(w + alpha dw)."""
     n_x = prob.n_x
     rhs = np.concatenate([-d.r_x, -(alpha * lin.c + c_trial)])
-    rhs[n_x + prob.ineq] -= d.r_s / d.sigma_s
+    rhs[prob.ineq_k] -= d.r_s / d.sigma_s
     sol = prob.model.solve(d.k, rhs)
     ds = (sol[n_x:][prob.ineq] - d.r_s) / d.sigma_s
     dw = np.concatenate([sol[:n_x], ds])
@@ -145,13 +160,10 @@ def _accepted(
     prob: Nlp, state: State, d: Direction, w_t: np.ndarray, alpha: float, tau: float, mu: float
 ) -> State:
     """The state at the accepted primal point, the multipliers stepped, z kept near mu / gap."""
-    b = prob.bounds
-    alpha_z = min(max_step(state.zl, d.dzl, b.has_l, tau), max_step(state.zu, d.dzu, b.has_u, tau))
-    gl, gu = b.gaps(w_t)
-    zl = state.zl + alpha_z * d.dzl
-    zu = state.zu + alpha_z * d.dzu
-    zl = np.where(b.has_l, np.clip(zl, mu / (KAPPA_SIGMA * gl), KAPPA_SIGMA * mu / gl), 0.0)
-    zu = np.where(b.has_u, np.clip(zu, mu / (KAPPA_SIGMA * gu), KAPPA_SIGMA * mu / gu), 0.0)
+    alpha_z = min(max_step(state.zl, d.dzl, tau), max_step(state.zu, d.dzu, tau))
+    gl, gu = prob.bounds.gaps(w_t)
+    zl = np.clip(state.zl + alpha_z * d.dzl, mu / (KAPPA_SIGMA * gl), KAPPA_SIGMA * mu / gl)
+    zu = np.clip(state.zu + alpha_z * d.dzu, mu / (KAPPA_SIGMA * gu), KAPPA_SIGMA * mu / gu)
     n_x = prob.n_x
     return State(w_t[:n_x], w_t[n_x:], state.y + alpha * d.dy, zl, zu)
 
@@ -200,14 +212,14 @@ def filter_search(
     :data:`MIN_STEP`."""
     n_x, b = prob.n_x, prob.bounds
     w = np.concatenate([state.x, state.s])
-    grad_phi = np.concatenate([lin.grad_f, np.zeros(prob.ineq.size)])
-    grad_phi -= np.where(b.has_l, mu / lin.gl, 0.0) - np.where(b.has_u, mu / lin.gu, 0.0)
+    grad_phi = np.concatenate([lin.grad_f, np.zeros(prob.n_ineq)])
+    grad_phi -= b.net(mu / lin.gl, mu / lin.gu)
     slope = float(grad_phi @ d.dw)
     theta = float(np.sum(np.abs(lin.c)))
     phi = prob.barrier(lin.f, w, mu)
 
     def longest(step: np.ndarray) -> float:
-        return min(max_step(lin.gl, step, b.has_l, tau), max_step(lin.gu, -step, b.has_u, tau))
+        return min(max_step(lin.gl, step[b.il], tau), max_step(lin.gu, -step[b.iu], tau))
 
     def trial(step: np.ndarray, a: float) -> _Trial:
         w_t = w + a * step

@@ -41,8 +41,8 @@ __all__ = ["KktModel", "build_kkt"]
 class _Buffered:
     """A CasADi Function evaluated in place: numpy arrays bound to its inputs and outputs."""
 
-    def __init__(self, function: ca.Function) -> None:
-        self.function = function
+    def __init__(self, function: ca.Function, shared_first: bool = False) -> None:
+        self.function, self.shared_first = function, shared_first
         self.args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
         self.res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
         self._buffer, self._trigger = function.buffer()
@@ -52,11 +52,14 @@ class _Buffered:
             self._buffer.set_res(i, memoryview(r))
 
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        """Evaluate at ``args``; returns copies of the results."""
+        """Evaluate at ``args``; returns copies of the results, except the first
+        when ``shared_first`` (a view the next call overwrites: the KKT matrix,
+        3 MB at N = 7, M = 1000, used once per iteration)."""
         for slot, a in zip(self.args, args, strict=True):
             slot[:] = a
         self._trigger()
-        return [r.copy() for r in self.res]
+        first = self.res[0] if self.shared_first else self.res[0].copy()
+        return [first] + [r.copy() for r in self.res[1:]]
 
 
 @dataclass
@@ -146,7 +149,7 @@ def build_kkt(key: StructureKey) -> KktModel:
         n_box,
         n_upper,
         _Buffered(ca.Function("tjd_fg", [x, p], [f, g])),
-        _Buffered(newton),
+        _Buffered(newton, shared_first=True),
         _Buffered(linear_solve),
         diagonal,
         k.sparsity(),
