@@ -58,7 +58,7 @@ class InteriorOptions:
     tau_min: float = 0.99
     bound_push: float = 1e-2
     armijo: float = 1e-4
-    recent: int = 4  # iterates kept for a run cut short
+    recent: int = 2  # iterates kept for a run cut short (each offered costs a scaling)
 
 
 @dataclass
