@@ -2,7 +2,8 @@
 
 - :mod:`tjd.core.solvers.simultaneous`: the default ``sqp`` method, the sparse
   simultaneous formulation on CasADi (SQP + qpOASES for small problems,
-  IPOPT for large ones);
+  our interior point, :mod:`tjd.core.solvers.interior`, for large ones, with
+  IPOPT as its fallback);
 - :mod:`tjd.core.solvers.reduced`: the reduced formulation (intervals only) on SciPy's
   SLSQP, used for tasks with position limits;
 - :mod:`tjd.core.solvers.ga`: the paper's genetic algorithm.

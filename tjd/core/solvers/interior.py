@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .interior_steps import Direction, Filter, Linearisation, Nlp, State, filter_search
+from .interior_steps import Direction, Filter, Linearisation, Nlp, State, dot, filter_search
 from .kkt import KktModel
 
 __all__ = ["InteriorOptions", "InteriorResult", "solve_interior"]
@@ -208,7 +208,7 @@ def _newton_step(
         # eigenvalues: a factorisation more); otherwise regularise more.
         dw = direction.dw
         if np.all(np.isfinite(dw)) and (
-            direction.curvature >= CURVATURE * float(dw @ dw)
+            direction.curvature >= CURVATURE * dot(dw, dw)
             or prob.model.negative_eigenvalues(k) == prob.n_g
         ):
             break
@@ -241,5 +241,5 @@ def _solved(
     dzu = mu / lin.gu - state.zu + state.zu / lin.gu * dw[b.iu]
     j_dx = rhs[n_x:] + DUAL_REGULARISATION * dy  # J dx, from the rows' equations
     j_dx[prob.ineq] = -lin.c[prob.ineq] + ds
-    curvature = -dx @ r_x - j_dx @ dy + ds @ dy[prob.ineq] - ds @ r_s
-    return Direction(dw, dy, dzl, dzu, r_x, r_s, sigma_s, float(curvature), k)
+    curvature = dot(ds, dy[prob.ineq] - r_s) - dot(dx, r_x) - dot(j_dx, dy)
+    return Direction(dw, dy, dzl, dzu, r_x, r_s, sigma_s, curvature, k)

@@ -9,7 +9,16 @@ import numpy as np
 
 from .kkt import KktModel
 
-__all__ = ["Bounds", "Direction", "Filter", "Linearisation", "Nlp", "State", "filter_search"]
+__all__ = [
+    "Bounds",
+    "Direction",
+    "Filter",
+    "Linearisation",
+    "Nlp",
+    "State",
+    "dot",
+    "filter_search",
+]
 
 #: IPOPT's filter constants (gamma_theta, gamma_phi, s_phi, s_theta, delta).
 GAMMA_THETA, GAMMA_PHI, S_PHI, S_THETA, DELTA = 1e-5, 1e-8, 2.3, 1.1, 1.0
@@ -135,6 +144,13 @@ class Direction:
     k: np.ndarray  # the regularised KKT matrix's non-zeros
 
 
+def dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` without BLAS: OpenBLAS threads a long dot product, and its
+    threads spin after the work, taking the second core from the solver on
+    a 2-core machine (N = 7, M = 1000: 0.7 s more CPU than wall time per solve)."""
+    return float(np.multiply(a, b).sum())
+
+
 def max_step(v: np.ndarray, dv: np.ndarray, tau: float) -> float:
     """The largest alpha in (0, 1] with v + alpha dv >= (1 - tau) v (v > 0)."""
     shrinking = dv < 0.0
@@ -214,7 +230,7 @@ def filter_search(
     w = np.concatenate([state.x, state.s])
     grad_phi = np.concatenate([lin.grad_f, np.zeros(prob.n_ineq)])
     grad_phi -= b.net(mu / lin.gl, mu / lin.gu)
-    slope = float(grad_phi @ d.dw)
+    slope = dot(grad_phi, d.dw)
     theta = float(np.sum(np.abs(lin.c)))
     phi = prob.barrier(lin.f, w, mu)
 

@@ -27,11 +27,14 @@ each pair as one equality ``a_{k+1} - a_k = u_k b h_k`` with ``|u_k| <= 1``
 (an interior point adds a slack per inequality row: the KKT system is a
 quarter smaller).
 
-Two backends share the model: SQP with exact Hessians and the dense
+Three backends share the model: SQP with exact Hessians and the dense
 active-set QP solver qpOASES for small problems (a handful of iterations,
-microseconds each, iterates exactly on the active constraints) and the
-interior-point solver IPOPT with the sparse MUMPS factorisation for large
-ones. ``docs/solver.md`` has the measurements behind the choice.
+microseconds each, iterates exactly on the active constraints); for large
+ones our primal-dual interior point (:mod:`.interior`: IPOPT's method
+around CasADi's derivatives and sparse LDL, a few ms an iteration at
+N = 7, M = 200, every iteration interruptible), with IPOPT and MUMPS as
+the fallback when it stops unconverged. ``docs/solver.md`` has the
+measurements behind the choice.
 
 A built solver depends only on the problem's structure (sizes, which limits
 exist, whether the jerk weight is positive); the task's numbers are
@@ -78,6 +81,9 @@ __all__ = [
 #: no jerk fraction starts on its bound (an interior point pushes such a start
 #: inside and so violates the rows: N = 7, M = 200, 22 iterations instead of ...).
 EPIGRAPH_START = 1.02
+
+#: The interior point stops this long per variable and row before the deadline [s].
+ANSWER_RESERVE_S = 0.5e-6
 
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
@@ -334,8 +340,16 @@ def _run_interior(
     deadline: float | None,
     clock: Callable[[], float],
 ) -> SqpResult:
-    """One solve with our interior point (tjd.core.solvers.interior)."""
+    """One solve with our interior point (tjd.core.solvers.interior).
+
+    It stops :data:`ANSWER_RESERVE_S` per variable and row before
+    ``deadline``: the time the planner needs to turn a cut run's iterate
+    into a verified answer (scaling, evaluations, verification: 4-8 ms at
+    N = 7, M = 200).
+    """
     inputs = _inputs(problem, model, start)
+    if deadline is not None:
+        deadline -= ANSWER_RESERVE_S * (model.n_x + model.n_g)
     with model.lock:
         out = solve_interior(model, inputs, deadline=deadline, clock=clock)
     return _result(
@@ -363,11 +377,14 @@ def _result(
 ) -> SqpResult:
     """The result of a solve ending at ``x`` (its recent iterates when the budget cut it)."""
     h, positions = _point(problem, key, x)
-    ev = problem.evaluate(h, positions)
     best = BestScaled(problem)
-    if ev.feasible:
-        best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
-    if deadline_hit and key.backend is not Backend.SQP_QPOASES and problem.rests_at_ends:
+    offer_iterates = deadline_hit and key.backend is not Backend.SQP_QPOASES
+    if not (offer_iterates and problem.rests_at_ends and recent):
+        # (a cut interior-point run: the last iterate is among those offered scaled below)
+        ev = problem.evaluate(h, positions)
+        if ev.feasible:
+            best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
+    if offer_iterates and problem.rests_at_ends:
         # Interior-point iterates meet the inequality constraints only at
         # convergence; the last few, scaled to feasibility, are answers.
         for iterate in recent:
