@@ -80,6 +80,15 @@ class KktModel:
     linsol: ca.Linsol  # the same LDL as an object: it also counts negative pivots
     lock: threading.Lock
 
+    def __post_init__(self) -> None:
+        # The rows' bounds (as simultaneous._Built's): the structure's, read-only.
+        zeros = np.zeros(self.n_equalities)
+        self.lbg = np.concatenate(
+            [zeros, -np.ones(self.n_box_rows), np.full(self.n_upper_rows, -np.inf)]
+        )
+        self.ubg = np.concatenate([zeros, np.ones(self.n_box_rows), np.zeros(self.n_upper_rows)])
+        self.lbg.flags.writeable = self.ubg.flags.writeable = False
+
     def negative_eigenvalues(self, k: np.ndarray) -> int | None:
         """K's number of negative eigenvalues (None: the factorisation failed).
 

@@ -101,6 +101,15 @@ class _Built:
     n_upper_rows: int
     lock: threading.Lock
 
+    def __post_init__(self) -> None:
+        # The rows' bounds depend on the structure only (read-only, shared by every solve).
+        zeros = np.zeros(self.n_equalities)
+        self.lbg = np.concatenate(
+            [zeros, -np.ones(self.n_box_rows), np.full(self.n_upper_rows, -np.inf)]
+        )
+        self.ubg = np.concatenate([zeros, np.ones(self.n_box_rows), np.zeros(self.n_upper_rows)])
+        self.lbg.flags.writeable = self.ubg.flags.writeable = False
+
 
 def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
     common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
@@ -214,6 +223,7 @@ def solve_simultaneous(
             best_feasible=keep.best_feasible,
             best_objective=keep.best_objective,
             best_knot_positions=keep.best_knot_positions,
+            best_evaluation=keep.best_evaluation,
         )
     return result
 
@@ -267,16 +277,13 @@ def _inputs(problem: Problem, built: _Built | KktModel, start: KnotStates) -> di
             [problem.weights.time, problem.weights.jerk],
         ]
     )
-    zeros = np.zeros(built.n_equalities)
     return {
         "x0": np.clip(x0, lbx, ubx),
         "p": params,
         "lbx": lbx,
         "ubx": ubx,
-        "lbg": np.concatenate(
-            [zeros, -np.ones(built.n_box_rows), np.full(built.n_upper_rows, -np.inf)]
-        ),
-        "ubg": np.concatenate([zeros, np.ones(built.n_box_rows), np.zeros(built.n_upper_rows)]),
+        "lbg": built.lbg,
+        "ubg": built.ubg,
     }
 
 
@@ -379,6 +386,7 @@ def _result(
     h, positions = _point(problem, key, x)
     best = BestScaled(problem)
     offer_iterates = deadline_hit and key.backend is not Backend.SQP_QPOASES
+    ev = None
     if not (offer_iterates and problem.rests_at_ends and recent):
         # (a cut interior-point run: the last iterate is among those offered scaled below)
         ev = problem.evaluate(h, positions)
@@ -389,6 +397,7 @@ def _result(
         # convergence; the last few, scaled to feasibility, are answers.
         for iterate in recent:
             best.offer(*_point(problem, key, iterate))
+    kept = ev is not None and ev.feasible and positions is None and best.intervals is h
     return SqpResult(
         intervals=h,
         converged=converged,
@@ -400,4 +409,6 @@ def _result(
         message=message,
         knot_positions=positions,
         best_knot_positions=best.knot_positions,
+        # the final point's evaluation, when it is the best point (the planner reuses it)
+        best_evaluation=ev if kept else None,
     )
