@@ -27,11 +27,14 @@ each pair as one equality ``a_{k+1} - a_k = u_k b h_k`` with ``|u_k| <= 1``
 (an interior point adds a slack per inequality row: the KKT system is a
 quarter smaller).
 
-Two backends share the model: SQP with exact Hessians and the dense
+Three backends share the model: SQP with exact Hessians and the dense
 active-set QP solver qpOASES for small problems (a handful of iterations,
-microseconds each, iterates exactly on the active constraints) and the
-interior-point solver IPOPT with the sparse MUMPS factorisation for large
-ones. ``docs/solver.md`` has the measurements behind the choice.
+microseconds each, iterates exactly on the active constraints); for large
+ones our primal-dual interior point (:mod:`.interior`: IPOPT's method
+around CasADi's derivatives and sparse LDL, a few ms an iteration at
+N = 7, M = 200, every iteration interruptible), with IPOPT and MUMPS as
+the fallback when it stops unconverged. ``docs/solver.md`` has the
+measurements behind the choice.
 
 A built solver depends only on the problem's structure (sizes, which limits
 exist, whether the jerk weight is positive); the task's numbers are
@@ -55,6 +58,8 @@ import numpy as np
 
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
+from .interior import solve_interior
+from .kkt import KktModel, build_kkt
 from .model import build_model, uses_jerk_fraction
 from .reduced import SqpResult
 from .rounding import quantised
@@ -71,6 +76,14 @@ __all__ = [
     "structure_key",
     "warm_up",
 ]
+
+#: The epigraph variables start this far above the start's peak jerks, so that
+#: no jerk fraction starts on its bound (an interior point pushes such a start
+#: inside and so violates the rows: N = 7, M = 200, 22 iterations instead of ...).
+EPIGRAPH_START = 1.02
+
+#: The interior point stops this long per variable and row before the deadline [s].
+ANSWER_RESERVE_S = 0.5e-6
 
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
@@ -135,21 +148,24 @@ def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
     }
 
 
-_cache: OrderedDict[StructureKey, _Built] = OrderedDict()
+_cache: OrderedDict[StructureKey, _Built | KktModel] = OrderedDict()
 _cache_lock = threading.Lock()
 
 
-def _built(key: StructureKey) -> _Built:
+def _built(key: StructureKey) -> _Built | KktModel:
     with _cache_lock:
         if key in _cache:
             _cache.move_to_end(key)
             return _cache[key]
-    x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
-    watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
-    plugin, options = _options(key, watch)
-    with silent_stdout():
-        solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
-    built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
+    if key.backend is Backend.INTERIOR:
+        built: _Built | KktModel = build_kkt(key)
+    else:
+        x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
+        watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
+        plugin, options = _options(key, watch)
+        with silent_stdout():
+            solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
+        built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
     with _cache_lock:
         _cache[key] = built
         while len(_cache) > CACHE_SIZE:
@@ -172,6 +188,7 @@ def solve_simultaneous(
     clock: Callable[[], float] = time.perf_counter,
     start: KnotStates | None = None,
     free_knots: int = 0,
+    backend: Backend | None = None,
 ) -> SqpResult:
     """Optimise from ``h0`` (shape (I,), in [s]) until converged or ``deadline``.
 
@@ -181,14 +198,21 @@ def solve_simultaneous(
     result carries the free knots' positions in ``knot_positions``.
     ``deadline`` is a value of ``clock()``. ``best_feasible`` is the best
     point found that meets every limit in the exact model. When SQP +
-    qpOASES stops without converging (its QP can fail far from the
-    solution), IPOPT continues from the same start while time remains.
+    qpOASES (its QP can fail far from the solution) or our interior point
+    stops without converging, IPOPT continues from the same start while time
+    remains. ``backend`` overrides the choice by size.
     """
     key = structure_key(problem, free_knots)
+    if backend is not None:  # forced (tools/bench_planner.py compares the backends)
+        key = replace(key, backend=backend)
     if start is None:
         start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
-    result = _run(_built(key), problem, start, deadline, clock)
-    if key.backend is Backend.SQP_QPOASES and not result.converged and not result.deadline_hit:
+    built = _built(key)
+    if isinstance(built, KktModel):
+        result = _run_interior(built, problem, start, deadline, clock)
+    else:
+        result = _run(built, problem, start, deadline, clock)
+    if key.backend is not Backend.IPOPT and not result.converged and not result.deadline_hit:
         fallback = _run(
             _built(replace(key, backend=Backend.IPOPT)), problem, start, deadline, clock
         )
@@ -204,7 +228,7 @@ def solve_simultaneous(
     return result
 
 
-def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.ndarray]:
+def _inputs(problem: Problem, built: _Built | KktModel, start: KnotStates) -> dict[str, np.ndarray]:
     """The solver's numeric inputs for ``problem`` from the knot states ``start``."""
     key = built.key
     n, n_i = key.n_joints, key.n_intervals
@@ -225,11 +249,12 @@ def _inputs(problem: Problem, built: _Built, start: KnotStates) -> dict[str, np.
     lower = [np.full(n_i, problem.min_interval), -np.ones(x0[1].size), np.full(x0[2].size, -np.inf)]
     upper = [np.full(n_i, np.inf), np.ones(x0[1].size), np.full(x0[2].size, np.inf)]
     if key.uses_epigraph:
-        x0.append(jerk0 / j_ref)
+        x0.append(jerk0 * EPIGRAPH_START / j_ref)
         lower.append(np.zeros(n))
         upper.append(j_lim / j_ref if problem.limits.jerk is not None else np.full(n, np.inf))
     if uses_jerk_fraction(key):
-        bound = jerk0 if key.uses_epigraph else j_lim  # eps * j_ref at the start, or jerk_limit
+        # eps * j_ref at the start, or jerk_limit
+        bound = jerk0 * EPIGRAPH_START if key.uses_epigraph else j_lim
         with np.errstate(divide="ignore", invalid="ignore"):
             fraction = np.where(bound > 0.0, start.jerk / bound, 0.0)
         x0.append(fraction.T.ravel())
@@ -302,29 +327,88 @@ def _run(
             built.watch.deadline_hit,
             list(built.watch.recent),
         )
-    h, positions = _point(
-        problem, key, np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
-    )
-    ev = problem.evaluate(h, positions)
-    best = BestScaled(problem)
-    if ev.feasible:
-        best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
-    if deadline_hit and key.backend is Backend.IPOPT and problem.rests_at_ends:
-        # IPOPT's iterates meet the inequality constraints only at
-        # convergence; the last few, scaled to feasibility, are answers.
-        for iterate in recent:
-            best.offer(*_point(problem, key, np.array(iterate).ravel()))
-    kept = ev.feasible and positions is None and best.intervals is h
-    return SqpResult(
-        intervals=h,
+    x = np.array(recent[-1] if deadline_hit and recent else out["x"]).ravel()
+    return _result(
+        problem,
+        key,
+        x,
+        [np.array(iterate).ravel() for iterate in recent] if deadline_hit else [],
         converged=bool(stats.get("success", False)) and not deadline_hit,
         deadline_hit=deadline_hit,
-        iterations=int(stats.get("iter_count", iterations)),
-        evaluations=iterations,
+        iterations=(int(stats.get("iter_count", iterations)), iterations),
+        message=f"{key.backend.value}: {stats.get('return_status', '')}",
+    )
+
+
+def _run_interior(
+    model: KktModel,
+    problem: Problem,
+    start: KnotStates,
+    deadline: float | None,
+    clock: Callable[[], float],
+) -> SqpResult:
+    """One solve with our interior point (tjd.core.solvers.interior).
+
+    It stops :data:`ANSWER_RESERVE_S` per variable and row before
+    ``deadline``: the time the planner needs to turn a cut run's iterate
+    into a verified answer (scaling, evaluations, verification: 4-8 ms at
+    N = 7, M = 200).
+    """
+    inputs = _inputs(problem, model, start)
+    if deadline is not None:
+        deadline -= ANSWER_RESERVE_S * (model.n_x + model.n_g)
+    with model.lock:
+        out = solve_interior(model, inputs, deadline=deadline, clock=clock)
+    return _result(
+        problem,
+        model.key,
+        out.x,
+        out.recent if out.deadline_hit else [],
+        converged=out.converged,
+        deadline_hit=out.deadline_hit,
+        iterations=(out.iterations, out.iterations),
+        message=f"{model.key.backend.value}: {out.message}",
+    )
+
+
+def _result(
+    problem: Problem,
+    key: StructureKey,
+    x: np.ndarray,
+    recent: list[np.ndarray],
+    *,
+    converged: bool,
+    deadline_hit: bool,
+    iterations: tuple[int, int],
+    message: str,
+) -> SqpResult:
+    """The result of a solve ending at ``x`` (its recent iterates when the budget cut it)."""
+    h, positions = _point(problem, key, x)
+    best = BestScaled(problem)
+    offer_iterates = deadline_hit and key.backend is not Backend.SQP_QPOASES
+    ev = None
+    if not (offer_iterates and problem.rests_at_ends and recent):
+        # (a cut interior-point run: the last iterate is among those offered scaled below)
+        ev = problem.evaluate(h, positions)
+        if ev.feasible:
+            best.intervals, best.knot_positions, best.objective = h, positions, ev.objective
+    if offer_iterates and problem.rests_at_ends:
+        # Interior-point iterates meet the inequality constraints only at
+        # convergence; the last few, scaled to feasibility, are answers.
+        for iterate in recent:
+            best.offer(*_point(problem, key, iterate))
+    kept = ev is not None and ev.feasible and positions is None and best.intervals is h
+    return SqpResult(
+        intervals=h,
+        converged=converged,
+        deadline_hit=deadline_hit,
+        iterations=iterations[0],
+        evaluations=iterations[1],
         best_feasible=best.intervals,
         best_objective=best.objective,
-        message=f"{key.backend.value}: {stats.get('return_status', '')}",
+        message=message,
         knot_positions=positions,
         best_knot_positions=best.knot_positions,
+        # the final point's evaluation, when it is the best point (the planner reuses it)
         best_evaluation=ev if kept else None,
     )
