@@ -93,7 +93,10 @@ class StructureKey:
 def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     """The structure of ``problem`` with ``free_knots`` per waypoint gap.
 
-    The backend is chosen by its size.
+    The backend is chosen by its size: SQP + qpOASES for small problems,
+    else our interior point, except with free knots, where IPOPT converged in
+    fewer iterations from the same starts (N = 7, M = 30 three seeds and
+    M = 50: 63/108/477 IPOPT iterations against 363/408/777; docs/solver.md).
     """
     m, n = problem.waypoints.shape
     key = StructureKey(
@@ -101,7 +104,7 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
         n,
         problem.limits.jerk is not None,
         problem.weights.jerk > 0.0,
-        Backend.INTERIOR,
+        Backend.IPOPT if free_knots > 0 else Backend.INTERIOR,
         free_knots,
     )
     return (
