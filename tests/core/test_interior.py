@@ -4,6 +4,8 @@ answers feasibly, and the same bytes every run."""
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 from test_solvers import random_task
@@ -102,3 +104,23 @@ def test_same_bytes_every_run():
     task = random_task(5, 30, 10)
     one, two = tjd.plan(task), tjd.plan(task)
     assert one.to_dict() | {"solve_ms": 0} == two.to_dict() | {"solve_ms": 0}
+
+
+def test_ldl_zero_pivot_warnings_are_kept_off_stderr_and_the_rest_passes(capsys) -> None:
+    """CasADi warns on stderr for every zero LDL pivot; the interior point's singular
+    inertia tests would fill the daemon's journal with them."""
+    import casadi as ca
+
+    from tjd.core.solvers.watch import without_ldl_warnings
+
+    k = ca.DM([[1.0, 0.0], [0.0, 0.0]])
+    linsol = ca.Linsol("test_ldl", "ldl", k.sparsity())
+    linsol.sfact(k)
+    with without_ldl_warnings():
+        linsol.nfact(k)  # a zero pivot: CasADi writes its warning in pieces
+        print("other text\nin two lines", file=sys.stderr)
+    err = capsys.readouterr().err
+    assert "LDL factorization has zeros in D" not in err
+    assert "other text\nin two lines" in err
+    linsol.nfact(k)  # outside: CasADi's warning reaches stderr as before
+    assert "LDL factorization has zeros in D" in capsys.readouterr().err

@@ -65,7 +65,7 @@ from .reduced import SqpResult
 from .rounding import quantised
 from .start import BestScaled
 from .structure import SMALL_PROBLEM_VARIABLES, Backend, StructureKey, structure_key
-from .watch import IterationWatch, silent_stdout
+from .watch import IterationWatch, silent_stdout, without_ldl_warnings
 
 __all__ = [
     "SMALL_PROBLEM_VARIABLES",
@@ -357,7 +357,7 @@ def _run_interior(
     inputs = _inputs(problem, model, start)
     if deadline is not None:
         deadline -= ANSWER_RESERVE_S * (model.n_x + model.n_g)
-    with model.lock:
+    with model.lock, without_ldl_warnings():
         out = solve_interior(model, inputs, deadline=deadline, clock=clock)
     return _result(
         problem,

@@ -1,18 +1,21 @@
-"""CasADi plumbing shared by the built solvers: the iteration callback and a quiet stdout."""
+"""CasADi plumbing shared by the built solvers: the iteration callback, a quiet stdout and
+stderr without the LDL's zero-pivot warnings."""
 
 from __future__ import annotations
 
 import io
+import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from contextlib import contextmanager, redirect_stdout
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
+from typing import TextIO
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["RECENT_ITERATES", "IterationWatch", "silent_stdout"]
+__all__ = ["RECENT_ITERATES", "IterationWatch", "silent_stdout", "without_ldl_warnings"]
 
 #: Iterates kept for a run the budget cuts short.
 RECENT_ITERATES = 4
@@ -92,3 +95,49 @@ def silent_stdout():
     """
     with _stdout_lock, redirect_stdout(io.StringIO()):
         yield
+
+
+_stderr_lock = threading.RLock()
+
+#: CasADi's warning when an LDL pivot is zero (linsol_ldl.cpp).
+LDL_ZERO_PIVOT = "LDL factorization has zeros in D"
+
+
+class _WithoutLines(io.TextIOBase):
+    """Forwards text to ``target`` line by line, except lines containing ``dropped``."""
+
+    def __init__(self, target: TextIO, dropped: str) -> None:
+        self._target, self._dropped, self._line = target, dropped, ""
+
+    def write(self, text: str) -> int:
+        self._line += text
+        *lines, self._line = self._line.split("\n")
+        for line in lines:
+            if self._dropped not in line:
+                self._target.write(line + "\n")
+        return len(text)
+
+    def flush(self) -> None:
+        if self._line and self._dropped not in self._line:
+            self._target.write(self._line)
+        self._line = ""
+        self._target.flush()
+
+
+@contextmanager
+def without_ldl_warnings():
+    """Keep CasADi's zero-pivot warning of its sparse LDL off stderr; all else passes.
+
+    The interior point factors KKT matrices that are singular by design
+    when it tests a step's inertia (a zero pivot is an answer, not a
+    fault); CasADi writes each one to Python's ``sys.stderr``, which is the
+    daemon workers' journal. CasADi writes a message in pieces, so the
+    filter works on whole lines.
+    """
+    with _stderr_lock:
+        stream = _WithoutLines(sys.stderr, LDL_ZERO_PIVOT)
+        try:
+            with redirect_stderr(stream):
+                yield
+        finally:
+            stream.flush()
