@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import build_model
+from .model import build_model, row_bounds
 from .structure import StructureKey
 
 __all__ = ["KktModel", "build_kkt"]
@@ -81,13 +81,8 @@ class KktModel:
     lock: threading.Lock
 
     def __post_init__(self) -> None:
-        # The rows' bounds (as simultaneous._Built's): the structure's, read-only.
-        zeros = np.zeros(self.n_equalities)
-        self.lbg = np.concatenate(
-            [zeros, -np.ones(self.n_box_rows), np.full(self.n_upper_rows, -np.inf)]
-        )
-        self.ubg = np.concatenate([zeros, np.ones(self.n_box_rows), np.zeros(self.n_upper_rows)])
-        self.lbg.flags.writeable = self.ubg.flags.writeable = False
+        # Shared, read-only, by every solve of the structure.
+        self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
 
     def negative_eigenvalues(self, k: np.ndarray) -> int | None:
         """K's number of negative eigenvalues (None: the factorisation failed).

@@ -6,10 +6,11 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import casadi as ca
+import numpy as np
 
 from .structure import Backend, StructureKey
 
-__all__ = ["build_model", "uses_jerk_fraction"]
+__all__ = ["build_model", "row_bounds", "uses_jerk_fraction"]
 
 
 class _Parameters(NamedTuple):
@@ -169,3 +170,15 @@ def _continuous_velocity_rows(v: Any, h: Any, a0: Any, a1: Any, crossing: Any, r
 def uses_jerk_fraction(key: StructureKey) -> bool:
     """Whether the model carries the jerk-fraction variables u (interior points, a jerk bound)."""
     return key.backend is not Backend.SQP_QPOASES and (key.uses_epigraph or key.has_jerk_limit)
+
+
+def row_bounds(
+    n_equalities: int, n_box_rows: int, n_upper_rows: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(lbg, ubg) of :func:`build_model`'s rows, each shape (rows,), read-only: equalities
+    = 0, velocity rows in [-1, 1], upper rows <= 0. They depend on the structure only."""
+    zeros = np.zeros(n_equalities)
+    lbg = np.concatenate([zeros, -np.ones(n_box_rows), np.full(n_upper_rows, -np.inf)])
+    ubg = np.concatenate([zeros, np.ones(n_box_rows), np.zeros(n_upper_rows)])
+    lbg.flags.writeable = ubg.flags.writeable = False
+    return lbg, ubg

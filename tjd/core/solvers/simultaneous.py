@@ -60,7 +60,7 @@ from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
 from .interior import solve_interior
 from .kkt import KktModel, build_kkt
-from .model import build_model, uses_jerk_fraction
+from .model import build_model, row_bounds, uses_jerk_fraction
 from .reduced import SqpResult
 from .rounding import quantised
 from .start import BestScaled
@@ -102,13 +102,8 @@ class _Built:
     lock: threading.Lock
 
     def __post_init__(self) -> None:
-        # The rows' bounds depend on the structure only (read-only, shared by every solve).
-        zeros = np.zeros(self.n_equalities)
-        self.lbg = np.concatenate(
-            [zeros, -np.ones(self.n_box_rows), np.full(self.n_upper_rows, -np.inf)]
-        )
-        self.ubg = np.concatenate([zeros, np.ones(self.n_box_rows), np.zeros(self.n_upper_rows)])
-        self.lbg.flags.writeable = self.ubg.flags.writeable = False
+        # Shared, read-only, by every solve of the structure.
+        self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
 
 
 def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
