@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -41,6 +42,20 @@ def paper(task_id: str, jerk_weight: float | None = None, **extra: object) -> di
     if jerk_weight is not None:
         task["weights"] = {"time": 1.0, "jerk": jerk_weight}
     return {**task, **copy.deepcopy(extra)}
+
+
+def run_script(args: list[str], timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """Run ``args`` in the repository (a tool's smoke test); fail the test after ``timeout`` [s]."""
+    proc = subprocess.Popen(
+        args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail(f"{args} did not finish within {timeout} s")
+    return subprocess.CompletedProcess(args, proc.returncode, out, err)
 
 
 def row(out: str, label: str) -> list[str]:

@@ -37,21 +37,27 @@ def bench_throughput(
     client: Client, task: dict[str, Any], seconds: float, in_flight: int
 ) -> dict[str, float]:
     payload = json.dumps(task)
-    outcomes: Counter[str] = Counter()
+    outcomes: Counter[str] = Counter()  # by status and error code: messages carry numbers
+    examples: dict[str, str] = {}  # the first message of each failed outcome
     stop = time.monotonic() + seconds
     lock = threading.Lock()
 
     def worker() -> None:
         while time.monotonic() < stop:
+            message = None
             try:
                 sol = client.plan(payload, timeout_s=30)
                 outcome = sol["status"]
                 if outcome not in OK_STATUSES:
-                    outcome += f" ({(sol.get('error') or {}).get('message', '?')})"
+                    error = sol.get("error") or {}
+                    outcome += f" ({error.get('code', '?')})"
+                    message = error.get("message")
             except Exception as exc:  # a timeout or a broken session: counted, not fatal
-                outcome = type(exc).__name__
+                outcome, message = type(exc).__name__, str(exc)
             with lock:
                 outcomes[outcome] += 1
+                if message is not None:
+                    examples.setdefault(outcome, message)
 
     t0 = time.monotonic()
     threads = [threading.Thread(target=worker) for _ in range(in_flight)]
@@ -65,6 +71,7 @@ def bench_throughput(
         "plans_per_s": done / wall,
         "errors": sum(outcomes.values()) - done,
         "outcomes": dict(outcomes),
+        "examples": examples,
         "in_flight": in_flight,
     }
 

@@ -108,6 +108,8 @@ def print_planning(results: dict[str, Any]) -> None:
         f"sustained plan queries: {tp['plans_per_s']:.1f} /s with {tp['in_flight']} in flight "
         f"({tp['errors']} not answered with a plan: {tp['outcomes']})"
     )
+    for outcome, message in tp.get("examples", {}).items():
+        print(f"  e.g. {outcome}: {message}")
 
 
 def _us(x: float) -> str:

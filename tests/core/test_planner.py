@@ -272,24 +272,29 @@ def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
     assert tjd.plan(small).status == "optimal"
 
 
+def _random_walk_task(task_id: str, n: int, m: int, *, seed: int, budget_ms: float) -> Task:
+    """N = ``n`` joints, M = ``m`` waypoints in seeded steps of +-40, equal limits."""
+    q = np.cumsum(np.random.default_rng(seed).uniform(-40, 40, (m, n)), axis=0)
+    return Task.from_dict(
+        {
+            "id": task_id,
+            "joints": [f"j{i}" for i in range(n)],
+            "waypoints": q.tolist(),
+            "limits": {"velocity": [100.0] * n, "acceleration": [150.0] * n, "jerk": [600.0] * n},
+            "weights": {"time": 1.0, "jerk": 0.02},
+            "min_interval": 0.01,
+            "budget_ms": budget_ms,
+        }
+    )
+
+
 def test_large_task_plans_from_the_local_start_deterministically():
     # N = 5, M = 20: the interior-point path. Its answer is never worse than the
     # locally rescaled start (a candidate itself) and the same bytes twice.
     from tjd.core.solvers.simultaneous import Backend, structure_key
     from tjd.core.solvers.start import local_start
 
-    rng = np.random.default_rng(4)
-    q = np.cumsum(rng.uniform(-40, 40, (20, 5)), axis=0)
-    data = {
-        "id": "interior-path",
-        "joints": [f"j{i}" for i in range(5)],
-        "waypoints": q.tolist(),
-        "limits": {"velocity": [100.0] * 5, "acceleration": [150.0] * 5, "jerk": [600.0] * 5},
-        "weights": {"time": 1.0, "jerk": 0.02},
-        "min_interval": 0.01,
-        "budget_ms": 10_000,
-    }
-    task = Task.from_dict(data)
+    task = _random_walk_task("interior-path", 5, 20, seed=4, budget_ms=10_000)
     problem = Problem(task)
     assert structure_key(problem).backend is Backend.INTERIOR
     guess = problem.initial_guess()
@@ -308,18 +313,7 @@ def test_a_budget_too_short_for_the_first_iteration_still_gets_the_local_start()
     # fallback.
     from tjd.core.solvers.simultaneous import structure_key
 
-    rng = np.random.default_rng(7)
-    q = np.cumsum(rng.uniform(-40, 40, (60, 7)), axis=0)
-    data = {
-        "id": "short-budget",
-        "joints": [f"j{i}" for i in range(7)],
-        "waypoints": q.tolist(),
-        "limits": {"velocity": [100.0] * 7, "acceleration": [150.0] * 7, "jerk": [600.0] * 7},
-        "weights": {"time": 1.0, "jerk": 0.02},
-        "min_interval": 0.01,
-        "budget_ms": 2,
-    }
-    task = Task.from_dict(data)
+    task = _random_walk_task("short-budget", 7, 60, seed=7, budget_ms=2)
     problem = Problem(task)
     assert structure_key(problem).first_iteration_seconds > 0.002
     sol = tjd.plan(task, clock=lambda: 0.0)

@@ -12,6 +12,7 @@ from unittest import mock
 import pytest
 from _fake_clock import FakeClock
 
+from tests.integration._support import free_port
 from tjd.daemon import realtime
 from tjd.daemon.executor import Executor
 from tjd.daemon.realtime import RealtimeMode, enter_realtime
@@ -45,17 +46,13 @@ def test_publisher_endpoints_and_lead() -> None:
 
 def test_publisher_process_puts_every_sample_in_order_never_early(tmp_path) -> None:
     import json
-    import socket
     import time
 
     zenoh = pytest.importorskip("zenoh")
     from tjd.config import ZenohConfig
     from tjd.daemon.publisher import PublisherLink, PublisherSpec
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     conf = zenoh.Config()
     conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")

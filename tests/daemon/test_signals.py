@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.integration._support import free_port
 from tjd.config.loader import Config
 from tjd.daemon.service import STOP_SIGNALS, Daemon
 from tjd.daemon.signals import SignalQueue, dispatch, signal_name
@@ -94,11 +95,7 @@ def test_every_signal_the_daemon_installs_has_its_handle_method(monkeypatch) -> 
 @pytest.mark.integration
 def test_sigterm_stops_a_daemon_still_waiting_for_its_router(tmp_path: Path) -> None:
     # Nothing listens on the port (the daemon's own closed listener): the client waits.
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     log = tmp_path / "daemon.log"
     cmd = [
         sys.executable,

@@ -7,14 +7,13 @@ except the one that checks the script says so and exits 2.
 from __future__ import annotations
 
 import importlib.util
-import subprocess
 import sys
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
-from conftest import row
+from conftest import row, run_script
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tools" / "bench_peers.py"
@@ -35,19 +34,6 @@ needs_peers = pytest.mark.skipif(
 )
 
 
-def run(args: list[str], timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.Popen(
-        args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        pytest.fail(f"{args} did not finish within {timeout} s")
-    return subprocess.CompletedProcess(args, proc.returncode, out, err)
-
-
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
     spec = importlib.util.spec_from_file_location("bench_peers", SCRIPT)
@@ -60,7 +46,7 @@ def bench() -> ModuleType:
 
 @pytest.fixture(scope="module")
 def quick_output() -> str:
-    proc = run([sys.executable, str(SCRIPT), "--quick", "--markdown"])
+    proc = run_script([sys.executable, str(SCRIPT), "--quick", "--markdown"])
     assert proc.returncode == 0, (
         f"exit {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
     )
@@ -166,6 +152,6 @@ def test_missing_peer_exits_2() -> None:
         f"sys.argv = [{str(SCRIPT)!r}, '--quick']; "
         f"runpy.run_path({str(SCRIPT)!r}, run_name='__main__')"
     )
-    proc = run([sys.executable, "-c", code], timeout=60.0)
+    proc = run_script([sys.executable, "-c", code], timeout=60.0)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "ruckig" in proc.stderr and "pip install" in proc.stderr

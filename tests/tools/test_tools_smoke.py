@@ -3,26 +3,14 @@
 from __future__ import annotations
 
 import re
-import subprocess
 import sys
-from pathlib import Path
 
-import pytest
-from conftest import row
-
-ROOT = Path(__file__).resolve().parents[2]
+from conftest import row, run_script
 
 
 def run_tool(*args: str, timeout: float = 120.0) -> str:
-    proc = subprocess.Popen(
-        [sys.executable, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        pytest.fail(f"{args} did not finish within {timeout} s")
+    proc = run_script([sys.executable, *args], timeout)
+    out, err = proc.stdout, proc.stderr
     assert proc.returncode == 0, f"{args} exited {proc.returncode}\nstdout:\n{out}\nstderr:\n{err}"
     return out
 
