@@ -232,7 +232,7 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         # would overrun the budget, the answer is the best closed-form point
         # (feasible by construction for rest-to-rest tasks).
         return False, 0
-    if key.backend is not Backend.SQP_QPOASES:
+    if large:
         return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
     return _multi_start(
         search,
@@ -267,7 +267,7 @@ def _settled(result: SqpResult) -> bool:
     """
     return (
         result.converged
-        and result.message.startswith(Backend.SQP_QPOASES.value)
+        and result.backend is Backend.SQP_QPOASES
         and result.iterations <= SETTLED_ITERATIONS
     )
 

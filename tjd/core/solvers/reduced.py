@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..problem import Evaluation, Problem
+from .structure import Backend
 
 __all__ = ["SqpResult", "solve_sqp"]
 
@@ -52,6 +53,8 @@ class SqpResult:
     best_knot_positions: np.ndarray | None = None
     #: Problem.evaluate(best_feasible) when the solver has it (no free knots).
     best_evaluation: Evaluation | None = None
+    #: The simultaneous formulation's backend that produced ``intervals`` (None: SLSQP here).
+    backend: Backend | None = None
 
 
 class _ScaledModel:

@@ -406,4 +406,5 @@ def _result(
         best_knot_positions=best.knot_positions,
         # the final point's evaluation, when it is the best point (the planner reuses it)
         best_evaluation=ev if kept else None,
+        backend=key.backend,
     )
