@@ -276,3 +276,35 @@ def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
         sol.status,
         f"{gap * 100:.2f} %",
     ], ok
+
+
+#: Issue 9's memory target: a worker's peak RSS planning N = 32, M = 1000 [MB].
+TARGET_PEAK_RSS_MB = 500.0
+
+_MEMORY_SCRIPT = """
+import resource, sys, time
+sys.path.insert(0, sys.argv[1])
+from _planner_cases import random_task
+import tjd
+t0 = time.perf_counter()
+sol = tjd.plan(random_task(32, 1000, 0, 10_000))
+peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(sol.status, sol.iterations, time.perf_counter() - t0, peak_mb)
+"""
+
+
+def memory_row() -> tuple[list[object], bool]:
+    """N = 32, M = 1000 planned in a fresh process (as a worker would, build included):
+    (row, peak RSS within the target). The process's own peak, so nothing else counts."""
+    import subprocess
+
+    out = subprocess.run(
+        [sys.executable, "-c", _MEMORY_SCRIPT, str(Path(__file__).resolve().parent)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    ).stdout.split()
+    status, iterations, wall_s, peak_mb = out[0], int(out[1]), float(out[2]), float(out[3])
+    row = ["N=32 M=1000, budget 10 s", f"{wall_s:.1f}", status, iterations, f"{peak_mb:.0f}"]
+    return row, peak_mb <= TARGET_PEAK_RSS_MB

@@ -44,12 +44,14 @@ from _planner_cases import (
     TARGET_HEADROOM,
     TARGET_M_MS,
     TARGET_PAPER_MS,
+    TARGET_PEAK_RSS_MB,
     TARGET_RUCKIG_RATIO,
     TARGET_SPEEDUP,
     Timing,
     anytime_row,
     backend_rows,
     growth_exponent,
+    memory_row,
     paper_task,
     random_task,
     reduced_optimum,
@@ -104,6 +106,11 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         choices=("paper",),
         default=None,
         help="run one section: paper = the paper task, Table 3 and the ratios (~10 s)",
+    )
+    parser.add_argument(
+        "--memory",
+        action="store_true",
+        help="also plan N = 32, M = 1000 in a fresh process and report its peak RSS (~15 s)",
     )
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target is not met")
     return parser.parse_args(argv)
@@ -303,6 +310,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     paper = _paper_section(sqp_repeats, ga_repeats)
     if args.only == "paper":
         failed = _targets(paper, {}, math.nan, None, None, None)
+        if args.memory:
+            failed |= not _memory_section()
         return 1 if (args.strict and failed) else 0
     by_m, exponent = _scaling_in_m(args, m_values, scale_repeats)
     _scaling_in_n(args, QUICK_N if quick else FULL_N, scale_repeats)
@@ -325,7 +334,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\n## Anytime\n")
         print(table(["case", "wall ms", "status", "objective above optimum"], [anytime]))
     failed = _targets(paper, by_m, exponent, certificate, anytime, anytime_ok)
+    if args.memory:
+        failed |= not _memory_section()
     return 1 if (args.strict and failed) else 0
+
+
+def _memory_section() -> bool:
+    row, ok = memory_row()
+    print("\n## Memory: one process, N = 32, M = 1000\n")
+    print(table(["case", "wall s", "status", "iterations", "peak RSS MB"], [row]))
+    print(f"\npeak RSS <= {TARGET_PEAK_RSS_MB:g} MB: {verdict(ok)}")
+    return ok
 
 
 if __name__ == "__main__":
