@@ -78,8 +78,6 @@ HOME_TASK = {
 }
 
 
-# --------------------------------------------------------------------------- #
-
 
 def start_daemon(
     tmp: Path,
@@ -312,8 +310,6 @@ def bench_stream(
         return _row(sc, realtime, publisher, tuning, _run_row(d, probes, sc, seconds, task))
 
 
-# --------------------------------------------------------------------------- #
-
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -368,12 +364,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def bench_planning(tmp: Path, task: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
-    """Plan round trip and sustained throughput on a 500 Hz daemon that does not record.
-
-    The task goes without its ``budget_ms`` (the paper file asks for 1000 ms), so the
-    daemon's default applies, as for a client that sets none: admission counts every
-    queued job at its whole budget, and 8 in flight at 1000 ms would be refused `busy`.
-    """
+    """Plan round trip and sustained throughput on a 500 Hz daemon that does not record, at
+    the daemon's default budget (8 in flight at the paper file's 1000 ms are refused `busy`)."""
     task = {k: v for k, v in task.items() if k != "budget_ms"}
     with start_daemon(tmp, 500, recording=False, workers=args.workers) as d:
         assert d.client is not None
