@@ -78,7 +78,6 @@ HOME_TASK = {
 }
 
 
-
 def start_daemon(
     tmp: Path,
     rate_hz: int,
@@ -308,7 +307,6 @@ def bench_stream(
         probes = Probes(tmp, tag, d.endpoint, sc.rate_hz, seconds, realtime)
         tuning = (zenoh_runtime, cpu_latency_us)
         return _row(sc, realtime, publisher, tuning, _run_row(d, probes, sc, seconds, task))
-
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
