@@ -26,7 +26,6 @@ Function at that size).
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -34,32 +33,9 @@ import numpy as np
 
 from .model import build_model, row_bounds
 from .structure import StructureKey
+from .watch import Buffered
 
 __all__ = ["KktModel", "build_kkt"]
-
-
-class _Buffered:
-    """A CasADi Function evaluated in place: numpy arrays bound to its inputs and outputs."""
-
-    def __init__(self, function: ca.Function, shared_first: bool = False) -> None:
-        self.function, self.shared_first = function, shared_first
-        self.args = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
-        self.res = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
-        self._buffer, self._trigger = function.buffer()
-        for i, a in enumerate(self.args):
-            self._buffer.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buffer.set_res(i, memoryview(r))
-
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        """Evaluate at ``args``; returns copies of the results, except the first
-        when ``shared_first`` (a view the next call overwrites: the KKT matrix,
-        3 MB at N = 7, M = 1000, used once per iteration)."""
-        for slot, a in zip(self.args, args, strict=True):
-            slot[:] = a
-        self._trigger()
-        first = self.res[0] if self.shared_first else self.res[0].copy()
-        return [first] + [r.copy() for r in self.res[1:]]
 
 
 @dataclass
@@ -72,9 +48,9 @@ class KktModel:
     n_equalities: int
     n_box_rows: int
     n_upper_rows: int
-    values: Callable[..., list[np.ndarray]]  # (x, p) -> (f, g)
-    newton: Callable[..., list[np.ndarray]]  # (x, p, y, sigma, d) -> (K nz, f, grad f, grad L, g)
-    linear_solve: Callable[..., list[np.ndarray]]  # (K nz, rhs) -> (solution,)
+    values: Buffered  # (x, p) -> (f, g)
+    newton: Buffered  # (x, p, y, sigma, d) -> (K nz, f, grad f, grad L, g)
+    linear_solve: Buffered  # (K nz, rhs) -> (solution,)
     diagonal: np.ndarray  # index of each diagonal entry (x, then rows) among K's non-zeros
     sparsity: ca.Sparsity  # K's
     linsol: ca.Linsol  # the same LDL as an object: it also counts negative pivots
@@ -152,9 +128,9 @@ def build_kkt(key: StructureKey) -> KktModel:
         n_eq,
         n_box,
         n_upper,
-        _Buffered(ca.Function("tjd_fg", [x, p], [f, g])),
-        _Buffered(newton, shared_first=True),
-        _Buffered(linear_solve),
+        Buffered(ca.Function("tjd_fg", [x, p], [f, g])),
+        Buffered(newton, shared_first=True),
+        Buffered(linear_solve),
         diagonal,
         k.sparsity(),
         linsol,

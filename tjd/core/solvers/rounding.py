@@ -15,9 +15,11 @@ INTERVAL_BITS = 33
 def quantised(h: np.ndarray) -> np.ndarray:
     """``h`` rounded to :data:`INTERVAL_BITS` significant bits, shape kept.
 
-    qpOASES hot-starts each QP from the working set of the one before, also
-    across solves, so two solves of one task can end a few ulps apart
-    (measured: up to 4e-16 relative). Rounding to a grid 1e6 times coarser
+    A solve's last iterate carries the rounding of its factorisations (and
+    IPOPT's MUMPS may order its work differently between runs), so two solves
+    of one task can end a few ulps apart (measured with CasADi's own SQP,
+    which kept qpOASES's state across solves: up to 4e-16 relative).
+    Rounding to a grid 1e6 times coarser
     makes the answer the same bytes on every run, unless an interval falls
     within those few ulps of a grid point (about 1 task in 10^5). The
     rounding moves every limit by ~1e-10 relative, well inside the

@@ -27,13 +27,14 @@ each pair as one equality ``a_{k+1} - a_k = u_k b h_k`` with ``|u_k| <= 1``
 (an interior point adds a slack per inequality row: the KKT system is a
 quarter smaller).
 
-Three backends share the model: SQP with exact Hessians and the dense
-active-set QP solver qpOASES for small problems (a handful of iterations,
-microseconds each, iterates exactly on the active constraints); for large
+Three backends share the model: for small problems our SQP
+(:mod:`.sqp`: exact Hessians, the QP reduced to the null space of the
+linearised equalities and solved by qpOASES, a handful of iterations of
+about 100 us each, iterates exactly on the active constraints); for large
 ones our primal-dual interior point (:mod:`.interior`: IPOPT's method
 around CasADi's derivatives and sparse LDL, a few ms an iteration at
 N = 7, M = 200, every iteration interruptible), with IPOPT and MUMPS as
-the fallback when it stops unconverged. ``docs/solver.md`` has the
+the fallback when either stops unconverged. ``docs/solver.md`` has the
 measurements behind the choice.
 
 A built solver depends only on the problem's structure (sizes, which limits
@@ -50,7 +51,6 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from contextlib import nullcontext
 from dataclasses import dataclass, replace
 
 import casadi as ca
@@ -63,6 +63,8 @@ from .kkt import KktModel, build_kkt
 from .model import build_model, row_bounds, uses_jerk_fraction
 from .reduced import SqpResult
 from .rounding import quantised
+from .sqp import solve_sqp_model
+from .sqp_model import SqpModel, build_sqp
 from .start import BestScaled
 from .structure import SMALL_PROBLEM_VARIABLES, Backend, StructureKey, structure_key
 from .watch import IterationWatch, silent_stdout, without_ldl_warnings
@@ -106,26 +108,8 @@ class _Built:
         self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
 
 
-def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
+def _options(watch: IterationWatch) -> tuple[str, dict]:
     common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
-    if key.backend is Backend.SQP_QPOASES:
-        return "sqpmethod", {
-            **common,
-            "qpsol": "qpoases",
-            # enableEqualities: qpOASES keeps the equality rows in its working
-            # set for good; Table 3 medians 9.3 -> 8.5 ms, the same optima.
-            "qpsol_options": {
-                "printLevel": "none",
-                "error_on_fail": False,
-                "enableEqualities": True,
-            },
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "max_iter": 100,
-            "tol_pr": 1e-10,
-            "tol_du": 1e-10,
-        }
     return "ipopt", {
         **common,
         "ipopt.print_level": 0,
@@ -143,21 +127,24 @@ def _options(key: StructureKey, watch: IterationWatch) -> tuple[str, dict]:
     }
 
 
-_cache: OrderedDict[StructureKey, _Built | KktModel] = OrderedDict()
+Model = _Built | KktModel | SqpModel
+_cache: OrderedDict[StructureKey, Model] = OrderedDict()
 _cache_lock = threading.Lock()
 
 
-def _built(key: StructureKey) -> _Built | KktModel:
+def _built(key: StructureKey) -> Model:
     with _cache_lock:
         if key in _cache:
             _cache.move_to_end(key)
             return _cache[key]
     if key.backend is Backend.INTERIOR:
-        built: _Built | KktModel = build_kkt(key)
+        built: Model = build_kkt(key)
+    elif key.backend is Backend.SQP_QPOASES:
+        built = build_sqp(key)
     else:
         x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
         watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
-        plugin, options = _options(key, watch)
+        plugin, options = _options(watch)
         with silent_stdout():
             solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
         built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
@@ -205,6 +192,8 @@ def solve_simultaneous(
     built = _built(key)
     if isinstance(built, KktModel):
         result = _run_interior(built, problem, start, deadline, clock)
+    elif isinstance(built, SqpModel):
+        result = _run_sqp(built, problem, start, deadline, clock)
     else:
         result = _run(built, problem, start, deadline, clock)
     if key.backend is not Backend.IPOPT and not result.converged and not result.deadline_hit:
@@ -223,7 +212,7 @@ def solve_simultaneous(
     return result
 
 
-def _inputs(problem: Problem, built: _Built | KktModel, start: KnotStates) -> dict[str, np.ndarray]:
+def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.ndarray]:
     """The solver's numeric inputs for ``problem`` from the knot states ``start``."""
     key = built.key
     n, n_i = key.n_joints, key.n_intervals
@@ -311,9 +300,7 @@ def _run(
     """One solve with one built solver."""
     key = built.key
     inputs = _inputs(problem, built, start)
-    # qpOASES reports failed QPs on stdout whatever its print level.
-    quiet = silent_stdout() if key.backend is Backend.SQP_QPOASES else nullcontext()
-    with built.lock, quiet:
+    with built.lock:
         built.watch.reset(deadline, clock)
         out = built.solver(**inputs)
         stats = built.solver.stats()
@@ -332,6 +319,29 @@ def _run(
         deadline_hit=deadline_hit,
         iterations=(int(stats.get("iter_count", iterations)), iterations),
         message=f"{key.backend.value}: {stats.get('return_status', '')}",
+    )
+
+
+def _run_sqp(
+    model: SqpModel,
+    problem: Problem,
+    start: KnotStates,
+    deadline: float | None,
+    clock: Callable[[], float],
+) -> SqpResult:
+    """One solve with our SQP (tjd.core.solvers.sqp)."""
+    inputs = _inputs(problem, model, start)
+    with model.lock:
+        out = solve_sqp_model(model, inputs, deadline=deadline, clock=clock)
+    return _result(
+        problem,
+        model.key,
+        out.x,
+        [],
+        converged=out.converged,
+        deadline_hit=out.deadline_hit,
+        iterations=(out.iterations, out.iterations),
+        message=f"{model.key.backend.value}: {out.message}",
     )
 
 

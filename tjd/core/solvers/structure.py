@@ -20,7 +20,7 @@ SMALL_PROBLEM_VARIABLES = 40
 class Backend(str, Enum):
     """Which CasADi solver runs the simultaneous formulation."""
 
-    SQP_QPOASES = "sqpmethod+qpoases"
+    SQP_QPOASES = "sqp+qpoases"  # ours (tjd.core.solvers.sqp)
     IPOPT = "ipopt"
     INTERIOR = "interior"  # our interior point (tjd.core.solvers.interior)
 

@@ -1,5 +1,5 @@
-"""CasADi plumbing shared by the built solvers: the iteration callback, a quiet stdout and
-stderr without the LDL's zero-pivot warnings."""
+"""CasADi plumbing shared by the built solvers: zero-copy calls, the iteration callback,
+a quiet stdout and stderr without the LDL's zero-pivot warnings."""
 
 from __future__ import annotations
 
@@ -8,17 +8,90 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from typing import TextIO
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["RECENT_ITERATES", "IterationWatch", "silent_stdout", "without_ldl_warnings"]
+__all__ = [
+    "RECENT_ITERATES",
+    "Buffered",
+    "IterationWatch",
+    "silent_stdout",
+    "without_ldl_warnings",
+]
 
 #: Iterates kept for a run the budget cuts short.
 RECENT_ITERATES = 4
+
+
+class Buffered:
+    """A CasADi Function evaluated in place: numpy arrays bound to its inputs and outputs.
+
+    An ordinary call converts every numpy argument element by element and
+    builds a DM for every result (13 ms instead of 2.6 ms for the interior
+    point's KKT Function at N = 7, M = 200; 30 instead of 3 us for a small
+    one). ``inputs`` names the inputs that are bound, in call order (default:
+    all); the others stay unset, which CasADi reads as their defaults.
+    ``bind``: arrays to use as those inputs (float64, contiguous, of their
+    sizes), e.g. another Function's results, so that one Function feeds the
+    next without a copy; by default new zero arrays. ``results``: the same
+    for the outputs.
+    """
+
+    def __init__(
+        self,
+        function: ca.Function,
+        shared_first: bool = False,
+        inputs: Sequence[str] | None = None,
+        bind: Sequence[np.ndarray] | None = None,
+        results: Sequence[np.ndarray] | None = None,
+    ) -> None:
+        self.function, self.shared_first = function, shared_first
+        names = function.name_in() if inputs is None else list(inputs)
+        slots = [function.index_in(name) for name in names]
+        sizes = [function.nnz_in(i) for i in slots]
+        self.args = _arrays(function, "input", sizes, bind)
+        sizes = [function.nnz_out(i) for i in range(function.n_out())]
+        self.res = _arrays(function, "output", sizes, results)
+        self._buffer, self._trigger = function.buffer()
+        for i, a in zip(slots, self.args, strict=True):
+            self._buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buffer.set_res(i, memoryview(r))
+
+    def __call__(self, *args: np.ndarray | float) -> list[np.ndarray]:
+        """Evaluate at ``args``; returns copies of the results, except the first
+        when ``shared_first`` (a view the next call overwrites: the KKT matrix,
+        3 MB at N = 7, M = 1000, used once per iteration)."""
+        self.evaluate(*args)
+        first = self.res[0] if self.shared_first else self.res[0].copy()
+        return [first] + [r.copy() for r in self.res[1:]]
+
+    def evaluate(self, *args: np.ndarray | float) -> int:
+        """Evaluate at ``args`` into :attr:`res` (overwritten by the next call); the
+        Function's return code (0: success)."""
+        for slot, a in zip(self.args, args, strict=True):
+            slot[:] = a
+        return self.trigger()
+
+    def trigger(self) -> int:
+        """Evaluate at the bound inputs as they are now; the return code (0: success)."""
+        self._trigger()
+        return int(self._buffer.ret())
+
+
+def _arrays(
+    function: ca.Function, what: str, sizes: list[int], given: Sequence[np.ndarray] | None
+) -> list[np.ndarray]:
+    if given is None:
+        return [np.zeros(size) for size in sizes]
+    for i, (a, size) in enumerate(zip(given, sizes, strict=True)):
+        if a.dtype != np.float64 or a.size != size or not a.flags.c_contiguous:
+            raise ValueError(f"{function.name()}: {what} {i} needs {size} contiguous floats")
+    return list(given)
 
 
 class IterationWatch(ca.Callback):
@@ -81,7 +154,9 @@ class IterationWatch(ca.Callback):
         return 0
 
 
-_stdout_lock = threading.Lock()
+_stdout_lock = (
+    threading.RLock()
+)  # re-entrant: a solve builds a new qpOASES inside its own quiet block
 
 
 @contextmanager
