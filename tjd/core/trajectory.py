@@ -47,17 +47,19 @@ class Trajectory:
                 f"positions {p.shape} and accelerations {a.shape} must both be ({t.size}, N)"
             )
         h = t[1:] - t[:-1]
-        if not np.all(h > 0):
+        if not (h > 0).all():
             raise ValueError("knot_times must be strictly increasing")
-        slope = (p[1:] - p[:-1]) / h[:, None]
+        hh = h[:, None]
+        slope = (p[1:] - p[:-1]) / hh
+        a_third, a_sixth = a / 3.0, a / 6.0
         v = np.empty_like(p)
-        v[:-1] = slope - h[:, None] * (a[:-1] / 3.0 + a[1:] / 6.0)
-        v[-1] = slope[-1] + h[-1] * (a[-1] / 3.0 + a[-2] / 6.0)
+        v[:-1] = slope - hh * (a_third[:-1] + a_sixth[1:])
+        v[-1] = slope[-1] + h[-1] * (a_third[-1] + a_sixth[-2])
         self.knot_times = t
         self.positions = p
         self.velocities = v
         self.accelerations = a
-        self.jerks = (a[1:] - a[:-1]) / h[:, None]
+        self.jerks = (a[1:] - a[:-1]) / hh
         self._h = h
         self._coefficients: np.ndarray | None = None
 
@@ -137,20 +139,30 @@ class Trajectory:
     def polynomial_coefficients(self) -> np.ndarray:
         """Shape (K-1, 4, N): position on interval i is sum_d c[i, d] * tau^d, tau in [0, h_i].
 
-        Computed once per trajectory (read-only).
+        Computed once per trajectory (read-only): a view of :meth:`pieces`.
+        """
+        return self.pieces()[:, 0].transpose(1, 0, 2)
+
+    def pieces(self) -> np.ndarray:
+        """Shape (4, 2, K-1, N): the power-basis coefficients of every piece, degree first.
+
+        ``[:, 0]`` holds the position pieces (``[d, 0, i, n]`` is
+        :meth:`polynomial_coefficients`' ``[i, d, n]``), ``[:, 1]`` the
+        velocity pieces ``c1 + 2 c2 tau + 3 c3 tau^2``, i.e. ``(c1, 2 c2, 3 c3, 0)``:
+        side by side, one pass of array arithmetic serves both. Read-only,
+        computed once.
         """
         if self._coefficients is None:
-            coefficients = np.stack(
-                [
-                    self.positions[:-1],
-                    self.velocities[:-1],
-                    self.accelerations[:-1] / 2.0,
-                    self.jerks / 6.0,
-                ],
-                axis=1,
-            )
-            coefficients.flags.writeable = False
-            self._coefficients = coefficients
+            c = np.empty((4, 2, *self.jerks.shape))
+            c[0, 0] = self.positions[:-1]
+            c[1, 0] = self.velocities[:-1]
+            c[2, 0] = self.accelerations[:-1]
+            c[3, 0] = self.jerks
+            c[2:, 0] /= _TAYLOR_DIVISORS
+            c[:3, 1] = c[1:, 0] * _DERIVATIVE_FACTORS
+            c[3, 1] = 0.0
+            c.flags.writeable = False
+            self._coefficients = c
         return self._coefficients
 
     def peaks(self) -> dict[str, list[float]]:
@@ -159,53 +171,53 @@ class Trajectory:
         Keys: ``velocity``, ``acceleration``, ``jerk`` (max absolute value),
         ``position_min``, ``position_max``; each a list of N floats.
         """
-        coeffs = self.polynomial_coefficients()  # (I, 4, N)
-        vel_coeffs = np.stack(
-            [coeffs[:, 1], 2.0 * coeffs[:, 2], 3.0 * coeffs[:, 3], np.zeros_like(coeffs[:, 0])],
-            axis=1,
-        )
-        # Position and velocity pieces side by side (I, 4, 2N): one pass, the same
-        # element-wise arithmetic as two.
-        n = self.n_joints
-        lo, hi = _poly_range(np.concatenate([coeffs, vel_coeffs], axis=2), self._h)
-        pos_lo, pos_hi, vel_lo, vel_hi = lo[:, :n], hi[:, :n], lo[:, n:], hi[:, n:]
+        lo, hi = _poly_range(self.pieces(), self._h)
+        lowest, highest = lo.min(axis=1), hi.max(axis=1)  # (2, N): position, velocity
+        # max_i max(|lo_i|, |hi_i|) = max(|min_i lo_i|, |max_i hi_i|), as lo_i <= hi_i
         return {
-            "velocity": np.maximum(np.abs(vel_lo), np.abs(vel_hi)).max(axis=0).tolist(),
+            "velocity": np.maximum(np.abs(lowest[1]), np.abs(highest[1])).tolist(),
             "acceleration": np.abs(self.accelerations).max(axis=0).tolist(),
             "jerk": np.abs(self.jerks).max(axis=0).tolist(),
-            "position_min": pos_lo.min(axis=0).tolist(),
-            "position_max": pos_hi.max(axis=0).tolist(),
+            "position_min": lowest[0].tolist(),
+            "position_max": highest[0].tolist(),
         }
+
+
+#: ``c[2:]`` of a position piece: acceleration / 2 and jerk / 6.
+_TAYLOR_DIVISORS = np.array([2.0, 6.0])[:, None, None]
+#: A velocity piece's first three coefficients from the position piece's last three.
+_DERIVATIVE_FACTORS = np.array([1.0, 2.0, 3.0])[:, None, None]
+#: Signs of the square root in the two roots of a quadratic.
+_ROOT_SIGNS = np.array([1.0, -1.0])
 
 
 def _poly_range(coeffs: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Min and max of cubic pieces over [0, h_i].
 
-    ``coeffs`` shape (I, 4, N) in the power basis; returns two (I, N)
-    arrays. Candidates: both ends and the real roots of the derivative that
-    fall inside the interval.
+    ``coeffs`` shape (4, ..., I, N) in the power basis, degree first
+    (:meth:`Trajectory.pieces`); returns two (..., I, N) arrays. Candidates:
+    both ends and the real roots of the derivative that fall inside the
+    interval (a root outside counts as the start, tau = 0), all four
+    evaluated in one (4, ..., I, N) array.
     """
-    c0, c1, c2, c3 = coeffs[:, 0], coeffs[:, 1], coeffs[:, 2], coeffs[:, 3]
+    c0, c1, c2, c3 = coeffs
     hh = h[:, None]
-
-    def value(tau: np.ndarray) -> np.ndarray:
-        return c0 + tau * (c1 + tau * (c2 + tau * c3))
-
-    candidates = [value(np.zeros_like(c0)), value(np.broadcast_to(hh, c0.shape))]
-    # derivative: 3 c3 tau^2 + 2 c2 tau + c1 = 0
-    qa, qb, qc = 3.0 * c3, 2.0 * c2, c1
+    # derivative: qa tau^2 + qb tau + qc = 3 c3 tau^2 + 2 c2 tau + c1 = 0
+    qc, qb, qa = coeffs[1:] * _DERIVATIVE_FACTORS.reshape(3, *(1,) * (coeffs.ndim - 1))
+    quad = np.abs(qa) > 1e-300
     with np.errstate(divide="ignore", invalid="ignore"):
         disc = qb * qb - 4.0 * qa * qc
-        sq = np.sqrt(np.where(disc >= 0.0, disc, 0.0))
-        quad = np.abs(qa) > 1e-300
-        roots = [
-            np.where(quad, (-qb + sq) / (2.0 * qa), -qc / qb),
-            np.where(quad, (-qb - sq) / (2.0 * qa), np.nan),
-        ]
-        real = np.where(quad, disc >= 0.0, np.abs(qb) > 1e-300)
-    for tau in roots:
-        inside = real & np.isfinite(tau) & (tau > 0.0) & (tau < hh)
-        val = value(np.where(inside, tau, 0.0))
-        candidates.append(np.where(inside, val, candidates[0]))
-    stack = np.stack(candidates)
-    return stack.min(axis=0), stack.max(axis=0)
+        # sqrt(disc < 0) is NaN, and a NaN root is never inside (0, h)
+        roots = -qb + np.multiply.outer(_ROOT_SIGNS, np.sqrt(disc))  # (2, ..., I, N)
+        roots /= 2.0 * qa
+        roots[0] = np.where(quad, roots[0], -qc / qb)
+    roots[1][~quad] = np.nan
+    # (NaN and infinite roots fail the comparisons)
+    inside = (roots > 0.0) & (roots < hh)
+    inside[0] &= quad | (np.abs(qb) > 1e-300)
+    tau = np.empty((4, *c0.shape))
+    tau[0] = 0.0
+    tau[1] = hh
+    tau[2:] = np.where(inside, roots, 0.0)
+    val = c0 + tau * (c1 + tau * (c2 + tau * c3))
+    return val.min(axis=0), val.max(axis=0)

@@ -62,8 +62,11 @@ def limit_violations(
     ``rtol``; positions by ``rtol * max(1, position_scale)`` (the task's
     largest waypoint magnitude), a rounding allowance on the scale of the motion.
     """
+    slack = rtol * max(1.0, position_scale)
+    if _all_within(peaks, limits, slack, rtol):
+        return []
     out: list[LimitViolation] = []
-    for name in ("velocity", "acceleration", "jerk"):
+    for name in _RATE_LIMITS:
         bound = getattr(limits, name)
         if bound is None:
             continue
@@ -73,8 +76,7 @@ def limit_violations(
             continue
         for j in np.argsort(-np.nan_to_num(peak / bound, nan=np.inf))[: int(over.sum())]:
             out.append(LimitViolation(name, int(j), joints[j], float(peak[j]), float(bound[j])))
-    slack = rtol * max(1.0, position_scale)
-    for name, sign in (("position_max", 1.0), ("position_min", -1.0)):
+    for name, sign in _POSITION_LIMITS:
         bound = getattr(limits, name)
         if bound is None:
             continue
@@ -86,6 +88,42 @@ def limit_violations(
             value = float(peaks[name][j])
             out.append(LimitViolation(name, int(j), joints[j], value, float(bound[j])))
     return out
+
+
+_RATE_LIMITS = ("velocity", "acceleration", "jerk")
+_POSITION_LIMITS = (("position_max", 1.0), ("position_min", -1.0))
+
+
+def _all_within(
+    peaks: Mapping[str, Sequence[float]], limits: Limits, slack: float, rtol: float
+) -> bool:
+    """True when :func:`limit_violations` finds nothing: its comparisons, on Python floats.
+
+    (A few microseconds for the usual answer instead of a dozen numpy calls.)
+    False, and the numpy path decides, whenever the peaks are not lists of one number per joint.
+    """
+    try:
+        for name in _RATE_LIMITS:
+            bound = getattr(limits, name)
+            if bound is None:
+                continue
+            peak, caps = peaks[name], (bound * (1.0 + rtol)).tolist()
+            if type(peak) is not list or len(peak) != len(caps):
+                return False
+            if not all(float(p) <= c for p, c in zip(peak, caps, strict=True)):
+                return False
+        for name, sign in _POSITION_LIMITS:
+            bound = getattr(limits, name)
+            if bound is None:
+                continue
+            peak, bounds = peaks[name], bound.tolist()
+            if type(peak) is not list or len(peak) != len(bounds):
+                return False
+            if not all(sign * (float(p) - b) <= slack for p, b in zip(peak, bounds, strict=True)):
+                return False
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _fail(task: Task, what: str) -> None:
@@ -105,54 +143,17 @@ def verify_trajectory(
     layout = knot_layout(m, task.free_knots)
     if traj.positions.shape != (layout.n_knots, n):
         _fail(task, f"trajectory has shape {traj.positions.shape}, expected {(layout.n_knots, n)}")
-    if not np.all(np.isfinite(traj.positions)) or not np.all(np.isfinite(traj.accelerations)):
+    if not np.isfinite(traj.positions).all() or not np.isfinite(traj.accelerations).all():
         _fail(task, "trajectory has non-finite values")
-    scale = max(1.0, float(np.max(np.abs(task.waypoints))))
+    scale = max(1.0, float(np.abs(task.waypoints).max()))
     miss = np.abs(traj.positions[layout.waypoint_knots] - task.waypoints)
     if miss.max() > 1e-9 * scale:
         i, j = np.unravel_index(int(miss.argmax()), miss.shape)
         _fail(task, f"waypoint {i} joint {task.joints[j]!r} missed by {miss[i, j]:.3g}")
-
-    # Continuity: the end of piece i, evaluated from its own polynomial, must
-    # meet the start of piece i+1 in position, velocity and acceleration.
-    coeffs = traj.polynomial_coefficients()  # (I, 4, N)
-    h = traj.intervals[:, None]
-    end_pos = coeffs[:, 0] + h * (coeffs[:, 1] + h * (coeffs[:, 2] + h * coeffs[:, 3]))
-    end_vel = coeffs[:, 1] + h * (2.0 * coeffs[:, 2] + 3.0 * h * coeffs[:, 3])
-    end_acc = 2.0 * coeffs[:, 2] + 6.0 * h * coeffs[:, 3]
-    for name, left, right, lim in (
-        ("position", end_pos, traj.positions[1:], scale),
-        ("velocity", end_vel, traj.velocities[1:], task.limits.velocity),
-        ("acceleration", end_acc, traj.accelerations[1:], task.limits.acceleration),
-    ):
-        gap = np.abs(left - right) / lim
-        if gap.max() > 1e-7:
-            i, j = np.unravel_index(int(gap.argmax()), gap.shape)
-            _fail(
-                task,
-                f"{name} jumps at knot {i + 1} joint {task.joints[j]!r} "
-                f"by {gap[i, j]:.3g} (relative)",
-            )
-
-    start, end = task.start_state, task.end_state
-    for name, got, want, lim in (
-        ("start velocity", traj.velocities[0], start.velocity, task.limits.velocity),
-        ("start acceleration", traj.accelerations[0], start.acceleration, task.limits.acceleration),
-        ("end velocity", end_vel[-1], end.velocity, task.limits.velocity),
-        ("end acceleration", end_acc[-1], end.acceleration, task.limits.acceleration),
-    ):
-        gap = np.abs(got - want) / lim
-        if gap.max() > 1e-7:
-            j = int(gap.argmax())
-            _fail(
-                task,
-                f"{name} of joint {task.joints[j]!r} is {float(got[j])!r}, "
-                f"expected {float(want[j])!r}",
-            )
-
-    short = traj.intervals < task.min_interval * (1.0 - 1e-12)
-    if np.any(short):
-        i = int(np.argmax(short))
+    ends = _check_continuity(traj, task, scale)
+    _check_boundary_states(traj, task, ends[1, -1], ends[2, -1])
+    if (traj.intervals < task.min_interval * (1.0 - 1e-12)).any():
+        i = int(np.argmax(traj.intervals < task.min_interval * (1.0 - 1e-12)))
         _fail(
             task,
             f"interval {i} is {float(traj.intervals[i])!r} s, "
@@ -164,6 +165,77 @@ def verify_trajectory(
     if broken:
         _fail(task, f"joint {broken[0].joint!r} breaks its limit: {broken[0]}")
     return peaks
+
+
+_CONTINUITY = ("position", "velocity", "acceleration")
+
+
+def _check_continuity(traj: Trajectory, task: Task, scale: float) -> np.ndarray:
+    """C2 continuity: the end of piece i, evaluated from its own polynomial, must
+    meet the start of piece i+1 in position, velocity and acceleration.
+
+    Returns the pieces' end states, shape (3, I, N): position, velocity, acceleration.
+    """
+    n = traj.n_joints
+    c0, c1, c2, c3 = traj.pieces()[:, 0]  # the position pieces
+    h = traj.intervals[:, None]
+    ends = np.empty((3, *c0.shape))
+    twice_c2 = 2.0 * c2
+    ends[0] = c0 + h * (c1 + h * (c2 + h * c3))
+    ends[1] = c1 + h * (twice_c2 + 3.0 * h * c3)
+    ends[2] = twice_c2 + 6.0 * h * c3
+    starts = np.empty_like(ends)
+    starts[0], starts[1], starts[2] = (
+        traj.positions[1:],
+        traj.velocities[1:],
+        traj.accelerations[1:],
+    )
+    scales = np.empty((3, 1, n))
+    scales[0], scales[1], scales[2] = scale, task.limits.velocity, task.limits.acceleration
+    gap = np.abs(ends - starts) / scales
+    for k, worst in enumerate(gap.reshape(3, -1).max(axis=1).tolist()):
+        if worst > 1e-7:
+            i, j = np.unravel_index(int(gap[k].argmax()), gap[k].shape)
+            _fail(
+                task,
+                f"{_CONTINUITY[k]} jumps at knot {i + 1} joint {task.joints[j]!r} "
+                f"by {gap[k, i, j]:.3g} (relative)",
+            )
+    return ends
+
+
+_BOUNDARY = ("start velocity", "start acceleration", "end velocity", "end acceleration")
+
+
+def _check_boundary_states(
+    traj: Trajectory, task: Task, end_velocity: np.ndarray, end_acceleration: np.ndarray
+) -> None:
+    """The motion starts and ends in the task's states (``end_*``: the last piece's end)."""
+    start, end = task.start_state, task.end_state
+    n = traj.n_joints
+    got, want, lim = np.empty((4, n)), np.empty((4, n)), np.empty((4, n))
+    got[0], got[1], got[2], got[3] = (
+        traj.velocities[0],
+        traj.accelerations[0],
+        end_velocity,
+        end_acceleration,
+    )
+    want[0], want[1], want[2], want[3] = (
+        start.velocity,
+        start.acceleration,
+        end.velocity,
+        end.acceleration,
+    )
+    lim[0::2], lim[1::2] = task.limits.velocity, task.limits.acceleration
+    gap = np.abs(got - want) / lim
+    for k, worst in enumerate(gap.max(axis=1).tolist()):
+        if worst > 1e-7:
+            j = int(gap[k].argmax())
+            _fail(
+                task,
+                f"{_BOUNDARY[k]} of joint {task.joints[j]!r} is {float(got[k, j])!r}, "
+                f"expected {float(want[k, j])!r}",
+            )
 
 
 def dense_check(
