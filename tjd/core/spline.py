@@ -37,9 +37,11 @@ from scipy.linalg.lapack import dgtsv
 __all__ = [
     "KnotSensitivities",
     "KnotStates",
+    "SplineEnds",
     "dense_knot_accelerations",
     "evaluate_knots",
     "evaluate_spline",
+    "spline_states",
     "waypoints_to_knots",
 ]
 
@@ -99,6 +101,33 @@ def _boundary(n: int, *states: np.ndarray | None) -> list[np.ndarray]:
     return [np.zeros(n) if x is None else np.asarray(x, dtype=float) for x in states]
 
 
+@dataclass(frozen=True)
+class SplineEnds:
+    """The start and end velocity and acceleration, shape (N,) each, arranged for the solve.
+
+    ``signed_velocity`` is ``[v_s, -v_e]`` and ``acceleration`` ``[a_s, a_e]``
+    (shape (2, N)): the virtual knots then read ``p + h v + h^2 a / 3 + ...``
+    at both ends, one array expression for the two. A problem builds this once
+    (:meth:`of`) for all its spline solves.
+    """
+
+    start_velocity: np.ndarray
+    start_acceleration: np.ndarray
+    end_velocity: np.ndarray
+    end_acceleration: np.ndarray
+    signed_velocity: np.ndarray
+    acceleration: np.ndarray
+
+    @classmethod
+    def of(cls, n: int, *states: np.ndarray | None) -> SplineEnds:
+        """From start velocity, start acceleration, end velocity, end acceleration (None: zero)."""
+        sv, sa, ev, ea = _boundary(n, *states)
+        signed_velocity, acceleration = np.empty((2, n)), np.empty((2, n))
+        signed_velocity[0], signed_velocity[1] = sv, -ev
+        acceleration[0], acceleration[1] = sa, ea
+        return cls(sv, sa, ev, ea, signed_velocity, acceleration)
+
+
 def evaluate_knots(
     intervals: np.ndarray,
     waypoints: np.ndarray,
@@ -133,55 +162,75 @@ def evaluate_spline(
     whose positions are given (:mod:`tjd.core.knots`); :func:`evaluate_knots` is
     the paper's case.
     """
+    ends = SplineEnds.of(
+        np.shape(knot_positions)[1],
+        start_velocity,
+        start_acceleration,
+        end_velocity,
+        end_acceleration,
+    )
+    return spline_states(intervals, knot_positions, ends, derivatives=derivatives)
+
+
+def spline_states(
+    intervals: np.ndarray,
+    knot_positions: np.ndarray,
+    ends: SplineEnds,
+    *,
+    derivatives: bool = False,
+) -> KnotStates:
+    """:func:`evaluate_spline` with the boundary states as :class:`SplineEnds`.
+
+    Rows ``[::K-1]`` of the knot arrays are the two ends and rows
+    ``[1:K-1:K-3]`` the two virtual knots, so each boundary term is one
+    (2, N) expression.
+    """
     h = np.asarray(intervals, dtype=float)
     k_count, n = np.shape(knot_positions)
     if h.shape != (k_count - 1,):
         raise ValueError(
             f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}"
         )
-    start_velocity, start_acceleration, end_velocity, end_acceleration = _boundary(
-        n, start_velocity, start_acceleration, end_velocity, end_acceleration
-    )
-
     last = k_count - 1  # index of the final knot
     vlast = k_count - 2  # index of the second virtual knot (= last interval index)
-    h0, hl = h[0], h[vlast]
+    virtual = slice(1, last, vlast - 1)  # rows 1 and vlast
+    h0, hl = float(h[0]), float(h[vlast])
+    h_ends = np.array([[h0], [hl]])
+    hc = h[:, None]
 
     p = np.array(knot_positions, dtype=float)
     # Virtual knots as c + d * a (the a-independent part goes into the RHS).
-    c_first = p[0] + h0 * start_velocity + h0 * h0 * start_acceleration / 3.0
-    c_last = p[last] - hl * end_velocity + hl * hl * end_acceleration / 3.0
+    c_virtual = (
+        p[::last] + h_ends * ends.signed_velocity + h_ends * h_ends * ends.acceleration / 3.0
+    )
     d_first = h0 * h0 / 6.0
     d_last = hl * hl / 6.0
-    p[1] = c_first
-    p[vlast] = c_last
+    p[virtual] = c_virtual
 
     # Rows r = 0..L-1 stand for the continuity equation at knot k = r + 1.
-    slope = (p[1:] - p[:-1]) / h[:, None]  # (K-1, N)
+    slope = (p[1:] - p[:-1]) / hc  # (K-1, N)
     rhs = 6.0 * (slope[1:] - slope[:-1])  # (L, N)
-    rhs[0] -= h0 * start_acceleration
-    rhs[-1] -= hl * end_acceleration
+    rhs[:: vlast - 1] -= h_ends * ends.acceleration  # rows 0 and L-1
 
     banded = _continuity_matrix(h, d_first, d_last)
     moments = _solve_tridiagonal(banded, rhs)
 
     a = np.empty((k_count, n))
-    a[0] = start_acceleration
     a[1:last] = moments
-    a[last] = end_acceleration
-    p[1] = c_first + d_first * a[1]
-    p[vlast] = c_last + d_last * a[vlast]
+    a[::last] = ends.acceleration
+    p[virtual] = c_virtual + np.array([[d_first], [d_last]]) * a[virtual]
 
-    slope = (p[1:] - p[:-1]) / h[:, None]
+    slope = (p[1:] - p[:-1]) / hc
+    a_third, a_sixth = a / 3.0, a / 6.0
     v = np.empty((k_count, n))
-    v[:last] = slope - h[:, None] * (a[:-1] / 3.0 + a[1:] / 6.0)
-    v[last] = slope[-1] + hl * (a[last] / 3.0 + a[vlast] / 6.0)
-    jerk = (a[1:] - a[:-1]) / h[:, None]
+    v[:last] = slope - hc * (a_third[:-1] + a_sixth[1:])
+    v[last] = slope[-1] + hl * (a_third[last] + a_sixth[vlast])
+    jerk = (a[1:] - a[:-1]) / hc
 
     sens = None
     if derivatives:
         sens = _sensitivities(
-            h, p, a, v, jerk, start_velocity, end_velocity, d_first, d_last, banded
+            h, p, a, v, jerk, ends.start_velocity, ends.end_velocity, d_first, d_last, banded
         )
     return KnotStates(h, p, v, a, jerk, sens)
 
@@ -192,18 +241,18 @@ def _continuity_matrix(h: np.ndarray, d_first: float, d_last: float) -> np.ndarr
     ``d_first``, ``d_last``: how the virtual knots' positions depend on a_1 and a_{K-2}.
     """
     vlast = h.shape[0] - 1
-    lower = h[1:-1].copy()  # A[r+1, r] = h_{r+1}
-    diag = 2.0 * (h[:-1] + h[1:])  # A[r, r] = 2 (h_r + h_{r+1})
-    upper = h[1:-1].copy()  # A[r, r+1] = h_{r+1}
+    banded = np.zeros((3, vlast))
+    banded[0, 1:] = h[1:-1]  # upper: A[r, r+1] = h_{r+1}
+    banded[2, :-1] = h[1:-1]  # lower: A[r+1, r] = h_{r+1}
+    diag = banded[1]  # A[r, r] = 2 (h_r + h_{r+1})
+    np.add(h[:-1], h[1:], out=diag)
+    diag *= 2.0
     # Coefficients of p_1 in rows k=1, 2 and of p_{K-2} in rows k=K-2, K-3.
-    diag[0] += 6.0 * (1.0 / h[0] + 1.0 / h[1]) * d_first
-    lower[0] += -6.0 / h[1] * d_first
-    diag[-1] += 6.0 * (1.0 / h[vlast] + 1.0 / h[vlast - 1]) * d_last
-    upper[-1] += -6.0 / h[vlast - 1] * d_last
-    banded = np.zeros((3, diag.shape[0]))
-    banded[0, 1:] = upper
-    banded[1, :] = diag
-    banded[2, :-1] = lower
+    h0, h1, hl, hl1 = float(h[0]), float(h[1]), float(h[vlast]), float(h[vlast - 1])
+    diag[0] += 6.0 * (1.0 / h0 + 1.0 / h1) * d_first
+    banded[2, 0] += -6.0 / h1 * d_first
+    diag[-1] += 6.0 * (1.0 / hl + 1.0 / hl1) * d_last
+    banded[0, -1] += -6.0 / hl1 * d_last
     return banded
 
 
