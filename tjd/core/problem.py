@@ -13,11 +13,12 @@ results with different code.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from ..errors import InfeasibleError
-from .spline import KnotStates, evaluate_spline, waypoints_to_knots
+from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
 from .task import Task
 
 __all__ = ["Constraints", "Evaluation", "Problem"]
@@ -72,29 +73,44 @@ class Problem:
         self.weights = task.weights
         self.min_interval = task.min_interval
         self.start, self.end = task.start_state, task.end_state
-        self.rests_at_ends = task.rests_at_ends
+        # (task.rests_at_ends, without building the default states again)
+        self.rests_at_ends = self.start.is_zero and self.end.is_zero
         self.has_position_limits = (
             self.limits.position_min is not None or self.limits.position_max is not None
         )
         self._check_boundary_states()
+        self._spline_ends = SplineEnds.of(
+            self.n_joints,
+            self.start.velocity,
+            self.start.acceleration,
+            self.end.velocity,
+            self.end.acceleration,
+        )
+        # The limits that scale (velocity, acceleration, jerk when bounded), shape (L, N).
+        rate = [self.limits.velocity, self.limits.acceleration]
+        if self.limits.jerk is not None:
+            rate.append(self.limits.jerk)
+        self._rate_limits = np.array(rate, dtype=float)
 
     def _check_boundary_states(self) -> None:
         names = self.task.joints
-        for side, vel, acc in (
-            ("start", self.start.velocity, self.start.acceleration),
-            ("end", self.end.velocity, self.end.acceleration),
-        ):
+        # (Python floats: the same comparisons as numpy's, a dozen array calls fewer)
+        v_lim = np.asarray(self.limits.velocity, dtype=float).tolist()
+        a_lim = np.asarray(self.limits.acceleration, dtype=float).tolist()
+        for side, state in (("start", self.start), ("end", self.end)):
+            vel = np.asarray(state.velocity, dtype=float).tolist()
+            acc = np.asarray(state.acceleration, dtype=float).tolist()
             for j in range(self.n_joints):
-                if abs(vel[j]) > self.limits.velocity[j]:
+                if abs(vel[j]) > v_lim[j]:
                     raise InfeasibleError(
-                        f"joint {names[j]!r}: {side} velocity {float(vel[j])!r} "
-                        f"exceeds the velocity limit {float(self.limits.velocity[j])!r}",
+                        f"joint {names[j]!r}: {side} velocity {vel[j]!r} "
+                        f"exceeds the velocity limit {v_lim[j]!r}",
                         f"/{side}/velocity/{j}",
                     )
-                if abs(acc[j]) > self.limits.acceleration[j]:
+                if abs(acc[j]) > a_lim[j]:
                     raise InfeasibleError(
-                        f"joint {names[j]!r}: {side} acceleration {float(acc[j])!r} "
-                        f"exceeds the acceleration limit {float(self.limits.acceleration[j])!r}",
+                        f"joint {names[j]!r}: {side} acceleration {acc[j]!r} "
+                        f"exceeds the acceleration limit {a_lim[j]!r}",
                         f"/{side}/acceleration/{j}",
                     )
 
@@ -109,35 +125,30 @@ class Problem:
         ``knot_positions`` shape (K, N) gives the free knots' positions (:mod:`tjd.core.knots`).
         """
         knots = self.knot_positions if knot_positions is None else knot_positions
-        return evaluate_spline(
-            h,
-            knots,
-            self.start.velocity,
-            self.start.acceleration,
-            self.end.velocity,
-            self.end.acceleration,
-            derivatives=derivatives,
-        )
+        return spline_states(h, knots, self._spline_ends, derivatives=derivatives)
 
     def evaluate(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> Evaluation:
         """Objective and worst violation at h (exact peaks from the knot states)."""
         h = np.asarray(h, dtype=float)
         ks = self.states(h, knot_positions=knot_positions)
-        objective = self.weights.time * float(h.sum()) + self.weights.jerk * float(
-            np.abs(ks.jerk).max(axis=0).sum()
-        )
-        return Evaluation(h, objective, self.violation(ks), ks)
+        peaks = self._peaks(ks)
+        objective = self.weights.time * float(h.sum()) + self.weights.jerk * float(peaks[2].sum())
+        return Evaluation(h, objective, self._violation(ks, peaks), ks)
 
     def violation(self, ks: KnotStates) -> float:
         """Worst normalised limit excess at the knot states (<= 0: every limit met)."""
-        vpk, apk, jpk = self._peaks(ks)
-        ratios = [np.max(vpk / self.limits.velocity), np.max(apk / self.limits.acceleration)]
-        if self.limits.jerk is not None:
-            ratios.append(np.max(jpk / self.limits.jerk))
-        violation = float(max(ratios)) - 1.0
+        return self._violation(ks, self._peaks(ks))
+
+    def _violation(self, ks: KnotStates, peaks: np.ndarray) -> float:
+        """:meth:`violation` given the knot states' :meth:`_peaks`."""
+        # per limit the worst joint; Python's max over them, as the list of three before
+        ratios = (peaks[: len(self._rate_limits)] / self._rate_limits).max(axis=1).tolist()
+        violation = max(ratios) - 1.0
         if self.limits.position_min is not None or self.limits.position_max is not None:
             violation = max(violation, self._position_violation(ks))
-        return max(violation, float(np.max(self.min_interval - ks.intervals) / self.min_interval))
+        # max_i (m - h_i) is m - min_i h_i exactly (rounding is monotonic)
+        shortest = float(ks.intervals.min())
+        return max(violation, (self.min_interval - shortest) / self.min_interval)
 
     @staticmethod
     def _velocity_extremum(ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -154,12 +165,23 @@ class Problem:
         at_end = tau >= h
         return v0 + tau * (a0 + 0.5 * jerk * tau), tau, at_end
 
-    def _peaks(self, ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        v_ext, _, _ = self._velocity_extremum(ks)
-        vpk = np.maximum(np.abs(ks.velocity).max(axis=0), np.abs(v_ext).max(axis=0))
-        apk = np.abs(ks.acceleration).max(axis=0)
-        jpk = np.abs(ks.jerk).max(axis=0)
-        return vpk, apk, jpk
+    @staticmethod
+    def _peaks(ks: KnotStates) -> np.ndarray:
+        """Per joint the peak |velocity|, |acceleration| and |jerk|, shape (3, N).
+
+        The velocity's: at the knots and at each interval's acceleration zero
+        clamped into [0, h_i] (as :meth:`_velocity_extremum`, whose clamp may
+        differ from this one in the sign of a zero tau only: no |velocity| changes).
+        """
+        a0, jerk, v0 = ks.acceleration[:-1], ks.jerk, ks.velocity[:-1]
+        tau = np.divide(-a0, jerk, out=np.zeros(jerk.shape), where=jerk != 0.0)
+        tau = np.minimum(np.maximum(tau, 0.0), ks.intervals[:, None])
+        v_ext = v0 + tau * (a0 + 0.5 * jerk * tau)
+        peaks = np.empty((3, jerk.shape[1]))
+        np.maximum(np.abs(ks.velocity).max(axis=0), np.abs(v_ext).max(axis=0), out=peaks[0])
+        np.abs(ks.acceleration).max(axis=0, out=peaks[1])
+        np.abs(jerk).max(axis=0, out=peaks[2])
+        return peaks
 
     def _position_extremes(self, ks: KnotStates, derivatives: bool = False):
         """Per-interval min and max positions (I, N), with gradients (I, I, N) if asked."""
@@ -237,11 +259,8 @@ class Problem:
         the virtual knots (in thirds when M = 2). Shape (M+1,) in [s].
         """
         q = self.waypoints
-        d = np.abs(q[1:] - q[:-1])  # (M-1, N)
-        if q.shape[0] == 2:
-            dd = np.repeat(d / 3.0, 3, axis=0)
-        else:
-            dd = np.concatenate([d[:1] / 2.0, d[:1] / 2.0, d[1:-1], d[-1:] / 2.0, d[-1:] / 2.0])
+        rows, divisors = _guess_segments(q.shape[0])
+        dd = np.abs(q[1:] - q[:-1])[rows] / divisors  # (M+1, N)
         h = np.maximum(
             1.5 * dd / self.limits.velocity, 2.0 * np.sqrt(dd / self.limits.acceleration)
         )
@@ -261,14 +280,11 @@ class Problem:
         scale and are not considered.
         """
         ks = self.states(h, knot_positions=knot_positions)
-        vpk, apk, jpk = self._peaks(ks)
-        c = max(
-            float(np.max(vpk / self.limits.velocity)),
-            float(np.sqrt(np.max(apk / self.limits.acceleration))),
-        )
+        ratio = (self._peaks(ks)[: len(self._rate_limits)] / self._rate_limits).max(axis=1)
+        c = max(float(ratio[0]), float(np.sqrt(ratio[1])))
         if self.limits.jerk is not None:
-            c = max(c, float(np.cbrt(np.max(jpk / self.limits.jerk))))
-        return max(c, float(self.min_interval / np.min(h)))
+            c = max(c, float(np.cbrt(ratio[2])))
+        return max(c, float(self.min_interval / ks.intervals.min()))
 
     def polished(self, h: np.ndarray) -> np.ndarray:
         """A converged point made exactly feasible where the scaling law allows.
@@ -407,6 +423,24 @@ class Problem:
             values.append((pmin - self.limits.position_min - LIMIT_MARGIN * span) / span)
             if derivatives:
                 grads.append(gmin / span)
+
+
+@lru_cache(maxsize=64)
+def _guess_segments(n_waypoints: int) -> tuple[np.ndarray, np.ndarray]:
+    """How :meth:`Problem.initial_guess` splits the M - 1 waypoint segments into M + 1 intervals.
+
+    Returns (segment of each interval, shape (M+1,); its divisor, shape (M+1, 1)):
+    the first and last segments halved by the virtual knots, in thirds when M = 2
+    (x / 1 is x exactly). Read-only.
+    """
+    if n_waypoints == 2:
+        rows, divisors = np.zeros(3, dtype=int), np.full((3, 1), 3.0)
+    else:
+        rows = np.clip(np.arange(-1, n_waypoints), 0, n_waypoints - 2)
+        divisors = np.ones((n_waypoints + 1, 1))
+        divisors[[0, 1, -2, -1]] = 2.0
+    rows.flags.writeable = divisors.flags.writeable = False
+    return rows, divisors
 
 
 def _epigraph_jacobian(

@@ -180,7 +180,8 @@ class BoundaryState:
 
     @property
     def is_zero(self) -> bool:
-        return not (np.any(self.velocity) or np.any(self.acceleration))
+        # (the arrays' own any(): np.any costs twice as much on these tiny arrays)
+        return not (np.asarray(self.velocity).any() or np.asarray(self.acceleration).any())
 
     def to_dict(self) -> dict[str, list[float]]:
         return {"velocity": self.velocity.tolist(), "acceleration": self.acceleration.tolist()}
