@@ -73,12 +73,6 @@ class Problem:
         self.weights = task.weights
         self.min_interval = task.min_interval
         self.start, self.end = task.start_state, task.end_state
-        # (task.rests_at_ends, without building the default states again)
-        self.rests_at_ends = self.start.is_zero and self.end.is_zero
-        self.has_position_limits = (
-            self.limits.position_min is not None or self.limits.position_max is not None
-        )
-        self._check_boundary_states()
         self._spline_ends = SplineEnds.of(
             self.n_joints,
             self.start.velocity,
@@ -86,6 +80,12 @@ class Problem:
             self.end.velocity,
             self.end.acceleration,
         )
+        # task.rests_at_ends (both states zero), read off the arrays just built
+        self.rests_at_ends = self._spline_ends.zero
+        self.has_position_limits = (
+            self.limits.position_min is not None or self.limits.position_max is not None
+        )
+        self._check_boundary_states()
         # The limits that scale (velocity, acceleration, jerk when bounded), shape (L, N).
         rate = [self.limits.velocity, self.limits.acceleration]
         if self.limits.jerk is not None:

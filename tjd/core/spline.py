@@ -30,6 +30,7 @@ This module is pure numpy/scipy: no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dgtsv
@@ -101,8 +102,11 @@ def _boundary(n: int, *states: np.ndarray | None) -> list[np.ndarray]:
     return [np.zeros(n) if x is None else np.asarray(x, dtype=float) for x in states]
 
 
-@dataclass(frozen=True)
-class SplineEnds:
+#: End intervals below this [s] square without overflow (the at-rest shortcut's condition).
+_SAFE_INTERVAL = 1e150
+
+
+class SplineEnds(NamedTuple):
     """The start and end velocity and acceleration, shape (N,) each, arranged for the solve.
 
     ``signed_velocity`` is ``[v_s, -v_e]`` and ``acceleration`` ``[a_s, a_e]``
@@ -117,15 +121,22 @@ class SplineEnds:
     end_acceleration: np.ndarray
     signed_velocity: np.ndarray
     acceleration: np.ndarray
+    zero: bool  # no entry is nonzero (rest to rest)
+    at_rest: bool  # every entry is +0.0 (not -0.0, not NaN)
 
     @classmethod
     def of(cls, n: int, *states: np.ndarray | None) -> SplineEnds:
         """From start velocity, start acceleration, end velocity, end acceleration (None: zero)."""
         sv, sa, ev, ea = _boundary(n, *states)
-        signed_velocity, acceleration = np.empty((2, n)), np.empty((2, n))
-        signed_velocity[0], signed_velocity[1] = sv, -ev
-        acceleration[0], acceleration[1] = sa, ea
-        return cls(sv, sa, ev, ea, signed_velocity, acceleration)
+        raw = np.empty((4, n))  # v_s, v_e, a_s, a_e
+        raw[0], raw[1], raw[2], raw[3] = sv, ev, sa, ea
+        zero = not raw.any()
+        at_rest = zero and not np.signbit(raw).any()
+        return cls(sv, sa, ev, ea, raw[:2] * _END_SIGNS, raw[2:], zero, at_rest)
+
+
+#: Row signs making ``[v_s, v_e]`` into :attr:`SplineEnds.signed_velocity` (x * -1 is -x exactly).
+_END_SIGNS = np.array([[1.0], [-1.0]])
 
 
 def evaluate_knots(
@@ -195,14 +206,20 @@ def spline_states(
     vlast = k_count - 2  # index of the second virtual knot (= last interval index)
     virtual = slice(1, last, vlast - 1)  # rows 1 and vlast
     h0, hl = float(h[0]), float(h[vlast])
-    h_ends = np.array([[h0], [hl]])
     hc = h[:, None]
+    # At rest with sane end intervals every boundary term is h * (+0) = +0 exactly:
+    # adding it only turns a -0 into +0, subtracting it changes nothing.
+    rest = ends.at_rest and 0.0 < h0 < _SAFE_INTERVAL and 0.0 < hl < _SAFE_INTERVAL
 
     p = np.array(knot_positions, dtype=float)
     # Virtual knots as c + d * a (the a-independent part goes into the RHS).
-    c_virtual = (
-        p[::last] + h_ends * ends.signed_velocity + h_ends * h_ends * ends.acceleration / 3.0
-    )
+    if rest:
+        c_virtual = p[::last] + 0.0
+    else:
+        h_ends = np.array([[h0], [hl]])
+        c_virtual = (
+            p[::last] + h_ends * ends.signed_velocity + h_ends * h_ends * ends.acceleration / 3.0
+        )
     d_first = h0 * h0 / 6.0
     d_last = hl * hl / 6.0
     p[virtual] = c_virtual
@@ -210,7 +227,8 @@ def spline_states(
     # Rows r = 0..L-1 stand for the continuity equation at knot k = r + 1.
     slope = (p[1:] - p[:-1]) / hc  # (K-1, N)
     rhs = 6.0 * (slope[1:] - slope[:-1])  # (L, N)
-    rhs[:: vlast - 1] -= h_ends * ends.acceleration  # rows 0 and L-1
+    if not rest:
+        rhs[:: vlast - 1] -= h_ends * ends.acceleration  # rows 0 and L-1
 
     banded = _continuity_matrix(h, d_first, d_last)
     moments = _solve_tridiagonal(banded, rhs)

@@ -211,7 +211,6 @@ def _check_boundary_states(
     traj: Trajectory, task: Task, end_velocity: np.ndarray, end_acceleration: np.ndarray
 ) -> None:
     """The motion starts and ends in the task's states (``end_*``: the last piece's end)."""
-    start, end = task.start_state, task.end_state
     n = traj.n_joints
     got, want, lim = np.empty((4, n)), np.empty((4, n)), np.empty((4, n))
     got[0], got[1], got[2], got[3] = (
@@ -220,12 +219,11 @@ def _check_boundary_states(
         end_velocity,
         end_acceleration,
     )
-    want[0], want[1], want[2], want[3] = (
-        start.velocity,
-        start.acceleration,
-        end.velocity,
-        end.acceleration,
-    )
+    for rows, state in ((slice(0, 2), task.start), (slice(2, 4), task.end)):
+        if state is None:  # at rest (task.start_state, task.end_state)
+            want[rows] = 0.0
+        else:
+            want[rows.start], want[rows.start + 1] = state.velocity, state.acceleration
     lim[0::2], lim[1::2] = task.limits.velocity, task.limits.acceleration
     gap = np.abs(got - want) / lim
     for k, worst in enumerate(gap.max(axis=1).tolist()):
