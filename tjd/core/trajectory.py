@@ -211,13 +211,12 @@ def _poly_range(coeffs: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarr
         roots = -qb + np.multiply.outer(_ROOT_SIGNS, np.sqrt(disc))  # (2, ..., I, N)
         roots /= 2.0 * qa
         roots[0] = np.where(quad, roots[0], -qc / qb)
-    roots[1][~quad] = np.nan
     # (NaN and infinite roots fail the comparisons)
     inside = (roots > 0.0) & (roots < hh)
-    inside[0] &= quad | (np.abs(qb) > 1e-300)
-    tau = np.empty((4, *c0.shape))
-    tau[0] = 0.0
+    inside[0] &= quad | (np.abs(qb) > 1e-300)  # a linear derivative's root: if it has one
+    inside[1] &= quad  # only a quadratic has a second
+    tau = np.zeros((4, *c0.shape))
     tau[1] = hh
-    tau[2:] = np.where(inside, roots, 0.0)
+    np.copyto(tau[2:], roots, where=inside)
     val = c0 + tau * (c1 + tau * (c2 + tau * c3))
     return val.min(axis=0), val.max(axis=0)
