@@ -236,13 +236,13 @@ def spline_states(
     a = np.empty((k_count, n))
     a[1:last] = moments
     a[::last] = ends.acceleration
-    p[virtual] = c_virtual + np.array([[d_first], [d_last]]) * a[virtual]
+    np.add(c_virtual, np.array([[d_first], [d_last]]) * a[virtual], out=p[virtual])
 
     slope = (p[1:] - p[:-1]) / hc
     a_third, a_sixth = a / 3.0, a / 6.0
     v = np.empty((k_count, n))
-    v[:last] = slope - hc * (a_third[:-1] + a_sixth[1:])
-    v[last] = slope[-1] + hl * (a_third[last] + a_sixth[vlast])
+    np.subtract(slope, hc * (a_third[:-1] + a_sixth[1:]), out=v[:last])
+    np.add(slope[-1], hl * (a_third[last] + a_sixth[vlast]), out=v[last])
     jerk = (a[1:] - a[:-1]) / hc
 
     sens = None

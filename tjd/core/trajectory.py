@@ -53,8 +53,8 @@ class Trajectory:
         slope = (p[1:] - p[:-1]) / hh
         a_third, a_sixth = a / 3.0, a / 6.0
         v = np.empty_like(p)
-        v[:-1] = slope - hh * (a_third[:-1] + a_sixth[1:])
-        v[-1] = slope[-1] + h[-1] * (a_third[-1] + a_sixth[-2])
+        np.subtract(slope, hh * (a_third[:-1] + a_sixth[1:]), out=v[:-1])
+        np.add(slope[-1], h[-1] * (a_third[-1] + a_sixth[-2]), out=v[-1])
         self.knot_times = t
         self.positions = p
         self.velocities = v
