@@ -29,6 +29,7 @@ class Trajectory:
         "_h",
         "accelerations",
         "jerks",
+        "knot_states",
         "knot_times",
         "positions",
         "velocities",
@@ -52,13 +53,14 @@ class Trajectory:
         hh = h[:, None]
         slope = (p[1:] - p[:-1]) / hh
         a_third, a_sixth = a / 3.0, a / 6.0
-        v = np.empty_like(p)
+        #: Shape (3, K, N): positions, velocities, accelerations at the knots (the three are views).
+        self.knot_states = states = np.empty((3, *p.shape))
+        states[0], states[2] = p, a
+        v = states[1]
         np.subtract(slope, hh * (a_third[:-1] + a_sixth[1:]), out=v[:-1])
         np.add(slope[-1], h[-1] * (a_third[-1] + a_sixth[-2]), out=v[-1])
         self.knot_times = t
-        self.positions = p
-        self.velocities = v
-        self.accelerations = a
+        self.positions, self.velocities, self.accelerations = states
         self.jerks = (a[1:] - a[:-1]) / hh
         self._h = h
         self._coefficients: np.ndarray | None = None
@@ -154,9 +156,7 @@ class Trajectory:
         """
         if self._coefficients is None:
             c = np.empty((4, 2, *self.jerks.shape))
-            c[0, 0] = self.positions[:-1]
-            c[1, 0] = self.velocities[:-1]
-            c[2, 0] = self.accelerations[:-1]
+            c[:3, 0] = self.knot_states[:, :-1]
             c[3, 0] = self.jerks
             c[2:, 0] /= _TAYLOR_DIVISORS
             c[:3, 1] = c[1:, 0] * _DERIVATIVE_FACTORS

@@ -151,7 +151,7 @@ def verify_trajectory(
         i, j = np.unravel_index(int(miss.argmax()), miss.shape)
         _fail(task, f"waypoint {i} joint {task.joints[j]!r} missed by {miss[i, j]:.3g}")
     ends = _check_continuity(traj, task, scale)
-    _check_boundary_states(traj, task, ends[1, -1], ends[2, -1])
+    _check_boundary_states(traj, task, ends[1:, -1])
     if (traj.intervals < task.min_interval * (1.0 - 1e-12)).any():
         i = int(np.argmax(traj.intervals < task.min_interval * (1.0 - 1e-12)))
         _fail(
@@ -181,18 +181,12 @@ def _check_continuity(traj: Trajectory, task: Task, scale: float) -> np.ndarray:
     h = traj.intervals[:, None]
     ends = np.empty((3, *c0.shape))
     twice_c2 = 2.0 * c2
-    ends[0] = c0 + h * (c1 + h * (c2 + h * c3))
-    ends[1] = c1 + h * (twice_c2 + 3.0 * h * c3)
-    ends[2] = twice_c2 + 6.0 * h * c3
-    starts = np.empty_like(ends)
-    starts[0], starts[1], starts[2] = (
-        traj.positions[1:],
-        traj.velocities[1:],
-        traj.accelerations[1:],
-    )
+    np.add(c0, h * (c1 + h * (c2 + h * c3)), out=ends[0])
+    np.add(c1, h * (twice_c2 + 3.0 * h * c3), out=ends[1])
+    np.add(twice_c2, 6.0 * h * c3, out=ends[2])
     scales = np.empty((3, 1, n))
     scales[0], scales[1], scales[2] = scale, task.limits.velocity, task.limits.acceleration
-    gap = np.abs(ends - starts) / scales
+    gap = np.abs(ends - traj.knot_states[:, 1:]) / scales
     for k, worst in enumerate(gap.reshape(3, -1).max(axis=1).tolist()):
         if worst > 1e-7:
             i, j = np.unravel_index(int(gap[k].argmax()), gap[k].shape)
@@ -204,35 +198,38 @@ def _check_continuity(traj: Trajectory, task: Task, scale: float) -> np.ndarray:
     return ends
 
 
-_BOUNDARY = ("start velocity", "start acceleration", "end velocity", "end acceleration")
+_BOUNDARY = (  # (name, quantity, end) in the boundary gaps
+    ("start velocity", 0, 0),
+    ("start acceleration", 1, 0),
+    ("end velocity", 0, 1),
+    ("end acceleration", 1, 1),
+)
 
 
-def _check_boundary_states(
-    traj: Trajectory, task: Task, end_velocity: np.ndarray, end_acceleration: np.ndarray
-) -> None:
-    """The motion starts and ends in the task's states (``end_*``: the last piece's end)."""
+def _check_boundary_states(traj: Trajectory, task: Task, last_end: np.ndarray) -> None:
+    """The motion starts and ends in the task's states.
+
+    ``last_end`` shape (2, N): the last piece's end velocity and acceleration.
+    Gaps are (quantity: velocity, acceleration; end: start, end; joint).
+    """
     n = traj.n_joints
-    got, want, lim = np.empty((4, n)), np.empty((4, n)), np.empty((4, n))
-    got[0], got[1], got[2], got[3] = (
-        traj.velocities[0],
-        traj.accelerations[0],
-        end_velocity,
-        end_acceleration,
-    )
-    for rows, state in ((slice(0, 2), task.start), (slice(2, 4), task.end)):
+    got, want, lim = np.empty((2, 2, n)), np.empty((2, 2, n)), np.empty((2, 1, n))
+    got[:, 0], got[:, 1] = traj.knot_states[1:, 0], last_end
+    for end, state in ((0, task.start), (1, task.end)):
         if state is None:  # at rest (task.start_state, task.end_state)
-            want[rows] = 0.0
+            want[:, end] = 0.0
         else:
-            want[rows.start], want[rows.start + 1] = state.velocity, state.acceleration
-    lim[0::2], lim[1::2] = task.limits.velocity, task.limits.acceleration
+            want[0, end], want[1, end] = state.velocity, state.acceleration
+    lim[0], lim[1] = task.limits.velocity, task.limits.acceleration
     gap = np.abs(got - want) / lim
-    for k, worst in enumerate(gap.max(axis=1).tolist()):
-        if worst > 1e-7:
-            j = int(gap[k].argmax())
+    worst = gap.max(axis=2).tolist()
+    for name, k, end in _BOUNDARY:
+        if worst[k][end] > 1e-7:
+            j = int(gap[k, end].argmax())
             _fail(
                 task,
-                f"{_BOUNDARY[k]} of joint {task.joints[j]!r} is {float(got[k, j])!r}, "
-                f"expected {float(want[k, j])!r}",
+                f"{name} of joint {task.joints[j]!r} is {float(got[k, end, j])!r}, "
+                f"expected {float(want[k, end, j])!r}",
             )
 
 
