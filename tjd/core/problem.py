@@ -73,12 +73,13 @@ class Problem:
         self.weights = task.weights
         self.min_interval = task.min_interval
         self.start, self.end = task.start_state, task.end_state
+        start, end = task.start, task.end  # None: at rest
         self._spline_ends = SplineEnds.of(
             self.n_joints,
-            self.start.velocity,
-            self.start.acceleration,
-            self.end.velocity,
-            self.end.acceleration,
+            None if start is None else start.velocity,
+            None if start is None else start.acceleration,
+            None if end is None else end.velocity,
+            None if end is None else end.acceleration,
         )
         # task.rests_at_ends (both states zero), read off the arrays just built
         self.rests_at_ends = self._spline_ends.zero

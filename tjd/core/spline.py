@@ -127,8 +127,11 @@ class SplineEnds(NamedTuple):
     @classmethod
     def of(cls, n: int, *states: np.ndarray | None) -> SplineEnds:
         """From start velocity, start acceleration, end velocity, end acceleration (None: zero)."""
+        if all(x is None for x in states):  # at rest: no need to look
+            raw = np.zeros((4, n))  # v_s, v_e, a_s, a_e
+            return cls(raw[0], raw[2], raw[1], raw[3], raw[:2] * _END_SIGNS, raw[2:], True, True)
         sv, sa, ev, ea = _boundary(n, *states)
-        raw = np.empty((4, n))  # v_s, v_e, a_s, a_e
+        raw = np.empty((4, n))
         raw[0], raw[1], raw[2], raw[3] = sv, ev, sa, ea
         zero = not raw.any()
         at_rest = zero and not np.signbit(raw).any()
