@@ -140,6 +140,7 @@ class SplineEnds(NamedTuple):
 
 #: Row signs making ``[v_s, v_e]`` into :attr:`SplineEnds.signed_velocity` (x * -1 is -x exactly).
 _END_SIGNS = np.array([[1.0], [-1.0]])
+_END_SIGNS.flags.writeable = False
 
 
 def evaluate_knots(

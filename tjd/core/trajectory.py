@@ -189,6 +189,8 @@ _TAYLOR_DIVISORS = np.array([2.0, 6.0])[:, None, None]
 _DERIVATIVE_FACTORS = np.array([1.0, 2.0, 3.0])[:, None, None]
 #: Signs of the square root in the two roots of a quadratic.
 _ROOT_SIGNS = np.array([1.0, -1.0])
+for _constant in (_TAYLOR_DIVISORS, _DERIVATIVE_FACTORS, _ROOT_SIGNS):
+    _constant.flags.writeable = False
 
 
 def _poly_range(coeffs: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
