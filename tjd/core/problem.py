@@ -176,13 +176,18 @@ class Problem:
         """
         a0, jerk, v0 = ks.acceleration[:-1], ks.jerk, ks.velocity[:-1]
         tau = np.divide(-a0, jerk, out=np.zeros(jerk.shape), where=jerk != 0.0)
-        tau = np.minimum(np.maximum(tau, 0.0), ks.intervals[:, None])
-        v_ext = v0 + tau * (a0 + 0.5 * jerk * tau)
-        peaks = np.empty((3, jerk.shape[1]))
-        np.maximum(np.abs(ks.velocity).max(axis=0), np.abs(v_ext).max(axis=0), out=peaks[0])
-        np.abs(ks.acceleration).max(axis=0, out=peaks[1])
-        np.abs(jerk).max(axis=0, out=peaks[2])
-        return peaks
+        np.maximum(tau, 0.0, out=tau)
+        np.minimum(tau, ks.intervals[:, None], out=tau)
+        # |velocity| at the knots and the extrema, |acceleration|, |jerk|: one buffer,
+        # one max per quantity (reduceat over its rows)
+        k_count, i_count = ks.velocity.shape[0], jerk.shape[0]
+        values = np.empty((2 * (k_count + i_count), jerk.shape[1]))
+        values[:k_count] = ks.velocity
+        np.add(v0, tau * (a0 + 0.5 * jerk * tau), out=values[k_count : k_count + i_count])
+        values[k_count + i_count : 2 * k_count + i_count] = ks.acceleration
+        values[2 * k_count + i_count :] = jerk
+        np.abs(values, out=values)
+        return np.maximum.reduceat(values, [0, k_count + i_count, 2 * k_count + i_count], axis=0)
 
     def _position_extremes(self, ks: KnotStates, derivatives: bool = False):
         """Per-interval min and max positions (I, N), with gradients (I, I, N) if asked."""
