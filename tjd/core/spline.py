@@ -30,6 +30,7 @@ This module is pure numpy/scipy: no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dgtsv
@@ -37,9 +38,11 @@ from scipy.linalg.lapack import dgtsv
 __all__ = [
     "KnotSensitivities",
     "KnotStates",
+    "SplineEnds",
     "dense_knot_accelerations",
     "evaluate_knots",
     "evaluate_spline",
+    "spline_states",
     "waypoints_to_knots",
 ]
 
@@ -99,6 +102,47 @@ def _boundary(n: int, *states: np.ndarray | None) -> list[np.ndarray]:
     return [np.zeros(n) if x is None else np.asarray(x, dtype=float) for x in states]
 
 
+#: End intervals below this [s] square without overflow (the at-rest shortcut's condition).
+_SAFE_INTERVAL = 1e150
+
+
+class SplineEnds(NamedTuple):
+    """The start and end velocity and acceleration, shape (N,) each, arranged for the solve.
+
+    ``signed_velocity`` is ``[v_s, -v_e]`` and ``acceleration`` ``[a_s, a_e]``
+    (shape (2, N)): the virtual knots then read ``p + h v + h^2 a / 3 + ...``
+    at both ends, one array expression for the two. A problem builds this once
+    (:meth:`of`) for all its spline solves.
+    """
+
+    start_velocity: np.ndarray
+    start_acceleration: np.ndarray
+    end_velocity: np.ndarray
+    end_acceleration: np.ndarray
+    signed_velocity: np.ndarray
+    acceleration: np.ndarray
+    zero: bool  # no entry is nonzero (rest to rest)
+    at_rest: bool  # every entry is +0.0 (not -0.0, not NaN)
+
+    @classmethod
+    def of(cls, n: int, *states: np.ndarray | None) -> SplineEnds:
+        """From start velocity, start acceleration, end velocity, end acceleration (None: zero)."""
+        if all(x is None for x in states):  # at rest: no need to look
+            raw = np.zeros((4, n))  # v_s, v_e, a_s, a_e
+            return cls(raw[0], raw[2], raw[1], raw[3], raw[:2] * _END_SIGNS, raw[2:], True, True)
+        sv, sa, ev, ea = _boundary(n, *states)
+        raw = np.empty((4, n))
+        raw[0], raw[1], raw[2], raw[3] = sv, ev, sa, ea
+        zero = not raw.any()
+        at_rest = zero and not np.signbit(raw).any()
+        return cls(sv, sa, ev, ea, raw[:2] * _END_SIGNS, raw[2:], zero, at_rest)
+
+
+#: Row signs making ``[v_s, v_e]`` into :attr:`SplineEnds.signed_velocity` (x * -1 is -x exactly).
+_END_SIGNS = np.array([[1.0], [-1.0]])
+_END_SIGNS.flags.writeable = False
+
+
 def evaluate_knots(
     intervals: np.ndarray,
     waypoints: np.ndarray,
@@ -133,55 +177,82 @@ def evaluate_spline(
     whose positions are given (:mod:`tjd.core.knots`); :func:`evaluate_knots` is
     the paper's case.
     """
+    ends = SplineEnds.of(
+        np.shape(knot_positions)[1],
+        start_velocity,
+        start_acceleration,
+        end_velocity,
+        end_acceleration,
+    )
+    return spline_states(intervals, knot_positions, ends, derivatives=derivatives)
+
+
+def spline_states(
+    intervals: np.ndarray,
+    knot_positions: np.ndarray,
+    ends: SplineEnds,
+    *,
+    derivatives: bool = False,
+) -> KnotStates:
+    """:func:`evaluate_spline` with the boundary states as :class:`SplineEnds`.
+
+    Rows ``[::K-1]`` of the knot arrays are the two ends and rows
+    ``[1:K-1:K-3]`` the two virtual knots, so each boundary term is one
+    (2, N) expression.
+    """
     h = np.asarray(intervals, dtype=float)
     k_count, n = np.shape(knot_positions)
     if h.shape != (k_count - 1,):
         raise ValueError(
             f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}"
         )
-    start_velocity, start_acceleration, end_velocity, end_acceleration = _boundary(
-        n, start_velocity, start_acceleration, end_velocity, end_acceleration
-    )
-
     last = k_count - 1  # index of the final knot
     vlast = k_count - 2  # index of the second virtual knot (= last interval index)
-    h0, hl = h[0], h[vlast]
+    virtual = slice(1, last, vlast - 1)  # rows 1 and vlast
+    h0, hl = float(h[0]), float(h[vlast])
+    hc = h[:, None]
+    # At rest with sane end intervals every boundary term is h * (+0) = +0 exactly:
+    # adding it only turns a -0 into +0, subtracting it changes nothing.
+    rest = ends.at_rest and 0.0 < h0 < _SAFE_INTERVAL and 0.0 < hl < _SAFE_INTERVAL
 
     p = np.array(knot_positions, dtype=float)
     # Virtual knots as c + d * a (the a-independent part goes into the RHS).
-    c_first = p[0] + h0 * start_velocity + h0 * h0 * start_acceleration / 3.0
-    c_last = p[last] - hl * end_velocity + hl * hl * end_acceleration / 3.0
+    if rest:
+        c_virtual = p[::last] + 0.0
+    else:
+        h_ends = np.array([[h0], [hl]])
+        c_virtual = (
+            p[::last] + h_ends * ends.signed_velocity + h_ends * h_ends * ends.acceleration / 3.0
+        )
     d_first = h0 * h0 / 6.0
     d_last = hl * hl / 6.0
-    p[1] = c_first
-    p[vlast] = c_last
+    p[virtual] = c_virtual
 
     # Rows r = 0..L-1 stand for the continuity equation at knot k = r + 1.
-    slope = (p[1:] - p[:-1]) / h[:, None]  # (K-1, N)
+    slope = (p[1:] - p[:-1]) / hc  # (K-1, N)
     rhs = 6.0 * (slope[1:] - slope[:-1])  # (L, N)
-    rhs[0] -= h0 * start_acceleration
-    rhs[-1] -= hl * end_acceleration
+    if not rest:
+        rhs[:: vlast - 1] -= h_ends * ends.acceleration  # rows 0 and L-1
 
     banded = _continuity_matrix(h, d_first, d_last)
     moments = _solve_tridiagonal(banded, rhs)
 
     a = np.empty((k_count, n))
-    a[0] = start_acceleration
     a[1:last] = moments
-    a[last] = end_acceleration
-    p[1] = c_first + d_first * a[1]
-    p[vlast] = c_last + d_last * a[vlast]
+    a[::last] = ends.acceleration
+    np.add(c_virtual, np.array([[d_first], [d_last]]) * a[virtual], out=p[virtual])
 
-    slope = (p[1:] - p[:-1]) / h[:, None]
+    slope = (p[1:] - p[:-1]) / hc
+    a_third, a_sixth = a / 3.0, a / 6.0
     v = np.empty((k_count, n))
-    v[:last] = slope - h[:, None] * (a[:-1] / 3.0 + a[1:] / 6.0)
-    v[last] = slope[-1] + hl * (a[last] / 3.0 + a[vlast] / 6.0)
-    jerk = (a[1:] - a[:-1]) / h[:, None]
+    np.subtract(slope, hc * (a_third[:-1] + a_sixth[1:]), out=v[:last])
+    np.add(slope[-1], hl * (a_third[last] + a_sixth[vlast]), out=v[last])
+    jerk = (a[1:] - a[:-1]) / hc
 
     sens = None
     if derivatives:
         sens = _sensitivities(
-            h, p, a, v, jerk, start_velocity, end_velocity, d_first, d_last, banded
+            h, p, a, v, jerk, ends.start_velocity, ends.end_velocity, d_first, d_last, banded
         )
     return KnotStates(h, p, v, a, jerk, sens)
 
@@ -192,18 +263,18 @@ def _continuity_matrix(h: np.ndarray, d_first: float, d_last: float) -> np.ndarr
     ``d_first``, ``d_last``: how the virtual knots' positions depend on a_1 and a_{K-2}.
     """
     vlast = h.shape[0] - 1
-    lower = h[1:-1].copy()  # A[r+1, r] = h_{r+1}
-    diag = 2.0 * (h[:-1] + h[1:])  # A[r, r] = 2 (h_r + h_{r+1})
-    upper = h[1:-1].copy()  # A[r, r+1] = h_{r+1}
+    banded = np.zeros((3, vlast))
+    banded[0, 1:] = h[1:-1]  # upper: A[r, r+1] = h_{r+1}
+    banded[2, :-1] = h[1:-1]  # lower: A[r+1, r] = h_{r+1}
+    diag = banded[1]  # A[r, r] = 2 (h_r + h_{r+1})
+    np.add(h[:-1], h[1:], out=diag)
+    diag *= 2.0
     # Coefficients of p_1 in rows k=1, 2 and of p_{K-2} in rows k=K-2, K-3.
-    diag[0] += 6.0 * (1.0 / h[0] + 1.0 / h[1]) * d_first
-    lower[0] += -6.0 / h[1] * d_first
-    diag[-1] += 6.0 * (1.0 / h[vlast] + 1.0 / h[vlast - 1]) * d_last
-    upper[-1] += -6.0 / h[vlast - 1] * d_last
-    banded = np.zeros((3, diag.shape[0]))
-    banded[0, 1:] = upper
-    banded[1, :] = diag
-    banded[2, :-1] = lower
+    h0, h1, hl, hl1 = float(h[0]), float(h[1]), float(h[vlast]), float(h[vlast - 1])
+    diag[0] += 6.0 * (1.0 / h0 + 1.0 / h1) * d_first
+    banded[2, 0] += -6.0 / h1 * d_first
+    diag[-1] += 6.0 * (1.0 / hl + 1.0 / hl1) * d_last
+    banded[0, -1] += -6.0 / hl1 * d_last
     return banded
 
 

@@ -62,8 +62,11 @@ def limit_violations(
     ``rtol``; positions by ``rtol * max(1, position_scale)`` (the task's
     largest waypoint magnitude), a rounding allowance on the scale of the motion.
     """
+    slack = rtol * max(1.0, position_scale)
+    if _all_within(peaks, limits, slack, rtol):
+        return []
     out: list[LimitViolation] = []
-    for name in ("velocity", "acceleration", "jerk"):
+    for name in _RATE_LIMITS:
         bound = getattr(limits, name)
         if bound is None:
             continue
@@ -73,8 +76,7 @@ def limit_violations(
             continue
         for j in np.argsort(-np.nan_to_num(peak / bound, nan=np.inf))[: int(over.sum())]:
             out.append(LimitViolation(name, int(j), joints[j], float(peak[j]), float(bound[j])))
-    slack = rtol * max(1.0, position_scale)
-    for name, sign in (("position_max", 1.0), ("position_min", -1.0)):
+    for name, sign in _POSITION_LIMITS:
         bound = getattr(limits, name)
         if bound is None:
             continue
@@ -86,6 +88,42 @@ def limit_violations(
             value = float(peaks[name][j])
             out.append(LimitViolation(name, int(j), joints[j], value, float(bound[j])))
     return out
+
+
+_RATE_LIMITS = ("velocity", "acceleration", "jerk")
+_POSITION_LIMITS = (("position_max", 1.0), ("position_min", -1.0))
+
+
+def _all_within(
+    peaks: Mapping[str, Sequence[float]], limits: Limits, slack: float, rtol: float
+) -> bool:
+    """True when :func:`limit_violations` finds nothing: its comparisons, on Python floats.
+
+    (A few microseconds for the usual answer instead of a dozen numpy calls.)
+    False, and the numpy path decides, whenever the peaks are not lists of one number per joint.
+    """
+    try:
+        for name in _RATE_LIMITS:
+            bound = getattr(limits, name)
+            if bound is None:
+                continue
+            peak, caps = peaks[name], (bound * (1.0 + rtol)).tolist()
+            if type(peak) is not list or len(peak) != len(caps):
+                return False
+            if not all(float(p) <= c for p, c in zip(peak, caps, strict=True)):
+                return False
+        for name, sign in _POSITION_LIMITS:
+            bound = getattr(limits, name)
+            if bound is None:
+                continue
+            peak, bounds = peaks[name], bound.tolist()
+            if type(peak) is not list or len(peak) != len(bounds):
+                return False
+            if not all(sign * (float(p) - b) <= slack for p, b in zip(peak, bounds, strict=True)):
+                return False
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def _fail(task: Task, what: str) -> None:
@@ -105,54 +143,17 @@ def verify_trajectory(
     layout = knot_layout(m, task.free_knots)
     if traj.positions.shape != (layout.n_knots, n):
         _fail(task, f"trajectory has shape {traj.positions.shape}, expected {(layout.n_knots, n)}")
-    if not np.all(np.isfinite(traj.positions)) or not np.all(np.isfinite(traj.accelerations)):
+    if not np.isfinite(traj.positions).all() or not np.isfinite(traj.accelerations).all():
         _fail(task, "trajectory has non-finite values")
-    scale = max(1.0, float(np.max(np.abs(task.waypoints))))
+    scale = max(1.0, float(np.abs(task.waypoints).max()))
     miss = np.abs(traj.positions[layout.waypoint_knots] - task.waypoints)
     if miss.max() > 1e-9 * scale:
         i, j = np.unravel_index(int(miss.argmax()), miss.shape)
         _fail(task, f"waypoint {i} joint {task.joints[j]!r} missed by {miss[i, j]:.3g}")
-
-    # Continuity: the end of piece i, evaluated from its own polynomial, must
-    # meet the start of piece i+1 in position, velocity and acceleration.
-    coeffs = traj.polynomial_coefficients()  # (I, 4, N)
-    h = traj.intervals[:, None]
-    end_pos = coeffs[:, 0] + h * (coeffs[:, 1] + h * (coeffs[:, 2] + h * coeffs[:, 3]))
-    end_vel = coeffs[:, 1] + h * (2.0 * coeffs[:, 2] + 3.0 * h * coeffs[:, 3])
-    end_acc = 2.0 * coeffs[:, 2] + 6.0 * h * coeffs[:, 3]
-    for name, left, right, lim in (
-        ("position", end_pos, traj.positions[1:], scale),
-        ("velocity", end_vel, traj.velocities[1:], task.limits.velocity),
-        ("acceleration", end_acc, traj.accelerations[1:], task.limits.acceleration),
-    ):
-        gap = np.abs(left - right) / lim
-        if gap.max() > 1e-7:
-            i, j = np.unravel_index(int(gap.argmax()), gap.shape)
-            _fail(
-                task,
-                f"{name} jumps at knot {i + 1} joint {task.joints[j]!r} "
-                f"by {gap[i, j]:.3g} (relative)",
-            )
-
-    start, end = task.start_state, task.end_state
-    for name, got, want, lim in (
-        ("start velocity", traj.velocities[0], start.velocity, task.limits.velocity),
-        ("start acceleration", traj.accelerations[0], start.acceleration, task.limits.acceleration),
-        ("end velocity", end_vel[-1], end.velocity, task.limits.velocity),
-        ("end acceleration", end_acc[-1], end.acceleration, task.limits.acceleration),
-    ):
-        gap = np.abs(got - want) / lim
-        if gap.max() > 1e-7:
-            j = int(gap.argmax())
-            _fail(
-                task,
-                f"{name} of joint {task.joints[j]!r} is {float(got[j])!r}, "
-                f"expected {float(want[j])!r}",
-            )
-
-    short = traj.intervals < task.min_interval * (1.0 - 1e-12)
-    if np.any(short):
-        i = int(np.argmax(short))
+    ends = _check_continuity(traj, task, scale)
+    _check_boundary_states(traj, task, ends[1:, -1])
+    if (traj.intervals < task.min_interval * (1.0 - 1e-12)).any():
+        i = int(np.argmax(traj.intervals < task.min_interval * (1.0 - 1e-12)))
         _fail(
             task,
             f"interval {i} is {float(traj.intervals[i])!r} s, "
@@ -164,6 +165,72 @@ def verify_trajectory(
     if broken:
         _fail(task, f"joint {broken[0].joint!r} breaks its limit: {broken[0]}")
     return peaks
+
+
+_CONTINUITY = ("position", "velocity", "acceleration")
+
+
+def _check_continuity(traj: Trajectory, task: Task, scale: float) -> np.ndarray:
+    """C2 continuity: the end of piece i, evaluated from its own polynomial, must
+    meet the start of piece i+1 in position, velocity and acceleration.
+
+    Returns the pieces' end states, shape (3, I, N): position, velocity, acceleration.
+    """
+    n = traj.n_joints
+    c0, c1, c2, c3 = traj.pieces()[:, 0]  # the position pieces
+    h = traj.intervals[:, None]
+    ends = np.empty((3, *c0.shape))
+    twice_c2 = 2.0 * c2
+    np.add(c0, h * (c1 + h * (c2 + h * c3)), out=ends[0])
+    np.add(c1, h * (twice_c2 + 3.0 * h * c3), out=ends[1])
+    np.add(twice_c2, 6.0 * h * c3, out=ends[2])
+    scales = np.empty((3, 1, n))
+    scales[0], scales[1], scales[2] = scale, task.limits.velocity, task.limits.acceleration
+    gap = np.abs(ends - traj.knot_states[:, 1:]) / scales
+    for k, worst in enumerate(gap.reshape(3, -1).max(axis=1).tolist()):
+        if worst > 1e-7:
+            i, j = np.unravel_index(int(gap[k].argmax()), gap[k].shape)
+            _fail(
+                task,
+                f"{_CONTINUITY[k]} jumps at knot {i + 1} joint {task.joints[j]!r} "
+                f"by {gap[k, i, j]:.3g} (relative)",
+            )
+    return ends
+
+
+_BOUNDARY = (  # (name, quantity, end) in the boundary gaps
+    ("start velocity", 0, 0),
+    ("start acceleration", 1, 0),
+    ("end velocity", 0, 1),
+    ("end acceleration", 1, 1),
+)
+
+
+def _check_boundary_states(traj: Trajectory, task: Task, last_end: np.ndarray) -> None:
+    """The motion starts and ends in the task's states.
+
+    ``last_end`` shape (2, N): the last piece's end velocity and acceleration.
+    Gaps are (quantity: velocity, acceleration; end: start, end; joint).
+    """
+    n = traj.n_joints
+    got, want, lim = np.empty((2, 2, n)), np.empty((2, 2, n)), np.empty((2, 1, n))
+    got[:, 0], got[:, 1] = traj.knot_states[1:, 0], last_end
+    for end, state in ((0, task.start), (1, task.end)):
+        if state is None:  # at rest (task.start_state, task.end_state)
+            want[:, end] = 0.0
+        else:
+            want[0, end], want[1, end] = state.velocity, state.acceleration
+    lim[0], lim[1] = task.limits.velocity, task.limits.acceleration
+    gap = np.abs(got - want) / lim
+    worst = gap.max(axis=2).tolist()
+    for name, k, end in _BOUNDARY:
+        if worst[k][end] > 1e-7:
+            j = int(gap[k, end].argmax())
+            _fail(
+                task,
+                f"{name} of joint {task.joints[j]!r} is {float(got[k, end, j])!r}, "
+                f"expected {float(want[k, end, j])!r}",
+            )
 
 
 def dense_check(
