@@ -304,13 +304,15 @@ def _multi_start(
     start ran, iterations).
     """
     problem, candidates, deadline, clock, seed = search
-    rng = np.random.default_rng(0 if seed is None else seed)
-    starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(extra_starts)]
+    rng: np.random.Generator | None = None  # made when an extra start runs (~30 us)
     iterations, first_converged = 0, False
-    for k, h0 in enumerate(starts):
+    for k in range(1 + extra_starts):
+        h0 = start
         if k > 0:
             if clock() > deadline:
                 return False, iterations
+            rng = rng or np.random.default_rng(0 if seed is None else seed)
+            h0 = start * rng.uniform(0.5, 2.0, start.size)
             if problem.rests_at_ends:
                 h0 = problem.scale_to_best(h0)
         result = solve(problem, h0, deadline=deadline, clock=clock)
