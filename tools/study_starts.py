@@ -39,8 +39,9 @@ from tjd.core.task import Task, TaskDefaults
 
 __all__ = ["main", "study_tasks"]
 
-#: Relative objective difference counted as "better".
-RTOL = 1e-9
+#: Relative objective difference counted as "better": issue 9's "the same optimum"
+#: (smaller differences are the solvers' tolerances, not another local optimum).
+RTOL = 1e-7
 
 
 def _random_task(n: int, m: int, seed: int, jerk_limit: bool) -> Task:

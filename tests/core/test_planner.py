@@ -368,7 +368,9 @@ def test_the_paper_task_settles_in_one_start(monkeypatch, ratio):
 
 
 @pytest.mark.parametrize(
-    "data", [_study_task(1, 5, 1), paper(0.0)], ids=["one joint", "no jerk weight"]
+    "data",
+    [_study_task(1, 5, 1), _study_task(2, 6, 1), paper(0.0)],
+    ids=["one joint", "two joints", "no jerk weight"],
 )
 def test_tasks_that_may_not_settle_run_every_start(monkeypatch, data):
     from tjd.core.planner import SQP_EXTRA_STARTS
@@ -378,7 +380,7 @@ def test_tasks_that_may_not_settle_run_every_start(monkeypatch, data):
     assert len(calls) == 1 + SQP_EXTRA_STARTS
 
 
-SKIP_CASES = [(2, 4, 1), (2, 7, 2), (3, 3, 4), (3, 6, 5), (5, 3, 7)]
+SKIP_CASES = [(3, 4, 1), (4, 7, 2), (3, 3, 4), (3, 6, 5), (5, 3, 7)]
 
 
 @pytest.mark.parametrize(("n", "m", "seed"), SKIP_CASES)

@@ -33,6 +33,7 @@ from .verify import verify_trajectory
 
 __all__ = [
     "SETTLED_ITERATIONS",
+    "SETTLING_JOINTS",
     "SQP_EXTRA_STARTS",
     "may_settle",
     "plan",
@@ -43,6 +44,8 @@ __all__ = [
 
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
 SQP_EXTRA_STARTS = 2
+#: Tasks of fewer joints always run the extra starts (:func:`may_settle`).
+SETTLING_JOINTS = 3
 #: A first SQP + qpOASES start converged within this many iterations, without the
 #: IPOPT fallback, needs no extra starts where :func:`may_settle` (docs/solver.md).
 SETTLED_ITERATIONS = 20
@@ -247,11 +250,12 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
 def may_settle(problem: Problem) -> bool:
     """Whether one settled start may stand for three (:func:`_settled`).
 
-    Not with one joint, and not without a jerk weight (pure minimum time):
-    in the study (docs/solver.md) every task where the extra starts beat a
-    settled first start was of one of these kinds.
+    Not with fewer than :data:`SETTLING_JOINTS` joints, and not without a
+    jerk weight (pure minimum time): in the study (docs/solver.md) every task
+    where the extra starts beat a settled first start was of one of these
+    kinds (with our SQP, three of 1,942 two-joint tasks, 1-13 % better).
     """
-    return problem.n_joints > 1 and problem.weights.jerk > 0.0
+    return problem.n_joints >= SETTLING_JOINTS and problem.weights.jerk > 0.0
 
 
 def _settled(result: SqpResult) -> bool:
