@@ -8,7 +8,11 @@ as tables with the targets beside the measured values:
   ``ga``, their ratio and both objectives (sqp must be better or equal);
 - scaling: sqp median solve time for N = 7 joints and M = 4 ... 200
   waypoints (seeded random waypoints, jerk limits set, a budget large enough
-  not to cut), the fitted growth exponent in M, and N = 1..7 at M = 16.
+  not to cut), the fitted growth exponent in M, and N = 1..7 at M = 16;
+- issue 9's targets 5-6 (tools/_planner_extra.py): re-plans from a moving
+  state beside rest to rest, the replay of the committed fixtures
+  (tests/data/*.mcap), the same Solution bytes in one process and across
+  processes, and the wall time of a one-shot ``tjd plan``.
 
 A "solve time" is the wall-clock time of :func:`tjd.plan` on an already
 validated :class:`tjd.Task` (time.perf_counter), i.e. setting up the
@@ -20,6 +24,8 @@ reports that run as its single measurement). The exit code is 0 unless
     python tools/bench_planner.py            # full run (a few minutes: large M is slow)
     python tools/bench_planner.py --quick    # smoke run, a few seconds
     python tools/bench_planner.py --only paper   # the paper task's section and targets
+    python tools/bench_planner.py --only moving  # targets 5-6: moving, replay, determinism,
+                                                 # one-shot (~30 s)
 """
 
 from __future__ import annotations
@@ -61,8 +67,20 @@ from _planner_cases import (
     time_plan,
     verdict,
 )
+from _planner_extra import (
+    MOVING_M,
+    Extra,
+    determinism_section,
+    extra_targets,
+    moving_section,
+    oneshot_section,
+    replay_section,
+)
 
 from tjd.core.task import TaskDefaults
+
+#: The parts of the section of issue 9's targets 5-6 (``--only moving`` runs them all).
+EXTRA_PARTS = ("moving", "replay", "determinism", "oneshot")
 
 __all__ = ["main"]
 
@@ -103,9 +121,11 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--only",
-        choices=("paper",),
+        choices=("paper", *EXTRA_PARTS),
         default=None,
-        help="run one section: paper = the paper task, Table 3 and the ratios (~10 s)",
+        help="run one section: paper = the paper task, Table 3 and the ratios (~10 s); "
+        "moving = issue 9's targets 5-6: re-plans from a moving state, replay, determinism "
+        "and one-shot `tjd plan` (~30 s); replay, determinism, oneshot = one part of it",
     )
     parser.add_argument(
         "--memory",
@@ -247,16 +267,29 @@ def _certificate(args: argparse.Namespace, by_m: dict[int, Timing]):
     return certificate
 
 
-def _targets(paper: _Paper, by_m, exponent, certificate, anytime, anytime_ok) -> bool:
+def _targets(paper: _Paper | None, by_m, exponent, certificate, anytime, anytime_ok,
+             extra: Extra | None = None) -> bool:  # fmt: skip
     """Print the targets table; True when one is measured and not met."""
-    sqp, ga = paper.sqp, paper.ga
-    default_budget = TaskDefaults().budget_ms
-    headroom = default_budget / sqp.median_ms
     rows, oks = [], []
 
     def target(name: str, goal: str, measured: str, ok: bool | None) -> None:
         rows.append([name, goal, measured, verdict(ok)])
         oks.append(ok)
+
+    if paper is not None:
+        _core_targets(target, paper, by_m, exponent, certificate, anytime, anytime_ok)
+    for row in extra_targets(extra) if extra is not None else ():
+        target(*row)
+    print("\n## Targets\n")
+    print(table(["target", "goal", "measured", "verdict"], rows))
+    return any(ok is False for ok in oks)
+
+
+def _core_targets(target, paper: _Paper, by_m, exponent, certificate, anytime, anytime_ok) -> None:
+    """Targets 1-4 and 7 of issue 9, through ``target(name, goal, measured, ok)``."""
+    sqp, ga = paper.sqp, paper.ga
+    default_budget = TaskDefaults().budget_ms
+    headroom = default_budget / sqp.median_ms
 
     target("paper task sqp median", f"<= {TARGET_PAPER_MS:g} ms", f"{sqp.median_ms:.3f} ms",
            sqp.median_ms <= TARGET_PAPER_MS)  # fmt: skip
@@ -285,9 +318,21 @@ def _targets(paper: _Paper, by_m, exponent, certificate, anytime, anytime_ok) ->
            f"{headroom:.0f}x ({default_budget:g} ms)", headroom >= TARGET_HEADROOM)  # fmt: skip
     target("anytime M=200 at 100 ms: within budget + 10 ms and 0.5 %", "both",
            "-" if anytime is None else f"{anytime[1]} ms, {anytime[3]}", anytime_ok)  # fmt: skip
-    print("\n## Targets\n")
-    print(table(["target", "goal", "measured", "verdict"], rows))
-    return any(ok is False for ok in oks)
+
+
+def _extra_section(args: argparse.Namespace, parts: Sequence[str]) -> Extra:
+    """Issue 9's targets 5-6: the parts asked for, smaller with ``--quick``."""
+    quick, extra = args.quick, Extra()
+    if "moving" in parts:
+        m_values = (8,) if quick else [m for m in MOVING_M if args.max_m is None or m <= args.max_m]
+        moving_section(extra, 3 if quick else 30, 1 if quick else 5, m_values, 1 if quick else 3)
+    if "replay" in parts:
+        replay_section(extra, 1 if quick else 5)
+    if "determinism" in parts:
+        determinism_section(extra, 10 if quick else 30, args.seed)
+    if "oneshot" in parts:
+        oneshot_section(extra, 1 if quick else 5)
+    return extra
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -307,6 +352,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "solve time = wall time of tjd.plan on a validated Task "
         "(problem setup, optimisation, verification)\n"
     )
+    if args.only in EXTRA_PARTS:
+        parts = EXTRA_PARTS if args.only == "moving" else (args.only,)
+        failed = _targets(None, {}, math.nan, None, None, None, _extra_section(args, parts))
+        return 1 if (args.strict and failed) else 0
     paper = _paper_section(sqp_repeats, ga_repeats)
     if args.only == "paper":
         failed = _targets(paper, {}, math.nan, None, None, None)
@@ -333,7 +382,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if anytime is not None:
         print("\n## Anytime\n")
         print(table(["case", "wall ms", "status", "objective above optimum"], [anytime]))
-    failed = _targets(paper, by_m, exponent, certificate, anytime, anytime_ok)
+    extra = _extra_section(args, EXTRA_PARTS)
+    failed = _targets(paper, by_m, exponent, certificate, anytime, anytime_ok, extra)
     if args.memory:
         failed |= not _memory_section()
     return 1 if (args.strict and failed) else 0

@@ -43,6 +43,28 @@ def test_bench_planner_quick():
     assert row(out, "Table 3 x jerk limit: optimal, objective within 1e-7")[3] == "met"
 
 
+def test_bench_planner_moving_quick():
+    # issue 9's targets 5-6: moving starts, replay, determinism, one-shot (speed not asserted)
+    out = run_tool("tools/bench_planner.py", "--only", "moving", "--quick")
+    for case in ("moving paper task", "moving N=7 M=8 seed 0"):
+        cells = row(out, case)
+        assert cells[6] == "optimal" and float(cells[3]) > 0.0
+    for case in ("replay paper-w0.02-0", "replay replace-while-moving"):
+        cells = row(out, case)
+        assert cells[7] == "optimal" and cells[-1] == "identical"
+    assert row(out, "replay: answers identical (or better), no regression")[3] == "met"
+    for what in ("one process, reordered", "two processes"):
+        assert row(out, f"deterministic Solution bytes, {what}")[3] == "met"
+    assert float(row(out, "run 1")[1]) > 0.0
+    for target in (
+        "moving paper task: optimal, median",
+        "replay: paper-task re-plans, median",
+        "`tjd plan configs/paper-3dof.yaml` one-shot wall",
+    ):
+        assert row(out, target)[3] in ("met", "NOT met")
+    assert row(out, "moving N=7, M=50 to optimal (worst of 0 seeds)")[3] == "not measured"
+
+
 def test_study_starts_smoke():
     # N = 7 joints, seed 0: the four tasks the small backend plans (M = 2, and M = 3
     # without a jerk weight; each with and without the jerk limit).
