@@ -30,14 +30,15 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .interior_steps import Direction, Filter, Linearisation, Nlp, State, dot, filter_search
 from .kkt import KktModel
+from .outcome import LoopOutcome
 
-__all__ = ["InteriorOptions", "InteriorResult", "solve_interior"]
+__all__ = ["InteriorOptions", "solve_interior"]
 
 #: On the equality rows' diagonal: the LDL (no pivoting) needs a quasi-definite K.
 DUAL_REGULARISATION = 1e-9
@@ -61,18 +62,6 @@ class InteriorOptions:
     recent: int = 2  # iterates kept for a run cut short (each offered costs a scaling)
 
 
-@dataclass
-class InteriorResult:
-    """The last iterate, whether it converged, and the latest iterates."""
-
-    x: np.ndarray
-    converged: bool
-    deadline_hit: bool
-    iterations: int
-    message: str
-    recent: list[np.ndarray] = field(default_factory=list)
-
-
 def solve_interior(
     model: KktModel,
     inputs: dict[str, np.ndarray],
@@ -80,7 +69,7 @@ def solve_interior(
     deadline: float | None = None,
     clock: Callable[[], float] = time.perf_counter,
     options: InteriorOptions | None = None,
-) -> InteriorResult:
+) -> LoopOutcome:
     """Minimise from ``inputs`` (CasADi nlpsol's x0, p, lbx, ubx, lbg, ubg) until
     converged, failed or ``deadline`` (a value of ``clock()``) is near."""
     opt = options or InteriorOptions()
@@ -94,8 +83,8 @@ def solve_interior(
     now = clock()
     step_s, last_tick = now - last_tick, now  # the set-up: an iteration's cost, roughly
 
-    def result(converged: bool, deadline_hit: bool, iterations: int, why: str) -> InteriorResult:
-        return InteriorResult(state.x, converged, deadline_hit, iterations, why, list(recent))
+    def result(converged: bool, deadline_hit: bool, iterations: int, why: str) -> LoopOutcome:
+        return LoopOutcome(state.x, converged, deadline_hit, iterations, why, list(recent))
 
     for iteration in range(opt.max_iterations):
         if iteration > 0:

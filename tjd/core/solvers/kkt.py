@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import build_model, row_bounds
+from .model import build_model
+from .outcome import BuiltSizes
 from .structure import StructureKey
 from .watch import Buffered
 
@@ -39,15 +40,9 @@ __all__ = ["KktModel", "build_kkt"]
 
 
 @dataclass
-class KktModel:
+class KktModel(BuiltSizes):
     """One structure's Functions and row counts (``lock`` serialises solves)."""
 
-    key: StructureKey
-    n_x: int
-    n_g: int
-    n_equalities: int
-    n_box_rows: int
-    n_upper_rows: int
     values: Buffered  # (x, p) -> (f, g)
     newton: Buffered  # (x, p, y, sigma, d) -> (K nz, f, grad f, grad L, g)
     linear_solve: Buffered  # (K nz, rhs) -> (solution,)
@@ -55,10 +50,6 @@ class KktModel:
     sparsity: ca.Sparsity  # K's
     linsol: ca.Linsol  # the same LDL as an object: it also counts negative pivots
     lock: threading.Lock
-
-    def __post_init__(self) -> None:
-        # Shared, read-only, by every solve of the structure.
-        self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
 
     def negative_eigenvalues(self, k: np.ndarray) -> int | None:
         """K's number of negative eigenvalues (None: the factorisation failed).

@@ -32,14 +32,15 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from .outcome import LoopOutcome
 from .sqp_model import TRIAL_STEPS, SqpModel
 from .watch import RECENT_ITERATES, silent_stdout
 
-__all__ = ["SqpOptions", "SqpOutcome", "solve_sqp_model"]
+__all__ = ["SqpOptions", "solve_sqp_model"]
 
 #: The least curvature of a step, relative to its squared length.
 CURVATURE = 1e-8
@@ -56,18 +57,6 @@ class SqpOptions:
     armijo: float = 1e-4
 
 
-@dataclass
-class SqpOutcome:
-    """The last iterate, whether it converged, and the latest iterates."""
-
-    x: np.ndarray
-    converged: bool
-    deadline_hit: bool
-    iterations: int
-    message: str
-    recent: list[np.ndarray] = field(default_factory=list)
-
-
 def solve_sqp_model(
     model: SqpModel,
     inputs: dict[str, np.ndarray],
@@ -75,7 +64,7 @@ def solve_sqp_model(
     deadline: float | None = None,
     clock: Callable[[], float] = time.perf_counter,
     options: SqpOptions | None = None,
-) -> SqpOutcome:
+) -> LoopOutcome:
     """Minimise from ``inputs`` (CasADi nlpsol's x0, p, lbx, ubx, lbg, ubg) until
     converged, failed or ``deadline`` (a value of ``clock()``) is near.
 
@@ -91,8 +80,8 @@ def solve_sqp_model(
     step_norm, step_s, last_tick = np.inf, 0.0, clock()
     recent: deque[np.ndarray] = deque(maxlen=RECENT_ITERATES)
 
-    def outcome(converged: bool, deadline_hit: bool, iterations: int, why: str) -> SqpOutcome:
-        return SqpOutcome(it.x.copy(), converged, deadline_hit, iterations, why, list(recent))
+    def outcome(converged: bool, deadline_hit: bool, iterations: int, why: str) -> LoopOutcome:
+        return LoopOutcome(it.x.copy(), converged, deadline_hit, iterations, why, list(recent))
 
     with silent_stdout():  # qpOASES reports failed QPs on stdout whatever its print level
         model.renew_qp()  # a qpOASES of its own: see the module's docstring

@@ -27,7 +27,8 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
-from .model import build_model, row_bounds
+from .model import build_model
+from .outcome import BuiltSizes
 from .structure import StructureKey
 from .watch import Buffered, silent_stdout
 
@@ -51,7 +52,7 @@ class Iterate(NamedTuple):
 
 
 @dataclass
-class SqpModel:
+class SqpModel(BuiltSizes):
     """One structure's Functions, QP solver and sizes (``lock`` serialises solves).
 
     ``r_index`` shape (n_r,): the QP's variables as indices into x. The
@@ -59,12 +60,6 @@ class SqpModel:
     ``iterate``, the QP reads ``prepare``'s results, ``finish`` both.
     """
 
-    key: StructureKey
-    n_x: int
-    n_g: int
-    n_equalities: int
-    n_box_rows: int
-    n_upper_rows: int
     r_index: np.ndarray
     iterate: Iterate
     prepare: Buffered  # iterate -> _prepare_outputs
@@ -72,10 +67,6 @@ class SqpModel:
     finish: Buffered  # (x, p, dr, lam_r, lam_a, sigma, lbz, ubz, *carried) -> _finish_outputs
     trial: Buffered  # (x, p, d, sigma, lbz, ubz, t) -> the merit at x + t d
     lock: threading.Lock
-
-    def __post_init__(self) -> None:
-        # Shared, read-only, by every solve of the structure.
-        self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
 
     @property
     def n_qp_rows(self) -> int:
