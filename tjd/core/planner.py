@@ -191,8 +191,16 @@ def _optimise(
         start = guess * max(problem.scale_factor(guess), 1.0)
 
     search = _Search(problem, candidates, deadline, clock, task.seed)
-    if task.method == "sqp" and not problem.has_position_limits:
+    if task.method == "sqp" and (
+        not problem.has_position_limits or structure_key(problem).has_position_limits
+    ):
+        # (position limits are rows of the small problems' model only)
         finished, iterations = _run_simultaneous(search, start)
+        if problem.has_position_limits and not _any_feasible(problem, candidates):
+            # e.g. a waypoint on its limit, where the rows' optimum can miss the
+            # exact check by a rounding: the reduced formulation, as before
+            finished, more = _run_reduced(search, start)
+            iterations += more
     elif task.method == "sqp":
         finished, iterations = _run_reduced(search, start)
     else:
@@ -201,6 +209,11 @@ def _optimise(
         if ga.intervals is not None:
             candidates.append((ga.intervals, None))
     return candidates, finished, iterations
+
+
+def _any_feasible(problem: Problem, candidates: list[Candidate]) -> bool:
+    """Whether a candidate meets every limit (evaluating those without an evaluation)."""
+    return any((problem.evaluate(h) if ev is None else ev).feasible for h, ev in candidates)
 
 
 class _Search(NamedTuple):
@@ -254,8 +267,14 @@ def may_settle(problem: Problem) -> bool:
     jerk weight (pure minimum time): in the study (docs/solver.md) every task
     where the extra starts beat a settled first start was of one of these
     kinds (with our SQP, three of 1,942 two-joint tasks, 1-13 % better).
+    Not with position limits either: those tasks ran three starts on the
+    reduced formulation, and no study has measured settling with them.
     """
-    return problem.n_joints >= SETTLING_JOINTS and problem.weights.jerk > 0.0
+    return (
+        problem.n_joints >= SETTLING_JOINTS
+        and problem.weights.jerk > 0.0
+        and not problem.has_position_limits
+    )
 
 
 def _settled(result: SqpResult) -> bool:
@@ -277,7 +296,7 @@ def _settled(result: SqpResult) -> bool:
 
 
 def _run_reduced(search: _Search, start: np.ndarray) -> tuple[bool, int]:
-    """SLSQP on the intervals (tasks with position limits); returns (converged, iterations)."""
+    """SLSQP on the intervals (large tasks with position limits): (converged, iterations)."""
     problem = search.problem
     left_s = search.deadline - search.clock()
     if problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * left_s:

@@ -238,14 +238,15 @@ class Problem:
     def _position_violation(self, ks: KnotStates) -> float:
         pmin, pmax, _, _ = self._position_extremes(ks)
         worst = -np.inf
-        span = self._position_span()
+        span = self.position_span()
         if self.limits.position_max is not None:
             worst = max(worst, float(np.max((pmax - self.limits.position_max) / span)))
         if self.limits.position_min is not None:
             worst = max(worst, float(np.max((self.limits.position_min - pmin) / span)))
         return worst
 
-    def _position_span(self) -> np.ndarray:
+    def position_span(self) -> np.ndarray:
+        """Per joint the scale of the position rows' margin: the limits' span (or |limit|, >= 1)."""
         if self.limits.position_min is not None and self.limits.position_max is not None:
             return self.limits.position_max - self.limits.position_min
         ref = (
@@ -420,7 +421,7 @@ class Problem:
     def _position_rows(self, ks: KnotStates, derivatives: bool, values: list, grads: list) -> None:
         """Append the position-limit rows (and their gradients) to ``values`` (``grads``)."""
         pmin, pmax, gmin, gmax = self._position_extremes(ks, derivatives)
-        span = self._position_span()
+        span = self.position_span()
         if self.limits.position_max is not None:
             values.append((self.limits.position_max - LIMIT_MARGIN * span - pmax) / span)
             if derivatives:

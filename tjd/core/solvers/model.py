@@ -73,12 +73,13 @@ def build_model(
     )
     par = _Parameters.symbols(sym, m, n)
     picks = _knot_picks(key)
-    equalities, velocity_rows, upper_rows = [], [], []
+    equalities, velocity_rows, upper_rows, position_rows = [], [], [], []
     for j in range(n):
-        eqs, velocity, uppers = _joint_rows(key, j, var, par, picks, continuous_peaks)
+        eqs, velocity, uppers, positions = _joint_rows(key, j, var, par, picks, continuous_peaks)
         equalities += eqs
         velocity_rows.append(velocity)
         upper_rows += uppers
+        position_rows += positions
     eq = ca.vertcat(*equalities)
     box = ca.vertcat(*velocity_rows)
     upper = ca.vertcat(*upper_rows) if upper_rows else sym(0, 1)
@@ -86,7 +87,9 @@ def build_model(
     f = par.w[0] * ca.sum1(var.h) + (
         par.w[1] * ca.dot(par.j_ref, var.eps) if key.uses_epigraph else 0
     )
-    g = ca.vertcat(eq, box, upper)
+    # The position rows (key.has_position_limits) come last; their bounds are
+    # the task's (tjd.core.solvers.simultaneous), not :func:`row_bounds`.
+    g = ca.vertcat(eq, box, upper, *position_rows)
     return x, par.vector(), f, g, (eq.shape[0], box.shape[0], upper.shape[0])
 
 
@@ -113,8 +116,8 @@ def _joint_rows(
     par: _Parameters,
     picks: tuple[Any, Any],
     continuous_peaks: bool = False,
-) -> tuple[list[Any], Any, list[Any]]:
-    """Joint ``j``'s rows: (equalities, velocity peaks, upper-bounded jerk rows)."""
+) -> tuple[list[Any], Any, list[Any], list[Any]]:
+    """Joint ``j``'s rows: (equalities, velocity peaks, upper-bounded jerk rows, position rows)."""
     m, h, q, free = key.n_waypoints, var.h, par.q, var.free
     v_lim, a_lim = par.velocity_limit[j], par.acceleration_limit[j]
     a = ca.vertcat(par.start_acceleration[j], var.acc[:, j] * a_lim, par.end_acceleration[j])
@@ -148,7 +151,45 @@ def _joint_rows(
         equalities.append((step - var.u[:, j] * bound * h) / a_lim)
     elif key.uses_epigraph or key.has_jerk_limit:
         upper = [step - bound * h, -step - bound * h]
-    return equalities, velocity, upper
+    position = (
+        [_position_rows(pos[:-1], v, a0, step / h, h) / par.p_scale[j]]
+        if key.has_position_limits
+        else []
+    )
+    return equalities, velocity, upper, position
+
+
+#: The least discriminant in the position rows' square root [(unit/s^2)^2]:
+#: keeps its derivatives finite where the roots are complex.
+_TINY_DISCRIMINANT = 1e-30
+
+
+def _position_rows(p0: Any, v0: Any, a0: Any, jerk: Any, h: Any) -> Any:
+    """Per interval two positions whose extremes, with the knots', are the cubic's.
+
+    The cubic p(tau) = p0 + v0 tau + a0 tau^2 / 2 + jerk tau^3 / 6 has its
+    interior extrema at the real roots of its velocity v0 + a0 tau + jerk
+    tau^2 / 2 inside (0, h): each row is p at one root (the numerically
+    stable quadratic formula) clipped into [0, h], or at the quadratic's
+    vertex where there is no real root (the cubic is monotone then: any
+    point lies between the ends, which the knots' bounds cover). With
+    jerk = 0 the second root is at infinity: p0. CasADi evaluates both
+    branches of an if_else, so every branch stays finite: the square root
+    of a floored discriminant, divisions by a jerk replaced by 1 where zero.
+    Returns shape (2 I,): the first roots' rows, then the second's.
+    """
+    disc = a0 * a0 - 2 * jerk * v0
+    root = ca.sqrt(ca.fmax(disc, _TINY_DISCRIMINANT))
+    q = -0.5 * (a0 + ca.if_else(a0 >= 0, root, -root))  # |q| >= root / 2 > 0
+    has_jerk = jerk != 0
+    jerk_safe = ca.if_else(has_jerk, jerk, 1)
+    real = disc > 0
+    vertex = -a0 / jerk_safe
+    rows = []
+    for tau in (v0 / q, ca.if_else(has_jerk, 2 * q / jerk_safe, 0)):
+        t = ca.fmin(ca.fmax(ca.if_else(real, tau, vertex), 0), h)
+        rows.append(p0 + t * (v0 + t * (a0 / 2 + t * jerk / 6)))
+    return ca.vertcat(*rows)
 
 
 def _continuous_velocity_rows(v: Any, h: Any, a0: Any, a1: Any, crossing: Any, rise: Any) -> Any:

@@ -41,8 +41,12 @@ A built solver depends only on the problem's structure (sizes, which limits
 exist, whether the jerk weight is positive); the task's numbers are
 parameters, so one build serves every task of that shape and is cached.
 
-Position limits are not in this formulation; :mod:`tjd.core.solvers.reduced` (the reduced
-formulation on SLSQP) plans those tasks.
+Position limits are rows of the small problems' model (SQP + qpOASES, with
+IPOPT as its fallback): the virtual knots' positions bounded, and per
+interval the cubic at its velocity's roots (:func:`.model._position_rows`),
+the rows' bounds the task's (:func:`_position_bounds`). Large problems with
+position limits are planned by :mod:`tjd.core.solvers.reduced` (the reduced
+formulation on SLSQP).
 """
 
 from __future__ import annotations
@@ -186,7 +190,9 @@ def solve_simultaneous(
     """
     key = structure_key(problem, free_knots)
     if backend is not None:  # forced (tools/bench_planner.py compares the backends)
-        key = replace(key, backend=backend)
+        # (position rows only with SQP + qpOASES and its IPOPT fallback)
+        rows = key.has_position_limits and backend is not Backend.INTERIOR
+        key = replace(key, backend=backend, has_position_limits=rows)
     if start is None:
         start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
     built = _built(key)
@@ -230,8 +236,9 @@ def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.n
         (start.acceleration[1:-1] / a_lim).T.ravel(),
         (start.position[free] / p_scale).T.ravel(),
     ]
-    lower = [np.full(n_i, problem.min_interval), -np.ones(x0[1].size), np.full(x0[2].size, -np.inf)]
-    upper = [np.full(n_i, np.inf), np.ones(x0[1].size), np.full(x0[2].size, np.inf)]
+    low, high = _position_bounds(problem, key, p_scale)
+    lower = [np.full(n_i, problem.min_interval), -np.ones(x0[1].size), np.repeat(low, free.size)]
+    upper = [np.full(n_i, np.inf), np.ones(x0[1].size), np.repeat(high, free.size)]
     if key.uses_epigraph:
         x0.append(jerk0 * EPIGRAPH_START / j_ref)
         lower.append(np.zeros(n))
@@ -261,14 +268,45 @@ def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.n
             [problem.weights.time, problem.weights.jerk],
         ]
     )
+    lbg, ubg = built.lbg, built.ubg
+    if key.has_position_limits:  # the model's last rows: 2 I per joint
+        lbg = np.concatenate([lbg, np.repeat(low, 2 * n_i)])
+        ubg = np.concatenate([ubg, np.repeat(high, 2 * n_i)])
     return {
         "x0": np.clip(x0, lbx, ubx),
         "p": params,
         "lbx": lbx,
         "ubx": ubx,
-        "lbg": built.lbg,
-        "ubg": built.ubg,
+        "lbg": lbg,
+        "ubg": ubg,
     }
+
+
+def _position_bounds(
+    problem: Problem, key: StructureKey, p_scale: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint the bounds of a position / p_scale, shape (N,) each (+-inf: none).
+
+    The limits less LIMIT_MARGIN times their span, as Problem's position
+    rows, but never inside the waypoints; none unless the model has
+    position rows (key.has_position_limits).
+    """
+    n = key.n_joints
+    low, high = np.full(n, -np.inf), np.full(n, np.inf)
+    if not key.has_position_limits:
+        return low, high
+    lim = problem.limits
+    margin = LIMIT_MARGIN * problem.position_span()
+    # The rows at clipped roots include waypoints: one on its limit (at rest
+    # there, a feasible task) keeps the limit itself as the bound.
+    wp = problem.waypoints
+    if lim.position_min is not None:
+        bound = np.asarray(lim.position_min, dtype=float)
+        low = np.minimum(bound + margin, wp.min(axis=0)) / p_scale
+    if lim.position_max is not None:
+        bound = np.asarray(lim.position_max, dtype=float)
+        high = np.maximum(bound - margin, wp.max(axis=0)) / p_scale
+    return low, high
 
 
 def _point(

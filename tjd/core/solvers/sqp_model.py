@@ -76,11 +76,12 @@ class SqpModel:
     def __post_init__(self) -> None:
         # Shared, read-only, by every solve of the structure.
         self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
+        self.n_bounded_y = eliminated_variables(self.key)[1].size
 
     @property
     def n_qp_rows(self) -> int:
-        """The QP's rows: the inequality rows and the knot accelerations' bounds."""
-        return self.n_g - self.n_equalities + self.n_x - self.r_index.size - 2 * self.key.n_joints
+        """The QP's rows: the inequality rows and the bounds of the eliminated variables."""
+        return self.n_g - self.n_equalities + self.n_bounded_y
 
     def renew_qp(self) -> None:
         """A new qpOASES (:func:`new_qp`) on the same arrays."""
@@ -91,7 +92,9 @@ def eliminated_variables(key: StructureKey) -> tuple[np.ndarray, np.ndarray, np.
     """(y, of which bounded, r) as indices into the simultaneous model's x.
 
     y per joint: its K-2 interior knot accelerations (bounded by +-1) and its
-    two virtual knots' positions, as many as the joint's K equality rows.
+    two virtual knots' positions, as many as the joint's K equality rows; the
+    positions are bounded too with position limits (the QP gets the bounded
+    ones' bounds as rows).
     """
     n, k = key.n_joints, key.n_knots
     n_i, n_f = key.n_intervals, key.n_free_positions
@@ -103,7 +106,7 @@ def eliminated_variables(key: StructureKey) -> tuple[np.ndarray, np.ndarray, np.
     )
     y = np.sort(np.concatenate([acc, positions]))
     r = np.setdiff1d(np.arange(key.n_variables), y)
-    return y, acc, r
+    return y, (y if key.has_position_limits else acc), r
 
 
 def build_sqp(key: StructureKey) -> SqpModel:

@@ -35,6 +35,8 @@ class StructureKey:
     uses_epigraph: bool
     backend: Backend
     free_knots: int = 0
+    #: Position-limit rows in the model (small problems only: :func:`structure_key`).
+    has_position_limits: bool = False
 
     @property
     def layout(self) -> KnotLayout:
@@ -63,7 +65,8 @@ class StructureKey:
         """
         k, n = self.n_knots, self.n_joints
         jerk_rows = 2 * n * (k - 1) if (self.uses_epigraph or self.has_jerk_limit) else 0
-        return n * k + n * (k - 1) + jerk_rows
+        position_rows = 2 * n * (k - 1) if self.has_position_limits else 0
+        return n * k + n * (k - 1) + jerk_rows + position_rows
 
     @property
     def first_iteration_seconds(self) -> float:
@@ -97,6 +100,8 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     else our interior point, except with free knots, where IPOPT converged in
     fewer iterations from the same starts (N = 7, M = 30 three seeds and
     M = 50: 63/108/477 IPOPT iterations against 363/408/777; docs/solver.md).
+    Position limits are rows of small problems' models only (large ones with
+    position limits are planned by the reduced formulation).
     """
     m, n = problem.waypoints.shape
     key = StructureKey(
@@ -107,8 +112,8 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
         Backend.IPOPT if free_knots > 0 else Backend.INTERIOR,
         free_knots,
     )
-    return (
-        replace(key, backend=Backend.SQP_QPOASES)
-        if key.n_variables <= SMALL_PROBLEM_VARIABLES
-        else key
+    if key.n_variables > SMALL_PROBLEM_VARIABLES:
+        return key
+    return replace(
+        key, backend=Backend.SQP_QPOASES, has_position_limits=problem.has_position_limits
     )
