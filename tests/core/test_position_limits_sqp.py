@@ -1,0 +1,96 @@
+"""Position limits as rows of the small problems' simultaneous model (SQP + qpOASES):
+explicit seeded tasks whose limits bind, planned to the reduced formulation's optimum
+or better, inside the limits under dense sampling; finite derivatives at rest."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_solvers import random_task
+
+from tjd.core.planner import plan
+from tjd.core.problem import Problem
+from tjd.core.solvers.reduced import reduced_optimum
+from tjd.core.solvers.simultaneous import _built, _inputs, structure_key
+from tjd.core.solvers.structure import Backend
+from tjd.core.task import Task
+from tjd.core.trajectory import Trajectory
+from tjd.core.verify import dense_check
+
+# Explicit cases (joints, waypoints, seed, margin as a fraction of the range + 1 deg):
+# limits just outside the waypoints' range, inside the overshoot of the unlimited optimum.
+CASES = [
+    (2, 3, 3, 0.003),
+    (2, 5, 9, 0.003),
+    (3, 4, 7, 0.01),
+    (3, 3, 34, 0.01),
+    (4, 3, 5, 0.03),
+    (2, 6, 42, 0.003),
+]
+
+
+def _limited(n_joints: int, n_waypoints: int, seed: int, fraction: float) -> Task:
+    task = random_task(n_joints, n_waypoints, seed)
+    low, high = task.waypoints.min(axis=0), task.waypoints.max(axis=0)
+    margin = fraction * (high - low + 1.0)
+    limits = replace(task.limits, position_min=low - margin, position_max=high + margin)
+    return task.with_changes(limits=limits)
+
+
+def _unlimited(task: Task) -> Task:
+    return task.with_changes(limits=replace(task.limits, position_min=None, position_max=None))
+
+
+def _positions(solution) -> np.ndarray:
+    traj = Trajectory(solution.knot_times, solution.knots, solution.knot_accelerations)
+    return traj.evaluate(np.linspace(0.0, traj.duration, 4001))[0]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_structured_path_reaches_the_reduced_optimum_inside_the_limits(case):
+    task = _limited(*case)
+    problem = Problem(task)
+    key = structure_key(problem)
+    assert key.backend is Backend.SQP_QPOASES and key.has_position_limits
+    # the limits bind: the optimum without them leaves them
+    free = _positions(plan(_unlimited(task)))
+    lim = task.limits
+    assert (free < lim.position_min).any() or (free > lim.position_max).any()
+    ours = plan(task)  # verified (verify_trajectory) inside plan
+    assert ours.status == "optimal"
+    assert ours.objective <= reduced_optimum(problem) * (1 + 1e-7)
+    traj = Trajectory(ours.knot_times, ours.knots, ours.knot_accelerations)
+    dense_check(traj, task)  # raises when a sampled position leaves the limits
+    inside = _positions(ours)
+    assert (inside >= lim.position_min).all() and (inside <= lim.position_max).all()
+
+
+def test_large_problems_keep_no_position_rows():
+    task = _limited(7, 10, 1, 0.01)
+    key = structure_key(Problem(task))
+    assert key.backend is not Backend.SQP_QPOASES and not key.has_position_limits
+
+
+def test_derivatives_are_finite_at_rest():
+    # At the start of a rest-to-rest task v0 = a0 = 0: a zero discriminant.
+    # CasADi evaluates both branches of every if_else, so no branch's
+    # derivative may be infinite there (0 * inf: NaN in the QP's data).
+    task = _limited(3, 4, 7, 0.01)
+    problem = Problem(task)
+    model = _built(structure_key(problem))
+    start = problem.states(problem.scale_to_feasible(problem.initial_guess()))
+    inputs = _inputs(problem, model, start)
+    it = model.iterate
+    it.x[:], it.p[:] = inputs["x0"], inputs["p"]
+    n_x = model.n_x
+    it.lbz[:n_x], it.lbz[n_x:] = inputs["lbx"], inputs["lbg"]
+    it.ubz[:n_x], it.ubz[n_x:] = inputs["ubx"], inputs["ubg"]
+    it.lam_g[:] = 1.0  # every row's second derivatives in the Hessian
+    it.lam_x[:] = 0.0
+    model.prepare.trigger()
+    for k, out in enumerate(model.prepare.res):
+        assert not np.isnan(out).any()
+        if k not in (5, 6, 7, 8):  # the QP's bounds (+-inf where none)
+            assert np.isfinite(out).all()
