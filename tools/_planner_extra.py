@@ -198,8 +198,9 @@ def replay_section(extra: Extra, repeats: int) -> None:
     print(table([*headers, "replay outcome"], rows))
     print(
         f"\nre-plan = plan_payload(recorded task message, the recorded config's defaults), "
-        f"median of {repeats} after a warm-up (tasks with position limits are planned by "
-        f"the reduced formulation, SLSQP); replay outcome = tjd.replay.replay_paths "
+        f"median of {repeats} after a warm-up (small tasks with position limits are planned "
+        f"by the simultaneous model's position rows, large ones by SLSQP); "
+        f"replay outcome = tjd.replay.replay_paths "
         f"(one pass, {wall_s:.2f} s wall for {len(report.cases)} cases, "
         f"{'no regressions' if report.exit_code == 0 else 'REGRESSIONS'})\n"
     )

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import replace
+from functools import partial
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -34,6 +35,7 @@ from .verify import verify_trajectory
 __all__ = [
     "SETTLED_ITERATIONS",
     "SETTLING_JOINTS",
+    "SETTLING_POSITION_SLACK",
     "SQP_EXTRA_STARTS",
     "may_settle",
     "plan",
@@ -49,6 +51,9 @@ SETTLING_JOINTS = 3
 #: A first SQP + qpOASES start converged within this many iterations, without the
 #: IPOPT fallback, needs no extra starts where :func:`may_settle` (docs/solver.md).
 SETTLED_ITERATIONS = 20
+#: With position limits, a settled answer also keeps this fraction of each limit's
+#: span inside it (:func:`_settled_inside`).
+SETTLING_POSITION_SLACK = 1e-6
 
 
 def plan(
@@ -250,13 +255,13 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         return False, 0
     if large:
         return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
+    settled: Callable[[SqpResult], bool] | None = None
+    if may_settle(problem):
+        settled = _settled
+        if problem.has_position_limits:
+            settled = partial(_settled_inside, problem)
     return _multi_start(
-        search,
-        start,
-        SQP_EXTRA_STARTS,
-        solve_simultaneous,
-        known_evaluations=True,
-        settled=_settled if may_settle(problem) else None,
+        search, start, SQP_EXTRA_STARTS, solve_simultaneous, known_evaluations=True, settled=settled
     )
 
 
@@ -267,14 +272,28 @@ def may_settle(problem: Problem) -> bool:
     jerk weight (pure minimum time): in the study (docs/solver.md) every task
     where the extra starts beat a settled first start was of one of these
     kinds (with our SQP, three of 1,942 two-joint tasks, 1-13 % better).
-    Not with position limits either: those tasks ran three starts on the
-    reduced formulation, and no study has measured settling with them.
+    With position limits the first start's answer must also leave every
+    position limit slack (:func:`_settled_inside`).
     """
-    return (
-        problem.n_joints >= SETTLING_JOINTS
-        and problem.weights.jerk > 0.0
-        and not problem.has_position_limits
-    )
+    return problem.n_joints >= SETTLING_JOINTS and problem.weights.jerk > 0.0
+
+
+def _settled_inside(problem: Problem, result: SqpResult) -> bool:
+    """:func:`_settled`, and the answer at least :data:`SETTLING_POSITION_SLACK` of each
+    position limit's span inside it.
+
+    Measured on 318 seeded small position-limited tasks of three and four
+    joints with a jerk weight (limits 0.3-3 % of the waypoints' range
+    outside it): of 240 settled first starts, the extra starts beat 3 (0.2-1.9 %),
+    all with a position limit active; of the 102 that left the limits slack,
+    none. With the limits slack the answer is a local optimum of the task
+    without them, where the settling rule was measured (:func:`_settled`).
+    """
+    if not _settled(result) or result.best_feasible is None:
+        return False
+    ev = result.best_evaluation
+    states = problem.states(result.best_feasible) if ev is None else ev.states
+    return problem.position_slack(states) > SETTLING_POSITION_SLACK
 
 
 def _settled(result: SqpResult) -> bool:

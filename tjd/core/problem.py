@@ -235,6 +235,10 @@ class Problem:
 
         return pmin, pmax, grad(ilo), grad(ihi)
 
+    def position_slack(self, ks: KnotStates) -> float:
+        """The least distance of the knot states' positions to a position limit, per span."""
+        return -self._position_violation(ks)
+
     def _position_violation(self, ks: KnotStates) -> float:
         pmin, pmax, _, _ = self._position_extremes(ks)
         worst = -np.inf
