@@ -1,6 +1,7 @@
 """Position limits as rows of the small problems' simultaneous model (SQP + qpOASES):
 explicit seeded tasks whose limits bind, planned to the reduced formulation's optimum
-or better, inside the limits under dense sampling; finite derivatives at rest."""
+or better, inside the limits under dense sampling; finite derivatives at rest; one start
+only when it settled with every limit slack."""
 
 from __future__ import annotations
 
@@ -10,14 +11,16 @@ import numpy as np
 import pytest
 from test_solvers import random_task
 
-from tjd.core.planner import plan
+from tjd.core.planner import SETTLING_POSITION_SLACK, _settled_inside, may_settle, plan
 from tjd.core.problem import Problem
 from tjd.core.solvers.reduced import reduced_optimum
-from tjd.core.solvers.simultaneous import _built, _inputs, structure_key
+from tjd.core.solvers.simultaneous import _built, _inputs, solve_simultaneous, structure_key
 from tjd.core.solvers.structure import Backend
 from tjd.core.task import Task
+from tjd.core.taskfile import read_task_file
 from tjd.core.trajectory import Trajectory
 from tjd.core.verify import dense_check
+from tjd.resources import config_path
 
 # Explicit cases (joints, waypoints, seed, margin as a fraction of the range + 1 deg):
 # limits just outside the waypoints' range, inside the overshoot of the unlimited optimum.
@@ -94,3 +97,23 @@ def test_derivatives_are_finite_at_rest():
         assert not np.isnan(out).any()
         if k not in (5, 6, 7, 8):  # the QP's bounds (+-inf where none)
             assert np.isfinite(out).all()
+
+
+def test_one_start_only_when_it_settled_with_the_limits_slack():
+    paper = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
+    wide = replace(
+        paper.limits,
+        position_min=np.array([-170.0, -120.0, -170.0]),
+        position_max=np.array([170.0, 120.0, 170.0]),
+    )
+    # the fixtures' paper task: limits far from the motion, one settled start as without them
+    assert plan(paper.with_changes(limits=wide)).iterations == plan(paper).iterations
+    task = _limited(3, 4, 7, 0.01)  # three joints, a jerk weight: may_settle
+    problem = Problem(task)
+    assert may_settle(problem)
+    start = problem.scale_to_feasible(problem.initial_guess())
+    result = solve_simultaneous(problem, start)
+    assert result.best_feasible is not None
+    states = problem.states(result.best_feasible)
+    assert problem.position_slack(states) < SETTLING_POSITION_SLACK  # a limit is active
+    assert not _settled_inside(problem, result)
