@@ -377,16 +377,26 @@ def _multi_start(
 
 
 def warm_up() -> None:
-    """Plan the embedded paper task, with and without a jerk weight, once.
+    """Plan the embedded paper task, with and without a jerk weight and with
+    position limits, once.
 
     The solvers of the simultaneous formulation are built per problem
-    structure and cached (a build costs tens of ms); a daemon worker calls
-    this before the daemon reports ready so that its first plan of that
-    shape, the demo's and the examples', pays no build.
+    structure and cached (a build costs tens of ms, 165 ms with position
+    limits); a daemon worker calls this before the daemon reports ready so
+    that its first plan of those shapes, the demo's, the examples' and a
+    real arm's (which has position limits), pays no build.
     """
     task = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
+    reach = float(np.max(np.abs(task.waypoints))) + 180.0  # limits that do not bind
+    limited = replace(
+        task.limits,
+        position_min=np.full(task.n_joints, -reach),
+        position_max=np.full(task.n_joints, reach),
+    )
     for jerk_weight in (task.weights.jerk, 0.0):
-        plan(task.with_changes(weights=Weights(task.weights.time, jerk_weight), budget_ms=10_000.0))
+        weighted = task.with_changes(weights=Weights(task.weights.time, jerk_weight))
+        plan(weighted.with_changes(budget_ms=10_000.0))
+    plan(task.with_changes(limits=limited, budget_ms=10_000.0))
 
 
 def sqp_iteration_seconds(problem: Problem) -> float:
