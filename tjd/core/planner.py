@@ -271,7 +271,7 @@ def may_settle(problem: Problem) -> bool:
     Not with fewer than :data:`SETTLING_JOINTS` joints, and not without a
     jerk weight (pure minimum time): in the study (docs/solver.md) every task
     where the extra starts beat a settled first start was of one of these
-    kinds (with our SQP, three of 1,942 two-joint tasks, 1-13 % better).
+    kinds (with our SQP, three of 560 two-joint study tasks, 1-13 % better).
     With position limits the first start's answer must also leave every
     position limit slack (:func:`_settled_inside`).
     """
