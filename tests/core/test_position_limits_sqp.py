@@ -117,3 +117,33 @@ def test_one_start_only_when_it_settled_with_the_limits_slack():
     states = problem.states(result.best_feasible)
     assert problem.position_slack(states) < SETTLING_POSITION_SLACK  # a limit is active
     assert not _settled_inside(problem, result)
+
+
+@pytest.mark.parametrize(("n_joints", "n_waypoints", "seed"), [(3, 4, 1), (7, 50, 2)])
+def test_limits_that_do_not_bind_give_the_answer_without_them(n_joints, n_waypoints, seed):
+    # Planned without the limits first (a relaxation): the same optimum, and a
+    # large task is not sent to the reduced formulation.
+    task = random_task(n_joints, n_waypoints, seed).with_changes(budget_ms=60_000.0)
+    reach = float(np.max(np.abs(task.waypoints))) + 180.0
+    wide = replace(
+        task.limits,
+        position_min=np.full(n_joints, -reach),
+        position_max=np.full(n_joints, reach),
+    )
+    free, limited = plan(task), plan(task.with_changes(limits=wide))
+    assert limited.status == free.status == "optimal"
+    np.testing.assert_array_equal(limited.intervals, free.intervals)
+    assert limited.objective == free.objective
+
+
+def test_limits_that_bind_are_kept_after_the_relaxation():
+    task = _limited(3, 4, 7, 0.01)
+    unlimited = plan(
+        task.with_changes(limits=replace(task.limits, position_min=None, position_max=None))
+    )
+    sol = plan(task)
+    assert sol.status == "optimal"
+    assert (
+        sol.objective > unlimited.objective
+    )  # the limits bind: the relaxation's answer was refused
+    dense_check(Trajectory(sol.knot_times, sol.knots, sol.knot_accelerations), task)

@@ -196,6 +196,10 @@ def _optimise(
         start = guess * max(problem.scale_factor(guess), 1.0)
 
     search = _Search(problem, candidates, deadline, clock, task.seed)
+    if task.method == "sqp" and problem.has_position_limits:
+        relaxed = _without_position_limits(search, task, start)
+        if relaxed is not None:
+            return candidates, *relaxed
     if task.method == "sqp" and (
         not problem.has_position_limits or structure_key(problem).has_position_limits
     ):
@@ -214,6 +218,33 @@ def _optimise(
         if ga.intervals is not None:
             candidates.append((ga.intervals, None))
     return candidates, finished, iterations
+
+
+def _without_position_limits(
+    search: _Search, task: Task, start: np.ndarray
+) -> tuple[bool, int] | None:
+    """Plan without the position limits first; (converged, iterations) when that answer keeps them.
+
+    The task without them is a relaxation: when its best answer meets the
+    limits it is an optimum of the task with them too, found by the cheaper
+    model (no position rows; and large tasks, whose structured model has
+    none, skip the reduced formulation). Usual: a real arm's limits are
+    wide (the fixtures' paper tasks: 1.6-2.1 ms instead of 2.8, in the
+    replay). None when the answer breaks a limit.
+    """
+    limits = replace(task.limits, position_min=None, position_max=None)
+    free = Problem(task.with_changes(limits=limits))
+    found: list[Candidate] = []
+    finished, iterations = _run_simultaneous(search._replace(problem=free, candidates=found), start)
+    evaluated = [(h, free.evaluate(h) if ev is None else ev) for h, ev in found]
+    feasible = [(h, ev) for h, ev in evaluated if ev.feasible]
+    if not feasible:
+        return None
+    # The objective is the same with and without the limits: only the best can matter.
+    best = min(feasible, key=lambda candidate: candidate[1].objective)[0]
+    kept = search.problem.evaluate(best)
+    search.candidates.append((best, kept))
+    return (finished, iterations) if kept.feasible else None
 
 
 def _any_feasible(problem: Problem, candidates: list[Candidate]) -> bool:
