@@ -65,6 +65,7 @@ from ..spline import KnotStates
 from .interior import solve_interior
 from .kkt import KktModel, build_kkt
 from .model import build_model, row_bounds, uses_jerk_fraction
+from .outcome import LoopOutcome
 from .reduced import SqpResult
 from .rounding import quantised
 from .sqp import solve_sqp_model
@@ -371,16 +372,7 @@ def _run_sqp(
     inputs = _inputs(problem, model, start)
     with model.lock:
         out = solve_sqp_model(model, inputs, deadline=deadline, clock=clock)
-    return _result(
-        problem,
-        model.key,
-        out.x,
-        [],
-        converged=out.converged,
-        deadline_hit=out.deadline_hit,
-        iterations=(out.iterations, out.iterations),
-        message=f"{model.key.backend.value}: {out.message}",
-    )
+    return _loop_result(problem, model.key, out)
 
 
 def _run_interior(
@@ -402,15 +394,20 @@ def _run_interior(
         deadline -= ANSWER_RESERVE_S * (model.n_x + model.n_g)
     with model.lock, without_ldl_warnings():
         out = solve_interior(model, inputs, deadline=deadline, clock=clock)
+    return _loop_result(problem, model.key, out)
+
+
+def _loop_result(problem: Problem, key: StructureKey, out: LoopOutcome) -> SqpResult:
+    """The result of one of our solvers' runs (:mod:`.sqp`, :mod:`.interior`)."""
     return _result(
         problem,
-        model.key,
+        key,
         out.x,
         out.recent if out.deadline_hit else [],
         converged=out.converged,
         deadline_hit=out.deadline_hit,
         iterations=(out.iterations, out.iterations),
-        message=f"{model.key.backend.value}: {out.message}",
+        message=f"{key.backend.value}: {out.message}",
     )
 
 

@@ -30,7 +30,6 @@ deadline is checked between iterations.
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -38,7 +37,7 @@ import numpy as np
 
 from .outcome import LoopOutcome
 from .sqp_model import TRIAL_STEPS, SqpModel
-from .watch import RECENT_ITERATES, silent_stdout
+from .watch import silent_stdout
 
 __all__ = ["SqpOptions", "solve_sqp_model"]
 
@@ -78,10 +77,10 @@ def solve_sqp_model(
     it.ubz[:n_x], it.ubz[n_x:] = inputs["ubx"], inputs["ubg"]
     it.lam_g[:], it.lam_x[:], it.sigma[:] = 0.0, 0.0, 0.0
     step_norm, step_s, last_tick = np.inf, 0.0, clock()
-    recent: deque[np.ndarray] = deque(maxlen=RECENT_ITERATES)
 
     def outcome(converged: bool, deadline_hit: bool, iterations: int, why: str) -> LoopOutcome:
-        return LoopOutcome(it.x.copy(), converged, deadline_hit, iterations, why, list(recent))
+        # (no recent iterates: SQP's are answers only once converged; the planner offers none)
+        return LoopOutcome(it.x.copy(), converged, deadline_hit, iterations, why)
 
     with silent_stdout():  # qpOASES reports failed QPs on stdout whatever its print level
         model.renew_qp()  # a qpOASES of its own: see the module's docstring
@@ -108,7 +107,6 @@ def solve_sqp_model(
                 lam += t * dlam
             it.x[:] += t * d
             step_norm = t * float(np.max(np.abs(d)))
-            recent.append(it.x.copy())
             now = clock()
             step_s, last_tick = now - last_tick, now
     return outcome(False, False, opt.max_iterations, "iteration limit")

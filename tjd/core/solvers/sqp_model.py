@@ -61,21 +61,13 @@ class SqpModel(BuiltSizes):
     """
 
     r_index: np.ndarray
+    n_qp_rows: int  # the inequality rows and the bounds of the bounded eliminated variables
     iterate: Iterate
     prepare: Buffered  # iterate -> _prepare_outputs
     qp: Buffered  # qpOASES on the reduced QP (dense): (x, cost, lam_a, lam_x)
     finish: Buffered  # (x, p, dr, lam_r, lam_a, sigma, lbz, ubz, *carried) -> _finish_outputs
     trial: Buffered  # (x, p, d, sigma, lbz, ubz, t) -> the merit at x + t d
     lock: threading.Lock
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        self.n_bounded_y = eliminated_variables(self.key)[1].size
-
-    @property
-    def n_qp_rows(self) -> int:
-        """The QP's rows: the inequality rows and the bounds of the eliminated variables."""
-        return self.n_g - self.n_equalities + self.n_bounded_y
 
     def renew_qp(self) -> None:
         """A new qpOASES (:func:`new_qp`) on the same arrays."""
@@ -107,25 +99,25 @@ def build_sqp(key: StructureKey) -> SqpModel:
     """The Functions for ``key``'s structure (scalar expressions, one-row velocity peaks)."""
     x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
     n_x, n_g = x.shape[0], g.shape[0]
-    y_index, acc_index, r_index = eliminated_variables(key)
+    y_index, bounded_index, r_index = eliminated_variables(key)
     lam_g, lam_x = ca.SX.sym("lam_g", n_g), ca.SX.sym("lam_x", n_x)
     lbz, ubz = ca.SX.sym("lbz", n_x + n_g), ca.SX.sym("ubz", n_x + n_g)
     lin = _Linearised((x, f, g), lam_g, n_eq, (y_index, r_index))
-    acc = acc_index.tolist()
+    bounded = bounded_index.tolist()
     prepare = ca.Function(
         "tjd_sqp_prepare",
         [x, p, lam_g, lam_x, lbz, ubz],
-        _prepare_outputs(lin, lam_g, lam_x, lbz, ubz, acc),
+        _prepare_outputs(lin, lam_g, lam_x, lbz, ubz, bounded),
         {"cse": True},
     )
     dr, lam_r = ca.SX.sym("dr", r_index.size), ca.SX.sym("lam_r", r_index.size)
-    n_rows = n_g - n_eq + acc_index.size
+    n_rows = n_g - n_eq + bounded_index.size
     lam_a, sigma = ca.SX.sym("lam_a", n_rows), ca.SX.sym("sigma")
     carried = _Carried.symbols(lin)
     finish = ca.Function(
         "tjd_sqp_finish",
         [x, p, dr, lam_r, lam_a, sigma, lbz, ubz, *carried],
-        _finish_outputs(lin, p, (dr, lam_r, lam_a, sigma), (lbz, ubz), carried, acc),
+        _finish_outputs(lin, p, (dr, lam_r, lam_a, sigma), (lbz, ubz), carried, bounded),
         {"cse": True},
     )
     d, t = ca.SX.sym("d", n_x), ca.SX.sym("t")
@@ -150,6 +142,7 @@ def build_sqp(key: StructureKey) -> SqpModel:
         n_box,
         n_upper,
         r_index,
+        n_rows,
         iterate,
         prepared,
         qp,
@@ -251,7 +244,7 @@ class _Carried(NamedTuple):
 
 
 def _prepare_outputs(
-    lin: _Linearised, lam_g: Any, lam_x: Any, lbz: Any, ubz: Any, acc: list[int]
+    lin: _Linearised, lam_g: Any, lam_x: Any, lbz: Any, ubz: Any, bounded: list[int]
 ) -> list[Any]:
     """[max violation, |grad L|_inf, H_r, g_r, A, lbr, ubr, lba, uba, *_Carried].
 
@@ -265,11 +258,11 @@ def _prepare_outputs(
     jac_i = lin.jac[n_eq:, :]
     h_r = ca.mtimes([zt.T, lin.hess, zt])
     g_r = ca.mtimes(zt.T, lin.grad_f + ca.mtimes(lin.hess, z0))
-    a = ca.vertcat(ca.mtimes(jac_i, zt), zt[acc, :])
-    offset = ca.vertcat(ca.mtimes(jac_i, z0), z0[acc])
+    a = ca.vertcat(ca.mtimes(jac_i, zt), zt[bounded, :])
+    offset = ca.vertcat(ca.mtimes(jac_i, z0), z0[bounded])
     lower, upper = lbz - z, ubz - z  # the step's bounds, rows after x's
     n_x = x.shape[0]
-    rows = list(range(n_x + n_eq, z.shape[0])) + acc
+    rows = list(range(n_x + n_eq, z.shape[0])) + bounded
     return [
         ca.mmax(violation),
         ca.norm_inf(grad_l),
@@ -290,7 +283,7 @@ def _finish_outputs(
     qp: tuple[Any, Any, Any, Any],
     bounds: tuple[Any, Any],
     carried: _Carried,
-    acc: list[int],
+    bounded: list[int],
 ) -> list[Any]:
     """[d, lam_x, lam_g, sigma, l1 merit at x, Armijo slope, l1 merit at x + d].
 
@@ -306,7 +299,7 @@ def _finish_outputs(
     n_ineq = n_g - n_eq
     lam_x = ca.SX.zeros(n_x)
     lam_x[r] = lam_r
-    lam_x[acc] = lam_a[n_ineq:]
+    lam_x[bounded] = lam_a[n_ineq:]
     lam_i = lam_a[:n_ineq]
     stationary_y = (
         ca.mtimes(carried.hess_y, d)
