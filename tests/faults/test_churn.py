@@ -103,8 +103,11 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
         churner.start()
         try:
             pos = [0.0, 0.0]
-            i = 0
-            while churner.is_alive() and i < 40:
+            i = during_churn = 0
+            # At least three rounds however slow the machine: on a starved core the
+            # churner can finish its cycles while the first rounds still queue.
+            while (churner.is_alive() or i < 3) and i < 40:
+                during_churn += churner.is_alive()
                 target = [20.0, -10.0] if i % 2 == 0 else [0.0, 0.0]
                 sol = steady.execute(
                     quick_task(f"steady-{i}", [pos, target]), timeout_s=30
@@ -126,6 +129,7 @@ def test_churning_clients_do_not_disturb_a_steady_one(daemon_factory) -> None:
         f"most sessions must close before their reply: {stats}"
     )
     assert len(solutions) >= 3 and plan_replies == len(solutions)
+    assert during_churn >= 1, "the steady client must have worked while the churners ran"
     assert_contiguous(setpoints)
     for sol in solutions:
         assert check_values(setpoints, sol) > 0
