@@ -58,6 +58,8 @@ STATUS_KEYS = (
     "max_lateness_us",
     "recording_dropped",
     "planner_restarts",
+    "setpoints_congested",
+    "congested_links",
 )
 
 
@@ -280,6 +282,11 @@ class Soak:
                 "group_peak_sampled": self.group_peak or None,
             },
             "daemon_status": None if st is None else {k: st.get(k) for k in STATUS_KEYS},
+            # where a seq gap was lost: this side's queue, or a link the daemon saw congested
+            "subscriber_dropped": self.sps.dropped,
+            "stream_scheduling": None
+            if st is None or not st.get("scheduling")
+            else {k: st["scheduling"].get(k) for k in ("policy", "publisher", "reason")},
             "ok": c.ok and not self.unexpected and c.moving_samples > 0,
         }
 
@@ -329,6 +336,15 @@ def format_summary(s: dict[str, Any]) -> str:
         rows.append(
             ("daemon tasks received / rejected", f"{st['tasks_received']} / {st['tasks_rejected']}")
         )
+        rows.append(
+            (
+                "setpoints while a link was congested",
+                f"{st['setpoints_congested']} {st['congested_links'] or ''}".rstrip(),
+            )
+        )
+    rows.append(("subscriber queue drops", s["subscriber_dropped"]))
+    if s["stream_scheduling"]:
+        rows.append(("stream scheduling", s["stream_scheduling"]))
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
     for ex in s["violation_examples"] + s["unexpected"]:
