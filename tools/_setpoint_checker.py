@@ -33,6 +33,7 @@ __all__ = ["LIMIT_RTOL", "MAX_EXAMPLES", "SetpointChecker", "TaskLimits"]
 LIMIT_RTOL = 1e-9
 EPS = np.finfo(float).eps
 MAX_EXAMPLES = 20  # violation examples kept for the summary
+MAX_MISSING_RANGES = 10_000  # missing seq ranges kept
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,8 @@ class SetpointChecker:
     moving_samples: int = 0
     boundaries: int = 0
     seq_gaps: int = 0
+    #: The seqs a gap skipped, as inclusive ranges (first, last); at most MAX_MISSING_RANGES.
+    missing: list[tuple[int, int]] = field(default_factory=list)
     tasks_seen: set = field(default_factory=set)
     peak_ratio: dict[str, float] = field(
         default_factory=lambda: dict.fromkeys(
@@ -157,6 +160,8 @@ class SetpointChecker:
             if sp.seq != prev.seq + 1:
                 self.seq_gaps += 1
                 self._fail("seq_gap", sp, f"previous seq {prev.seq}")
+                if sp.seq > prev.seq + 1 and len(self.missing) < MAX_MISSING_RANGES:
+                    self.missing.append((prev.seq + 1, sp.seq - 1))
                 self._win = []  # differences across a gap mean nothing
                 prev = None
             elif sp.stamp_ns - prev.stamp_ns != self.period_ns:

@@ -43,6 +43,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
 from _common import OK_STATUSES, DaemonHarness, group_pids, proc_status_kb, wait_ready
 from _setpoint_checker import MAX_EXAMPLES, SetpointChecker, TaskLimits
+from _soak_recording import cross_check
 
 from tjd.client import Client
 from tjd.errors import ErrorCode
@@ -270,6 +271,7 @@ class Soak:
             "moving_setpoints": c.moving_samples,
             "task_boundaries": c.boundaries,
             "seq_gaps": c.seq_gaps,
+            "missing_seqs": [list(r) for r in c.missing],
             "violations": dict(c.violations),
             "violation_examples": c.examples,
             "unexpected": self.unexpected[:MAX_EXAMPLES],
@@ -343,11 +345,27 @@ def format_summary(s: dict[str, Any]) -> str:
             )
         )
     rows.append(("subscriber queue drops", s["subscriber_dropped"]))
+    rec = s.get("recording_check")
+    if rec is not None:
+        rows.append(
+            (
+                "recording: setpoints / seq gaps / violations",
+                f"{rec['setpoints']} / {rec['seq_gaps']} / "
+                + (", ".join(f"{k} {v}" for k, v in sorted(rec["violations"].items())) or "none"),
+            )
+        )
+        rows.append(
+            (
+                "missed here: in the recording / never published",
+                f"{rec['wire_lost']} / {rec['never_published']}",
+            )
+        )
     if s["stream_scheduling"]:
         rows.append(("stream scheduling", s["stream_scheduling"]))
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
-    for ex in s["violation_examples"] + s["unexpected"]:
+    extra = [] if rec is None else rec["violation_examples"] + rec["errors"]
+    for ex in s["violation_examples"] + s["unexpected"] + [f"recording: {e}" for e in extra]:
         lines.append(f"  ! {ex}")
     lines.append("RESULT: " + ("PASS" if s["ok"] else "FAIL"))
     return "\n".join(lines)
@@ -383,6 +401,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         metavar="KEY=VALUE",
         help="extra `tjd run --set` for the daemon started here",
     )
+    p.add_argument(
+        "--max-wire-loss",
+        type=float,
+        default=0.0,
+        help="fraction of setpoints the subscriber may miss when the daemon's recording has "
+        "them (lost by Zenoh's congestion control DROP on a loaded machine; default 0)",
+    )
     p.add_argument("--json", action="store_true", help="also print the summary as one JSON line")
     p.add_argument("-v", "--verbose", action="store_true", help="progress every second")
     return p.parse_args(argv)
@@ -413,6 +438,28 @@ def _soak_endpoint(
         client.close()
 
 
+def _judge_with_recording(summary: dict[str, Any], recdir: Path, max_wire_loss: float) -> None:
+    """Judge the subscriber's seq gaps by the daemon's recording (tools/_soak_recording.py).
+
+    The run stays ok with gaps only when each skipped seq is in the recording
+    (lost on the wire by Zenoh's DROP, not by the daemon), they are at most
+    ``max_wire_loss`` of the setpoints checked, and the recorded stream
+    passes the checker whole.
+    """
+    rec = cross_check(recdir, round(1e9 / summary["rate_hz"]), summary["missing_seqs"])
+    summary["recording_check"] = rec
+    others = {k: v for k, v in summary["violations"].items() if k != "seq_gap"}
+    only_skips = summary["seq_gaps"] == len(summary["missing_seqs"])  # none backwards
+    within = rec["wire_lost"] <= max_wire_loss * summary["setpoints_checked"]
+    summary["ok"] = (
+        not others
+        and not summary["unexpected"]
+        and summary["moving_setpoints"] > 0
+        and rec["ok"]
+        and (summary["seq_gaps"] == 0 or (only_skips and within))
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line entry point; returns the exit code."""
     args = parse_args(argv)
@@ -436,6 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         finally:
             rc = daemon.close() if daemon is not None else None
         if daemon is not None:
+            _judge_with_recording(summary, daemon.recdir, args.max_wire_loss)
             summary["daemon_exit_code"] = rc
             if rc != 0:
                 summary["ok"] = False

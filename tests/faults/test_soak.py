@@ -6,6 +6,7 @@ import importlib.util
 import json
 import subprocess
 import sys
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -15,6 +16,10 @@ from tests.integration._support import ROOT
 pytestmark = pytest.mark.integration
 
 SOAK = ROOT / "tools" / "soak.py"
+#: A loaded CI machine can keep Zenoh's sender from its socket past the stream's drop deadline
+#: (congestion control DROP): a subscriber then misses a setpoint the daemon published. Up to
+#: 0.1 % of them (the issue's miss budget), each found in the daemon's recording, passes.
+WIRE_LOSS = ("--max-wire-loss", "0.001")
 
 
 def _load_soak() -> Any:
@@ -28,7 +33,7 @@ def _load_soak() -> Any:
 
 def test_soak_every_setpoint_checked() -> None:
     proc = subprocess.run(
-        [sys.executable, str(SOAK), "--seconds", "8", "--json", "--seed", "7"],
+        [sys.executable, str(SOAK), "--seconds", "8", "--json", "--seed", "7", *WIRE_LOSS],
         cwd=str(ROOT),
         capture_output=True,
         text=True,
@@ -39,7 +44,12 @@ def test_soak_every_setpoint_checked() -> None:
     summary = json.loads(out.strip().splitlines()[-1])
     print("\n".join(out.strip().splitlines()[:-1]))
     assert summary["ok"] and summary["daemon_exit_code"] == 0, summary
-    assert summary["seq_gaps"] == 0 and summary["violations"] == {}, summary
+    assert set(summary["violations"]) <= {"seq_gap"}, summary
+    rec = summary["recording_check"]
+    assert rec["ok"] and rec["seq_gaps"] == 0 and rec["violations"] == {}, rec
+    assert rec["setpoints"] >= summary["setpoints_checked"], rec
+    missed = sum(last - first + 1 for first, last in summary["missing_seqs"])
+    assert rec["never_published"] == 0 and rec["wire_lost"] == missed, summary
     assert summary["setpoints_checked"] >= 0.9 * 500 * 8, summary
     assert summary["tasks_executed"] == summary["tasks_sent"] >= 3, summary
     assert summary["task_boundaries"] >= summary["tasks_sent"], summary
@@ -168,3 +178,71 @@ def test_checker_catches(fault: str, kind: str) -> None:
         s[400]["stamp_ns"] += 1000
     c = _smooth_check(s, jerk=jerk)
     assert not c.ok and c.violations[kind] >= 1, (dict(c.violations), c.examples[:3])
+
+
+# --------------------------------------------------------------------------- the recording witness
+
+
+def _recorded(tmp_path: Path, stream: list[dict[str, Any]]) -> Path:
+    """``stream`` and its two tasks recorded by tjd's Recorder, as the daemon records them."""
+    from tjd.recording.writer import Recorder
+
+    recdir = tmp_path / "recordings"
+    with Recorder(recdir) as rec:
+        for tid, q0, q1 in (("a", 0.0, AMP), ("b", AMP, 0.0)):
+            t = _task(tid, q0, q1)
+            t["limits"].update(velocity=[60.0], acceleration=[180.0], jerk=[2000.0])
+            rec.record("/tjd/task", t, log_time_ns=0)
+        for sp in stream:
+            rec.record_setpoint(sp, log_time_ns=sp["stamp_ns"] + 1)
+    return recdir
+
+
+def _judged(recdir: Path, received: list[dict[str, Any]], max_wire_loss: float) -> dict:
+    soak = _load_soak()
+    c = _smooth_check(received)
+    summary = {
+        "rate_hz": round(1e9 / PERIOD_NS),
+        "violations": dict(c.violations),
+        "seq_gaps": c.seq_gaps,
+        "missing_seqs": [list(r) for r in c.missing],
+        "setpoints_checked": c.samples,
+        "moving_setpoints": c.moving_samples,
+        "unexpected": [],
+        "ok": c.ok,
+    }
+    soak._judge_with_recording(summary, recdir, max_wire_loss)
+    return summary
+
+
+def test_gaps_lost_on_the_wire_are_found_in_the_recording(tmp_path: Path) -> None:
+    stream = _smooth_stream()
+    recdir = _recorded(tmp_path, stream)
+    received = stream[:300] + stream[302:]  # the subscriber missed seqs 300 and 301
+    s = _judged(recdir, received, max_wire_loss=0.01)
+    rec = s["recording_check"]
+    assert s["missing_seqs"] == [[300, 301]]
+    assert rec["setpoints"] == len(stream) and rec["seq_gaps"] == 0 and rec["violations"] == {}
+    assert (rec["wire_lost"], rec["never_published"]) == (2, 0)
+    assert s["ok"], s
+    # the same loss over the allowance (0 by default) fails the soak
+    assert not _judged(recdir, received, max_wire_loss=0.0)["ok"]
+
+
+def test_a_gap_the_daemon_made_fails_whatever_the_allowance(tmp_path: Path) -> None:
+    stream = _smooth_stream()
+    published = stream[:300] + stream[301:]  # seq 300 never published, nor recorded
+    recdir = _recorded(tmp_path, published)
+    s = _judged(recdir, published, max_wire_loss=1.0)
+    rec = s["recording_check"]
+    assert (rec["wire_lost"], rec["never_published"], rec["seq_gaps"]) == (0, 1, 1)
+    assert not rec["ok"] and not s["ok"]
+
+
+def test_a_recorded_violation_fails_the_soak(tmp_path: Path) -> None:
+    stream = _smooth_stream()
+    bad = [dict(sp) for sp in stream]
+    bad[250]["velocity"] = [61.0]  # over the 60 limit, in the recording only
+    s = _judged(_recorded(tmp_path, bad), stream, max_wire_loss=0.0)
+    assert s["recording_check"]["violations"].get("reported_velocity", 0) >= 1
+    assert not s["ok"]
