@@ -54,11 +54,12 @@ class KktModel(BuiltSizes):
     def negative_eigenvalues(self, k: np.ndarray) -> int | None:
         """K's number of negative eigenvalues (None: the factorisation failed).
 
-        Slow (the non-zeros become a DM element by element: about 8 ms at
-        N = 7, M = 200), so :mod:`.interior` asks only when the cheap
-        curvature test fails.
+        Slow (the non-zeros become a DM element by element; from a list of
+        floats, the same values, in less than half the time of the array's:
+        N = 7, M = 200, with the factorisation, 4.5 ms against 10.7), so
+        :mod:`.interior` asks only when the cheap curvature test fails.
         """
-        matrix = ca.DM(self.sparsity, k)
+        matrix = ca.DM(self.sparsity, k.tolist())
         try:
             self.linsol.nfact(matrix)
             return int(self.linsol.neig(matrix))

@@ -99,7 +99,10 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     The backend is chosen by its size: SQP + qpOASES for small problems,
     else our interior point, except with free knots, where IPOPT converged in
     fewer iterations from the same starts (N = 7, M = 30 three seeds and
-    M = 50: 63/108/477 IPOPT iterations against 363/408/777; docs/solver.md).
+    M = 50: 63/1000/108/477 IPOPT iterations; ours stopped unconverged at
+    its limit of 300 in all four; counting K's inertia at every step, it
+    converged in one of them, to an optimum 1.1e-5 worse, at a higher cost
+    per iteration than IPOPT's: docs/solver.md).
     Position limits are rows of small problems' models only (large ones with
     position limits are planned by the reduced formulation).
     """
