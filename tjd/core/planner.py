@@ -197,7 +197,7 @@ def _optimise(
 
     search = _Search(problem, candidates, deadline, clock, task.seed)
     if task.method == "sqp" and problem.has_position_limits:
-        relaxed = _without_position_limits(search, task, start)
+        relaxed = _without_position_limits(search, start)
         if relaxed is not None:
             return candidates, *relaxed
     if task.method == "sqp" and (
@@ -220,9 +220,7 @@ def _optimise(
     return candidates, finished, iterations
 
 
-def _without_position_limits(
-    search: _Search, task: Task, start: np.ndarray
-) -> tuple[bool, int] | None:
+def _without_position_limits(search: _Search, start: np.ndarray) -> tuple[bool, int] | None:
     """Plan without the position limits first; (converged, iterations) when that answer keeps them.
 
     The task without them is a relaxation: when its best answer meets the
@@ -232,8 +230,7 @@ def _without_position_limits(
     wide (the fixtures' paper tasks: 1.6-2.1 ms instead of 2.8, in the
     replay). None when the answer breaks a limit.
     """
-    limits = replace(task.limits, position_min=None, position_max=None)
-    free = Problem(task.with_changes(limits=limits))
+    free = search.problem.without_position_limits()
     found: list[Candidate] = []
     finished, iterations = _run_simultaneous(search._replace(problem=free, candidates=found), start)
     evaluated = [(h, free.evaluate(h) if ev is None else ev) for h, ev in found]
@@ -241,8 +238,8 @@ def _without_position_limits(
     if not feasible:
         return None
     # The objective is the same with and without the limits: only the best can matter.
-    best = min(feasible, key=lambda candidate: candidate[1].objective)[0]
-    kept = search.problem.evaluate(best)
+    best, ev = min(feasible, key=lambda candidate: candidate[1].objective)
+    kept = search.problem.evaluate_states(best, ev.states)  # the same spline
     search.candidates.append((best, kept))
     return (finished, iterations) if kept.feasible else None
 

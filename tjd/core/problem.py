@@ -12,13 +12,14 @@ results with different code.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
 
 from ..errors import InfeasibleError
-from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
+from .spline import KnotStates, SplineEnds, position_range, spline_states, waypoints_to_knots
 from .task import Task
 
 __all__ = ["Constraints", "Evaluation", "Problem"]
@@ -115,6 +116,15 @@ class Problem:
                         f"/{side}/acceleration/{j}",
                     )
 
+    def without_position_limits(self) -> Problem:
+        """The same problem without its position limits (its spline, boundary checks and
+        other limits unchanged, so not built again)."""
+        free = copy.copy(self)
+        free.limits = replace(self.limits, position_min=None, position_max=None)
+        free.task = self.task.with_changes(limits=free.limits)
+        free.has_position_limits = False
+        return free
+
     # ------------------------------------------------------------------ #
     # model evaluation
 
@@ -131,7 +141,11 @@ class Problem:
     def evaluate(self, h: np.ndarray, knot_positions: np.ndarray | None = None) -> Evaluation:
         """Objective and worst violation at h (exact peaks from the knot states)."""
         h = np.asarray(h, dtype=float)
-        ks = self.states(h, knot_positions=knot_positions)
+        return self.evaluate_states(h, self.states(h, knot_positions=knot_positions))
+
+    def evaluate_states(self, h: np.ndarray, ks: KnotStates) -> Evaluation:
+        """:meth:`evaluate` given ``ks``, the knot states of ``h`` (e.g. those of a
+        problem with the same waypoints and boundary states)."""
         peaks = self._peaks(ks)
         objective = self.weights.time * float(h.sum()) + self.weights.jerk * float(peaks[2].sum())
         return Evaluation(h, objective, self._violation(ks, peaks), ks)
@@ -240,7 +254,8 @@ class Problem:
         return -self._position_violation(ks)
 
     def _position_violation(self, ks: KnotStates) -> float:
-        pmin, pmax, _, _ = self._position_extremes(ks)
+        extremes = position_range(ks)
+        pmin, pmax = self._position_extremes(ks)[:2] if extremes is None else extremes
         worst = -np.inf
         span = self.position_span()
         if self.limits.position_max is not None:
