@@ -195,7 +195,8 @@ def _optimise(
         # scaling (a good shape) and let the optimiser find feasibility.
         start = guess * max(problem.scale_factor(guess), 1.0)
 
-    search = _Search(problem, candidates, deadline, clock, task.seed)
+    spline = (fallback, evaluated.states) if problem.rests_at_ends else None
+    search = _Search(problem, candidates, deadline, clock, task.seed, spline)
     if task.method == "sqp" and problem.has_position_limits:
         relaxed = _without_position_limits(search, start)
         if relaxed is not None:
@@ -257,6 +258,9 @@ class _Search(NamedTuple):
     deadline: float  # a value of clock() [s]
     clock: Callable[[], float]
     seed: int | None
+    #: Intervals and their spline when known (the scaled guess): a start that is that
+    #: array solves no spline again.
+    start_spline: tuple[np.ndarray, KnotStates] | None = None
 
 
 def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
@@ -373,7 +377,7 @@ def _multi_start(
     its best point). Returns (first start converged and every
     start ran, iterations).
     """
-    problem, candidates, deadline, clock, seed = search
+    problem, candidates, deadline, clock, seed, start_spline = search
     rng: np.random.Generator | None = None  # made when an extra start runs (~30 us)
     iterations, first_converged = 0, False
     for k in range(1 + extra_starts):
@@ -385,7 +389,14 @@ def _multi_start(
             h0 = start * rng.uniform(0.5, 2.0, start.size)
             if problem.rests_at_ends:
                 h0 = problem.scale_to_best(h0)
-        result = solve(problem, h0, deadline=deadline, clock=clock)
+        states = None
+        if known_evaluations and start_spline is not None and h0 is start_spline[0]:
+            # solve_simultaneous starts from the spline through max(h0, min_interval)
+            states = start_spline[1] if bool((h0 >= problem.min_interval).all()) else None
+        if states is None:
+            result = solve(problem, h0, deadline=deadline, clock=clock)
+        else:
+            result = solve(problem, h0, deadline=deadline, clock=clock, start=states)
         iterations += result.iterations
         # best_feasible is the final point itself when that meets every limit.
         if result.best_feasible is not None:

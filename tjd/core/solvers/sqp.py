@@ -106,7 +106,7 @@ def solve_sqp_model(
                 lam *= 1.0 - t
                 lam += t * dlam
             it.x[:] += t * d
-            step_norm = t * float(np.max(np.abs(d)))
+            step_norm = t * float(np.abs(d).max())
             now = clock()
             step_s, last_tick = now - last_tick, now
     return outcome(False, False, opt.max_iterations, "iteration limit")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, NamedTuple
 
 import casadi as ca
@@ -71,7 +72,8 @@ class SqpModel(BuiltSizes):
 
     def renew_qp(self) -> None:
         """A new qpOASES (:func:`new_qp`) on the same arrays."""
-        self.qp = new_qp(self.r_index.size, self.n_qp_rows, self.prepare.res[2:9], self.qp.res)
+        with silent_stdout():  # qpOASES's banner, printed when its memory is set up
+            self.qp = self.qp.renewed(_qpoases(self.r_index.size, self.n_qp_rows))
 
 
 def eliminated_variables(key: StructureKey) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -166,16 +168,24 @@ def new_qp(
     memory the last one released, and a qpOASES memory whose hot start once
     failed fails every QP after it (solving one QP twice in a row is enough).
     """
-    dense = {
+    with silent_stdout():  # qpOASES's banner, printed when its memory is set up
+        inputs = ("h", "g", "a", "lbx", "ubx", "lba", "uba")
+        return Buffered(_qpoases(n_variables, n_rows), inputs=inputs, bind=data, results=results)
+
+
+@lru_cache(maxsize=64)
+def _dense_qp(n_variables: int, n_rows: int) -> dict[str, ca.Sparsity]:
+    """The sparsity of a dense QP's Hessian and rows (immutable: shared)."""
+    return {
         "h": ca.Sparsity.dense(n_variables, n_variables),
         "a": ca.Sparsity.dense(n_rows, n_variables),
     }
-    with silent_stdout():  # qpOASES's banner, printed when its memory is set up
-        conic = ca.conic(
-            "tjd_sqp_qp", "qpoases", dense, {"printLevel": "none", "error_on_fail": False}
-        )
-        inputs = ("h", "g", "a", "lbx", "ubx", "lba", "uba")
-        return Buffered(conic, inputs=inputs, bind=data, results=results)
+
+
+def _qpoases(n_variables: int, n_rows: int) -> ca.Function:
+    """A new qpOASES Function for the dense QP of ``n_variables`` and ``n_rows``."""
+    options = {"printLevel": "none", "error_on_fail": False}
+    return ca.conic("tjd_sqp_qp", "qpoases", _dense_qp(n_variables, n_rows), options)
 
 
 class _Linearised:

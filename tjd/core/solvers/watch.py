@@ -56,11 +56,26 @@ class Buffered:
         self.args = _arrays(function, "input", sizes, bind)
         sizes = [function.nnz_out(i) for i in range(function.n_out())]
         self.res = _arrays(function, "output", sizes, results)
-        self._buffer, self._trigger = function.buffer()
-        for i, a in zip(slots, self.args, strict=True):
-            self._buffer.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buffer.set_res(i, memoryview(r))
+        self._slots = slots
+        self._views = [memoryview(a) for a in self.args], [memoryview(r) for r in self.res]
+        self._bind()
+
+    def _bind(self) -> None:
+        self._buffer, self._trigger = self.function.buffer()
+        arg_views, res_views = self._views
+        for i, view in zip(self._slots, arg_views, strict=True):
+            self._buffer.set_arg(i, view)
+        for i, view in enumerate(res_views):
+            self._buffer.set_res(i, view)
+
+    def renewed(self, function: ca.Function) -> Buffered:
+        """The same arrays bound to ``function``, a Function of this one's signature (a
+        memory of its own), without looking the signature up again."""
+        new = object.__new__(Buffered)
+        new.function, new.shared_first = function, self.shared_first
+        new.args, new.res, new._slots, new._views = self.args, self.res, self._slots, self._views
+        new._bind()
+        return new
 
     def __call__(self, *args: np.ndarray | float) -> list[np.ndarray]:
         """Evaluate at ``args``; returns copies of the results, except the first
