@@ -10,7 +10,7 @@ planner must give the same bytes for every task.
 
 Corpus: the paper task at every Table 3 ratio with and without its jerk
 limit (and from a moving start, and with the paper robot's position
-limits), every recorded task of tests/data/*.mcap as the replay plans it
+limits; with free knots), every recorded task of tests/data/*.mcap as the replay plans it
 (plan_payload with the recording's defaults), seeded random tasks N = 1..7,
 M = 2..12 with and without position limits (some binding) and from moving
 starts.
@@ -46,6 +46,8 @@ def corpus(root: Path, random_count: int):
         cases.append((f"paper-{ratio}-nojerk", task.with_changes(limits=free)))
         cases.append((f"paper-{ratio}-moving", moving_paper_task(ratio)))
         cases.append((f"paper-{ratio}-pos", task.with_changes(limits=pos)))
+    for ratio in (0.02, 0.0):  # free knots (IPOPT)
+        cases.append((f"paper-{ratio}-free-knots", paper_task(ratio).with_changes(free_knots=1)))
     out = [(name, lambda t=t: tjd.plan(t)) for name, t in cases]
     for name, msg, _rec, defaults in recorded_cases(sorted(FIXTURES.glob("*.mcap"))):
         out.append((f"fixture-{name}-{msg['id']}", lambda m=msg, d=defaults: plan_payload(m, d)))
@@ -77,7 +79,9 @@ def main() -> None:
     parser.add_argument("--root", type=Path, required=True, help="the checkout's tools/ is used")
     parser.add_argument("--random", type=int, default=160, help="seeded random tasks")
     args = parser.parse_args()
-    for name, run in corpus(args.root, args.random):
+    cases = corpus(args.root, args.random)
+    print(f"tjd from {sys.modules['tjd'].__file__}", file=sys.stderr)
+    for name, run in cases:
         print(json.dumps({"case": name, "solution": canonical(run())}))
 
 

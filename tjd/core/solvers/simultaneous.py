@@ -51,6 +51,7 @@ formulation on SLSQP).
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from collections import OrderedDict
@@ -232,28 +233,26 @@ def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.n
     v_lim, a_lim = problem.limits.velocity * shrink, problem.limits.acceleration * shrink
     j_lim = problem.limits.jerk * shrink if problem.limits.jerk is not None else np.ones(n)
     free = key.layout.free_position_knots
-    x0 = [
-        start.intervals,
-        (start.acceleration[1:-1] / a_lim).T.ravel(),
-        (start.position[free] / p_scale).T.ravel(),
-    ]
+    # x: intervals, knot accelerations, free positions, epigraphs, jerk fractions
+    fraction = uses_jerk_fraction(key)
+    sizes = (n_i, (key.n_knots - 2) * n, free.size * n, n * key.uses_epigraph, n_i * n * fraction)
+    ends = list(itertools.accumulate(sizes))
+    h, acc, pos, epi, frac = (slice(end - size, end) for size, end in zip(sizes, ends, strict=True))
+    x0, lbx, ubx = np.empty(ends[-1]), np.empty(ends[-1]), np.empty(ends[-1])
+    x0[h], lbx[h], ubx[h] = start.intervals, problem.min_interval, np.inf
+    x0[acc], lbx[acc], ubx[acc] = (start.acceleration[1:-1] / a_lim).T.ravel(), -1.0, 1.0
     low, high = _position_bounds(problem, key, p_scale)
-    lower = [np.full(n_i, problem.min_interval), -np.ones(x0[1].size), np.repeat(low, free.size)]
-    upper = [np.full(n_i, np.inf), np.ones(x0[1].size), np.repeat(high, free.size)]
+    x0[pos] = (start.position[free] / p_scale).T.ravel()
+    lbx[pos], ubx[pos] = np.repeat(low, free.size), np.repeat(high, free.size)
     if key.uses_epigraph:
-        x0.append(jerk0 * EPIGRAPH_START / j_ref)
-        lower.append(np.zeros(n))
-        upper.append(j_lim / j_ref if problem.limits.jerk is not None else np.full(n, np.inf))
-    if uses_jerk_fraction(key):
+        x0[epi], lbx[epi] = jerk0 * EPIGRAPH_START / j_ref, 0.0
+        ubx[epi] = j_lim / j_ref if problem.limits.jerk is not None else np.inf
+    if fraction:
         # eps * j_ref at the start, or jerk_limit
         bound = jerk0 * EPIGRAPH_START if key.uses_epigraph else j_lim
         with np.errstate(divide="ignore", invalid="ignore"):
-            fraction = np.where(bound > 0.0, start.jerk / bound, 0.0)
-        x0.append(fraction.T.ravel())
-        lower.append(np.full(fraction.size, -1.0))
-        upper.append(np.ones(fraction.size))
-    x0 = np.concatenate(x0)
-    lbx, ubx = np.concatenate(lower), np.concatenate(upper)
+            x0[frac] = np.where(bound > 0.0, start.jerk / bound, 0.0).T.ravel()
+        lbx[frac], ubx[frac] = -1.0, 1.0
     params = np.concatenate(
         [
             (problem.waypoints / p_scale).T.ravel(),
@@ -274,7 +273,7 @@ def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.n
         lbg = np.concatenate([lbg, np.repeat(low, 2 * n_i)])
         ubg = np.concatenate([ubg, np.repeat(high, 2 * n_i)])
     return {
-        "x0": np.clip(x0, lbx, ubx),
+        "x0": np.clip(x0, lbx, ubx, out=x0),
         "p": params,
         "lbx": lbx,
         "ubx": ubx,

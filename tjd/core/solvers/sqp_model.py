@@ -72,6 +72,9 @@ class SqpModel(BuiltSizes):
 
     def renew_qp(self) -> None:
         """A new qpOASES (:func:`new_qp`) on the same arrays."""
+        if not isinstance(self.qp, Buffered):  # (a stand-in, e.g. a test's)
+            self.qp = new_qp(self.r_index.size, self.n_qp_rows, self.prepare.res[2:9], self.qp.res)
+            return
         with silent_stdout():  # qpOASES's banner, printed when its memory is set up
             self.qp = self.qp.renewed(_qpoases(self.r_index.size, self.n_qp_rows))
 
