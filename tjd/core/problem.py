@@ -13,13 +13,21 @@ results with different code.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
 
 from ..errors import InfeasibleError
-from .spline import KnotStates, SplineEnds, position_range, spline_states, waypoints_to_knots
+from .spline import (
+    KnotStates,
+    SplineEnds,
+    position_bounds,
+    position_range,
+    spline_states,
+    waypoints_to_knots,
+)
 from .task import Task
 
 __all__ = ["Constraints", "Evaluation", "Problem"]
@@ -159,7 +167,7 @@ class Problem:
         # per limit the worst joint; Python's max over them, as the list of three before
         ratios = (peaks[: len(self._rate_limits)] / self._rate_limits).max(axis=1).tolist()
         violation = max(ratios) - 1.0
-        if self.limits.position_min is not None or self.limits.position_max is not None:
+        if self.has_position_limits and not self._positions_inside(ks, violation):
             violation = max(violation, self._position_violation(ks))
         # max_i (m - h_i) is m - min_i h_i exactly (rounding is monotonic)
         shortest = float(ks.intervals.min())
@@ -252,6 +260,18 @@ class Problem:
     def position_slack(self, ks: KnotStates) -> float:
         """The least distance of the knot states' positions to a position limit, per span."""
         return -self._position_violation(ks)
+
+    def _positions_inside(self, ks: KnotStates, below: float) -> bool:
+        """Whether :meth:`_position_violation` is certainly below ``below`` (its max with
+        ``below`` then ``below``): :func:`.spline.position_bounds`, by monotonic operations."""
+        low, high = position_bounds(ks)
+        span = self.position_span()
+        worst = -np.inf
+        if self.limits.position_max is not None:
+            worst = max(worst, float(np.max((high - self.limits.position_max) / span)))
+        if self.limits.position_min is not None:
+            worst = max(worst, float(np.max((self.limits.position_min - low) / span)))
+        return math.isfinite(worst) and worst < below and bool((span > 0.0).all())
 
     def _position_violation(self, ks: KnotStates) -> float:
         extremes = position_range(ks)

@@ -42,6 +42,7 @@ __all__ = [
     "dense_knot_accelerations",
     "evaluate_knots",
     "evaluate_spline",
+    "position_bounds",
     "position_range",
     "spline_states",
     "waypoints_to_knots",
@@ -380,6 +381,24 @@ def position_range(ks: KnotStates) -> tuple[np.ndarray, np.ndarray] | None:
     if not np.isfinite(val).all() or not np.isfinite(h).all():
         return None
     return val.min(axis=0), val.max(axis=0)
+
+
+def position_bounds(ks: KnotStates) -> tuple[np.ndarray, np.ndarray]:
+    """Per interval a lower and an upper bound of the position, shape (I, N) each, below and
+    above :func:`position_range`'s floats: the least and largest of the cubic's Bezier
+    points (which hold it), widened by 1e-9 of the magnitudes (far more than the rounding
+    of either computation). A cheap test that no position limit can be near."""
+    h = ks.intervals[:, None]
+    p0 = ks.position[:-1]
+    d1, d2 = h * ks.velocity[:-1], h * h * ks.acceleration[:-1]
+    d3 = h * h * h * ks.jerk
+    points = np.empty((4, *p0.shape))
+    points[0] = p0
+    np.add(p0, d1 / 3.0, out=points[1])
+    np.add(p0, (2.0 * d1 + 0.5 * d2) / 3.0, out=points[2])
+    np.add(p0, d1 + 0.5 * d2 + d3 / 6.0, out=points[3])
+    slack = 1e-9 * (np.abs(p0) + np.abs(d1) + np.abs(d2) + np.abs(d3))
+    return points.min(axis=0) - slack, points.max(axis=0) + slack
 
 
 def dense_knot_accelerations(
