@@ -14,20 +14,15 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache, partial
 
 import numpy as np
 
 from ..errors import InfeasibleError
-from .spline import (
-    KnotStates,
-    SplineEnds,
-    position_bounds,
-    position_range,
-    spline_states,
-    waypoints_to_knots,
-)
+from .positions import position_bounds, position_extremes, position_range
+from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
 from .task import Task
 
 __all__ = ["Constraints", "Evaluation", "Problem"]
@@ -55,16 +50,26 @@ class Constraints:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """The problem at one h: objective, worst normalised violation, knot states."""
+    """The problem at one h: objective, worst normalised violation, knot states.
+
+    ``violation_bound`` is the violation, or with ``exact`` (which computes it)
+    a bound above it that was enough to tell feasibility so far.
+    """
 
     intervals: np.ndarray
     objective: float
-    violation: float  # max over constraints of (value/limit - 1); <= 0 is feasible
+    violation_bound: float
     states: KnotStates
+    exact: Callable[[], float] | None = None
+
+    @cached_property
+    def violation(self) -> float:
+        """max over constraints of (value/limit - 1); <= 0 is feasible."""
+        return self.violation_bound if self.exact is None else self.exact()
 
     @property
     def feasible(self) -> bool:
-        return self.violation <= 0.0
+        return self.violation_bound <= 0.0 or (self.exact is not None and self.violation <= 0.0)
 
 
 class Problem:
@@ -156,22 +161,33 @@ class Problem:
         problem with the same waypoints and boundary states)."""
         peaks = self._peaks(ks)
         objective = self.weights.time * float(h.sum()) + self.weights.jerk * float(peaks[2].sum())
-        return Evaluation(h, objective, self._violation(ks, peaks), ks)
+        bound, exact = self._violation(ks, peaks, bound=True)
+        return Evaluation(
+            h, objective, bound, ks, None if exact else partial(self._violation, ks, peaks)
+        )
 
     def violation(self, ks: KnotStates) -> float:
         """Worst normalised limit excess at the knot states (<= 0: every limit met)."""
         return self._violation(ks, self._peaks(ks))
 
-    def _violation(self, ks: KnotStates, peaks: np.ndarray) -> float:
-        """:meth:`violation` given the knot states' :meth:`_peaks`."""
+    def _violation(self, ks: KnotStates, peaks: np.ndarray, bound: bool = False):
+        """:meth:`violation` given the knot states' :meth:`_peaks`; with ``bound``
+        (value, exact): the position limits' part may be the bound of
+        :meth:`_position_bound` (then not exact), which is the same float when
+        it is below the rate limits' (whose maximum then leaves it out)."""
         # per limit the worst joint; Python's max over them, as the list of three before
         ratios = (peaks[: len(self._rate_limits)] / self._rate_limits).max(axis=1).tolist()
-        violation = max(ratios) - 1.0
-        if self.has_position_limits and not self._positions_inside(ks, violation):
-            violation = max(violation, self._position_violation(ks))
+        violation, exact = max(ratios) - 1.0, True
+        if self.has_position_limits:
+            far = self._position_bound(ks)
+            if far is None or (not bound and not far < violation):
+                violation = max(violation, self._position_violation(ks))
+            elif not far < violation:
+                violation, exact = max(violation, far), False
         # max_i (m - h_i) is m - min_i h_i exactly (rounding is monotonic)
         shortest = float(ks.intervals.min())
-        return max(violation, (self.min_interval - shortest) / self.min_interval)
+        violation = max(violation, (self.min_interval - shortest) / self.min_interval)
+        return (violation, exact) if bound else violation
 
     @staticmethod
     def _velocity_extremum(ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -211,71 +227,22 @@ class Problem:
         np.abs(values, out=values)
         return np.maximum.reduceat(values, [0, k_count + i_count, 2 * k_count + i_count], axis=0)
 
-    def _position_extremes(self, ks: KnotStates, derivatives: bool = False):
-        """Per-interval min and max positions (I, N), with gradients (I, I, N) if asked."""
-        p0, v0, a0, jk = ks.position[:-1], ks.velocity[:-1], ks.acceleration[:-1], ks.jerk
-        h = ks.intervals[:, None]
-        # velocity roots: v0 + a0 tau + jk tau^2 / 2 = 0
-        qa, qb, qc = 0.5 * jk, a0, v0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            disc = qb * qb - 4.0 * qa * qc
-            sq = np.sqrt(np.maximum(disc, 0.0))
-            quad = qa != 0.0
-            r1 = np.where(quad, (-qb + sq) / (2.0 * qa), np.where(qb != 0.0, -qc / qb, np.nan))
-            r2 = np.where(quad, (-qb - sq) / (2.0 * qa), np.nan)
-            real = np.where(quad, disc >= 0.0, True)
-        taus = [np.zeros_like(p0), np.broadcast_to(h, p0.shape).copy()]
-        valid = [np.ones(p0.shape, bool), np.ones(p0.shape, bool)]
-        for r in (r1, r2):
-            ok = real & np.isfinite(r) & (r > 0.0) & (r < h)
-            taus.append(np.where(ok, r, 0.0))
-            valid.append(ok)
-        tau = np.stack(taus)  # (4, I, N)
-        ok = np.stack(valid)
-        val = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
-        hi = np.where(ok, val, -np.inf)
-        lo = np.where(ok, val, np.inf)
-        ihi, ilo = hi.argmax(axis=0), lo.argmin(axis=0)
-        take = lambda arr, idx: np.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
-        pmax, pmin = take(val, ihi), take(val, ilo)
-        if not derivatives:
-            return pmin, pmax, None, None
-        s = ks.sensitivities
-        assert s is not None
-        n_i = ks.intervals.size
-
-        def grad(idx: np.ndarray) -> np.ndarray:
-            t = take(tau, idx)[:, None, :]  # (I, 1, N)
-            # Envelope theorem: the root moves but v = 0 there, so only the
-            # explicit dependence counts. The end candidate tau = h_i moves
-            # with h_i; its derivative is the knot position's at i + 1.
-            g = s.position[:-1] + t * (
-                s.velocity[:-1] + t * (s.acceleration[:-1] / 2.0 + t * s.jerk / 6.0)
-            )
-            at_end = (idx == 1)[:, None, :]
-            return np.where(at_end, s.position[1:], g).reshape(n_i, n_i, -1)
-
-        return pmin, pmax, grad(ilo), grad(ihi)
-
     def position_slack(self, ks: KnotStates) -> float:
         """The least distance of the knot states' positions to a position limit, per span."""
         return -self._position_violation(ks)
 
-    def _positions_inside(self, ks: KnotStates, below: float) -> bool:
-        """Whether :meth:`_position_violation` is certainly below ``below`` (its max with
-        ``below`` then ``below``): :func:`.spline.position_bounds`, by monotonic operations."""
+    def _position_bound(self, ks: KnotStates) -> float | None:
+        """A bound above :meth:`_position_violation` (:func:`.spline.position_bounds`, by
+        monotonic operations), None when it is not finite."""
         low, high = position_bounds(ks)
-        span = self.position_span()
-        worst = -np.inf
-        if self.limits.position_max is not None:
-            worst = max(worst, float(np.max((high - self.limits.position_max) / span)))
-        if self.limits.position_min is not None:
-            worst = max(worst, float(np.max((self.limits.position_min - low) / span)))
-        return math.isfinite(worst) and worst < below and bool((span > 0.0).all())
+        worst = self._position_worst(low, high)
+        return worst if math.isfinite(worst) and (self.position_span() > 0.0).all() else None
 
     def _position_violation(self, ks: KnotStates) -> float:
         extremes = position_range(ks)
-        pmin, pmax = self._position_extremes(ks)[:2] if extremes is None else extremes
+        return self._position_worst(*(position_extremes(ks)[:2] if extremes is None else extremes))
+
+    def _position_worst(self, pmin: np.ndarray, pmax: np.ndarray) -> float:
         worst = -np.inf
         span = self.position_span()
         if self.limits.position_max is not None:
@@ -459,7 +426,7 @@ class Problem:
 
     def _position_rows(self, ks: KnotStates, derivatives: bool, values: list, grads: list) -> None:
         """Append the position-limit rows (and their gradients) to ``values`` (``grads``)."""
-        pmin, pmax, gmin, gmax = self._position_extremes(ks, derivatives)
+        pmin, pmax, gmin, gmax = position_extremes(ks, derivatives)
         span = self.position_span()
         if self.limits.position_max is not None:
             values.append((self.limits.position_max - LIMIT_MARGIN * span - pmax) / span)

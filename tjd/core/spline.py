@@ -42,8 +42,6 @@ __all__ = [
     "dense_knot_accelerations",
     "evaluate_knots",
     "evaluate_spline",
-    "position_bounds",
-    "position_range",
     "spline_states",
     "waypoints_to_knots",
 ]
@@ -346,59 +344,6 @@ def _sensitivities(
     dj = (da[1:] - da[:-1]) / hh
     dj[i, i] -= jerk / h[:, None]
     return KnotSensitivities(dp, dv, da, dj)
-
-
-def position_range(ks: KnotStates) -> tuple[np.ndarray, np.ndarray] | None:
-    """Per interval the least and largest position, shape (I, N) each: the same floats as
-    :meth:`tjd.core.problem.Problem._position_extremes`.
-
-    The same candidates by the same arithmetic, a root that is not one taking
-    tau = 0 (whose value, the interval's start, is a candidate anyway), so the
-    extremes are plain min and max: a third of the array operations. None
-    unless every value is finite (the general code then decides: its NaN handling).
-    """
-    p0, v0, a0, jk = ks.position[:-1], ks.velocity[:-1], ks.acceleration[:-1], ks.jerk
-    h = ks.intervals[:, None]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        qa = 0.5 * jk
-        disc = a0 * a0 - 4.0 * qa * v0
-        quad = qa != 0.0
-        tau = np.empty((4, *p0.shape))
-        tau[0] = 0.0
-        tau[1] = h
-        sq = np.sqrt(np.maximum(disc, 0.0))
-        twice = 2.0 * qa
-        np.divide(-a0 + sq, twice, out=tau[2])
-        np.divide(-a0 - sq, twice, out=tau[3])
-        if not quad.all():  # a linear velocity's root (NaN where none: never inside)
-            tau[2] = np.where(quad, tau[2], -v0 / a0)
-            tau[3] = np.where(quad, tau[3], np.nan)
-        roots = tau[2:]
-        # (NaN and infinite roots fail the comparisons: h is finite)
-        inside = (roots > 0.0) & (roots < h) & ((disc >= 0.0) | ~quad)
-        roots[~inside] = 0.0
-        val = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
-    if not np.isfinite(val).all() or not np.isfinite(h).all():
-        return None
-    return val.min(axis=0), val.max(axis=0)
-
-
-def position_bounds(ks: KnotStates) -> tuple[np.ndarray, np.ndarray]:
-    """Per interval a lower and an upper bound of the position, shape (I, N) each, below and
-    above :func:`position_range`'s floats: the least and largest of the cubic's Bezier
-    points (which hold it), widened by 1e-9 of the magnitudes (far more than the rounding
-    of either computation). A cheap test that no position limit can be near."""
-    h = ks.intervals[:, None]
-    p0 = ks.position[:-1]
-    d1, d2 = h * ks.velocity[:-1], h * h * ks.acceleration[:-1]
-    d3 = h * h * h * ks.jerk
-    points = np.empty((4, *p0.shape))
-    points[0] = p0
-    np.add(p0, d1 / 3.0, out=points[1])
-    np.add(p0, (2.0 * d1 + 0.5 * d2) / 3.0, out=points[2])
-    np.add(p0, d1 + 0.5 * d2 + d3 / 6.0, out=points[3])
-    slack = 1e-9 * (np.abs(p0) + np.abs(d1) + np.abs(d2) + np.abs(d3))
-    return points.min(axis=0) - slack, points.max(axis=0) + slack
 
 
 def dense_knot_accelerations(
