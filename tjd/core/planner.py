@@ -195,9 +195,10 @@ def _optimise(
         # scaling (a good shape) and let the optimiser find feasibility.
         start = guess * max(problem.scale_factor(guess), 1.0)
 
-    search = _Search(problem, candidates, deadline, clock, task.seed)
+    spline = (fallback, evaluated.states) if problem.rests_at_ends else None
+    search = _Search(problem, candidates, deadline, clock, task.seed, spline)
     if task.method == "sqp" and problem.has_position_limits:
-        relaxed = _without_position_limits(search, task, start)
+        relaxed = _without_position_limits(search, start)
         if relaxed is not None:
             return candidates, *relaxed
     if task.method == "sqp" and (
@@ -220,9 +221,7 @@ def _optimise(
     return candidates, finished, iterations
 
 
-def _without_position_limits(
-    search: _Search, task: Task, start: np.ndarray
-) -> tuple[bool, int] | None:
+def _without_position_limits(search: _Search, start: np.ndarray) -> tuple[bool, int] | None:
     """Plan without the position limits first; (converged, iterations) when that answer keeps them.
 
     The task without them is a relaxation: when its best answer meets the
@@ -232,8 +231,7 @@ def _without_position_limits(
     wide (the fixtures' paper tasks: 1.6-2.1 ms instead of 2.8, in the
     replay). None when the answer breaks a limit.
     """
-    limits = replace(task.limits, position_min=None, position_max=None)
-    free = Problem(task.with_changes(limits=limits))
+    free = search.problem.without_position_limits()
     found: list[Candidate] = []
     finished, iterations = _run_simultaneous(search._replace(problem=free, candidates=found), start)
     evaluated = [(h, free.evaluate(h) if ev is None else ev) for h, ev in found]
@@ -241,8 +239,8 @@ def _without_position_limits(
     if not feasible:
         return None
     # The objective is the same with and without the limits: only the best can matter.
-    best = min(feasible, key=lambda candidate: candidate[1].objective)[0]
-    kept = search.problem.evaluate(best)
+    best, ev = min(feasible, key=lambda candidate: candidate[1].objective)
+    kept = search.problem.evaluate_states(best, ev.states)  # the same spline
     search.candidates.append((best, kept))
     return (finished, iterations) if kept.feasible else None
 
@@ -260,6 +258,9 @@ class _Search(NamedTuple):
     deadline: float  # a value of clock() [s]
     clock: Callable[[], float]
     seed: int | None
+    #: Intervals and their spline when known (the scaled guess): a start that is that
+    #: array solves no spline again.
+    start_spline: tuple[np.ndarray, KnotStates] | None = None
 
 
 def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
@@ -376,7 +377,7 @@ def _multi_start(
     its best point). Returns (first start converged and every
     start ran, iterations).
     """
-    problem, candidates, deadline, clock, seed = search
+    problem, candidates, deadline, clock, seed, start_spline = search
     rng: np.random.Generator | None = None  # made when an extra start runs (~30 us)
     iterations, first_converged = 0, False
     for k in range(1 + extra_starts):
@@ -388,7 +389,14 @@ def _multi_start(
             h0 = start * rng.uniform(0.5, 2.0, start.size)
             if problem.rests_at_ends:
                 h0 = problem.scale_to_best(h0)
-        result = solve(problem, h0, deadline=deadline, clock=clock)
+        states = None
+        if known_evaluations and start_spline is not None and h0 is start_spline[0]:
+            # solve_simultaneous starts from the spline through max(h0, min_interval)
+            states = start_spline[1] if bool((h0 >= problem.min_interval).all()) else None
+        if states is None:
+            result = solve(problem, h0, deadline=deadline, clock=clock)
+        else:
+            result = solve(problem, h0, deadline=deadline, clock=clock, start=states)
         iterations += result.iterations
         # best_feasible is the final point itself when that meets every limit.
         if result.best_feasible is not None:
