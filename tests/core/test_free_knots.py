@@ -131,3 +131,31 @@ def test_integral_number_is_accepted_as_the_integer():
     data = copy.deepcopy(PAPER_TASK)
     data["free_knots"] = 2.0
     assert Task.from_dict(data).free_knots == 2
+
+
+def test_spacing_term_is_zero_for_even_spacing_and_counts_free_knots_only():
+    import casadi as ca
+
+    from tjd.core.solvers.model import _spacing_term
+    from tjd.core.solvers.structure import Backend, StructureKey
+
+    key = StructureKey(3, 1, True, True, Backend.IPOPT, free_knots=1)
+    # knots: waypoint, virtual, free, waypoint, free, virtual, waypoint (6 intervals)
+    h = ca.SX.sym("h", key.n_intervals)
+    term = ca.Function("term", [h], [_spacing_term(key, h)])
+    assert float(term([1.0, 2.0, 2.0, 3.0, 3.0, 5.0])) == 0.0
+    # only the free knots (2 and 4) count: (2 - 1)^2 / 3 + (3 - 1)^2 / 4
+    assert float(term([9.0, 2.0, 1.0, 3.0, 1.0, 7.0])) == pytest.approx(1 / 3 + 1)
+
+
+@pytest.mark.parametrize("seed", (0, 1))
+def test_seven_joints_converge_with_free_knots(seed):
+    # N = 7, M = 10: matrix expressions, continuous velocity rows, the spacing term
+    from test_solvers import random_task
+
+    task = random_task(7, 10, seed)
+    base = tjd.plan(task)
+    sol = tjd.plan(task.with_changes(free_knots=2))
+    assert base.status == sol.status == "optimal"
+    assert sol.objective < base.objective
+    dense_check(sol.trajectory(), task, samples_per_interval=50)

@@ -8,9 +8,14 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
+from ..knots import KnotKind
 from .structure import Backend, StructureKey
 
-__all__ = ["build_model", "row_bounds", "uses_jerk_fraction"]
+__all__ = ["FREE_KNOT_REGULARISATION", "build_model", "row_bounds", "uses_jerk_fraction"]
+
+#: The weight, relative to the time weight, of :func:`_spacing_term` in the
+#: objective of a free-knot model built with ``regularise`` (docs/solver.md, "Free knots").
+FREE_KNOT_REGULARISATION = 1e-4
 
 
 class _Parameters(NamedTuple):
@@ -46,7 +51,11 @@ class _Variables(NamedTuple):
 
 
 def build_model(
-    key: StructureKey, continuous_peaks: bool = False
+    key: StructureKey,
+    continuous_peaks: bool = False,
+    *,
+    scalar: bool | None = None,
+    regularise: bool = False,
 ) -> tuple[Any, Any, Any, Any, tuple[int, int, int]]:
     """The symbolic NLP of one structure: (x, p, f, g, row counts).
 
@@ -57,9 +66,13 @@ def build_model(
 
     Scalar expressions (SX) for small problems, where CasADi evaluates
     them fastest; matrix expressions (MX) for large ones, so that the graph
-    and its build time grow with N only, not with M.
+    and its build time grow with N only, not with M; ``scalar`` overrides
+    the choice by the backend. ``regularise`` (free knots only) adds
+    :func:`_spacing_term` to the objective.
     """
-    sym = ca.SX if key.backend is Backend.SQP_QPOASES else ca.MX
+    if scalar is None:
+        scalar = key.backend is Backend.SQP_QPOASES
+    sym = ca.SX if scalar else ca.MX
     m, n = key.n_waypoints, key.n_joints
     # IPOPT: each interval's jerk as a fraction u of its bound (one equality
     # row and a variable bounded by +-1, instead of two inequality rows with
@@ -87,10 +100,28 @@ def build_model(
     f = par.w[0] * ca.sum1(var.h) + (
         par.w[1] * ca.dot(par.j_ref, var.eps) if key.uses_epigraph else 0
     )
+    if regularise and key.free_knots > 0:
+        f += FREE_KNOT_REGULARISATION * par.w[0] * _spacing_term(key, var.h)
     # The position rows (key.has_position_limits) come last; their bounds are
     # the task's (tjd.core.solvers.simultaneous), not :func:`row_bounds`.
     g = ca.vertcat(eq, box, upper, *position_rows)
     return x, par.vector(), f, g, (eq.shape[0], box.shape[0], upper.shape[0])
+
+
+def _spacing_term(key: StructureKey, h: Any) -> Any:
+    """Sum over the free knots of (h_before - h_after)^2 / (h_before + h_after) [s].
+
+    A free knot inside a stretch of constant jerk (or of rest, or of
+    cruise at the velocity limit) can slide along the same cubic without
+    changing the motion: the optimum is not isolated there, and IPOPT's
+    end game stalls (N = 7, M = 30 and 50, three seeds each: 3 of 6 runs
+    unconverged after 1,500 iterations; docs/solver.md). This small term
+    picks the most even spacing among such equal motions; it is zero for
+    equal neighbours and has the units of the duration.
+    """
+    free = [i for i, kind in enumerate(key.layout.kinds) if kind is KnotKind.FREE]
+    before, after = h[[i - 1 for i in free]], h[free]
+    return ca.sum1((before - after) ** 2 / (before + after))
 
 
 def _knot_picks(key: StructureKey) -> tuple[Any, Any]:

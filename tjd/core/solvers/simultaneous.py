@@ -92,6 +92,10 @@ EPIGRAPH_START = 1.02
 #: The interior point stops this long per variable and row before the deadline [s].
 ANSWER_RESERVE_S = 0.5e-6
 
+#: Free-knot structures of at most this many variables get scalar expressions (SX)
+#: in IPOPT's model (the paper task with 2 free knots per gap has 68).
+FREE_KNOT_SCALAR_VARIABLES = 300
+
 #: Built solvers kept per process (each a few hundred kB for small shapes).
 CACHE_SIZE = 32
 
@@ -147,7 +151,7 @@ def _built(key: StructureKey) -> Model:
     elif key.backend is Backend.SQP_QPOASES:
         built = build_sqp(key)
     else:
-        x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
+        x, p, f, g, (n_eq, n_box, n_upper) = _ipopt_model(key)
         watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
         plugin, options = _options(watch)
         with silent_stdout():
@@ -158,6 +162,23 @@ def _built(key: StructureKey) -> Model:
         while len(_cache) > CACHE_SIZE:
             _cache.popitem(last=False)
     return built
+
+
+def _ipopt_model(key: StructureKey) -> tuple:
+    """IPOPT's NLP (:func:`.model.build_model`) for ``key``.
+
+    Free-knot structures (docs/solver.md, "Free knots") get the continuous
+    velocity rows (the one-row form jumps where an acceleration zero meets
+    a knot, which free knots seek: N = 7, M = 50, 477 iterations instead of
+    162), the knot-spacing term, and scalar expressions up to
+    :data:`FREE_KNOT_SCALAR_VARIABLES` variables (the paper task's
+    evaluations about 5x cheaper than with matrix expressions). Without
+    free knots the model is the one every earlier release built.
+    """
+    if key.free_knots == 0:
+        return build_model(key)
+    scalar = key.n_variables <= FREE_KNOT_SCALAR_VARIABLES
+    return build_model(key, continuous_peaks=True, scalar=scalar, regularise=True)
 
 
 def warm_up(problem: Problem) -> StructureKey:
