@@ -65,6 +65,7 @@ def _row(name: str, base: Solution, free: Solution, ms: float) -> list[object]:
         free.status,
         "WORSE" if worse else "no",
         f"{ms:.1f}",
+        str(free.iterations),
     ]
 
 
@@ -123,6 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"status k={k}",
         "worse",
         f"plan ms k={k} (median)",
+        f"iterations k={k} (with k=0's)",
     ]
     rows, paper_ms, durations, never_worse = paper_rows(ratios, k, repeats)
     more, by_m = random_rows(sizes, k)

@@ -117,8 +117,21 @@ class _Built:
         self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
 
 
-def _options(watch: IterationWatch) -> tuple[str, dict]:
+def _options(watch: IterationWatch, free_knots: bool = False) -> tuple[str, dict]:
     common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
+    if free_knots:
+        # IPOPT's own globalisation of the adaptive barrier suits the free-knot
+        # model better (Table 3 ratios and minimum time: 161 iterations against
+        # 239; N = 7, M = 30/50 three seeds each: 1165 against 1245; docs/solver.md).
+        return "ipopt", {
+            **common,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-10,
+            "ipopt.max_iter": 1000,
+            "ipopt.mu_strategy": "adaptive",
+            "ipopt.mumps_pivot_order": 2,
+        }
     return "ipopt", {
         **common,
         "ipopt.print_level": 0,
@@ -153,7 +166,7 @@ def _built(key: StructureKey) -> Model:
     else:
         x, p, f, g, (n_eq, n_box, n_upper) = _ipopt_model(key)
         watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
-        plugin, options = _options(watch)
+        plugin, options = _options(watch, key.free_knots > 0)
         with silent_stdout():
             solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
         built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
