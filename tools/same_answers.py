@@ -4,7 +4,8 @@
 Run it against two checkouts and compare the files: a speed change of the
 planner must give the same bytes for every task.
 
-    PYTHONPATH=/work/main python tools/same_answers.py --root /work/main > main.jsonl
+    git worktree add ../tjd-main main
+    PYTHONPATH=../tjd-main python tools/same_answers.py --root ../tjd-main > main.jsonl
     PYTHONPATH=$PWD python tools/same_answers.py --root $PWD > branch.jsonl
     cmp main.jsonl branch.jsonl
 
