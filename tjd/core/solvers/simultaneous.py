@@ -119,35 +119,28 @@ class _Built:
 
 
 def _options(watch: IterationWatch, free_knots: bool = False) -> tuple[str, dict]:
-    common = {"iteration_callback": watch, "print_time": False, "error_on_fail": False}
-    if free_knots:
-        # IPOPT's own globalisation of the adaptive barrier suits the free-knot
-        # model better (Table 3 ratios and minimum time: 161 iterations against
-        # 239; N = 7, M = 30/50 three seeds each: 1165 against 1245; docs/solver.md).
-        return "ipopt", {
-            **common,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.tol": 1e-10,
-            "ipopt.max_iter": 1000,
-            "ipopt.mu_strategy": "adaptive",
-            "ipopt.mumps_pivot_order": 2,
-        }
-    return "ipopt", {
-        **common,
+    options = {
+        "iteration_callback": watch,
+        "print_time": False,
+        "error_on_fail": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.tol": 1e-10,
         "ipopt.max_iter": 1000,
         "ipopt.mu_strategy": "adaptive",
-        # Globalisation of the adaptive barrier by the KKT error: the same
-        # optima, fewer iterations (N = 7, M = 30/100/200 six seeds each:
-        # 300 against 318; M = 1000 two seeds: 47 against 67; docs/solver.md).
-        "ipopt.adaptive_mu_globalization": "kkt-error",
         # MUMPS ordering AMF: half the time of the default (automatic) choice
         # at M = 400, N = 7, the same iterates (docs/solver.md).
         "ipopt.mumps_pivot_order": 2,
     }
+    if not free_knots:
+        # Globalisation of the adaptive barrier by the KKT error: the same
+        # optima, fewer iterations (N = 7, M = 30/100/200 six seeds each:
+        # 300 against 318; M = 1000 two seeds: 47 against 67; docs/solver.md).
+        # With free knots IPOPT's own (obj-constr-filter) suits better: Table 3
+        # ratios and minimum time 161 iterations against 239; N = 7, M = 30/50
+        # three seeds each 1165 against 1245.
+        options["ipopt.adaptive_mu_globalization"] = "kkt-error"
+    return "ipopt", options
 
 
 Model = _Built | KktModel | SqpModel
