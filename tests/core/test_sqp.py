@@ -91,13 +91,16 @@ def test_an_answer_does_not_depend_on_what_was_solved_before():
 
 
 class _FailingQp:
-    """Stands for a qpOASES whose hot start failed: every QP fails."""
+    """Stands for a qpOASES whose hot start failed: every QP fails; renewed as the real one."""
 
-    def __init__(self, res):
-        self.res = res
+    def __init__(self, real):
+        self.res, self._real = real.res, real
 
     def trigger(self) -> int:
         return 1
+
+    def renewed(self, function):
+        return self._real.renewed(function)
 
 
 def test_a_failed_qp_is_solved_again_by_a_new_qpoases():
@@ -111,7 +114,7 @@ def test_a_failed_qp_is_solved_again_by_a_new_qpoases():
     assert model.qp.trigger() == 0
     step = model.qp.res[0].copy()
     model.qp.res[0][:] = np.nan
-    model.qp = _FailingQp(model.qp.res)
+    model.qp = _FailingQp(model.qp)
     assert sqp._solve_qp(model)
     assert isinstance(model.qp, type(model.prepare))  # a real one again, on the same arrays
     np.testing.assert_array_equal(model.qp.res[0], step)

@@ -232,7 +232,7 @@ class Problem:
         return -self._position_violation(ks)
 
     def _position_bound(self, ks: KnotStates) -> float | None:
-        """A bound above :meth:`_position_violation` (:func:`.spline.position_bounds`, by
+        """A bound above :meth:`_position_violation` (:func:`.positions.position_bounds`, by
         monotonic operations), None when it is not finite."""
         low, high = position_bounds(ks)
         worst = self._position_worst(low, high)

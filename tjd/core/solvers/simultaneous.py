@@ -176,8 +176,8 @@ def _ipopt_model(key: StructureKey) -> tuple:
 
     Free-knot structures (docs/solver.md, "Free knots") get the continuous
     velocity rows (the one-row form jumps where an acceleration zero meets
-    a knot, which free knots seek: N = 7, M = 50, 477 iterations instead of
-    162), the knot-spacing term, and scalar expressions up to
+    a knot, which free knots seek: N = 7, M = 50, 162 iterations instead of
+    477), the knot-spacing term, and scalar expressions up to
     :data:`FREE_KNOT_SCALAR_VARIABLES` variables (the paper task's
     evaluations about 5x cheaper than with matrix expressions). Without
     free knots the model is the one every earlier release built.

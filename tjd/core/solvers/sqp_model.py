@@ -72,9 +72,6 @@ class SqpModel(BuiltSizes):
 
     def renew_qp(self) -> None:
         """A new qpOASES (:func:`new_qp`) on the same arrays."""
-        if not isinstance(self.qp, Buffered):  # (a stand-in, e.g. a test's)
-            self.qp = new_qp(self.r_index.size, self.n_qp_rows, self.prepare.res[2:9], self.qp.res)
-            return
         with silent_stdout():  # qpOASES's banner, printed when its memory is set up
             self.qp = self.qp.renewed(_qpoases(self.r_index.size, self.n_qp_rows))
 
@@ -161,11 +158,10 @@ def new_qp(
     n_variables: int,
     n_rows: int,
     data: Sequence[np.ndarray],
-    results: Sequence[np.ndarray] | None = None,
 ) -> Buffered:
     """qpOASES for the dense QP of ``n_variables`` and ``n_rows``, with a memory of its own,
-    reading ``data`` (H, g, A, lbx, ubx, lba, uba) and writing ``results`` (x, cost,
-    lam_a, lam_x; default: new arrays).
+    reading ``data`` (H, g, A, lbx, ubx, lba, uba) and writing new arrays (x, cost, lam_a,
+    lam_x); :meth:`SqpModel.renew_qp` binds a new one to the same arrays.
 
     A new Function, not a new buffer of the old one: a buffer reuses the
     memory the last one released, and a qpOASES memory whose hot start once
@@ -173,7 +169,7 @@ def new_qp(
     """
     with silent_stdout():  # qpOASES's banner, printed when its memory is set up
         inputs = ("h", "g", "a", "lbx", "ubx", "lba", "uba")
-        return Buffered(_qpoases(n_variables, n_rows), inputs=inputs, bind=data, results=results)
+        return Buffered(_qpoases(n_variables, n_rows), inputs=inputs, bind=data)
 
 
 @lru_cache(maxsize=64)
