@@ -1,9 +1,8 @@
 """The position extremes of the spline's cubics between their knots (pure numpy).
 
 :func:`position_extremes` is the position rows' (and their gradients'), for
-:class:`~tjd.core.problem.Problem`; :func:`position_range` the same floats
-without derivatives, in fewer array operations; :func:`position_bounds`
-cheap bounds around them.
+:class:`~tjd.core.problem.Problem`; :func:`position_bounds` cheap bounds
+around them.
 """
 
 from __future__ import annotations
@@ -12,69 +11,23 @@ import numpy as np
 
 from .spline import KnotStates
 
-__all__ = ["position_bounds", "position_extremes", "position_range"]
+__all__ = ["position_bounds", "position_extremes"]
 
 
-def position_extremes(ks: KnotStates, derivatives: bool = False):
-    """Per-interval min and max positions (I, N), with gradients (I, I, N) if asked
-    (:meth:`tjd.core.problem.Problem`'s position rows)."""
-    p0, v0, a0, jk = ks.position[:-1], ks.velocity[:-1], ks.acceleration[:-1], ks.jerk
-    h = ks.intervals[:, None]
-    # velocity roots: v0 + a0 tau + jk tau^2 / 2 = 0
-    qa, qb, qc = 0.5 * jk, a0, v0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        disc = qb * qb - 4.0 * qa * qc
-        sq = np.sqrt(np.maximum(disc, 0.0))
-        quad = qa != 0.0
-        r1 = np.where(quad, (-qb + sq) / (2.0 * qa), np.where(qb != 0.0, -qc / qb, np.nan))
-        r2 = np.where(quad, (-qb - sq) / (2.0 * qa), np.nan)
-        real = np.where(quad, disc >= 0.0, True)
-    taus = [np.zeros_like(p0), np.broadcast_to(h, p0.shape).copy()]
-    valid = [np.ones(p0.shape, bool), np.ones(p0.shape, bool)]
-    for r in (r1, r2):
-        ok = real & np.isfinite(r) & (r > 0.0) & (r < h)
-        taus.append(np.where(ok, r, 0.0))
-        valid.append(ok)
-    tau = np.stack(taus)  # (4, I, N)
-    ok = np.stack(valid)
-    val = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
-    hi = np.where(ok, val, -np.inf)
-    lo = np.where(ok, val, np.inf)
-    ihi, ilo = hi.argmax(axis=0), lo.argmin(axis=0)
-    take = lambda arr, idx: np.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
-    pmax, pmin = take(val, ihi), take(val, ilo)
-    if not derivatives:
-        return pmin, pmax, None, None
-    s = ks.sensitivities
-    assert s is not None
-    n_i = ks.intervals.size
+def _candidates(ks: KnotStates) -> tuple[np.ndarray, np.ndarray]:
+    """Where each interval's position may be extreme and the positions there, shape
+    (4, I, N) each: tau = 0, tau = h, and the velocity's two roots in (0, h).
 
-    def grad(idx: np.ndarray) -> np.ndarray:
-        t = take(tau, idx)[:, None, :]  # (I, 1, N)
-        # Envelope theorem: the root moves but v = 0 there, so only the
-        # explicit dependence counts. The end candidate tau = h_i moves
-        # with h_i; its derivative is the knot position's at i + 1.
-        g = s.position[:-1] + t * (
-            s.velocity[:-1] + t * (s.acceleration[:-1] / 2.0 + t * s.jerk / 6.0)
-        )
-        at_end = (idx == 1)[:, None, :]
-        return np.where(at_end, s.position[1:], g).reshape(n_i, n_i, -1)
-
-    return pmin, pmax, grad(ilo), grad(ihi)
-
-
-def position_range(ks: KnotStates) -> tuple[np.ndarray, np.ndarray] | None:
-    """Per interval the least and largest position, shape (I, N) each: the same floats as
-    :func:`position_extremes`.
-
-    The same candidates by the same arithmetic, a root that is not one taking
-    tau = 0 (whose value, the interval's start, is a candidate anyway), so the
-    extremes are plain min and max: a third of the array operations. None
-    unless every value is finite (the general code then decides: its NaN handling).
+    A root that is not one (complex, outside the interval, none: the velocity
+    is linear or constant) takes tau = 0, whose value, the interval's start,
+    is a candidate anyway: the extremes are plain min and max over the
+    candidates, and an arg-extreme's tau stays the interval's start or end
+    unless the root's value is strictly beyond both.
     """
     p0, v0, a0, jk = ks.position[:-1], ks.velocity[:-1], ks.acceleration[:-1], ks.jerk
     h = ks.intervals[:, None]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # velocity roots: v0 + a0 tau + jk tau^2 / 2 = 0
         qa = 0.5 * jk
         disc = a0 * a0 - 4.0 * qa * v0
         quad = qa != 0.0
@@ -92,15 +45,39 @@ def position_range(ks: KnotStates) -> tuple[np.ndarray, np.ndarray] | None:
         # (NaN and infinite roots fail the comparisons: h is finite)
         inside = (roots > 0.0) & (roots < h) & ((disc >= 0.0) | ~quad)
         roots[~inside] = 0.0
-        val = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
-    if not np.isfinite(val).all() or not np.isfinite(h).all():
-        return None
-    return val.min(axis=0), val.max(axis=0)
+        values = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * jk / 6.0))
+    return tau, values
+
+
+def position_extremes(ks: KnotStates, derivatives: bool = False):
+    """Per-interval min and max positions (I, N), with gradients (I, I, N) if asked
+    (:meth:`tjd.core.problem.Problem`'s position rows)."""
+    tau, values = _candidates(ks)
+    if not derivatives:
+        return values.min(axis=0), values.max(axis=0), None, None
+    ilo, ihi = values.argmin(axis=0), values.argmax(axis=0)
+    take = lambda arr, idx: np.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
+    s = ks.sensitivities
+    assert s is not None
+    n_i = ks.intervals.size
+
+    def grad(idx: np.ndarray) -> np.ndarray:
+        t = take(tau, idx)[:, None, :]  # (I, 1, N)
+        # Envelope theorem: the root moves but v = 0 there, so only the
+        # explicit dependence counts. The end candidate tau = h_i moves
+        # with h_i; its derivative is the knot position's at i + 1.
+        g = s.position[:-1] + t * (
+            s.velocity[:-1] + t * (s.acceleration[:-1] / 2.0 + t * s.jerk / 6.0)
+        )
+        at_end = (idx == 1)[:, None, :]
+        return np.where(at_end, s.position[1:], g).reshape(n_i, n_i, -1)
+
+    return take(values, ilo), take(values, ihi), grad(ilo), grad(ihi)
 
 
 def position_bounds(ks: KnotStates) -> tuple[np.ndarray, np.ndarray]:
     """Per interval a lower and an upper bound of the position, shape (I, N) each, below and
-    above :func:`position_range`'s floats: the least and largest of the cubic's Bezier
+    above :func:`position_extremes`'s floats: the least and largest of the cubic's Bezier
     points (which hold it), widened by 1e-9 of the magnitudes (far more than the rounding
     of either computation). A cheap test that no position limit can be near."""
     h = ks.intervals[:, None]

@@ -21,7 +21,7 @@ from functools import cached_property, lru_cache, partial
 import numpy as np
 
 from ..errors import InfeasibleError
-from .positions import position_bounds, position_extremes, position_range
+from .positions import position_bounds, position_extremes
 from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
 from .task import Task
 
@@ -239,8 +239,7 @@ class Problem:
         return worst if math.isfinite(worst) and (self.position_span() > 0.0).all() else None
 
     def _position_violation(self, ks: KnotStates) -> float:
-        extremes = position_range(ks)
-        return self._position_worst(*(position_extremes(ks)[:2] if extremes is None else extremes))
+        return self._position_worst(*position_extremes(ks)[:2])
 
     def _position_worst(self, pmin: np.ndarray, pmax: np.ndarray) -> float:
         worst = -np.inf
