@@ -65,8 +65,8 @@ from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
 from .interior import solve_interior
 from .kkt import KktModel, build_kkt
-from .model import build_model, row_bounds, uses_jerk_fraction
-from .outcome import LoopOutcome
+from .model import build_model, uses_jerk_fraction
+from .outcome import BuiltSizes, LoopOutcome
 from .reduced import SqpResult
 from .rounding import quantised
 from .sqp import solve_sqp_model
@@ -102,20 +102,12 @@ CACHE_SIZE = 32
 
 
 @dataclass
-class _Built:
-    """One built solver and the row counts of its constraint blocks."""
+class _Built(BuiltSizes):
+    """One built IPOPT solver, its iteration callback and row counts."""
 
-    key: StructureKey
     solver: ca.Function
     watch: IterationWatch
-    n_equalities: int
-    n_box_rows: int
-    n_upper_rows: int
     lock: threading.Lock
-
-    def __post_init__(self) -> None:
-        # Shared, read-only, by every solve of the structure.
-        self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
 
 
 def _options(watch: IterationWatch, free_knots: bool = False) -> tuple[str, dict]:
@@ -163,7 +155,17 @@ def _built(key: StructureKey) -> Model:
         plugin, options = _options(watch, key.free_knots > 0)
         with silent_stdout():
             solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
-        built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
+        built = _Built(
+            key=key,
+            n_x=x.shape[0],
+            n_g=g.shape[0],
+            n_equalities=n_eq,
+            n_box_rows=n_box,
+            n_upper_rows=n_upper,
+            solver=solver,
+            watch=watch,
+            lock=threading.Lock(),
+        )
     with _cache_lock:
         _cache[key] = built
         while len(_cache) > CACHE_SIZE:

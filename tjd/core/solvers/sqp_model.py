@@ -137,20 +137,20 @@ def build_sqp(key: StructureKey) -> SqpModel:
     step = np.zeros(1)
     at_step = Buffered(trial, bind=[it.x, it.p, finished.res[0], it.sigma, it.lbz, it.ubz, step])
     return SqpModel(
-        key,
-        n_x,
-        n_g,
-        n_eq,
-        n_box,
-        n_upper,
-        r_index,
-        n_rows,
-        iterate,
-        prepared,
-        qp,
-        finished,
-        at_step,
-        threading.Lock(),
+        key=key,
+        n_x=n_x,
+        n_g=n_g,
+        n_equalities=n_eq,
+        n_box_rows=n_box,
+        n_upper_rows=n_upper,
+        r_index=r_index,
+        n_qp_rows=n_rows,
+        iterate=iterate,
+        prepare=prepared,
+        qp=qp,
+        finish=finished,
+        trial=at_step,
+        lock=threading.Lock(),
     )
 
 
