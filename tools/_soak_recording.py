@@ -23,7 +23,7 @@ from typing import Any
 
 from _setpoint_checker import SetpointChecker
 
-__all__ = ["cross_check"]
+__all__ = ["cross_check", "judge_with_recording", "stream_ok"]
 
 SETPOINT_TOPIC = "/tjd/setpoint"
 TASK_TOPIC = "/tjd/task"
@@ -70,3 +70,30 @@ def cross_check(recdir: Path, period_ns: int, missing: Sequence[Sequence[int]]) 
         "errors": errors,
         "ok": checker.ok and not errors and checker.samples > 0 and wanted <= found,
     }
+
+
+def stream_ok(summary: dict[str, Any], gaps_explained: bool = False) -> bool:
+    """A soak's verdict: no limit or contract violation, nothing unexpected, the stream
+    moved, and no seq gap unless ``gaps_explained`` (:func:`judge_with_recording`)."""
+    others = [k for k in summary["violations"] if k != "seq_gap"]
+    return (
+        not others
+        and not summary["unexpected"]
+        and summary["moving_setpoints"] > 0
+        and (summary["seq_gaps"] == 0 or gaps_explained)
+    )
+
+
+def judge_with_recording(summary: dict[str, Any], recdir: Path, max_wire_loss: float) -> None:
+    """Judge the subscriber's seq gaps by the daemon's recording (:func:`cross_check`).
+
+    The run stays ok with gaps only when each skipped seq is in the recording
+    (lost on the wire by Zenoh's DROP, not by the daemon), they are at most
+    ``max_wire_loss`` of the setpoints checked, and the recorded stream
+    passes the checker whole.
+    """
+    rec = cross_check(recdir, round(1e9 / summary["rate_hz"]), summary["missing_seqs"])
+    summary["recording_check"] = rec
+    only_skips = summary["seq_gaps"] == len(summary["missing_seqs"])  # none backwards
+    within = rec["wire_lost"] <= max_wire_loss * summary["setpoints_checked"]
+    summary["ok"] = rec["ok"] and stream_ok(summary, gaps_explained=only_skips and within)

@@ -43,7 +43,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded by path
 from _common import OK_STATUSES, DaemonHarness, group_pids, proc_status_kb, wait_ready
 from _setpoint_checker import MAX_EXAMPLES, SetpointChecker, TaskLimits
-from _soak_recording import cross_check
+from _soak_recording import judge_with_recording, stream_ok
 
 from tjd.client import Client
 from tjd.errors import ErrorCode
@@ -261,7 +261,7 @@ class Soak:
 
     def summary(self, elapsed: float) -> dict[str, Any]:
         c, pid, st = self.checker, self.pid, self.status
-        return {
+        summary = {
             "seconds": round(elapsed, 2),
             "rate_hz": self.rate_hz,
             "tasks_sent": self.n,
@@ -289,8 +289,9 @@ class Soak:
             "stream_scheduling": None
             if st is None or not st.get("scheduling")
             else {k: st["scheduling"].get(k) for k in ("policy", "publisher", "reason")},
-            "ok": c.ok and not self.unexpected and c.moving_samples > 0,
         }
+        summary["ok"] = stream_ok(summary)
+        return summary
 
 
 def soak(client: Client, **options: Any) -> dict[str, Any]:
@@ -438,28 +439,6 @@ def _soak_endpoint(
         client.close()
 
 
-def _judge_with_recording(summary: dict[str, Any], recdir: Path, max_wire_loss: float) -> None:
-    """Judge the subscriber's seq gaps by the daemon's recording (tools/_soak_recording.py).
-
-    The run stays ok with gaps only when each skipped seq is in the recording
-    (lost on the wire by Zenoh's DROP, not by the daemon), they are at most
-    ``max_wire_loss`` of the setpoints checked, and the recorded stream
-    passes the checker whole.
-    """
-    rec = cross_check(recdir, round(1e9 / summary["rate_hz"]), summary["missing_seqs"])
-    summary["recording_check"] = rec
-    others = {k: v for k, v in summary["violations"].items() if k != "seq_gap"}
-    only_skips = summary["seq_gaps"] == len(summary["missing_seqs"])  # none backwards
-    within = rec["wire_lost"] <= max_wire_loss * summary["setpoints_checked"]
-    summary["ok"] = (
-        not others
-        and not summary["unexpected"]
-        and summary["moving_setpoints"] > 0
-        and rec["ok"]
-        and (summary["seq_gaps"] == 0 or (only_skips and within))
-    )
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line entry point; returns the exit code."""
     args = parse_args(argv)
@@ -483,7 +462,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         finally:
             rc = daemon.close() if daemon is not None else None
         if daemon is not None:
-            _judge_with_recording(summary, daemon.recdir, args.max_wire_loss)
+            judge_with_recording(summary, daemon.recdir, args.max_wire_loss)
             summary["daemon_exit_code"] = rc
             if rc != 0:
                 summary["ok"] = False

@@ -209,9 +209,8 @@ def _judged(recdir: Path, received: list[dict[str, Any]], max_wire_loss: float) 
         "setpoints_checked": c.samples,
         "moving_setpoints": c.moving_samples,
         "unexpected": [],
-        "ok": c.ok,
     }
-    soak._judge_with_recording(summary, recdir, max_wire_loss)
+    soak.judge_with_recording(summary, recdir, max_wire_loss)
     return summary
 
 
