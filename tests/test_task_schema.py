@@ -34,21 +34,8 @@ scalars = st.one_of(
 
 
 def mutations():
-    keys = [
-        "id",
-        "joints",
-        "waypoints",
-        "limits",
-        "weights",
-        "min_interval",
-        "method",
-        "budget_ms",
-        "mode",
-        "start",
-        "end",
-        "seed",
-        "bogus",
-    ]
+    # every key the contract knows, and one it does not
+    keys = [*sorted(load_schema("task")["properties"]), "bogus"]
     paths = [
         ("limits", "velocity"),
         ("limits", "jerk"),
@@ -100,6 +87,11 @@ EDGES = [
     [("cell", (1, 2), True)],
     [("del", "limits", None)],
     [("set", "bogus", None)],
+    [("set", "free_knots", 2)],
+    [("set", "free_knots", -1)],
+    [("set", "free_knots", 1.5)],
+    [("set", "free_knots", True)],
+    [("set", "free_knots", 2.0)],
 ]
 
 
