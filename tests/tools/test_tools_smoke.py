@@ -114,3 +114,17 @@ def test_bench_free_knots_quick():
     # minimum time with 2 free knots per gap: issue 10's durations, every limit verified
     assert row(out, "minimum time at jerk 400")[3] == "met"
     assert row(out, "minimum time at jerk 1000")[3] == "met"
+
+
+def test_fatrop_probe_on_the_paper_task():
+    # tools/fatrop_free_knots.py (docs/solver.md, "fatrop on free knots"): every Table 3
+    # ratio solved by fatrop (return flag 0) near IPOPT's free-knot refinement (another
+    # local optimum at 0.5: +2.5e-3), both better than the paper's model (k0)
+    out = run_tool("tools/fatrop_free_knots.py", "--paper")
+    lines = [line for line in out.splitlines() if " k0 " in line]
+    assert len(lines) == 9, out
+    for line in lines:
+        k0, ipopt = (float(re.search(p, line)[1]) for p in (r" k0 (\S+)", r"ipopt (\S+)"))
+        assert re.search(r"fatrop \S+ \(0, it \d+,", line), line
+        assert abs(float(re.search(r"rel (\S+)$", line)[1])) < 1e-2, line
+        assert ipopt < k0, line
