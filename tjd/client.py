@@ -22,7 +22,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 from .endpoints import endpoint_problem, zenoh_error_text
-from .errors import TjdError
+from .errors import ErrorCode, InputError, TjdError
 
 __all__ = ["Client", "ClientError", "Subscription", "UnreachableError"]
 
@@ -164,7 +164,9 @@ class Client:
         import zenoh
 
         if mode not in ("client", "peer"):
-            raise ValueError(f"mode must be 'client' or 'peer', got {mode!r}")
+            raise InputError(
+                ErrorCode.INVALID_VALUE, f"mode must be 'client' or 'peer', got {mode!r}"
+            )
         self.prefix = prefix if prefix is not None else f"tjd/{robot}"
         endpoints = [connect] if isinstance(connect, str) else list(connect)
         for endpoint in endpoints:

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from tjd.core.spline import dense_knot_accelerations, evaluate_knots
 from tjd.core.trajectory import Trajectory
+from tjd.errors import ErrorCode, InputError, TjdError
 
 PAPER_Q = np.array([[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]], dtype=float)
 
@@ -141,3 +142,18 @@ def test_evaluate_holds_outside_and_samples_include_end():
     assert times[0] == 0.0 and times[-1] == pytest.approx(traj.duration)
     assert pos.shape == (times.size, 1)
     assert traj.jerk(-1.0)[0] == 0.0
+
+
+def test_states_and_samples_are_named_and_bad_arguments_are_tjd_errors():
+    ks = evaluate_knots(np.array([0.5, 1.0, 0.5]), np.array([[0.0], [1.0]]))
+    traj = Trajectory(ks.knot_times, ks.position, ks.acceleration)
+    at_end = traj.evaluate(traj.duration)
+    assert at_end.position[0] == pytest.approx(1.0) and at_end.velocity[0] == pytest.approx(0.0)
+    samples = traj.sample(50.0)
+    assert samples.times[-1] == pytest.approx(traj.duration)
+    np.testing.assert_array_equal(samples.acceleration, traj.evaluate(samples.times).acceleration)
+    with pytest.raises(TjdError, match="rate_hz must be > 0, got 0"):
+        traj.sample(0.0)
+    with pytest.raises(InputError, match="strictly increasing") as info:
+        Trajectory(np.array([0.0, 1.0, 1.0]), np.zeros((3, 1)), np.zeros((3, 1)))
+    assert info.value.code is ErrorCode.INVALID_VALUE and isinstance(info.value, ValueError)

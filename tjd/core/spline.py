@@ -35,6 +35,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg.lapack import dgtsv
 
+from ..errors import ErrorCode, InputError
+
 __all__ = [
     "KnotSensitivities",
     "KnotStates",
@@ -203,8 +205,9 @@ def spline_states(
     h = np.asarray(intervals, dtype=float)
     k_count, n = np.shape(knot_positions)
     if h.shape != (k_count - 1,):
-        raise ValueError(
-            f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}"
+        raise InputError(
+            ErrorCode.INVALID_VALUE,
+            f"intervals must have shape ({k_count - 1},) for {k_count} knots, got {h.shape}",
         )
     last = k_count - 1  # index of the final knot
     vlast = k_count - 2  # index of the second virtual knot (= last interval index)

@@ -12,9 +12,30 @@ constraint functions, so :mod:`tjd.core.verify` can use them as a second opinion
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-__all__ = ["Trajectory"]
+from ..errors import ErrorCode, InputError
+
+__all__ = ["Samples", "States", "Trajectory"]
+
+
+class States(NamedTuple):
+    """Joint states at one time, each shape (N,), or at T times, each (T, N)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+
+
+class Samples(NamedTuple):
+    """A trajectory sampled at a fixed rate: ``times`` shape (T,) in [s], the states (T, N)."""
+
+    times: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
 
 
 class Trajectory:
@@ -42,14 +63,18 @@ class Trajectory:
         p = np.asarray(positions, dtype=float)
         a = np.asarray(accelerations, dtype=float)
         if t.ndim != 1 or t.size < 2:
-            raise ValueError(f"knot_times must have shape (K,) with K >= 2, got {t.shape}")
+            raise InputError(
+                ErrorCode.INVALID_VALUE,
+                f"knot_times must have shape (K,) with K >= 2, got {t.shape}",
+            )
         if p.shape != a.shape or p.ndim != 2 or p.shape[0] != t.size:
-            raise ValueError(
-                f"positions {p.shape} and accelerations {a.shape} must both be ({t.size}, N)"
+            raise InputError(
+                ErrorCode.INVALID_VALUE,
+                f"positions {p.shape} and accelerations {a.shape} must both be ({t.size}, N)",
             )
         h = t[1:] - t[:-1]
         if not (h > 0).all():
-            raise ValueError("knot_times must be strictly increasing")
+            raise InputError(ErrorCode.INVALID_VALUE, "knot_times must be strictly increasing")
         hh = h[:, None]
         slope = (p[1:] - p[:-1]) / hh
         a_third, a_sixth = a / 3.0, a / 6.0
@@ -85,7 +110,7 @@ class Trajectory:
         idx = np.clip(idx, 0, self.knot_times.size - 2)
         return idx, tc - self.knot_times[idx]
 
-    def evaluate(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(self, t: float | np.ndarray) -> States:
         """Position, velocity and acceleration at time(s) ``t`` in [s].
 
         ``t`` scalar gives arrays of shape (N,); shape (T,) gives (T, N).
@@ -112,8 +137,8 @@ class Trajectory:
             vel[after] = self.velocities[-1]
             acc[after] = self.accelerations[-1]
         if scalar:
-            return pos[0], vel[0], acc[0]
-        return pos, vel, acc
+            return States(pos[0], vel[0], acc[0])
+        return States(pos, vel, acc)
 
     def jerk(self, t: float | np.ndarray) -> np.ndarray:
         """Jerk at time(s) ``t``: shape (N,) or (T, N); the right-hand value at knots."""
@@ -124,19 +149,15 @@ class Trajectory:
         out[(tt < 0) | (tt > self.knot_times[-1])] = 0.0
         return out[0] if scalar else out
 
-    def sample(self, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Samples at ``rate_hz`` from 0 through the end (the end included).
-
-        Returns ``(times (T,), position (T, N), velocity (T, N), acceleration (T, N))``.
-        """
+    def sample(self, rate_hz: float) -> Samples:
+        """Samples at ``rate_hz`` from 0 through the end (the end included)."""
         if not rate_hz > 0:
-            raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
+            raise InputError(ErrorCode.INVALID_VALUE, f"rate_hz must be > 0, got {rate_hz!r}")
         count = int(np.floor(self.duration * rate_hz + 1e-9)) + 1
         times = np.arange(count) / rate_hz
         if times[-1] < self.duration:
             times = np.append(times, self.duration)
-        pos, vel, acc = self.evaluate(times)
-        return times, pos, vel, acc
+        return Samples(times, *self.evaluate(times))
 
     def polynomial_coefficients(self) -> np.ndarray:
         """Shape (K-1, 4, N): position on interval i is sum_d c[i, d] * tau^d, tau in [0, h_i].

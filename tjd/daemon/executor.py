@@ -148,7 +148,9 @@ class Executor:
         initial_position: Sequence[float] | None = None,
     ) -> None:
         if idle not in ("hold", "silent"):
-            raise ValueError(f"idle must be 'hold' or 'silent', got {idle!r}")
+            raise InputError(
+                ErrorCode.INVALID_VALUE, f"idle must be 'hold' or 'silent', got {idle!r}"
+            )
         self.period_ns = int(period_ns)
         self.origin_ns = int(origin_ns)
         self.idle = idle

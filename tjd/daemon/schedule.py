@@ -19,6 +19,8 @@ from array import array
 from dataclasses import dataclass
 from typing import Protocol
 
+from ..errors import ErrorCode, InputError
+
 __all__ = [
     "DEFAULT_SPIN_NS",
     "HISTOGRAM_MAX_US",
@@ -57,7 +59,9 @@ class SystemClock:
 
     def __init__(self, spin_ns: int = DEFAULT_SPIN_NS, wake: threading.Event | None = None) -> None:
         if not 0 <= spin_ns <= 200_000:
-            raise ValueError(f"spin_ns must be in [0, 200000] ns, got {spin_ns}")
+            raise InputError(
+                ErrorCode.INVALID_VALUE, f"spin_ns must be in [0, 200000] ns, got {spin_ns}"
+            )
         self.spin_ns = spin_ns
         self.wake = wake
 
@@ -105,7 +109,7 @@ class Ticker:
         start_real_ns: int | None = None,
     ) -> None:
         if period_ns <= 0:
-            raise ValueError(f"period_ns must be > 0, got {period_ns}")
+            raise InputError(ErrorCode.INVALID_VALUE, f"period_ns must be > 0, got {period_ns}")
         self.period_ns = int(period_ns)
         self.clock = clock
         self.start_mono_ns = clock.monotonic_ns() if start_mono_ns is None else int(start_mono_ns)

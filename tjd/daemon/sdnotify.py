@@ -23,6 +23,8 @@ import threading
 import time
 from collections.abc import Mapping
 
+from ..errors import ErrorCode, InputError
+
 __all__ = ["Notifier", "WatchdogGate"]
 
 _log = logging.getLogger(__name__)
@@ -249,7 +251,7 @@ class WatchdogGate:
     def stale(self, now_s: float | None = None, max_age_s: float = 1.0) -> list[str]:
         """Components that have not beaten within ``max_age_s`` [s] of ``now_s``, sorted."""
         if not max_age_s > 0:
-            raise ValueError(f"max_age_s must be > 0, got {max_age_s!r}")
+            raise InputError(ErrorCode.INVALID_VALUE, f"max_age_s must be > 0, got {max_age_s!r}")
         now = time.monotonic() if now_s is None else float(now_s)
         with self._lock:
             return sorted(

@@ -51,7 +51,7 @@ from typing import Any
 
 from ..core.solution import Solution
 from ..core.task import TaskDefaults
-from ..errors import ErrorCode
+from ..errors import ErrorCode, InputError
 from .support import error_solution
 from .worker_handle import WorkerHandle
 from .worker_main import plan_job
@@ -113,7 +113,7 @@ class PlannerPool:
         job: Callable[[Any, TaskDefaults | None], dict[str, Any]] = plan_job,
     ) -> None:
         if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+            raise InputError(ErrorCode.INVALID_VALUE, f"workers must be >= 1, got {workers}")
         self.workers = workers
         self.defaults = defaults
         self.guard_factor = guard_factor

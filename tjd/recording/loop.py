@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from ..errors import ErrorCode, InputError
 from .files import McapFile, enforce_size_cap, next_path
 from .records import EncodedMessage, encode_message, rejected_message, utc_stamp
 
@@ -164,11 +165,14 @@ class WriterLoop:
             log_ns, pub_ns = int(log_ns), int(pub_ns)
             # bad arguments cost one message, not the file (MCAP times are uint64)
             if not isinstance(topic, str) or not topic:
-                raise ValueError(f"topic must be a non-empty string, got {topic!r}")
+                raise InputError(
+                    ErrorCode.INVALID_VALUE, f"topic must be a non-empty string, got {topic!r}"
+                )
             if not (0 <= log_ns < 1 << 64 and 0 <= pub_ns < 1 << 64):
-                raise ValueError(
+                raise InputError(
+                    ErrorCode.INVALID_VALUE,
                     f"times must be in [0, 2**64) ns, got log_time_ns={log_ns}, "
-                    f"publish_time_ns={pub_ns}"
+                    f"publish_time_ns={pub_ns}",
                 )
         except Exception as exc:
             self._count_drop(lost=True, topic=topic)

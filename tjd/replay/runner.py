@@ -31,7 +31,7 @@ from typing import Any
 import yaml
 
 from ..core.task import TaskDefaults
-from ..errors import RecordingError
+from ..errors import ErrorCode, InputError, RecordingError
 from ..recording import Recording, read_recordings
 from .compare import ReplayOptions, compare_rejected, compare_task
 from .report import FileResult, ReplayReport
@@ -87,11 +87,19 @@ def replay_recordings(
     means ``rtol``.
     """
     if feasible_rtol is not None and not (math.isfinite(feasible_rtol) and feasible_rtol >= 0):
-        raise ValueError(f"feasible_rtol must be a finite number >= 0, got {feasible_rtol!r}")
+        raise InputError(
+            ErrorCode.INVALID_VALUE,
+            f"feasible_rtol must be a finite number >= 0, got {feasible_rtol!r}",
+        )
     if not (math.isfinite(rtol) and rtol >= 0):
-        raise ValueError(f"rtol must be a finite number >= 0, got {rtol!r}")
+        raise InputError(
+            ErrorCode.INVALID_VALUE, f"rtol must be a finite number >= 0, got {rtol!r}"
+        )
     if not (math.isfinite(budget_scale) and budget_scale > 0):
-        raise ValueError(f"budget_scale must be a finite number > 0, got {budget_scale!r}")
+        raise InputError(
+            ErrorCode.INVALID_VALUE,
+            f"budget_scale must be a finite number > 0, got {budget_scale!r}",
+        )
     options = ReplayOptions(rtol, budget_scale, feasible_rtol)
     report = ReplayReport(rtol=rtol)
     pending: dict[str, collections.deque] = collections.defaultdict(collections.deque)
@@ -146,9 +154,14 @@ def replay_paths(
     none could be read.
     """
     if not (math.isfinite(rtol) and rtol >= 0):
-        raise ValueError(f"rtol must be a finite number >= 0, got {rtol!r}")
+        raise InputError(
+            ErrorCode.INVALID_VALUE, f"rtol must be a finite number >= 0, got {rtol!r}"
+        )
     if not (math.isfinite(budget_scale) and budget_scale > 0):
-        raise ValueError(f"budget_scale must be a finite number > 0, got {budget_scale!r}")
+        raise InputError(
+            ErrorCode.INVALID_VALUE,
+            f"budget_scale must be a finite number > 0, got {budget_scale!r}",
+        )
     readable: list[Recording] = []
     unreadable: list[FileResult] = []
     for path, item in read_recordings(paths):
