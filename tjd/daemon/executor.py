@@ -29,13 +29,22 @@ import threading
 from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from ..core.trajectory import Trajectory
 from ..errors import ErrorCode, InputError
 
-__all__ = ["Executor", "HandOver", "SampleValue", "ScalarEvaluator", "Segment", "start_mismatch"]
+__all__ = [
+    "Commanded",
+    "Executor",
+    "HandOver",
+    "SampleValue",
+    "ScalarEvaluator",
+    "Segment",
+    "start_mismatch",
+]
 
 
 class ScalarEvaluator:
@@ -116,6 +125,15 @@ class SampleValue:
     position: list[float]
     velocity: list[float]
     acceleration: list[float]
+
+
+class Commanded(NamedTuple):
+    """The joints and states (shapes (N,)) the timeline commands at one sample (None: none)."""
+
+    joints: tuple[str, ...] | None
+    position: np.ndarray | None
+    velocity: np.ndarray | None
+    acceleration: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -219,30 +237,26 @@ class Executor:
             self.start_tolerance,
         )
 
-    def commanded_at(
-        self, k: int
-    ) -> tuple[tuple[str, ...] | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
-        """Joints, position, velocity, acceleration the timeline commands at sample ``k`` (shapes
-        (N,))."""
+    def commanded_at(self, k: int) -> Commanded:
+        """What the timeline commands at sample ``k``."""
         with self.lock:
             for seg in self.segments:
                 if seg.owns(k):
                     t = (self.stamp(k) - seg.start_stamp_ns) / 1e9
                     p, v, a = seg.evaluate(t)
-                    return seg.joints, np.array(p), np.array(v), np.array(a)
+                    return Commanded(seg.joints, np.array(p), np.array(v), np.array(a))
             joints, pos = (
                 self.expected_start() if self.segments else (self.held_joints, self.held_position)
             )
             if pos is None:
-                return joints, None, None, None
-            return joints, pos.copy(), np.zeros_like(pos), np.zeros_like(pos)
+                return Commanded(joints, None, None, None)
+            return Commanded(joints, pos.copy(), np.zeros_like(pos), np.zeros_like(pos))
 
     def hand_over(self, stamp_ns: int) -> HandOver:
         """The commanded state at the first sample at or after ``stamp_ns`` (replace mode)."""
         with self.lock:
             k = self.index_at_or_after(stamp_ns)
-            joints, p, v, a = self.commanded_at(k)
-            return HandOver(k, self.stamp(k), joints, p, v, a, self.version)
+            return HandOver(k, self.stamp(k), *self.commanded_at(k), self.version)
 
     # ------------------------------------------------------------- mutation
 

@@ -23,6 +23,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,7 +38,7 @@ from .support import SHUTTING_DOWN, LiveConfig, dumps, error_solution, peek_json
 from .transport import Outlets
 from .workers import PRIORITY_REPLACE, PRIORITY_TASK, PlannerPool
 
-__all__ = ["REPLACE_MARGIN_MS", "REPLACE_MIN_BUDGET_MS", "TaskPipeline"]
+__all__ = ["REPLACE_MARGIN_MS", "REPLACE_MIN_BUDGET_MS", "PipelineCounts", "TaskPipeline"]
 
 log = logging.getLogger("tjd.daemon")
 
@@ -46,6 +47,14 @@ log = logging.getLogger("tjd.daemon")
 REPLACE_MARGIN_MS = 5.0
 #: Smallest budget worth trying for a replace re-plan [ms].
 REPLACE_MIN_BUDGET_MS = 2.0
+
+
+class PipelineCounts(NamedTuple):
+    """Tasks admitted and not yet on the timeline; received and rejected since start."""
+
+    in_flight: int
+    received: int
+    rejected: int
 
 
 @dataclass(frozen=True)
@@ -112,10 +121,10 @@ class TaskPipeline:
             self._intake.append(_Received(payload, received_ns, admitted))
             self._cond.notify_all()
 
-    def counts(self) -> tuple[int, int, int]:
-        """Tasks admitted and not yet on the timeline, tasks received, tasks rejected."""
+    def counts(self) -> PipelineCounts:
+        """The tasks in the pipeline and its counters, taken together."""
         with self._cond:
-            return self._inflight, self.tasks_received, self.tasks_rejected
+            return PipelineCounts(self._inflight, self.tasks_received, self.tasks_rejected)
 
     def wake(self) -> None:
         """Wake both threads (after ``stop`` was set)."""

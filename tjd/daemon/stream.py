@@ -35,7 +35,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from ..config.loader import Config
 from ..errors import TjdError
@@ -55,7 +55,7 @@ from .realtime import (
 from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
 from .support import dumps
 
-__all__ = ["StreamHooks", "Streamer", "publisher_plan", "setpoint_message"]
+__all__ = ["StreamFigures", "StreamHooks", "Streamer", "publisher_plan", "setpoint_message"]
 
 log = logging.getLogger("tjd.daemon.stream")
 
@@ -111,6 +111,16 @@ def setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
         "velocity": v.velocity,
         "acceleration": v.acceleration,
     }
+
+
+class StreamFigures(NamedTuple):
+    """What the stream has published so far, from whoever publishes."""
+
+    published: int
+    misses: int  # setpoints put more than half a period after their deadline
+    max_lateness_us: float
+    last_second: LatenessSummary
+    since_start: LatenessSummary
 
 
 @dataclass(frozen=True)
@@ -237,14 +247,15 @@ class Streamer:
             os.close(self._cpu_latency_fd)
             self._cpu_latency_fd = None
 
-    def numbers(self) -> tuple[int, int, float, LatenessSummary, LatenessSummary]:
-        """Published, misses, max lateness [us], last second and since start, from whoever
-        publishes."""
+    def numbers(self) -> StreamFigures:
+        """What the stream has published so far, from whoever publishes."""
         if self.link is not None:
             f = self.link.figures
-            return f.published(), f.misses(), f.max_lateness_us(), f.summary(True), f.summary(False)
+            return StreamFigures(
+                f.published(), f.misses(), f.max_lateness_us(), f.summary(True), f.summary(False)
+            )
         lat = self.stats.snapshot()
-        return (
+        return StreamFigures(
             self.published,
             int(lat["deadline_misses"]),
             float(lat["max_lateness_us"]),
