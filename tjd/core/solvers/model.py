@@ -11,11 +11,36 @@ import numpy as np
 from ..knots import KnotKind
 from .structure import Backend, StructureKey
 
-__all__ = ["FREE_KNOT_REGULARISATION", "build_model", "row_bounds", "uses_jerk_fraction"]
+__all__ = [
+    "FREE_KNOT_REGULARISATION",
+    "RowCounts",
+    "SymbolicNlp",
+    "build_model",
+    "row_bounds",
+    "uses_jerk_fraction",
+]
 
 #: The weight, relative to the time weight, of :func:`_spacing_term` in the
 #: objective of a free-knot model built with ``regularise`` (docs/solver.md, "Free knots").
 FREE_KNOT_REGULARISATION = 1e-4
+
+
+class RowCounts(NamedTuple):
+    """The sizes of g's blocks, in order (the position rows, if any, after them)."""
+
+    n_equalities: int  # C2 continuity and boundary velocities
+    n_box_rows: int  # velocity peaks, within +-1
+    n_upper_rows: int  # jerk rows, <= 0
+
+
+class SymbolicNlp(NamedTuple):
+    """One structure's NLP: min f(x; p) subject to bounds on x and on the rows g(x; p)."""
+
+    x: Any  # the variables (CasADi SX or MX column)
+    p: Any  # the task's parameters
+    f: Any  # the objective
+    g: Any  # the rows
+    rows: RowCounts
 
 
 class _Parameters(NamedTuple):
@@ -56,8 +81,8 @@ def build_model(
     *,
     scalar: bool | None = None,
     regularise: bool = False,
-) -> tuple[Any, Any, Any, Any, tuple[int, int, int]]:
-    """The symbolic NLP of one structure: (x, p, f, g, row counts).
+) -> SymbolicNlp:
+    """The symbolic NLP of one structure.
 
     ``continuous_peaks``: the velocity rows as continuous functions of the
     variables (:func:`_continuous_velocity_rows`, for the interior point's
@@ -105,7 +130,7 @@ def build_model(
     # The position rows (key.has_position_limits) come last; their bounds are
     # the task's (tjd.core.solvers.simultaneous), not :func:`row_bounds`.
     g = ca.vertcat(eq, box, upper, *position_rows)
-    return x, par.vector(), f, g, (eq.shape[0], box.shape[0], upper.shape[0])
+    return SymbolicNlp(x, par.vector(), f, g, RowCounts(eq.shape[0], box.shape[0], upper.shape[0]))
 
 
 def _spacing_term(key: StructureKey, h: Any) -> Any:

@@ -65,7 +65,7 @@ from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
 from .interior import solve_interior
 from .kkt import KktModel, build_kkt
-from .model import build_model, uses_jerk_fraction
+from .model import SymbolicNlp, build_model, uses_jerk_fraction
 from .outcome import BuiltSizes, LoopOutcome
 from .reduced import SqpResult
 from .rounding import quantised
@@ -173,7 +173,7 @@ def _built(key: StructureKey) -> Model:
     return built
 
 
-def _ipopt_model(key: StructureKey) -> tuple:
+def _ipopt_model(key: StructureKey) -> SymbolicNlp:
     """IPOPT's NLP (:func:`.model.build_model`) for ``key``.
 
     Free-knot structures (docs/solver.md, "Free knots") get the continuous
