@@ -172,8 +172,11 @@ def _verified_solution(
     )
 
 
-#: A candidate answer: intervals and, when the solver has it, their evaluation.
-Candidate = tuple[np.ndarray, Evaluation | None]
+class Candidate(NamedTuple):
+    """A candidate answer: intervals, shape (I,) in [s], and their evaluation if known."""
+
+    intervals: np.ndarray
+    evaluation: Evaluation | None
 
 
 def _optimise(
@@ -188,7 +191,7 @@ def _optimise(
     if problem.rests_at_ends:
         fallback = problem.scale_to_feasible(guess)  # always available
         evaluated = problem.evaluate(fallback)
-        candidates.append((fallback, evaluated))
+        candidates.append(Candidate(fallback, evaluated))
         start = problem.scale_to_best(guess, tight=fallback, tight_states=evaluated.states)
     else:
         # No scaling law with a moving start: begin from the rest-to-rest
@@ -217,7 +220,7 @@ def _optimise(
         ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
         finished, iterations = not ga.deadline_hit, ga.generations
         if ga.intervals is not None:
-            candidates.append((ga.intervals, None))
+            candidates.append(Candidate(ga.intervals, None))
     return candidates, finished, iterations
 
 
@@ -241,7 +244,7 @@ def _without_position_limits(search: _Search, start: np.ndarray) -> tuple[bool, 
     # The objective is the same with and without the limits: only the best can matter.
     best, ev = min(feasible, key=lambda candidate: candidate[1].objective)
     kept = search.problem.evaluate_states(best, ev.states)  # the same spline
-    search.candidates.append((best, kept))
+    search.candidates.append(Candidate(best, kept))
     return (finished, iterations) if kept.feasible else None
 
 
@@ -279,7 +282,7 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
     if large and problem.rests_at_ends:
         # Cheap and interruptible: also the answer when the solver cannot run.
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
-        search.candidates.append((best, None))
+        search.candidates.append(Candidate(best, None))
     if large and key.first_iteration_seconds > deadline - clock():
         # The set-up and first iteration cannot be interrupted; where they
         # would overrun the budget, the answer is the best closed-form point
@@ -401,11 +404,11 @@ def _multi_start(
         # best_feasible is the final point itself when that meets every limit.
         if result.best_feasible is not None:
             known = result.best_evaluation if known_evaluations else None
-            candidates.append((result.best_feasible, known))
+            candidates.append(Candidate(result.best_feasible, known))
         if result.best_feasible is None or not np.array_equal(
             result.best_feasible, result.intervals
         ):
-            candidates.append((problem.polished(result.intervals), None))
+            candidates.append(Candidate(problem.polished(result.intervals), None))
         if result.deadline_hit:
             return False, iterations
         if k == 0:
