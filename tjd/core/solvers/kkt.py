@@ -92,7 +92,7 @@ class KktModel(BuiltSizes):
 def build_kkt(key: StructureKey) -> KktModel:
     """The Functions for ``key``'s structure (matrix expressions, jerk-fraction
     variables, continuous velocity rows)."""
-    x, p, f, g, (n_eq, n_box, n_upper) = build_model(key, continuous_peaks=True)
+    x, p, f, g, row_counts = build_model(key, continuous_peaks=True)
     n_x, n_g = x.shape[0], g.shape[0]
     y = ca.MX.sym("y", n_g)
     sigma = ca.MX.sym("sigma", n_x)
@@ -117,9 +117,7 @@ def build_kkt(key: StructureKey) -> KktModel:
         key=key,
         n_x=n_x,
         n_g=n_g,
-        n_equalities=n_eq,
-        n_box_rows=n_box,
-        n_upper_rows=n_upper,
+        rows=row_counts,
         values=Buffered(ca.Function("tjd_fg", [x, p], [f, g])),
         newton=Buffered(newton, shared_first=True),
         linear_solve=Buffered(linear_solve),

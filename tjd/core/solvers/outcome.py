@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .model import row_bounds
+from .model import RowCounts, row_bounds
 from .structure import StructureKey
 
 __all__ = ["BuiltSizes", "LoopOutcome"]
@@ -27,15 +27,13 @@ class LoopOutcome:
 
 @dataclass
 class BuiltSizes:
-    """A built structure's key and row counts, and its rows' bounds (``lbg``, ``ubg``)."""
+    """A built structure's key, sizes and row blocks, and its rows' bounds (``lbg``, ``ubg``)."""
 
     key: StructureKey
-    n_x: int
-    n_g: int
-    n_equalities: int
-    n_box_rows: int
-    n_upper_rows: int
+    n_x: int  # variables
+    n_g: int  # rows
+    rows: RowCounts
 
     def __post_init__(self) -> None:
         # Shared, read-only, by every solve of the structure.
-        self.lbg, self.ubg = row_bounds(self.n_equalities, self.n_box_rows, self.n_upper_rows)
+        self.lbg, self.ubg = row_bounds(*self.rows)

@@ -150,7 +150,7 @@ def _built(key: StructureKey) -> Model:
     elif key.backend is Backend.SQP_QPOASES:
         built = build_sqp(key)
     else:
-        x, p, f, g, (n_eq, n_box, n_upper) = _ipopt_model(key)
+        x, p, f, g, row_counts = _ipopt_model(key)
         watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
         plugin, options = _options(watch, key.free_knots > 0)
         with silent_stdout():
@@ -159,9 +159,7 @@ def _built(key: StructureKey) -> Model:
             key=key,
             n_x=x.shape[0],
             n_g=g.shape[0],
-            n_equalities=n_eq,
-            n_box_rows=n_box,
-            n_upper_rows=n_upper,
+            rows=row_counts,
             solver=solver,
             watch=watch,
             lock=threading.Lock(),

@@ -99,7 +99,8 @@ def eliminated_variables(key: StructureKey) -> tuple[np.ndarray, np.ndarray, np.
 
 def build_sqp(key: StructureKey) -> SqpModel:
     """The Functions for ``key``'s structure (scalar expressions, one-row velocity peaks)."""
-    x, p, f, g, (n_eq, n_box, n_upper) = build_model(key)
+    x, p, f, g, row_counts = build_model(key)
+    n_eq = row_counts.n_equalities
     n_x, n_g = x.shape[0], g.shape[0]
     y_index, bounded_index, r_index = eliminated_variables(key)
     lam_g, lam_x = ca.SX.sym("lam_g", n_g), ca.SX.sym("lam_x", n_x)
@@ -140,9 +141,7 @@ def build_sqp(key: StructureKey) -> SqpModel:
         key=key,
         n_x=n_x,
         n_g=n_g,
-        n_equalities=n_eq,
-        n_box_rows=n_box,
-        n_upper_rows=n_upper,
+        rows=row_counts,
         r_index=r_index,
         n_qp_rows=n_rows,
         iterate=iterate,
