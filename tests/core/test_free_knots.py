@@ -159,3 +159,74 @@ def test_seven_joints_converge_with_free_knots(seed):
     assert base.status == sol.status == "optimal"
     assert sol.objective < base.objective
     dense_check(sol.trajectory(), task, samples_per_interval=50)
+
+
+def test_large_free_knot_models_solve_in_two_stages_small_and_paper_ones_in_one():
+    from test_solvers import random_task
+
+    from tjd.core.solvers import simultaneous
+    from tjd.core.solvers.structure import structure_key
+
+    large = structure_key(Problem(random_task(7, 10, 0)), 2)
+    small = structure_key(Problem(Task.from_dict(paper(0.02, 2))), 2)
+    assert large.n_variables > simultaneous.FREE_KNOT_SCALAR_VARIABLES >= small.n_variables
+    assert simultaneous._built(large).first is not None
+    assert simultaneous._built(small).first is None
+    assert simultaneous._built(structure_key(Problem(random_task(7, 10, 0)))).key.free_knots == 0
+
+
+class _Stage:
+    """A stand-in for a built IPOPT: records its inputs, returns fixed outputs."""
+
+    def __init__(self, x: float, iterations: int) -> None:
+        self.x, self.iterations, self.calls = x, iterations, []
+
+    def __call__(self, **inputs):
+        self.calls.append(inputs)
+        return {"x": np.full(2, self.x), "lam_x": np.full(2, -1.0), "lam_g": np.full(1, 2.0)}
+
+    def stats(self):
+        return {"iter_count": self.iterations, "success": True, "return_status": "Solve_Succeeded"}
+
+
+def test_second_stage_starts_at_the_first_stages_primal_dual_point():
+    from tjd.core.solvers.continuation import solve_in_stages
+
+    first, second = _Stage(1.5, 7), _Stage(2.5, 11)
+    inputs = {"x0": np.zeros(2), "p": np.ones(3)}
+    out, stats = solve_in_stages(first, second, inputs, lambda: False)
+    assert first.calls == [inputs]
+    (warm,) = second.calls
+    assert warm["x0"].tolist() == [1.5, 1.5] and warm["p"] is inputs["p"]
+    assert warm["lam_x0"].tolist() == [-1.0, -1.0] and warm["lam_g0"].tolist() == [2.0]
+    assert out["x"].tolist() == [2.5, 2.5] and stats["iter_count"] == 18
+
+
+def test_a_budget_cut_first_stage_is_the_answer():
+    from tjd.core.solvers.continuation import solve_in_stages
+
+    first, second = _Stage(1.5, 7), _Stage(2.5, 11)
+    out, stats = solve_in_stages(first, second, {"x0": np.zeros(2)}, lambda: True)
+    assert second.calls == [] and out["x"].tolist() == [1.5, 1.5] and stats["iter_count"] == 7
+
+
+def test_a_non_finite_first_stage_leaves_the_start_as_it_was():
+    from tjd.core.solvers.continuation import solve_in_stages
+
+    first, second = _Stage(np.nan, 7), _Stage(2.5, 11)
+    inputs = {"x0": np.zeros(2)}
+    solve_in_stages(first, second, inputs, lambda: False)
+    assert second.calls == [inputs]
+
+
+@pytest.mark.parametrize("seed", (0, 1))
+def test_seven_joints_thirty_waypoints_two_stages_optimal_and_better(seed):
+    # N = 7, M = 30 (1,737 variables): the two stages, to IPOPT's tolerance
+    from test_solvers import random_task
+
+    task = random_task(7, 30, seed)
+    base = tjd.plan(task)
+    sol = tjd.plan(task.with_changes(free_knots=2))
+    assert base.status == sol.status == "optimal"
+    assert sol.objective < base.objective
+    dense_check(sol.trajectory(), task, samples_per_interval=20)

@@ -56,6 +56,7 @@ def build_model(
     *,
     scalar: bool | None = None,
     regularise: bool = False,
+    regularisation: float = FREE_KNOT_REGULARISATION,
 ) -> tuple[Any, Any, Any, Any, tuple[int, int, int]]:
     """The symbolic NLP of one structure: (x, p, f, g, row counts).
 
@@ -68,7 +69,8 @@ def build_model(
     them fastest; matrix expressions (MX) for large ones, so that the graph
     and its build time grow with N only, not with M; ``scalar`` overrides
     the choice by the backend. ``regularise`` (free knots only) adds
-    :func:`_spacing_term` to the objective.
+    :func:`_spacing_term` to the objective, ``regularisation`` times the time
+    weight.
     """
     if scalar is None:
         scalar = key.backend is Backend.SQP_QPOASES
@@ -101,7 +103,7 @@ def build_model(
         par.w[1] * ca.dot(par.j_ref, var.eps) if key.uses_epigraph else 0
     )
     if regularise and key.free_knots > 0:
-        f += FREE_KNOT_REGULARISATION * par.w[0] * _spacing_term(key, var.h)
+        f += regularisation * par.w[0] * _spacing_term(key, var.h)
     # The position rows (key.has_position_limits) come last; their bounds are
     # the task's (tjd.core.solvers.simultaneous), not :func:`row_bounds`.
     g = ca.vertcat(eq, box, upper, *position_rows)

@@ -63,6 +63,7 @@ import numpy as np
 
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
+from .continuation import WARM_START, first_stage, solve_in_stages
 from .interior import solve_interior
 from .kkt import KktModel, build_kkt
 from .model import build_model, row_bounds, uses_jerk_fraction
@@ -112,6 +113,8 @@ class _Built:
     n_box_rows: int
     n_upper_rows: int
     lock: threading.Lock
+    #: Large free-knot models: the first of two stages (:mod:`.continuation`).
+    first: ca.Function | None = None
 
     def __post_init__(self) -> None:
         # Shared, read-only, by every solve of the structure.
@@ -161,9 +164,13 @@ def _built(key: StructureKey) -> Model:
         x, p, f, g, (n_eq, n_box, n_upper) = _ipopt_model(key)
         watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
         plugin, options = _options(watch, key.free_knots > 0)
+        first = None
+        if key.free_knots > 0 and key.n_variables > FREE_KNOT_SCALAR_VARIABLES:
+            first = first_stage(key, options)
+            options = {**options, **WARM_START}
         with silent_stdout():
             solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
-        built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock())
+        built = _Built(key, solver, watch, n_eq, n_box, n_upper, threading.Lock(), first)
     with _cache_lock:
         _cache[key] = built
         while len(_cache) > CACHE_SIZE:
@@ -367,8 +374,12 @@ def _run(
     inputs = _inputs(problem, built, start)
     with built.lock:
         built.watch.reset(deadline, clock)
-        out = built.solver(**inputs)
-        stats = built.solver.stats()
+        if built.first is None:
+            out, stats = built.solver(**inputs), built.solver.stats()
+        else:
+            out, stats = solve_in_stages(
+                built.first, built.solver, inputs, lambda: built.watch.deadline_hit
+            )
         iterations, deadline_hit, recent = (
             built.watch.iterations,
             built.watch.deadline_hit,
