@@ -230,3 +230,27 @@ def test_seven_joints_thirty_waypoints_two_stages_optimal_and_better(seed):
     assert base.status == sol.status == "optimal"
     assert sol.objective < base.objective
     dense_check(sol.trajectory(), task, samples_per_interval=20)
+
+
+def _ticking_clock():
+    """A clock that reads one second later at every reading."""
+    ticks = iter(range(100_000))
+    return lambda: float(next(ticks))
+
+
+def test_a_deadline_in_the_first_stage_ends_the_solve_with_its_iterates():
+    from test_solvers import random_task
+
+    from tjd.core.free_knots import refine_with_free_knots
+    from tjd.core.solvers.simultaneous import solve_simultaneous
+
+    task = random_task(7, 10, 0)
+    problem, base = Problem(task), tjd.plan(task)
+    start = subdivide(problem, problem.states(base.intervals), 2)
+    result = solve_simultaneous(
+        problem, start.intervals, deadline=6.0, clock=_ticking_clock(), start=start, free_knots=2
+    )
+    assert result.deadline_hit and not result.converged
+    assert 0 < result.iterations < 6  # inside the first stage (60-110 iterations uncut)
+    plan = refine_with_free_knots(problem, base.intervals, 2, deadline=6.0, clock=_ticking_clock())
+    assert plan.objective <= base.objective * (1 + 1e-9) and not plan.converged

@@ -4,7 +4,7 @@ The start of a free-knot refinement, the k = 0 optimum subdivided, puts
 every free knot inside a stretch of constant jerk, where it can slide
 without changing the motion (:func:`.model._spacing_term`): the only
 curvature along those directions is the spacing term's, 1e-4 of the time
-weight, and IPOPT needs 200-470 iterations from there (N = 7, M = 30-200),
+weight, and IPOPT needs 110-470 iterations from there (N = 7, M = 30-200),
 while from the optimum itself, or from it slowed down by 1-5 %, it needs
 26-51. So the first stage solves the same model with the term
 :data:`FIRST_REGULARISATION` (100 times stronger), to the looser
