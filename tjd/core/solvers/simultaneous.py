@@ -63,6 +63,7 @@ import numpy as np
 
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
+from .continuation import WARM_START, first_stage, solve_in_stages
 from .interior import solve_interior
 from .kkt import KktModel, build_kkt
 from .model import SymbolicNlp, build_model, uses_jerk_fraction
@@ -108,6 +109,8 @@ class _Built(BuiltSizes):
     solver: ca.Function
     watch: IterationWatch
     lock: threading.Lock
+    #: Large free-knot models: the first of two stages (:mod:`.continuation`).
+    first: ca.Function | None = None
 
 
 def _options(watch: IterationWatch, free_knots: bool = False) -> tuple[str, dict]:
@@ -153,6 +156,10 @@ def _built(key: StructureKey) -> Model:
         x, p, f, g, row_counts = _ipopt_model(key)
         watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
         plugin, options = _options(watch, key.free_knots > 0)
+        first = None
+        if key.free_knots > 0 and key.n_variables > FREE_KNOT_SCALAR_VARIABLES:
+            first = first_stage(key, options)
+            options = {**options, **WARM_START}
         with silent_stdout():
             solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
         built = _Built(
@@ -163,6 +170,7 @@ def _built(key: StructureKey) -> Model:
             solver=solver,
             watch=watch,
             lock=threading.Lock(),
+            first=first,
         )
     with _cache_lock:
         _cache[key] = built
@@ -367,8 +375,12 @@ def _run(
     inputs = _inputs(problem, built, start)
     with built.lock:
         built.watch.reset(deadline, clock)
-        out = built.solver(**inputs)
-        stats = built.solver.stats()
+        if built.first is None:
+            out, stats = built.solver(**inputs), built.solver.stats()
+        else:
+            out, stats = solve_in_stages(
+                built.first, built.solver, inputs, lambda: built.watch.deadline_hit
+            )
         iterations, deadline_hit, recent = (
             built.watch.iterations,
             built.watch.deadline_hit,
