@@ -194,7 +194,7 @@ def test_second_stage_starts_at_the_first_stages_primal_dual_point():
 
     first, second = _Stage(1.5, 7), _Stage(2.5, 11)
     inputs = {"x0": np.zeros(2), "p": np.ones(3)}
-    out, stats = solve_in_stages(first, second, inputs, lambda: False)
+    out, stats = solve_in_stages(first, second, inputs, lambda seconds: False)
     assert first.calls == [inputs]
     (warm,) = second.calls
     assert warm["x0"].tolist() == [1.5, 1.5] and warm["p"] is inputs["p"]
@@ -206,7 +206,7 @@ def test_a_budget_cut_first_stage_is_the_answer():
     from tjd.core.solvers.continuation import solve_in_stages
 
     first, second = _Stage(1.5, 7), _Stage(2.5, 11)
-    out, stats = solve_in_stages(first, second, {"x0": np.zeros(2)}, lambda: True)
+    out, stats = solve_in_stages(first, second, {"x0": np.zeros(2)}, lambda seconds: True)
     assert second.calls == [] and out["x"].tolist() == [1.5, 1.5] and stats["iter_count"] == 7
 
 
@@ -215,8 +215,25 @@ def test_a_non_finite_first_stage_leaves_the_start_as_it_was():
 
     first, second = _Stage(np.nan, 7), _Stage(2.5, 11)
     inputs = {"x0": np.zeros(2)}
-    solve_in_stages(first, second, inputs, lambda: False)
+    solve_in_stages(first, second, inputs, lambda seconds: False)
     assert second.calls == [inputs]
+
+
+@pytest.mark.parametrize(("first_ends_s", "second_runs"), ((60.0, True), (90.0, False)))
+def test_the_second_stage_starts_only_when_its_start_fits_the_budget(first_ends_s, second_runs):
+    # IPOPT's set-up and first iteration cannot be cut: the second stage starts only
+    # when two of the first stage's mean iterations (here 7 in first_ends_s) fit
+    from tjd.core.solvers.continuation import solve_in_stages
+    from tjd.core.solvers.watch import IterationWatch
+
+    readings = iter([0.0, 0.0, first_ends_s, first_ends_s])
+    clock = lambda: next(readings)  # noqa: E731
+    watch = IterationWatch("watch_test_stages", 2, 1, 3)
+    watch.reset(100.0, clock)  # deadline 100 s
+    first, second = _Stage(1.5, 7), _Stage(2.5, 11)
+    out, _ = solve_in_stages(first, second, {"x0": np.zeros(2)}, watch.stop_unless, clock)
+    assert (len(second.calls) == 1) is second_runs and watch.deadline_hit is not second_runs
+    assert out["x"].tolist() == ([2.5, 2.5] if second_runs else [1.5, 1.5])
 
 
 @pytest.mark.parametrize("seed", (0, 1))

@@ -18,6 +18,7 @@ measurements. Scalar-expression (small) models keep one stage.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -28,13 +29,25 @@ from .model import build_model
 from .structure import StructureKey
 from .watch import silent_stdout
 
-__all__ = ["FIRST_REGULARISATION", "FIRST_TOL", "WARM_START", "first_stage", "solve_in_stages"]
+__all__ = [
+    "FIRST_REGULARISATION",
+    "FIRST_TOL",
+    "SECOND_START_ITERATIONS",
+    "WARM_START",
+    "first_stage",
+    "solve_in_stages",
+]
 
 #: The first stage's knot-spacing weight, relative to the time weight (the model's: 1e-4).
 FIRST_REGULARISATION = 1e-2
 
 #: The first stage's IPOPT tolerance (the second converges to the usual 1e-10).
 FIRST_TOL = 1e-5
+
+#: The second stage starts only when this many of the first stage's mean
+#: iterations fit before the deadline: IPOPT's set-up and first iteration
+#: cannot be cut (N = 7, M = 50, budget 250 ms: 313 ms wall without this).
+SECOND_START_ITERATIONS = 2.0
 
 #: IPOPT options of the second stage: start at the first stage's primal-dual
 #: point, kept where it is (bound pushes 1e-9, a small initial barrier).
@@ -65,17 +78,25 @@ def first_stage(key: StructureKey, options: dict[str, Any]) -> ca.Function:
 
 
 def solve_in_stages(
-    first: ca.Function, second: ca.Function, inputs: dict[str, np.ndarray], cut: Callable[[], bool]
+    first: ca.Function,
+    second: ca.Function,
+    inputs: dict[str, np.ndarray],
+    stops: Callable[[float], bool],
+    clock: Callable[[], float] = time.perf_counter,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run ``first`` on ``inputs``, then ``second`` warm-started from its result.
 
-    ``cut`` is called after the first stage: true when the budget stopped
-    it (its result is then the answer). Returns the last stage's outputs and
-    stats, ``iter_count`` the sum of both.
+    ``stops(seconds)`` is asked after the first stage, with the time the
+    second stage's start would take (:data:`SECOND_START_ITERATIONS` of the
+    first's mean iterations, by ``clock``): true when the budget stopped the
+    first stage or that time no longer fits (its result is then the answer).
+    Returns the last stage's outputs and stats, ``iter_count`` the sum of both.
     """
+    started = clock()
     out = first(**inputs)
     stats = dict(first.stats())
-    if cut():
+    per_iteration = (clock() - started) / max(int(stats.get("iter_count", 0)), 1)
+    if stops(SECOND_START_ITERATIONS * per_iteration):
         return out, stats
     x, lam_x, lam_g = (np.array(out[name]).ravel() for name in ("x", "lam_x", "lam_g"))
     if np.all(np.isfinite(x)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g)):

@@ -379,7 +379,7 @@ def _run(
             out, stats = built.solver(**inputs), built.solver.stats()
         else:
             out, stats = solve_in_stages(
-                built.first, built.solver, inputs, lambda: built.watch.deadline_hit
+                built.first, built.solver, inputs, built.watch.stop_unless, clock
             )
         iterations, deadline_hit, recent = (
             built.watch.iterations,

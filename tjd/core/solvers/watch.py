@@ -134,6 +134,13 @@ class IterationWatch(ca.Callback):
         self.recent.clear()
         self._last_tick = clock()
 
+    def stop_unless(self, seconds: float) -> bool:
+        """Whether the budget stopped the solve, or ``seconds`` more would end past the
+        deadline (which then counts as hit: :mod:`.continuation`'s second stage)."""
+        if not self.deadline_hit and self.deadline is not None:
+            self.deadline_hit = self.clock() + seconds > self.deadline
+        return self.deadline_hit
+
     def get_n_in(self) -> int:
         return ca.nlpsol_n_out()
 
