@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from .core.planner import plan, plan_payload
 from .core.solution import Solution
+from .core.solvers.simultaneous import build_wanted
 from .core.task import BoundaryState, Limits, Task, TaskDefaults, Weights
 from .core.trajectory import Trajectory
 from .errors import (
@@ -49,6 +50,7 @@ __all__ = [
     "VerificationError",
     "Weights",
     "__version__",
+    "build_wanted",
     "plan",
     "plan_payload",
 ]

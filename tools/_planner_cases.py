@@ -278,6 +278,39 @@ def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
     ], ok
 
 
+_COLD_SCRIPT = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+from _planner_cases import random_task
+import tjd
+tjd.plan(random_task(3, 4, 0, 10_000))  # the imports and a small shape, not the large one
+task = random_task(7, 200, int(sys.argv[2]), float(sys.argv[3]))
+t0 = time.perf_counter()
+sol = tjd.plan(task)
+print(sol.status, (time.perf_counter() - t0) * 1e3, sol.objective)
+"""
+
+
+def cold_anytime_row(budget_ms: float, seed: int, optimum: float) -> tuple[list[object], bool]:
+    """N = 7, M = 200 under ``budget_ms`` as a fresh process's first plan of that shape
+    (its solver not built: the plan must not wait for the build): (row, within budget + 10 ms)."""
+    import subprocess
+
+    args = [str(Path(__file__).resolve().parent), str(seed), str(budget_ms)]
+    out = subprocess.run(
+        [sys.executable, "-c", _COLD_SCRIPT, *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    ).stdout.split()
+    status, wall_ms, objective = out[0], float(out[1]), float(out[2])
+    gap = (objective - optimum) / optimum
+    name = f"N=7 M=200 budget {budget_ms:g} ms, cold"
+    row = [name, f"{wall_ms:.1f}", status, f"{gap * 100:.2f} %"]
+    return row, wall_ms <= budget_ms + 10.0
+
+
 #: Issue 9's memory target: a worker's peak RSS planning N = 32, M = 1000 [MB].
 TARGET_PEAK_RSS_MB = 500.0
 
@@ -287,7 +320,7 @@ sys.path.insert(0, sys.argv[1])
 from _planner_cases import random_task
 import tjd
 t0 = time.perf_counter()
-sol = tjd.plan(random_task(32, 1000, 0, 10_000))
+sol = tjd.plan(random_task(32, 1000, 0, 60_000))  # a budget that pays for the build
 peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(sol.status, sol.iterations, time.perf_counter() - t0, peak_mb)
 """
@@ -306,5 +339,5 @@ def memory_row() -> tuple[list[object], bool]:
         check=True,
     ).stdout.split()
     status, iterations, wall_s, peak_mb = out[0], int(out[1]), float(out[2]), float(out[3])
-    row = ["N=32 M=1000, budget 10 s", f"{wall_s:.1f}", status, iterations, f"{peak_mb:.0f}"]
+    row = ["N=32 M=1000, budget 60 s", f"{wall_s:.1f}", status, iterations, f"{peak_mb:.0f}"]
     return row, peak_mb <= TARGET_PEAK_RSS_MB

@@ -56,6 +56,7 @@ from _planner_cases import (
     Timing,
     anytime_row,
     backend_rows,
+    cold_anytime_row,
     growth_exponent,
     memory_row,
     paper_task,
@@ -77,6 +78,7 @@ from _planner_extra import (
     replay_section,
 )
 
+import tjd
 from tjd.core.task import TaskDefaults
 
 #: The parts of the section of issue 9's targets 5-6 (``--only moving`` runs them all).
@@ -316,7 +318,7 @@ def _core_targets(target, paper: _Paper, by_m, exponent, certificate, anytime, a
            None if certificate is None else certificate[2] <= 1e-7)  # fmt: skip
     target("default budget / paper median", f">= {TARGET_HEADROOM:g}x",
            f"{headroom:.0f}x ({default_budget:g} ms)", headroom >= TARGET_HEADROOM)  # fmt: skip
-    target("anytime M=200 at 100 ms: within budget + 10 ms and 0.5 %", "both",
+    target("anytime M=200 at 100 ms: within budget + 10 ms and 0.5 % (cold: in budget)", "both",
            "-" if anytime is None else f"{anytime[1]} ms, {anytime[3]}", anytime_ok)  # fmt: skip
 
 
@@ -380,8 +382,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     certificate = _certificate(args, by_m) if not quick and 50 in by_m else None
     anytime, anytime_ok = anytime_row(100.0, args.seed) if not quick else (None, None)
     if anytime is not None:
+        # and as a fresh process's first plan of the shape: its solver's build not paid
+        optimum = tjd.plan(random_task(7, 200, args.seed, 300_000.0)).objective
+        cold, cold_ok = cold_anytime_row(100.0, args.seed, optimum)
+        anytime_ok = anytime_ok and cold_ok
         print("\n## Anytime\n")
-        print(table(["case", "wall ms", "status", "objective above optimum"], [anytime]))
+        print(table(["case", "wall ms", "status", "objective above optimum"], [anytime, cold]))
     extra = _extra_section(args, EXTRA_PARTS)
     failed = _targets(paper, by_m, exponent, certificate, anytime, anytime_ok, extra)
     if args.memory:

@@ -165,11 +165,12 @@ def test_large_free_knot_models_solve_in_two_stages_small_and_paper_ones_in_one(
     from test_solvers import random_task
 
     from tjd.core.solvers import simultaneous
+    from tjd.core.solvers.ipopt_model import FREE_KNOT_SCALAR_VARIABLES
     from tjd.core.solvers.structure import structure_key
 
     large = structure_key(Problem(random_task(7, 10, 0)), 2)
     small = structure_key(Problem(Task.from_dict(paper(0.02, 2))), 2)
-    assert large.n_variables > simultaneous.FREE_KNOT_SCALAR_VARIABLES >= small.n_variables
+    assert large.n_variables > FREE_KNOT_SCALAR_VARIABLES >= small.n_variables
     assert simultaneous._built(large).first is not None
     assert simultaneous._built(small).first is None
     assert simultaneous._built(structure_key(Problem(random_task(7, 10, 0)))).key.free_knots == 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -246,3 +247,41 @@ def test_the_guard_counts_cpu_time_not_the_machine_s_slowness() -> None:
         hangs = got.wait(2, 60)[1]
         assert hangs.task_id == "hangs" and hangs.error["code"] == "internal", hangs
         assert "overran its budget" in hangs.error["message"] and pool.overruns == 1
+
+
+def probe_job(payload: Any, defaults: Any) -> dict[str, Any]:
+    """Stands in for plan_job: plans ``payload['task']`` (the real planner), or with
+    ``payload['probe']`` says in ``iterations`` whether that task's solver is built."""
+    from tjd.core.planner import plan_payload
+    from tjd.core.problem import Problem
+    from tjd.core.solvers import simultaneous
+    from tjd.core.task import Task
+
+    if payload.get("probe"):
+        key = simultaneous.structure_key(Problem(Task.from_dict(payload["task"])))
+        ready = simultaneous.solvers.ready(key)
+        return {"task_id": payload["id"], "status": "optimal", "error": None, "iterations": ready}
+    return plan_payload(payload["task"], defaults).to_dict()
+
+
+def test_a_solver_the_budget_could_not_build_is_built_between_jobs() -> None:
+    """A new large shape under a budget too small for its solver's build is answered
+    without it, in budget; the worker builds it after answering, and takes no job
+    meanwhile: the next job's CPU allowance (a tenth of the build's) is not charged."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "core"))
+    from test_solvers import random_task
+
+    task = random_task(7, 16, 0).with_changes(budget_ms=100.0).to_dict()  # interior point
+    with PlannerPool(1, None, guard_factor=1.0, guard_s=0.01, job=probe_job) as pool:
+        pool.start()
+        got = Collector()
+        pool.submit({"id": "cold", "task": task}, budget_ms=100, callback=got, task_id="cold")
+        pool.submit(  # queued behind it: handed over only once the build is done
+            {"id": "probe", "task": task, "probe": True}, budget_ms=1, callback=got, task_id="probe"
+        )
+        cold, probe = got.wait(2, 120)
+        assert cold.status == "feasible", cold  # the closed-form point, verified
+        assert probe.status == "optimal" and probe.iterations == 1, probe  # built meanwhile
+        assert pool.overruns == 0 and pool.restarts == 0

@@ -18,7 +18,7 @@ import numpy as np
 
 from .knots import knot_layout
 from .problem import Problem
-from .solvers.simultaneous import solve_simultaneous
+from .solvers.simultaneous import ready_within, solve_simultaneous, structure_key
 from .spline import KnotStates
 from .trajectory import Trajectory
 
@@ -75,6 +75,9 @@ def refine_with_free_knots(
     start = subdivide(problem, problem.states(base_intervals), free_knots)
     start_ev = problem.evaluate(start.intervals, start.position)
     best = (start.intervals, start.position, start_ev.objective if start_ev.feasible else np.inf)
+    key = structure_key(problem, free_knots)
+    if deadline is not None and not ready_within(key, deadline - clock()):
+        return FreeKnotPlan(*best, False, 0)  # the paper model's optimum, in the new layout
     result = solve_simultaneous(
         problem, start.intervals, deadline=deadline, clock=clock, start=start, free_knots=free_knots
     )

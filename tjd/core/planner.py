@@ -24,7 +24,7 @@ from .problem import Evaluation, Problem
 from .solution import Solution
 from .solvers.ga import solve_ga
 from .solvers.reduced import SqpResult, solve_sqp
-from .solvers.simultaneous import Backend, solve_simultaneous, structure_key
+from .solvers.simultaneous import Backend, ready_within, solve_simultaneous, structure_key
 from .solvers.start import local_start
 from .spline import KnotStates
 from .task import METHODS, Task, TaskDefaults, Weights
@@ -283,8 +283,9 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         # Cheap and interruptible: also the answer when the solver cannot run.
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
         search.candidates.append(Candidate(best, None))
-    if large and key.first_iteration_seconds > deadline - clock():
-        # The set-up and first iteration cannot be interrupted; where they
+    left_s = deadline - clock() - key.first_iteration_seconds
+    if large and (not ready_within(key, left_s) or left_s < 0.0):
+        # The build, set-up and first iteration cannot be interrupted; where they
         # would overrun the budget, the answer is the best closed-form point
         # (feasible by construction for rest-to-rest tasks).
         return False, 0

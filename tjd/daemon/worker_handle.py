@@ -27,7 +27,8 @@ class WorkerHandle:
     """One worker process and what it is doing (the pool's dispatcher thread only).
 
     ``job`` is the pool's job the worker holds (one at most), None when idle;
-    ``pinged``: a ping is out, not yet answered.
+    ``pinged``: a ping is out, not yet answered; ``building``: between jobs, the
+    worker builds solvers a plan could not wait for (no job for it meanwhile).
     """
 
     proc: Any  # multiprocessing.Process (spawn context)
@@ -37,6 +38,12 @@ class WorkerHandle:
     pid: int | None = None
     job: Any = None
     pinged: bool = False
+    building: bool = False
+
+    @property
+    def available(self) -> bool:
+        """Ready for a job: started, no job, no ping out, not building."""
+        return self.ready and self.job is None and not self.pinged and not self.building
 
     @classmethod
     def spawn(cls, ctx: Any, job_fn: Callable[..., Any]) -> WorkerHandle:

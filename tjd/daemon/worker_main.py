@@ -14,6 +14,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from ..core.planner import plan_payload, warm_up
+from ..core.solvers.simultaneous import build_wanted, solvers
 from ..core.task import TaskDefaults
 
 __all__ = ["WORKER_NICE", "plan_job", "worker_main"]
@@ -42,7 +43,8 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
     """A worker's life: ``("ready", pid)``, then one answer per request until EOF or None.
 
     Requests: ``("ping",)`` -> ``("pong", pid)``; ``("job", payload, defaults)``
-    -> ``("ok", solution_dict)`` (the wire Solution) or ``("error", text)``.
+    -> ``("ok", solution_dict)`` (the wire Solution) or ``("error", text)``, between
+    ``("building", pid)`` and ``("built", pid)`` when solvers are built after it.
     """
     _worker_init()
     conn.send(("ready", os.getpid()))
@@ -61,10 +63,26 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
             answer: tuple[str, Any] = ("ok", job_fn(payload, defaults))
         except Exception as exc:
             answer = ("error", f"{type(exc).__name__}: {exc}")
+        # The solvers the plan answered without, because its budget could not pay for
+        # their build, are built now, for the next plan of the shape; said first, so the
+        # pool hands this worker no job meanwhile (nor counts the build's CPU to one).
+        building = bool(solvers.wanted())
+        if building:
+            conn.send(("building", os.getpid()))
         try:
             conn.send(answer)
         except Exception as exc:  # an unpicklable result: say so instead
             conn.send(("error", f"result not transferable: {type(exc).__name__}: {exc}"))
+        if building:
+            _build_wanted()
+            conn.send(("built", os.getpid()))
+
+
+def _build_wanted() -> None:
+    try:
+        build_wanted()
+    except Exception:  # the next plan of that shape builds it again, and fails there
+        pass
 
 
 def plan_job(

@@ -322,9 +322,7 @@ class PlannerPool:
 
     def _dispatch(self) -> None:
         """Under the lock: hand waiting jobs to idle ready workers; ping when idle too long."""
-        idle = [
-            w for w in self._slots if w is not None and w.ready and w.job is None and not w.pinged
-        ]
+        idle = [w for w in self._slots if w is not None and w.available]
         while self._heap and idle:
             w = idle.pop(0)
             job = heapq.heappop(self._heap)
@@ -335,7 +333,7 @@ class PlannerPool:
                 w.conn.send(("job", job.payload, self.defaults))
             except Exception as exc:  # a dead pipe: the sentinel answers the job as a death
                 log.warning("cannot hand task %r to planner worker %s: %s", job.task_id, w.pid, exc)
-        busy = any(w is not None and (w.job is not None or w.pinged) for w in self._slots)
+        busy = any(w is not None and w.ready and not w.available for w in self._slots)
         if (
             idle
             and not self._heap
@@ -365,8 +363,12 @@ class PlannerPool:
             )
             self._beat()
             return
-        if kind == "pong":
-            w.pinged = False
+        if kind in ("pong", "building", "built"):
+            with self._cond:
+                if kind == "pong":
+                    w.pinged = False
+                else:  # no job for it while it builds solvers (tjd.daemon.worker_main)
+                    w.building = kind == "building"
             self._beat()
             return
         with self._cond:

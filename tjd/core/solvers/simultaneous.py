@@ -52,35 +52,36 @@ formulation on SLSQP).
 from __future__ import annotations
 
 import itertools
-import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
-import casadi as ca
 import numpy as np
 
 from ..problem import LIMIT_MARGIN, Problem
 from ..spline import KnotStates
-from .continuation import WARM_START, first_stage, solve_in_stages
+from .cache import BuiltCache
+from .continuation import solve_in_stages
 from .interior import solve_interior
+from .ipopt_model import IpoptModel, build_ipopt
 from .kkt import KktModel, build_kkt
-from .model import SymbolicNlp, build_model, uses_jerk_fraction
-from .outcome import BuiltSizes, LoopOutcome
+from .model import uses_jerk_fraction
+from .outcome import LoopOutcome
 from .reduced import SqpResult
 from .rounding import quantised
 from .sqp import solve_sqp_model
 from .sqp_model import SqpModel, build_sqp
 from .start import BestScaled
 from .structure import SMALL_PROBLEM_VARIABLES, Backend, StructureKey, structure_key
-from .watch import IterationWatch, silent_stdout, without_ldl_warnings
+from .watch import without_ldl_warnings
 
 __all__ = [
     "SMALL_PROBLEM_VARIABLES",
     "Backend",
     "StructureKey",
+    "build_wanted",
     "quantised",
+    "ready_within",
     "solve_simultaneous",
     "structure_key",
     "warm_up",
@@ -94,106 +95,43 @@ EPIGRAPH_START = 1.02
 #: The interior point stops this long per variable and row before the deadline [s].
 ANSWER_RESERVE_S = 0.5e-6
 
-#: Free-knot structures of at most this many variables get scalar expressions (SX)
-#: in IPOPT's model (the paper task with 2 free knots per gap has 68).
-FREE_KNOT_SCALAR_VARIABLES = 300
-
-#: Built solvers kept per process (each a few hundred kB for small shapes).
+#: Built solvers kept per process.
 CACHE_SIZE = 32
 
 
-@dataclass
-class _Built(BuiltSizes):
-    """One built IPOPT solver, its iteration callback and row counts."""
-
-    solver: ca.Function
-    watch: IterationWatch
-    lock: threading.Lock
-    #: Large free-knot models: the first of two stages (:mod:`.continuation`).
-    first: ca.Function | None = None
+Model = IpoptModel | KktModel | SqpModel
 
 
-def _options(watch: IterationWatch, free_knots: bool = False) -> tuple[str, dict]:
-    options = {
-        "iteration_callback": watch,
-        "print_time": False,
-        "error_on_fail": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.tol": 1e-10,
-        "ipopt.max_iter": 1000,
-        "ipopt.mu_strategy": "adaptive",
-        # MUMPS ordering AMF: half the time of the default (automatic) choice
-        # at M = 400, N = 7, the same iterates (docs/solver.md).
-        "ipopt.mumps_pivot_order": 2,
-    }
-    if not free_knots:
-        # Globalisation of the adaptive barrier by the KKT error: the same
-        # optima, fewer iterations (N = 7, M = 30/100/200 six seeds each:
-        # 300 against 318; M = 1000 two seeds: 47 against 67; docs/solver.md).
-        # With free knots IPOPT's own (obj-constr-filter) suits better: Table 3
-        # ratios and minimum time 161 iterations against 239; N = 7, M = 30/50
-        # three seeds each 1165 against 1245.
-        options["ipopt.adaptive_mu_globalization"] = "kkt-error"
-    return "ipopt", options
+def _build(key: StructureKey) -> Model:
+    if key.backend is Backend.INTERIOR:
+        return build_kkt(key)
+    if key.backend is Backend.SQP_QPOASES:
+        return build_sqp(key)
+    return build_ipopt(key)
 
 
-Model = _Built | KktModel | SqpModel
-_cache: OrderedDict[StructureKey, Model] = OrderedDict()
-_cache_lock = threading.Lock()
+#: Built solvers, the most recently used kept (each a few hundred kB for small shapes).
+solvers: BuiltCache[StructureKey, Model] = BuiltCache(_build, CACHE_SIZE)
 
 
 def _built(key: StructureKey) -> Model:
-    with _cache_lock:
-        if key in _cache:
-            _cache.move_to_end(key)
-            return _cache[key]
-    if key.backend is Backend.INTERIOR:
-        built: Model = build_kkt(key)
-    elif key.backend is Backend.SQP_QPOASES:
-        built = build_sqp(key)
-    else:
-        x, p, f, g, row_counts = _ipopt_model(key)
-        watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
-        plugin, options = _options(watch, key.free_knots > 0)
-        first = None
-        if key.free_knots > 0 and key.n_variables > FREE_KNOT_SCALAR_VARIABLES:
-            first = first_stage(key, options)
-            options = {**options, **WARM_START}
-        with silent_stdout():
-            solver = ca.nlpsol("tjd", plugin, {"x": x, "p": p, "f": f, "g": g}, options)
-        built = _Built(
-            key=key,
-            n_x=x.shape[0],
-            n_g=g.shape[0],
-            rows=row_counts,
-            solver=solver,
-            watch=watch,
-            lock=threading.Lock(),
-            first=first,
-        )
-    with _cache_lock:
-        _cache[key] = built
-        while len(_cache) > CACHE_SIZE:
-            _cache.popitem(last=False)
-    return built
+    return solvers.get(key)
 
 
-def _ipopt_model(key: StructureKey) -> SymbolicNlp:
-    """IPOPT's NLP (:func:`.model.build_model`) for ``key``.
+def ready_within(key: StructureKey, seconds_left: float) -> bool:
+    """Whether ``key``'s solver is built, or its build (:attr:`StructureKey.build_seconds`)
+    fits in ``seconds_left`` [s]; when it does not (a build cannot be cut), it is left
+    wanted for :func:`build_wanted`."""
+    if solvers.ready(key) or key.build_seconds <= seconds_left:
+        return True
+    solvers.want(key)
+    return False
 
-    Free-knot structures (docs/solver.md, "Free knots") get the continuous
-    velocity rows (the one-row form jumps where an acceleration zero meets
-    a knot, which free knots seek: N = 7, M = 50, 162 iterations instead of
-    477), the knot-spacing term, and scalar expressions up to
-    :data:`FREE_KNOT_SCALAR_VARIABLES` variables (the paper task's
-    evaluations about 5x cheaper than with matrix expressions). Without
-    free knots the model is the one every earlier release built.
-    """
-    if key.free_knots == 0:
-        return build_model(key)
-    scalar = key.n_variables <= FREE_KNOT_SCALAR_VARIABLES
-    return build_model(key, continuous_peaks=True, scalar=scalar, regularise=True)
+
+def build_wanted() -> int:
+    """Build the solvers that plans could not wait for (:func:`ready_within`), now: call it
+    when no plan runs (a daemon worker does after each answer). How many were built."""
+    return solvers.build_wanted()
 
 
 def warm_up(problem: Problem) -> StructureKey:
@@ -364,7 +302,7 @@ def _point(
 
 
 def _run(
-    built: _Built,
+    built: IpoptModel,
     problem: Problem,
     start: KnotStates,
     deadline: float | None,

@@ -83,6 +83,22 @@ class StructureKey:
         return per_unit * (self.n_variables + self.n_rows)
 
     @property
+    def build_seconds(self) -> float:
+        """A pessimistic estimate in [s] of building this structure's solver, once per
+        process and shape (:mod:`.cache`).
+
+        Measured on a quiet 2-core VM (N = 7): 50-80 ms of fixed cost, then
+        our interior point 20 us per variable and row (M = 200 0.15 s, M = 1000
+        0.76 s) and IPOPT's free-knot models, both stages, 36-40 us (M = 50
+        0.22 s, M = 200 0.96 s); twice that leaves headroom. Small problems'
+        SQP: 50-165 ms (position limits the most).
+        """
+        if self.backend is Backend.SQP_QPOASES:
+            return 0.2
+        per_unit = 40e-6 if self.backend is Backend.INTERIOR else 80e-6
+        return 0.1 + per_unit * (self.n_variables + self.n_rows)
+
+    @property
     def n_variables(self) -> int:
         n = self.n_joints
         return (
