@@ -86,3 +86,13 @@ def test_free_knots_that_cannot_afford_the_build_keep_the_paper_models_optimum(m
     assert simultaneous.solvers.wanted() == [key] and simultaneous.build_wanted() == 1
     again = tjd.plan(task.with_changes(free_knots=2), clock=_frozen)
     assert again.status == "optimal" and again.objective < base.objective
+
+
+def test_one_shot_tools_build_what_the_budget_could_not_and_plan_again(monkeypatch):
+    from tjd.core.planner import plan_built
+
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(simultaneous._build, 8))
+    task = random_task(7, 16, 1).with_changes(budget_ms=50.0)
+    sol = plan_built(task, clock=_frozen)  # tjd plan, tjd sweep
+    assert sol.status == "optimal" and simultaneous.solvers.wanted() == []
+    assert plan_built(task, clock=_frozen).to_dict() == sol.to_dict()  # built: one plan

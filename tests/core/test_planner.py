@@ -251,7 +251,7 @@ def test_scaled_fallback_is_feasible_and_tight(data):
 def test_a_task_too_large_for_its_budget_gets_the_verified_fallback():
     # One SLSQP iteration here would outlast the 100 ms budget (its QP cannot
     # be interrupted): the planner answers with the scaled fallback instead.
-    from tjd.core.planner import sqp_iteration_seconds
+    from tjd.core.solvers.reduced import sqp_iteration_seconds
 
     rng = np.random.default_rng(0)
     n, m = 32, 200

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from ..core.planner import plan
+from ..core.planner import plan_built
 from ..core.solution import Solution
 from ..core.task import METHODS, Task
 from ..core.taskfile import apply_overrides, read_task_file
@@ -81,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         data = apply_overrides(read_task_file(args.task), args.overrides)
         task = Task.from_dict(data)
-        sol = plan(task, method=args.method, budget_ms=args.budget_ms)
+        sol = plan_built(task, method=args.method, budget_ms=args.budget_ms)
     except (InputError, TaskFileError) as exc:
         return fail("plan", task_error_text(exc))
     except VerificationError as exc:

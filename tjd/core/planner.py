@@ -23,8 +23,14 @@ from .knots import knot_layout
 from .problem import Evaluation, Problem
 from .solution import Solution
 from .solvers.ga import solve_ga
-from .solvers.reduced import SqpResult, solve_sqp
-from .solvers.simultaneous import Backend, ready_within, solve_simultaneous, structure_key
+from .solvers.reduced import SqpResult, solve_sqp, sqp_iteration_seconds
+from .solvers.simultaneous import (
+    Backend,
+    build_wanted,
+    ready_within,
+    solve_simultaneous,
+    structure_key,
+)
 from .solvers.start import local_start
 from .spline import KnotStates
 from .task import METHODS, Task, TaskDefaults, Weights
@@ -39,8 +45,8 @@ __all__ = [
     "SQP_EXTRA_STARTS",
     "may_settle",
     "plan",
+    "plan_built",
     "plan_payload",
-    "sqp_iteration_seconds",
     "warm_up",
 ]
 
@@ -131,6 +137,14 @@ def plan(
         elapsed_ms(),
         states,
     )
+
+
+def plan_built(task: Task | Mapping[str, Any], **options: Any) -> Solution:
+    """:func:`plan`; when its budget could not pay for a new shape's solver, that solver is
+    built (:func:`build_wanted`, outside the budget) and the task planned again: for
+    one-shot tools (``tjd plan``, ``tjd sweep``). ``options``: :func:`plan`'s."""
+    solution = plan(task, **options)
+    return plan(task, **options) if build_wanted() else solution
 
 
 def _verified_solution(
@@ -440,21 +454,6 @@ def warm_up() -> None:
         weighted = task.with_changes(weights=Weights(task.weights.time, jerk_weight))
         plan(weighted.with_changes(budget_ms=10_000.0))
     plan(task.with_changes(limits=limited, budget_ms=10_000.0))
-
-
-def sqp_iteration_seconds(problem: Problem) -> float:
-    """A pessimistic estimate in [s] of one SLSQP iteration on ``problem``.
-
-    SLSQP solves a dense QP over all constraint rows (about 4 per interval
-    and joint) and variables (intervals plus jerk epigraphs): ~rows * cols^2
-    work; the Jacobian costs ~M^2 * N. The constants are set from
-    tools/bench_planner.py runs on a 2-core VM with headroom, and depend on
-    nothing but the sizes, so the choice they drive is deterministic.
-    """
-    m, n = problem.n_intervals, problem.n_joints
-    rows = 4 * m * n
-    cols = m + n
-    return 1.5e-9 * rows * cols * cols + 8e-7 * m * m * n
 
 
 def plan_payload(

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .planner import plan
+from .planner import plan_built
 from .solution import Solution
 from .task import Task, Weights
 
@@ -60,7 +60,7 @@ def sweep(
     for k in free_knots:
         for ratio in sorted({float(r) for r in ratios}, reverse=True):
             changed = task.with_changes(weights=Weights(1.0, ratio), free_knots=int(k))
-            points.append(SweepPoint(ratio, int(k), plan(changed)))
+            points.append(SweepPoint(ratio, int(k), plan_built(changed)))
     return Sweep(
         tuple(points),
         _knee([p for p in points if p.solution.ok and p.free_knots == free_knots[-1]], points),

@@ -24,7 +24,7 @@ from scipy.optimize import minimize
 from ..problem import Evaluation, Problem
 from .structure import Backend
 
-__all__ = ["SqpResult", "solve_sqp"]
+__all__ = ["SqpResult", "solve_sqp", "sqp_iteration_seconds"]
 
 
 class _DeadlineReached(Exception):
@@ -204,3 +204,18 @@ def reduced_optimum(problem: Problem, starts: int = 8, seed: int = 3) -> float:
             if h is not None and (ev := problem.evaluate(h)).feasible:
                 best = min(best, ev.objective)
     return float(best)
+
+
+def sqp_iteration_seconds(problem: Problem) -> float:
+    """A pessimistic estimate in [s] of one SLSQP iteration on ``problem``.
+
+    SLSQP solves a dense QP over all constraint rows (about 4 per interval
+    and joint) and variables (intervals plus jerk epigraphs): ~rows * cols^2
+    work; the Jacobian costs ~M^2 * N. The constants are set from
+    tools/bench_planner.py runs on a 2-core VM with headroom, and depend on
+    nothing but the sizes, so the choice they drive is deterministic.
+    """
+    m, n = problem.n_intervals, problem.n_joints
+    rows = 4 * m * n
+    cols = m + n
+    return 1.5e-9 * rows * cols * cols + 8e-7 * m * m * n
