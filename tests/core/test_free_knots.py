@@ -148,17 +148,21 @@ def test_spacing_term_is_zero_for_even_spacing_and_counts_free_knots_only():
     assert float(term([9.0, 2.0, 1.0, 3.0, 1.0, 7.0])) == pytest.approx(1 / 3 + 1)
 
 
-@pytest.mark.parametrize("seed", (0, 1))
-def test_seven_joints_converge_with_free_knots(seed):
-    # N = 7, M = 10: matrix expressions, continuous velocity rows, the spacing term
+@pytest.mark.parametrize(
+    ("m", "seed", "samples"),
+    # N = 7, M = 10: matrix expressions, continuous velocity rows, the spacing term;
+    # M = 30 (1,737 variables): the two stages, to IPOPT's tolerance
+    ((10, 0, 50), (10, 1, 50), (30, 0, 20), (30, 1, 20)),
+)
+def test_seven_joints_converge_with_free_knots(m, seed, samples):
     from test_solvers import random_task
 
-    task = random_task(7, 10, seed)
+    task = random_task(7, m, seed)
     base = tjd.plan(task)
     sol = tjd.plan(task.with_changes(free_knots=2))
     assert base.status == sol.status == "optimal"
     assert sol.objective < base.objective
-    dense_check(sol.trajectory(), task, samples_per_interval=50)
+    dense_check(sol.trajectory(), task, samples_per_interval=samples)
 
 
 def test_large_free_knot_models_solve_in_two_stages_small_and_paper_ones_in_one():
@@ -235,19 +239,6 @@ def test_the_second_stage_starts_only_when_its_start_fits_the_budget(first_ends_
     out, _ = solve_in_stages(first, second, {"x0": np.zeros(2)}, watch.stop_unless, clock)
     assert (len(second.calls) == 1) is second_runs and watch.deadline_hit is not second_runs
     assert out["x"].tolist() == ([2.5, 2.5] if second_runs else [1.5, 1.5])
-
-
-@pytest.mark.parametrize("seed", (0, 1))
-def test_seven_joints_thirty_waypoints_two_stages_optimal_and_better(seed):
-    # N = 7, M = 30 (1,737 variables): the two stages, to IPOPT's tolerance
-    from test_solvers import random_task
-
-    task = random_task(7, 30, seed)
-    base = tjd.plan(task)
-    sol = tjd.plan(task.with_changes(free_knots=2))
-    assert base.status == sol.status == "optimal"
-    assert sol.objective < base.objective
-    dense_check(sol.trajectory(), task, samples_per_interval=20)
 
 
 def _ticking_clock():
