@@ -278,6 +278,15 @@ def anytime_row(budget_ms: float, seed: int) -> tuple[list[object], bool]:
     ], ok
 
 
+def _in_fresh_process(script: str, *args: object) -> list[str]:
+    """The words ``script`` prints, run by a new Python (argv[1]: this folder, then ``args``)."""
+    import subprocess
+
+    argv = [sys.executable, "-c", script, str(Path(__file__).resolve().parent), *map(str, args)]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=True)
+    return done.stdout.split()
+
+
 _COLD_SCRIPT = """
 import sys, time
 sys.path.insert(0, sys.argv[1])
@@ -294,16 +303,7 @@ print(sol.status, (time.perf_counter() - t0) * 1e3, sol.objective)
 def cold_anytime_row(budget_ms: float, seed: int, optimum: float) -> tuple[list[object], bool]:
     """N = 7, M = 200 under ``budget_ms`` as a fresh process's first plan of that shape
     (its solver not built: the plan must not wait for the build): (row, within budget + 10 ms)."""
-    import subprocess
-
-    args = [str(Path(__file__).resolve().parent), str(seed), str(budget_ms)]
-    out = subprocess.run(
-        [sys.executable, "-c", _COLD_SCRIPT, *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=True,
-    ).stdout.split()
+    out = _in_fresh_process(_COLD_SCRIPT, seed, budget_ms)
     status, wall_ms, objective = out[0], float(out[1]), float(out[2])
     gap = (objective - optimum) / optimum
     name = f"N=7 M=200 budget {budget_ms:g} ms, cold"
@@ -329,15 +329,7 @@ print(sol.status, sol.iterations, time.perf_counter() - t0, peak_mb)
 def memory_row() -> tuple[list[object], bool]:
     """N = 32, M = 1000 planned in a fresh process (as a worker would, build included):
     (row, peak RSS within the target). The process's own peak, so nothing else counts."""
-    import subprocess
-
-    out = subprocess.run(
-        [sys.executable, "-c", _MEMORY_SCRIPT, str(Path(__file__).resolve().parent)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=True,
-    ).stdout.split()
+    out = _in_fresh_process(_MEMORY_SCRIPT)
     status, iterations, wall_s, peak_mb = out[0], int(out[1]), float(out[2]), float(out[3])
     row = ["N=32 M=1000, budget 60 s", f"{wall_s:.1f}", status, iterations, f"{peak_mb:.0f}"]
     return row, peak_mb <= TARGET_PEAK_RSS_MB
