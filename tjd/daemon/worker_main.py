@@ -14,7 +14,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from ..core.planner import plan_payload, warm_up
-from ..core.solvers.simultaneous import build_wanted, solvers
+from ..core.solvers.simultaneous import build_wanted, wanted_builds
 from ..core.task import TaskDefaults
 
 __all__ = ["WORKER_NICE", "plan_job", "worker_main"]
@@ -66,7 +66,7 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
         # The solvers the plan answered without, because its budget could not pay for
         # their build, are built now, for the next plan of the shape; said first, so the
         # pool hands this worker no job meanwhile (nor counts the build's CPU to one).
-        building = bool(solvers.wanted())
+        building = wanted_builds() > 0
         if building:
             conn.send(("building", os.getpid()))
         try:

@@ -84,6 +84,7 @@ __all__ = [
     "ready_within",
     "solve_simultaneous",
     "structure_key",
+    "wanted_builds",
     "warm_up",
 ]
 
@@ -126,6 +127,11 @@ def ready_within(key: StructureKey, seconds_left: float) -> bool:
         return True
     solvers.want(key)
     return False
+
+
+def wanted_builds() -> int:
+    """How many solvers plans could not wait for (:func:`ready_within`) are not built yet."""
+    return len(solvers.wanted())
 
 
 def build_wanted() -> int:
