@@ -245,9 +245,7 @@ class Executor:
                     t = (self.stamp(k) - seg.start_stamp_ns) / 1e9
                     p, v, a = seg.evaluate(t)
                     return Commanded(seg.joints, np.array(p), np.array(v), np.array(a))
-            joints, pos = (
-                self.expected_start() if self.segments else (self.held_joints, self.held_position)
-            )
+            joints, pos = self.expected_start()
             if pos is None:
                 return Commanded(joints, None, None, None)
             return Commanded(joints, pos.copy(), np.zeros_like(pos), np.zeros_like(pos))
