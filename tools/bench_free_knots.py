@@ -7,8 +7,10 @@ it plans with ``free_knots`` 0 and K (default 2) side by side and prints
 the objective and duration of each, whether free knots ever made the
 objective worse (they must not: the family contains the paper's), and the
 median planning time. Then seeded random N = 7 tasks (M = 50 and 200, one
-run each: seconds per plan) with ``free_knots`` K, to the issue's targets.
-Every trajectory is verified by the planner before it is returned.
+run each: seconds per plan) with ``free_knots`` K, to the issue's targets,
+and the same tasks under a budget (M = 50 1 s, M = 200 3 s; solvers built):
+how much of the gain over k = 0 the budget buys. Every trajectory is
+verified by the planner before it is returned.
 
     python tools/bench_free_knots.py            # the full run (a few minutes)
     python tools/bench_free_knots.py --quick    # smoke run: 2 ratios, 1 repeat, M = 8
@@ -20,6 +22,7 @@ import argparse
 import dataclasses
 import statistics
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common, when loaded
 from _common import table
 from _planner_cases import TABLE3_RATIOS, paper_task, random_task, time_plan, verdict
 
+import tjd
 from tjd.core.solution import Solution
 from tjd.core.task import Task
 
@@ -97,8 +101,33 @@ def random_rows(sizes: Sequence[int], free_knots: int) -> tuple[list[list[object
         base = time_plan(with_knots(task, 0), "sqp", 1, cap_s=0.0).solution
         timing = time_plan(with_knots(task, free_knots), "sqp", 1, cap_s=0.0)
         rows.append(_row(f"random N=7 M={m}", base, timing.solution, timing.median_ms))
-        ms_by_m[m] = (timing.median_ms, timing.solution.status)
+        ms_by_m[m] = (timing.median_ms, timing.solution.status, base, timing.solution)
     return rows, ms_by_m
+
+
+def anytime_rows(by_m: dict, free_knots: int, budgets_ms: dict[int, float]) -> list[list[object]]:
+    """The random tasks of :func:`random_rows` again under ``budgets_ms`` (by M), their
+    solvers built by then: what the budget buys between k = 0 and the optimum found."""
+    rows = []
+    for m, budget_ms in budgets_ms.items():
+        _, _, base, best = by_m[m]
+        task = with_knots(random_task(7, m, 0, budget_ms), free_knots)
+        t0 = time.perf_counter()
+        sol = tjd.plan(task)
+        wall_ms = (time.perf_counter() - t0) * 1e3
+        gained = (base.objective - sol.objective) / (base.objective - best.objective)
+        rows.append(
+            [
+                f"random N=7 M={m}, budget {budget_ms:g} ms",
+                f"{wall_ms:.0f}",
+                sol.status,
+                f"{base.objective:.4f}",
+                f"{sol.objective:.4f}",
+                f"{best.objective:.4f}",
+                f"{gained * 100:.0f} %",
+            ]
+        )
+    return rows
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -141,8 +170,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             [f"minimum time at jerk {jerk:g}", f"<= {goal:.2f} s", f"{durations[jerk]:.3f} s"]
         )
         verdicts.append(durations[jerk] <= goal)
+    budgets = {8: 100.0} if args.quick else {50: 1000.0, 200: 3000.0}
+    print("\n## Anytime (warm): the same random tasks under a budget\n")
+    headers = ["case", "wall ms", "status", "objective k=0", "objective", "optimum found"]
+    print(table([*headers, "of the gain"], anytime_rows(by_m, k, budgets)))
     if 200 in by_m:
-        ms, status = by_m[200]
+        ms, status, _, _ = by_m[200]
         targets.append(
             ["N=7 M=200 to optimal", f"<= {TARGET_M200_MS:g} ms", f"{ms:.0f} ms ({status})"]
         )

@@ -111,6 +111,10 @@ def test_bench_free_knots_quick():
         assert float(cells[2]) <= float(cells[1]) * (1 + 1e-9)
         assert float(cells[7]) > 0.0
     assert row(out, "never worse than free_knots 0")[3] == "met"
+    # the anytime rows: under a budget never worse than k = 0 (verified by the planner)
+    cells = row(out, "random N=7 M=8, budget 100 ms")
+    assert cells[2] in ("optimal", "feasible") and float(cells[1]) > 0.0
+    assert float(cells[4]) <= float(cells[3]) * (1 + 1e-9)
     # minimum time with 2 free knots per gap: issue 10's durations, every limit verified
     assert row(out, "minimum time at jerk 400")[3] == "met"
     assert row(out, "minimum time at jerk 1000")[3] == "met"
