@@ -132,3 +132,11 @@ def test_fatrop_probe_on_the_paper_task():
         assert re.search(r"fatrop \S+ \(0, it \d+,", line), line
         assert abs(float(re.search(r"rel (\S+)$", line)[1])) < 1e-2, line
         assert ipopt < k0, line
+
+
+def test_bench_builds_quick():
+    # each shape built in a fresh process; the planner's estimate above the build it decides on
+    out = run_tool("tools/bench_builds.py", "--quick")
+    for shape, backend in (("N=7 M=16 k=0", "interior"), ("N=7 M=10 k=2", "ipopt")):
+        cells = row(out, shape)
+        assert cells[1] == backend and int(cells[2]) > 0 and float(cells[3]) > 0.0
