@@ -37,7 +37,7 @@ planner:
   weights:
     time: 1.0
     jerk: 0.02
-  min_interval: 0.01     # lower bound on every knot interval [s]
+  min_interval: 0.01     # lower bound on every knot interval [s] (free knots: a piece's share)
   max_joints: 32
   max_waypoints: 1000
   max_payload_bytes: 1048576

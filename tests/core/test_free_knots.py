@@ -42,6 +42,56 @@ def test_layout_orders_waypoints_virtual_and_free_knots():
     assert knot_layout(2, 1).kinds == (w, v, f, v, w)
 
 
+def test_pieces_of_a_split_interval_share_its_min_interval():
+    np.testing.assert_array_equal(knot_layout(4, 0).min_intervals(0.03), [0.03] * 5)
+    low = knot_layout(3, 2).min_intervals(0.03)  # w v f f w f f v w
+    np.testing.assert_allclose(low, [0.03, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01, 0.03])
+    assert low[0] == low[-1] == 0.03  # to and from the virtual knots: whole intervals
+
+
+# One joint from a moving start: the k = 0 optimum crosses the gap from waypoint 1 to
+# waypoint 2 in 28 ms, less than three min_intervals (10 ms).
+SHORT_GAP = {
+    "id": "short-gap",
+    "joints": ["j0"],
+    "waypoints": [[-14.5455], [7.6413], [8.9954], [42.8472]],
+    "limits": {"velocity": [118.636], "acceleration": [386.018], "jerk": [2642.561]},
+    "weights": {"time": 1.0, "jerk": 0.3},
+    "start": {"velocity": [-58.692], "acceleration": [-30.116]},
+    "budget_ms": BUDGET_MS,
+}
+
+
+@pytest.mark.parametrize("free_knots", (1, 2))
+def test_a_gap_shorter_than_k_plus_one_min_intervals_is_never_worse(free_knots):
+    # Split in three, each piece of that gap would break a bound of min_interval, so the
+    # k = 0 optimum would not be in the family and the refinement started from an
+    # infeasible point (k = 2 ended 0.5 % worse than k = 0); each piece's bound is its
+    # share of min_interval.
+    base = tjd.plan(SHORT_GAP)
+    assert base.status == "optimal" and 0.01 < base.intervals[2] < 3 * 0.01
+    task = Task.from_dict(dict(SHORT_GAP, free_knots=free_knots))
+    problem = Problem(task)
+    split = subdivide(problem, problem.states(np.asarray(base.intervals)), free_knots)
+    assert problem.evaluate(split.intervals, split.position).feasible
+    sol = tjd.plan(task)
+    assert sol.status == "optimal" and sol.objective <= base.objective * (1 + 1e-12)
+    verify_trajectory(sol.trajectory(), task)
+    low = knot_layout(4, free_knots).min_intervals(task.min_interval)
+    assert (np.asarray(sol.intervals) >= low * (1 - 1e-12)).all()
+
+
+def test_verification_names_a_piece_below_its_share_of_min_interval():
+    task = Task.from_dict(dict(SHORT_GAP, free_knots=2))
+    problem = Problem(task)
+    base = tjd.plan(SHORT_GAP)
+    split = subdivide(problem, problem.states(np.asarray(base.intervals) * 0.3), 2)
+    with pytest.raises(tjd.VerificationError, match=r"below min_interval 0.01 s / 3"):
+        verify_trajectory(
+            tjd.Trajectory(split.knot_times, split.position, split.acceleration), task
+        )
+
+
 def test_subdivided_paper_optimum_is_the_same_motion():
     task = Task.from_dict(paper(0.02, 0))
     problem = Problem(task)

@@ -1,4 +1,4 @@
-"""Position limits as rows of the small problems' simultaneous model (SQP + qpOASES):
+"""Position limits as rows of the simultaneous model (SQP + qpOASES, IPOPT when larger):
 explicit seeded tasks whose limits bind, planned to the reduced formulation's optimum
 or better, inside the limits under dense sampling; finite derivatives at rest; one start
 only when it settled with every limit slack."""
@@ -70,10 +70,42 @@ def test_structured_path_reaches_the_reduced_optimum_inside_the_limits(case):
     assert (inside >= lim.position_min).all() and (inside <= lim.position_max).all()
 
 
-def test_large_problems_keep_no_position_rows():
-    task = _limited(7, 10, 1, 0.01)
-    key = structure_key(Problem(task))
-    assert key.backend is not Backend.SQP_QPOASES and not key.has_position_limits
+# Larger than SMALL_PROBLEM_VARIABLES: IPOPT with the position rows (SLSQP on the
+# reduced formulation before, 40 times slower at the median: docs/solver.md).
+LARGE_CASES = [(2, 16, 1, 0.003), (2, 18, 3, 0.003), (3, 12, 7, 0.01), (3, 14, 2, 0.01)]
+
+
+@pytest.mark.parametrize("case", LARGE_CASES)
+def test_large_problems_reach_the_reduced_optimum_on_ipopt_with_position_rows(case):
+    task = _limited(*case)
+    problem = Problem(task)
+    key = structure_key(problem)
+    assert key.backend is Backend.IPOPT and key.has_position_limits
+    free = _positions(plan(_unlimited(task)))
+    lim = task.limits
+    assert (free < lim.position_min).any() or (free > lim.position_max).any()  # they bind
+    ours = plan(task)
+    assert ours.status == "optimal"
+    assert ours.objective <= reduced_optimum(problem) * (1 + 1e-7)
+    dense_check(Trajectory(ours.knot_times, ours.knots, ours.knot_accelerations), task)
+
+
+def test_large_problem_from_a_moving_start_keeps_its_position_limits():
+    # IPOPT relaxes its bounds by 1e-8 unless told not to: its answer then broke a
+    # limit by 9e-9, which no time scaling repairs from a moving start (no answer).
+    task = _limited(3, 12, 7, 0.01)
+    start = replace(task.start_state, velocity=np.array([20.0, -15.0, 10.0]))
+    task = task.with_changes(start=start)
+    problem = Problem(task)
+    assert structure_key(problem).backend is Backend.IPOPT
+    guess = problem.initial_guess()
+    result = solve_simultaneous(problem, guess * max(problem.scale_factor(guess), 1.0))
+    assert result.converged and result.best_feasible is not None  # IPOPT's own answer
+    sol = plan(task.with_changes(budget_ms=60_000.0))
+    assert sol.status == "optimal"
+    traj = Trajectory(sol.knot_times, sol.knots, sol.knot_accelerations)
+    dense_check(traj, task)
+    np.testing.assert_allclose(traj.evaluate(0.0)[1], [20.0, -15.0, 10.0], atol=1e-9)
 
 
 def test_derivatives_are_finite_at_rest():

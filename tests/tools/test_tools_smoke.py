@@ -140,3 +140,13 @@ def test_bench_builds_quick():
     for shape, backend in (("N=7 M=16 k=0", "interior"), ("N=7 M=10 k=2", "ipopt")):
         cells = row(out, shape)
         assert cells[1] == backend and int(cells[2]) > 0 and float(cells[3]) > 0.0
+
+
+def test_bench_position_limits_quick():
+    # both paths reach the same optimum of each binding task (the target: within 1e-7)
+    out = run_tool("tools/bench_position_limits.py", "--quick", "--repeats", "1")
+    for task_id in ("n3-m10-s0-rest", "n3-m10-s0-moving"):
+        cells = row(out, task_id)
+        assert cells[1] == "optimal" and float(cells[2]) > 0.0 and float(cells[3]) > 0.0
+        assert abs(float(cells[5])) <= 1e-7
+    assert "median ratio" in out

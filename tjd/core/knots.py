@@ -10,6 +10,13 @@ The virtual knots (paper eqs. 4-5) make zero start and end velocity and
 acceleration possible; free knots (positions chosen by the optimiser too)
 let the cubic family approach the time-optimal motion. With k = 0 this is
 the paper's model exactly: knots 1 and K-2 are the virtual ones.
+
+Free knots split each of the paper model's intervals between its first and
+last into k + 1 pieces, and ``min_interval`` bounds the paper model's
+intervals: each piece is at least ``min_interval / (k + 1)``
+(:meth:`KnotLayout.min_intervals`), so every gap between waypoints still
+lasts at least ``min_interval`` and the k = 0 optimum, split evenly, is
+always a point of the family with k (the planner starts there).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ class KnotLayout:
 
     kinds: tuple[KnotKind, ...]
     waypoint_knots: np.ndarray
+    free_knots: int = 0
 
     @property
     def n_knots(self) -> int:
@@ -54,6 +62,18 @@ class KnotLayout:
     def virtual_knots(self) -> tuple[int, int]:
         """The two virtual knots: 1 and K-2."""
         return 1, self.n_knots - 2
+
+    def min_intervals(self, min_interval: float) -> np.ndarray:
+        """Shape (K-1,): each interval's lower bound in [s] for the task's ``min_interval``.
+
+        The first and last intervals (to and from the virtual knots) are whole
+        paper intervals: ``min_interval``; every other one is one of the
+        ``free_knots`` + 1 pieces of one: ``min_interval / (free_knots + 1)``.
+        With no free knots every entry is ``min_interval`` itself.
+        """
+        bounds = np.full(self.n_knots - 1, min_interval / (self.free_knots + 1))
+        bounds[[0, -1]] = min_interval
+        return bounds
 
     def names(self) -> list[str]:
         return [kind.value for kind in self.kinds]
@@ -83,4 +103,4 @@ def knot_layout(n_waypoints: int, free_knots: int = 0) -> KnotLayout:
             kinds.append(KnotKind.VIRTUAL)
     index = np.array(waypoint_knots, dtype=int)
     index.flags.writeable = False
-    return KnotLayout(tuple(kinds), index)
+    return KnotLayout(tuple(kinds), index, free_knots)

@@ -218,18 +218,13 @@ def _optimise(
         relaxed = _without_position_limits(search, start)
         if relaxed is not None:
             return candidates, *relaxed
-    if task.method == "sqp" and (
-        not problem.has_position_limits or structure_key(problem).has_position_limits
-    ):
-        # (position limits are rows of the small problems' model only)
+    if task.method == "sqp":
         finished, iterations = _run_simultaneous(search, start)
         if problem.has_position_limits and not _any_feasible(problem, candidates):
             # e.g. a waypoint on its limit, where the rows' optimum can miss the
             # exact check by a rounding: the reduced formulation, as before
             finished, more = _run_reduced(search, start)
             iterations += more
-    elif task.method == "sqp":
-        finished, iterations = _run_reduced(search, start)
     else:
         ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
         finished, iterations = not ga.deadline_hit, ga.generations
@@ -365,7 +360,8 @@ def _settled(result: SqpResult) -> bool:
 
 
 def _run_reduced(search: _Search, start: np.ndarray) -> tuple[bool, int]:
-    """SLSQP on the intervals (large tasks with position limits): (converged, iterations)."""
+    """SLSQP on the intervals (position-limited tasks whose rows found no feasible point):
+    (converged, iterations)."""
     problem = search.problem
     left_s = search.deadline - search.clock()
     if problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * left_s:

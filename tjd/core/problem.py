@@ -20,7 +20,8 @@ from functools import cached_property, lru_cache, partial
 
 import numpy as np
 
-from ..errors import InfeasibleError
+from .feasibility import check_boundary_states
+from .knots import knot_layout
 from .positions import position_bounds, position_extremes
 from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
 from .task import Task
@@ -86,6 +87,8 @@ class Problem:
         self.limits = task.limits
         self.weights = task.weights
         self.min_interval = task.min_interval
+        # The intervals' lower bounds by the number of intervals (:meth:`min_intervals`).
+        self._min_intervals = {self.n_intervals: np.full(self.n_intervals, task.min_interval)}
         self.start, self.end = task.start_state, task.end_state
         start, end = task.start, task.end  # None: at rest
         self._spline_ends = SplineEnds.of(
@@ -100,34 +103,28 @@ class Problem:
         self.has_position_limits = (
             self.limits.position_min is not None or self.limits.position_max is not None
         )
-        self._check_boundary_states()
+        check_boundary_states(task, self.start, self.end)
         # The limits that scale (velocity, acceleration, jerk when bounded), shape (L, N).
         rate = [self.limits.velocity, self.limits.acceleration]
         if self.limits.jerk is not None:
             rate.append(self.limits.jerk)
         self._rate_limits = np.array(rate, dtype=float)
 
-    def _check_boundary_states(self) -> None:
-        names = self.task.joints
-        # (Python floats: the same comparisons as numpy's, a dozen array calls fewer)
-        v_lim = np.asarray(self.limits.velocity, dtype=float).tolist()
-        a_lim = np.asarray(self.limits.acceleration, dtype=float).tolist()
-        for side, state in (("start", self.start), ("end", self.end)):
-            vel = np.asarray(state.velocity, dtype=float).tolist()
-            acc = np.asarray(state.acceleration, dtype=float).tolist()
-            for j in range(self.n_joints):
-                if abs(vel[j]) > v_lim[j]:
-                    raise InfeasibleError(
-                        f"joint {names[j]!r}: {side} velocity {vel[j]!r} "
-                        f"exceeds the velocity limit {v_lim[j]!r}",
-                        f"/{side}/velocity/{j}",
-                    )
-                if abs(acc[j]) > a_lim[j]:
-                    raise InfeasibleError(
-                        f"joint {names[j]!r}: {side} acceleration {acc[j]!r} "
-                        f"exceeds the acceleration limit {a_lim[j]!r}",
-                        f"/{side}/acceleration/{j}",
-                    )
+    def min_intervals(self, n_intervals: int) -> np.ndarray:
+        """Shape (n_intervals,): each interval's lower bound in [s] in the layout with
+        that many intervals: the paper's (M+1), or one with k free knots per gap (M+1 +
+        k (M-1); :meth:`tjd.core.knots.KnotLayout.min_intervals`)."""
+        low = self._min_intervals.get(n_intervals)
+        if low is None:
+            free_knots, rest = divmod(n_intervals - self.n_intervals, self.n_intervals - 2)
+            if rest or free_knots < 0:
+                raise ValueError(
+                    f"no knot layout of {self.n_intervals - 1} waypoints has "
+                    f"{n_intervals} intervals"
+                )
+            layout = knot_layout(self.n_intervals - 1, free_knots)
+            low = self._min_intervals[n_intervals] = layout.min_intervals(self.min_interval)
+        return low
 
     def without_position_limits(self) -> Problem:
         """The same problem without its position limits (its spline, boundary checks and
@@ -184,9 +181,13 @@ class Problem:
                 violation = max(violation, self._position_violation(ks))
             elif not far < violation:
                 violation, exact = max(violation, far), False
-        # max_i (m - h_i) is m - min_i h_i exactly (rounding is monotonic)
-        shortest = float(ks.intervals.min())
-        violation = max(violation, (self.min_interval - shortest) / self.min_interval)
+        if ks.intervals.size == self.n_intervals:
+            # max_i (m - h_i) is m - min_i h_i exactly (rounding is monotonic)
+            shortest = float(ks.intervals.min())
+            violation = max(violation, (self.min_interval - shortest) / self.min_interval)
+        else:  # free knots: the pieces' own bounds
+            low = self.min_intervals(ks.intervals.size)
+            violation = max(violation, float(((low - ks.intervals) / low).max()))
         return (violation, exact) if bound else violation
 
     @staticmethod
@@ -296,7 +297,9 @@ class Problem:
         c = max(float(ratio[0]), float(np.sqrt(ratio[1])))
         if self.limits.jerk is not None:
             c = max(c, float(np.cbrt(ratio[2])))
-        return max(c, float(self.min_interval / ks.intervals.min()))
+        if ks.intervals.size == self.n_intervals:
+            return max(c, float(self.min_interval / ks.intervals.min()))
+        return max(c, float((self.min_intervals(ks.intervals.size) / ks.intervals).max()))
 
     def polished(self, h: np.ndarray) -> np.ndarray:
         """A converged point made exactly feasible where the scaling law allows.

@@ -193,7 +193,9 @@ class Task:
 
     ``waypoints`` has shape (M, N): M waypoints of N joints. ``start`` and
     ``end`` are the boundary velocity/acceleration (zero by default).
-    ``min_interval`` in [s] bounds every knot interval from below;
+    ``min_interval`` in [s] bounds every knot interval from below (with free
+    knots each piece of a split interval by its share:
+    :meth:`tjd.core.knots.KnotLayout.min_intervals`);
     ``budget_ms`` in [ms] is the planner's wall-clock budget.
     """
 

@@ -136,7 +136,8 @@ def verify_trajectory(
     """Check ``traj`` against ``task``; return its exact peaks.
 
     Checks: waypoints hit at their knots, boundary states met, C2 continuity
-    at every knot, every interval >= min_interval, and velocity,
+    at every knot, every interval >= its bound (min_interval; with free knots
+    each piece of a split interval its share), and velocity,
     acceleration, jerk and position limits held (relative slack ``rtol``).
     """
     m, n = task.waypoints.shape
@@ -152,12 +153,15 @@ def verify_trajectory(
         _fail(task, f"waypoint {i} joint {task.joints[j]!r} missed by {miss[i, j]:.3g}")
     ends = _check_continuity(traj, task, scale)
     _check_boundary_states(traj, task, ends[1:, -1])
-    if (traj.intervals < task.min_interval * (1.0 - 1e-12)).any():
-        i = int(np.argmax(traj.intervals < task.min_interval * (1.0 - 1e-12)))
+    low = layout.min_intervals(task.min_interval)  # with free knots: each piece's share
+    short = traj.intervals < low * (1.0 - 1e-12)
+    if short.any():
+        i = int(np.argmax(short))
+        share = "" if low[i] == task.min_interval else f" / {task.free_knots + 1} (free knots)"
         _fail(
             task,
             f"interval {i} is {float(traj.intervals[i])!r} s, "
-            f"below min_interval {task.min_interval!r} s",
+            f"below min_interval {task.min_interval!r} s{share}",
         )
 
     peaks = traj.peaks()

@@ -36,7 +36,10 @@ class IpoptModel(BuiltSizes):
     first: ca.Function | None = None
 
 
-def ipopt_options(watch: IterationWatch, free_knots: bool = False) -> tuple[str, dict]:
+def ipopt_options(
+    watch: IterationWatch, free_knots: bool = False, position_rows: bool = False
+) -> tuple[str, dict]:
+    """IPOPT's plugin name and options; ``position_rows``: the model has position rows."""
     options = {
         "iteration_callback": watch,
         "print_time": False,
@@ -58,13 +61,19 @@ def ipopt_options(watch: IterationWatch, free_knots: bool = False) -> tuple[str,
         # ratios and minimum time 161 iterations against 239; N = 7, M = 30/50
         # three seeds each 1165 against 1245.
         options["ipopt.adaptive_mu_globalization"] = "kkt-error"
+    if position_rows:
+        # IPOPT relaxes every bound by 1e-8 relative by default; its answer then breaks
+        # a row aimed 1e-9 inside its limit by up to 9e-9, which time scaling cannot
+        # repair for position limits (nor anything for a moving start), so the answer
+        # had no feasible point. Unrelaxed: the same 46 iterations (N = 3, M = 13).
+        options["ipopt.bound_relax_factor"] = 0.0
     return "ipopt", options
 
 
 def build_ipopt(key: StructureKey) -> IpoptModel:
     x, p, f, g, row_counts = ipopt_nlp(key)
     watch = IterationWatch(f"watch_{id(key)}", x.shape[0], g.shape[0], p.shape[0])
-    plugin, options = ipopt_options(watch, key.free_knots > 0)
+    plugin, options = ipopt_options(watch, key.free_knots > 0, key.has_position_limits)
     first = None
     if key.free_knots > 0 and key.n_variables > FREE_KNOT_SCALAR_VARIABLES:
         first = first_stage(key, options)

@@ -175,7 +175,8 @@ def solve_simultaneous(
         rows = key.has_position_limits and backend is not Backend.INTERIOR
         key = replace(key, backend=backend, has_position_limits=rows)
     if start is None:
-        start = problem.states(np.maximum(np.asarray(h0, dtype=float), problem.min_interval))
+        h0 = np.asarray(h0, dtype=float)
+        start = problem.states(np.maximum(h0, problem.min_intervals(h0.size)))
     built = _built(key)
     if isinstance(built, KktModel):
         result = _run_interior(built, problem, start, deadline, clock)
@@ -218,7 +219,7 @@ def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.n
     ends = list(itertools.accumulate(sizes))
     h, acc, pos, epi, frac = (slice(end - size, end) for size, end in zip(sizes, ends, strict=True))
     x0, lbx, ubx = np.empty(ends[-1]), np.empty(ends[-1]), np.empty(ends[-1])
-    x0[h], lbx[h], ubx[h] = start.intervals, problem.min_interval, np.inf
+    x0[h], lbx[h], ubx[h] = start.intervals, problem.min_intervals(n_i), np.inf
     x0[acc], lbx[acc], ubx[acc] = (start.acceleration[1:-1] / a_lim).T.ravel(), -1.0, 1.0
     low, high = _position_bounds(problem, key, p_scale)
     x0[pos] = (start.position[free] / p_scale).T.ravel()
@@ -293,7 +294,7 @@ def _point(
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Intervals and (with free knots) all knot positions from a solver vector ``x``, rounded."""
     n_i, n = key.n_intervals, key.n_joints
-    h = quantised(np.maximum(x[:n_i], problem.min_interval))
+    h = quantised(np.maximum(x[:n_i], problem.min_intervals(n_i)))
     if key.free_knots == 0:
         return h, None  # the virtual knots follow from h exactly
     offset = n_i + (key.n_knots - 2) * n

@@ -35,7 +35,7 @@ class StructureKey:
     uses_epigraph: bool
     backend: Backend
     free_knots: int = 0
-    #: Position-limit rows in the model (small problems only: :func:`structure_key`).
+    #: Position-limit rows in the model (:func:`structure_key`).
     has_position_limits: bool = False
 
     @property
@@ -119,8 +119,12 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     its limit of 300 in all four; counting K's inertia at every step, it
     converged in one of them, to an optimum 1.1e-5 worse, at a higher cost
     per iteration than IPOPT's: docs/solver.md).
-    Position limits are rows of small problems' models only (large ones with
-    position limits are planned by the reduced formulation).
+    Position limits are rows of the model: small problems' (SQP + qpOASES),
+    and large ones' on IPOPT, whose model has them (our interior point's has
+    not). Large position-limited tasks were planned by the reduced
+    formulation on SLSQP before: N = 3, M = 13 with binding limits and a
+    moving start took 8.0 s there and 0.17 s on IPOPT, to the same optimum
+    (docs/solver.md, "Position limits at scale").
     """
     m, n = problem.waypoints.shape
     key = StructureKey(
@@ -132,6 +136,8 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
         free_knots,
     )
     if key.n_variables > SMALL_PROBLEM_VARIABLES:
+        if problem.has_position_limits and free_knots == 0:
+            return replace(key, backend=Backend.IPOPT, has_position_limits=True)
         return key
     return replace(
         key, backend=Backend.SQP_QPOASES, has_position_limits=problem.has_position_limits
