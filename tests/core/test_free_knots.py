@@ -199,7 +199,8 @@ def test_second_stage_starts_at_the_first_stages_primal_dual_point():
 
     first, second = _Stage(1.5, 7), _Stage(2.5, 11)
     inputs = {"x0": np.zeros(2), "p": np.ones(3)}
-    out, stats = solve_in_stages(first, second, inputs, lambda seconds: False)
+    run = solve_in_stages(first, second, inputs, lambda seconds: False)
+    out, stats = run.outputs, run.stats
     assert first.calls == [inputs]
     (warm,) = second.calls
     assert warm["x0"].tolist() == [1.5, 1.5] and warm["p"] is inputs["p"]
@@ -211,7 +212,8 @@ def test_a_budget_cut_first_stage_is_the_answer():
     from tjd.core.solvers.continuation import solve_in_stages
 
     first, second = _Stage(1.5, 7), _Stage(2.5, 11)
-    out, stats = solve_in_stages(first, second, {"x0": np.zeros(2)}, lambda seconds: True)
+    run = solve_in_stages(first, second, {"x0": np.zeros(2)}, lambda seconds: True)
+    out, stats = run.outputs, run.stats
     assert second.calls == [] and out["x"].tolist() == [1.5, 1.5] and stats["iter_count"] == 7
 
 
@@ -236,7 +238,7 @@ def test_the_second_stage_starts_only_when_its_start_fits_the_budget(first_ends_
     watch = IterationWatch("watch_test_stages", 2, 1, 3)
     watch.reset(100.0, clock)  # deadline 100 s
     first, second = _Stage(1.5, 7), _Stage(2.5, 11)
-    out, _ = solve_in_stages(first, second, {"x0": np.zeros(2)}, watch.stop_unless, clock)
+    out = solve_in_stages(first, second, {"x0": np.zeros(2)}, watch.stop_unless, clock).outputs
     assert (len(second.calls) == 1) is second_runs and watch.deadline_hit is not second_runs
     assert out["x"].tolist() == ([2.5, 2.5] if second_runs else [1.5, 1.5])
 

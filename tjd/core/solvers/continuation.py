@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -34,6 +34,7 @@ __all__ = [
     "FIRST_TOL",
     "SECOND_START_ITERATIONS",
     "WARM_START",
+    "StagedRun",
     "first_stage",
     "solve_in_stages",
 ]
@@ -62,6 +63,14 @@ WARM_START = {
 }
 
 
+class StagedRun(NamedTuple):
+    """What :func:`solve_in_stages` returns: the last stage's CasADi outputs (``x``,
+    ``lam_x``, ``lam_g``, ...) and its stats, ``iter_count`` the sum of the stages'."""
+
+    outputs: dict[str, Any]
+    stats: dict[str, Any]
+
+
 def first_stage(key: StructureKey, options: dict[str, Any]) -> ca.Function:
     """The first stage's solver for ``key``: the free-knot model (matrix expressions)
     with :data:`FIRST_REGULARISATION`, IPOPT ``options`` with :data:`FIRST_TOL`."""
@@ -83,25 +92,26 @@ def solve_in_stages(
     inputs: dict[str, np.ndarray],
     stops: Callable[[float], bool],
     clock: Callable[[], float] = time.perf_counter,
-) -> tuple[dict[str, Any], dict[str, Any]]:
+) -> StagedRun:
     """Run ``first`` on ``inputs``, then ``second`` warm-started from its result.
 
     ``stops(seconds)`` is asked after the first stage, with the time the
     second stage's start would take (:data:`SECOND_START_ITERATIONS` of the
     first's mean iterations, by ``clock``): true when the budget stopped the
     first stage or that time no longer fits (its result is then the answer).
-    Returns the last stage's outputs and stats, ``iter_count`` the sum of both.
+    Returns the last stage's outputs and stats (:class:`StagedRun`), ``iter_count``
+    the sum of both.
     """
     started = clock()
     out = first(**inputs)
     stats = dict(first.stats())
     per_iteration = (clock() - started) / max(int(stats.get("iter_count", 0)), 1)
     if stops(SECOND_START_ITERATIONS * per_iteration):
-        return out, stats
+        return StagedRun(out, stats)
     x, lam_x, lam_g = (np.array(out[name]).ravel() for name in ("x", "lam_x", "lam_g"))
     if np.all(np.isfinite(x)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g)):
         inputs = dict(inputs, x0=x, lam_x0=lam_x, lam_g0=lam_g)
     out = second(**inputs)
     more = dict(second.stats())
     more["iter_count"] = int(stats.get("iter_count", 0)) + int(more.get("iter_count", 0))
-    return out, more
+    return StagedRun(out, more)

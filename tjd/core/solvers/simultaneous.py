@@ -322,9 +322,10 @@ def _run(
         if built.first is None:
             out, stats = built.solver(**inputs), built.solver.stats()
         else:
-            out, stats = solve_in_stages(
+            staged = solve_in_stages(
                 built.first, built.solver, inputs, built.watch.stop_unless, clock
             )
+            out, stats = staged.outputs, staged.stats
         iterations, deadline_hit, recent = (
             built.watch.iterations,
             built.watch.deadline_hit,
