@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from test_solvers import random_task
 
@@ -9,7 +10,8 @@ import tjd
 from tjd.core.problem import Problem
 from tjd.core.solvers import simultaneous
 from tjd.core.solvers.cache import BuiltCache
-from tjd.core.solvers.structure import structure_key
+from tjd.core.solvers.structure import Backend, structure_key
+from tjd.core.task import BoundaryState, Method
 
 
 class _Builds:
@@ -96,3 +98,63 @@ def test_one_shot_tools_build_what_the_budget_could_not_and_plan_again(monkeypat
     sol = plan_built(task, clock=_frozen)  # tjd plan, tjd sweep
     assert sol.status == "optimal" and simultaneous.solvers.wanted() == []
     assert plan_built(task, clock=_frozen).to_dict() == sol.to_dict()  # built: one plan
+
+
+def _moving(task, velocity: float, acceleration: float = 0.0):
+    """``task`` from a moving start: joint 1 at ``velocity`` [deg/s] and ``acceleration``
+    [deg/s^2] (a replace's hand-over state), the others at rest."""
+    v, a = np.zeros(task.n_joints), np.zeros(task.n_joints)
+    v[0], a[0] = velocity, acceleration
+    return task.with_changes(start=BoundaryState(v, a))
+
+
+def test_a_moving_start_that_cannot_wait_for_its_build_is_busy_not_infeasible(monkeypatch):
+    # The smallest reproduction of issue 9's answer "infeasible ... within the time budget"
+    # for a feasible task: N = 7, M = 3 is the smallest 7-joint interior-point shape, and
+    # any of them at a 100 ms budget (its build is 0.1 s + the per-row estimate); from a
+    # moving start the closed-form point misses the limits.
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(simultaneous._build, 8))
+    task = _moving(random_task(7, 3, 0).with_changes(budget_ms=100.0), 20.0)
+    key = structure_key(Problem(task))
+    assert key.backend is Backend.INTERIOR and key.build_seconds > 0.1
+    sol = tjd.plan(task, clock=_frozen)
+    assert sol.status == "rejected" and sol.error["code"] == "busy", sol.error
+    message = sol.error["message"]
+    assert "7 joints x 3 waypoints, interior" in message  # the shape
+    assert f"estimated {1000 * key.build_seconds:.0f} ms" in message  # the build
+    assert "budget of 100 ms" in message and "being built" in message and "retry" in message
+    assert simultaneous.solvers.wanted() == [key]
+    assert simultaneous.build_wanted() == 1
+    again = tjd.plan(task, clock=_frozen)  # the retry: the task was feasible all along
+    assert again.status == "optimal" and again.knots is not None
+
+
+def test_a_rest_to_rest_task_that_cannot_wait_is_still_answered(monkeypatch):
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(simultaneous._build, 8))
+    sol = tjd.plan(random_task(7, 3, 0).with_changes(budget_ms=100.0), clock=_frozen)
+    assert sol.status == "feasible"  # the closed-form point meets the limits: no busy
+
+
+def test_a_genuinely_infeasible_moving_start_is_still_infeasible(monkeypatch):
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(simultaneous._build, 8))
+    task = random_task(7, 3, 0).with_changes(budget_ms=100.0)
+    # A start over the velocity limit: known without any solver, cold or not.
+    over = tjd.plan(_moving(task, 120.0), clock=_frozen)
+    assert over.status == "infeasible" and "exceeds the velocity limit" in over.error["message"]
+    assert simultaneous.solvers.wanted() == []
+    # 99 deg/s, accelerating at 149 deg/s^2 towards the 100 deg/s limit with a 600 deg/s^3
+    # jerk limit: the velocity passes 100 before the acceleration can reach 0. Cold, the
+    # planner cannot tell (busy); with the solver built it answers infeasible.
+    doomed = _moving(task, 99.0, 149.0)
+    assert tjd.plan(doomed, clock=_frozen).error["code"] == "busy"
+    assert simultaneous.build_wanted() == 1
+    built = tjd.plan(doomed.with_changes(budget_ms=10_000.0))
+    assert built.status == "infeasible" and built.error["code"] == "infeasible", built.error
+
+
+def test_ga_never_answers_busy_for_a_build(monkeypatch):
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(simultaneous._build, 8))
+    simultaneous.solvers.want(structure_key(Problem(random_task(7, 3, 0))))
+    doomed = _moving(random_task(7, 3, 0).with_changes(budget_ms=200.0, seed=0), 99.0, 149.0)
+    sol = tjd.plan(doomed.with_changes(method=Method.GA), clock=_frozen)
+    assert sol.status == "infeasible"  # ga builds no solver: the budget's verdict stands

@@ -36,6 +36,7 @@ from .spline import KnotStates
 from .task import METHODS, Task, TaskDefaults, Weights
 from .taskfile import read_task_file
 from .trajectory import Trajectory
+from .unplanned import unplanned
 from .verify import verify_trajectory
 
 __all__ = [
@@ -74,7 +75,9 @@ def plan(
 
     ``task`` is a :class:`Task` or a mapping (validated; raises
     :class:`InputError`). ``method`` and ``budget_ms`` override the task's.
-    Infeasible tasks give status ``infeasible`` with the reason in ``error``.
+    Infeasible tasks give status ``infeasible`` with the reason in ``error``; a task
+    whose new shape's solver the budget could not build, and which the closed-form
+    point does not answer, ``rejected`` with code ``busy`` (:mod:`tjd.core.unplanned`).
     """
     t_start = clock()
     if not isinstance(task, Task):
@@ -107,17 +110,8 @@ def plan(
         ev = problem.evaluate(h) if ev is None else ev
         if ev.feasible and (best is None or ev.objective < best.objective):
             best = ev
-    if best is None:
-        reason = "no trajectory meets the limits"
-        if not problem.rests_at_ends:
-            reason += " from the given start/end state"
-        elif task.limits.position_min is not None or task.limits.position_max is not None:
-            reason += " (position limits cannot be met by any timing found)"
-        if not finished:
-            reason += " within the time budget"
-        return Solution.from_error(
-            task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms()
-        )
+    if best is None:  # infeasible, or (a new shape's solver not built) busy
+        return unplanned(task, problem, finished, elapsed_ms())
 
     best_h, positions, states = best.intervals, None, best.states
     if task.free_knots > 0:

@@ -129,9 +129,11 @@ def ready_within(key: StructureKey, seconds_left: float) -> bool:
     return False
 
 
-def wanted_builds() -> int:
-    """How many solvers plans could not wait for (:func:`ready_within`) are not built yet."""
-    return len(solvers.wanted())
+def wanted_builds() -> list[StructureKey]:
+    """The structures whose solvers plans could not wait for (:func:`ready_within`) and
+    that are not built yet, oldest first (their build estimates:
+    :attr:`StructureKey.build_seconds`)."""
+    return solvers.wanted()
 
 
 def build_wanted() -> int:

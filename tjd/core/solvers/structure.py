@@ -39,6 +39,13 @@ class StructureKey:
     has_position_limits: bool = False
 
     @property
+    def description(self) -> str:
+        """The shape in words, for messages: ``7 joints x 50 waypoints, 2 free knots per gap,
+        interior``."""
+        knots = f", {self.free_knots} free knots per gap" if self.free_knots else ""
+        return f"{self.n_joints} joints x {self.n_waypoints} waypoints{knots}, {self.backend.value}"
+
+    @property
     def layout(self) -> KnotLayout:
         return knot_layout(self.n_waypoints, self.free_knots)
 
