@@ -50,6 +50,10 @@ planner:
   # the optimiser (0 = the paper's model); a task's `free_knots` overrides it.
   free_knots: 0
   max_knots: 4000        # cap on all knots: waypoints + 2 virtual + free
+  # A worker builds a new shape's solver between jobs when a plan's budget could
+  # not pay for it; one still building after max(this, 10 x its estimate) [s] is
+  # killed and replaced (Status planner_build_timeouts).
+  build_timeout_s: 30
 
 stream:
   rate_hz: 500           # setpoint rate [Hz], 1..2000

@@ -285,3 +285,44 @@ def test_a_solver_the_budget_could_not_build_is_built_between_jobs() -> None:
         assert cold.status == "feasible", cold  # the closed-form point, verified
         assert probe.status == "optimal" and probe.iterations == 1, probe  # built meanwhile
         assert pool.overruns == 0 and pool.restarts == 0
+
+
+def test_a_hung_build_is_killed_and_its_worker_replaced(monkeypatch) -> None:
+    """A worker whose solver build hangs (the fault hook) is killed after its build limit
+    (here max(0.5 s, 10 x the estimate)) and replaced; while it builds, admission counts
+    the build's estimated time left (a pool with no job running or waiting said 0)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "core"))
+    from test_solvers import random_task
+
+    from tjd.core.problem import Problem
+    from tjd.core.solvers.structure import structure_key
+
+    monkeypatch.setenv("TJD_FAULT_HANG_BUILD_S", "600")  # inherited by the spawned worker
+    task = random_task(7, 16, 0).with_changes(budget_ms=100.0)
+    estimate_s = structure_key(Problem(task)).build_seconds
+    seen: list[tuple[float, int]] = []
+    with PlannerPool(1, None, build_timeout_s=0.5, job=probe_job) as pool:
+        pool.start()
+        pid = pool.worker_pids[0]
+        got = Collector()
+
+        def answered(solution: Solution) -> None:  # the notice came first: building now
+            seen.append((pool.expected_wait_ms(PRIORITY_QUERY), pool.building))
+            got(solution)
+
+        t0 = time.monotonic()
+        pool.submit({"id": "cold", "task": task.to_dict()}, budget_ms=100, callback=answered)
+        assert got.wait(1, 120)[0].status == "feasible"
+        ((wait_ms, building),) = seen
+        assert building == 1 and 0.0 < wait_ms <= 1000.0 * estimate_s
+        assert _wait_for(lambda: pool.build_timeouts == 1, 60)
+        assert time.monotonic() - t0 >= max(0.5, 10.0 * estimate_s)  # not before its limit
+        assert pool.restarts == 1 and pool.overruns == 0
+        pool.submit(
+            {"id": "after", "task": task.to_dict(), "probe": True}, budget_ms=1000, callback=got
+        )
+        after = got.wait(2, 120)[1]
+        assert after.status == "optimal" and after.iterations == 0  # a new worker: not built
+        assert pool.worker_pids != [pid] and pool.building == 0

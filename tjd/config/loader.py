@@ -28,6 +28,7 @@ import yaml
 
 from ..core.task import TaskDefaults, Weights, stream_capacity_error
 from ..core.taskfile import yaml_error_text
+from ..daemon.pool_timing import BUILD_TIMEOUT_S
 from ..errors import ConfigError
 from ..resources import ShippedFileError, config_path
 from .values import (
@@ -63,6 +64,7 @@ LIVE_KEYS = (
     "planner.max_wait_ms",
     "planner.free_knots",
     "planner.max_knots",
+    "planner.build_timeout_s",
 )
 #: Everything else needs a restart (logged on SIGHUP, old value kept).
 RESTART_KEYS = ("robot", "zenoh", "planner.workers", "stream", "recording")
@@ -143,6 +145,9 @@ class PlannerConfig:
     max_wait_ms: float = 5000.0
     free_knots: int = _TASK_DEFAULTS.free_knots
     max_knots: int = _TASK_DEFAULTS.max_knots
+    #: A worker building solvers between jobs longer than this [s] (or 10 times its
+    #: estimate, if longer) is killed and replaced (tjd.daemon.pool_timing).
+    build_timeout_s: float = BUILD_TIMEOUT_S
 
 
 @dataclass(frozen=True)
@@ -285,6 +290,7 @@ _SCHEMA: dict[str, Any] = {
         "max_wait_ms": _float(0.0, lo_open=True),
         "free_knots": _int(0),
         "max_knots": _int(4),
+        "build_timeout_s": _float(0.0, lo_open=True),
     },
     "stream": {
         "rate_hz": _float(1.0, 2000.0),

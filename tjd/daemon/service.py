@@ -131,7 +131,12 @@ class Daemon:
         self._started = True
         cfg = self.config
         # Workers first: spawned before any Zenoh thread exists.
-        self.pool = PlannerPool(cfg.planner.workers, self.live.defaults, on_beat=self._planner_beat)
+        self.pool = PlannerPool(
+            cfg.planner.workers,
+            self.live.defaults,
+            build_timeout_s=cfg.planner.build_timeout_s,
+            on_beat=self._planner_beat,
+        )
         self.pool.start()
         # Zenoh before the recorder: a daemon that cannot open its endpoints leaves no recording.
         self.session = open_session(cfg.zenoh, self.period_ns, self.notifier, self._stop_requested)
@@ -403,6 +408,7 @@ class Daemon:
         self.live.set(old.with_live(new))
         if self.pool is not None:
             self.pool.set_defaults(self.live.defaults)
+            self.pool.set_build_timeout(self.config.planner.build_timeout_s)
         if self.config.log.level != old.log.level:
             try:
                 configure_logging(self.config.log.level)

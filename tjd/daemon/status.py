@@ -115,6 +115,8 @@ class StatusReporter:
             "version": __version__,
             "queries_received": self.intake.queries_received,
             "planner_restarts": self.pool.restarts,
+            "planner_building": self.pool.building,
+            "planner_build_timeouts": self.pool.build_timeouts,
             **self._recording_loss(),
             "stream_late_fraction": round(health.late_fraction, 6),
             "stream_unhealthy": health.cause,

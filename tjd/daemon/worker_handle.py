@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
+from .pool_timing import Build
 from .worker_main import worker_main
 
 __all__ = ["WorkerHandle"]
@@ -27,8 +28,9 @@ class WorkerHandle:
     """One worker process and what it is doing (the pool's dispatcher thread only).
 
     ``job`` is the pool's job the worker holds (one at most), None when idle;
-    ``pinged``: a ping is out, not yet answered; ``building``: between jobs, the
-    worker builds solvers a plan could not wait for (no job for it meanwhile).
+    ``pinged``: a ping is out, not yet answered; ``build``: between jobs, the
+    worker builds solvers a plan could not wait for (no job for it meanwhile),
+    None when it does not.
     """
 
     proc: Any  # multiprocessing.Process (spawn context)
@@ -38,12 +40,12 @@ class WorkerHandle:
     pid: int | None = None
     job: Any = None
     pinged: bool = False
-    building: bool = False
+    build: Build | None = None
 
     @property
     def available(self) -> bool:
         """Ready for a job: started, no job, no ping out, not building."""
-        return self.ready and self.job is None and not self.pinged and not self.building
+        return self.ready and self.job is None and not self.pinged and self.build is None
 
     @classmethod
     def spawn(cls, ctx: Any, job_fn: Callable[..., Any]) -> WorkerHandle:

@@ -9,18 +9,29 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 from collections.abc import Callable, Mapping
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, NamedTuple
 
 from ..core.planner import plan_payload, warm_up
 from ..core.solvers.simultaneous import build_wanted, wanted_builds
 from ..core.task import TaskDefaults
 
-__all__ = ["WORKER_NICE", "plan_job", "worker_main"]
+__all__ = ["WORKER_NICE", "BuildNotice", "plan_job", "worker_main"]
 
 #: Niceness added to worker processes: when CPU is short the setpoint loop wins.
 WORKER_NICE = 10
+
+
+class BuildNotice(NamedTuple):
+    """What a worker says with ``("building", notice)``: its pid, the estimated build time
+    [s] (the sum of the wanted structures' ``StructureKey.build_seconds``) and the
+    shapes, in words (the pool's build watchdog: :mod:`tjd.daemon.pool_timing`)."""
+
+    pid: int
+    estimate_s: float
+    shapes: str
 
 
 def _worker_init() -> None:
@@ -44,7 +55,7 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
 
     Requests: ``("ping",)`` -> ``("pong", pid)``; ``("job", payload, defaults)``
     -> ``("ok", solution_dict)`` (the wire Solution) or ``("error", text)``, between
-    ``("building", pid)`` and ``("built", pid)`` when solvers are built after it.
+    ``("building", BuildNotice)`` and ``("built", pid)`` when solvers are built after it.
     """
     _worker_init()
     conn.send(("ready", os.getpid()))
@@ -66,19 +77,29 @@ def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None
         # The solvers the plan answered without, because its budget could not pay for
         # their build, are built now, for the next plan of the shape; said first, so the
         # pool hands this worker no job meanwhile (nor counts the build's CPU to one).
-        building = wanted_builds() > 0
-        if building:
-            conn.send(("building", os.getpid()))
+        wanted = wanted_builds()
+        if wanted:
+            notice = BuildNotice(
+                os.getpid(),
+                sum(key.build_seconds for key in wanted),
+                "; ".join(key.description for key in wanted),
+            )
+            conn.send(("building", notice))
         try:
             conn.send(answer)
         except Exception as exc:  # an unpicklable result: say so instead
             conn.send(("error", f"result not transferable: {type(exc).__name__}: {exc}"))
-        if building:
+        if wanted:
             _build_wanted()
             conn.send(("built", os.getpid()))
 
 
 def _build_wanted() -> None:
+    hang_s = os.environ.get("TJD_FAULT_HANG_BUILD_S")
+    if hang_s:
+        # Fault injection for tests: a build that does not end (for this many seconds),
+        # so the pool's build watchdog can be provoked. Off unless set.
+        time.sleep(float(hang_s))
     try:
         build_wanted()
     except Exception:  # the next plan of that shape builds it again, and fails there

@@ -19,15 +19,25 @@ one job in flight at most, so the pool always knows which job a worker holds.
 - a budget-overrun guard: a job whose worker has used more than
   ``guard_factor * budget + guard_s`` of CPU time on it (or, where the CPU
   time cannot be read or the worker hangs without using any, that long times
-  :data:`HANG_FACTOR` of wall time) gets an ``internal`` rejected Solution,
-  and that worker is killed and replaced, so that a runaway solve cannot
-  wedge the daemon; the other workers keep their jobs. CPU time, not wall
-  time: on a starved machine a planner keeps its wall-clock budget by
-  answering early, and must not be shot for the machine's slowness;
-- a heartbeat (``on_beat``) whenever a worker answers, with idle pings, for
-  the systemd watchdog;
-- :meth:`PlannerPool.expected_wait_ms`, the queue wait a new job can expect,
-  and :meth:`PlannerPool.wait_refusal`, for admission.
+  :data:`~tjd.daemon.pool_timing.HANG_FACTOR` of wall time) gets an
+  ``internal`` rejected Solution, and that worker is killed and replaced, so
+  that a runaway solve cannot wedge the daemon; the other workers keep
+  their jobs. CPU time, not wall time: on a starved machine a planner keeps
+  its wall-clock budget by answering early, and must not be shot for the
+  machine's slowness;
+- a build watchdog: a worker that builds solvers between jobs (it says
+  ``building`` with the estimated build time, tjd.daemon.worker_main) gets no
+  job meanwhile; one still building after ``max(build_timeout_s,``
+  :data:`~tjd.daemon.pool_timing.BUILD_TIMEOUT_FACTOR` ``x`` its estimate) of
+  wall time is killed and replaced (:attr:`PlannerPool.build_timeouts`);
+- a heartbeat (``on_beat``) whenever a worker answers, with idle pings, and
+  while a worker builds within its limit, for the systemd watchdog;
+- :meth:`PlannerPool.expected_wait_ms`, the queue wait a new job can expect
+  (builds counted by their estimated time left), and
+  :meth:`PlannerPool.wait_refusal`, for admission.
+
+The time arithmetic (guards, build limits, the expected wait) is
+:mod:`tjd.daemon.pool_timing`; ending and replacing workers, :mod:`tjd.daemon.pool_healing`.
 
 Every job is answered with one :class:`~tjd.core.solution.Solution`: a worker
 sends it as its wire dict, turned into a Solution here, once, as it arrives;
@@ -37,6 +47,7 @@ Callbacks run on the pool's dispatcher thread; they must be quick.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import logging
@@ -52,9 +63,11 @@ from typing import Any
 from ..core.solution import Solution
 from ..core.task import TaskDefaults
 from ..errors import ErrorCode, InputError
+from .pool_healing import PoolHealing
+from .pool_timing import BUILD_TIMEOUT_S, Build, Guards, expected_wait_ms
 from .support import error_solution
 from .worker_handle import WorkerHandle
-from .worker_main import plan_job
+from .worker_main import BuildNotice, plan_job
 
 __all__ = ["PRIORITY_QUERY", "PRIORITY_REPLACE", "PRIORITY_TASK", "PlannerPool"]
 
@@ -64,11 +77,6 @@ PRIORITY_REPLACE = 0
 PRIORITY_TASK = 1
 PRIORITY_QUERY = 2
 
-#: A worker that died before it was ready is respawned after this long [s]
-#: (a broken install must not spin); one that died while serving, at once.
-RESPAWN_BACKOFF_S = 1.0
-#: A job that used no CPU for this many times its CPU allowance (wall time) is hung.
-HANG_FACTOR = 10.0
 #: How often a running job's CPU time is read [s].
 GUARD_POLL_S = 0.25
 #: The answer to a job still waiting or running when the pool closes.
@@ -90,13 +98,16 @@ class _Job:
     started_cpu_s: float | None = field(default=None, compare=False)  # the worker's, at hand-over
 
 
-class PlannerPool:
+class PlannerPool(PoolHealing):
     """Planner worker processes with priorities, healing and a budget-overrun guard.
 
     ``workers`` processes; ``defaults`` the TaskDefaults passed to every job
     (replace with :meth:`set_defaults`, e.g. on SIGHUP). A job overruns when it
     has run longer than ``guard_factor * budget_ms + guard_s`` (budget in
-    [ms], guard in [s]). ``on_beat()`` is called whenever a worker answers.
+    [ms], guard in [s]); a build when longer than ``max(build_timeout_s,``
+    ``BUILD_TIMEOUT_FACTOR x`` its estimate) [s] (``planner.build_timeout_s``,
+    :meth:`set_build_timeout`). ``on_beat()`` is called
+    whenever a worker answers.
     ``job`` is the function the workers run (``plan_job``; tests may inject another
     picklable one with the same signature, returning a wire Solution dict).
     """
@@ -109,6 +120,7 @@ class PlannerPool:
         guard_factor: float = 2.0,
         guard_s: float = 1.0,
         ping_s: float = 1.0,
+        build_timeout_s: float = BUILD_TIMEOUT_S,
         on_beat: Callable[[], None] | None = None,
         job: Callable[[Any, TaskDefaults | None], dict[str, Any]] = plan_job,
     ) -> None:
@@ -116,8 +128,7 @@ class PlannerPool:
             raise InputError(ErrorCode.INVALID_VALUE, f"workers must be >= 1, got {workers}")
         self.workers = workers
         self.defaults = defaults
-        self.guard_factor = guard_factor
-        self.guard_s = guard_s
+        self.guards = Guards(guard_factor, guard_s, build_timeout_s)
         self.ping_s = ping_s
         self.on_beat = on_beat
         self._job_fn = job
@@ -135,6 +146,7 @@ class PlannerPool:
         self._last_answer = time.monotonic()
         self.restarts = 0
         self.overruns = 0
+        self.build_timeouts = 0
 
     # ------------------------------------------------------------ lifecycle
 
@@ -189,6 +201,10 @@ class PlannerPool:
     def set_defaults(self, defaults: TaskDefaults | None) -> None:
         self.defaults = defaults
 
+    def set_build_timeout(self, build_timeout_s: float) -> None:
+        """A new ``planner.build_timeout_s`` [s] (SIGHUP), for builds running now too."""
+        self.guards = dataclasses.replace(self.guards, build_timeout_s=build_timeout_s)
+
     # --------------------------------------------------------------- submit
 
     def submit(
@@ -216,25 +232,27 @@ class PlannerPool:
         with self._cond:
             return [w.proc.pid for w in self._slots if w is not None and w.proc.pid is not None]
 
+    @property
+    def building(self) -> int:
+        """How many workers are building solvers now (no job for them meanwhile)."""
+        with self._cond:
+            return sum(1 for w in self._slots if w is not None and w.build is not None)
+
     def expected_wait_ms(self, priority: int) -> float:
         """Queue wait [ms] a job submitted now at ``priority`` can expect.
 
         Every job ahead of it (running: its budget left; waiting at the same or
         a higher priority: its whole budget) is assumed to use its budget, the
-        upper bound the planner keeps, shared out over the workers.
+        upper bound the planner keeps, and every build its estimate (what is
+        left of it), shared out over the workers (:func:`.pool_timing.expected_wait_ms`).
         """
-        now = time.monotonic()
         with self._cond:
-            running = [
-                max(0.0, j.budget_ms - 1000.0 * (now - j.started))
-                for j in (w.job for w in self._slots if w is not None)
-                if j is not None
-            ]
-            ahead = sum(j.budget_ms for j in self._heap if j.priority <= priority)
-        idle = self.workers - len(running)
-        if idle > 0 and ahead == 0:
-            return 0.0
-        return (sum(running) + ahead) / self.workers
+            workers = [w for w in self._slots if w is not None]
+            jobs = [w.job for w in workers if w.job is not None]
+            builds = [w.build for w in workers if w.build is not None]
+            idle = self.workers - sum(1 for w in workers if w.job is not None or w.build)
+            ahead = [j.budget_ms for j in self._heap if j.priority <= priority]
+        return expected_wait_ms(self.workers, jobs, builds, ahead, idle, time.monotonic())
 
     def wait_refusal(self, priority: int, budget_ms: float, max_wait_ms: float) -> str | None:
         """Admission: why a job would wait too long (answered ``busy``), None when it may be queued.
@@ -245,8 +263,10 @@ class PlannerPool:
         wait_ms = self.expected_wait_ms(priority)
         if wait_ms + budget_ms <= max_wait_ms:
             return None
+        building = self.building
+        builds = f" ({building} of {self.workers} workers building solvers)" if building else ""
         return (
-            f"expected queue wait {wait_ms:.0f} ms + budget {budget_ms:g} ms exceeds "
+            f"expected queue wait {wait_ms:.0f} ms{builds} + budget {budget_ms:g} ms exceeds "
             f"planner.max_wait_ms {max_wait_ms:g}; try again later"
         )
 
@@ -259,22 +279,6 @@ class PlannerPool:
             os.write(self._wake_w, b"x")
         except (BlockingIOError, OSError):
             pass  # already awake (pipe full) or closed
-
-    def _guard_s(self, job: _Job) -> float:
-        """How much CPU time [s] a job may use before it counts as a runaway."""
-        return self.guard_factor * job.budget_ms / 1000.0 + self.guard_s
-
-    def _guard(self, job: _Job) -> float:
-        """The monotonic time at which a job that used no CPU counts as hung."""
-        return job.started + HANG_FACTOR * self._guard_s(job)
-
-    def _overran(self, w: WorkerHandle, job: _Job, now: float) -> bool:
-        if now > self._guard(job):
-            return True
-        cpu = w.cpu_seconds()
-        if cpu is None or job.started_cpu_s is None:
-            return now - job.started > self._guard_s(job)  # no CPU clock here: wall time
-        return cpu - job.started_cpu_s > self._guard_s(job)
 
     def _run(self) -> None:
         while True:
@@ -307,6 +311,7 @@ class PlannerPool:
                 if w.proc.sentinel in ready:  # the process has ended
                     self._died(w)
             self._check_overruns()
+            self._check_builds()
             self._respawn_due()
 
     def _next_timeout(self, workers: list[WorkerHandle]) -> float:
@@ -314,7 +319,9 @@ class PlannerPool:
         timeout = self.ping_s
         for w in workers:
             if w.job is not None:  # CPU time is polled: at least every GUARD_POLL_S
-                timeout = min(timeout, GUARD_POLL_S, self._guard(w.job) - now)
+                timeout = min(timeout, GUARD_POLL_S, self.guards.job_hung_at(w.job) - now)
+            if w.build is not None:
+                timeout = min(timeout, self.guards.build_ends_at(w.build) - now)
         for i, w in enumerate(self._slots):
             if w is None:
                 timeout = min(timeout, self._respawn_at[i] - now)
@@ -368,7 +375,7 @@ class PlannerPool:
                 if kind == "pong":
                     w.pinged = False
                 else:  # no job for it while it builds solvers (tjd.daemon.worker_main)
-                    w.building = kind == "building"
+                    w.build = _build(value) if kind == "building" else None
             self._beat()
             return
         with self._cond:
@@ -392,98 +399,13 @@ class PlannerPool:
             job, error_solution(job.task_id, ErrorCode.INTERNAL, f"planner worker failed: {value}")
         )
 
-    def _replace(self, w: WorkerHandle, *, backoff: bool) -> None:
-        """End ``w`` and spawn a new worker in its slot (after RESPAWN_BACKOFF_S when
-        ``backoff``)."""
-        with self._cond:
-            i = self._slots.index(w)
-            self._slots[i] = None  # first: nobody reads the old one once it is closed
-            self._respawn_at[i] = time.monotonic() + (RESPAWN_BACKOFF_S if backoff else 0.0)
-            self.restarts += 1
-        w.stop(graceful=False)
-        self._respawn_due()
-
-    def _respawn_due(self) -> None:
-        now = time.monotonic()
-        for i, w in enumerate(self._slots):
-            if w is None and now >= self._respawn_at[i] and not self._stop:
-                try:
-                    new = WorkerHandle.spawn(self._ctx, self._job_fn)
-                except Exception as exc:  # pragma: no cover - cannot spawn at all
-                    log.critical("cannot start a planner worker: %s", exc)
-                    self._respawn_at[i] = now + RESPAWN_BACKOFF_S
-                    continue
-                with self._cond:
-                    self._slots[i] = new
-
-    def _died(self, w: WorkerHandle) -> None:
-        if w.conn.poll(0):  # an answer sent just before the end still counts
-            self._receive(w)
-        w.proc.join(timeout=1.0)
-        how = w.how_it_ended()
-        with self._cond:
-            job, w.job = w.job, None
-        if job is not None:
-            log.error(
-                "planner worker %s died (%s) on task %r; answering internal and starting a new "
-                "worker",
-                w.pid,
-                how,
-                job.task_id,
-            )
-            self._deliver(
-                job,
-                error_solution(
-                    job.task_id,
-                    ErrorCode.INTERNAL,
-                    f"the planner worker died ({how}) while planning this task; a new worker was "
-                    "started",
-                ),
-            )
-        else:
-            log.error("planner worker %s died (%s) while idle; starting a new worker", w.pid, how)
-        self._replace(w, backoff=not w.ready)
-
-    def _check_overruns(self) -> None:
-        now = time.monotonic()
-        for w in [w for w in self._slots if w is not None]:
-            job = w.job
-            if job is None or not self._overran(w, job, now):
-                continue
-            self.overruns += 1
-            limit = self._guard_s(job)
-            log.error(
-                "planner exceeded its budget on task %r (%.0f ms budget, killed after %.2f s of "
-                "CPU, or of wall time where that is not known or it hung); "
-                "restarting worker %s",
-                job.task_id,
-                job.budget_ms,
-                limit,
-                w.pid,
-            )
-            with self._cond:
-                w.job = None
-            self._deliver(
-                job,
-                error_solution(
-                    job.task_id,
-                    ErrorCode.INTERNAL,
-                    f"planner overran its budget of {job.budget_ms:g} ms (stopped after "
-                    f"{limit:.2f} s)",
-                ),
-            )
-            self._replace(w, backoff=False)
-
     def _beat(self) -> None:
         self._last_answer = time.monotonic()
-        if self.on_beat is not None:
-            try:
-                self.on_beat()
-            except Exception:  # pragma: no cover - a broken beat must not stop planning
-                log.exception("planner heartbeat callback failed")
+        self._alive()
 
-    def _deliver(self, job: _Job, solution: Solution) -> None:
-        try:
-            job.callback(solution)
-        except Exception:
-            log.exception("solution callback failed for task %r", job.task_id)
+
+def _build(notice: Any) -> Build:
+    """A worker's ``building`` notice (:class:`BuildNotice`) as the pool keeps it."""
+    if isinstance(notice, BuildNotice):
+        return Build(time.monotonic(), notice.estimate_s, notice.shapes)
+    return Build(time.monotonic(), 0.0, "an unknown shape")  # a worker of another version
