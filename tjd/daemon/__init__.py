@@ -13,9 +13,12 @@ Modules:
   committed to the timeline, answered; :mod:`~tjd.daemon.journal` — what is
   recorded of each;
 - :mod:`~tjd.daemon.workers` — spawned planner processes, priorities, overrun guard,
-  healing (a dead worker's job answered ``internal``, a new worker started);
+  build watchdog; :mod:`~tjd.daemon.pool_healing` healing (a dead, runaway or
+  hung worker's job answered ``internal``, a new worker started);
+  :mod:`~tjd.daemon.pool_timing` the guards' and admission's arithmetic;
   :mod:`~tjd.daemon.worker_handle` one process as the pool sees it,
-  :mod:`~tjd.daemon.worker_main` what runs inside it;
+  :mod:`~tjd.daemon.worker_main` what runs inside it (and the solver builds
+  a plan's budget could not pay for, after its answer);
 - :mod:`~tjd.daemon.schedule` — the pure absolute-deadline clock (injected clock);
 - :mod:`~tjd.daemon.executor` — the pure execution timeline (queue, replace, hold);
 - :mod:`~tjd.daemon.stream` — the setpoint loop; :mod:`~tjd.daemon.publisher`
@@ -38,14 +41,16 @@ Behaviour worth knowing (details beyond docs/contracts.md):
   there (first waypoint replaced, start velocity/acceleration set) with a
   budget of ``min(budget_ms, time to the hand-over - 5 ms)``. It replaces
   the active trajectory and drops queued ones not yet started (logged). If
-  the plan is not ready in time the Solution is ``rejected``/``busy``, if
+  the plan is not ready in time, or its new shape's solver is not built and
+  the build does not fit the budget, the Solution is ``rejected``/``busy``; if
   it cannot be made feasible it is ``infeasible``; either way the current
   motion continues. A replace waits for earlier tasks to be committed first.
 - ``stream.queue_max`` bounds tasks admitted but not yet executing (being
   planned or queued on the timeline); plan queries have their own bound of
   the same size. Beyond it: ``busy``. A task or query whose expected queue
-  wait (every job ahead using its whole budget, over the workers) plus its own
-  budget exceeds ``planner.max_wait_ms`` is ``busy`` at once too.
+  wait (every job ahead using its whole budget, every solver build in progress
+  its estimate, over the workers) plus its own budget exceeds
+  ``planner.max_wait_ms`` is ``busy`` at once too.
 - Solutions are published in commit order; an immediate rejection may
   overtake a task that is still being planned.
 - Setpoints are published reliably (congestion control ``BLOCK``, express,
