@@ -59,6 +59,7 @@ STATUS_KEYS = (
     "max_lateness_us",
     "recording_dropped",
     "planner_restarts",
+    "planner_build_timeouts",
     "setpoints_congested",
     "congested_links",
 )

@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from tests.integration._support import quick_task
+from tests.integration._support import collect_until_idle, quick_task
 
 from .conftest import fresh_status
 from .test_worker_kill import worker_pids
@@ -58,6 +58,35 @@ def test_a_moving_start_of_a_new_shape_is_busy_and_planned_on_retry(daemon_facto
     over["start"]["velocity"][0] = 150.0
     sol = client.plan(over, timeout_s=60)
     assert sol["status"] == "infeasible" and "velocity limit" in sol["error"]["message"], sol
+
+
+def test_a_replace_of_a_new_shape_mid_motion_is_busy_and_the_motion_continues(
+    daemon_factory,
+) -> None:
+    # The default 0.05 s hand-over: the re-plan's budget (~45 ms) cannot pay for any
+    # interior-point build (>= 0.1 s). 2 joints x 12 waypoints is the smallest 2-joint one.
+    _, client = daemon_factory(sets=["planner.workers=1"])
+    move = quick_task("move", [[0, 0], [40, 0]])
+    move["limits"]["velocity"] = [15.0, 15.0]  # ~3 s: the replace comes mid-motion
+    with client.subscribe_setpoints() as sps:
+        sps.settle()
+        first = client.execute(move, timeout_s=30)
+        assert first["status"] in ("optimal", "feasible"), first
+        while True:
+            sp = sps.get(5)
+            if sp["task_id"] == "move" and abs(sp["velocity"][0]) > 5.0:
+                break
+        new = quick_task("new-shape", [[0, 0]] + [[3.0 * i, -2.0 * i] for i in range(1, 12)])
+        for bound in ("position_min", "position_max"):  # (large tasks with them: SLSQP)
+            del new["limits"][bound]
+        sol = client.execute(dict(new, mode="replace"), timeout_s=30)
+        assert sol["status"] == "rejected" and sol["error"]["code"] == "busy", sol
+        message = sol["error"]["message"]
+        assert "2 joints x 12 waypoints, interior" in message and "not planned yet" in message
+        assert "the current motion continues" in message
+        rest = collect_until_idle(sps, {"move"}, timeout_s=30, extra_idle=1)
+    assert {sp["task_id"] for sp in rest} == {"move", None}
+    assert rest[-1]["position"] == pytest.approx([40.0, 0.0], abs=1e-9)
 
 
 def test_a_hung_build_is_killed_counted_and_its_worker_replaced(daemon_factory) -> None:

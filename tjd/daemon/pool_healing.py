@@ -156,6 +156,7 @@ class PoolHealing:
             self._replace(w, backoff=False)
 
     def _alive(self) -> None:
+        """The planner heartbeat (``on_beat``), for the systemd watchdog."""
         if self.on_beat is not None:
             try:
                 self.on_beat()

@@ -106,8 +106,8 @@ class PlannerPool(PoolHealing):
     has run longer than ``guard_factor * budget_ms + guard_s`` (budget in
     [ms], guard in [s]); a build when longer than ``max(build_timeout_s,``
     ``BUILD_TIMEOUT_FACTOR x`` its estimate) [s] (``planner.build_timeout_s``,
-    :meth:`set_build_timeout`). ``on_beat()`` is called
-    whenever a worker answers.
+    :meth:`set_build_timeout`). ``on_beat()`` is called whenever a worker
+    answers, and while one builds within its limit.
     ``job`` is the function the workers run (``plan_job``; tests may inject another
     picklable one with the same signature, returning a wire Solution dict).
     """
@@ -250,7 +250,8 @@ class PlannerPool(PoolHealing):
             workers = [w for w in self._slots if w is not None]
             jobs = [w.job for w in workers if w.job is not None]
             builds = [w.build for w in workers if w.build is not None]
-            idle = self.workers - sum(1 for w in workers if w.job is not None or w.build)
+            busy = sum(1 for w in workers if w.job is not None or w.build is not None)
+            idle = self.workers - busy
             ahead = [j.budget_ms for j in self._heap if j.priority <= priority]
         return expected_wait_ms(self.workers, jobs, builds, ahead, idle, time.monotonic())
 
