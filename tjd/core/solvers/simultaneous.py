@@ -129,9 +129,11 @@ def ready_within(key: StructureKey, seconds_left: float) -> bool:
     return False
 
 
-def wanted_builds() -> int:
-    """How many solvers plans could not wait for (:func:`ready_within`) are not built yet."""
-    return len(solvers.wanted())
+def wanted_builds() -> list[StructureKey]:
+    """The structures whose solvers plans could not wait for (:func:`ready_within`) and
+    that are not built yet, oldest first (their build estimates:
+    :attr:`StructureKey.build_seconds`)."""
+    return solvers.wanted()
 
 
 def build_wanted() -> int:
@@ -323,9 +325,10 @@ def _run(
         if built.first is None:
             out, stats = built.solver(**inputs), built.solver.stats()
         else:
-            out, stats = solve_in_stages(
+            staged = solve_in_stages(
                 built.first, built.solver, inputs, built.watch.stop_unless, clock
             )
+            out, stats = staged.outputs, staged.stats
         iterations, deadline_hit, recent = (
             built.watch.iterations,
             built.watch.deadline_hit,
