@@ -75,6 +75,19 @@ def test_a_plan_that_cannot_afford_the_build_answers_without_it(monkeypatch):
     assert again.status == "optimal" and again.objective < sol.objective
 
 
+def test_a_small_shape_that_cannot_afford_its_build_answers_without_it(monkeypatch):
+    # SQP + qpOASES shapes built inline before: N = 1, M = 18 at 100 ms took 289 ms
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(simultaneous._build, 8))
+    task = random_task(1, 18, 0).with_changes(budget_ms=100.0)
+    key = structure_key(Problem(task))
+    assert key.backend is Backend.SQP_QPOASES and key.build_seconds > 0.1
+    sol = tjd.plan(task, clock=_frozen)
+    assert sol.status == "feasible" and not simultaneous.solvers.ready(key)
+    assert simultaneous.solvers.wanted() == [key] and simultaneous.build_wanted() == 1
+    again = tjd.plan(task, clock=_frozen)
+    assert again.status == "optimal" and again.objective < sol.objective
+
+
 def test_free_knots_that_cannot_afford_the_build_keep_the_paper_models_optimum(monkeypatch):
     monkeypatch.setattr(simultaneous, "solvers", BuiltCache(simultaneous._build, 8))
     task = random_task(7, 10, 0).with_changes(budget_ms=150.0)

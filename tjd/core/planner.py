@@ -287,10 +287,11 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
         search.candidates.append(Candidate(best, None))
     left_s = deadline - clock() - key.first_iteration_seconds
-    if large and (not ready_within(key, left_s) or left_s < 0.0):
+    if not ready_within(key, left_s) or (large and left_s < 0.0):
         # The build, set-up and first iteration cannot be interrupted; where they
         # would overrun the budget, the answer is the best closed-form point
-        # (feasible by construction for rest-to-rest tasks).
+        # (feasible by construction for rest-to-rest tasks). Small shapes too: their
+        # build (50-165 ms) made N = 1, M = 18 at 100 ms take 289 ms, and `feasible`.
         return False, 0
     if large:
         return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
