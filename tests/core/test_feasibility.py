@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import tjd
+from tjd.core.feasibility import stopping_distance
 
 BUDGET_MS = 10_000.0  # the default cap: far more than any case here needs
 
@@ -38,24 +40,50 @@ def one_joint(start_velocity: float, end_velocity: float, room: float) -> dict:
 def test_a_boundary_velocity_without_room_to_turn_round_is_infeasible_at_once(
     start_velocity, end_velocity, path, words
 ):
-    # 30 deg/s at 100 deg/s^2 needs 4.5 deg to stop; the limit is 2 deg away. The end
+    # 30 deg/s at 100 deg/s^2 and 2000 deg/s^3 needs 5.23958 deg to stop (below); the
+    # limit is 2 deg away. The end
     # velocity 30 arrives from below the last waypoint (0), toward which position_min is.
     # Only the check says "turn round": a search that found nothing says so instead.
     sol = tjd.plan(one_joint(start_velocity, end_velocity, 2.0))
     assert sol.status == "infeasible" and sol.error["path"] == path
-    assert all(w in sol.error["message"] for w in ("'j1'", "4.5", "2", *words))
+    assert all(w in sol.error["message"] for w in ("'j1'", "5.23958", "2", *words))
 
 
 @pytest.mark.parametrize(("start_velocity", "end_velocity"), [(-30.0, 0.0), (0.0, 30.0)])
 def test_enough_room_is_not_refused(start_velocity, end_velocity):
-    # The check is necessary only: with room for the turn and then some, the task plans.
-    sol = tjd.plan(one_joint(start_velocity, end_velocity, 9.0))
+    # The check is necessary only: with 15 % more room than the least turn needs (5.24),
+    # the task plans, and the turn uses that room.
+    sol = tjd.plan(one_joint(start_velocity, end_velocity, 6.0))
     assert sol.status == "optimal"
-    peaks = sol.peak
-    assert min(peaks["position_min"]) >= -9.0 - 1e-9
-    assert min(peaks["position_min"]) < -4.5 * 0.5  # it did turn round outside the range
+    assert -6.0 - 1e-9 <= min(sol.peak["position_min"]) < -5.23958
 
 
 def test_velocity_away_from_the_limit_needs_no_room():
     sol = tjd.plan(one_joint(30.0, 0.0, 2.0))  # toward the middle of the range
     assert sol.error is None or "turn round" not in sol.error["message"]
+
+
+@pytest.mark.parametrize(
+    ("speed", "acceleration", "a_max", "j_max", "distance"),
+    [
+        (30.0, 0.0, 100.0, None, 4.5),  # v^2 / 2A
+        (30.0, -100.0, 100.0, 2000.0, 4.5),  # braking at the limit already
+        # ramp 0.05 s to -A: 27.5 deg/s and 1.458333 deg left, then 27.5^2 / 200
+        (30.0, 0.0, 100.0, 2000.0, 1.5 - 2000.0 * 0.05**3 / 6.0 + 27.5**2 / 200.0),
+        (30.0, 50.0, 100.0, 2000.0, 2.25 + 28.125**2 / 200.0),  # accelerating toward it
+        (1.0, 0.0, 100.0, 2000.0, 2.0 / 3.0 * np.sqrt(0.001)),  # stops on the ramp
+    ],
+)
+def test_stopping_distance_by_hand(speed, acceleration, a_max, j_max, distance):
+    assert stopping_distance(speed, acceleration, a_max, j_max) == pytest.approx(distance, 1e-12)
+
+
+def test_stopping_distance_grows_as_the_limits_tighten():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        a_max, j_max, speed = rng.uniform(10, 500), rng.uniform(20, 5000), rng.uniform(0.1, 100)
+        a0 = rng.uniform(-a_max, a_max)
+        d = stopping_distance(speed, a0, a_max, j_max)
+        assert d >= speed**2 / (2 * a_max) * (1 - 1e-12)  # a jerk limit only lengthens it
+        assert stopping_distance(speed, a0, a_max, 0.5 * j_max) >= d
+        assert stopping_distance(speed, min(a0 + 1.0, a_max), a_max, j_max) >= d

@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import InfeasibleError
 from .task import BoundaryState, Task
 
-__all__ = ["check_boundary_states"]
+__all__ = ["check_boundary_states", "stopping_distance"]
 
 
 def check_boundary_states(task: Task, start: BoundaryState, end: BoundaryState) -> None:
@@ -46,36 +46,63 @@ def check_boundary_states(task: Task, start: BoundaryState, end: BoundaryState) 
         _check_braking_room(task, start, end)
 
 
+def stopping_distance(
+    speed: float, acceleration: float, a_max: float, j_max: float | None
+) -> float:
+    """The least distance in which a motion at ``speed`` > 0 can reach zero velocity.
+
+    ``acceleration`` is the current one along the motion (negative: already
+    braking), ``a_max`` and ``j_max`` (None: unlimited) the limits. Braking
+    as hard as the limits allow, a(t) = max(a0 - J t, -A), is the least
+    acceleration at every instant, so its velocity is the least at every
+    instant: no motion reaches zero velocity in less distance.
+    """
+    if j_max is None:
+        return speed * speed / (2.0 * a_max)
+    a0, jerk = acceleration, j_max
+    to_floor = (a0 + a_max) / jerk  # until the acceleration reaches -A
+    stop = (a0 + np.sqrt(a0 * a0 + 2.0 * jerk * speed)) / jerk  # v = 0 on the jerk ramp
+    if stop <= to_floor:
+        return float(speed * stop + a0 * stop**2 / 2.0 - jerk * stop**3 / 6.0)
+    v1 = speed + a0 * to_floor - jerk * to_floor**2 / 2.0
+    x1 = speed * to_floor + a0 * to_floor**2 / 2.0 - jerk * to_floor**3 / 6.0
+    return float(x1 + v1 * v1 / (2.0 * a_max))
+
+
 def _check_braking_room(task: Task, start: BoundaryState, end: BoundaryState) -> None:
     """A boundary velocity toward a position limit needs room to turn round in.
 
-    Whatever the jerk, a motion with |acceleration| <= A that moves at v
-    travels at least v^2 / (2 A) before its velocity is zero: beyond the
-    first waypoint in the start velocity's direction, and (time reversed)
-    behind the last one against the end velocity's. A necessary condition,
-    so the verdict is certain; the optimisers searched their whole budget to
-    find nothing (N = 7, M = 50, position-limited, from such a start: 76 s).
+    The start state's motion must stop (:func:`stopping_distance`) before the
+    limit it heads for; the end state's, time reversed (velocity negated,
+    acceleration kept), before the limit behind the last waypoint. A
+    necessary condition, so the verdict is certain; the optimisers searched
+    their whole budget to find nothing (N = 7, M = 50, position-limited,
+    from such a start: 76 s).
     """
     limits, names = task.limits, task.joints
-    a_lim = np.asarray(limits.acceleration, dtype=float)
+    jerk = None if limits.jerk is None else np.asarray(limits.jerk, dtype=float)
     sides = (
         ("start", start, task.waypoints[0], 1.0, "leaving the first", "beyond"),
         ("end", end, task.waypoints[-1], -1.0, "arriving at the last", "behind"),
     )
     for side, state, at, sense, moving, where in sides:
         heading = sense * np.asarray(state.velocity, dtype=float)  # > 0: toward the maximum
-        needed = heading**2 / (2.0 * a_lim)
         for j in np.flatnonzero(heading):
             which = "position_max" if heading[j] > 0 else "position_min"
             bound = getattr(limits, which)
             if bound is None:
                 continue
+            along = float(state.acceleration[j]) * float(np.sign(heading[j]))
+            a_max = float(limits.acceleration[j])
+            j_max = None if jerk is None else float(jerk[j])
+            needed = stopping_distance(abs(float(heading[j])), along, a_max, j_max)
             room = abs(float(bound[j]) - float(at[j]))
-            if needed[j] > room * (1.0 + 1e-9):
+            if needed > room * (1.0 + 1e-9):
+                rule = "acceleration limit" if j_max is None else "acceleration and jerk limits"
                 raise InfeasibleError(
                     f"joint {names[j]!r}: {moving} waypoint at the {side} velocity "
-                    f"{float(state.velocity[j])!r} needs at least {needed[j]:.6g} to turn round "
-                    f"in at the acceleration limit {float(a_lim[j])!r} (v^2 / 2a), but "
+                    f"{float(state.velocity[j])!r} (acceleration {float(state.acceleration[j])!r})"
+                    f" needs at least {needed:.6g} to turn round in at its {rule}, but "
                     f"{which} {float(bound[j])!r} is {room:.6g} {where} it",
                     f"/{side}/velocity/{j}",
                 )
