@@ -21,45 +21,35 @@ import argparse
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import median_ms, table
+from _planner_cases import random_task
 
 import tjd
 from tjd.core.planner import _run_reduced, _Search
 from tjd.core.problem import Problem
-from tjd.core.task import Task, TaskDefaults
-
-DEFAULTS = TaskDefaults(max_budget_ms=300_000.0, max_waypoints=1000)
+from tjd.core.task import BoundaryState, Task
 
 
 def limited_task(n_joints: int, n_waypoints: int, seed: int, moving: bool) -> Task:
-    """A seeded task, shape (M, N) in [deg], whose position limits hug its waypoints."""
+    """``_planner_cases.random_task`` with position limits 0.3-3 deg outside its waypoints'
+    range (and, ``moving``, a start velocity of up to 40 deg/s per joint)."""
+    task = random_task(n_joints, n_waypoints, seed, 120_000.0)
     rng = np.random.default_rng([seed, n_joints, n_waypoints, moving])
-    start = rng.uniform(-30.0, 30.0, (1, n_joints))
-    steps = rng.uniform(-40.0, 40.0, (n_waypoints - 1, n_joints))
-    waypoints = np.vstack([start, start + np.cumsum(steps, axis=0)])
     margin = rng.uniform(0.3, 3.0, n_joints)
-    data = {
-        "id": f"n{n_joints}-m{n_waypoints}-s{seed}-{'moving' if moving else 'rest'}",
-        "joints": [f"j{i + 1}" for i in range(n_joints)],
-        "waypoints": waypoints.round(4).tolist(),
-        "limits": {
-            "velocity": [100.0] * n_joints,
-            "acceleration": [150.0] * n_joints,
-            "jerk": [600.0] * n_joints,
-            "position_min": (waypoints.min(axis=0) - margin).round(3).tolist(),
-            "position_max": (waypoints.max(axis=0) + margin).round(3).tolist(),
-        },
-        "weights": {"time": 1.0, "jerk": 0.02},
-        "budget_ms": 120_000.0,
-    }
+    low, high = task.waypoints.min(axis=0) - margin, task.waypoints.max(axis=0) + margin
+    limits = replace(task.limits, position_min=low.round(3), position_max=high.round(3))
+    name = f"n{n_joints}-m{n_waypoints}-s{seed}-{'moving' if moving else 'rest'}"
+    task = task.with_changes(id=name, limits=limits)
     if moving:
-        data["start"] = {"velocity": rng.uniform(-40.0, 40.0, n_joints).round(3).tolist()}
-    return Task.from_dict(data, DEFAULTS)
+        start = BoundaryState(rng.uniform(-40.0, 40.0, n_joints).round(3), np.zeros(n_joints))
+        task = task.with_changes(start=start)
+    return task
 
 
 def reduced_path(task: Task) -> tuple[float, float | None]:

@@ -51,12 +51,20 @@ def _positions(solution) -> np.ndarray:
     return traj.evaluate(np.linspace(0.0, traj.duration, 4001))[0]
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_structured_path_reaches_the_reduced_optimum_inside_the_limits(case):
+# Larger than SMALL_PROBLEM_VARIABLES: IPOPT with the position rows (SLSQP on the
+# reduced formulation before, 35 times slower at the median: docs/solver.md).
+LARGE_CASES = [(2, 16, 1, 0.003), (2, 18, 3, 0.003), (3, 12, 7, 0.01), (3, 14, 2, 0.01)]
+
+
+@pytest.mark.parametrize(
+    ("case", "backend"),
+    [(c, Backend.SQP_QPOASES) for c in CASES] + [(c, Backend.IPOPT) for c in LARGE_CASES],
+)
+def test_structured_path_reaches_the_reduced_optimum_inside_the_limits(case, backend):
     task = _limited(*case)
     problem = Problem(task)
     key = structure_key(problem)
-    assert key.backend is Backend.SQP_QPOASES and key.has_position_limits
+    assert key.backend is backend and key.has_position_limits
     # the limits bind: the optimum without them leaves them
     free = _positions(plan(_unlimited(task)))
     lim = task.limits
@@ -68,26 +76,6 @@ def test_structured_path_reaches_the_reduced_optimum_inside_the_limits(case):
     dense_check(traj, task)  # raises when a sampled position leaves the limits
     inside = _positions(ours)
     assert (inside >= lim.position_min).all() and (inside <= lim.position_max).all()
-
-
-# Larger than SMALL_PROBLEM_VARIABLES: IPOPT with the position rows (SLSQP on the
-# reduced formulation before, 40 times slower at the median: docs/solver.md).
-LARGE_CASES = [(2, 16, 1, 0.003), (2, 18, 3, 0.003), (3, 12, 7, 0.01), (3, 14, 2, 0.01)]
-
-
-@pytest.mark.parametrize("case", LARGE_CASES)
-def test_large_problems_reach_the_reduced_optimum_on_ipopt_with_position_rows(case):
-    task = _limited(*case)
-    problem = Problem(task)
-    key = structure_key(problem)
-    assert key.backend is Backend.IPOPT and key.has_position_limits
-    free = _positions(plan(_unlimited(task)))
-    lim = task.limits
-    assert (free < lim.position_min).any() or (free > lim.position_max).any()  # they bind
-    ours = plan(task)
-    assert ours.status == "optimal"
-    assert ours.objective <= reduced_optimum(problem) * (1 + 1e-7)
-    dense_check(Trajectory(ours.knot_times, ours.knots, ours.knot_accelerations), task)
 
 
 def test_large_problem_from_a_moving_start_keeps_its_position_limits():
