@@ -22,7 +22,7 @@ class SolutionStatus(str, Enum):
     """
 
     OPTIMAL = "optimal"  # the optimiser converged; the trajectory meets every limit
-    FEASIBLE = "feasible"  # the budget ran out first; the best verified trajectory found
+    FEASIBLE = "feasible"  # not converged (budget, or rarely the optimisers); best verified
     INFEASIBLE = "infeasible"  # the limits cannot be met
     REJECTED = "rejected"  # not planned: see ``error.code``
 
