@@ -33,8 +33,11 @@ def unplanned(task: Task, problem: Problem, finished: bool, solve_ms: float) -> 
         reason += " from the given start/end state"
     elif task.limits.position_min is not None or task.limits.position_max is not None:
         reason += " (position limits cannot be met by any timing found)"
-    if not finished:
-        reason += " within the time budget"
+    if not finished:  # (no timing in the message: the same task, the same bytes)
+        reason += (
+            "; none was found before the search stopped (the budget ran out or the "
+            "optimisers stopped short), which is no proof that none exists"
+        )
     return Solution.from_error(
         task.id, InfeasibleError(reason), method=task.method, solve_ms=solve_ms
     )
