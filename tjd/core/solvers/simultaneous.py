@@ -202,6 +202,20 @@ def solve_simultaneous(
     return result
 
 
+def _interval_bounds(problem: Problem, start: np.ndarray) -> np.ndarray:
+    """The solver's lower bounds of the intervals from ``start``, shape (I,) in [s].
+
+    ``min_interval`` wherever the start keeps it, else the interval's own
+    bound (with free knots a piece's share of it, :meth:`Problem.min_intervals`):
+    the share is there so that a split k = 0 optimum always lies in the family,
+    and only the pieces of gaps too short for k + 1 minimum intervals need it.
+    On every piece it cost IPOPT 10-80 % more iterations at N = 7, M = 50-200
+    (free knots 2), for the same optima. Any answer keeps the task's bounds.
+    """
+    low = problem.min_intervals(start.size)
+    return np.where(start >= problem.min_interval, problem.min_interval, low)
+
+
 def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.ndarray]:
     """The solver's numeric inputs for ``problem`` from the knot states ``start``."""
     key = built.key
@@ -221,7 +235,7 @@ def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.n
     ends = list(itertools.accumulate(sizes))
     h, acc, pos, epi, frac = (slice(end - size, end) for size, end in zip(sizes, ends, strict=True))
     x0, lbx, ubx = np.empty(ends[-1]), np.empty(ends[-1]), np.empty(ends[-1])
-    x0[h], lbx[h], ubx[h] = start.intervals, problem.min_intervals(n_i), np.inf
+    x0[h], lbx[h], ubx[h] = start.intervals, _interval_bounds(problem, start.intervals), np.inf
     x0[acc], lbx[acc], ubx[acc] = (start.acceleration[1:-1] / a_lim).T.ravel(), -1.0, 1.0
     low, high = _position_bounds(problem, key, p_scale)
     x0[pos] = (start.position[free] / p_scale).T.ravel()
