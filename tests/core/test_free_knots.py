@@ -315,3 +315,19 @@ def test_a_deadline_in_the_first_stage_ends_the_solve_with_its_iterates():
     assert 0 < result.iterations < 6  # inside the first stage (60-110 iterations uncut)
     plan = refine_with_free_knots(problem, base.intervals, 2, deadline=6.0, clock=_ticking_clock())
     assert plan.objective <= base.objective * (1 + 1e-9) and not plan.converged
+
+
+def test_the_solver_takes_the_share_only_for_pieces_that_need_it():
+    # The share on every piece cost IPOPT 10-80 % more iterations at M = 50-200; only
+    # the pieces of the short gap (interval 2 of the k = 0 optimum, 28 ms) get it.
+    from tjd.core.solvers.simultaneous import _interval_bounds
+
+    base = tjd.plan(SHORT_GAP)
+    task = Task.from_dict(dict(SHORT_GAP, free_knots=2))
+    problem = Problem(task)
+    split = subdivide(problem, problem.states(np.asarray(base.intervals)), 2)
+    bounds = _interval_bounds(problem, split.intervals)
+    short = split.intervals < task.min_interval
+    assert short.sum() == 3  # the three pieces of that gap
+    np.testing.assert_array_equal(bounds[short], task.min_interval / 3)
+    np.testing.assert_array_equal(bounds[~short], task.min_interval)
