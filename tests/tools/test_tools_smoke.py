@@ -140,3 +140,25 @@ def test_bench_builds_quick():
     for shape, backend in (("N=7 M=16 k=0", "interior"), ("N=7 M=10 k=2", "ipopt")):
         cells = row(out, shape)
         assert cells[1] == backend and int(cells[2]) > 0 and float(cells[3]) > 0.0
+
+
+def test_study_windows_quick():
+    # tools/study_windows.py (docs/solver.md, "Free knots by windows", not kept): every
+    # path ends verified and optimal, never worse than k = 0; the windows themselves lower
+    # the objective; from the optimum's own primal point fewer iterations than the shipped path
+    out = run_tool("tools/study_windows.py", "--quick")
+    for m in (8, 12):
+        shipped = row(out, f"M={m} seed 0: shipped")
+        k0 = float(shipped[7])
+        for path in ("shipped", "windows + two stages", "windows + one stage", "optimum, primal"):
+            cells = row(out, f"M={m} seed 0: {path}")
+            assert cells[3] == "optimal", cells
+            assert float(cells[4]) <= k0 * (1 + 1e-9), cells
+            assert float(cells[1]) > 0.0 and int(cells[2]) > 0
+        for path in ("windows + two stages", "windows + one stage"):
+            assert float(row(out, f"M={m} seed 0: {path}")[6]) < k0
+        optimum = row(out, f"M={m} seed 0: optimum, primal")
+        assert int(optimum[2]) < int(shipped[2])
+        assert abs(float(optimum[4]) - float(shipped[4])) <= 1e-6 * float(shipped[4])
+        cells = row(out, f"M={m} seed 0, budget 100 ms")
+        assert float(cells[4]) <= k0 * (1 + 1e-9) and int(cells[5]) >= 0
