@@ -149,7 +149,7 @@ def _window_inputs(
     free = layout.free_position_knots + ka
     h = states.intervals[ka:kb]
     parts = [  # (start, lower, upper): intervals, accelerations, positions, epigraphs, fractions
-        (h, problem.min_interval, np.inf),
+        (h, problem.min_intervals(states.intervals.size)[ka:kb], np.inf),
         ((states.acceleration[ka + 1 : kb] / a_lim).T.ravel(), -1.0, 1.0),
         ((states.position[free] / p_scale).T.ravel(), -np.inf, np.inf),
         (np.ones(n), peak_out / j_ref, j_lim / j_ref),

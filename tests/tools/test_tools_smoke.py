@@ -162,3 +162,13 @@ def test_study_windows_quick():
         assert abs(float(optimum[4]) - float(shipped[4])) <= 1e-6 * float(shipped[4])
         cells = row(out, f"M={m} seed 0, budget 100 ms")
         assert float(cells[4]) <= k0 * (1 + 1e-9) and int(cells[5]) >= 0
+
+
+def test_bench_position_limits_quick():
+    # both paths reach the same optimum of each binding task (the target: within 1e-7)
+    out = run_tool("tools/bench_position_limits.py", "--quick", "--repeats", "1")
+    for task_id in ("n3-m10-s0-rest", "n3-m10-s0-moving"):
+        cells = row(out, task_id)
+        assert cells[1] == "optimal" and float(cells[2]) > 0.0 and float(cells[3]) > 0.0
+        assert abs(float(cells[5])) <= 1e-7
+    assert "median ratio" in out

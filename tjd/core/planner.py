@@ -36,6 +36,7 @@ from .spline import KnotStates
 from .task import METHODS, Task, TaskDefaults, Weights
 from .taskfile import read_task_file
 from .trajectory import Trajectory
+from .unplanned import unplanned
 from .verify import verify_trajectory
 
 __all__ = [
@@ -74,7 +75,9 @@ def plan(
 
     ``task`` is a :class:`Task` or a mapping (validated; raises
     :class:`InputError`). ``method`` and ``budget_ms`` override the task's.
-    Infeasible tasks give status ``infeasible`` with the reason in ``error``.
+    Infeasible tasks give status ``infeasible`` with the reason in ``error``; a task
+    whose new shape's solver the budget could not build, and which the closed-form
+    point does not answer, ``rejected`` with code ``busy`` (:mod:`tjd.core.unplanned`).
     """
     t_start = clock()
     if not isinstance(task, Task):
@@ -107,17 +110,8 @@ def plan(
         ev = problem.evaluate(h) if ev is None else ev
         if ev.feasible and (best is None or ev.objective < best.objective):
             best = ev
-    if best is None:
-        reason = "no trajectory meets the limits"
-        if not problem.rests_at_ends:
-            reason += " from the given start/end state"
-        elif task.limits.position_min is not None or task.limits.position_max is not None:
-            reason += " (position limits cannot be met by any timing found)"
-        if not finished:
-            reason += " within the time budget"
-        return Solution.from_error(
-            task.id, InfeasibleError(reason), method=task.method, solve_ms=elapsed_ms()
-        )
+    if best is None:  # infeasible, or (a new shape's solver not built) busy
+        return unplanned(task, problem, finished, elapsed_ms())
 
     best_h, positions, states = best.intervals, None, best.states
     if task.free_knots > 0:
@@ -218,18 +212,13 @@ def _optimise(
         relaxed = _without_position_limits(search, start)
         if relaxed is not None:
             return candidates, *relaxed
-    if task.method == "sqp" and (
-        not problem.has_position_limits or structure_key(problem).has_position_limits
-    ):
-        # (position limits are rows of the small problems' model only)
+    if task.method == "sqp":
         finished, iterations = _run_simultaneous(search, start)
         if problem.has_position_limits and not _any_feasible(problem, candidates):
             # e.g. a waypoint on its limit, where the rows' optimum can miss the
             # exact check by a rounding: the reduced formulation, as before
             finished, more = _run_reduced(search, start)
             iterations += more
-    elif task.method == "sqp":
-        finished, iterations = _run_reduced(search, start)
     else:
         ga = solve_ga(problem, seed=task.seed or 0, deadline=deadline, clock=clock)
         finished, iterations = not ga.deadline_hit, ga.generations
@@ -298,10 +287,11 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
         search.candidates.append(Candidate(best, None))
     left_s = deadline - clock() - key.first_iteration_seconds
-    if large and (not ready_within(key, left_s) or left_s < 0.0):
+    if not ready_within(key, left_s) or (large and left_s < 0.0):
         # The build, set-up and first iteration cannot be interrupted; where they
         # would overrun the budget, the answer is the best closed-form point
-        # (feasible by construction for rest-to-rest tasks).
+        # (feasible by construction for rest-to-rest tasks). Small shapes too: their
+        # build (50-165 ms) made N = 1, M = 18 at 100 ms take 289 ms, and `feasible`.
         return False, 0
     if large:
         return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
@@ -365,7 +355,8 @@ def _settled(result: SqpResult) -> bool:
 
 
 def _run_reduced(search: _Search, start: np.ndarray) -> tuple[bool, int]:
-    """SLSQP on the intervals (large tasks with position limits): (converged, iterations)."""
+    """SLSQP on the intervals (position-limited tasks whose rows found no feasible point):
+    (converged, iterations)."""
     problem = search.problem
     left_s = search.deadline - search.clock()
     if problem.rests_at_ends and sqp_iteration_seconds(problem) > 0.5 * left_s:
