@@ -28,7 +28,6 @@ import yaml
 
 from ..core.task import TaskDefaults, Weights, stream_capacity_error
 from ..core.taskfile import yaml_error_text
-from ..daemon.pool_timing import BUILD_TIMEOUT_S
 from ..errors import ConfigError
 from ..resources import ShippedFileError, config_path
 from .values import (
@@ -146,8 +145,11 @@ class PlannerConfig:
     free_knots: int = _TASK_DEFAULTS.free_knots
     max_knots: int = _TASK_DEFAULTS.max_knots
     #: A worker building solvers between jobs longer than this [s] (or 10 times its
-    #: estimate, if longer) is killed and replaced (tjd.daemon.pool_timing).
-    build_timeout_s: float = BUILD_TIMEOUT_S
+    #: estimate, if longer) is killed and replaced (tjd.daemon.pool_timing). Most
+    #: estimates are 0.1-0.4 s, where the factor alone would shoot a build slowed by a
+    #: burst of load or a cold page cache; a hung build costs one worker this long,
+    #: which admission counts.
+    build_timeout_s: float = 30.0
 
 
 @dataclass(frozen=True)

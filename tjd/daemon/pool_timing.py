@@ -16,6 +16,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+from ..config.loader import PlannerConfig
+
 __all__ = [
     "BUILD_TIMEOUT_FACTOR",
     "BUILD_TIMEOUT_S",
@@ -32,10 +34,9 @@ HANG_FACTOR = 10.0
 #: measured on a quiet VM (tools/bench_builds.py); 10 times more is a machine 16-32
 #: times slower than that one (a loaded 2-core VM, the worker niced) before it misfires.
 BUILD_TIMEOUT_FACTOR = 10.0
-#: ... and never before this long [s] (``planner.build_timeout_s``): most estimates are
-#: 0.1-0.4 s, where a factor alone would shoot a build slowed by a burst of load or a
-#: cold page cache; a hung build costs one worker this long, which admission counts.
-BUILD_TIMEOUT_S = 30.0
+#: ... and never before this long [s]: the default of ``planner.build_timeout_s`` (the
+#: config owns it; the daemon depends on the config, not the other way round).
+BUILD_TIMEOUT_S = PlannerConfig.build_timeout_s
 
 
 @dataclass(frozen=True)
