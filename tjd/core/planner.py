@@ -275,9 +275,11 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
     Small problems (SQP + qpOASES, about a millisecond a start) also run
     the seeded extra starts, as the reduced solver does (the problem is not
     convex), unless the first start settled (:func:`_settled`). Large ones
-    (our interior point) run one start: for rest-to-rest tasks the locally
-    rescaled guess (tjd.core.solvers.start), whose best point is also a
-    candidate (a better answer when the budget cuts the solver short).
+    (our interior point, IPOPT with position rows) run one start: for
+    rest-to-rest tasks the locally rescaled guess (tjd.core.solvers.start),
+    whose best point is also a candidate (a better answer when the budget
+    cuts the solver short); the extra starts only when it found no feasible
+    point (:func:`_found_feasible`).
     """
     problem, deadline, clock = search.problem, search.deadline, search.clock
     key = structure_key(problem)
@@ -294,7 +296,14 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         # build (50-165 ms) made N = 1, M = 18 at 100 ms take 289 ms, and `feasible`.
         return False, 0
     if large:
-        return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
+        return _multi_start(
+            search,
+            start,
+            SQP_EXTRA_STARTS,
+            solve_simultaneous,
+            known_evaluations=True,
+            settled=_found_feasible,
+        )
     settled: Callable[[SqpResult], bool] | None = None
     if may_settle(problem):
         settled = _settled
@@ -334,6 +343,20 @@ def _settled_inside(problem: Problem, result: SqpResult) -> bool:
     ev = result.best_evaluation
     states = problem.states(result.best_feasible) if ev is None else ev.states
     return problem.position_slack(states) > SETTLING_POSITION_SLACK
+
+
+def _found_feasible(result: SqpResult) -> bool:
+    """Whether a large problem's first start found a point that meets every limit.
+
+    When it did not, the seeded extra starts run before the reduced
+    formulation would: 1 joint, M = 19, ``min_interval`` 0.001, binding
+    position limits, an end velocity, whose first start (an interval on
+    its bound, the repeated waypoint's) ran IPOPT's 1000 iterations without
+    a feasible point, and SLSQP then three times its 300 (15 s in all),
+    stopped `feasible` at 50.90; IPOPT from each of 7 seeded perturbations
+    of that start converged to 48.767 or 48.776 in 52-176 iterations.
+    """
+    return result.best_feasible is not None
 
 
 def _settled(result: SqpResult) -> bool:
@@ -383,12 +406,16 @@ def _multi_start(
     when ``settled`` says so of the first start's result. Every start's
     result goes into ``candidates``, with its evaluation when
     ``known_evaluations`` (``solve`` returns it: :meth:`Problem.evaluate` of
-    its best point). Returns (first start converged and every
-    start ran, iterations).
+    its best point). Returns (a start converged and every start ran,
+    iterations): the answer, the best candidate, is then at least as good as
+    a converged local optimum. (The first start only, before: 1 joint, M =
+    18 from a moving start, whose first start stopped short, "search
+    direction too small", at 60.009158173, and whose extra starts both
+    converged to 60.009158177, was `feasible`.)
     """
     problem, candidates, deadline, clock, seed, start_spline = search
     rng: np.random.Generator | None = None  # made when an extra start runs (~30 us)
-    iterations, first_converged = 0, False
+    iterations, converged = 0, False
     for k in range(1 + extra_starts):
         h0 = start
         if k > 0:
@@ -417,11 +444,10 @@ def _multi_start(
             candidates.append(Candidate(problem.polished(result.intervals), None))
         if result.deadline_hit:
             return False, iterations
-        if k == 0:
-            first_converged = result.converged
-            if settled is not None and settled(result):
-                break
-    return first_converged, iterations
+        converged = converged or result.converged
+        if k == 0 and settled is not None and settled(result):
+            break
+    return converged, iterations
 
 
 def warm_up() -> None:
