@@ -1,4 +1,5 @@
-"""Certain infeasibility before any optimiser: no room to turn round before a position limit."""
+"""Certain infeasibility before any optimiser: no room to turn round before a position limit,
+or a boundary acceleration whose undoing breaks the velocity limit."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 import tjd
-from tjd.core.feasibility import stopping_distance
+from tjd.core.feasibility import stopping_distance, velocity_overshoot
 
 BUDGET_MS = 10_000.0  # the default cap: far more than any case here needs
 
@@ -87,3 +88,54 @@ def test_stopping_distance_grows_as_the_limits_tighten():
         assert d >= speed**2 / (2 * a_max) * (1 - 1e-12)  # a jerk limit only lengthens it
         assert stopping_distance(speed, a0, a_max, 0.5 * j_max) >= d
         assert stopping_distance(speed, min(a0 + 1.0, a_max), a_max, j_max) >= d
+
+
+def accelerating(start: dict, end: dict) -> dict:
+    """One joint from 0 to 20, no position limits: velocity 50, acceleration 100, jerk 1000."""
+    return {
+        "id": "overshoot",
+        "joints": ["j1"],
+        "waypoints": [[0.0], [20.0]],
+        "limits": {"velocity": [50.0], "acceleration": [100.0], "jerk": [1000.0]},
+        "start": start,
+        "end": end,
+        "budget_ms": BUDGET_MS,
+    }
+
+
+@pytest.mark.parametrize(
+    ("velocity", "acceleration", "j_max", "peak"),
+    [
+        (40.0, 100.0, 1000.0, 45.0),  # 100^2 / 2000 gained before a = 0
+        (40.0, -100.0, 1000.0, 35.0),  # braking: the velocity falls by as much
+        (-46.0, -100.0, 1000.0, -51.0),
+        (-14.047, 175.775, 196.486, -14.047 + 175.775**2 / (2 * 196.486)),  # the fuzz's 64.58
+    ],
+)
+def test_velocity_overshoot_by_hand(velocity, acceleration, j_max, peak):
+    assert velocity_overshoot(velocity, acceleration, j_max) == pytest.approx(peak, 1e-12)
+
+
+@pytest.mark.parametrize(
+    ("start", "end", "path", "words"),
+    [
+        # 46 + 100^2 / 2000 = 51 > 50 after the start
+        ({"velocity": [46.0], "acceleration": [100.0]}, {}, "/start/acceleration/0", ("46.0",)),
+        # time reversed: arriving at -46 while braking at +100 was at -51 or below before
+        ({}, {"velocity": [-46.0], "acceleration": [100.0]}, "/end/acceleration/0", ("-46.0",)),
+    ],
+)
+def test_a_boundary_acceleration_that_overshoots_the_velocity_limit_is_infeasible_at_once(
+    start, end, path, words
+):
+    sol = tjd.plan(accelerating(start, end))
+    assert sol.status == "infeasible" and sol.error["path"] == path
+    assert all(w in sol.error["message"] for w in ("'j1'", "51", "50.0", "1000.0", *words))
+
+
+def test_an_overshoot_within_the_velocity_limit_is_not_refused():
+    # 44 + 5 = 49: the check is necessary only; the plan exists and its velocity peak
+    # is at least the 49 the bound says
+    sol = tjd.plan(accelerating({"velocity": [44.0], "acceleration": [100.0]}, {}))
+    assert sol.status == "optimal"
+    assert 49.0 * (1 - 1e-9) <= sol.peak["velocity"][0] <= 50.0 * (1 + 1e-9)

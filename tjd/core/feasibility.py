@@ -12,13 +12,15 @@ import numpy as np
 from ..errors import InfeasibleError
 from .task import BoundaryState, Task
 
-__all__ = ["check_boundary_states", "stopping_distance"]
+__all__ = ["check_boundary_states", "stopping_distance", "velocity_overshoot"]
 
 
 def check_boundary_states(task: Task, start: BoundaryState, end: BoundaryState) -> None:
     """Raise :class:`InfeasibleError` when ``start`` or ``end`` rules out every motion.
 
-    Each boundary velocity and acceleration must be within its limit; with
+    Each boundary velocity and acceleration must be within its limit; with a
+    jerk limit, the velocity that a boundary acceleration adds before it can
+    be brought to zero too (:func:`_check_velocity_overshoot`); with
     position limits, a boundary velocity toward one needs room to turn round
     in (:func:`_check_braking_room`).
     """
@@ -42,8 +44,57 @@ def check_boundary_states(task: Task, start: BoundaryState, end: BoundaryState) 
                     f"exceeds the acceleration limit {a_lim[j]!r}",
                     f"/{side}/acceleration/{j}",
                 )
+    if limits.jerk is not None and not (start.is_zero and end.is_zero):
+        _check_velocity_overshoot(task, start, end)
     if limits.position_min is not None or limits.position_max is not None:
         _check_braking_room(task, start, end)
+
+
+def velocity_overshoot(velocity: float, acceleration: float, j_max: float) -> float:
+    """The least peak of ``velocity`` in the sense of ``acceleration`` before that
+    acceleration (nonzero) is zero, signed: ``velocity + sign(a) a^2 / (2 J)``.
+
+    Under the jerk limit J the acceleration falls no faster than a(t) = a0 - J t
+    (for a0 > 0; mirrored for a0 < 0), so by its first zero the velocity has
+    gained at least a0^2 / (2 J).
+    """
+    return velocity + float(np.sign(acceleration)) * acceleration * acceleration / (2.0 * j_max)
+
+
+def _check_velocity_overshoot(task: Task, start: BoundaryState, end: BoundaryState) -> None:
+    """A boundary acceleration must be brought to zero before the velocity exceeds its limit.
+
+    The start acceleration a0 must reach zero (or change sign) within the
+    motion unless the end acceleration has the same sign, and until then the
+    velocity gains at least :func:`velocity_overshoot`; the end state time
+    reversed (velocity negated, acceleration kept) likewise. A necessary
+    condition, so the verdict is certain: the fuzz's 3 joints, M = 2, start
+    velocity -14.047 and acceleration 175.775 at a jerk limit of 196.486
+    (at least 64.58 against a limit of 25.494) searched 2.3 s to find nothing.
+    """
+    names = task.joints
+    v_lim = np.asarray(task.limits.velocity, dtype=float).tolist()
+    j_lim = np.asarray(task.limits.jerk, dtype=float).tolist()
+    a_start = np.asarray(start.acceleration, dtype=float).tolist()
+    a_end = np.asarray(end.acceleration, dtype=float).tolist()
+    sides = (
+        ("start", np.asarray(start.velocity, dtype=float).tolist(), a_start, a_end, "after"),
+        ("end", (-np.asarray(end.velocity, dtype=float)).tolist(), a_end, a_start, "before"),
+    )
+    for side, vel, acc, other, when in sides:
+        for j in range(len(names)):
+            if acc[j] == 0.0 or acc[j] * other[j] > 0.0:
+                continue  # no acceleration to undo, or it may last the whole motion
+            peak = velocity_overshoot(vel[j], acc[j], j_lim[j])
+            if abs(peak) > v_lim[j] * (1.0 + 1e-9):
+                given = vel[j] if side == "start" else -vel[j]
+                raise InfeasibleError(
+                    f"joint {names[j]!r}: from the {side} velocity {given!r}, the {side} "
+                    f"acceleration {acc[j]!r} takes the velocity to at least {abs(peak):.6g} "
+                    f"{when} it (a^2 / 2J = {acc[j] * acc[j] / (2.0 * j_lim[j]):.6g} at the "
+                    f"jerk limit {j_lim[j]!r}), beyond the velocity limit {v_lim[j]!r}",
+                    f"/{side}/acceleration/{j}",
+                )
 
 
 def stopping_distance(
