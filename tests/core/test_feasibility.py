@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import tjd
-from tjd.core.feasibility import stopping_distance, velocity_overshoot
+from tjd.core.feasibility import excursion_distance, stopping_distance, velocity_overshoot
 
 BUDGET_MS = 10_000.0  # the default cap: far more than any case here needs
 
@@ -139,3 +139,58 @@ def test_an_overshoot_within_the_velocity_limit_is_not_refused():
     sol = tjd.plan(accelerating({"velocity": [44.0], "acceleration": [100.0]}, {}))
     assert sol.status == "optimal"
     assert 49.0 * (1 - 1e-9) <= sol.peak["velocity"][0] <= 50.0 * (1 + 1e-9)
+
+
+def braking(velocity: float, position_min: float, side: str = "start") -> dict:
+    """One joint from 0 to 10 (``side`` "end": from 10 to 0) at the boundary acceleration -100
+    (velocity 50, acceleration 100, jerk 1000); position_min as given, position_max 20."""
+    waypoints = [[0.0], [10.0]] if side == "start" else [[10.0], [0.0]]
+    return {
+        "id": "second-turn",
+        "joints": ["j1"],
+        "waypoints": waypoints,
+        "limits": {
+            "velocity": [50.0],
+            "acceleration": [100.0],
+            "jerk": [1000.0],
+            "position_min": [position_min],
+            "position_max": [20.0],
+        },
+        side: {"velocity": [velocity], "acceleration": [-100.0]},
+        "budget_ms": BUDGET_MS,
+    }
+
+
+@pytest.mark.parametrize(
+    ("velocity", "acceleration", "stops", "distance"),
+    [
+        # 0.1 s until a = 0: 100^3 / (3 1000^2) = 1/3 and 5 of speed, which stops in 1/3 more
+        (0.0, 100.0, True, 2.0 / 3.0),
+        (0.0, 100.0, False, 1.0 / 3.0),  # the end velocity that way: it need not stop
+        # against it at 3: -0.3 + 1/3, then 2 of speed, stopping on the jerk ramp
+        (-3.0, 100.0, True, 1.0 / 30.0 + 2.0 * np.sqrt(0.004) - 1000.0 * 0.004**1.5 / 6.0),
+        (-10.0, 100.0, True, 0.0),  # it never turns within 0.1 s: no bound
+    ],
+)
+def test_excursion_distance_by_hand(velocity, acceleration, stops, distance):
+    got = excursion_distance(velocity, acceleration, 100.0, 1000.0, stops)
+    assert got == pytest.approx(distance, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("side", "path"), [("start", "/start/acceleration/0"), ("end", "/end/acceleration/0")]
+)
+def test_a_boundary_acceleration_toward_a_near_limit_is_infeasible_at_once(side, path):
+    # at rest but accelerating at -100 toward position_min 0.6 away: the motion goes
+    # at least 2/3 that way before it can turn (time reversed for the end state)
+    sol = tjd.plan(braking(0.0, -0.6, side))
+    assert sol.status == "infeasible" and sol.error["path"] == path
+    assert all(w in sol.error["message"] for w in ("'j1'", "0.666667", "position_min -0.6"))
+
+
+@pytest.mark.parametrize(("velocity", "position_min"), [(0.0, -0.7), (3.0, -0.6)])
+def test_room_for_the_acceleration_is_not_refused(velocity, position_min):
+    # 5 % more room than the 2/3 needed; or moving up at 3, which needs only 0.118
+    sol = tjd.plan(braking(velocity, position_min))
+    assert sol.status == "optimal"
+    assert sol.peak["position_min"][0] >= position_min * (1 + 1e-9)

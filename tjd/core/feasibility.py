@@ -12,7 +12,12 @@ import numpy as np
 from ..errors import InfeasibleError
 from .task import BoundaryState, Task
 
-__all__ = ["check_boundary_states", "stopping_distance", "velocity_overshoot"]
+__all__ = [
+    "check_boundary_states",
+    "excursion_distance",
+    "stopping_distance",
+    "velocity_overshoot",
+]
 
 
 def check_boundary_states(task: Task, start: BoundaryState, end: BoundaryState) -> None:
@@ -48,6 +53,8 @@ def check_boundary_states(task: Task, start: BoundaryState, end: BoundaryState) 
         _check_velocity_overshoot(task, start, end)
     if limits.position_min is not None or limits.position_max is not None:
         _check_braking_room(task, start, end)
+        if limits.jerk is not None and not (start.is_zero and end.is_zero):
+            _check_second_turn(task, start, end)
 
 
 def velocity_overshoot(velocity: float, acceleration: float, j_max: float) -> float:
@@ -157,3 +164,74 @@ def _check_braking_room(task: Task, start: BoundaryState, end: BoundaryState) ->
                     f"{which} {float(bound[j])!r} is {room:.6g} {where} it",
                     f"/{side}/velocity/{j}",
                 )
+
+
+def excursion_distance(
+    velocity: float, acceleration: float, a_max: float, j_max: float, stops: bool
+) -> float:
+    """The least distance a motion travels in the sense of its ``acceleration`` (> 0).
+
+    ``velocity`` is along that sense (negative: moving against it, braking).
+    Under the jerk limit the acceleration stays at least a0 - J t, so by
+    t = a0 / J the motion has moved at least v0 t + a0^3 / 3J^2 that way and
+    its velocity that way is at least v0 + a0^2 / 2J; when it ``stops`` later
+    (the end velocity is not that way), at least :func:`stopping_distance`
+    of that more. 0 when the bound says nothing.
+    """
+    tau = acceleration / j_max
+    moved = velocity * tau + acceleration**3 / (3.0 * j_max * j_max)
+    speed = velocity + acceleration * acceleration / (2.0 * j_max)
+    if speed <= 0.0:
+        return 0.0  # (then moved < 0 too)
+    if stops:
+        moved += stopping_distance(speed, 0.0, a_max, j_max)
+    return max(moved, 0.0)
+
+
+def _check_second_turn(task: Task, start: BoundaryState, end: BoundaryState) -> None:
+    """A boundary acceleration carries the motion its way before it can be undone.
+
+    A motion braking toward one position limit at the start (it passed
+    :func:`_check_braking_room`) is then carried back toward the other by its
+    acceleration (:func:`excursion_distance`), and must stop again before
+    that limit; the end state time reversed likewise. Checked where the
+    other boundary's acceleration is zero or of the other sign (the
+    acceleration must be undone within the motion). A necessary condition.
+    """
+    limits, names = task.limits, task.joints
+    jerk = np.asarray(limits.jerk, dtype=float)
+    v0, vE = np.asarray(start.velocity, dtype=float), np.asarray(end.velocity, dtype=float)
+    a0, aE = np.asarray(start.acceleration, dtype=float), np.asarray(end.acceleration, dtype=float)
+    sides = (
+        ("start", v0, a0, vE, aE, task.waypoints[0], "leaving the first"),
+        ("end", -vE, aE, -v0, a0, task.waypoints[-1], "arriving at the last"),
+    )
+    for side, vel, acc, other_vel, other_acc, at, moving in sides:
+        for j in np.flatnonzero(acc * other_acc <= 0.0):
+            sense = float(np.sign(acc[j]))
+            which = "position_max" if sense > 0 else "position_min"
+            bound = getattr(limits, which)
+            if sense == 0.0 or bound is None:
+                continue
+            needed = excursion_distance(
+                float(vel[j]) * sense,
+                abs(float(acc[j])),
+                float(limits.acceleration[j]),
+                float(jerk[j]),
+                stops=float(other_vel[j]) * sense <= 0.0,
+            )
+            room = abs(float(bound[j]) - float(at[j]))
+            if needed > room * (1.0 + 1e-9):
+                raise InfeasibleError(
+                    f"joint {names[j]!r}: {moving} waypoint at the {side} velocity "
+                    f"{float(_given_velocity(side, vel[j]))!r}, the {side} acceleration "
+                    f"{float(acc[j])!r} carries the motion at least {needed:.6g} toward "
+                    f"{which} {float(bound[j])!r} before the jerk limit {float(jerk[j])!r} "
+                    f"can undo it and the motion stop, but that limit is {room:.6g} away",
+                    f"/{side}/acceleration/{j}",
+                )
+
+
+def _given_velocity(side: str, velocity: float) -> float:
+    """The velocity as the task gives it (the end's is negated when time is reversed)."""
+    return velocity if side == "start" else -velocity
