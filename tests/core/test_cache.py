@@ -156,9 +156,15 @@ def test_a_genuinely_infeasible_moving_start_is_still_infeasible(monkeypatch):
     assert over.status == "infeasible" and "exceeds the velocity limit" in over.error["message"]
     assert simultaneous.solvers.wanted() == []
     # 99 deg/s, accelerating at 149 deg/s^2 towards the 100 deg/s limit with a 600 deg/s^3
-    # jerk limit: the velocity passes 100 before the acceleration can reach 0. Cold, the
-    # planner cannot tell (busy); with the solver built it answers infeasible.
+    # jerk limit: the velocity passes 100 before the acceleration can reach 0 (at least
+    # 99 + 149^2 / 1200 = 117.5). Known without any solver too (tjd.core.feasibility).
     doomed = _moving(task, 99.0, 149.0)
+    sol = tjd.plan(doomed, clock=_frozen)
+    assert sol.status == "infeasible" and "117.5" in sol.error["message"]
+    assert simultaneous.solvers.wanted() == []
+    # 99.9 at 10 passes that check (99.98): cold, the planner cannot tell (busy); with the
+    # solver built its search finds no point and answers infeasible.
+    doomed = _moving(task, 99.9, 10.0)
     assert tjd.plan(doomed, clock=_frozen).error["code"] == "busy"
     assert simultaneous.build_wanted() == 1
     built = tjd.plan(doomed.with_changes(budget_ms=10_000.0))
