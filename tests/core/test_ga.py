@@ -10,6 +10,7 @@ import pytest
 from conftest import PAPER_TASK
 
 import tjd
+from tjd.core import problem as problem_module
 from tjd.core.problem import Problem
 from tjd.core.solvers.ga import GaResult, solve_ga
 from tjd.core.task import Task
@@ -229,15 +230,19 @@ def test_moving_start_feasible():
     verify_trajectory(sol.trajectory(), Task.from_dict(task))
 
 
-def test_moving_start_impossible_returns_none():
-    # At the velocity limit and still accelerating away: every h overshoots.
+def test_moving_start_impossible_returns_none(monkeypatch):
+    # At the velocity limit and still accelerating away: every h overshoots. The planner
+    # knows that before any search (tjd.core.feasibility); the GA on its own, without the
+    # check, finds no feasible individual either.
     task = paper(0.02, start={"velocity": [100.0, 0.0, 0.0], "acceleration": [70.0, 0.0, 0.0]})
+    monkeypatch.setattr(problem_module, "check_boundary_states", lambda *args: None)
     problem = problem_of(task)
+    monkeypatch.undo()
     res = solve_ga(problem, seed=0, deadline=None, generations=5)
     assert res.intervals is None and res.objective == float("inf")
     assert res.generations == 0 and not res.deadline_hit
     sol = tjd.plan(task, method="ga")
-    assert sol.status == "infeasible"
+    assert sol.status == "infeasible" and "106.125" in sol.error["message"]
 
 
 # --------------------------------------------------------------------------- #
