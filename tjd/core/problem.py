@@ -31,6 +31,11 @@ __all__ = ["Constraints", "Evaluation", "Problem"]
 # The optimiser aims this far inside every limit (relative), so that a
 # converged SQP point passes exact verification despite its own tolerance.
 LIMIT_MARGIN = 1e-9
+#: A position this far beyond its limit (relative to the limits' span) counts as on
+#: it: a waypoint on its limit, passed at rest, is reached with rounding errors of
+#: ~1e-17 on either side, and an exact check (violation <= 0) then rejected every
+#: trajectory of a feasible task. A thousandth of the verification's slack.
+POSITION_ROUNDING = 1e-12
 
 
 @dataclass(frozen=True)
@@ -243,13 +248,14 @@ class Problem:
         return self._position_worst(*position_extremes(ks)[:2])
 
     def _position_worst(self, pmin: np.ndarray, pmax: np.ndarray) -> float:
+        """The worst excess over a position limit per span, less :data:`POSITION_ROUNDING`."""
         worst = -np.inf
         span = self.position_span()
         if self.limits.position_max is not None:
             worst = max(worst, float(np.max((pmax - self.limits.position_max) / span)))
         if self.limits.position_min is not None:
             worst = max(worst, float(np.max((self.limits.position_min - pmin) / span)))
-        return worst
+        return worst - POSITION_ROUNDING
 
     def position_span(self) -> np.ndarray:
         """Per joint the scale of the position rows' margin: the limits' span (or |limit|, >= 1)."""
