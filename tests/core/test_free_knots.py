@@ -168,13 +168,13 @@ def test_free_knots_validation_names_the_field(changes, code, path):
     assert info.value.code == code and info.value.path == path
 
 
-def test_free_knots_with_position_limits_is_refused():
+def test_free_knots_with_position_limits_are_accepted():
+    # (refused until session 9; planned in tests/core/test_position_limits_tight.py)
     data = copy.deepcopy(PAPER_TASK)
     data["limits"]["position_min"] = [-180, -180, -180]
     data["free_knots"] = 1
-    with pytest.raises(InputError) as info:
-        Task.from_dict(data)
-    assert info.value.path == "/free_knots" and "position limits" in info.value.message
+    task = Task.from_dict(data)
+    assert task.free_knots == 1 and task.limits.position_min is not None
 
 
 def test_integral_number_is_accepted_as_the_integer():

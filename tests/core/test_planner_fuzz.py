@@ -76,8 +76,6 @@ def test_every_answer_is_verified_deterministic_and_never_worse_with_free_knots(
     assert _bytes(tjd.plan(task)) == _bytes(sol)
     parsed = tjd.Task.from_dict(task)
     tjd.core.verify.dense_check(sol.trajectory(), parsed, samples_per_interval=50)
-    if limited:
-        return  # free knots do not take position limits yet
     for k in (1, 2):
         refined = tjd.plan(dict(task, free_knots=k))
         assert refined.ok and refined.objective <= sol.objective * (1 + 1e-12)

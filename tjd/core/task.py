@@ -309,7 +309,7 @@ def _read_task(data: Any, defaults: TaskDefaults) -> Task:
         start=_read_state(obj, "start", len(joints)),
         end=_read_state(obj, "end", len(joints)),
         seed=read_non_negative_integer(obj["seed"], "/seed") if "seed" in obj else None,
-        free_knots=_read_free_knots(obj, defaults, waypoints.shape[0], method, limits),
+        free_knots=_read_free_knots(obj, defaults, waypoints.shape[0], method),
     )
 
 
@@ -464,11 +464,8 @@ def _read_state(obj: Mapping, name: str, n: int) -> BoundaryState | None:
     return BoundaryState(vel, acc)
 
 
-def _read_free_knots(
-    obj: Mapping, defaults: TaskDefaults, n_waypoints: int, method: Method, limits: Limits
-) -> int:
-    """``free_knots`` (integer >= 0, default from the config) within the knot cap,
-    for sqp without position limits."""
+def _read_free_knots(obj: Mapping, defaults: TaskDefaults, n_waypoints: int, method: Method) -> int:
+    """``free_knots`` (integer >= 0, default from the config) within the knot cap, for sqp."""
     value = read_non_negative_integer(obj.get("free_knots", defaults.free_knots), "/free_knots")
     knots = n_waypoints + 2 + value * (n_waypoints - 1)
     if knots > defaults.max_knots:
@@ -480,8 +477,5 @@ def _read_free_knots(
         )
     if value and method is not Method.SQP:
         why = f"free knots are planned by method sqp only, not {method.value!r}"
-        raise InputError(_INVALID_VALUE, why, "/free_knots")
-    if value and (limits.position_min is not None or limits.position_max is not None):
-        why = "free knots cannot be combined with position limits yet"
         raise InputError(_INVALID_VALUE, why, "/free_knots")
     return value

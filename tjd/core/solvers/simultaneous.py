@@ -266,8 +266,12 @@ def _inputs(problem: Problem, built: Model, start: KnotStates) -> dict[str, np.n
     )
     lbg, ubg = built.lbg, built.ubg
     if key.has_position_limits:  # the model's last rows: 2 I per joint
-        lbg = np.concatenate([lbg, np.repeat(low, 2 * n_i)])
-        ubg = np.concatenate([ubg, np.repeat(high, 2 * n_i)])
+        rows_low, rows_high = np.repeat(low, 2 * n_i), np.repeat(high, 2 * n_i)
+        if key.free_knots > 0:
+            free_rows = _monotone_end_rows(problem, n_i)
+            rows_low[free_rows], rows_high[free_rows] = -np.inf, np.inf
+        lbg = np.concatenate([lbg, rows_low])
+        ubg = np.concatenate([ubg, rows_high])
     return {
         "x0": np.clip(x0, lbx, ubx, out=x0),
         "p": params,
@@ -303,6 +307,29 @@ def _position_bounds(
         bound = np.asarray(lim.position_max, dtype=float)
         high = np.maximum(bound - margin, wp.max(axis=0)) / p_scale
     return low, high
+
+
+def _monotone_end_rows(problem: Problem, n_intervals: int) -> np.ndarray:
+    """Indices into the position rows (per joint 2 I: the first roots', then the
+    second's) of the end intervals where a joint's cubic is monotone, left unbounded.
+
+    A joint that starts at rest with zero acceleration has velocity J t^2 / 2
+    on the first interval (J (h - t)^2 / 2 on the last one when it ends so):
+    one sign, so the interval's extremes are its knots, whose bounds already
+    hold them. Its rows' discriminant is zero there, where the square root's
+    derivatives blow up: with those rows bounded, IPOPT took 500-1,000+
+    iterations on the paper task with free knots and tight limits (36-114
+    without them, and better optima). Free-knot models only: without free
+    knots the same change was no better (IPOPT, 16 tasks N = 3-7, M = 10-50:
+    517 iterations against 500) or worse (our SQP, 10 small tasks: 1,899
+    against 863), with the same optima.
+    """
+    rows = []
+    for state, interval in ((problem.start, 0), (problem.end, n_intervals - 1)):
+        still = np.flatnonzero((state.velocity == 0.0) & (state.acceleration == 0.0))
+        base = still * 2 * n_intervals + interval
+        rows += [base, base + n_intervals]
+    return np.concatenate(rows)
 
 
 def _point(

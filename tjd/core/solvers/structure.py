@@ -128,7 +128,7 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
     per iteration than IPOPT's: docs/solver.md).
     Position limits are rows of the model: small problems' (SQP + qpOASES),
     and large ones' on IPOPT, whose model has them (our interior point's has
-    not). Large position-limited tasks were planned by the reduced
+    not), free knots or not. Large position-limited tasks were planned by the reduced
     formulation on SLSQP before: N = 3, M = 13 with binding limits and a
     moving start took 8.0 s there and 0.17 s on IPOPT, to the same optimum
     (docs/solver.md, "Position limits at scale").
@@ -143,7 +143,7 @@ def structure_key(problem: Problem, free_knots: int = 0) -> StructureKey:
         free_knots,
     )
     if key.n_variables > SMALL_PROBLEM_VARIABLES:
-        if problem.has_position_limits and free_knots == 0:
+        if problem.has_position_limits:
             return replace(key, backend=Backend.IPOPT, has_position_limits=True)
         return key
     return replace(
