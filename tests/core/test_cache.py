@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import PAPER_TASK
+from test_position_limits_tight import TIGHT
 from test_solvers import random_task
 
 import tjd
@@ -171,3 +173,55 @@ def test_ga_never_answers_busy_for_a_build(monkeypatch):
     doomed = _moving(random_task(7, 3, 0).with_changes(budget_ms=200.0, seed=0), 99.0, 149.0)
     sol = tjd.plan(doomed.with_changes(method=Method.GA), clock=_frozen)
     assert sol.status == "infeasible"  # ga builds no solver: the budget's verdict stands
+
+
+class _SlowBuildClock:
+    """A clock that a build advances by ``build_s`` (a loaded machine's builds overrun
+    their estimates; :attr:`StructureKey.build_seconds` is a quiet one's)."""
+
+    def __init__(self, build_s: float) -> None:
+        self.now, self.build_s = 0.0, build_s
+
+    def __call__(self) -> float:
+        return self.now
+
+    def build(self, key):
+        self.now += self.build_s
+        return simultaneous._build(key)
+
+
+def test_a_plan_whose_own_builds_took_its_budget_is_busy_not_infeasible(monkeypatch):
+    # The paper task with limits on its waypoints' range: the closed-form point breaks
+    # them. Cold, in `tjd plan` on a machine at load 4, its two builds took 1.2 s of a
+    # 1,000 ms budget (estimated 0.2 s each) and it answered "infeasible".
+    clock = _SlowBuildClock(build_s=0.6)
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(clock.build, 8))
+    task = tjd.Task.from_dict(
+        dict(PAPER_TASK, budget_ms=1000.0, limits=dict(PAPER_TASK["limits"], **TIGHT))
+    )
+    sol = tjd.plan(task, clock=clock)
+    assert sol.status == "rejected" and sol.error["code"] == "busy", sol.error
+    message = sol.error["message"]
+    assert "3 joints x 4 waypoints" in message and "budget of 1000 ms" in message
+    assert "retry" in message and simultaneous.solvers.wanted() == []
+    again = tjd.plan(task, clock=clock)  # built now: the retry plans
+    assert again.status == "optimal"
+
+
+def test_one_shot_tools_plan_again_when_their_own_builds_took_the_budget(monkeypatch):
+    from tjd.core.planner import plan_built
+
+    clock = _SlowBuildClock(build_s=0.6)
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(clock.build, 8))
+    task = dict(PAPER_TASK, budget_ms=1000.0, limits=dict(PAPER_TASK["limits"], **TIGHT))
+    assert plan_built(task, clock=clock).status == "optimal"
+
+
+def test_a_search_that_converged_after_building_stays_infeasible(monkeypatch):
+    # Built within the budget and searched to the end: the verdict is the task's.
+    clock = _SlowBuildClock(build_s=0.0)
+    monkeypatch.setattr(simultaneous, "solvers", BuiltCache(clock.build, 8))
+    task = random_task(7, 3, 0).with_changes(budget_ms=10_000.0)
+    doomed = _moving(task, 99.0, 149.0)  # cannot brake before the velocity limit
+    sol = tjd.plan(doomed, clock=clock)
+    assert sol.status == "infeasible" and sol.error["code"] == "infeasible", sol.error

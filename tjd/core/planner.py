@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..errors import InfeasibleError, InputError, TjdError
+from ..errors import ErrorCode, InfeasibleError, InputError, TjdError
 from ..resources import config_path
 from .decode import decode_task
 from .free_knots import refine_with_free_knots
@@ -26,6 +26,7 @@ from .solvers.ga import solve_ga
 from .solvers.reduced import SqpResult, solve_sqp, sqp_iteration_seconds
 from .solvers.simultaneous import (
     Backend,
+    build_seconds,
     build_wanted,
     ready_within,
     solve_simultaneous,
@@ -92,7 +93,8 @@ def plan(
         if not budget_ms > 0:
             raise InputError("invalid_value", f"must be > 0, got {budget_ms!r}", "/budget_ms")
         task = task.with_changes(budget_ms=float(budget_ms))
-    deadline = t_start + task.budget_ms / 1000.0
+    budget_s = task.budget_ms / 1000.0
+    deadline = t_start + budget_s
 
     def elapsed_ms() -> float:
         return (clock() - t_start) * 1000.0
@@ -101,6 +103,7 @@ def plan(
         problem = Problem(task)
     except InfeasibleError as exc:
         return Solution.from_error(task.id, exc, method=task.method, solve_ms=elapsed_ms())
+    built_before_s = build_seconds()
 
     candidates, finished, iterations = _optimise(task, problem, deadline, clock)
     best: Evaluation | None = None
@@ -111,7 +114,12 @@ def plan(
         if ev.feasible and (best is None or ev.objective < best.objective):
             best = ev
     if best is None:  # infeasible, or (a new shape's solver not built) busy
-        return unplanned(task, problem, finished, elapsed_ms())
+        # this plan's own builds took half its budget, and nine tenths of it are spent
+        built_here = (
+            build_seconds() - built_before_s >= 0.5 * budget_s
+            and clock() > deadline - 0.1 * budget_s
+        )
+        return unplanned(task, problem, finished, elapsed_ms(), built_here=built_here)
 
     best_h, positions, states = best.intervals, None, best.states
     if task.free_knots > 0:
@@ -138,7 +146,9 @@ def plan_built(task: Task | Mapping[str, Any], **options: Any) -> Solution:
     built (:func:`build_wanted`, outside the budget) and the task planned again: for
     one-shot tools (``tjd plan``, ``tjd sweep``). ``options``: :func:`plan`'s."""
     solution = plan(task, **options)
-    return plan(task, **options) if build_wanted() else solution
+    # (busy without a wanted build: this plan's own builds took its budget)
+    retry = solution.error is not None and solution.error["code"] == ErrorCode.BUSY
+    return plan(task, **options) if build_wanted() or retry else solution
 
 
 def _verified_solution(

@@ -2,8 +2,10 @@
 
 Usually ``infeasible``. But when the task's solver is not built and its build
 did not fit the budget (:func:`~tjd.core.solvers.simultaneous.ready_within`),
-the plan had only the closed-form point, which from a moving start (a
-replace) need not meet the limits: the task may well be feasible, the planner
+or this plan built it and the build took the budget (a loaded machine's
+builds overrun their estimates), the plan had only the closed-form point,
+which from a moving start (a replace), or with position limits, need not
+meet the limits: the task may well be feasible, the planner
 just cannot plan it yet. That is answered ``rejected`` with code ``busy``
 ("cannot take it now", docs/contracts.md), naming the shape, the build
 estimate and the budget, so that the client retries once the solver is built
@@ -22,10 +24,15 @@ from .task import Method, Task
 __all__ = ["unplanned"]
 
 
-def unplanned(task: Task, problem: Problem, finished: bool, solve_ms: float) -> Solution:
+def unplanned(
+    task: Task, problem: Problem, finished: bool, solve_ms: float, *, built_here: bool = False
+) -> Solution:
     """The Solution for ``task`` when no candidate met the limits (``finished``: the search
-    converged, not cut by the budget; ``solve_ms`` the time spent [ms])."""
+    converged, not cut by the budget; ``solve_ms`` the time spent [ms]; ``built_here``:
+    this plan's builds took half its budget, and the budget is spent)."""
     waiting = _waiting_build(task, problem)
+    if waiting is None and built_here and task.method is Method.SQP:
+        waiting = _budget_spent_building(task, problem)
     if waiting is not None:
         return Solution.from_error(task.id, waiting, method=task.method, solve_ms=solve_ms)
     reason = "no trajectory meets the limits"
@@ -57,4 +64,21 @@ def _waiting_build(task: Task, problem: Problem) -> InputError | None:
         f"worker) does not fit the budget of {task.budget_ms:g} ms; from this start no "
         "closed-form point meets the limits. The solver is being built now (a daemon worker "
         "builds it after this answer; in Python tjd.build_wanted() does): retry",
+    )
+
+
+def _budget_spent_building(task: Task, problem: Problem) -> InputError:
+    """``busy`` when this plan built its solvers and the search then ran out of budget.
+
+    A build cannot be cut, and its estimate (:attr:`StructureKey.build_seconds`) is a
+    quiet machine's: on a loaded one the builds can take the whole budget, and the
+    answer "infeasible" would be the budget's, not the task's. Built now, a retry plans.
+    """
+    key = structure_key(problem)
+    return InputError(
+        ErrorCode.BUSY,
+        f"not planned yet: this plan built the solver for its shape ({key.description}), "
+        f"and the build took the budget of {task.budget_ms:g} ms before a trajectory meeting "
+        "the limits was found; from this start no closed-form "
+        "point meets the limits. The solver is built now: retry, or give a larger budget",
     )

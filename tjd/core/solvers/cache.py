@@ -15,6 +15,7 @@ crashed (a segmentation fault, N = 7, M = 50 with free knots).
 from __future__ import annotations
 
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Generic, TypeVar
@@ -33,20 +34,26 @@ class BuiltCache(Generic[K, V]):
         self._built: OrderedDict[K, V] = OrderedDict()
         self._wanted: dict[K, None] = {}  # an ordered set
         self._lock = threading.Lock()
+        #: The time :meth:`get`'s builds took, in total [s] on the callers' clocks (a plan
+        #: tells how much of its budget they took).
+        self.build_seconds = 0.0
 
     def ready(self, key: K) -> bool:
         """Whether ``key`` is built (a :meth:`get` returns at once)."""
         with self._lock:
             return key in self._built
 
-    def get(self, key: K) -> V:
-        """``key``'s built value: cached, or built now."""
+    def get(self, key: K, clock: Callable[[], float] = time.perf_counter) -> V:
+        """``key``'s built value: cached, or built now (timed by ``clock``, in [s])."""
         with self._lock:
             if key in self._built:
                 self._built.move_to_end(key)
                 return self._built[key]
+        began = clock()
         value = self._build(key)  # outside the lock: a build takes up to seconds
+        took = clock() - began
         with self._lock:
+            self.build_seconds += took
             self._built[key] = value
             self._built.move_to_end(key)
             self._wanted.pop(key, None)

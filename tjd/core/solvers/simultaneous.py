@@ -79,6 +79,7 @@ __all__ = [
     "SMALL_PROBLEM_VARIABLES",
     "Backend",
     "StructureKey",
+    "build_seconds",
     "build_wanted",
     "quantised",
     "ready_within",
@@ -115,8 +116,8 @@ def _build(key: StructureKey) -> Model:
 solvers: BuiltCache[StructureKey, Model] = BuiltCache(_build, CACHE_SIZE)
 
 
-def _built(key: StructureKey) -> Model:
-    return solvers.get(key)
+def _built(key: StructureKey, clock: Callable[[], float] = time.perf_counter) -> Model:
+    return solvers.get(key, clock)
 
 
 def ready_within(key: StructureKey, seconds_left: float) -> bool:
@@ -127,6 +128,11 @@ def ready_within(key: StructureKey, seconds_left: float) -> bool:
         return True
     solvers.want(key)
     return False
+
+
+def build_seconds() -> float:
+    """The time this process's solver builds took, in total [s] on the plans' clocks."""
+    return solvers.build_seconds
 
 
 def wanted_builds() -> list[StructureKey]:
@@ -179,7 +185,7 @@ def solve_simultaneous(
     if start is None:
         h0 = np.asarray(h0, dtype=float)
         start = problem.states(np.maximum(h0, problem.min_intervals(h0.size)))
-    built = _built(key)
+    built = _built(key, clock)
     if isinstance(built, KktModel):
         result = _run_interior(built, problem, start, deadline, clock)
     elif isinstance(built, SqpModel):
@@ -188,7 +194,7 @@ def solve_simultaneous(
         result = _run(built, problem, start, deadline, clock)
     if key.backend is not Backend.IPOPT and not result.converged and not result.deadline_hit:
         fallback = _run(
-            _built(replace(key, backend=Backend.IPOPT)), problem, start, deadline, clock
+            _built(replace(key, backend=Backend.IPOPT), clock), problem, start, deadline, clock
         )
         keep = result if result.best_objective <= fallback.best_objective else fallback
         result = replace(
