@@ -200,8 +200,7 @@ def start_rows(m_values: Sequence[int], seeds: int, repeats: int) -> list[list[o
         its, times = {"paper": 0, "local": 0}, {"paper": [], "local": []}
         for seed in range(seeds):
             problem = Problem(random_task(7, m, seed, 300_000.0))
-            guess = problem.initial_guess()
-            paper = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
+            paper = problem.first_start().intervals
             starts = {"paper": paper, "local": local_start(problem, paper)[0]}
             for name, h0 in starts.items():
                 for _ in range(repeats):
@@ -235,9 +234,7 @@ def backend_rows(m_values: Sequence[int], seeds: int, repeats: int) -> list[list
         worst = -math.inf
         for seed in range(seeds):
             problem = Problem(random_task(7, m, seed, 300_000.0))
-            guess = problem.initial_guess()
-            paper = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
-            h0 = local_start(problem, paper)[0]
+            h0 = local_start(problem, problem.first_start().intervals)[0]
             objective, iterations = {}, {}
             for b in names:
                 solve_simultaneous(problem, h0, backend=b)  # builds: the timed runs pay no build

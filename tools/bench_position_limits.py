@@ -56,11 +56,7 @@ def reduced_path(task: Task) -> tuple[float, float | None]:
     """The reduced formulation on SLSQP from the planner's start, with its two seeded extra
     starts, as the planner ran these tasks before: ([ms], best feasible objective)."""
     problem = Problem(task)
-    guess = problem.initial_guess()
-    if problem.rests_at_ends:
-        start = problem.scale_to_best(guess, tight=problem.scale_to_feasible(guess))
-    else:
-        start = guess * max(problem.scale_factor(guess), 1.0)
+    start = problem.first_start().intervals
     began = time.perf_counter()
     search = _Search(problem, [], began + task.budget_ms / 1000.0, time.perf_counter, task.seed)
     _run_reduced(search, start)

@@ -147,13 +147,8 @@ def _objective(problem: Problem, result: SqpResult, extra: Sequence[np.ndarray])
 def run_case(task: Task, extra: int) -> tuple[SqpResult, list[float]]:
     """The first start's result and every start's objective, as the planner runs them."""
     problem = Problem(task)
-    guess = problem.initial_guess()
-    fallback: list[np.ndarray] = []
-    if problem.rests_at_ends:
-        fallback.append(problem.scale_to_feasible(guess))
-        start = problem.scale_to_best(guess, tight=fallback[0])
-    else:
-        start = guess * max(problem.scale_factor(guess), 1.0)
+    start, first_fallback, _ = problem.first_start()
+    fallback = [] if first_fallback is None else [first_fallback]
     rng = np.random.default_rng(0 if task.seed is None else task.seed)
     starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(extra)]
     first, objectives = None, []

@@ -204,19 +204,12 @@ def _optimise(
 
     Returns (candidates, converged, iterations).
     """
-    guess = problem.initial_guess()
+    start, fallback, evaluated = problem.first_start()
     candidates: list[Candidate] = []
-    if problem.rests_at_ends:
-        fallback = problem.scale_to_feasible(guess)  # always available
-        evaluated = problem.evaluate(fallback)
+    spline = None
+    if fallback is not None and evaluated is not None:  # rest to rest: always available
         candidates.append(Candidate(fallback, evaluated))
-        start = problem.scale_to_best(guess, tight=fallback, tight_states=evaluated.states)
-    else:
-        # No scaling law with a moving start: begin from the rest-to-rest
-        # scaling (a good shape) and let the optimiser find feasibility.
-        start = guess * max(problem.scale_factor(guess), 1.0)
-
-    spline = (fallback, evaluated.states) if problem.rests_at_ends else None
+        spline = (fallback, evaluated.states)
     search = _Search(problem, candidates, deadline, clock, task.seed, spline)
     if task.method == "sqp" and problem.has_position_limits:
         relaxed = _without_position_limits(search, start)

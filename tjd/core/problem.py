@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache, partial
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from .positions import position_bounds, position_extremes
 from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
 from .task import Task
 
-__all__ = ["Constraints", "Evaluation", "Problem"]
+__all__ = ["Constraints", "Evaluation", "FirstStart", "Problem"]
 
 # The optimiser aims this far inside every limit (relative), so that a
 # converged SQP point passes exact verification despite its own tolerance.
@@ -76,6 +77,16 @@ class Evaluation:
     @property
     def feasible(self) -> bool:
         return self.violation_bound <= 0.0 or (self.exact is not None and self.violation <= 0.0)
+
+
+class FirstStart(NamedTuple):
+    """The planner's first start, ``intervals`` shape (I,) in [s]; for rest-to-rest tasks
+    also the closed-form ``fallback`` (rate limits met by construction) and its
+    ``fallback_evaluation`` (None from a moving start)."""
+
+    intervals: np.ndarray
+    fallback: np.ndarray | None
+    fallback_evaluation: Evaluation | None
 
 
 class Problem:
@@ -354,6 +365,18 @@ class Problem:
         jerk_sum = float(np.abs(tight_states.jerk).max(axis=0).sum())
         c = (3.0 * self.weights.jerk * jerk_sum / (self.weights.time * float(tight.sum()))) ** 0.25
         return tight * max(c, 1.0)
+
+    def first_start(self) -> FirstStart:
+        """Where the planner's search begins (:class:`FirstStart`)."""
+        guess = self.initial_guess()
+        if not self.rests_at_ends:
+            # No scaling law with a moving start: begin from the rest-to-rest scaling
+            # (a good shape) and let the optimiser find feasibility.
+            return FirstStart(guess * max(self.scale_factor(guess), 1.0), None, None)
+        fallback = self.scale_to_feasible(guess)
+        evaluated = self.evaluate(fallback)
+        start = self.scale_to_best(guess, tight=fallback, tight_states=evaluated.states)
+        return FirstStart(start, fallback, evaluated)
 
     # ------------------------------------------------------------------ #
     # constraints for the SQP: g(h, sigma) >= 0 with Jacobian
