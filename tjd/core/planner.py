@@ -289,6 +289,14 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         # Cheap and interruptible: also the answer when the solver cannot run.
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
         search.candidates.append(Candidate(best, None))
+    elif large:
+        # From a moving start no scaling law holds, but the rest-to-rest problem's local
+        # start is a better shape than one uniform factor: N = 7, M = 50 / 200, three
+        # seeds each, 106 interior-point iterations against 128, the same optima.
+        rest = problem.at_rest()
+        start, _, _ = local_start(
+            rest, rest.first_start().intervals, deadline=deadline, clock=clock
+        )
     left_s = deadline - clock() - key.first_iteration_seconds
     if not ready_within(key, left_s) or (large and left_s < 0.0):
         # The build, set-up and first iteration cannot be interrupted; where they

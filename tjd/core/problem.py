@@ -151,6 +151,16 @@ class Problem:
         free.has_position_limits = False
         return free
 
+    def at_rest(self) -> Problem:
+        """The same waypoints and limits, starting and ending at rest (its boundary checks
+        are a moving problem's, already passed: not repeated)."""
+        rest = copy.copy(self)
+        rest.task = self.task.with_changes(start=None, end=None)
+        rest.start, rest.end = rest.task.start_state, rest.task.end_state
+        rest._spline_ends = SplineEnds.of(self.n_joints, None, None, None, None)
+        rest.rests_at_ends = True
+        return rest
+
     # ------------------------------------------------------------------ #
     # model evaluation
 
