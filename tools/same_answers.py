@@ -11,7 +11,8 @@ planner must give the same bytes for every task.
 
 Corpus: the paper task at every Table 3 ratio with and without its jerk
 limit (and from a moving start, and with the paper robot's position
-limits; with free knots), every recorded task of tests/data/*.mcap as the replay plans it
+limits; with free knots; with limits on its waypoints' range, without and with
+free knots), every recorded task of tests/data/*.mcap as the replay plans it
 (plan_payload with the recording's defaults), seeded random tasks N = 1..7,
 M = 2..12 with and without position limits (some binding) and from moving
 starts.
@@ -47,8 +48,16 @@ def corpus(root: Path, random_count: int):
         cases.append((f"paper-{ratio}-nojerk", task.with_changes(limits=free)))
         cases.append((f"paper-{ratio}-moving", moving_paper_task(ratio)))
         cases.append((f"paper-{ratio}-pos", task.with_changes(limits=pos)))
-    for ratio in (0.02, 0.0):  # free knots (IPOPT)
+    # position limits on the waypoints' range (joint 3's 0.5 below its waypoint at -20)
+    rates = paper_task(0.02).limits
+    tight = tjd.Limits(rates.velocity, rates.acceleration, rates.jerk,
+                       np.array([0.0, -10.0, -20.5]), np.array([120.0, 100.0, 70.0]))  # fmt: skip
+    for ratio in (0.02, 0.0):  # free knots (IPOPT), without and with those limits
         cases.append((f"paper-{ratio}-free-knots", paper_task(ratio).with_changes(free_knots=1)))
+        cases.append((f"paper-{ratio}-tight", paper_task(ratio).with_changes(limits=tight)))
+        for k in (1, 2):
+            limited = paper_task(ratio).with_changes(limits=tight, free_knots=k)
+            cases.append((f"paper-{ratio}-tight-free-knots-{k}", limited))
     out = [(name, lambda t=t: tjd.plan(t)) for name, t in cases]
     for name, msg, _rec, defaults in recorded_cases(sorted(FIXTURES.glob("*.mcap"))):
         out.append((f"fixture-{name}-{msg['id']}", lambda m=msg, d=defaults: plan_payload(m, d)))
