@@ -7,7 +7,6 @@ import pytest
 import tjd
 from tjd import Task
 from tjd.core import planner
-from tjd.core.solvers.simultaneous import Backend
 from tjd.core.task import TaskDefaults
 from tjd.core.verify import dense_check
 
@@ -37,8 +36,8 @@ STOPPED_SHORT = {
 }
 
 #: 1 joint, M = 19 (a repeated waypoint), min_interval 0.001, binding position limits,
-#: an end velocity: IPOPT from the planner's start (the repeated waypoint's interval on
-#: its bound) runs 1000 iterations without a feasible point; SLSQP stopped at 50.90.
+#: an end velocity: IPOPT from the scaled guess (the repeated waypoint's interval on its
+#: bound) ran 1000 iterations without a feasible point; SLSQP stopped at 50.90.
 NO_FEASIBLE_FIRST_START = {
     "id": "fz62",
     "joints": ["j0"],
@@ -84,13 +83,12 @@ def test_converged_extra_starts_make_an_unconverged_first_start_optimal(monkeypa
     dense_check(sol.trajectory(), Task.from_dict(STOPPED_SHORT, DEFAULTS))
 
 
-def test_large_first_start_without_a_feasible_point_runs_the_extra_starts(monkeypatch):
-    sol, results = _plan_recording(NO_FEASIBLE_FIRST_START, monkeypatch)
-    limited = [r for r in results if r.backend is Backend.IPOPT]
-    # the case itself: the rows' first start found nothing, and the budget was not the reason
-    assert limited[0].best_feasible is None and not limited[0].deadline_hit
-    assert len(limited) == 1 + planner.SQP_EXTRA_STARTS
-    assert sol.status == "optimal"  # was `feasible` at 50.90, after 15 s of SLSQP
+def test_a_repeated_waypoint_on_its_min_interval_with_binding_position_limits_is_optimal():
+    # Was `feasible` at 50.90 after 15 s (IPOPT's 1000 iterations from the scaled guess,
+    # whose repeated waypoint's interval sat on its bound, then SLSQP 3 x 300); the large
+    # moving-start plans' start at the rest problem's local start (main, 5f07688) converges.
+    sol = tjd.plan(NO_FEASIBLE_FIRST_START, defaults=DEFAULTS)
+    assert sol.status == "optimal"
     # a local optimum of min_interval 0.01 keeps every interval over 0.028, so it is one here
     assert sol.objective <= 48.7757
     dense_check(sol.trajectory(), Task.from_dict(NO_FEASIBLE_FIRST_START, DEFAULTS))

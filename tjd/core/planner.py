@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..errors import InfeasibleError, InputError, TjdError
+from ..errors import ErrorCode, InfeasibleError, InputError, TjdError
 from ..resources import config_path
 from .decode import decode_task
 from .free_knots import refine_with_free_knots
@@ -26,6 +26,7 @@ from .solvers.ga import solve_ga
 from .solvers.reduced import SqpResult, solve_sqp, sqp_iteration_seconds
 from .solvers.simultaneous import (
     Backend,
+    build_seconds,
     build_wanted,
     ready_within,
     solve_simultaneous,
@@ -92,7 +93,8 @@ def plan(
         if not budget_ms > 0:
             raise InputError("invalid_value", f"must be > 0, got {budget_ms!r}", "/budget_ms")
         task = task.with_changes(budget_ms=float(budget_ms))
-    deadline = t_start + task.budget_ms / 1000.0
+    budget_s = task.budget_ms / 1000.0
+    deadline = t_start + budget_s
 
     def elapsed_ms() -> float:
         return (clock() - t_start) * 1000.0
@@ -101,6 +103,7 @@ def plan(
         problem = Problem(task)
     except InfeasibleError as exc:
         return Solution.from_error(task.id, exc, method=task.method, solve_ms=elapsed_ms())
+    built_before_s = build_seconds()
 
     candidates, finished, iterations = _optimise(task, problem, deadline, clock)
     best: Evaluation | None = None
@@ -111,7 +114,12 @@ def plan(
         if ev.feasible and (best is None or ev.objective < best.objective):
             best = ev
     if best is None:  # infeasible, or (a new shape's solver not built) busy
-        return unplanned(task, problem, finished, elapsed_ms())
+        # this plan's own builds took half its budget, and nine tenths of it are spent
+        built_here = (
+            build_seconds() - built_before_s >= 0.5 * budget_s
+            and clock() > deadline - 0.1 * budget_s
+        )
+        return unplanned(task, problem, finished, elapsed_ms(), built_here=built_here)
 
     best_h, positions, states = best.intervals, None, best.states
     if task.free_knots > 0:
@@ -138,7 +146,9 @@ def plan_built(task: Task | Mapping[str, Any], **options: Any) -> Solution:
     built (:func:`build_wanted`, outside the budget) and the task planned again: for
     one-shot tools (``tjd plan``, ``tjd sweep``). ``options``: :func:`plan`'s."""
     solution = plan(task, **options)
-    return plan(task, **options) if build_wanted() else solution
+    # (busy without a wanted build: this plan's own builds took its budget)
+    retry = solution.error is not None and solution.error["code"] == ErrorCode.BUSY
+    return plan(task, **options) if build_wanted() or retry else solution
 
 
 def _verified_solution(
@@ -194,19 +204,12 @@ def _optimise(
 
     Returns (candidates, converged, iterations).
     """
-    guess = problem.initial_guess()
+    start, fallback, evaluated = problem.first_start()
     candidates: list[Candidate] = []
-    if problem.rests_at_ends:
-        fallback = problem.scale_to_feasible(guess)  # always available
-        evaluated = problem.evaluate(fallback)
+    spline = None
+    if fallback is not None and evaluated is not None:  # rest to rest: always available
         candidates.append(Candidate(fallback, evaluated))
-        start = problem.scale_to_best(guess, tight=fallback, tight_states=evaluated.states)
-    else:
-        # No scaling law with a moving start: begin from the rest-to-rest
-        # scaling (a good shape) and let the optimiser find feasibility.
-        start = guess * max(problem.scale_factor(guess), 1.0)
-
-    spline = (fallback, evaluated.states) if problem.rests_at_ends else None
+        spline = (fallback, evaluated.states)
     search = _Search(problem, candidates, deadline, clock, task.seed, spline)
     if task.method == "sqp" and problem.has_position_limits:
         relaxed = _without_position_limits(search, start)
@@ -275,11 +278,9 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
     Small problems (SQP + qpOASES, about a millisecond a start) also run
     the seeded extra starts, as the reduced solver does (the problem is not
     convex), unless the first start settled (:func:`_settled`). Large ones
-    (our interior point, IPOPT with position rows) run one start: for
-    rest-to-rest tasks the locally rescaled guess (tjd.core.solvers.start),
-    whose best point is also a candidate (a better answer when the budget
-    cuts the solver short); the extra starts only when it found no feasible
-    point (:func:`_found_feasible`).
+    (our interior point) run one start: for rest-to-rest tasks the locally
+    rescaled guess (tjd.core.solvers.start), whose best point is also a
+    candidate (a better answer when the budget cuts the solver short).
     """
     problem, deadline, clock = search.problem, search.deadline, search.clock
     key = structure_key(problem)
@@ -288,6 +289,14 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         # Cheap and interruptible: also the answer when the solver cannot run.
         start, best, _ = local_start(problem, start, deadline=deadline, clock=clock)
         search.candidates.append(Candidate(best, None))
+    elif large:
+        # From a moving start no scaling law holds, but the rest-to-rest problem's local
+        # start is a better shape than one uniform factor: N = 7, M = 50 / 200, three
+        # seeds each, 106 interior-point iterations against 128, the same optima.
+        rest = problem.at_rest()
+        start, _, _ = local_start(
+            rest, rest.first_start().intervals, deadline=deadline, clock=clock
+        )
     left_s = deadline - clock() - key.first_iteration_seconds
     if not ready_within(key, left_s) or (large and left_s < 0.0):
         # The build, set-up and first iteration cannot be interrupted; where they
@@ -296,14 +305,7 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         # build (50-165 ms) made N = 1, M = 18 at 100 ms take 289 ms, and `feasible`.
         return False, 0
     if large:
-        return _multi_start(
-            search,
-            start,
-            SQP_EXTRA_STARTS,
-            solve_simultaneous,
-            known_evaluations=True,
-            settled=_found_feasible,
-        )
+        return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
     settled: Callable[[SqpResult], bool] | None = None
     if may_settle(problem):
         settled = _settled
@@ -343,20 +345,6 @@ def _settled_inside(problem: Problem, result: SqpResult) -> bool:
     ev = result.best_evaluation
     states = problem.states(result.best_feasible) if ev is None else ev.states
     return problem.position_slack(states) > SETTLING_POSITION_SLACK
-
-
-def _found_feasible(result: SqpResult) -> bool:
-    """Whether a large problem's first start found a point that meets every limit.
-
-    When it did not, the seeded extra starts run before the reduced
-    formulation would: 1 joint, M = 19, ``min_interval`` 0.001, binding
-    position limits, an end velocity, whose first start (an interval on
-    its bound, the repeated waypoint's) ran IPOPT's 1000 iterations without
-    a feasible point, and SLSQP then three times its 300 (15 s in all),
-    stopped `feasible` at 50.90; IPOPT from each of 7 seeded perturbations
-    of that start converged to 48.767 or 48.776 in 52-176 iterations.
-    """
-    return result.best_feasible is not None
 
 
 def _settled(result: SqpResult) -> bool:

@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache, partial
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,11 +27,16 @@ from .positions import position_bounds, position_extremes
 from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
 from .task import Task
 
-__all__ = ["Constraints", "Evaluation", "Problem"]
+__all__ = ["Constraints", "Evaluation", "FirstStart", "Problem"]
 
 # The optimiser aims this far inside every limit (relative), so that a
 # converged SQP point passes exact verification despite its own tolerance.
 LIMIT_MARGIN = 1e-9
+#: A position this far beyond its limit (relative to the limits' span) counts as on
+#: it: a waypoint on its limit, passed at rest, is reached with rounding errors of
+#: ~1e-17 on either side, and an exact check (violation <= 0) then rejected every
+#: trajectory of a feasible task. A thousandth of the verification's slack.
+POSITION_ROUNDING = 1e-12
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,16 @@ class Evaluation:
     @property
     def feasible(self) -> bool:
         return self.violation_bound <= 0.0 or (self.exact is not None and self.violation <= 0.0)
+
+
+class FirstStart(NamedTuple):
+    """The planner's first start, ``intervals`` shape (I,) in [s]; for rest-to-rest tasks
+    also the closed-form ``fallback`` (rate limits met by construction) and its
+    ``fallback_evaluation`` (None from a moving start)."""
+
+    intervals: np.ndarray
+    fallback: np.ndarray | None
+    fallback_evaluation: Evaluation | None
 
 
 class Problem:
@@ -134,6 +150,16 @@ class Problem:
         free.task = self.task.with_changes(limits=free.limits)
         free.has_position_limits = False
         return free
+
+    def at_rest(self) -> Problem:
+        """The same waypoints and limits, starting and ending at rest (its boundary checks
+        are a moving problem's, already passed: not repeated)."""
+        rest = copy.copy(self)
+        rest.task = self.task.with_changes(start=None, end=None)
+        rest.start, rest.end = rest.task.start_state, rest.task.end_state
+        rest._spline_ends = SplineEnds.of(self.n_joints, None, None, None, None)
+        rest.rests_at_ends = True
+        return rest
 
     # ------------------------------------------------------------------ #
     # model evaluation
@@ -243,13 +269,14 @@ class Problem:
         return self._position_worst(*position_extremes(ks)[:2])
 
     def _position_worst(self, pmin: np.ndarray, pmax: np.ndarray) -> float:
+        """The worst excess over a position limit per span, less :data:`POSITION_ROUNDING`."""
         worst = -np.inf
         span = self.position_span()
         if self.limits.position_max is not None:
             worst = max(worst, float(np.max((pmax - self.limits.position_max) / span)))
         if self.limits.position_min is not None:
             worst = max(worst, float(np.max((self.limits.position_min - pmin) / span)))
-        return worst
+        return worst - POSITION_ROUNDING
 
     def position_span(self) -> np.ndarray:
         """Per joint the scale of the position rows' margin: the limits' span (or |limit|, >= 1)."""
@@ -348,6 +375,18 @@ class Problem:
         jerk_sum = float(np.abs(tight_states.jerk).max(axis=0).sum())
         c = (3.0 * self.weights.jerk * jerk_sum / (self.weights.time * float(tight.sum()))) ** 0.25
         return tight * max(c, 1.0)
+
+    def first_start(self) -> FirstStart:
+        """Where the planner's search begins (:class:`FirstStart`)."""
+        guess = self.initial_guess()
+        if not self.rests_at_ends:
+            # No scaling law with a moving start: begin from the rest-to-rest scaling
+            # (a good shape) and let the optimiser find feasibility.
+            return FirstStart(guess * max(self.scale_factor(guess), 1.0), None, None)
+        fallback = self.scale_to_feasible(guess)
+        evaluated = self.evaluate(fallback)
+        start = self.scale_to_best(guess, tight=fallback, tight_states=evaluated.states)
+        return FirstStart(start, fallback, evaluated)
 
     # ------------------------------------------------------------------ #
     # constraints for the SQP: g(h, sigma) >= 0 with Jacobian
