@@ -227,7 +227,8 @@ def _check_second_turn(task: Task, start: BoundaryState, end: BoundaryState) -> 
                     f"{float(_given_velocity(side, vel[j]))!r}, the {side} acceleration "
                     f"{float(acc[j])!r} carries the motion at least {needed:.6g} toward "
                     f"{which} {float(bound[j])!r} before the jerk limit {float(jerk[j])!r} "
-                    f"can undo it and the motion stop, but that limit is {room:.6g} away",
+                    f"can undo it and the motion stop, but that limit is {room:.6g} away"
+                    + (" (time reversed)" if side == "end" else ""),
                     f"/{side}/acceleration/{j}",
                 )
 
