@@ -394,12 +394,16 @@ def _multi_start(
     when ``settled`` says so of the first start's result. Every start's
     result goes into ``candidates``, with its evaluation when
     ``known_evaluations`` (``solve`` returns it: :meth:`Problem.evaluate` of
-    its best point). Returns (first start converged and every
-    start ran, iterations).
+    its best point). Returns (a start converged and every start ran,
+    iterations): the answer, the best candidate, is then at least as good as
+    a converged local optimum. (The first start only, before: 1 joint, M =
+    18 from a moving start, whose first start stopped short, "search
+    direction too small", at 60.009158173, and whose extra starts both
+    converged to 60.009158177, was `feasible`.)
     """
     problem, candidates, deadline, clock, seed, start_spline = search
     rng: np.random.Generator | None = None  # made when an extra start runs (~30 us)
-    iterations, first_converged = 0, False
+    iterations, converged = 0, False
     for k in range(1 + extra_starts):
         h0 = start
         if k > 0:
@@ -428,11 +432,10 @@ def _multi_start(
             candidates.append(Candidate(problem.polished(result.intervals), None))
         if result.deadline_hit:
             return False, iterations
-        if k == 0:
-            first_converged = result.converged
-            if settled is not None and settled(result):
-                break
-    return first_converged, iterations
+        converged = converged or result.converged
+        if k == 0 and settled is not None and settled(result):
+            break
+    return converged, iterations
 
 
 def warm_up() -> None:
