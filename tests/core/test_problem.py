@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from tjd import Task
 from tjd.core.problem import Problem
+from tjd.core.solvers.reduced_rows import constraint_values
 
 
 @settings(max_examples=30, derandomize=True, deadline=None)
@@ -48,9 +49,9 @@ def test_constraint_jacobian_matches_finite_differences(
     s = rng.uniform(20, 80, n) if w_jerk > 0 else None
 
     def g_at(h, s):
-        return problem.constraint_values(h, s, jerk_ref=ref).values
+        return constraint_values(problem, h, s, jerk_ref=ref).values
 
-    full = problem.constraint_values(h, s, jerk_ref=ref, derivatives=True)
+    full = constraint_values(problem, h, s, jerk_ref=ref, derivatives=True)
     dg_dh, dg_ds = full.d_dh, full.d_ds
     eps = 1e-7
     for i in range(h.size):

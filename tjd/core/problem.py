@@ -27,7 +27,7 @@ from .positions import position_bounds, position_extremes
 from .spline import KnotStates, SplineEnds, spline_states, waypoints_to_knots
 from .task import Task
 
-__all__ = ["Constraints", "Evaluation", "FirstStart", "Problem"]
+__all__ = ["Evaluation", "FirstStart", "Problem", "velocity_extremum"]
 
 # The optimiser aims this far inside every limit (relative), so that a
 # converged SQP point passes exact verification despite its own tolerance.
@@ -37,22 +37,6 @@ LIMIT_MARGIN = 1e-9
 #: ~1e-17 on either side, and an exact check (violation <= 0) then rejected every
 #: trajectory of a feasible task. A thousandth of the verification's slack.
 POSITION_ROUNDING = 1e-12
-
-
-@dataclass(frozen=True)
-class Constraints:
-    """The constraint rows at one h (see :meth:`Problem.constraint_values`).
-
-    ``values`` shape (C,), >= 0 where met; ``d_dh`` shape (C, I) and ``d_ds``
-    shape (C, N) (epigraph columns) when derivatives were asked for;
-    ``limits_met``: every true limit holds (the epigraph rows aside).
-    """
-
-    values: np.ndarray
-    d_dh: np.ndarray | None
-    d_ds: np.ndarray | None
-    states: KnotStates
-    limits_met: bool
 
 
 @dataclass(frozen=True)
@@ -217,26 +201,11 @@ class Problem:
         return (violation, exact) if bound else violation
 
     @staticmethod
-    def _velocity_extremum(ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Velocity at the clamped stationary point of each interval.
-
-        Returns ``(value (I, N), tau (I, N), at_end (I, N) bool)``: the
-        acceleration's zero (paper eq. 10) clamped into [0, h_i].
-        """
-        a0, jerk, v0 = ks.acceleration[:-1], ks.jerk, ks.velocity[:-1]
-        h = ks.intervals[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tau = np.where(jerk != 0.0, -a0 / jerk, 0.0)
-        tau = np.clip(tau, 0.0, h)
-        at_end = tau >= h
-        return v0 + tau * (a0 + 0.5 * jerk * tau), tau, at_end
-
-    @staticmethod
     def _peaks(ks: KnotStates) -> np.ndarray:
         """Per joint the peak |velocity|, |acceleration| and |jerk|, shape (3, N).
 
         The velocity's: at the knots and at each interval's acceleration zero
-        clamped into [0, h_i] (as :meth:`_velocity_extremum`, whose clamp may
+        clamped into [0, h_i] (as :func:`velocity_extremum`, whose clamp may
         differ from this one in the sign of a zero tau only: no |velocity| changes).
         """
         a0, jerk, v0 = ks.acceleration[:-1], ks.jerk, ks.velocity[:-1]
@@ -388,95 +357,20 @@ class Problem:
         start = self.scale_to_best(guess, tight=fallback, tight_states=evaluated.states)
         return FirstStart(start, fallback, evaluated)
 
-    # ------------------------------------------------------------------ #
-    # constraints for the SQP: g(h, sigma) >= 0 with Jacobian
 
-    def constraint_values(
-        self,
-        h: np.ndarray,
-        jerk_bound: np.ndarray | None = None,
-        *,
-        jerk_ref: np.ndarray | None = None,
-        derivatives: bool = False,
-    ) -> Constraints:
-        """Normalised inequality constraints (>= 0 when met), with their Jacobian if asked.
+def velocity_extremum(ks: KnotStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Velocity at the clamped stationary point of each interval.
 
-        ``jerk_bound`` shape (N,) is the epigraph variable s (max |jerk| per
-        joint, in the task's units) or None when the jerk is bounded by its
-        limit directly; ``jerk_ref`` shape (N,) normalises the epigraph rows
-        (required with ``jerk_bound``; non-positive entries count as 1).
-
-        Quantities are stacked first so the whole set costs a few array ops.
-        """
-        if jerk_bound is not None:
-            if jerk_ref is None:
-                raise ValueError("jerk_ref is required with jerk_bound")
-            jerk_ref = np.where(np.asarray(jerk_ref, dtype=float) > 0, jerk_ref, 1.0)
-        ks = self.states(h, derivatives=derivatives)
-        sens = ks.sensitivities
-        n_i = self.n_intervals
-        shrink = 1.0 - LIMIT_MARGIN
-        v_ext, tau, at_end = self._velocity_extremum(ks)
-        vlim, alim = self.limits.velocity * shrink, self.limits.acceleration * shrink
-        # Rows: velocity at interior knots, velocity extremum per interval,
-        # acceleration at interior knots, and (without epigraph) jerk.
-        parts = [ks.velocity[1:-1] / vlim, v_ext / vlim, ks.acceleration[1:-1] / alim]
-        direct_jerk = jerk_bound is None and self.limits.jerk is not None
-        if direct_jerk:
-            parts.append(ks.jerk / (self.limits.jerk * shrink))
-        ratio = np.concatenate(parts)  # (R, N)
-        # One row per symmetric limit: 1 - |x|/L >= 0. Its kink at x = 0 is
-        # where the row is slackest (g = 1), so SQP never sees it; and half
-        # the rows halve SLSQP's QP work.
-        sign = np.sign(ratio)
-        values = [1.0 - np.abs(ratio)]
-        grads: list[np.ndarray] = []
-        if derivatives:
-            t = tau[:, None, :]
-            dv_ext = sens.velocity[:-1] + t * (sens.acceleration[:-1] + 0.5 * t * sens.jerk)
-            idx = np.arange(n_i)
-            dv_ext[idx, idx] += np.where(at_end, ks.acceleration[1:], 0.0)
-            gparts = [sens.velocity[1:-1] / vlim, dv_ext / vlim, sens.acceleration[1:-1] / alim]
-            if direct_jerk:
-                gparts.append(sens.jerk / (self.limits.jerk * shrink))
-            grads = [-sign[:, None, :] * np.concatenate(gparts)]  # (R, I, N)
-        if jerk_bound is not None:
-            ref = jerk_ref
-            jr = ks.jerk / ref
-            values.append(jerk_bound / ref - np.abs(jr))
-            if derivatives:
-                grads.append(-np.sign(jr)[:, None, :] * (sens.jerk / ref))
-        if self.limits.position_min is not None or self.limits.position_max is not None:
-            self._position_rows(ks, derivatives, values, grads)
-        g = np.concatenate(values).reshape(-1)  # row r * N + n: joint n
-        # Limit rows are all but the epigraph pair; >= -LIMIT_MARGIN / 2 there
-        # still means every true limit holds (the rows aim LIMIT_MARGIN inside).
-        limit_rows = (
-            g if jerk_bound is None else np.delete(g, np.s_[ratio.size : ratio.size + ks.jerk.size])
-        )
-        limits_met = bool(limit_rows.min() >= -0.5 * LIMIT_MARGIN) and bool(
-            h.min() >= self.min_interval
-        )
-        if not derivatives:
-            return Constraints(g, None, None, ks, limits_met)
-        dg_dh = np.concatenate(grads).transpose(0, 2, 1).reshape(-1, n_i)
-        dg_ds = None
-        if jerk_bound is not None:
-            dg_ds = _epigraph_jacobian(g.size, ratio.shape[0], ks.jerk.shape[0], jerk_ref)
-        return Constraints(g, dg_dh, dg_ds, ks, limits_met)
-
-    def _position_rows(self, ks: KnotStates, derivatives: bool, values: list, grads: list) -> None:
-        """Append the position-limit rows (and their gradients) to ``values`` (``grads``)."""
-        pmin, pmax, gmin, gmax = position_extremes(ks, derivatives)
-        span = self.position_span()
-        if self.limits.position_max is not None:
-            values.append((self.limits.position_max - LIMIT_MARGIN * span - pmax) / span)
-            if derivatives:
-                grads.append(-gmax / span)
-        if self.limits.position_min is not None:
-            values.append((pmin - self.limits.position_min - LIMIT_MARGIN * span) / span)
-            if derivatives:
-                grads.append(gmin / span)
+    Returns ``(value (I, N), tau (I, N), at_end (I, N) bool)``: the
+    acceleration's zero (paper eq. 10) clamped into [0, h_i].
+    """
+    a0, jerk, v0 = ks.acceleration[:-1], ks.jerk, ks.velocity[:-1]
+    h = ks.intervals[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(jerk != 0.0, -a0 / jerk, 0.0)
+    tau = np.clip(tau, 0.0, h)
+    at_end = tau >= h
+    return v0 + tau * (a0 + 0.5 * jerk * tau), tau, at_end
 
 
 @lru_cache(maxsize=64)
@@ -495,14 +389,3 @@ def _guess_segments(n_waypoints: int) -> tuple[np.ndarray, np.ndarray]:
         divisors[[0, 1, -2, -1]] = 2.0
     rows.flags.writeable = divisors.flags.writeable = False
     return rows, divisors
-
-
-def _epigraph_jacobian(
-    n_rows: int, rows_before: int, n_jerk_rows: int, jerk_ref: np.ndarray
-) -> np.ndarray:
-    """d g / d s, shape (n_rows, N): only the epigraph rows depend on s, +1/ref for their joint."""
-    n = jerk_ref.shape[0]
-    dg_ds = np.zeros((n_rows, n))
-    block = np.tile(np.diag(1.0 / jerk_ref), (n_jerk_rows, 1))
-    dg_ds[rows_before * n : (rows_before + n_jerk_rows) * n] = block
-    return dg_ds

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..problem import Evaluation, Problem
+from .reduced_rows import constraint_values
 from .structure import Backend
 
 __all__ = ["SqpResult", "solve_sqp", "sqp_iteration_seconds"]
@@ -110,7 +111,7 @@ class _ScaledModel:
             # with a clearly infeasible point rather than a singular solve.
             h = np.maximum(h, problem.min_interval)
         s = x[self.n_i :] * ref if self.use_epigraph else None
-        c = problem.constraint_values(h, s, jerk_ref=ref, derivatives=True)
+        c = constraint_values(problem, h, s, jerk_ref=ref, derivatives=True)
         dg_dx = c.d_dh * self.h_unit[None, :]
         self.jac = dg_dx if c.d_ds is None else np.hstack([dg_dx, c.d_ds * ref[None, :]])
         self.x, self.g = x.copy(), c.values
