@@ -16,6 +16,7 @@ import re
 import signal
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -133,7 +134,7 @@ def test_a_late_stream_stops_the_watchdog_pings(daemon_factory, tmp_path) -> Non
     sock.settimeout(0.05)
     pings: list[float] = []
 
-    def pump(seconds: float) -> None:
+    def pump(seconds: float, until: Callable[[], bool] | None = None) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             try:
@@ -142,6 +143,13 @@ def test_a_late_stream_stops_the_watchdog_pings(daemon_factory, tmp_path) -> Non
                 continue
             if "WATCHDOG=1" in msg.split("\n"):
                 pings.append(time.monotonic())
+                if until is not None and until():
+                    return
+
+    def largest_gap_s(t_stall: float) -> float:
+        """The longest time without a ping since ``t_stall`` and up to the last ping [s]."""
+        after = [t for t in pings if t > t_stall]
+        return max((b - a for a, b in itertools.pairwise([t_stall, *after])), default=0.0)
 
     try:
         d, client = daemon_factory(
@@ -165,12 +173,14 @@ def test_a_late_stream_stops_the_watchdog_pings(daemon_factory, tmp_path) -> Non
         assert pings, "no watchdog pings before the stall"
         t_stall = time.monotonic()
         d.proc.send_signal(signal.SIGUSR1)
-        pump(15.0)
+        # Until the pings resumed after a pause that long (a later ping cannot shorten the
+        # largest gap), or 15 s: then the asserts below say what was missing.
+        pump(15.0, until=lambda: largest_gap_s(t_stall) > 2.0)
     finally:
         sock.close()
     after = [t for t in pings if t > t_stall]
     assert after, "pings never resumed"
-    gap = max(b - a for a, b in itertools.pairwise([t_stall, *after]))
+    gap = largest_gap_s(t_stall)
     assert gap > 2.0, f"pings went on through the late stream (largest gap {gap:.2f} s)"
     assert "unhealthy: setpoint stream late" in d.log()
     print(f"\nwatchdog pings paused {gap:.1f} s after a 0.9 s stall")

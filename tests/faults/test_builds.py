@@ -17,12 +17,14 @@ from __future__ import annotations
 import re
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.integration._support import collect_until_idle, quick_task
+from tests.integration._support import GroupDaemon, collect_until_idle, quick_task, serving
+from tjd.client import Client
 
 from .conftest import fresh_status
 from .test_worker_kill import worker_pids
@@ -43,8 +45,16 @@ def _new_shape(task_id: str, n_waypoints: int, budget_ms: float, moving: bool) -
     return task
 
 
-def test_a_moving_start_of_a_new_shape_is_busy_and_planned_on_retry(daemon_factory) -> None:
-    _, client = daemon_factory(sets=["planner.workers=1"])
+@pytest.fixture(scope="module")
+def one_worker(tmp_module: Path) -> Iterator[tuple[GroupDaemon, Client]]:
+    """One planner worker, shared by the two tests below: each plans shapes of its own that
+    the other does not plan (so neither finds its shape built), and only one executes."""
+    with serving(GroupDaemon(tmp_module, sets=["planner.workers=1"])) as daemon_client:
+        yield daemon_client
+
+
+def test_a_moving_start_of_a_new_shape_is_busy_and_planned_on_retry(one_worker) -> None:
+    _, client = one_worker
     cold = client.plan(_new_shape("cold", 50, 100.0, moving=True), timeout_s=60)
     assert cold["status"] == "rejected" and cold["error"]["code"] == "busy", cold
     message = cold["error"]["message"]
@@ -61,11 +71,11 @@ def test_a_moving_start_of_a_new_shape_is_busy_and_planned_on_retry(daemon_facto
 
 
 def test_a_replace_of_a_new_shape_mid_motion_is_busy_and_the_motion_continues(
-    daemon_factory,
+    one_worker,
 ) -> None:
     # The default 0.05 s hand-over: the re-plan's budget (~45 ms) cannot pay for any
     # interior-point build (>= 0.1 s). 2 joints x 12 waypoints is the smallest 2-joint one.
-    _, client = daemon_factory(sets=["planner.workers=1"])
+    _, client = one_worker
     move = quick_task("move", [[0, 0], [40, 0]])
     move["limits"]["velocity"] = [15.0, 15.0]  # ~3 s: the replace comes mid-motion
     with client.subscribe_setpoints() as sps:

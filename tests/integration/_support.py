@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -209,6 +210,21 @@ class GroupDaemon(DaemonProcess):
         deadline = time.monotonic() + 5.0
         while self.group_alive() and time.monotonic() < deadline:
             time.sleep(0.05)
+
+
+@contextlib.contextmanager
+def serving(daemon: DaemonProcess) -> Iterator[tuple[DaemonProcess, Client]]:
+    """``daemon`` and a client once it serves (for a module-scoped fixture: tests that need
+    no daemon of their own share one); both closed afterwards."""
+    client: Client | None = None
+    try:
+        client = daemon.client()
+        daemon.wait_ready(client)
+        yield daemon, client
+    finally:
+        if client is not None:
+            client.close()
+        daemon.close()
 
 
 def wait_recording_synced_after(client: Client, after_ns: int, timeout_s: float = 60.0) -> int:

@@ -55,6 +55,24 @@ def daemon(tmp_module: Path) -> Iterator[tuple[DaemonProcess, Client]]:
     assert rc == 0, d.log()
 
 
+@pytest.fixture(scope="module")
+def handover_daemon(tmp_module: Path) -> Iterator[tuple[DaemonProcess, Client]]:
+    """A daemon with a 1 s hand-over: a replace's re-plan budget is the time left until then,
+    which must be one no solve runs out of on a loaded machine (0.2 s was not, 4 times in a
+    row). Shared by the replace tests: each moves (go_to) from wherever it is first."""
+    d = DaemonProcess(tmp_module, sets=["stream.handover_s=1.0"])
+    c: Client | None = None
+    try:
+        c = d.client()
+        d.wait_ready(c)
+        yield d, c
+    finally:
+        if c is not None:
+            c.close()
+        rc = d.terminate()
+    assert rc == 0, d.log()
+
+
 def go_to(client: Client, target: list[float], task_id: str) -> dict[str, Any]:
     """Move (queue mode) from wherever the daemon is to ``target`` and wait for the hold."""
     pos = current_position(client, timeout_s=1.0)
@@ -217,10 +235,8 @@ def replace_until_in_time(
     return sol
 
 
-def test_replace_mid_motion_switches_without_a_jump(start_daemon) -> None:
-    # Its own daemon with a 1 s hand-over: the re-plan's budget is the time left until
-    # then, which must be one no solve runs out of on a loaded machine (0.2 s was not).
-    _, client = start_daemon(sets=["stream.handover_s=1.0"])
+def test_replace_mid_motion_switches_without_a_jump(handover_daemon) -> None:
+    _, client = handover_daemon
     go_to(client, [-40.0, -40.0], "home-replace")
     long_task = quick_task("r-long", [[-40, -40], [40, 40], [-40, 40]])
     long_task["limits"]["velocity"] = [
@@ -294,10 +310,8 @@ def test_infeasible_replace_keeps_the_current_motion(daemon) -> None:
     np.testing.assert_allclose(rest[-1]["position"], [40, 0], atol=1e-9)
 
 
-def test_replace_while_idle_starts_from_the_held_position(start_daemon) -> None:
-    # Its own daemon with a 1 s hand-over (the re-plan's budget): 0.2 s was missed 4 times in a
-    # row on a loaded core.
-    _, client = start_daemon(sets=["stream.handover_s=1.0"])
+def test_replace_while_idle_starts_from_the_held_position(handover_daemon) -> None:
+    _, client = handover_daemon
     go_to(client, [12.0, -7.0], "home-idle-replace")
     with client.subscribe_setpoints() as sps:
         sps.settle()

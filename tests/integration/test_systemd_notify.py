@@ -72,7 +72,7 @@ def test_notify_protocol_watchdog_period_reload_stall_and_stop(tmp_path: Path) -
         assert any(line.startswith("STATUS=") for m in dg.messages() for line in m.split("\n"))
 
         # WATCHDOG=1 at half of WATCHDOG_USEC.
-        dg.pump(2.5)
+        dg.pump(2.5, until=lambda: len(dg.times("WATCHDOG=1", since=ready_t)) >= 8)
         pings = dg.times("WATCHDOG=1", since=ready_t)
         assert len(pings) >= 8, dg.messages()
         period = float(np.median(np.diff(pings)))
@@ -91,7 +91,13 @@ def test_notify_protocol_watchdog_period_reload_stall_and_stop(tmp_path: Path) -
         # A stalled setpoint loop must let the watchdog fire: pings stop.
         t_stall = time.monotonic()
         d.proc.send_signal(signal.SIGUSR1)
-        dg.pump(STALL_S + 2.0)
+
+        def resumed_after_a_pause() -> bool:  # a later ping changes neither assert below
+            pings = dg.times("WATCHDOG=1", since=t_stall)
+            gaps = np.diff([t_stall, *pings])
+            return bool(pings) and pings[-1] > t_stall + STALL_S and gaps.max() > 1.0
+
+        dg.pump(STALL_S + 2.0, until=resumed_after_a_pause)
         pings = dg.times("WATCHDOG=1", since=t_stall)
         gaps = np.diff([t_stall, *pings, time.monotonic()])
         assert gaps.max() > 1.0, f"the watchdog kept being fed during a {STALL_S} s stall: {pings}"
