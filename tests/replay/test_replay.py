@@ -265,15 +265,25 @@ _CRASH_SCRIPT = textwrap.dedent("""
 """)
 
 
+def _messages_on_disk(path: Path) -> int:
+    """How many messages a reader recovers from ``path`` now (0 while not readable yet)."""
+    try:
+        return len(read_recording(path).messages)
+    except Exception:  # a chunk half written as we read: not yet
+        return 0
+
+
 def test_replay_reads_a_file_cut_by_kill_9(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         [PY, "-c", _CRASH_SCRIPT, str(tmp_path / "c")], stdout=subprocess.PIPE, cwd=REPO, text=True
     )
     try:
         path = Path(proc.stdout.readline().strip())
-        # However slow the machine: 20 tasks written, then 10 flush periods (0.2 s) before the kill.
+        # However slow the machine: 20 tasks handed to the writer, and on disk, before the kill.
         assert proc.stdout.readline().strip() == "ready"
-        time.sleep(2.0)
+        deadline = time.monotonic() + 60
+        while _messages_on_disk(path) < 40 and time.monotonic() < deadline:
+            time.sleep(0.05)
         proc.kill()
         proc.wait(5)
     finally:
