@@ -14,6 +14,7 @@ import re
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 from unittest import mock
@@ -61,6 +62,17 @@ def _children(pid: int) -> list[int]:
             except OSError:
                 continue
     return kids
+
+
+@pytest.fixture(scope="module")
+def plain_daemon(tmp_module: Path) -> Iterator[DaemonProcess]:
+    """The defaults (zenoh.runtime zenoh, no cpu_latency_us), not recording: shared by the
+    tests that only look at such a daemon."""
+    d = DaemonProcess(tmp_module, sets=["recording.enabled=false", "zenoh.runtime=zenoh"])
+    try:
+        yield d
+    finally:
+        d.close()
 
 
 def _status(d: DaemonProcess) -> dict[str, Any]:
@@ -195,15 +207,20 @@ def _thread_names(pid: int) -> set[str]:
     ],
 )
 def test_zenoh_runtime_reaches_zenoh(
-    tmp_path: Path, runtime: str, env: str | None, logged: str
+    tmp_path: Path, request: pytest.FixtureRequest, runtime: str, env: str | None, logged: str
 ) -> None:
     """``zenoh.runtime: shared`` really reaches Zenoh: its receive tasks run on the app runtime
     (no ``rx-*`` thread once a client is connected); ``zenoh`` keeps Zenoh's own rx pool; a
     ZENOH_RUNTIME in the environment wins, and the log says which."""
-    d = DaemonProcess(
-        tmp_path,
-        sets=["recording.enabled=false", f"zenoh.runtime={runtime}"],
-        env={"ZENOH_RUNTIME": env} if env is not None else None,
+    shared = runtime == "zenoh" and env is None  # the module's plain daemon is that one
+    d = (
+        request.getfixturevalue("plain_daemon")
+        if shared
+        else DaemonProcess(
+            tmp_path,
+            sets=["recording.enabled=false", f"zenoh.runtime={runtime}"],
+            env={"ZENOH_RUNTIME": env} if env is not None else None,
+        )
     )
     try:
         _status(d)  # a client connected, received Status: Zenoh's rx runs somewhere
@@ -212,11 +229,14 @@ def test_zenoh_runtime_reaches_zenoh(
         assert has_rx == (runtime == "zenoh" or env is not None), names
         assert logged in d.log()
     finally:
-        d.close()
+        if not shared:
+            d.close()
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="/dev/cpu_dma_latency needs root")
-def test_cpu_latency_is_held_while_the_daemon_runs(tmp_path: Path) -> None:
+def test_cpu_latency_is_held_while_the_daemon_runs(
+    tmp_path: Path, plain_daemon: DaemonProcess
+) -> None:
     d = DaemonProcess(tmp_path, sets=["recording.enabled=false", "stream.cpu_latency_us=0"])
     try:
         st = _status(d)
@@ -224,8 +244,5 @@ def test_cpu_latency_is_held_while_the_daemon_runs(tmp_path: Path) -> None:
         assert "CPU wake-up latency held at <= 0 us (/dev/cpu_dma_latency)" in d.log()
     finally:
         d.close()
-    d = DaemonProcess(tmp_path, sets=["recording.enabled=false"])
-    try:
-        assert _status(d)["scheduling"]["cpu_latency_us"] is None  # not asked for: left alone
-    finally:
-        d.close()
+    # not asked for: left alone
+    assert _status(plain_daemon)["scheduling"]["cpu_latency_us"] is None
