@@ -79,7 +79,8 @@ def test_a_replace_of_a_new_shape_mid_motion_is_busy_and_the_motion_continues(
     move = quick_task("move", [[0, 0], [40, 0]])
     move["limits"]["velocity"] = [15.0, 15.0]  # ~3 s: the replace comes mid-motion
     with client.subscribe_setpoints() as sps:
-        sps.settle()
+        # No sps.settle(): silent before its first task, the daemon has nothing to settle
+        # on (it waited out its 5 s); what is asserted on comes seconds after this.
         first = client.execute(move, timeout_s=30)
         assert first["status"] in ("optimal", "feasible"), first
         while True:

@@ -66,7 +66,8 @@ def test_process_publisher_queue_and_replace_keep_their_semantics(
     long_task = quick_task("p-long", [[-10, 30], [40, -40]])
     long_task["limits"]["velocity"] = [15.0, 15.0]
     with client.subscribe_setpoints() as sps, client.subscribe_solutions() as sols:
-        sps.settle()
+        # No sps.settle(): silent before its first task, the daemon has nothing to settle
+        # on (it waited out its 5 s); what is asserted on comes seconds after this.
         # One at a time: three 2 s budgets queued at once exceed planner.max_wait_ms (busy).
         got = {t["id"]: client.execute(t, timeout_s=10) for t in (a, b)}
         s_long = client.execute(long_task, timeout_s=10)
