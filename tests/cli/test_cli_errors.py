@@ -31,6 +31,35 @@ def tjd(*args: str, cwd: Path, timeout: float = 60) -> subprocess.CompletedProce
     )
 
 
+def tjd_each(
+    argvs: list[list[str]], cwd: Path, timeout: float = 60
+) -> list[subprocess.CompletedProcess]:
+    """:func:`tjd` for each of ``argvs``, the processes run side by side (independent runs:
+    each still a fresh process as a user starts it); the CompletedProcesses in order."""
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "tjd", *argv],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=cwd,
+            stdin=subprocess.DEVNULL,
+        )
+        for argv in argvs
+    ]
+    done = []
+    try:
+        for argv, proc in zip(argvs, procs, strict=True):
+            out, err = proc.communicate(timeout=timeout)
+            done.append(subprocess.CompletedProcess(argv, proc.returncode, out, err))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    return done
+
+
 @pytest.fixture
 def files(tmp_path: Path) -> Path:
     (tmp_path / "list.yaml").write_text("- a\n- b\n")
@@ -116,19 +145,18 @@ def test_a_mistake_is_one_line_and_exit_2(
 
 
 def test_a_mistake_from_the_shell_has_no_traceback(files: Path) -> None:
-    for argv in (
+    argvs = [
         ["send", "list.yaml"],
         ["plot", PAPER, "--out", "no-such-dir/x.png"],
         ["demo", "--dir", "empty.yaml/x"],
-    ):
-        out = tjd(*argv, cwd=files)
+    ]
+    for out in tjd_each(argvs, cwd=files):
         assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
         assert len(out.stderr.strip().splitlines()) == 1 and out.stdout == "", out.stderr
 
 
 def test_a_missing_task_file_is_not_invalid_json(files: Path) -> None:
-    for command in ("plan", "send", "plot"):
-        out = tjd(command, "missing.yaml", cwd=files)
+    for out in tjd_each([[command, "missing.yaml"] for command in ("plan", "send", "plot")], files):
         assert (
             out.returncode == 2 and "invalid_json" not in out.stderr and "cannot read" in out.stderr
         ), out.stderr
