@@ -58,6 +58,38 @@ def run_script(args: list[str], timeout: float = 120.0) -> subprocess.CompletedP
     return subprocess.CompletedProcess(args, proc.returncode, out, err)
 
 
+def run_each(
+    commands: list[list[str]], cwd: Path | str = ROOT, timeout: float = 60.0
+) -> list[subprocess.CompletedProcess[str]]:
+    """Run independent ``commands`` side by side (each its own fresh process, as a user runs
+    it), no input; their CompletedProcesses in order. Fails the test after ``timeout`` [s]."""
+    procs = [
+        subprocess.Popen(
+            args,
+            cwd=cwd,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for args in commands
+    ]
+    done: list[subprocess.CompletedProcess[str]] = []
+    try:
+        for args, proc in zip(commands, procs, strict=True):
+            try:
+                out, err = proc.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"{args} did not finish within {timeout} s")
+            done.append(subprocess.CompletedProcess(args, proc.returncode, out, err))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    return done
+
+
 def row(out: str, label: str) -> list[str]:
     """Benchmark output: the cells of the pipe-table row whose first cell is ``label``."""
     for line in out.splitlines():

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_each
 
 from tests.integration._support import free_port
 
@@ -34,30 +35,8 @@ def tjd(*args: str, cwd: Path, timeout: float = 60) -> subprocess.CompletedProce
 def tjd_each(
     argvs: list[list[str]], cwd: Path, timeout: float = 60
 ) -> list[subprocess.CompletedProcess]:
-    """:func:`tjd` for each of ``argvs``, the processes run side by side (independent runs:
-    each still a fresh process as a user starts it); the CompletedProcesses in order."""
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-m", "tjd", *argv],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=cwd,
-            stdin=subprocess.DEVNULL,
-        )
-        for argv in argvs
-    ]
-    done = []
-    try:
-        for argv, proc in zip(argvs, procs, strict=True):
-            out, err = proc.communicate(timeout=timeout)
-            done.append(subprocess.CompletedProcess(argv, proc.returncode, out, err))
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
-    return done
+    """:func:`tjd` for each of ``argvs``, side by side (conftest.run_each)."""
+    return run_each([[sys.executable, "-m", "tjd", *argv] for argv in argvs], cwd, timeout)
 
 
 @pytest.fixture

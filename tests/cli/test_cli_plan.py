@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_each
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "configs" / "paper-3dof.yaml"
@@ -49,15 +50,22 @@ def test_method_and_budget_overrides(tmp_path):
 
 
 def test_invalid_input_exits_2_naming_the_field(tmp_path):
-    out = tjd("plan", str(PAPER), "--set", "limits.velocity.1=-1")
-    assert out.returncode == 2
-    assert "/limits/velocity/1" in out.stderr and "> 0" in out.stderr
     bad = tmp_path / "bad.json"
     bad.write_text("{nope")
-    out = tjd("plan", str(bad))
-    assert out.returncode == 2 and "cannot parse" in out.stderr
-    out = tjd("plan", str(tmp_path / "missing.yaml"))
-    assert out.returncode == 2 and "cannot read" in out.stderr
+    negative, unparsable, missing = run_each(  # three fresh processes, side by side
+        [
+            [sys.executable, "-m", "tjd", "plan", *args]
+            for args in (
+                [str(PAPER), "--set", "limits.velocity.1=-1"],
+                [str(bad)],
+                [str(tmp_path / "missing.yaml")],
+            )
+        ]
+    )
+    assert negative.returncode == 2
+    assert "/limits/velocity/1" in negative.stderr and "> 0" in negative.stderr
+    assert unparsable.returncode == 2 and "cannot parse" in unparsable.stderr
+    assert missing.returncode == 2 and "cannot read" in missing.stderr
 
 
 def test_infeasible_exits_1(tmp_path):
