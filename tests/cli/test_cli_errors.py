@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_each
 
 from tests.integration._support import free_port
 
@@ -29,6 +30,13 @@ def tjd(*args: str, cwd: Path, timeout: float = 60) -> subprocess.CompletedProce
         cwd=cwd,
         stdin=subprocess.DEVNULL,
     )
+
+
+def tjd_each(
+    argvs: list[list[str]], cwd: Path, timeout: float = 60
+) -> list[subprocess.CompletedProcess]:
+    """:func:`tjd` for each of ``argvs``, side by side (conftest.run_each)."""
+    return run_each([[sys.executable, "-m", "tjd", *argv] for argv in argvs], cwd, timeout)
 
 
 @pytest.fixture
@@ -116,19 +124,18 @@ def test_a_mistake_is_one_line_and_exit_2(
 
 
 def test_a_mistake_from_the_shell_has_no_traceback(files: Path) -> None:
-    for argv in (
+    argvs = [
         ["send", "list.yaml"],
         ["plot", PAPER, "--out", "no-such-dir/x.png"],
         ["demo", "--dir", "empty.yaml/x"],
-    ):
-        out = tjd(*argv, cwd=files)
+    ]
+    for out in tjd_each(argvs, cwd=files):
         assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
         assert len(out.stderr.strip().splitlines()) == 1 and out.stdout == "", out.stderr
 
 
 def test_a_missing_task_file_is_not_invalid_json(files: Path) -> None:
-    for command in ("plan", "send", "plot"):
-        out = tjd(command, "missing.yaml", cwd=files)
+    for out in tjd_each([[command, "missing.yaml"] for command in ("plan", "send", "plot")], files):
         assert (
             out.returncode == 2 and "invalid_json" not in out.stderr and "cannot read" in out.stderr
         ), out.stderr
