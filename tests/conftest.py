@@ -30,6 +30,13 @@ PAPER_TASK = {
 }
 
 
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto`` (pyproject.toml): one test process per CPU this process may run on, so
+    that ``taskset -c 0 pytest`` runs one, as before (psutil, where installed, would count
+    the machine's CPUs instead)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 @pytest.fixture
 def paper_task() -> dict:
     return copy.deepcopy(PAPER_TASK)
