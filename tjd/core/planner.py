@@ -16,7 +16,6 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ..errors import ErrorCode, InfeasibleError, InputError, TjdError
-from ..resources import config_path
 from .decode import decode_task
 from .free_knots import refine_with_free_knots
 from .knots import knot_layout
@@ -34,8 +33,7 @@ from .solvers.simultaneous import (
 )
 from .solvers.start import local_start
 from .spline import KnotStates
-from .task import METHODS, Task, TaskDefaults, Weights
-from .taskfile import read_task_file
+from .task import METHODS, Task, TaskDefaults
 from .trajectory import Trajectory
 from .unplanned import unplanned
 from .verify import verify_trajectory
@@ -49,7 +47,6 @@ __all__ = [
     "plan",
     "plan_built",
     "plan_payload",
-    "warm_up",
 ]
 
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
@@ -436,29 +433,6 @@ def _multi_start(
         if k == 0 and settled is not None and settled(result):
             break
     return converged, iterations
-
-
-def warm_up() -> None:
-    """Plan the embedded paper task, with and without a jerk weight and with
-    position limits, once.
-
-    The solvers of the simultaneous formulation are built per problem
-    structure and cached (a build costs tens of ms, 165 ms with position
-    limits); a daemon worker calls this before the daemon reports ready so
-    that its first plan of those shapes, the demo's, the examples' and a
-    real arm's (which has position limits), pays no build.
-    """
-    task = Task.from_dict(read_task_file(config_path("paper-3dof.yaml")))
-    reach = float(np.max(np.abs(task.waypoints))) + 180.0  # limits that do not bind
-    limited = replace(
-        task.limits,
-        position_min=np.full(task.n_joints, -reach),
-        position_max=np.full(task.n_joints, reach),
-    )
-    for jerk_weight in (task.weights.jerk, 0.0):
-        weighted = task.with_changes(weights=Weights(task.weights.time, jerk_weight))
-        plan(weighted.with_changes(budget_ms=10_000.0))
-    plan(task.with_changes(limits=limited, budget_ms=10_000.0))
 
 
 def plan_payload(

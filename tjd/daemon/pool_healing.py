@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ..core.solution import Solution
+from ..core.task import TaskDefaults
 from ..errors import ErrorCode
 from .pool_timing import Guards
 from .support import error_solution
@@ -37,11 +38,17 @@ class PoolHealing:
     _stop: bool
     _ctx: Any
     _job_fn: Callable[..., Any]
+    defaults: TaskDefaults | None
     guards: Guards
     on_beat: Callable[[], None] | None
     restarts: int
     overruns: int
     build_timeouts: int
+
+    def _spawn(self) -> WorkerHandle:
+        """A new worker, warmed up for the free knots the defaults plan with."""
+        free_knots = self.defaults.free_knots if self.defaults is not None else 0
+        return WorkerHandle.spawn(self._ctx, self._job_fn, free_knots)
 
     def _receive(self, w: WorkerHandle) -> None:  # pragma: no cover - the pool's
         raise NotImplementedError
@@ -62,7 +69,7 @@ class PoolHealing:
         for i, w in enumerate(self._slots):
             if w is None and now >= self._respawn_at[i] and not self._stop:
                 try:
-                    new = WorkerHandle.spawn(self._ctx, self._job_fn)
+                    new = self._spawn()
                 except Exception as exc:  # pragma: no cover - cannot spawn at all
                     log.critical("cannot start a planner worker: %s", exc)
                     self._respawn_at[i] = now + RESPAWN_BACKOFF_S

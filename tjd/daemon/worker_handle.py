@@ -48,8 +48,9 @@ class WorkerHandle:
         return self.ready and self.job is None and not self.pinged and self.build is None
 
     @classmethod
-    def spawn(cls, ctx: Any, job_fn: Callable[..., Any]) -> WorkerHandle:
-        """Start a worker process running ``job_fn`` for each job (``ctx``: a spawn context)."""
+    def spawn(cls, ctx: Any, job_fn: Callable[..., Any], free_knots: int = 0) -> WorkerHandle:
+        """Start a worker process running ``job_fn`` for each job (``ctx``: a spawn context),
+        its solvers warmed up for ``free_knots`` per gap too (:func:`~tjd.core.planner.warm_up`)."""
         # One BLAS thread per worker: OpenBLAS threads busy-wait, and on a small
         # machine they would compete with the setpoint loop. Spawned children
         # inherit the environment; users may still override these variables.
@@ -57,7 +58,7 @@ class WorkerHandle:
             os.environ.setdefault(var, "1")
         parent, child = ctx.Pipe(duplex=True)
         proc = ctx.Process(
-            target=worker_main, args=(child, job_fn), name="tjd-planner", daemon=True
+            target=worker_main, args=(child, job_fn, free_knots), name="tjd-planner", daemon=True
         )
         proc.start()
         child.close()

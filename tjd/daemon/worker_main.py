@@ -14,9 +14,10 @@ from collections.abc import Callable, Mapping
 from multiprocessing.connection import Connection
 from typing import Any, NamedTuple
 
-from ..core.planner import plan_payload, warm_up
+from ..core.planner import plan_payload
 from ..core.solvers.simultaneous import build_wanted, wanted_builds
 from ..core.task import TaskDefaults
+from ..core.warm_up import warm_up
 
 __all__ = ["WORKER_NICE", "BuildNotice", "plan_job", "worker_main"]
 
@@ -34,10 +35,10 @@ class BuildNotice(NamedTuple):
     shapes: str
 
 
-def _worker_init() -> None:
-    # Import the planning stack and build the paper shape's solvers once per
-    # worker so the first job is not slow; ignore SIGINT: the daemon stops
-    # its workers itself on shutdown.
+def _worker_init(free_knots: int) -> None:
+    # Import the planning stack and build the paper shape's solvers (with the
+    # config's free knots) once per worker so the first job is not slow;
+    # ignore SIGINT: the daemon stops its workers itself on shutdown.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:  # whatever thread spawned it: planning never competes with the stream as real-time
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -47,17 +48,21 @@ def _worker_init() -> None:
         os.nice(WORKER_NICE)
     except OSError:  # pragma: no cover - not permitted: plan at normal priority
         pass
-    warm_up()
+    warm_up(free_knots)
 
 
-def worker_main(conn: Connection, job_fn: Callable[..., dict[str, Any]]) -> None:
+def worker_main(
+    conn: Connection, job_fn: Callable[..., dict[str, Any]], free_knots: int = 0
+) -> None:
     """A worker's life: ``("ready", pid)``, then one answer per request until EOF or None.
 
     Requests: ``("ping",)`` -> ``("pong", pid)``; ``("job", payload, defaults)``
     -> ``("ok", solution_dict)`` (the wire Solution) or ``("error", text)``, between
     ``("building", BuildNotice)`` and ``("built", pid)`` when solvers are built after it.
+    ``free_knots``: the config's default (``planner.free_knots``), warmed up before
+    ``ready`` too.
     """
-    _worker_init()
+    _worker_init(free_knots)
     conn.send(("ready", os.getpid()))
     while True:
         try:

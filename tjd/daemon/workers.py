@@ -153,7 +153,7 @@ class PlannerPool(PoolHealing):
     def start(self, timeout_s: float = 60.0) -> None:
         """Spawn and warm up all workers (blocking), then start the dispatcher."""
         for i in range(self.workers):
-            self._slots[i] = WorkerHandle.spawn(self._ctx, self._job_fn)
+            self._slots[i] = self._spawn()
         deadline = time.monotonic() + timeout_s
         for w in self._slots:
             assert w is not None

@@ -148,9 +148,10 @@ def build_wanted() -> int:
     return solvers.build_wanted()
 
 
-def warm_up(problem: Problem) -> StructureKey:
-    """Build (and cache) the solver for ``problem``'s structure ahead of time."""
-    key = structure_key(problem)
+def warm_up(problem: Problem, free_knots: int = 0) -> StructureKey:
+    """Build (and cache) the solver for ``problem``'s structure with ``free_knots`` per
+    gap ahead of time."""
+    key = structure_key(problem, free_knots)
     _built(key)
     return key
 
