@@ -1,9 +1,8 @@
-"""The JSON Schemas in schemas/ are valid 2020-12 schemas and accept/reject the right messages."""
+"""The JSON Schemas in schemas/ are valid 2020-12 schemas and accept the right messages
+(those they must reject: test_schemas_bad_messages.py)."""
 
 from __future__ import annotations
 
-import base64
-import copy
 import json
 from typing import Any
 
@@ -11,6 +10,15 @@ import pytest
 
 jsonschema = pytest.importorskip("jsonschema")
 
+from tests._schema_examples import (  # noqa: E402
+    REJECTED,
+    REJECTED_SOLUTION,
+    SETPOINT,
+    SOLUTION,
+    STATUS,
+    TASK,
+    with_value,
+)
 from tjd import resources, schemas  # noqa: E402
 from tjd.errors import TjdError  # noqa: E402
 
@@ -22,117 +30,6 @@ TITLES = {
     "rejected": "tjd.Rejected",
 }
 
-# docs/contracts.md examples (the setpoint's "..." filled in).
-TASK = {
-    "id": "pick-42",
-    "joints": ["j1", "j2", "j3"],
-    "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-    "limits": {
-        "velocity": [100, 95, 100],
-        "acceleration": [70, 75, 75],
-        "jerk": [400, 400, 400],
-        "position_min": [-170, -120, -170],
-        "position_max": [170, 120, 170],
-    },
-    "weights": {"time": 1.0, "jerk": 0.02},
-    "min_interval": 0.01,
-    "method": "sqp",
-    "budget_ms": 100,
-    "mode": "queue",
-}
-
-SOLUTION = {
-    "task_id": "pick-42",
-    "status": "optimal",
-    "error": None,
-    "joints": ["j1", "j2", "j3"],
-    "intervals": [0.761, 1.9649, 1.8686, 1.6248, 1.031],
-    "knot_times": [0, 0.761, 2.7259, 4.5945, 6.2193, 7.2503],
-    "knots": [
-        [120, -10, 0],
-        [118.716, -4.986, -1.937],
-        [90, 60, -20],
-        [45, 40, 30],
-        [4.451, 91.745, 66.616],
-        [0, 100, 70],
-    ],
-    "knot_accelerations": [
-        [0, 0, 0],
-        [-10.1, 25.3, -7.4],
-        [-20.5, 12.0, 5.2],
-        [3.3, -40.1, 20.0],
-        [15.0, -30.2, -12.1],
-        [0, 0, 0],
-    ],
-    "duration": 7.2503,
-    "objective": 9.6671,
-    "peak": {
-        "velocity": [29.474, 42.776, 33.979],
-        "acceleration": [25.123, 64.291, 35.385],
-        "jerk": [24.368, 68.249, 28.222],
-    },
-    "method": "sqp",
-    "iterations": 17,
-    "solve_ms": 0.9,
-    "start_stamp_ns": None,
-}
-
-REJECTED_SOLUTION = {
-    "task_id": "pick-42",
-    "status": "rejected",
-    "error": {
-        "code": "invalid_value",
-        "message": "must be > 0, got -1.0",
-        "path": "/limits/velocity/1",
-    },
-    "joints": ["j1", "j2", "j3"],
-    "intervals": None,
-    "knot_times": None,
-    "knots": None,
-    "knot_accelerations": None,
-    "duration": None,
-    "objective": None,
-    "peak": None,
-    "method": None,
-    "iterations": None,
-    "solve_ms": None,
-    "start_stamp_ns": None,
-}
-
-SETPOINT = {
-    "seq": 1234,
-    "stamp_ns": 1765000000000000000,
-    "task_id": "pick-42",
-    "t": 0.124,
-    "joints": ["j1", "j2", "j3"],
-    "position": [119.9, -9.8, -0.1],
-    "velocity": [-1.5, 3.0, -1.1],
-    "acceleration": [-12.0, 24.1, -9.0],
-}
-
-STATUS = {
-    "stamp_ns": 1765000000000000000,
-    "state": "moving",
-    "active_task": "pick-42",
-    "queued": 1,
-    "tasks_received": 3,
-    "tasks_rejected": 1,
-    "tasks_completed": 1,
-    "setpoints_published": 12345,
-    "deadline_misses": 0,
-    "max_lateness_us": 412.5,
-    "recording": "/var/lib/tjd/recordings/tjd-20261212T132700Z.mcap",
-    "recording_error": None,
-    "version": "0.1.0",
-}
-
-REJECTED = {
-    "stamp_ns": 1765000000000000000,
-    "key": "tjd/arm/task",
-    "payload_base64": base64.b64encode(b"{not json").decode("ascii"),
-    "error": {"code": "invalid_json", "message": "Expecting property name at char 1", "path": ""},
-}
-
 GOOD: dict[str, list[dict[str, Any]]] = {
     "task": [TASK],
     "solution": [SOLUTION, REJECTED_SOLUTION],
@@ -140,31 +37,6 @@ GOOD: dict[str, list[dict[str, Any]]] = {
     "status": [STATUS],
     "rejected": [REJECTED],
 }
-
-
-def _set(message: dict[str, Any], pointer: str, value: Any) -> dict[str, Any]:
-    """A deep copy of ``message`` with the JSON pointer ``pointer`` set to ``value``."""
-    out = copy.deepcopy(message)
-    parts = pointer.strip("/").split("/")
-    node: Any = out
-    for part in parts[:-1]:
-        node = node[int(part)] if isinstance(node, list) else node[part]
-    last = parts[-1]
-    if isinstance(node, list):
-        node[int(last)] = value
-    else:
-        node[last] = value
-    return out
-
-
-def _drop(message: dict[str, Any], pointer: str) -> dict[str, Any]:
-    out = copy.deepcopy(message)
-    parts = pointer.strip("/").split("/")
-    node: Any = out
-    for part in parts[:-1]:
-        node = node[part]
-    del node[parts[-1]]
-    return out
 
 
 # --------------------------------------------------------------------------- #
@@ -326,7 +198,7 @@ def test_setpoint_idle_and_infeasible_solution() -> None:
     )
     schemas.validate(
         "solution",
-        _set(
+        with_value(
             SOLUTION,
             "/peak",
             dict(SOLUTION["peak"], position_min=[0, -10, -20], position_max=[120, 100, 70]),
@@ -371,103 +243,6 @@ def test_status_stream_fields() -> None:
     ):
         with pytest.raises(jsonschema.ValidationError):
             schemas.validate("status", bad)
-
-
-# --------------------------------------------------------------------------- #
-# broken messages
-
-
-BAD_TASKS = [
-    ("missing id", _drop(TASK, "/id")),
-    ("missing limits", _drop(TASK, "/limits")),
-    ("missing velocity limit", _drop(TASK, "/limits/velocity")),
-    ("extra root key", dict(TASK, speed=3)),
-    ("extra limits key", _set(TASK, "/limits/torque", [1, 2, 3])),
-    ("extra weights key", _set(TASK, "/weights/energy", 1.0)),
-    ("extra start key", dict(TASK, start={"velocity": [0, 0, 0], "position": [0, 0, 0]})),
-    ("empty id", dict(TASK, id="")),
-    ("long id", dict(TASK, id="x" * 257)),
-    ("id not string", dict(TASK, id=42)),
-    ("no joints", dict(TASK, joints=[])),
-    ("duplicate joints", dict(TASK, joints=["j1", "j1", "j3"])),
-    ("empty joint name", dict(TASK, joints=["j1", "", "j3"])),
-    ("one waypoint", dict(TASK, waypoints=[[0, 0, 0]])),
-    ("empty waypoint row", dict(TASK, waypoints=[[0, 0, 0], []])),
-    ("string in waypoint", _set(TASK, "/waypoints/1/2", "20")),
-    ("bool in waypoint", _set(TASK, "/waypoints/1/2", True)),
-    ("zero velocity", _set(TASK, "/limits/velocity/1", 0)),
-    ("negative acceleration", _set(TASK, "/limits/acceleration/0", -1)),
-    ("zero jerk", _set(TASK, "/limits/jerk/2", 0)),
-    ("negative weight", _set(TASK, "/weights/time", -0.1)),
-    ("zero min_interval", dict(TASK, min_interval=0)),
-    ("zero budget", dict(TASK, budget_ms=0)),
-    ("wrong method", dict(TASK, method="slsqp")),
-    ("wrong mode", dict(TASK, mode="append")),
-    ("negative seed", dict(TASK, seed=-1)),
-    ("float seed", dict(TASK, seed=1.5)),
-    ("not an object", [TASK]),
-]
-
-
-@pytest.mark.parametrize("message", [m for _, m in BAD_TASKS], ids=[n for n, _ in BAD_TASKS])
-def test_bad_tasks_fail(message: Any) -> None:
-    with pytest.raises(jsonschema.ValidationError):
-        schemas.validate("task", message)
-
-
-BAD_SOLUTIONS = [
-    ("wrong status", dict(SOLUTION, status="done")),
-    ("missing key", _drop(SOLUTION, "/knot_accelerations")),
-    ("extra key", dict(SOLUTION, cost=1.0)),
-    ("optimal with error", dict(SOLUTION, error={"code": "internal", "message": "x", "path": ""})),
-    ("optimal without intervals", dict(SOLUTION, intervals=None)),
-    ("rejected without error", dict(REJECTED_SOLUTION, error=None)),
-    ("infeasible without error", dict(REJECTED_SOLUTION, status="infeasible", error=None)),
-    ("rejected with trajectory", dict(REJECTED_SOLUTION, intervals=[1.0, 1.0, 1.0])),
-    ("unknown error code", _set(REJECTED_SOLUTION, "/error/code", "bad_request")),
-    ("error missing path", _drop(REJECTED_SOLUTION, "/error/path")),
-    ("error extra key", _set(REJECTED_SOLUTION, "/error/detail", "x")),
-    ("peak missing jerk", _drop(SOLUTION, "/peak/jerk")),
-    ("peak extra key", _set(SOLUTION, "/peak/torque", [1, 2, 3])),
-    ("non-integer iterations", dict(SOLUTION, iterations=1.5)),
-    ("string start stamp", dict(SOLUTION, start_stamp_ns="now")),
-    ("negative interval", _set(SOLUTION, "/intervals/0", -0.5)),
-    ("task_id number", dict(SOLUTION, task_id=42)),
-]
-
-
-@pytest.mark.parametrize(
-    "message", [m for _, m in BAD_SOLUTIONS], ids=[n for n, _ in BAD_SOLUTIONS]
-)
-def test_bad_solutions_fail(message: Any) -> None:
-    with pytest.raises(jsonschema.ValidationError):
-        schemas.validate("solution", message)
-
-
-BAD_OTHERS = [
-    ("setpoint", "negative seq", dict(SETPOINT, seq=-1)),
-    ("setpoint", "float stamp", dict(SETPOINT, stamp_ns=1.5)),
-    ("setpoint", "missing t", _drop(SETPOINT, "/t")),
-    ("setpoint", "extra key", dict(SETPOINT, jerk=[0, 0, 0])),
-    ("setpoint", "string in position", _set(SETPOINT, "/position/0", "1")),
-    ("status", "wrong state", dict(STATUS, state="running")),
-    ("status", "missing version", _drop(STATUS, "/version")),
-    ("status", "negative queued", dict(STATUS, queued=-1)),
-    ("status", "negative lateness", dict(STATUS, max_lateness_us=-3.0)),
-    ("status", "recording number", dict(STATUS, recording=3)),
-    ("rejected", "missing key", _drop(REJECTED, "/key")),
-    ("rejected", "not base64", dict(REJECTED, payload_base64="{not json")),
-    ("rejected", "unknown code", _set(REJECTED, "/error/code", "garbage")),
-    ("rejected", "error missing message", _drop(REJECTED, "/error/message")),
-]
-
-
-@pytest.mark.parametrize(
-    "name, message", [(n, m) for n, _, m in BAD_OTHERS], ids=[f"{n}-{d}" for n, d, _ in BAD_OTHERS]
-)
-def test_bad_other_messages_fail(name: str, message: Any) -> None:
-    with pytest.raises(jsonschema.ValidationError):
-        schemas.validate(name, message)
 
 
 def test_installed_copy_is_preferred_and_missing_files_reported(tmp_path, monkeypatch) -> None:

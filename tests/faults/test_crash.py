@@ -22,9 +22,10 @@ from typing import Any
 import pytest
 
 from tests.integration._support import ROOT, quick_task, wait_idle, wait_recording_synced_after
+from tjd.client import Client
 from tjd.recording import read_recording, recording_files
 
-from .conftest import round_trip_task
+from .conftest import GroupDaemon, round_trip_task
 
 pytestmark = pytest.mark.integration
 
@@ -72,27 +73,10 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
     answered[warm["task_id"]] = time.monotonic()
     wait_idle(client)
     with client.subscribe_setpoints() as sps:
-        move_id = None
+        move_id = move_end = None
         if phase != "recording":
-            # A slow move (~11 s): the traffic below ends long before it, even on a loaded machine.
-            move = quick_task("crash-move", [[0, 0], [80, 80], [0, 0]])
-            move["limits"]["velocity"] = [15.0, 15.0]
-            sol = client.execute(move, timeout_s=10)
-            assert sol["status"] in ("optimal", "feasible"), sol
-            answered[move["id"]] = time.monotonic()
-            move_id = move["id"]
-            assert sol["duration"] > 8.0, sol["duration"]
-            move_end = time.monotonic() + sol["duration"] - 2.0
-        t_end = time.monotonic() + TRAFFIC_S
-        n = 0
-        while time.monotonic() < t_end or n < MIN_TASKS:
-            if move_id is not None and time.monotonic() > move_end:
-                break  # keep the kill mid-move; too few tasks then fail below, saying so
-            tid, task = _traffic(client, n, phase != "recording")
-            sol = client.execute(task, timeout_s=10)
-            assert sol["task_id"] == tid, sol
-            answered[tid] = time.monotonic()
-            n += 1
+            move_id, move_end = _start_slow_move(client, answered)
+        _answer_traffic(client, answered, move_end)
         # The daemon records a Solution before it publishes it: once the recording has
         # synced past now, every answer received so far is on disk.
         wait_recording_synced_after(client, time.time_ns())
@@ -107,6 +91,46 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
     else:
         assert last["task_id"] is None, f"not idle at the kill: {last}"
 
+    dead_files = _kill_the_group(d, recdir)
+    _assert_a_restart_records_to_a_new_file(daemon_factory, sets, recdir, dead_files)
+    early = {tid for tid, t in answered.items() if t < t_synced}  # all answered, in fact
+    _assert_answered_tasks_recorded(dead_files, early, phase)
+    _assert_replay_reads_the_recovered_file(dead_files)
+
+
+def _start_slow_move(client: Client, answered: dict[str, float]) -> tuple[str, float]:
+    """Execute a slow move (~11 s): the traffic after it ends long before it, even on a loaded
+    machine. Returns its id and the monotonic time 2 s before its end."""
+    move = quick_task("crash-move", [[0, 0], [80, 80], [0, 0]])
+    move["limits"]["velocity"] = [15.0, 15.0]
+    sol = client.execute(move, timeout_s=10)
+    assert sol["status"] in ("optimal", "feasible"), sol
+    answered[move["id"]] = time.monotonic()
+    move_id = move["id"]
+    assert sol["duration"] > 8.0, sol["duration"]
+    move_end = time.monotonic() + sol["duration"] - 2.0
+    return move_id, move_end
+
+
+def _answer_traffic(client: Client, answered: dict[str, float], move_end: float | None) -> None:
+    """Execute tasks (:func:`_traffic`) for ``TRAFFIC_S`` and at least ``MIN_TASKS`` of them,
+    each answered for its id; while a move runs (``move_end`` not None), queued round trips
+    among them, and never past ``move_end``."""
+    t_end = time.monotonic() + TRAFFIC_S
+    n = 0
+    while time.monotonic() < t_end or n < MIN_TASKS:
+        if move_end is not None and time.monotonic() > move_end:
+            break  # keep the kill mid-move; too few tasks then fail below, saying so
+        tid, task = _traffic(client, n, move_end is not None)
+        sol = client.execute(task, timeout_s=10)
+        assert sol["task_id"] == tid, sol
+        answered[tid] = time.monotonic()
+        n += 1
+
+
+def _kill_the_group(d: GroupDaemon, recdir: Path) -> list[Path]:
+    """``kill -9`` the daemon's process group: nothing of it survives, and it left a recording
+    (returned: its files)."""
     d.kill_group(signal.SIGKILL)
     assert d.proc.returncode == -signal.SIGKILL
     deadline = time.monotonic() + 5
@@ -115,8 +139,13 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
     assert not d.group_alive(), "a planner worker survived the kill of its process group"
     dead_files = recording_files(recdir)
     assert dead_files, "the killed daemon left no recording"
+    return dead_files
 
-    # A new daemon on the same directory starts, serves, and leaves the old file alone.
+
+def _assert_a_restart_records_to_a_new_file(
+    daemon_factory: Any, sets: list[str], recdir: Path, dead_files: list[Path]
+) -> None:
+    """A new daemon on the same directory starts, serves, and leaves the old files alone."""
     _d2, client2 = daemon_factory(sets=sets)
     sol = client2.plan(quick_task("after-restart", [[0, 0], [10, 10]]), timeout_s=10)
     assert sol["status"] in ("optimal", "feasible")
@@ -124,6 +153,11 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
         "the restarted daemon records to a new file"
     )
 
+
+def _assert_answered_tasks_recorded(dead_files: list[Path], early: set[str], phase: str) -> None:
+    """The killed daemon's last file is recovered (the rotated ones were finished), and its
+    files hold every task and Solution of ``early`` (answered before the last sync), and
+    setpoints."""
     last_file = dead_files[-1]
     rec = read_recording(last_file)
     assert rec.recovered, f"{rec.describe()} (a kill -9 cannot have finished the file)"
@@ -139,7 +173,6 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
         recorded_tasks |= {m.get("id") for _, _, m in r.by_topic("/tjd/task")}
         recorded_solutions |= {m.get("task_id") for _, _, m in r.by_topic("/tjd/solution")}
         setpoints += len(r.by_topic("/tjd/setpoint"))
-    early = {tid for tid, t in answered.items() if t < t_synced}  # all answered, in fact
     assert len(early) >= 20, (
         f"too few tasks answered before the kill to mean anything: {len(early)}"
     )
@@ -154,6 +187,10 @@ def test_kill9_then_restart_recovers_and_loses_no_answered_task(
     )
     assert setpoints > 0, "setpoints were recorded before the kill"
 
+
+def _assert_replay_reads_the_recovered_file(dead_files: list[Path]) -> None:
+    """``tjd replay`` of the killed daemon's files exits 0 and says the last one was recovered."""
+    last_file = dead_files[-1]
     proc = subprocess.run(
         [sys.executable, "-m", "tjd", "replay", *map(str, dead_files)],
         cwd=str(ROOT),

@@ -36,12 +36,7 @@ def test_burst_of_2000_tasks(daemon_factory) -> None:
     rss_before = rss_kb(d.proc.pid)
     st0 = fresh_status(client, time.time_ns())
 
-    tasks = []
-    for i in range(BURST):
-        if i % 2:  # valid, but not where the robot is
-            tasks.append(quick_task(f"load-{i}", [[5.0, 5.0], [0.0, 0.0]]))
-        else:  # valid and chainable: home -> small step -> home
-            tasks.append(round_trip_task(f"load-{i}", [1.0 + (i % 7), -1.0], budget_ms=30))
+    tasks = _burst_tasks()
     ids = {t["id"] for t in tasks}
 
     sps = client.subscribe_setpoints()
@@ -54,27 +49,13 @@ def test_burst_of_2000_tasks(daemon_factory) -> None:
         for t in tasks:
             client.put_task(t)
         t_burst = time.monotonic() - t0
-        # Collect one Solution per task (bounded wait).
-        got: dict[str, list[dict]] = collections.defaultdict(list)
         deadline = time.monotonic() + 60
-        while len(got) < BURST and time.monotonic() < deadline:
-            try:
-                s = sols.get(max(0.01, deadline - time.monotonic()))
-            except Exception:
-                break
-            got[s["task_id"]].append(s)
+        got = _one_solution_each(sols, ids, deadline)
         t_solutions = time.monotonic() - t0
-        missing = ids - set(got)
-        assert not missing, f"{len(missing)} tasks got no Solution (e.g. {sorted(missing)[:5]})"
         # Keep streaming 0.5 s past the last Solution: a late duplicate would show, and
         # the setpoints must cover the whole burst on the wall clock.
         wall_end = time.time_ns() + 500_000_000
-        setpoints = pre
-        while time.monotonic() < deadline + 5:
-            sp = sps.get(2.0)
-            setpoints.append(sp)
-            if sp["stamp_ns"] >= wall_end:
-                break
+        setpoints = pre + _setpoints_until(sps, wall_end, deadline + 5)
         for s in sols.drain():
             got[s["task_id"]].append(s)
         rss_after = rss_kb(d.proc.pid)
@@ -83,6 +64,73 @@ def test_burst_of_2000_tasks(daemon_factory) -> None:
         for sub in (sps, sts, sols):
             sub.close()
 
+    verdicts = _assert_one_right_verdict_each(got, ids, t_burst)
+    busy = verdicts["busy"]
+    peak_queued = _assert_queue_bounded(statuses)
+    st = fresh_status(client, time.time_ns(), until=lambda s: s["tasks_received"] >= BURST + 1)
+    assert st["tasks_received"] == BURST + 1, st  # + the warm-up
+    assert st["tasks_rejected"] == busy + verdicts["start_mismatch"], (st, verdicts)
+
+    # Setpoint rate held through the burst: no gap, exactly periodic, and it ran the whole time.
+    assert_contiguous(setpoints)
+    assert setpoints[0]["stamp_ns"] <= wall0 and setpoints[-1]["stamp_ns"] >= wall_end, (
+        "setpoints cover the burst"
+    )
+    assert rss_after - rss_before < RSS_GROWTH_KB, f"VmRSS grew {rss_before} -> {rss_after} kB"
+    assert d.proc.poll() is None
+    print(
+        f"burst {BURST} puts in {t_burst:.2f} s, all Solutions after {t_solutions:.2f} s: "
+        f"{dict(verdicts)}; peak Status queued {peak_queued}; "
+        f"{len(setpoints)} setpoints, no gap; VmRSS {rss_before} -> {rss_after} kB; "
+        f"deadline_misses {st0['deadline_misses']} -> {st['deadline_misses']}, "
+        f"max lateness {st['max_lateness_us']:.0f} us"
+    )
+
+
+def _burst_tasks() -> list[dict[str, Any]]:
+    """The burst: ``BURST`` tasks, every other one valid but not starting where the robot is."""
+    tasks = []
+    for i in range(BURST):
+        if i % 2:  # valid, but not where the robot is
+            tasks.append(quick_task(f"load-{i}", [[5.0, 5.0], [0.0, 0.0]]))
+        else:  # valid and chainable: home -> small step -> home
+            tasks.append(round_trip_task(f"load-{i}", [1.0 + (i % 7), -1.0], budget_ms=30))
+    return tasks
+
+
+def _one_solution_each(sols: Any, ids: set[str], deadline: float) -> dict[str, list[dict]]:
+    """The Solutions received, by task id, until each of ``ids`` has one (or the monotonic
+    ``deadline`` passed): none may be missing."""
+    got: dict[str, list[dict]] = collections.defaultdict(list)
+    while len(got) < len(ids) and time.monotonic() < deadline:
+        try:
+            s = sols.get(max(0.01, deadline - time.monotonic()))
+        except Exception:
+            break
+        got[s["task_id"]].append(s)
+    missing = ids - set(got)
+    assert not missing, f"{len(missing)} tasks got no Solution (e.g. {sorted(missing)[:5]})"
+    return got
+
+
+def _setpoints_until(sps: Any, wall_end: int, give_up: float) -> list[dict[str, Any]]:
+    """The setpoints received until one stamped at ``wall_end`` [ns] or later (or until the
+    monotonic time ``give_up``)."""
+    setpoints = []
+    while time.monotonic() < give_up:
+        sp = sps.get(2.0)
+        setpoints.append(sp)
+        if sp["stamp_ns"] >= wall_end:
+            break
+    return setpoints
+
+
+def _assert_one_right_verdict_each(
+    got: dict[str, list[dict]], ids: set[str], t_burst: float
+) -> collections.Counter[str]:
+    """Exactly one Solution per task of the burst, none for another id: at least the first
+    ``QUEUE_MAX`` admitted and at least half ``busy``, a wrong start never accepted, a right
+    one planned unless ``busy``. Returns how many got each verdict (status or error code)."""
     dup = {k: len(v) for k, v in got.items() if len(v) != 1}
     assert not dup, f"tasks with more than one Solution: {dict(list(dup.items())[:5])}"
     assert set(got) == ids, f"Solutions for unknown ids: {sorted(set(got) - ids)[:5]}"
@@ -104,30 +152,16 @@ def test_burst_of_2000_tasks(daemon_factory) -> None:
             raise AssertionError(f"a task with the wrong start was accepted: {s}")
         if not i % 2 and s["status"] not in ("optimal", "feasible"):
             assert s["error"]["code"] == "busy", s
+    return verdicts
 
-    # Queue bounded in every Status published during the burst.
+
+def _assert_queue_bounded(statuses: list[dict[str, Any]]) -> int:
+    """Queue bounded in every Status published during the burst; returns its peak."""
     assert statuses, "no Status during the burst"
     peak_queued = max(st["queued"] for st in statuses)
     assert peak_queued <= QUEUE_MAX, f"Status queued {peak_queued} > stream.queue_max {QUEUE_MAX}"
     assert peak_queued > 0, "the burst never showed in Status queued"
-    st = fresh_status(client, time.time_ns(), until=lambda s: s["tasks_received"] >= BURST + 1)
-    assert st["tasks_received"] == BURST + 1, st  # + the warm-up
-    assert st["tasks_rejected"] == busy + verdicts["start_mismatch"], (st, verdicts)
-
-    # Setpoint rate held through the burst: no gap, exactly periodic, and it ran the whole time.
-    assert_contiguous(setpoints)
-    assert setpoints[0]["stamp_ns"] <= wall0 and setpoints[-1]["stamp_ns"] >= wall_end, (
-        "setpoints cover the burst"
-    )
-    assert rss_after - rss_before < RSS_GROWTH_KB, f"VmRSS grew {rss_before} -> {rss_after} kB"
-    assert d.proc.poll() is None
-    print(
-        f"burst {BURST} puts in {t_burst:.2f} s, all Solutions after {t_solutions:.2f} s: "
-        f"{dict(verdicts)}; peak Status queued {peak_queued}; "
-        f"{len(setpoints)} setpoints, no gap; VmRSS {rss_before} -> {rss_after} kB; "
-        f"deadline_misses {st0['deadline_misses']} -> {st['deadline_misses']}, "
-        f"max lateness {st['max_lateness_us']:.0f} us"
-    )
+    return peak_queued
 
 
 def _soak_checker(period_ns: int, **kwargs: object) -> object:

@@ -310,6 +310,51 @@ def dumps(obj: Any) -> str:
     return json.dumps(obj, separators=(",", ":"))
 
 
+# --------------------------------------------------------------------------- motion checks
+# (shared by test_daemon.py and test_daemon_replace.py)
+
+VMAX, AMAX, JMAX = 100.0, 500.0, 5000.0  # quick_task's limits
+
+
+def go_to(client: Client, target: list[float], task_id: str) -> dict[str, Any]:
+    """Move (queue mode) from wherever the daemon is to ``target`` and wait for the hold."""
+    pos = current_position(client, timeout_s=1.0)
+    if pos is None:  # nothing known yet: the first task defines the position
+        start = [target[0] + 1.0, target[1]]
+    else:
+        start = wait_idle(client)["position"]
+        if np.allclose(start, target):
+            return {}
+    sol = client.execute(quick_task(task_id, [start, target]), timeout_s=10)
+    assert sol["status"] in ("optimal", "feasible"), sol
+    wait_idle(client)
+    return sol
+
+
+def assert_continuous_and_within_limits(setpoints: list[dict[str, Any]]) -> None:
+    """No setpoint over quick_task's velocity and acceleration limits, and no step between two
+    setpoints more than those limits (and the jerk limit) allow in one period."""
+    dt = PERIOD_NS / 1e9
+    p = np.array([sp["position"] for sp in setpoints])
+    v = np.array([sp["velocity"] for sp in setpoints])
+    a = np.array([sp["acceleration"] for sp in setpoints])
+    tol = 1e-6
+    assert np.abs(v).max() <= VMAX + tol and np.abs(a).max() <= AMAX + tol
+    assert np.abs(np.diff(p, axis=0)).max() <= VMAX * dt + tol
+    assert np.abs(np.diff(v, axis=0)).max() <= AMAX * dt + tol
+    assert np.abs(np.diff(a, axis=0)).max() <= JMAX * dt + tol
+
+
+def missed_hand_over(sol: dict[str, Any]) -> bool:
+    """A replace whose re-plan was ready only after its hand-over (a slow machine): the
+    contract's answer is busy and the motion continues unchanged, so asking again is fair."""
+    return (
+        sol["status"] == "rejected"
+        and sol["error"]["code"] == "busy"
+        and "hand-over" in sol["error"]["message"]
+    )
+
+
 # --------------------------------------------------------------------------- fixtures
 # (registered for all tests by tests/conftest.py's pytest_plugins: a conftest.py here
 # would clash with tests/conftest.py, both imported as the module `conftest`)

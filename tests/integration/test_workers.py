@@ -70,59 +70,8 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
         pool.start()
         _warm(pool)
         got = Collector()
-        # Occupy the single worker, then queue a query and a replace: the replace goes first.
-        started = tmp_path / "first-started"
-        pool.submit(
-            {"id": "first", "sleep": 0.3, "started": str(started)},
-            budget_ms=30_000,
-            callback=got,
-            priority=PRIORITY_TASK,
-            task_id="first",
-        )
-        deadline = time.monotonic() + 30
-        while not started.exists() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert started.exists(), "the first job never started"
-        pool.submit(
-            {"id": "query", "sleep": 0.0},
-            budget_ms=30_000,
-            callback=got,
-            priority=PRIORITY_QUERY,
-            task_id="query",
-        )
-        pool.submit(
-            {"id": "replace", "sleep": 0.0},
-            budget_ms=30_000,
-            callback=got,
-            priority=PRIORITY_REPLACE,
-            task_id="replace",
-        )
-        order = [r.task_id for r in got.wait(3, 60)]
-        assert order == ["first", "replace", "query"]
-        pid = got.results[0].iterations
-
-        # A runaway job: 100 ms budget, guard 1.0 * 0.1 + 0.5 s of CPU; it spins for 30 s.
-        t0 = time.monotonic()
-        pool.submit(
-            {"id": "runaway", "sleep": 0.0, "spin": 30.0},
-            budget_ms=100,
-            callback=got,
-            priority=PRIORITY_TASK,
-            task_id="runaway",
-        )
-        res = got.wait(4, 20)[3]
-        elapsed = time.monotonic() - t0
-        assert res.task_id == "runaway" and res.status == "rejected"
-        assert res.error["code"] == "internal" and "overran its budget" in res.error["message"]
-        assert elapsed >= 0.5  # not before its guard; how long after is the machine's business
-        deadline = time.monotonic() + 30  # the answer comes first, the rebuilt pool after
-        while pool.restarts < 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert pool.overruns == 1 and pool.restarts == 1
-        # The pool works again, in a new process.
-        pool.submit({"id": "after", "sleep": 0.0}, budget_ms=30_000, callback=got, task_id="after")
-        after = got.wait(5, 60)[4]
-        assert after.task_id == "after" and after.status == "optimal" and after.iterations != pid
+        pid = _assert_a_replace_overtakes_a_query(pool, got, tmp_path / "first-started")
+        _assert_a_runaway_is_shot_and_the_pool_rebuilt(pool, got, pid)
         # Idle: pings keep the heartbeat going (beats keep coming, however slowly).
         n_beats = len(beats)
         deadline = time.monotonic() + 30
@@ -137,6 +86,68 @@ def test_priorities_guard_and_restart(tmp_path) -> None:
         and "shutting down" in late.results[0].error["message"]
     )
     pool.close()  # twice is fine
+
+
+def _assert_a_replace_overtakes_a_query(pool: PlannerPool, got: Collector, started: Path) -> int:
+    """Occupy the single worker, then queue a query and a replace: the replace goes first (the
+    first 3 answers in ``got``). Returns the worker's pid."""
+    pool.submit(
+        {"id": "first", "sleep": 0.3, "started": str(started)},
+        budget_ms=30_000,
+        callback=got,
+        priority=PRIORITY_TASK,
+        task_id="first",
+    )
+    deadline = time.monotonic() + 30
+    while not started.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert started.exists(), "the first job never started"
+    pool.submit(
+        {"id": "query", "sleep": 0.0},
+        budget_ms=30_000,
+        callback=got,
+        priority=PRIORITY_QUERY,
+        task_id="query",
+    )
+    pool.submit(
+        {"id": "replace", "sleep": 0.0},
+        budget_ms=30_000,
+        callback=got,
+        priority=PRIORITY_REPLACE,
+        task_id="replace",
+    )
+    order = [r.task_id for r in got.wait(3, 60)]
+    assert order == ["first", "replace", "query"]
+    return got.results[0].iterations
+
+
+def _assert_a_runaway_is_shot_and_the_pool_rebuilt(
+    pool: PlannerPool, got: Collector, pid: int
+) -> None:
+    """A job past its CPU allowance (the 4th answer in ``got``) is answered ``internal``, not
+    before its guard, and the pool rebuilt: the next job runs in a process other than ``pid``."""
+    # A runaway job: 100 ms budget, guard 1.0 * 0.1 + 0.5 s of CPU; it spins for 30 s.
+    t0 = time.monotonic()
+    pool.submit(
+        {"id": "runaway", "sleep": 0.0, "spin": 30.0},
+        budget_ms=100,
+        callback=got,
+        priority=PRIORITY_TASK,
+        task_id="runaway",
+    )
+    res = got.wait(4, 20)[3]
+    elapsed = time.monotonic() - t0
+    assert res.task_id == "runaway" and res.status == "rejected"
+    assert res.error["code"] == "internal" and "overran its budget" in res.error["message"]
+    assert elapsed >= 0.5  # not before its guard; how long after is the machine's business
+    deadline = time.monotonic() + 30  # the answer comes first, the rebuilt pool after
+    while pool.restarts < 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert pool.overruns == 1 and pool.restarts == 1
+    # The pool works again, in a new process.
+    pool.submit({"id": "after", "sleep": 0.0}, budget_ms=30_000, callback=got, task_id="after")
+    after = got.wait(5, 60)[4]
+    assert after.task_id == "after" and after.status == "optimal" and after.iterations != pid
 
 
 def test_real_planner_in_a_worker() -> None:

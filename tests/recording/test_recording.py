@@ -1,16 +1,12 @@
 """Recorder and reader: real MCAP files written by tjd.recording, read back with the mcap
-library."""
+library. Rotation and the total-size cap: test_recording_rotation.py; I/O errors and
+crash recovery: test_recording_faults.py."""
 
 from __future__ import annotations
 
 import base64
 import json
 import math
-import os
-import shutil
-import subprocess
-import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -19,6 +15,14 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
+from tests.recording._support import (
+    REPO,
+    setpoint_msg,
+    solution_msg,
+    status_msg,
+    task_msg,
+    wait_for,
+)
 from tjd.errors import RecordingError
 from tjd.recording import (
     SCHEMA_TITLES,
@@ -29,96 +33,10 @@ from tjd.recording import (
     recording_files,
 )
 
-REPO = Path(__file__).resolve().parents[2]
-PY = sys.executable
-
 
 def _validator(kind: str) -> jsonschema.Draft202012Validator:
     schema = json.loads((REPO / "schemas" / f"{kind}.schema.json").read_text())
     return jsonschema.Draft202012Validator(schema)
-
-
-def task_msg(i: int) -> dict:
-    return {
-        "id": f"t-{i}",
-        "joints": ["j1", "j2", "j3"],
-        "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-        "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75]},
-        "weights": {"time": 1.0, "jerk": 0.02},
-        "mode": "queue",
-    }
-
-
-def solution_msg(i: int) -> dict:
-    knots = [
-        [120, -10, 0],
-        [118.7, -4.9, -1.9],
-        [90, 60, -20],
-        [45, 40, 30],
-        [4.4, 91.7, 66.6],
-        [0, 100, 70],
-    ]
-    return {
-        "task_id": f"t-{i}",
-        "status": "optimal",
-        "error": None,
-        "joints": ["j1", "j2", "j3"],
-        "intervals": [0.761, 1.9649, 1.8686, 1.6248, 1.031],
-        "knot_times": [0, 0.761, 2.7259, 4.5945, 6.2193, 7.2503],
-        "knots": knots,
-        "knot_accelerations": [[0, 0, 0]] * 6,
-        "duration": 7.2503,
-        "objective": 9.6671,
-        "peak": {
-            "velocity": [29.4, 42.7, 33.9],
-            "acceleration": [25.1, 64.2, 35.3],
-            "jerk": [24.3, 68.2, 28.2],
-        },
-        "method": "sqp",
-        "iterations": 17,
-        "solve_ms": 0.9,
-        "start_stamp_ns": None,
-    }
-
-
-def setpoint_msg(seq: int) -> dict:
-    return {
-        "seq": seq,
-        "stamp_ns": 1_765_000_000_000_000_000 + seq * 2_000_000,
-        "task_id": "t-0",
-        "t": seq * 0.002,
-        "joints": ["j1", "j2", "j3"],
-        "position": [1.0 * seq, 2.0, 3.0],
-        "velocity": [0.0, 0.1, 0.2],
-        "acceleration": [0.0, 0.0, -0.5],
-    }
-
-
-def status_msg(i: int) -> dict:
-    return {
-        "stamp_ns": 1_765_000_000_000_000_000 + i,
-        "state": "moving",
-        "active_task": "t-0",
-        "queued": 0,
-        "tasks_received": i,
-        "tasks_rejected": 0,
-        "tasks_completed": 0,
-        "setpoints_published": i,
-        "deadline_misses": 0,
-        "max_lateness_us": 12.5,
-        "recording": "x.mcap",
-        "recording_error": None,
-        "version": "0.1.0",
-    }
-
-
-def wait_for(cond, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
 
 
 # --------------------------------------------------------------------------- round trip
@@ -274,239 +192,6 @@ def test_bad_parameters_are_named() -> None:
         Recorder("/nonexistent-never-created", flush_seconds=0)
     with pytest.raises(RecordingError, match="rotate_bytes"):
         Recorder("/nonexistent-never-created", rotate_bytes=0)
-
-
-# --------------------------------------------------------------------------- rotation, cap
-
-
-def test_rotation_by_size_gives_valid_files_whose_union_is_the_session(tmp_path: Path) -> None:
-    rotate = 120_000
-    n = 6000
-    with Recorder(tmp_path, rotate_bytes=rotate, chunk_size=16_000) as rec:
-        for i in range(n):
-            # varied payload so zstd cannot squeeze it to nothing
-            rec.record(
-                "/tjd/setpoint",
-                {"seq": i, "v": [math.sin(i * k) for k in range(1, 6)]},
-                log_time_ns=1000 + i,
-            )
-    files = recording_files(tmp_path)
-    assert len(files) >= 3
-    seen = []
-    for idx, p in enumerate(files):
-        got = read_recording(p)
-        assert not got.recovered and got.reader == "indexed"
-        assert got.metadata["file_index"] == str(idx)
-        seen += [m["seq"] for _, _, _, m in got.messages]
-        if idx < len(files) - 1:
-            # rotation happens close to the size, and not far beyond it
-            assert 0.4 * rotate < p.stat().st_size < 1.5 * rotate, p.stat().st_size
-    assert seen == list(range(n))
-
-
-def test_rotation_by_duration(tmp_path: Path) -> None:
-    now = [1_765_000_000_000_000_000]
-
-    def clock() -> int:
-        return now[0]
-
-    # short flush_seconds: the writer polls often, the test waits little
-    with Recorder(tmp_path, rotate_seconds=10.0, clock_ns=clock, flush_seconds=0.05) as rec:
-        for i in range(50):
-            rec.record("/tjd/status", {"i": i}, log_time_ns=now[0])
-            # the writer sees the new time only after writing this message
-            assert wait_for(lambda i=i: rec.written == i + 1)
-            now[0] += 1_000_000_000  # 1 s per message
-    files = recording_files(tmp_path)
-    assert len(files) == 5
-    names = [p.name for p in files]
-    assert names[0] == "tjd-20251206T054640Z-000.mcap"
-    assert names[1].startswith("tjd-20251206T054650Z-001")
-    counts = [len(read_recording(p).messages) for p in files]
-    assert counts == [10] * 5
-    seen = [m["i"] for p in files for _, _, _, m in read_recording(p).messages]
-    assert seen == list(range(50))
-
-
-def test_total_size_cap_deletes_the_oldest(tmp_path: Path) -> None:
-    rotate = 100_000
-    cap = 350_000
-    with Recorder(tmp_path, rotate_bytes=rotate, max_total_bytes=cap, chunk_size=16_000) as rec:
-        for i in range(12_000):
-            rec.record(
-                "/tjd/setpoint",
-                {"seq": i, "v": [math.cos(i * k) for k in range(1, 6)]},
-                log_time_ns=1000 + i,
-            )
-        assert wait_for(lambda: rec.written == 12_000, 20)
-    files = recording_files(tmp_path)
-    total = sum(p.stat().st_size for p in files)
-    assert total <= cap + rotate // 2
-    indexes = [int(read_recording(p).metadata["file_index"]) for p in files]
-    assert indexes[0] > 0, "nothing was deleted"
-    assert indexes == list(range(indexes[0], indexes[0] + len(files))), "not the oldest deleted"
-    # what is left is the end of the session, complete
-    seqs = [m["seq"] for p in files for _, _, _, m in read_recording(p).messages]
-    assert seqs[-1] == 11_999 and seqs == list(range(seqs[0], 12_000))
-
-
-# --------------------------------------------------------------------------- I/O errors
-
-
-def test_unwritable_directory_keeps_a_bounded_backlog_then_writes_it(tmp_path: Path) -> None:
-    """While no file can be opened, messages wait (up to queue_max), the rest are
-    counted per topic; once the directory can be created the backlog is written."""
-    blocker = tmp_path / "afile"
-    blocker.write_text("a regular file, so nothing can be created below it, not even by root")
-    rec = Recorder(blocker / "sub", flush_seconds=0.1, queue_max=250)
-    try:
-        assert rec.error is not None and "afile" in rec.error
-        assert rec.current_file is None
-        for i in range(100):
-            rec.record("/tjd/status", {"i": i}, log_time_ns=i + 1)
-            rec.record_setpoint(setpoint_msg(i), log_time_ns=i + 1)
-            rec.record_rejected(
-                b"x",
-                {"code": "invalid_json", "message": "m", "path": ""},
-                key="k",
-                log_time_ns=i + 1,
-            )
-            if i % 20 == 0:
-                assert wait_for(lambda: not rec._queue)  # the writer keeps up: nothing dropped
-        assert wait_for(lambda: rec.backlog == 250 and not rec._queue)
-        assert rec.dropped == 0 and rec.lost == 50 and rec.error is not None
-        # The newest are the ones beyond the bound: 84 statuses, 83 setpoints and rejected kept.
-        assert rec.loss_by_topic == {"/tjd/status": 16, "/tjd/setpoint": 17, "/tjd/rejected": 17}
-        blocker.unlink()  # the fault clears
-        t0 = time.monotonic()
-        assert wait_for(lambda: rec.backlog == 0 and rec.current_file is not None, 5)
-        print(f"backlog written {time.monotonic() - t0:.2f} s after the fault cleared")
-    finally:
-        rec.close()
-        rec.close()
-    (f,) = recording_files(blocker / "sub")
-    got = read_recording(f)
-    assert [m[0] for m in got.messages[:3]] == ["/tjd/status", "/tjd/setpoint", "/tjd/rejected"]
-    assert len(got.messages) == 250 and [m[1] for m in got.messages[::3]] == list(range(1, 85))
-    assert rec.lost == 50
-
-
-@pytest.fixture
-def small_tmpfs(tmp_path: Path):
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    r = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
-        capture_output=True,
-        text=True,
-    )
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a small tmpfs to fill: {r.stderr.strip()}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
-
-
-def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
-    rec = Recorder(small_tmpfs, flush_seconds=0.05, chunk_size=8_000, max_total_bytes=10 << 20)
-    rec.retry_seconds = 0.2  # default 0.5 s
-    try:
-        assert rec.error is None
-        i = 0
-        deadline = time.monotonic() + 10
-        while rec.error is None and time.monotonic() < deadline:
-            rec.record("/tjd/setpoint", {"seq": i, "pad": os.urandom(200).hex()}, log_time_ns=i)
-            i += 1
-            if i % 50 == 0:  # paced by the writer: little is produced after the disk is full
-                assert wait_for(lambda: not rec._queue, 5)
-        assert rec.error is not None and "No space left" in rec.error
-        assert rec.current_file is None
-        for j in range(50):  # the caller keeps working
-            rec.record("/tjd/status", {"j": j}, log_time_ns=j)
-        time.sleep(0.5)  # some retries on the still full disk
-        # (a retry's file exists for an instant between its open and its removal)
-        assert wait_for(lambda: len(recording_files(small_tmpfs)) == 1, 1), (
-            "failed retries leave no empty files behind"
-        )
-        files = recording_files(small_tmpfs)
-        torn = files[0]
-        assert torn.name.endswith("-000.mcap")
-        got = read_recording(torn)  # the torn file is readable up to its last chunk
-        assert got.recovered and len(got.messages) > 100
-        seqs = [m["seq"] for _, _, _, m in got.messages]
-        assert seqs == list(range(len(seqs)))
-        # space comes back (an operator moved the file away): recording resumes by itself
-        torn.unlink()
-        assert wait_for(lambda: rec.current_file is not None, 5)
-        rec.record("/tjd/status", {"back": True}, log_time_ns=1)
-        assert wait_for(lambda: rec.error is None, 5), rec.error
-    finally:
-        rec.close()
-    (again,) = recording_files(small_tmpfs)
-    got2 = read_recording(again)
-    assert not got2.recovered and got2.messages[-1][3] == {"back": True}
-    # Nothing buffered was discarded: what the torn file lacks is in the new one.
-    seqs2 = [m["seq"] for t, _, _, m in got2.messages if t == "/tjd/setpoint"]
-    assert set(seqs) | set(seqs2) == set(range(i)), (len(seqs), len(seqs2), i)
-    assert [m for t, _, _, m in got2.messages if t == "/tjd/status"][:50] == [
-        {"j": j} for j in range(50)
-    ]
-    assert rec.lost == 0 and rec.dropped == 0
-
-
-# --------------------------------------------------------------------------- crash recovery
-
-_WRITER_SCRIPT = textwrap.dedent("""
-    import sys, time
-    from tjd.recording import Recorder
-    rec = Recorder(sys.argv[1], flush_seconds=float(sys.argv[2]))
-    print(rec.current_file, flush=True)
-    i = 0
-    while True:
-        now = time.time_ns()
-        rec.record("/tjd/status", {"seq": i, "stamp_ns": now}, log_time_ns=now)
-        i += 1
-        time.sleep(0.001)
-""")
-
-
-def test_kill_9_loses_at_most_flush_seconds(tmp_path: Path) -> None:
-    flush = 0.3
-    margin = 0.4  # scheduling on 2 shared cores
-    proc = subprocess.Popen(
-        [PY, "-c", _WRITER_SCRIPT, str(tmp_path / "rec"), str(flush)],
-        stdout=subprocess.PIPE,
-        cwd=REPO,
-        text=True,
-    )
-    try:
-        path = Path(proc.stdout.readline().strip())
-        time.sleep(1.5)
-        # mid-run, a copy is already a readable (torn) recording
-        snapshot = tmp_path / "snapshot.mcap"
-        shutil.copy(path, snapshot)
-        time.sleep(0.5)
-        killed_ns = time.time_ns()
-        proc.kill()
-        proc.wait(5)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(5)
-        proc.stdout.close()
-    assert proc.returncode == -9
-
-    got = read_recording(path)
-    assert got.recovered and got.reader == "streaming"
-    assert "recovered" in got.describe()
-    seqs = [m["seq"] for _, _, _, m in got.messages]
-    assert seqs == list(range(len(seqs))), "recovered messages are a gap-free prefix"
-    last_ns = got.messages[-1][1]
-    assert killed_ns - last_ns < (flush + margin) * 1e9, (killed_ns - last_ns) / 1e9
-    assert len(seqs) > 500
-    assert got.metadata["version"]
-    assert read_recording(snapshot).recovered and len(read_recording(snapshot).messages) > 100
 
 
 # --------------------------------------------------------------------------- reader edge cases
