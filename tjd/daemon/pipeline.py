@@ -50,9 +50,11 @@ REPLACE_MIN_BUDGET_MS = 2.0
 
 
 class PipelineCounts(NamedTuple):
-    """Tasks admitted and not yet on the timeline; received and rejected since start."""
+    """Tasks waiting (admitted and not answered, or on the timeline and not started: each
+    counted once, the number admission holds to ``stream.queue_max``); received and
+    rejected since start."""
 
-    in_flight: int
+    queued: int
     received: int
     rejected: int
 
@@ -76,6 +78,7 @@ class _Pending:
     as_planned: Task | None = None
     result: Solution | None = None
     done: threading.Event = field(default_factory=threading.Event)
+    placed: bool = False  # on the timeline (no longer counted in flight)
 
 
 class TaskPipeline:
@@ -122,9 +125,11 @@ class TaskPipeline:
             self._cond.notify_all()
 
     def counts(self) -> PipelineCounts:
-        """The tasks in the pipeline and its counters, taken together."""
+        """The tasks waiting and the counters, taken together (under the lock that admits
+        and commits: a task moving onto the timeline is counted once, never twice)."""
         with self._cond:
-            return PipelineCounts(self._inflight, self.tasks_received, self.tasks_rejected)
+            queued = self._inflight + self.executor.queued_count
+            return PipelineCounts(queued, self.tasks_received, self.tasks_rejected)
 
     def wake(self) -> None:
         """Wake both threads (after ``stop`` was set)."""
@@ -311,7 +316,7 @@ class TaskPipeline:
             with self._cond:
                 self._pending.popleft()
                 self._cond.notify_all()
-            self.finish(solution, admitted=True)
+            self.finish(solution, admitted=not pend.placed)
 
     def _commit(self, pend: _Pending) -> Solution:
         result = pend.result
@@ -328,19 +333,25 @@ class TaskPipeline:
         traj = result.trajectory()
         task = pend.task
         try:
-            if pend.hand_over is None:
-                seg = self.executor.enqueue(
-                    task.id, task.joints, traj, first_waypoint=task.waypoints[0]
-                )
-            else:
-                ho = pend.hand_over
-                seg, dropped = self.executor.replace(
-                    task.id, task.joints, traj, ho.k, version=ho.version
-                )
-                if dropped:
-                    log.info("task %r replaced queued task(s) %s", task.id, dropped)
+            # Placed and no longer in flight at once, under the lock that admits and
+            # counts (:meth:`counts`): Status never counts the task twice.
+            with self._cond:
+                if pend.hand_over is None:
+                    seg = self.executor.enqueue(
+                        task.id, task.joints, traj, first_waypoint=task.waypoints[0]
+                    )
+                    dropped = []
+                else:
+                    ho = pend.hand_over
+                    seg, dropped = self.executor.replace(
+                        task.id, task.joints, traj, ho.k, version=ho.version
+                    )
+                self._inflight -= 1
+                pend.placed = True
         except InputError as exc:
             return result.with_error(SolutionStatus.REJECTED, exc.to_dict())
+        if dropped:
+            log.info("task %r replaced queued task(s) %s", task.id, dropped)
         self._state_changed()
         return result.with_start_stamp(seg.start_stamp_ns)
 

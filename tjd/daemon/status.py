@@ -97,13 +97,13 @@ class StatusReporter:
         snap = self.executor.snapshot()
         lat = self.health.stats.snapshot()
         health = self.health.update(lat)
-        pipeline, received, rejected = self.pipeline.counts()
+        queued, received, rejected = self.pipeline.counts()
         stream = self.streamer.status_fields()
         return {
             "stamp_ns": time.time_ns(),
             "state": snap["state"],
             "active_task": snap["active_task"],
-            "queued": int(snap["queued"]) + pipeline,
+            "queued": queued,
             "tasks_received": received,
             "tasks_rejected": rejected,
             "tasks_completed": snap["tasks_completed"],
