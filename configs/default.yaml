@@ -75,7 +75,9 @@ stream:
   realtime: auto
   realtime_priority: 40  # SCHED_FIFO priority of the setpoint thread, 1..99
   # thread: the daemon's own setpoint thread puts the setpoints (the default:
-  # measured better at the subscriber on a 2-core machine, tools/bench_daemon.py).
+  # the lower p99 at the subscriber without plan load on a 2-core machine, and a
+  # third of the process's CPU; under plan load and recording the process's p99
+  # is lower and it misses nothing: tools/bench_daemon.py, the README's table).
   # process: a dedicated spawned process with its own Zenoh session (a client
   # of this daemon's) puts them, fed encoded setpoints a quarter of handover_s
   # (at most 20 ms) ahead of their deadlines, so no other thread of the daemon
