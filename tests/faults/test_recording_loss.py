@@ -10,13 +10,14 @@ buffered is discarded) within about a second; a fault that outlasts
 from __future__ import annotations
 
 import errno
-import subprocess
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from tests._tmpfs import tmpfs_mounted
 from tests.integration._support import wait_idle
 from tjd.recording import read_recording, recording_files
 
@@ -28,18 +29,9 @@ QUEUE_MAX = 1500  # recording.queue_max: 3 s of setpoints at 500 Hz
 
 
 @pytest.fixture
-def tiny_disk(tmp_path: Path):
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    r = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True, text=True
-    )
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a small tmpfs: {r.stderr.strip()}")
-    try:
+def tiny_disk(tmp_path: Path) -> Iterator[Path]:
+    with tmpfs_mounted(tmp_path / "tiny", "2m") as mnt:
         yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
 def fill(path: Path) -> None:

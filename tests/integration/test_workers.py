@@ -102,20 +102,14 @@ def _assert_a_replace_overtakes_a_query(pool: PlannerPool, got: Collector, start
     while not started.exists() and time.monotonic() < deadline:
         time.sleep(0.01)
     assert started.exists(), "the first job never started"
-    pool.submit(
-        {"id": "query", "sleep": 0.0},
-        budget_ms=30_000,
-        callback=got,
-        priority=PRIORITY_QUERY,
-        task_id="query",
-    )
-    pool.submit(
-        {"id": "replace", "sleep": 0.0},
-        budget_ms=30_000,
-        callback=got,
-        priority=PRIORITY_REPLACE,
-        task_id="replace",
-    )
+    for task_id, priority in (("query", PRIORITY_QUERY), ("replace", PRIORITY_REPLACE)):
+        pool.submit(
+            {"id": task_id, "sleep": 0.0},
+            budget_ms=30_000,
+            callback=got,
+            priority=priority,
+            task_id=task_id,
+        )
     order = [r.task_id for r in got.wait(3, 60)]
     assert order == ["first", "replace", "query"]
     return got.results[0].iterations

@@ -2,54 +2,24 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+from tests._schema_examples import SOLUTION, TASK
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def task_msg(i: int) -> dict:
-    return {
-        "id": f"t-{i}",
-        "joints": ["j1", "j2", "j3"],
-        "waypoints": [[120, -10, 0], [90, 60, -20], [45, 40, 30], [0, 100, 70]],
-        "limits": {"velocity": [100, 95, 100], "acceleration": [70, 75, 75]},
-        "weights": {"time": 1.0, "jerk": 0.02},
-        "mode": "queue",
-    }
+    """The contract's example task (tests/_schema_examples.py) as ``t-<i>``."""
+    return {**copy.deepcopy(TASK), "id": f"t-{i}"}
 
 
 def solution_msg(i: int) -> dict:
-    knots = [
-        [120, -10, 0],
-        [118.7, -4.9, -1.9],
-        [90, 60, -20],
-        [45, 40, 30],
-        [4.4, 91.7, 66.6],
-        [0, 100, 70],
-    ]
-    return {
-        "task_id": f"t-{i}",
-        "status": "optimal",
-        "error": None,
-        "joints": ["j1", "j2", "j3"],
-        "intervals": [0.761, 1.9649, 1.8686, 1.6248, 1.031],
-        "knot_times": [0, 0.761, 2.7259, 4.5945, 6.2193, 7.2503],
-        "knots": knots,
-        "knot_accelerations": [[0, 0, 0]] * 6,
-        "duration": 7.2503,
-        "objective": 9.6671,
-        "peak": {
-            "velocity": [29.4, 42.7, 33.9],
-            "acceleration": [25.1, 64.2, 35.3],
-            "jerk": [24.3, 68.2, 28.2],
-        },
-        "method": "sqp",
-        "iterations": 17,
-        "solve_ms": 0.9,
-        "start_stamp_ns": None,
-    }
+    """The contract's example Solution, answering ``task_msg(i)``."""
+    return {**copy.deepcopy(SOLUTION), "task_id": f"t-{i}"}
 
 
 def setpoint_msg(seq: int) -> dict:

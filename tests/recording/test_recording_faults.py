@@ -8,10 +8,12 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from tests._tmpfs import tmpfs_mounted
 from tests.recording._support import REPO, setpoint_msg, wait_for
 from tjd.recording import Recorder, read_recording, recording_files
 
@@ -59,20 +61,9 @@ def test_unwritable_directory_keeps_a_bounded_backlog_then_writes_it(tmp_path: P
 
 
 @pytest.fixture
-def small_tmpfs(tmp_path: Path):
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    r = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
-        capture_output=True,
-        text=True,
-    )
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a small tmpfs to fill: {r.stderr.strip()}")
-    try:
+def small_tmpfs(tmp_path: Path) -> Iterator[Path]:
+    with tmpfs_mounted(tmp_path / "tiny", "256k") as mnt:
         yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
 def test_full_disk_reports_and_keeps_working(small_tmpfs: Path) -> None:
