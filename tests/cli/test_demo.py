@@ -96,4 +96,15 @@ def test_demo_judges_its_stream() -> None:
         1000.0,
     )
     assert not fifo.ok and "machine is overloaded" in fifo.message and "0.5 ms" in fifo.message
+    assert "stream.publisher: process" not in fifo.message  # the publisher is not known
+    threaded = judge_stream(
+        dict(
+            base,
+            deadline_misses=500,
+            scheduling={"policy": "SCHED_FIFO", "reason": "permitted", "publisher": "thread"},
+        ),
+        1000.0,
+    )
+    assert "machine is overloaded" in threaded.message
+    assert "stream.publisher: process" in threaded.message  # what to try: measured better
     assert not judge_stream({"deadline_misses": 0, "setpoints_published": 0}, 500.0).ok

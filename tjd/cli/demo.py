@@ -113,6 +113,13 @@ def judge_stream(status: Mapping[str, Any], rate_hz: float) -> StreamVerdict:
             "virtual CPUs, or the daemon's own threads holding Python's interpreter lock): a "
             "controller at this rate would miss these cycles here"
         )
+        if sched.get("publisher") == "thread":
+            # Measured (tools/bench_daemon.py, README): under plan load the thread missed
+            # about 1 % at 1 kHz where the publisher process missed none.
+            why += (
+                "; stream.publisher: process (and stream.cpu_latency_us: 0, as root) keeps the "
+                "daemon's other threads off the setpoint path"
+            )
     else:
         why = (
             f"the stream ran {policy or 'without real-time scheduling'} "
