@@ -49,11 +49,13 @@ def check_boundary_states(task: Task, start: BoundaryState, end: BoundaryState) 
                     f"exceeds the acceleration limit {a_lim[j]!r}",
                     f"/{side}/acceleration/{j}",
                 )
-    if limits.jerk is not None and not (start.is_zero and end.is_zero):
+    # (both at rest: no boundary acceleration to undo)
+    jerk_checks = limits.jerk is not None and not (start.is_zero and end.is_zero)
+    if jerk_checks:
         _check_velocity_overshoot(task, start, end)
     if limits.position_min is not None or limits.position_max is not None:
         _check_braking_room(task, start, end)
-        if limits.jerk is not None and not (start.is_zero and end.is_zero):
+        if jerk_checks:
             _check_second_turn(task, start, end)
 
 
@@ -94,9 +96,9 @@ def _check_velocity_overshoot(task: Task, start: BoundaryState, end: BoundarySta
                 continue  # no acceleration to undo, or it may last the whole motion
             peak = velocity_overshoot(vel[j], acc[j], j_lim[j])
             if abs(peak) > v_lim[j] * (1.0 + 1e-9):
-                given = vel[j] if side == "start" else -vel[j]
                 raise InfeasibleError(
-                    f"joint {names[j]!r}: from the {side} velocity {given!r}, the {side} "
+                    f"joint {names[j]!r}: from the {side} velocity "
+                    f"{_given_velocity(side, vel[j])!r}, the {side} "
                     f"acceleration {acc[j]!r} takes the velocity to at least {abs(peak):.6g} "
                     f"{when} it (a^2 / 2J = {acc[j] * acc[j] / (2.0 * j_lim[j]):.6g} at the "
                     f"jerk limit {j_lim[j]!r}), beyond the velocity limit {v_lim[j]!r}",

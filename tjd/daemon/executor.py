@@ -428,13 +428,13 @@ class Executor:
             return None
 
     def snapshot(self) -> dict[str, object]:
-        """State for Status messages."""
+        """State for Status messages (the queue's length: TaskPipeline.counts, which
+        counts the tasks still being planned with it)."""
         with self.lock:
             active = self.active_task
             return {
                 "state": "moving" if active is not None else "idle",
                 "active_task": active,
-                "queued": self.queued_count,
                 "tasks_completed": self.completed,
             }
 

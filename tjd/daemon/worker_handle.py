@@ -50,7 +50,7 @@ class WorkerHandle:
     @classmethod
     def spawn(cls, ctx: Any, job_fn: Callable[..., Any], free_knots: int = 0) -> WorkerHandle:
         """Start a worker process running ``job_fn`` for each job (``ctx``: a spawn context),
-        its solvers warmed up for ``free_knots`` per gap too (:func:`~tjd.core.planner.warm_up`)."""
+        its solvers warmed up for ``free_knots`` per gap too (:func:`~tjd.core.warm_up.warm_up`)."""
         # One BLAS thread per worker: OpenBLAS threads busy-wait, and on a small
         # machine they would compete with the setpoint loop. Spawned children
         # inherit the environment; users may still override these variables.
