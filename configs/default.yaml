@@ -74,17 +74,22 @@ stream:
   # planner workers stay SCHED_OTHER, niced.
   realtime: auto
   realtime_priority: 40  # SCHED_FIFO priority of the setpoint thread, 1..99
-  # thread: the daemon's own setpoint thread puts the setpoints (the default:
-  # the lower p99 at the subscriber without plan load on a 2-core machine, and a
-  # third of the process's CPU; under plan load and recording the process's p99
-  # is lower and it misses nothing: tools/bench_daemon.py, the README's table).
+  # Who puts the setpoints on Zenoh (the log and Status scheduling.publisher
+  # and .reason say who, and why):
   # process: a dedicated spawned process with its own Zenoh session (a client
-  # of this daemon's) puts them, fed encoded setpoints a quarter of handover_s
-  # (at most 20 ms) ahead of their deadlines, so no other thread of the daemon
-  # can hold them up (SCHED_FIFO, memory locked, no garbage collector), at the
-  # cost of one more hop; the daemon falls back to its thread (and says why)
-  # when it cannot connect.
-  publisher: thread
+  # of this daemon's), fed encoded setpoints a quarter of handover_s (at most
+  # 20 ms) ahead of their deadlines, so no other thread of the daemon can hold
+  # them up (SCHED_FIFO, memory locked, no garbage collector), at the cost of
+  # one more hop and about 30 % of a core; the daemon falls back to its thread
+  # (and says why) when it cannot connect.
+  # thread: the daemon's own setpoint thread, which shares Python's interpreter
+  # with the recorder and the plan traffic.
+  # auto: process when the stream may run SCHED_FIFO (stream.realtime auto or
+  # on, and permitted) and the daemon has at least 2 CPUs, else thread. Under
+  # 20 plans/s and recording at 1 kHz the process missed no setpoint where the
+  # thread missed 0.5-1 % (tools/bench_daemon.py, the README's table); without
+  # SCHED_FIFO it does no better.
+  publisher: auto
   # null: leave CPU idle states alone. A number [us]: while the daemon runs it
   # holds /dev/cpu_dma_latency at that value (the kernel's PM QoS request,
   # system-wide; needs root, else logged and ignored): CPUs wake from idle

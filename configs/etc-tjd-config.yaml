@@ -51,6 +51,12 @@ stream:
   # "on" refuses to start without it; "off" never asks. Quote on/off: YAML.
   realtime: auto
   realtime_priority: 40
+  # Who puts the setpoints: auto uses a dedicated publisher process (its own
+  # Zenoh session; about 30 % of a core) when the stream gets SCHED_FIFO, as
+  # the unit permits, and 2 or more CPUs are there, else the daemon's own
+  # thread; process or thread to choose. Under plan load the process missed
+  # no setpoint at 1 kHz where the thread missed 0.5 % (README, Daemon).
+  publisher: auto
 
 recording:
   enabled: true

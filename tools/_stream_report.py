@@ -99,17 +99,20 @@ def verdicts(rows: list[dict[str, Any]], rec_cost: dict[str, float]) -> list[str
 
 
 def print_planning(results: dict[str, Any]) -> None:
-    rt, tp = results["round_trip"], results["throughput"]
-    print(
-        f"plan round trip (paper task, {rt['status']}): p50 {rt['p50_ms']:.2f} ms, "
-        f"p99 {rt['p99_ms']:.2f} ms (planner solve_ms p50 {rt['solve_p50_ms']:.2f})"
-    )
-    print(
-        f"sustained plan queries: {tp['plans_per_s']:.1f} /s with {tp['in_flight']} in flight "
-        f"({tp['errors']} not answered with a plan: {tp['outcomes']})"
-    )
-    for outcome, message in tp.get("examples", {}).items():
-        print(f"  e.g. {outcome}: {message}")
+    """The plan round trip and throughput, one pair of lines per stream.publisher measured."""
+    for planning in results["planning"]:
+        rt, tp = planning["round_trip"], planning["throughput"]
+        print(
+            f"plan round trip (paper task, {rt['status']}; stream.publisher "
+            f"{planning['publisher']}): p50 {rt['p50_ms']:.2f} ms, p99 {rt['p99_ms']:.2f} ms "
+            f"(planner solve_ms p50 {rt['solve_p50_ms']:.2f})"
+        )
+        print(
+            f"sustained plan queries: {tp['plans_per_s']:.1f} /s with {tp['in_flight']} in "
+            f"flight ({tp['errors']} not answered with a plan: {tp['outcomes']})"
+        )
+        for outcome, message in tp.get("examples", {}).items():
+            print(f"  e.g. {outcome}: {message}")
 
 
 def _us(x: float) -> str:

@@ -327,8 +327,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--publisher",
         nargs="+",
         default=["process", "thread"],
-        choices=["process", "thread"],
-        help="stream.publisher values to measure",
+        choices=["auto", "process", "thread"],
+        help="stream.publisher values to measure (auto: the daemon's default)",
     )
     ap.add_argument(
         "--zenoh-runtime",
@@ -361,14 +361,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def bench_planning(tmp: Path, task: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
+def bench_planning(
+    tmp: Path, task: dict[str, Any], args: argparse.Namespace, publisher: str
+) -> dict[str, Any]:
     """Plan round trip and sustained throughput on a 500 Hz daemon that does not record, at
-    the daemon's default budget (8 in flight at the paper file's 1000 ms are refused `busy`)."""
+    the daemon's default budget (8 in flight at the paper file's 1000 ms are refused `busy`),
+    its setpoints put by ``publisher`` (which shares the 2 cores with the planner)."""
     task = {k: v for k, v in task.items() if k != "budget_ms"}
-    with start_daemon(tmp, 500, recording=False, workers=args.workers) as d:
+    with start_daemon(tmp, 500, recording=False, workers=args.workers, publisher=publisher) as d:
         assert d.client is not None
         d.client.plan(task, timeout_s=30)  # warm-up
         return {
+            "publisher": publisher,
             "round_trip": bench_round_trip(d.client, task, 20 if args.quick else 100),
             "throughput": bench_throughput(
                 d.client, task, 2.0 if args.quick else 5.0, args.in_flight
@@ -456,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="tjd-bench-") as tmpdir:
         tmp = Path(tmpdir)
         if args.planning:
-            results.update(bench_planning(tmp, task, args))
+            results["planning"] = [bench_planning(tmp, task, args, p) for p in args.publisher]
         for _ in range(args.runs):  # interleaved: each run measures every row once
             load = os.getloadavg()[0]
             rows = [

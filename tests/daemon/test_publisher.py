@@ -44,6 +44,60 @@ def test_publisher_endpoints_and_lead() -> None:
     assert lead_ns_for(1_000_000, 10.0) == 20_000_000  # at most 20 ms
 
 
+def _denied(*_a: object) -> None:
+    raise PermissionError(errno.EPERM, "Operation not permitted")
+
+
+def test_auto_publisher_is_the_process_only_with_fifo_and_a_cpu_to_spare() -> None:
+    granted: list[tuple[int, int]] = []
+
+    def grant(_pid: int, policy: int, param: os.sched_param) -> None:
+        granted.append((policy, param.sched_priority))
+
+    with mock.patch.object(os, "sched_setscheduler", grant):
+        assert realtime.auto_publisher_refusal(RealtimeMode.AUTO, 33, cpus=2) is None
+        assert realtime.auto_publisher_refusal(RealtimeMode.ON, 33, cpus=8) is None
+        one_cpu = realtime.auto_publisher_refusal(RealtimeMode.AUTO, 33, cpus=1)
+        off = realtime.auto_publisher_refusal(RealtimeMode.OFF, 33, cpus=8)
+    assert granted == [(os.SCHED_FIFO, 33)] * 2  # asked of the OS, on the probe thread
+    assert one_cpu is not None and "one CPU" in one_cpu
+    assert off is not None and "stream.realtime is off" in off
+    with mock.patch.object(os, "sched_setscheduler", _denied):
+        refused = realtime.auto_publisher_refusal(RealtimeMode.AUTO, 33, cpus=2)
+    assert refused is not None and "SCHED_FIFO priority 33 not permitted" in refused
+    assert "LimitRTPRIO=33" in refused
+
+
+def test_fifo_probe_leaves_the_calling_thread_as_it_was() -> None:
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    realtime.fifo_refusal(1)  # permitted (root) or not: either way only the probe asked
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
+def test_publisher_plan_follows_stream_publisher() -> None:
+    from tjd.config import load_config
+    from tjd.daemon.stream import publisher_plan
+
+    listen = "zenoh.listen=[tcp/127.0.0.1:7447]"
+
+    def plan(*sets: str) -> tuple[object, int, str | None]:
+        return publisher_plan(load_config(None, [listen, *sets]), "tjd/arm/setpoint", PERIOD, 0)
+
+    assert load_config(None, []).stream.publisher == "auto"
+    assert plan("stream.publisher=thread") == (None, 0, "stream.publisher is thread")
+    spec, lead_ns, why_not = plan("stream.publisher=process", "stream.realtime=off")
+    assert spec is not None and lead_ns > 0 and why_not is None
+    spec, _, why_not = plan("stream.publisher=auto", "stream.realtime=off")
+    assert spec is None and why_not is not None
+    assert why_not.startswith("stream.publisher is auto and stream.realtime is off")
+    with (
+        mock.patch.object(os, "sched_setscheduler", lambda *a: None),
+        mock.patch.object(os, "sched_getaffinity", lambda _pid: {0, 1}),
+    ):
+        spec, _, why_not = plan("stream.publisher=auto")
+    assert spec is not None and why_not is None
+
+
 def test_publisher_process_puts_every_sample_in_order_never_early(tmp_path) -> None:
     import json
     import time

@@ -149,7 +149,7 @@ def test_sample_config_matches_the_unit() -> None:
         "robot": None,
         "zenoh": {"mode", "listen", "connect", "config_file"},
         "planner": {"method", "budget_ms", "weights", "min_interval"},
-        "stream": {"rate_hz", "idle", "realtime", "realtime_priority"},
+        "stream": {"rate_hz", "idle", "realtime", "realtime_priority", "publisher"},
         "recording": {
             "enabled",
             "dir",

@@ -90,6 +90,12 @@ class DaemonProcess:
             f"robot={robot}",
             "--set",
             f"stream.rate_hz={RATE_HZ}",
+            # The default (auto) spawns a publisher process wherever SCHED_FIFO is
+            # permitted (root): a process and ~15 % of a core more per daemon, which a
+            # suite on a loaded 2-core machine cannot spare. Tests of the process
+            # and of auto set it themselves (test_publisher_process, test_realtime).
+            "--set",
+            "stream.publisher=thread",
             *[a for s in sets for a in ("--set", s)],
         ]
         extra_env = env or {}

@@ -125,7 +125,12 @@ def test_auto_without_permission_runs_and_says_why(tmp_path: Path) -> None:
 
     with mock.patch.object(subprocess, "Popen", popen):
         d = DaemonProcess(
-            tmp_path, sets=["recording.enabled=false", "stream.initial_position=[0,0]"]
+            tmp_path,
+            sets=[
+                "recording.enabled=false",
+                "stream.initial_position=[0,0]",
+                "stream.publisher=auto",
+            ],
         )
     try:
         st = _status(d)
@@ -134,6 +139,8 @@ def test_auto_without_permission_runs_and_says_why(tmp_path: Path) -> None:
             sched["mode"] == "auto" and sched["policy"] == "SCHED_OTHER" and sched["priority"] == 0
         )
         assert "not permitted" in sched["reason"]
+        # auto: no SCHED_FIFO, so no publisher process either, and the reason says so
+        assert sched["publisher"] == "thread" and "stream.publisher is auto" in sched["reason"]
         assert "runs SCHED_OTHER" in d.log() and "not permitted" in d.log()
         assert all(policy == os.SCHED_OTHER for policy, _ in _policies(d.proc.pid).values())
     finally:
@@ -141,21 +148,29 @@ def test_auto_without_permission_runs_and_says_why(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
-@pytest.mark.parametrize("publisher", ["thread", "process"])
+@pytest.mark.parametrize("publisher", ["thread", "process", "auto"])
 def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(
     tmp_path: Path, publisher: str
 ) -> None:
+    if publisher == "auto":
+        # auto: the process where SCHED_FIFO is permitted and a second CPU is there
+        # (pinned to one CPU, e.g. by taskset, the daemon's thread)
+        publisher = "process" if len(os.sched_getaffinity(0)) >= 2 else "thread"
+        chosen = "auto"
+    else:
+        chosen = publisher
     d = DaemonProcess(
         tmp_path,
         sets=[
             "recording.enabled=false",
             "stream.initial_position=[0,0]",
             "stream.realtime_priority=37",
-            f"stream.publisher={publisher}",
+            f"stream.publisher={chosen}",
         ],
     )
     try:
         st = _status(d)
+        assert st["scheduling"]["publisher"] == publisher, st["scheduling"]
         assert st["scheduling"]["policy"] == "SCHED_FIFO" and st["scheduling"]["priority"] == 37, (
             st["scheduling"]
         )

@@ -165,7 +165,7 @@ class StreamConfig:
     max_late_fraction: float = 0.01
     realtime: str = "auto"
     realtime_priority: int = 40
-    publisher: str = "thread"
+    publisher: str = "auto"
     cpu_latency_us: int | None = None
 
     @property
@@ -304,7 +304,7 @@ _SCHEMA: dict[str, Any] = {
         "max_late_fraction": _float(0.0, 1.0, lo_open=True),
         "realtime": _realtime,
         "realtime_priority": _int(1, 99),
-        "publisher": _str(("process", "thread")),
+        "publisher": _str(("auto", "process", "thread")),
         "cpu_latency_us": _opt_int(0, 1_000_000),
     },
     "recording": {

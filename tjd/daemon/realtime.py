@@ -24,6 +24,7 @@ import errno
 import os
 import struct
 import sys
+import threading
 from dataclasses import dataclass
 
 from ..errors import ConfigError
@@ -34,7 +35,9 @@ __all__ = [
     "RealtimeMode",
     "SchedPolicy",
     "Scheduling",
+    "auto_publisher_refusal",
     "enter_realtime",
+    "fifo_refusal",
     "hold_cpu_latency",
     "lock_memory",
     "promote_threads",
@@ -141,11 +144,7 @@ def enter_realtime(mode: RealtimeMode, priority: int, period_ns: int) -> Schedul
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
-        why = getattr(exc, "strerror", None) or str(exc)
-        reason = (
-            f"SCHED_FIFO priority {priority} not permitted ({why}): it needs root, CAP_SYS_NICE or "
-            f"RLIMIT_RTPRIO >= {priority} (systemd: LimitRTPRIO={priority}, RestrictRealtime=no)"
-        )
+        reason = _fifo_refused(priority, exc)
         if mode is RealtimeMode.ON:
             raise ConfigError("stream.realtime", f"is on, but {reason}") from exc
         return Scheduling(
@@ -157,6 +156,64 @@ def enter_realtime(mode: RealtimeMode, priority: int, period_ns: int) -> Schedul
             reason + "; lateness follows the machine's load",
         )
     return Scheduling(mode, SchedPolicy.FIFO, priority, cpu, interval_us, "permitted by the OS")
+
+
+def _fifo_refused(priority: int, exc: Exception) -> str:
+    why = getattr(exc, "strerror", None) or str(exc)
+    return (
+        f"SCHED_FIFO priority {priority} not permitted ({why}): it needs root, CAP_SYS_NICE or "
+        f"RLIMIT_RTPRIO >= {priority} (systemd: LimitRTPRIO={priority}, RestrictRealtime=no)"
+    )
+
+
+def fifo_refusal(priority: int) -> str | None:
+    """Why this process's threads may not run SCHED_FIFO ``priority``; None when they may.
+
+    Asked of the OS itself, on a throwaway thread (a thread's policy ends
+    with it, and the caller's stays as it is): whatever grants or refuses
+    it (root, ``CAP_SYS_NICE``, ``RLIMIT_RTPRIO``, a seccomp filter) answers.
+    """
+    found: list[str | None] = []
+
+    def attempt() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            found.append(_fifo_refused(priority, exc))
+        else:
+            found.append(None)
+
+    probe = threading.Thread(target=attempt, name="tjd-fifo-probe", daemon=True)
+    probe.start()
+    probe.join()
+    return found[0] if found else "the SCHED_FIFO probe did not finish"
+
+
+def auto_publisher_refusal(
+    mode: RealtimeMode, priority: int, cpus: int | None = None
+) -> str | None:
+    """For ``stream.publisher: auto``: None when the dedicated publisher process is to put
+    the setpoints, else why the daemon's own thread does (one clause, for the log and Status).
+
+    The process pays where its stream runs SCHED_FIFO on a machine with a CPU
+    beside the daemon's: measured side by side (tools/bench_daemon.py, the
+    README), under 20 plans/s and recording it missed no setpoint at 1 kHz
+    where the thread missed 0.5-1 %, and 0.04 % at 2 kHz against 3.3 %, for
+    about 30 % of a core more. Without SCHED_FIFO it does no better than the
+    thread, and on one CPU it would compete with the stream for it.
+    ``cpus``: the CPUs this process may run on (default: its affinity).
+    """
+    if mode is RealtimeMode.OFF:
+        return "stream.realtime is off (the publisher process helps only with SCHED_FIFO)"
+    if cpus is None:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (OSError, AttributeError):
+            cpus = os.cpu_count() or 1
+    if cpus < 2:
+        return "one CPU: a publisher process would compete with the stream for it"
+    refused = fifo_refusal(priority)
+    return None if refused is None else f"{refused} (the publisher process helps only with it)"
 
 
 def lock_memory() -> str | None:

@@ -48,6 +48,7 @@ from .realtime import (
     RealtimeMode,
     SchedPolicy,
     Scheduling,
+    auto_publisher_refusal,
     enter_realtime,
     hold_cpu_latency,
     promote_threads,
@@ -76,10 +77,14 @@ def publisher_plan(
     config: Config, key: str, period_ns: int, start_mono_ns: int
 ) -> tuple[PublisherSpec | None, int, str | None]:
     """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns],
-    and why not."""
+    and why not (``stream.publisher: auto`` decides by :func:`.realtime.auto_publisher_refusal`)."""
     cs = config.stream
-    if cs.publisher != "process":
+    if cs.publisher == "thread":
         return None, 0, "stream.publisher is thread"
+    if cs.publisher == "auto":
+        refused = auto_publisher_refusal(RealtimeMode(cs.realtime), cs.realtime_priority)
+        if refused is not None:
+            return None, 0, f"stream.publisher is auto and {refused}"
     endpoints = publisher_endpoints(config.zenoh)
     if not endpoints:
         return (
