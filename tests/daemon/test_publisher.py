@@ -76,26 +76,25 @@ def test_fifo_probe_leaves_the_calling_thread_as_it_was() -> None:
 
 def test_publisher_plan_follows_stream_publisher() -> None:
     from tjd.config import load_config
-    from tjd.daemon.stream import publisher_plan
+    from tjd.daemon.stream import PublisherPlan, publisher_plan
 
     listen = "zenoh.listen=[tcp/127.0.0.1:7447]"
 
-    def plan(*sets: str) -> tuple[object, int, str | None]:
+    def plan(*sets: str) -> PublisherPlan:
         return publisher_plan(load_config(None, [listen, *sets]), "tjd/arm/setpoint", PERIOD, 0)
 
     assert load_config(None, []).stream.publisher == "auto"
     assert plan("stream.publisher=thread") == (None, 0, "stream.publisher is thread")
-    spec, lead_ns, why_not = plan("stream.publisher=process", "stream.realtime=off")
-    assert spec is not None and lead_ns > 0 and why_not is None
-    spec, _, why_not = plan("stream.publisher=auto", "stream.realtime=off")
-    assert spec is None and why_not is not None
-    assert why_not.startswith("stream.publisher is auto and stream.realtime is off")
+    spec, lead_ns, why = plan("stream.publisher=process", "stream.realtime=off")
+    assert spec is not None and lead_ns > 0 and why == "stream.publisher is process"
+    spec, _, why = plan("stream.publisher=auto", "stream.realtime=off")
+    assert spec is None and why.startswith("stream.publisher is auto and stream.realtime is off")
     with (
         mock.patch.object(os, "sched_setscheduler", lambda *a: None),
         mock.patch.object(os, "sched_getaffinity", lambda _pid: {0, 1}),
     ):
-        spec, _, why_not = plan("stream.publisher=auto")
-    assert spec is not None and why_not is None
+        spec, _, why = plan("stream.publisher=auto")
+    assert spec is not None and why.startswith("stream.publisher is auto, SCHED_FIFO is permitted")
 
 
 def test_publisher_process_puts_every_sample_in_order_never_early(tmp_path) -> None:

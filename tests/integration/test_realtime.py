@@ -171,6 +171,7 @@ def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(
     try:
         st = _status(d)
         assert st["scheduling"]["publisher"] == publisher, st["scheduling"]
+        assert f"stream.publisher is {chosen}" in st["scheduling"]["reason"], st["scheduling"]
         assert st["scheduling"]["policy"] == "SCHED_FIFO" and st["scheduling"]["priority"] == 37, (
             st["scheduling"]
         )

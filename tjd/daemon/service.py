@@ -251,7 +251,7 @@ class Daemon:
             fault=self._fault_stall if self._fault_stall_s > 0 else None,
         )
         cs = self.config.stream
-        spec, lead_ns, why_not = publisher_plan(
+        plan = publisher_plan(
             self.config, f"{self.prefix}/setpoint", self.period_ns, ticker.start_mono_ns
         )
         streamer = self.streamer = Streamer(
@@ -264,14 +264,14 @@ class Daemon:
             recorder=self.recorder,
             mode=RealtimeMode(cs.realtime),
             priority=cs.realtime_priority,
-            publisher_spec=spec,
-            lead_ns=lead_ns,
+            publisher_spec=plan.spec,
+            lead_ns=plan.lead_ns,
             cpu_latency_us=cs.cpu_latency_us,
         )
-        streamer.fallback_reason = why_not
+        streamer.publisher_reason = plan.reason
         streamer.start()
         where = (
-            f"publisher process pid {streamer.link.pid}, fed {lead_ns / 1e6:g} ms ahead"
+            f"publisher process pid {streamer.link.pid}, fed {plan.lead_ns / 1e6:g} ms ahead"
             if streamer.link
             else "the daemon's own thread"
         )

@@ -56,7 +56,14 @@ from .realtime import (
 from .schedule import LatenessStats, LatenessSummary, Tick, Ticker
 from .support import dumps
 
-__all__ = ["StreamFigures", "StreamHooks", "Streamer", "publisher_plan", "setpoint_message"]
+__all__ = [
+    "PublisherPlan",
+    "StreamFigures",
+    "StreamHooks",
+    "Streamer",
+    "publisher_plan",
+    "setpoint_message",
+]
 
 log = logging.getLogger("tjd.daemon.stream")
 
@@ -73,25 +80,30 @@ ZENOH_ROUTING_THREADS = ("tx-", "rx-", "app-")
 LATE_LOG_EVERY_S = 10.0
 
 
-def publisher_plan(
-    config: Config, key: str, period_ns: int, start_mono_ns: int
-) -> tuple[PublisherSpec | None, int, str | None]:
-    """For a :class:`tjd.config.Config`: the dedicated publisher's spec (or None), the lead [ns],
-    and why not (``stream.publisher: auto`` decides by :func:`.realtime.auto_publisher_refusal`)."""
+class PublisherPlan(NamedTuple):
+    """Who is to put the setpoints (``stream.publisher``), decided at startup."""
+
+    spec: PublisherSpec | None  # the dedicated process's; None: the daemon's own thread
+    lead_ns: int  # how far ahead of its deadline each setpoint is handed over [ns] (0: thread)
+    reason: str  # why, for the log and Status ``scheduling.reason``
+
+
+def publisher_plan(config: Config, key: str, period_ns: int, start_mono_ns: int) -> PublisherPlan:
+    """For a :class:`tjd.config.Config`: who puts the setpoints, and why
+    (``stream.publisher: auto`` decides by :func:`.realtime.auto_publisher_refusal`)."""
     cs = config.stream
     if cs.publisher == "thread":
-        return None, 0, "stream.publisher is thread"
+        return PublisherPlan(None, 0, "stream.publisher is thread")
+    reason = "stream.publisher is process"
     if cs.publisher == "auto":
         refused = auto_publisher_refusal(RealtimeMode(cs.realtime), cs.realtime_priority)
         if refused is not None:
-            return None, 0, f"stream.publisher is auto and {refused}"
+            return PublisherPlan(None, 0, f"stream.publisher is auto and {refused}")
+        reason = "stream.publisher is auto, SCHED_FIFO is permitted and a CPU is to spare"
     endpoints = publisher_endpoints(config.zenoh)
     if not endpoints:
-        return (
-            None,
-            0,
-            "no fixed endpoint to connect the publisher process to (zenoh.listen with port 0?)",
-        )
+        why = "no fixed endpoint to connect the publisher process to (zenoh.listen with port 0?)"
+        return PublisherPlan(None, 0, why)
     spec = PublisherSpec(
         config.zenoh,
         tuple(endpoints),
@@ -101,7 +113,7 @@ def publisher_plan(
         RealtimeMode(cs.realtime),
         cs.realtime_priority,
     )
-    return spec, lead_ns_for(period_ns, cs.handover_s), None
+    return PublisherPlan(spec, lead_ns_for(period_ns, cs.handover_s), reason)
 
 
 def setpoint_message(seq: int, v: SampleValue) -> dict[str, Any]:
@@ -194,7 +206,7 @@ class Streamer:
         self.publisher_spec, self.lead_ns = publisher_spec, int(lead_ns)
         self.link: PublisherLink | None = None
         self._link_scheduling: dict[str, Any] | None = None
-        self.fallback_reason: str | None = None  # why there is no dedicated publisher
+        self.publisher_reason: str | None = None  # why this publisher (PublisherPlan.reason)
         self._promoted: set[int] = set()  # thread ids looked at for the carriers' priority
         self._helpers: set[int] = set()  # ... and for HELPER_PRIORITY
         self.cpu_latency_us = cpu_latency_us  # stream.cpu_latency_us: asked for
@@ -235,7 +247,7 @@ class Streamer:
         try:
             self._link_scheduling = link.start()
         except TjdError as exc:
-            self.fallback_reason = str(exc)
+            self.publisher_reason = str(exc)
             log.warning(
                 "no dedicated setpoint publisher (%s): the daemon's own thread publishes", exc
             )
@@ -275,12 +287,15 @@ class Streamer:
         held = self.cpu_latency_us if self._cpu_latency_fd is not None else None
         common = {"helper_priority": HELPER_PRIORITY if fifo else 0, "cpu_latency_us": held}
         if self._link_scheduling is not None:
-            return dict(self._link_scheduling, **common)
+            out = dict(self._link_scheduling, **common)
+            if self.publisher_reason is not None:
+                out["reason"] = f"{out['reason']}; {self.publisher_reason}"
+            return out
         out = self.scheduling.to_dict()
         out.update(publisher="thread", **common)
-        if self.fallback_reason is not None:
+        if self.publisher_reason is not None:
             out["reason"] = (
-                f"{out['reason']}; published from the daemon's thread: {self.fallback_reason}"
+                f"{out['reason']}; published from the daemon's thread: {self.publisher_reason}"
             )
         return out
 
