@@ -152,13 +152,11 @@ def test_auto_without_permission_runs_and_says_why(tmp_path: Path) -> None:
 def test_auto_with_permission_gives_the_stream_fifo_and_workers_stay_niced(
     tmp_path: Path, publisher: str
 ) -> None:
-    if publisher == "auto":
+    chosen = publisher  # what the config asks for; publisher: who must put the setpoints
+    if chosen == "auto":
         # auto: the process where SCHED_FIFO is permitted and a second CPU is there
         # (pinned to one CPU, e.g. by taskset, the daemon's thread)
         publisher = "process" if len(os.sched_getaffinity(0)) >= 2 else "thread"
-        chosen = "auto"
-    else:
-        chosen = publisher
     d = DaemonProcess(
         tmp_path,
         sets=[

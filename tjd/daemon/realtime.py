@@ -206,10 +206,8 @@ def auto_publisher_refusal(
     if mode is RealtimeMode.OFF:
         return "stream.realtime is off (the publisher process helps only with SCHED_FIFO)"
     if cpus is None:
-        try:
-            cpus = len(os.sched_getaffinity(0))
-        except (OSError, AttributeError):
-            cpus = os.cpu_count() or 1
+        allowed = _allowed_cpus()
+        cpus = len(allowed) if allowed is not None else os.cpu_count() or 1
     if cpus < 2:
         return "one CPU: a publisher process would compete with the stream for it"
     refused = fifo_refusal(priority)
@@ -280,17 +278,22 @@ def _pin_when_spare() -> int | None:
     With fewer there is no core to spare: pinning would only forbid the
     scheduler to move the stream away from a busy core.
     """
-    try:
-        allowed = sorted(os.sched_getaffinity(0))
-    except (OSError, AttributeError):
-        return None
-    if len(allowed) < 4:
+    allowed = _allowed_cpus()
+    if allowed is None or len(allowed) < 4:
         return None
     try:
         os.sched_setaffinity(0, {allowed[-1]})
     except OSError:
         return None
     return allowed[-1]
+
+
+def _allowed_cpus() -> list[int] | None:
+    """The CPUs this process may run on, in order; None where the OS does not say."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        return None
 
 
 def promote_threads(prefixes: tuple[str, ...] | None, priority: int, done: set[int]) -> list[str]:
