@@ -76,9 +76,15 @@ def test_burst_beyond_queue_max_gets_busy_and_every_task_a_solution(start_daemon
 
 
 def test_sigterm_while_moving_exits_0_within_2_s_with_a_valid_recording(start_daemon) -> None:
-    daemon, client = start_daemon(sets=["recording.flush_seconds=0.2"])
-    sol = client.execute(quick_task("term", [[-80, -80], [80, 80], [-80, 80]]), timeout_s=10)
-    assert sol["status"] in ("optimal", "feasible") and sol["duration"] > 1.0
+    # The daemon's first plan of this shape builds its solver, and no closed-form point
+    # meets its position limits: on a loaded machine (taskset -c 0 beside two busy
+    # processes, 1 run in 19) the build took half of a 2 s budget, and the answer was
+    # busy. The recording must hold this one task: a budget no build runs out of.
+    budget = ["planner.max_budget_ms=10000", "planner.max_wait_ms=10000"]
+    daemon, client = start_daemon(sets=["recording.flush_seconds=0.2", *budget])
+    task = quick_task("term", [[-80, -80], [80, 80], [-80, 80]], budget_ms=10_000)
+    sol = client.execute(task, timeout_s=30)
+    assert sol["status"] in ("optimal", "feasible") and sol["duration"] > 1.0, sol["error"]
     with client.subscribe_setpoints() as sps:
         while True:  # well under way: >= 200 setpoints recorded
             sp = sps.get(5)
