@@ -152,10 +152,11 @@ def run_case(task: Task, extra: int) -> tuple[SqpResult, list[float]]:
     rng = np.random.default_rng(0 if task.seed is None else task.seed)
     starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(extra)]
     first, objectives = None, []
+    proximal = may_settle(problem)  # the planner's first step (tjd.core.planner._run_simultaneous)
     for k, h0 in enumerate(starts):
         if k > 0 and problem.rests_at_ends:
             h0 = problem.scale_to_best(h0)
-        result = solve_simultaneous(problem, h0)
+        result = solve_simultaneous(problem, h0, proximal_first_step=proximal)
         first = result if k == 0 else first
         objectives.append(_objective(problem, result, fallback if k == 0 else ()))
     assert first is not None

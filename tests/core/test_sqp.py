@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import paper
 from test_solvers import random_task
 
 import tjd
 from tjd.core.problem import Problem
-from tjd.core.solvers import sqp
+from tjd.core.solvers import simultaneous, sqp
 from tjd.core.solvers.simultaneous import (
     Backend,
     _built,
@@ -118,3 +119,65 @@ def test_a_failed_qp_is_solved_again_by_a_new_qpoases():
     assert sqp._solve_qp(model)
     assert isinstance(model.qp, type(model.prepare))  # a real one again, on the same arrays
     np.testing.assert_array_equal(model.qp.res[0], step)
+
+
+def _paper_problem(jerk_weight: float) -> Problem:
+    return Problem(tjd.Task.from_dict(paper("proximal", jerk_weight)))
+
+
+def test_a_proximal_first_step_reaches_the_same_optimum_in_fewer_iterations():
+    # The first QP is an LP (no multipliers yet, a linear objective): its far step
+    # costs iterations coming back. Table 3 ratios 0.1-0.5 took 8-9 iterations without.
+    plain, proximal = 0, 0
+    for jerk_weight in (0.1, 0.3, 0.5):
+        problem = _paper_problem(jerk_weight)
+        h0 = problem.first_start().intervals  # the planner's: the best uniform scaling
+        a = solve_simultaneous(problem, h0)
+        b = solve_simultaneous(problem, h0, proximal_first_step=True)
+        assert a.converged and b.converged
+        assert b.best_objective == pytest.approx(a.best_objective, rel=1e-9)
+        assert b.iterations <= a.iterations
+        plain, proximal = plain + a.iterations, proximal + b.iterations
+    assert proximal < plain
+
+
+@pytest.mark.parametrize(
+    ("joints", "jerk_weight", "moving", "proximal"),
+    [
+        (3, 0.02, False, True),  # one start stands for three: the proximal first step
+        (1, 0.02, False, False),  # three starts: the far first step finds better basins
+        (3, 0.0, False, False),  # minimum time runs three starts too
+        (3, 0.02, True, False),  # from a moving start it cost iterations
+    ],
+)
+def test_the_planner_takes_a_proximal_first_step_where_one_start_stands_for_three(
+    monkeypatch, joints, jerk_weight, moving, proximal
+):
+    weights = []
+
+    def spy(model, inputs, **options):
+        weights.append(options["options"].first_step_proximal)
+        return real(model, inputs, **options)
+
+    real = simultaneous.solve_sqp_model
+    monkeypatch.setattr(simultaneous, "solve_sqp_model", spy)
+    sol = tjd.plan(_task(joints, 5, 11, jerk_weight, 600.0, moving))
+    assert sol.status == "optimal" and weights
+    assert weights[0] == (sqp.FIRST_STEP_PROXIMAL if proximal else 0.0)
+
+
+def test_a_step_whose_squared_length_underflows_is_left_as_it_is():
+    # A seeded study task (6 joints, two waypoints 0.04 deg apart) once met this
+    # within its IPOPT-bound SQP: the shift divided by the step's squared length, 0.0.
+    from types import SimpleNamespace
+
+    hessian = np.array([[-1e17, 0.0], [0.0, 1.0]])
+    step = np.array([1e-170, 0.0])
+    assert float(step @ step) == 0.0 and float(step @ hessian @ step) < 0.0
+    model = SimpleNamespace(
+        r_index=np.arange(2),
+        prepare=SimpleNamespace(res=[None, None, hessian.ravel().copy()]),
+        qp=SimpleNamespace(res=[step]),
+    )
+    assert sqp._convex_step(model)
+    np.testing.assert_array_equal(model.prepare.res[2], hessian.ravel())  # nothing shifted

@@ -304,12 +304,17 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
     if large:
         return _multi_start(search, start, 0, solve_simultaneous, known_evaluations=True)
     settled: Callable[[SqpResult], bool] | None = None
+    solve: Callable[..., SqpResult] = solve_simultaneous
     if may_settle(problem):
         settled = _settled
         if problem.has_position_limits:
             settled = partial(_settled_inside, problem)
+        # Where one start stands for three, its first step stays near it: N >= 3 with a
+        # jerk weight, 174 seeded tasks, 5 % fewer iterations and the same optima; with
+        # fewer joints or none it found worse ones (docs/solver.md, "Session 12").
+        solve = partial(solve_simultaneous, proximal_first_step=True)
     return _multi_start(
-        search, start, SQP_EXTRA_STARTS, solve_simultaneous, known_evaluations=True, settled=settled
+        search, start, SQP_EXTRA_STARTS, solve, known_evaluations=True, settled=settled
     )
 
 

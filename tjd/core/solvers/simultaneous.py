@@ -69,7 +69,7 @@ from .model import uses_jerk_fraction
 from .outcome import LoopOutcome
 from .reduced import SqpResult
 from .rounding import quantised
-from .sqp import solve_sqp_model
+from .sqp import FIRST_STEP_PROXIMAL, SqpOptions, solve_sqp_model
 from .sqp_model import SqpModel, build_sqp
 from .start import BestScaled
 from .structure import SMALL_PROBLEM_VARIABLES, Backend, StructureKey, structure_key
@@ -165,6 +165,7 @@ def solve_simultaneous(
     start: KnotStates | None = None,
     free_knots: int = 0,
     backend: Backend | None = None,
+    proximal_first_step: bool = False,
 ) -> SqpResult:
     """Optimise from ``h0`` (shape (I,), in [s]) until converged or ``deadline``.
 
@@ -176,7 +177,8 @@ def solve_simultaneous(
     point found that meets every limit in the exact model. When SQP +
     qpOASES (its QP can fail far from the solution) or our interior point
     stops without converging, IPOPT continues from the same start while time
-    remains. ``backend`` overrides the choice by size.
+    remains. ``backend`` overrides the choice by size. ``proximal_first_step``: SQP + qpOASES
+    from a rest-to-rest start takes its first step with :data:`.sqp.FIRST_STEP_PROXIMAL`.
     """
     key = structure_key(problem, free_knots)
     if backend is not None:  # forced (tools/bench_planner.py compares the backends)
@@ -190,7 +192,7 @@ def solve_simultaneous(
     if isinstance(built, KktModel):
         result = _run_interior(built, problem, start, deadline, clock)
     elif isinstance(built, SqpModel):
-        result = _run_sqp(built, problem, start, deadline, clock)
+        result = _run_sqp(built, problem, start, deadline, clock, proximal_first_step)
     else:
         result = _run(built, problem, start, deadline, clock)
     if key.backend is not Backend.IPOPT and not result.converged and not result.deadline_hit:
@@ -395,17 +397,25 @@ def _run(
     )
 
 
+#: Our SQP's options: sqpmethod's method, and with a proximal first step.
+_SQP_PLAIN = SqpOptions()
+_SQP_PROXIMAL = SqpOptions(first_step_proximal=FIRST_STEP_PROXIMAL)
+
+
 def _run_sqp(
     model: SqpModel,
     problem: Problem,
     start: KnotStates,
     deadline: float | None,
     clock: Callable[[], float],
+    proximal_first_step: bool = False,
 ) -> SqpResult:
     """One solve with our SQP (tjd.core.solvers.sqp)."""
     inputs = _inputs(problem, model, start)
     with model.lock:
-        out = solve_sqp_model(model, inputs, deadline=deadline, clock=clock)
+        # (from a moving start the proximal step cost iterations: docs/solver.md, "Session 12")
+        options = _SQP_PROXIMAL if proximal_first_step and problem.rests_at_ends else _SQP_PLAIN
+        out = solve_sqp_model(model, inputs, deadline=deadline, clock=clock, options=options)
     return _loop_result(problem, model.key, out)
 
 

@@ -20,7 +20,9 @@ gradient are both below 1e-10. What is ours is the QP:
 - a QP step of negative curvature, which qpOASES returns where the reduced
   Hessian is indefinite, is no descent direction of the merit: the Hessian
   is shifted until the step's curvature is positive (:func:`_convex_step`).
-  Without it 24 of 108 seeded small tasks ran to the iteration limit.
+  Without it 24 of 108 seeded small tasks ran to the iteration limit;
+- on request (:attr:`SqpOptions.first_step_proximal`), the first QP, an LP
+  at the start, gets a proximal term (:func:`_proximal_first_step`).
 
 One iteration is three calls (prepare, QP, finish) and a few numpy
 operations: 50-70 us on the paper task, where sqpmethod took ~150 us. The
@@ -44,6 +46,10 @@ __all__ = ["SqpOptions", "solve_sqp_model"]
 #: The least curvature of a step, relative to its squared length.
 CURVATURE = 1e-8
 
+#: :attr:`SqpOptions.first_step_proximal` where the planner asks for it (docs/solver.md,
+#: "Session 12": of 0.1, 0.3, 0.5 and 1 the fewest iterations on the same-answers corpus).
+FIRST_STEP_PROXIMAL = 0.3
+
 
 @dataclass(frozen=True)
 class SqpOptions:
@@ -54,6 +60,8 @@ class SqpOptions:
     max_iterations: int = 100
     min_step: float = 1e-10
     armijo: float = 1e-4
+    #: Added to the first QP's Hessian diagonal (ours; 0: off): :func:`_proximal_first_step`.
+    first_step_proximal: float = 0.0
 
 
 def solve_sqp_model(
@@ -96,6 +104,8 @@ def solve_sqp_model(
             # Stop when the next iteration, as long as the last, would end past the deadline.
             if deadline is not None and clock() + step_s > deadline:
                 return outcome(False, True, iteration, "deadline")
+            if iteration == 0:
+                _proximal_first_step(model, opt.first_step_proximal)
             if not _solve_qp(model) or not _convex_step(model):
                 return outcome(False, False, iteration, "QP failed")
             model.finish.trigger()
@@ -130,6 +140,25 @@ def _step_length(
     return TRIAL_STEPS[-1]
 
 
+def _proximal_first_step(model: SqpModel, weight: float) -> None:
+    """Add ``weight`` times the identity to the first QP's Hessian (in place).
+
+    At the start no multiplier is known and the objective is linear, so the
+    first QP is an LP: its step runs to a vertex of the linearised rows, far
+    outside where they hold (on the paper task the largest row violation
+    goes from 0 to 2-8), and two or three iterations go to coming back. A
+    proximal term keeps that step near the start, as a trust region would.
+    The variables are scaled to about 1 (intervals in [s], knot
+    accelerations per limit, epigraphs per reference jerk), hence one weight
+    for all. It also keeps the solve in the start's basin, which the far
+    jump sometimes leaves for a better one: the planner asks for it only
+    where one start stands for three (docs/solver.md, "Session 12").
+    """
+    if weight > 0.0:
+        n_r = model.r_index.size
+        model.prepare.res[2].reshape(n_r, n_r).flat[:: n_r + 1] += weight
+
+
 def _solve_qp(model: SqpModel) -> bool:
     """Solve the QP that ``prepare`` set up; whether it succeeded.
 
@@ -162,7 +191,8 @@ def _convex_step(model: SqpModel, tries: int = 8) -> bool:
         dr = model.qp.res[0]
         length2 = float(dr @ dr)
         curvature = float(dr @ hessian @ dr)
-        if curvature >= -CURVATURE * length2:
+        # (a step whose squared length underflows to zero is no step: nothing to shift)
+        if curvature >= -CURVATURE * length2 or length2 == 0.0:
             return True
         added = max(2.0 * (CURVATURE * length2 - curvature) / length2, shift)
         hessian.flat[:: n_r + 1] += added
