@@ -76,6 +76,21 @@ def test_study_starts_smoke():
     assert "would have helped: 0" in out
 
 
+def test_profile_paper_parts():
+    out = run_tool("tools/profile_paper.py", "--plans", "5")
+    assert "optimal, 6 iterations" in out  # the paper task at 0.02 (its settled start)
+    calls = {name: float(row(out, name)[1]) for name in ("tjd_sqp_prepare", "tjd_sqp_qp")}
+    assert calls == {"tjd_sqp_prepare": 7.0, "tjd_sqp_qp": 6.0}  # one more check than QPs
+    for part in (
+        "independent verification and the Solution",
+        "closed-form start and its evaluation",
+    ):
+        assert float(row(out, part)[3]) > 0.0
+    assert (
+        len(re.search(r"QPs by their place in the solve, median us: (.*)", out)[1].split(",")) == 6
+    )
+
+
 def test_bench_paper_quick_markdown():
     out = run_tool("tools/bench_paper.py", "--quick", "--markdown")
     assert out.startswith("### ")
