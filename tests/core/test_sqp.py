@@ -166,18 +166,26 @@ def test_the_planner_takes_a_proximal_first_step_where_one_start_stands_for_thre
     assert weights[0] == (sqp.FIRST_STEP_PROXIMAL if proximal else 0.0)
 
 
-def test_a_step_whose_squared_length_underflows_is_left_as_it_is():
-    # A seeded study task (6 joints, two waypoints 0.04 deg apart) once met this
+@pytest.mark.parametrize(
+    ("hessian", "step"),
+    [
+        ([[-1e17, 0.0], [0.0, 1.0]], [1e-170, 0.0]),  # |step|^2 underflows, curvature < 0
+        ([[np.inf, 0.0], [0.0, 1.0]], [0.0, 0.0]),  # no step, a curvature that is NaN
+    ],
+)
+def test_a_step_of_zero_squared_length_is_left_as_it_is(hessian, step):
+    # A seeded study task (6 joints, two waypoints 0.04 deg apart) once met the second
     # within its IPOPT-bound SQP: the shift divided by the step's squared length, 0.0.
     from types import SimpleNamespace
 
-    hessian = np.array([[-1e17, 0.0], [0.0, 1.0]])
-    step = np.array([1e-170, 0.0])
-    assert float(step @ step) == 0.0 and float(step @ hessian @ step) < 0.0
+    hessian, step = np.array(hessian), np.array(step)
+    with np.errstate(invalid="ignore"):
+        assert float(step @ step) == 0.0 and not float(step @ hessian @ step) >= 0.0
     model = SimpleNamespace(
         r_index=np.arange(2),
         prepare=SimpleNamespace(res=[None, None, hessian.ravel().copy()]),
         qp=SimpleNamespace(res=[step]),
     )
-    assert sqp._convex_step(model)
+    with np.errstate(invalid="ignore"):
+        assert sqp._convex_step(model)
     np.testing.assert_array_equal(model.prepare.res[2], hessian.ravel())  # nothing shifted
