@@ -31,7 +31,7 @@ from _common import table  # also puts this checkout first on sys.path
 from _planner_cases import TABLE3_RATIOS, paper_task
 
 import tjd
-from tjd.core.planner import SQP_EXTRA_STARTS, _settled, may_settle
+from tjd.core.planner import SQP_EXTRA_STARTS, _settled, may_settle, takes_proximal_first_step
 from tjd.core.problem import Problem
 from tjd.core.solvers.reduced import SqpResult
 from tjd.core.solvers.simultaneous import Backend, solve_simultaneous, structure_key
@@ -152,7 +152,7 @@ def run_case(task: Task, extra: int) -> tuple[SqpResult, list[float]]:
     rng = np.random.default_rng(0 if task.seed is None else task.seed)
     starts = [start] + [start * rng.uniform(0.5, 2.0, start.size) for _ in range(extra)]
     first, objectives = None, []
-    proximal = may_settle(problem)  # the planner's first step (tjd.core.planner._run_simultaneous)
+    proximal = takes_proximal_first_step(problem)  # the planner's first step
     for k, h0 in enumerate(starts):
         if k > 0 and problem.rests_at_ends:
             h0 = problem.scale_to_best(h0)

@@ -47,6 +47,7 @@ __all__ = [
     "plan",
     "plan_built",
     "plan_payload",
+    "takes_proximal_first_step",
 ]
 
 #: Seeded extra SLSQP starts beyond the paper's initial guess (budget permitting).
@@ -309,13 +310,22 @@ def _run_simultaneous(search: _Search, start: np.ndarray) -> tuple[bool, int]:
         settled = _settled
         if problem.has_position_limits:
             settled = partial(_settled_inside, problem)
-        # Where one start stands for three, its first step stays near it: N >= 3 with a
-        # jerk weight, 174 seeded tasks, 5 % fewer iterations and the same optima; with
-        # fewer joints or none it found worse ones (docs/solver.md, "Session 12").
+    if takes_proximal_first_step(problem):
         solve = partial(solve_simultaneous, proximal_first_step=True)
     return _multi_start(
         search, start, SQP_EXTRA_STARTS, solve, known_evaluations=True, settled=settled
     )
+
+
+def takes_proximal_first_step(problem: Problem) -> bool:
+    """Whether our SQP's first QP gets a proximal term (:data:`.solvers.sqp.FIRST_STEP_PROXIMAL`).
+
+    Where one start stands for three (:func:`may_settle`) and the start is at
+    rest: N >= 3 with a jerk weight, 174 seeded tasks, 5 % fewer iterations and
+    the same optima; with fewer joints or no jerk weight it found worse optima,
+    and from a moving start it cost iterations (docs/solver.md, "Session 12").
+    """
+    return may_settle(problem) and problem.rests_at_ends
 
 
 def may_settle(problem: Problem) -> bool:

@@ -178,7 +178,8 @@ def solve_simultaneous(
     qpOASES (its QP can fail far from the solution) or our interior point
     stops without converging, IPOPT continues from the same start while time
     remains. ``backend`` overrides the choice by size. ``proximal_first_step``: SQP + qpOASES
-    from a rest-to-rest start takes its first step with :data:`.sqp.FIRST_STEP_PROXIMAL`.
+    takes its first step with :data:`.sqp.FIRST_STEP_PROXIMAL` (the planner's choice:
+    :func:`tjd.core.planner.takes_proximal_first_step`).
     """
     key = structure_key(problem, free_knots)
     if backend is not None:  # forced (tools/bench_planner.py compares the backends)
@@ -413,8 +414,7 @@ def _run_sqp(
     """One solve with our SQP (tjd.core.solvers.sqp)."""
     inputs = _inputs(problem, model, start)
     with model.lock:
-        # (from a moving start the proximal step cost iterations: docs/solver.md, "Session 12")
-        options = _SQP_PROXIMAL if proximal_first_step and problem.rests_at_ends else _SQP_PLAIN
+        options = _SQP_PROXIMAL if proximal_first_step else _SQP_PLAIN
         out = solve_sqp_model(model, inputs, deadline=deadline, clock=clock, options=options)
     return _loop_result(problem, model.key, out)
 
